@@ -1,0 +1,5 @@
+add_executable(deltavol main.cc args.cc inspect.cc)
+target_include_directories(deltavol PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/..)
+target_compile_options(deltavol PRIVATE -Wall -Wextra)
+target_link_libraries(deltavol PRIVATE deltavol::io deltavol::mesh deltavol::spatial spdlog::spdlog)
+target_compile_definitions(deltavol PRIVATE DELTAVOL_VERSION="${PROJECT_VERSION}")

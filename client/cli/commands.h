@@ -1,0 +1,17 @@
+// Subcommands of the `deltavol` command-line tool.
+#pragma once
+
+#include <string>
+#include <vector>
+
+namespace deltavol::cli {
+
+// Exit codes shared by every subcommand (documented in `deltavol --help` and docs/cli.md).
+inline constexpr int kExitOk = 0;
+inline constexpr int kExitFailure = 1;     // internal error
+inline constexpr int kExitBadInput = 2;    // bad arguments or unreadable / invalid input files
+
+// argv[0] is the subcommand name.
+int RunInspect(const std::vector<std::string>& argv);
+
+}  // namespace deltavol::cli

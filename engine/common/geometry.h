@@ -1,0 +1,55 @@
+// Core geometric containers shared by every stage.
+//
+// Units: millimetres everywhere. Frames: a TriangleMesh is in the mesh (CAD) frame; a PointCloud
+// is in the frame its file gave (the scan frame) until a stage maps it with T_mesh_scan.
+#pragma once
+
+#include <cstdint>
+#include <limits>
+#include <span>
+#include <vector>
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+
+namespace deltavol {
+
+using Vec3 = Eigen::Vector3d;
+using Tri = Eigen::Matrix<int32_t, 3, 1>;  // three vertex indices, counter-clockwise = outward
+
+// Indexed triangle mesh (libigl's V/F, stored row-wise).
+//   vertices: #V positions (mm)
+//   faces:    #F triangles, indices into `vertices`
+// A triangle soup (as read from STL) has 3 unshared vertices per face; see mesh/weld.h.
+struct TriangleMesh {
+  std::vector<Vec3> vertices;
+  std::vector<Tri> faces;
+
+  size_t num_vertices() const { return vertices.size(); }
+  size_t num_faces() const { return faces.size(); }
+};
+
+// Unorganised point cloud: #P positions (mm), in the scan frame.
+struct PointCloud {
+  std::vector<Vec3> points;
+  size_t size() const { return points.size(); }
+};
+
+// Axis-aligned bounding box; empty() when nothing was added.
+struct Aabb {
+  Vec3 min = Vec3::Constant(std::numeric_limits<double>::infinity());
+  Vec3 max = Vec3::Constant(-std::numeric_limits<double>::infinity());
+
+  bool empty() const { return !(min.x() <= max.x()); }
+  void Extend(const Vec3& p) {
+    min = min.cwiseMin(p);
+    max = max.cwiseMax(p);
+  }
+  Vec3 extent() const { return empty() ? Vec3::Zero() : Vec3(max - min); }
+  double diagonal() const { return empty() ? 0.0 : (max - min).norm(); }
+};
+
+// Bounding box of a set of points (parallel).
+Aabb ComputeAabb(std::span<const Vec3> points);
+
+}  // namespace deltavol

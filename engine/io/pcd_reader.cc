@@ -1,0 +1,240 @@
+// PCD reader (PCL's format, v0.7 and earlier): DATA ascii and binary. binary_compressed (LZF) is
+// refused with a clear message. Fields other than x, y, z are skipped.
+#include <cstring>
+#include <vector>
+
+#include "io/formats.h"
+#include "io/text_scanner.h"
+
+namespace deltavol::io::internal {
+namespace {
+
+struct PcdField {
+  std::string name;
+  uint64_t size = 4;
+  char type = 'F';
+  uint64_t count = 1;
+  uint64_t offset = 0;  // byte offset inside a binary point record
+};
+
+double LoadPcdValue(const char* p, char type, uint64_t size) {
+  switch (type) {
+    case 'F':
+      if (size == 4) { float v; std::memcpy(&v, p, 4); return v; }
+      if (size == 8) { double v; std::memcpy(&v, p, 8); return v; }
+      break;
+    case 'I':
+      if (size == 1) { int8_t v; std::memcpy(&v, p, 1); return v; }
+      if (size == 2) { int16_t v; std::memcpy(&v, p, 2); return v; }
+      if (size == 4) { int32_t v; std::memcpy(&v, p, 4); return v; }
+      if (size == 8) { int64_t v; std::memcpy(&v, p, 8); return static_cast<double>(v); }
+      break;
+    case 'U':
+      if (size == 1) { uint8_t v; std::memcpy(&v, p, 1); return v; }
+      if (size == 2) { uint16_t v; std::memcpy(&v, p, 2); return v; }
+      if (size == 4) { uint32_t v; std::memcpy(&v, p, 4); return v; }
+      if (size == 8) { uint64_t v; std::memcpy(&v, p, 8); return static_cast<double>(v); }
+      break;
+  }
+  return 0;
+}
+
+}  // namespace
+
+StatusOr<CloudReadResult> ParsePcd(std::string_view data, const std::string& name,
+                                   const ReadSettings& settings) {
+  TextScanner sc(data);
+  std::vector<PcdField> fields;
+  std::vector<uint64_t> sizes, counts;
+  std::vector<char> types;
+  uint64_t width = 0, height = 1, points = 0;
+  bool have_points = false;
+  std::string data_kind;
+  auto err = [&](const std::string& msg) {
+    return FormatError(name, "PCD header line " + std::to_string(sc.line()) + ": " + msg);
+  };
+  std::string_view line;
+  while (data_kind.empty() && sc.NextLine(&line)) {
+    TextScanner ls(line);
+    std::string_view key = ls.NextToken();
+    if (key.empty() || key[0] == '#') continue;
+    std::vector<std::string_view> vals;
+    for (std::string_view t = ls.NextToken(); !t.empty(); t = ls.NextToken()) {
+      if (vals.size() > 10000) return err("too many header values");
+      vals.push_back(t);
+    }
+    auto parse_list = [&](std::vector<uint64_t>* out) -> Status {
+      out->clear();
+      for (auto v : vals) {
+        uint64_t x;
+        if (!ParseUint64(v, &x)) return err("bad number '" + std::string(v) + "'");
+        out->push_back(x);
+      }
+      return OkStatus();
+    };
+    if (key == "VERSION" || key == "VIEWPOINT") continue;
+    if (key == "FIELDS" || key == "COLUMNS") {
+      fields.clear();
+      for (auto v : vals) fields.push_back(PcdField{std::string(v)});
+    } else if (key == "SIZE") {
+      DELTAVOL_RETURN_IF_ERROR(parse_list(&sizes));
+    } else if (key == "COUNT") {
+      DELTAVOL_RETURN_IF_ERROR(parse_list(&counts));
+    } else if (key == "TYPE") {
+      types.clear();
+      for (auto v : vals) {
+        if (v.size() != 1 || (v[0] != 'F' && v[0] != 'I' && v[0] != 'U')) {
+          return err("bad TYPE '" + std::string(v) + "' (expected F, I or U)");
+        }
+        types.push_back(v[0]);
+      }
+    } else if (key == "WIDTH" || key == "HEIGHT" || key == "POINTS") {
+      uint64_t x;
+      if (vals.size() != 1 || !ParseUint64(vals[0], &x)) return err("bad " + std::string(key));
+      if (key == "WIDTH") width = x;
+      else if (key == "HEIGHT") height = x;
+      else { points = x; have_points = true; }
+    } else if (key == "DATA") {
+      if (vals.size() != 1) return err("DATA needs one of ascii, binary, binary_compressed");
+      data_kind = std::string(vals[0]);
+    } else {
+      return err("unknown header keyword '" + std::string(key) + "'");
+    }
+  }
+  if (data_kind.empty()) return FormatError(name, "PCD header has no DATA line (truncated file?)");
+  if (fields.empty()) return FormatError(name, "PCD header has no FIELDS line");
+  if (sizes.size() != fields.size() || types.size() != fields.size()) {
+    return FormatError(name, "PCD header: FIELDS, SIZE and TYPE have different lengths");
+  }
+  if (counts.empty()) counts.assign(fields.size(), 1);
+  if (counts.size() != fields.size()) {
+    return FormatError(name, "PCD header: COUNT length differs from FIELDS");
+  }
+  if (!have_points) {
+    if (height != 0 && width > UINT64_MAX / height) return FormatError(name, "WIDTH*HEIGHT overflows");
+    points = width * height;
+  }
+  if (points > settings.max_points) {
+    return FormatError(name, "PCD header declares " + std::to_string(points) +
+                                 " points, over the limit of " + std::to_string(settings.max_points));
+  }
+  int xyz[3] = {-1, -1, -1};
+  uint64_t record = 0, columns = 0;
+  for (size_t i = 0; i < fields.size(); ++i) {
+    PcdField& f = fields[i];
+    f.size = sizes[i];
+    f.type = types[i];
+    f.count = counts[i];
+    if (f.size != 1 && f.size != 2 && f.size != 4 && f.size != 8) {
+      return FormatError(name, "PCD field '" + f.name + "' has unsupported SIZE " +
+                                   std::to_string(f.size));
+    }
+    if (f.type == 'F' && f.size < 4) {
+      return FormatError(name, "PCD field '" + f.name + "' is a float of " +
+                                   std::to_string(f.size) + " bytes");
+    }
+    if (f.count > 1'000'000) return FormatError(name, "PCD field '" + f.name + "' COUNT too large");
+    f.offset = record;
+    record += f.size * f.count;
+    columns += f.count;
+    for (int k = 0; k < 3; ++k) {
+      if (f.name == std::string(1, "xyz"[k]) && f.count == 1) xyz[k] = static_cast<int>(i);
+    }
+  }
+  if (xyz[0] < 0 || xyz[1] < 0 || xyz[2] < 0) {
+    return FormatError(name, "PCD file lacks x, y and z fields");
+  }
+  CloudReadResult result;
+  std::vector<Vec3>& pts = result.cloud.points;
+  const size_t body = sc.offset();
+  auto keep = [&](const Vec3& p, uint64_t index, auto where) -> Status {
+    if (!IsFinite(p)) {
+      if (!settings.skip_invalid_points) {
+        return FormatError(name, where() + ": point " + std::to_string(index) +
+                                     " has a NaN or infinite coordinate (organised PCD clouds "
+                                     "mark missing pixels so; enable skip_invalid_points / "
+                                     "--skip-invalid-points to drop them)");
+      }
+      ++result.skipped_invalid;
+      return OkStatus();
+    }
+    pts.push_back(p);
+    return OkStatus();
+  };
+  if (data_kind == "binary") {
+    result.format = "pcd-binary";
+    const uint64_t avail = data.size() - body;
+    if (record == 0 || points > avail / record) {
+      return FormatError(name, "PCD header declares " + std::to_string(points) + " points of " +
+                                   std::to_string(record) + " bytes, but only " +
+                                   std::to_string(avail) + " bytes follow: truncated or lying file");
+    }
+    pts.reserve(points);
+    const char* base = data.data() + body;
+    for (uint64_t i = 0; i < points; ++i) {
+      const char* r = base + i * record;
+      Vec3 p;
+      for (int k = 0; k < 3; ++k) {
+        const PcdField& f = fields[xyz[k]];
+        p[k] = LoadPcdValue(r + f.offset, f.type, f.size);
+      }
+      DELTAVOL_RETURN_IF_ERROR(
+          keep(p, i, [&] { return "byte " + std::to_string(body + i * record); }));
+    }
+  } else if (data_kind == "ascii") {
+    result.format = "pcd-ascii";
+    const uint64_t avail = data.size() - body + 1;
+    if (points > avail / (2 * columns)) {
+      return FormatError(name, "PCD header declares " + std::to_string(points) +
+                                   " points but the file is too short to hold them");
+    }
+    pts.reserve(points);
+    // Column index of x, y, z among all values of a line.
+    uint64_t col[3];
+    for (int k = 0; k < 3; ++k) {
+      col[k] = 0;
+      for (int i = 0; i < xyz[k]; ++i) col[k] += fields[i].count;
+    }
+    uint64_t i = 0;
+    while (i < points && sc.NextLine(&line)) {
+      TextScanner ls(line);
+      std::string_view tok = ls.NextToken();
+      if (tok.empty()) continue;
+      Vec3 p;
+      int found = 0;
+      for (uint64_t c = 0; !tok.empty(); ++c, tok = ls.NextToken()) {
+        for (int k = 0; k < 3; ++k) {
+          if (c == col[k]) {
+            if (!ParseDouble(tok, &p[k])) {
+              return FormatError(name, "line " + std::to_string(sc.line()) + ": bad number '" +
+                                           std::string(tok) + "'");
+            }
+            ++found;
+          }
+        }
+      }
+      if (found != 3) {
+        return FormatError(name, "line " + std::to_string(sc.line()) + ": expected " +
+                                     std::to_string(columns) + " values");
+      }
+      DELTAVOL_RETURN_IF_ERROR(keep(p, i, [&] { return "line " + std::to_string(sc.line()); }));
+      ++i;
+    }
+    if (i < points) {
+      return FormatError(name, "PCD header declares " + std::to_string(points) +
+                                   " points but the file ends after " + std::to_string(i));
+    }
+  } else if (data_kind == "binary_compressed") {
+    return FormatError(name, "PCD 'binary_compressed' (LZF) data is not supported; re-save as "
+                             "binary or ascii (pcl_convert_pcd_ascii_binary)");
+  } else {
+    return FormatError(name, "unknown PCD DATA kind '" + data_kind + "'");
+  }
+  if (result.skipped_invalid > 0) {
+    result.warnings.push_back(std::to_string(result.skipped_invalid) +
+                              " points with NaN/Inf coordinates dropped");
+  }
+  return result;
+}
+
+}  // namespace deltavol::io::internal

@@ -1,0 +1,177 @@
+#include "mesh/weld.h"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <unordered_map>
+
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_sort.h>
+
+namespace deltavol::mesh {
+namespace {
+
+struct CellKey {
+  int64_t x, y, z;
+  bool operator==(const CellKey& o) const { return x == o.x && y == o.y && z == o.z; }
+};
+
+struct CellHash {
+  size_t operator()(const CellKey& k) const {
+    uint64_t h = static_cast<uint64_t>(k.x) * 0x9E3779B97F4A7C15ull;
+    h ^= static_cast<uint64_t>(k.y) * 0xC2B2AE3D27D4EB4Full + (h << 6) + (h >> 2);
+    h ^= static_cast<uint64_t>(k.z) * 0x165667B19E3779F9ull + (h << 6) + (h >> 2);
+    return static_cast<size_t>(h);
+  }
+};
+
+// canonical[i]: smallest index with bit-identical position to vertex i (parallel sort).
+std::vector<int32_t> ExactDuplicates(const std::vector<Vec3>& v) {
+  std::vector<int32_t> order(v.size());
+  std::iota(order.begin(), order.end(), 0);
+  tbb::parallel_sort(order.begin(), order.end(), [&](int32_t a, int32_t b) {
+    const Vec3& p = v[a];
+    const Vec3& q = v[b];
+    if (p.x() != q.x()) return p.x() < q.x();
+    if (p.y() != q.y()) return p.y() < q.y();
+    if (p.z() != q.z()) return p.z() < q.z();
+    return a < b;
+  });
+  std::vector<int32_t> canonical(v.size());
+  for (size_t i = 0; i < order.size();) {
+    size_t j = i;
+    while (j < order.size() && v[order[j]] == v[order[i]]) canonical[order[j++]] = order[i];
+    i = j;
+  }
+  return canonical;
+}
+
+// Merges positions within `tol` of an earlier representative, scanning in index order.
+// Cells are 2*tol wide, so a point within tol of another lies in its own cell or in the
+// neighbour on the near side along each axis: at most 8 cells to visit.
+void ToleranceMerge(const std::vector<Vec3>& v, double tol, std::vector<int32_t>* rep) {
+  const double cell = 2 * tol;
+  const Aabb box = ComputeAabb(v);
+  std::unordered_map<CellKey, int32_t, CellHash> head;  // cell -> first representative
+  std::vector<int32_t> next(v.size(), -1);              // linked list of representatives
+  head.reserve(v.size());
+  const double tol2 = tol * tol;
+  for (size_t i = 0; i < v.size(); ++i) {
+    if ((*rep)[i] != static_cast<int32_t>(i)) continue;  // exact duplicate, already mapped
+    const Vec3 q = (v[i] - box.min) / cell;
+    const int64_t c[3] = {static_cast<int64_t>(std::floor(q.x())),
+                          static_cast<int64_t>(std::floor(q.y())),
+                          static_cast<int64_t>(std::floor(q.z()))};
+    int64_t side[3];
+    for (int k = 0; k < 3; ++k) side[k] = (q[k] - static_cast<double>(c[k])) < 0.5 ? -1 : 1;
+    int32_t found = -1;
+    for (int m = 0; m < 8 && found < 0; ++m) {
+      const CellKey key{c[0] + ((m & 1) ? side[0] : 0), c[1] + ((m & 2) ? side[1] : 0),
+                        c[2] + ((m & 4) ? side[2] : 0)};
+      auto it = head.find(key);
+      if (it == head.end()) continue;
+      for (int32_t r = it->second; r >= 0; r = next[r]) {
+        if ((v[r] - v[i]).squaredNorm() <= tol2 && (found < 0 || r < found)) found = r;
+      }
+    }
+    if (found >= 0) {
+      (*rep)[i] = found;
+      continue;
+    }
+    auto [it, inserted] = head.try_emplace(CellKey{c[0], c[1], c[2]}, static_cast<int32_t>(i));
+    if (!inserted) {
+      next[i] = it->second;
+      it->second = static_cast<int32_t>(i);
+    }
+  }
+}
+
+}  // namespace
+
+StatusOr<WeldResult> WeldMesh(const TriangleMesh& input, const WeldSettings& settings) {
+  if (!(settings.relative_tolerance >= 0)) {
+    return InvalidArgumentError("weld relative_tolerance must be >= 0");
+  }
+  const int64_t nv = static_cast<int64_t>(input.vertices.size());
+  for (size_t f = 0; f < input.faces.size(); ++f) {
+    for (int k = 0; k < 3; ++k) {
+      if (input.faces[f][k] < 0 || input.faces[f][k] >= nv) {
+        return InvalidArgumentError("face " + std::to_string(f) + " references vertex " +
+                                    std::to_string(input.faces[f][k]) + " of " +
+                                    std::to_string(nv));
+      }
+    }
+  }
+  WeldResult out;
+  out.input_vertices = input.vertices.size();
+  out.input_faces = input.faces.size();
+  const double diag = ComputeAabb(input.vertices).diagonal();
+  out.tolerance_mm = settings.relative_tolerance * diag;
+
+  std::vector<int32_t> rep = ExactDuplicates(input.vertices);
+  if (out.tolerance_mm > 0) ToleranceMerge(input.vertices, out.tolerance_mm, &rep);
+  // Representatives map to themselves; resolve exact duplicates of merged points.
+  for (size_t i = 0; i < rep.size(); ++i) rep[i] = rep[rep[i]];
+
+  // Faces on representatives; drop degenerate and duplicate ones.
+  std::vector<Tri> faces;
+  faces.reserve(input.faces.size());
+  for (const Tri& f : input.faces) {
+    const Tri g(rep[f[0]], rep[f[1]], rep[f[2]]);
+    if (g[0] == g[1] || g[1] == g[2] || g[0] == g[2]) {
+      ++out.degenerate_faces_removed;
+      continue;
+    }
+    faces.push_back(g);
+  }
+  std::vector<int32_t> order(faces.size());
+  std::iota(order.begin(), order.end(), 0);
+  auto sorted_key = [&](int32_t f) {
+    std::array<int32_t, 3> k = {faces[f][0], faces[f][1], faces[f][2]};
+    std::sort(k.begin(), k.end());
+    return k;
+  };
+  tbb::parallel_sort(order.begin(), order.end(), [&](int32_t a, int32_t b) {
+    const auto ka = sorted_key(a), kb = sorted_key(b);
+    return ka != kb ? ka < kb : a < b;
+  });
+  std::vector<uint8_t> keep(faces.size(), 1);
+  for (size_t i = 1; i < order.size(); ++i) {
+    if (sorted_key(order[i]) == sorted_key(order[i - 1])) {
+      keep[order[i]] = 0;
+      ++out.duplicate_faces_removed;
+    }
+  }
+
+  // Compact: new vertex ids in order of first use by a kept face's representative index.
+  std::vector<int32_t> new_id(input.vertices.size(), -1);
+  std::vector<uint8_t> used(input.vertices.size(), 0);
+  for (size_t f = 0; f < faces.size(); ++f) {
+    if (!keep[f]) continue;
+    for (int k = 0; k < 3; ++k) used[faces[f][k]] = 1;
+  }
+  uint64_t reps = 0;
+  for (size_t i = 0; i < rep.size(); ++i) {
+    if (rep[i] != static_cast<int32_t>(i)) continue;
+    ++reps;
+    if (!used[i]) continue;
+    new_id[i] = static_cast<int32_t>(out.mesh.vertices.size());
+    out.mesh.vertices.push_back(input.vertices[i]);
+    out.source_vertex.push_back(static_cast<int32_t>(i));
+  }
+  out.merged_vertices = out.input_vertices - reps;
+  out.unreferenced_vertices = reps - out.mesh.vertices.size();
+  out.mesh.faces.reserve(faces.size() - out.duplicate_faces_removed);
+  const double area_eps = 1e-14 * diag * diag;
+  for (size_t f = 0; f < faces.size(); ++f) {
+    if (!keep[f]) continue;
+    const Tri g(new_id[faces[f][0]], new_id[faces[f][1]], new_id[faces[f][2]]);
+    const Vec3& a = out.mesh.vertices[g[0]];
+    const double area2 = (out.mesh.vertices[g[1]] - a).cross(out.mesh.vertices[g[2]] - a).norm();
+    if (area2 <= area_eps) ++out.zero_area_faces;
+    out.mesh.faces.push_back(g);
+  }
+  return out;
+}
+
+}  // namespace deltavol::mesh

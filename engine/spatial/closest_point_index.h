@@ -1,0 +1,104 @@
+// ClosestPointIndex: point-to-mesh closest points, unsigned and signed distances, on an Embree 3
+// BVH (Embree stays behind the PIMPL, after Open3D's RaycastingScene).
+//
+// Build once per reference mesh, then query from any number of threads: every method is const and
+// thread-safe. The mesh must be indexed (welded) for signed distances to be meaningful; the sign
+// comes from the angle-weighted pseudo-normal of the closest feature (face, edge or vertex), which
+// is exact for a closed, consistently oriented mesh (Baerentzen & Aanaes 2005).
+//
+// Frames and units: queries and results are in the mesh frame, mm.
+//
+// Batch queries (QueryBatch) run in parallel with TBB in the caller's task arena. They are sorted
+// along a Morton curve and each query's search radius is seeded with the exact distance to the
+// previous query's closest triangle (an upper bound of the answer), so that the BVH traversal
+// prunes early. Ties between triangles at the same distance go to the lowest face id, so results
+// are bit-identical for any thread count, any batching and the naive per-point query.
+#pragma once
+
+#include <cstdint>
+#include <limits>
+#include <memory>
+#include <span>
+#include <vector>
+
+#include "common/geometry.h"
+#include "common/status.h"
+#include "mesh/normals.h"
+#include "mesh/topology.h"
+#include "spatial/point_triangle.h"
+
+namespace deltavol::spatial {
+
+struct IndexSettings {
+  // Embree scene layout. true: RTC_SCENE_FLAG_COMPACT (4-wide BVH, index-only leaves; point
+  // queries read our own vertex arrays, so nothing is lost). false: RTC_SCENE_FLAG_ROBUST with
+  // the 8-wide layout Open3D uses. See bench/closest_point_bench for the measured difference.
+  bool compact = true;
+  // RTC_BUILD_QUALITY_HIGH (SAH with spatial splits off) instead of MEDIUM.
+  bool high_quality = false;
+};
+
+struct QuerySettings {
+  // Points farther than this from the mesh get no result (face == -1). mm.
+  double max_distance = std::numeric_limits<double>::infinity();
+  // Spatially coherent order (Morton curve) for batch queries.
+  bool sort_queries = true;
+  // Seed each query's radius from its predecessor's triangle (needs a predecessor in the batch).
+  bool seed_radius = true;
+  // Queries per task; seeding runs within one block. Results do not depend on this value.
+  size_t block_size = 256;
+};
+
+struct ClosestPoint {
+  Vec3 point = Vec3::Zero();        // closest point on the mesh
+  Vec3 bary = Vec3::Zero();         // barycentric weights of `point` in `face` (a, b, c)
+  double distance = std::numeric_limits<double>::infinity();  // |q - point|
+  double signed_distance = std::numeric_limits<double>::infinity();  // > 0 outside
+  int32_t face = -1;                // -1: nothing within max_distance
+  Feature feature = Feature::kNone;
+  uint8_t local_index = 0;          // vertex or edge of `face` for kVertex / kEdge
+
+  bool found() const { return face >= 0; }
+};
+
+struct IndexStats {
+  double build_seconds = 0;     // topology + pseudo-normals + BVH
+  double bvh_seconds = 0;       // Embree BVH commit alone
+  uint64_t bvh_bytes = 0;       // bytes Embree allocated for the scene (memory monitor)
+  uint64_t index_bytes = 0;     // our own arrays (mesh copy, topology, pseudo-normals)
+};
+
+class ClosestPointIndex {
+ public:
+  // INVALID_ARGUMENT for an empty mesh, indices out of range or non-finite vertices;
+  // INTERNAL if Embree fails (its message is included).
+  static StatusOr<std::unique_ptr<ClosestPointIndex>> Build(TriangleMesh mesh,
+                                                            const IndexSettings& settings = {});
+  ~ClosestPointIndex();
+  ClosestPointIndex(const ClosestPointIndex&) = delete;
+  ClosestPointIndex& operator=(const ClosestPointIndex&) = delete;
+
+  // One point. Unsorted and unseeded: the reference behaviour of the batch query.
+  ClosestPoint Query(const Vec3& q,
+                     double max_distance = std::numeric_limits<double>::infinity()) const;
+
+  // N points in parallel; out[i] answers points[i].
+  std::vector<ClosestPoint> QueryBatch(std::span<const Vec3> points,
+                                       const QuerySettings& settings = {}) const;
+
+  const TriangleMesh& mesh() const;
+  const mesh::MeshTopology& topology() const;
+  const mesh::PseudoNormals& pseudo_normals() const;
+  const IndexStats& stats() const;
+
+ private:
+  struct Impl;
+  explicit ClosestPointIndex(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+// Morton (Z-order) permutation of points: order[k] is the index of the k-th point along the curve
+// (21 bits per axis over the points' bounding box; ties keep input order).
+std::vector<uint32_t> MortonOrder(std::span<const Vec3> points);
+
+}  // namespace deltavol::spatial
