@@ -1,0 +1,27 @@
+include(GoogleTest)
+
+add_library(deltavol_test_support STATIC support/shapes.cc)
+target_include_directories(deltavol_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(deltavol_test_support PUBLIC deltavol::common TBB::tbb)
+
+function(deltavol_test name)
+  add_executable(${name} ${ARGN})
+  target_compile_options(${name} PRIVATE -Wall -Wextra)
+  target_link_libraries(${name} PRIVATE deltavol_test_support deltavol::io deltavol::mesh
+                                        deltavol::spatial GTest::gmock GTest::gtest GTest::gtest_main)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+endfunction()
+
+deltavol_test(io_mesh_test engine/io_stl_test.cc engine/io_obj_test.cc engine/io_ply_test.cc)
+deltavol_test(io_cloud_test engine/io_cloud_test.cc engine/io_writers_test.cc)
+deltavol_test(mesh_test engine/weld_test.cc engine/topology_test.cc engine/normals_test.cc)
+deltavol_test(spatial_test engine/point_triangle_test.cc engine/closest_point_index_test.cc
+                           engine/deviation_test.cc)
+
+# End-to-end: the deltavol binary itself (exit codes, JSON output).
+add_executable(cli_test cli/inspect_cli_test.cc)
+target_link_libraries(cli_test PRIVATE deltavol_test_support deltavol::io GTest::gmock GTest::gtest
+                                       GTest::gtest_main)
+target_compile_definitions(cli_test PRIVATE DELTAVOL_BIN="$<TARGET_FILE:deltavol>")
+add_dependencies(cli_test deltavol)
+gtest_discover_tests(cli_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)

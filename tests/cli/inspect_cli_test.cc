@@ -1,0 +1,115 @@
+// End-to-end tests of the `deltavol` binary: exit codes, text and JSON output.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <cstdio>
+#include <string>
+#include <sys/wait.h>
+
+#include "io/file_buffer.h"
+#include "io/writers.h"
+#include "support/shapes.h"
+
+namespace deltavol {
+namespace {
+
+using ::testing::HasSubstr;
+
+struct CliRun {
+  int exit_code;
+  std::string out;
+};
+
+// Runs the deltavol binary with `args`; stdout is captured, stderr appended after a marker.
+CliRun Deltavol(const std::string& args) {
+  const std::string err = testing::TempPath("stderr.txt");
+  const std::string cmd = std::string(DELTAVOL_BIN) + " " + args + " 2>" + err;
+  FILE* p = popen(cmd.c_str(), "r");
+  CliRun r{-1, ""};
+  char buf[4096];
+  size_t n;
+  while ((n = fread(buf, 1, sizeof(buf), p)) > 0) r.out.append(buf, n);
+  const int status = pclose(p);
+  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  auto e = io::ReadFile(err, 1 << 20);
+  if (e.ok()) r.out += "\n[stderr]\n" + *e;
+  return r;
+}
+
+TEST(InspectCli, MeshAndScanAsJson) {
+  const std::string mesh = testing::TempPath("cube.stl"), scan = testing::TempPath("cube.xyz");
+  ASSERT_TRUE(io::WriteStlBinary(mesh, testing::Box(Vec3(0, 0, 0), Vec3(20, 20, 20))).ok());
+  // Points 0.5 mm outside the top face and 0.25 mm inside the bottom face.
+  std::string xyz = "x y z\n";
+  for (int i = 1; i < 10; ++i) {
+    xyz += std::to_string(2 * i) + " 10 20.5\n";
+    xyz += std::to_string(2 * i) + " 10 0.25\n";
+  }
+  ASSERT_TRUE(io::WriteFileAtomic(scan, xyz).ok());
+  const CliRun r = Deltavol("inspect --json --mesh " + mesh + " --scan " + scan);
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  EXPECT_THAT(r.out, HasSubstr("\"watertight\": true"));
+  EXPECT_THAT(r.out, HasSubstr("\"triangles\": 12"));
+  EXPECT_THAT(r.out, HasSubstr("\"vertices\": 8"));
+  EXPECT_THAT(r.out, HasSubstr("\"volume_mm3\": 8000"));
+  EXPECT_THAT(r.out, HasSubstr("\"points\": 18"));
+  EXPECT_THAT(r.out, HasSubstr("\"max_mm\": 0.5"));
+  EXPECT_THAT(r.out, HasSubstr("\"min_mm\": -0.25"));
+  EXPECT_THAT(r.out, HasSubstr("\"mean_mm\": 0.125"));
+}
+
+TEST(InspectCli, TextOutput) {
+  const std::string mesh = testing::TempPath("sphere.ply");
+  ASSERT_TRUE(io::WritePlyMesh(mesh, testing::IcoSphere(Vec3(0, 0, 0), 25, 3)).ok());
+  const CliRun r = Deltavol("inspect --mesh " + mesh);
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  EXPECT_THAT(r.out, HasSubstr("watertight:  yes"));
+  EXPECT_THAT(r.out, HasSubstr("1280 triangles"));
+  EXPECT_THAT(r.out, HasSubstr("units guess: mm"));
+}
+
+TEST(InspectCli, BadInputExitsWithTwoAndNamesTheProblem) {
+  const std::string liar = testing::TempPath("liar.stl");
+  std::string bytes(80, ' ');
+  const uint32_t n = 0xffffffffu;
+  bytes.append(reinterpret_cast<const char*>(&n), 4);
+  ASSERT_TRUE(io::WriteFileAtomic(liar, bytes).ok());
+  CliRun r = Deltavol("inspect --mesh " + liar);
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr("liar.stl"));
+  EXPECT_THAT(r.out, HasSubstr("4294967295"));
+
+  r = Deltavol("inspect --mesh " + testing::TempPath("missing.stl"));
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr("no such file"));
+
+  r = Deltavol("inspect --mesh x.stl --bogus");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr("unknown option --bogus"));
+
+  r = Deltavol("inspect");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr("--mesh is required"));
+
+  const std::string mesh = testing::TempPath("ok.stl"), empty = testing::TempPath("empty.xyz");
+  ASSERT_TRUE(io::WriteStlBinary(mesh, testing::Box(Vec3(0, 0, 0), Vec3(1, 1, 1))).ok());
+  ASSERT_TRUE(io::WriteFileAtomic(empty, "# no points\n").ok());
+  r = Deltavol("inspect --mesh " + mesh + " --scan " + empty);
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr("no points"));
+
+  r = Deltavol("frobnicate");
+  EXPECT_EQ(r.exit_code, 2);
+}
+
+TEST(InspectCli, HelpAndVersion) {
+  CliRun r = Deltavol("inspect --help");
+  EXPECT_EQ(r.exit_code, 0);
+  EXPECT_THAT(r.out, HasSubstr("Exit codes"));
+  r = Deltavol("--help");
+  EXPECT_EQ(r.exit_code, 0);
+  EXPECT_THAT(r.out, HasSubstr("inspect"));
+}
+
+}  // namespace
+}  // namespace deltavol

@@ -1,0 +1,234 @@
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "spatial/closest_point_index.h"
+#include "support/shapes.h"
+
+namespace deltavol {
+namespace {
+
+using spatial::ClosestPoint;
+using spatial::ClosestPointIndex;
+
+// Reference: every triangle, lowest face id on ties (the index's documented tie-break).
+ClosestPoint BruteForce(const TriangleMesh& m, const Vec3& q, double max_distance) {
+  ClosestPoint best;
+  double best_d2 = max_distance * max_distance;
+  for (size_t f = 0; f < m.faces.size(); ++f) {
+    const Tri& t = m.faces[f];
+    const auto r = spatial::ClosestPointOnTriangle(q, m.vertices[t[0]], m.vertices[t[1]],
+                                                   m.vertices[t[2]]);
+    if (r.squared_distance < best_d2) {  // strict: the lowest face id wins ties
+      best_d2 = r.squared_distance;
+      best.face = static_cast<int32_t>(f);
+      best.point = r.point;
+      best.distance = std::sqrt(r.squared_distance);
+    }
+  }
+  return best;
+}
+
+std::unique_ptr<ClosestPointIndex> Index(const TriangleMesh& m, bool compact = true) {
+  spatial::IndexSettings s;
+  s.compact = compact;
+  auto r = ClosestPointIndex::Build(m, s);
+  EXPECT_TRUE(r.ok()) << r.status().ToString();
+  return std::move(r).value();
+}
+
+// Queries near the surface (scan-like), far away, and exactly on vertices and edge midpoints.
+std::vector<Vec3> Queries(const TriangleMesh& m, int n, std::mt19937& rng) {
+  const Aabb box = ComputeAabb(m.vertices);
+  std::uniform_real_distribution<double> u(0, 1);
+  std::normal_distribution<double> noise(0, 0.02 * box.diagonal());
+  std::vector<Vec3> q;
+  for (int i = 0; i < n; ++i) {
+    const Tri& t = m.faces[rng() % m.faces.size()];
+    double a = u(rng), b = u(rng);
+    if (a + b > 1) a = 1 - a, b = 1 - b;
+    const Vec3 p = m.vertices[t[0]] + a * (m.vertices[t[1]] - m.vertices[t[0]]) +
+                   b * (m.vertices[t[2]] - m.vertices[t[0]]);
+    q.push_back(p + Vec3(noise(rng), noise(rng), noise(rng)));
+  }
+  for (int i = 0; i < 20; ++i) {
+    q.push_back(box.min + 3 * box.diagonal() * Vec3(u(rng) - 0.5, u(rng) - 0.5, u(rng) - 0.5));
+  }
+  for (size_t i = 0; i < 20 && i < m.faces.size(); ++i) {
+    const Tri& t = m.faces[(i * 7919) % m.faces.size()];
+    q.push_back(m.vertices[t[0]]);
+    q.push_back(0.5 * (m.vertices[t[1]] + m.vertices[t[2]]));
+  }
+  return q;
+}
+
+void ExpectMatchesBruteForce(const TriangleMesh& m, const std::vector<Vec3>& q,
+                             const std::vector<ClosestPoint>& got, double max_distance) {
+  ASSERT_EQ(got.size(), q.size());
+  for (size_t i = 0; i < q.size(); ++i) {
+    const ClosestPoint ref = BruteForce(m, q[i], max_distance);
+    ASSERT_EQ(got[i].found(), ref.found()) << "query " << i;
+    if (!ref.found()) continue;
+    EXPECT_EQ(got[i].distance, ref.distance) << "query " << i;
+    EXPECT_EQ(got[i].face, ref.face) << "query " << i;
+    EXPECT_EQ(got[i].point, ref.point) << "query " << i;
+  }
+}
+
+TEST(ClosestPointIndex, MatchesBruteForceOnRandomTriangles) {
+  std::mt19937 rng(1);
+  const TriangleMesh m = testing::RandomTriangles(2000, 100, rng);
+  const auto q = Queries(m, 3000, rng);
+  auto index = Index(m);
+  ExpectMatchesBruteForce(m, q, index->QueryBatch(q), std::numeric_limits<double>::infinity());
+}
+
+TEST(ClosestPointIndex, MatchesBruteForceOnClosedMeshesBothLayouts) {
+  std::mt19937 rng(2);
+  for (bool compact : {true, false}) {
+    const TriangleMesh m = testing::Torus(30, 7, 60, 24);
+    const auto q = Queries(m, 2000, rng);
+    auto index = Index(m, compact);
+    ExpectMatchesBruteForce(m, q, index->QueryBatch(q), std::numeric_limits<double>::infinity());
+    // Single-point queries agree with the batch.
+    const auto batch = index->QueryBatch(q);
+    for (size_t i = 0; i < q.size(); i += 37) {
+      const ClosestPoint one = index->Query(q[i]);
+      EXPECT_EQ(one.face, batch[i].face);
+      EXPECT_EQ(one.distance, batch[i].distance);
+    }
+  }
+}
+
+TEST(ClosestPointIndex, SliversAndDegenerateTriangles) {
+  TriangleMesh m = testing::Box(Vec3(0, 0, 0), Vec3(10, 10, 10));
+  const int base = static_cast<int>(m.vertices.size());
+  m.vertices.push_back(Vec3(20, 0, 0));
+  m.vertices.push_back(Vec3(30, 0, 0));
+  m.vertices.push_back(Vec3(25, 1e-10, 0));  // sliver
+  m.vertices.push_back(Vec3(40, 40, 40));    // collapsed triangle below
+  m.faces.emplace_back(base, base + 1, base + 2);
+  m.faces.emplace_back(base + 3, base + 3, base + 3);
+  m.faces.emplace_back(base, base + 1, base + 1);  // collinear
+  std::mt19937 rng(5);
+  auto q = Queries(m, 500, rng);
+  q.push_back(Vec3(25, 3, 0));
+  q.push_back(Vec3(41, 40, 40));
+  auto index = Index(m);
+  ExpectMatchesBruteForce(m, q, index->QueryBatch(q), std::numeric_limits<double>::infinity());
+}
+
+TEST(ClosestPointIndex, MaxDistanceCutOff) {
+  const TriangleMesh s = testing::IcoSphere(Vec3(0, 0, 0), 10, 3);
+  auto index = Index(s);
+  spatial::QuerySettings qs;
+  qs.max_distance = 1.0;
+  const std::vector<Vec3> q = {Vec3(0, 0, 10.5), Vec3(0, 0, 12), Vec3(0, 0, 0), Vec3(9.6, 0, 0)};
+  const auto r = index->QueryBatch(q, qs);
+  EXPECT_TRUE(r[0].found());
+  EXPECT_FALSE(r[1].found());
+  EXPECT_FALSE(r[2].found());
+  EXPECT_TRUE(r[3].found());
+  ExpectMatchesBruteForce(s, q, r, 1.0);
+  EXPECT_FALSE(index->Query(Vec3(0, 0, 12), 1.0).found());
+}
+
+TEST(ClosestPointIndex, SignedDistanceInsideOutsideOfASphere) {
+  // Analytic truth: a point at radius rho is inside iff rho < R (up to the tessellation error).
+  const double R = 10;
+  const TriangleMesh s = testing::IcoSphere(Vec3(1, 2, 3), R, 4);
+  auto index = Index(s);
+  std::mt19937 rng(9);
+  std::uniform_real_distribution<double> u(-1, 1);
+  std::vector<Vec3> q;
+  std::vector<double> rho;
+  while (q.size() < 5000) {
+    const Vec3 d(u(rng), u(rng), u(rng));
+    if (d.norm() < 1e-3) continue;
+    const double r = R * (0.3 + 1.4 * std::abs(u(rng)));
+    q.push_back(Vec3(1, 2, 3) + r * d.normalized());
+    rho.push_back(r);
+  }
+  const auto res = index->QueryBatch(q);
+  int checked = 0;
+  for (size_t i = 0; i < q.size(); ++i) {
+    if (std::abs(rho[i] - R) < 0.05) continue;  // within the chord error of the tessellation
+    EXPECT_EQ(res[i].signed_distance < 0, rho[i] < R) << "rho " << rho[i];
+    EXPECT_EQ(std::abs(res[i].signed_distance), res[i].distance);
+    ++checked;
+  }
+  EXPECT_GT(checked, 4500);
+}
+
+TEST(ClosestPointIndex, SignNearBoxEdgesAndCorners) {
+  // Points whose closest feature is an edge or a vertex of a cube: the pseudo-normal sign must
+  // still say outside, where a face normal alone would be ambiguous.
+  auto index = Index(testing::Box(Vec3(0, 0, 0), Vec3(1, 1, 1)));
+  const std::vector<Vec3> outside = {Vec3(1.1, 1.1, 0.5), Vec3(-0.1, 0.5, -0.1), Vec3(1.1, 1.2, 1.3),
+                                     Vec3(-0.01, -0.02, -0.03)};
+  const std::vector<Vec3> inside = {Vec3(0.95, 0.95, 0.5), Vec3(0.02, 0.5, 0.01),
+                                    Vec3(0.99, 0.98, 0.97), Vec3(0.5, 0.5, 0.5)};
+  for (const Vec3& p : outside) EXPECT_GT(index->Query(p).signed_distance, 0) << p.transpose();
+  for (const Vec3& p : inside) EXPECT_LT(index->Query(p).signed_distance, 0) << p.transpose();
+}
+
+TEST(ClosestPointIndex, IdenticalResultsForOneAndManyThreadsAndAnyBatching) {
+  std::mt19937 rng(4);
+  const TriangleMesh m = testing::Torus(50, 12, 150, 50);
+  const auto q = Queries(m, 20000, rng);
+  auto index = Index(m);
+  std::vector<ClosestPoint> one, many, unsorted, small_blocks;
+  testing::WithThreads(1, [&] { one = index->QueryBatch(q); });
+  testing::WithThreads(4, [&] { many = index->QueryBatch(q); });
+  spatial::QuerySettings naive;
+  naive.sort_queries = false;
+  naive.seed_radius = false;
+  unsorted = index->QueryBatch(q, naive);
+  spatial::QuerySettings blocks;
+  blocks.block_size = 7;
+  small_blocks = index->QueryBatch(q, blocks);
+  for (size_t i = 0; i < q.size(); ++i) {
+    for (const auto* other : {&many, &unsorted, &small_blocks}) {
+      ASSERT_EQ(one[i].face, (*other)[i].face) << i;
+      ASSERT_EQ(one[i].point, (*other)[i].point) << i;
+      ASSERT_EQ(one[i].signed_distance, (*other)[i].signed_distance) << i;
+      ASSERT_EQ(one[i].feature, (*other)[i].feature) << i;
+    }
+  }
+}
+
+TEST(ClosestPointIndex, RejectsBadMeshesAndIgnoresNanQueries) {
+  EXPECT_EQ(ClosestPointIndex::Build(TriangleMesh()).status().code(), StatusCode::kInvalidArgument);
+  TriangleMesh bad = testing::Box(Vec3(0, 0, 0), Vec3(1, 1, 1));
+  bad.faces.emplace_back(0, 1, 99);
+  EXPECT_EQ(ClosestPointIndex::Build(bad).status().code(), StatusCode::kInvalidArgument);
+  TriangleMesh nan = testing::Box(Vec3(0, 0, 0), Vec3(1, 1, 1));
+  nan.vertices[3].x() = std::nan("");
+  EXPECT_EQ(ClosestPointIndex::Build(nan).status().code(), StatusCode::kInvalidArgument);
+  auto index = Index(testing::Box(Vec3(0, 0, 0), Vec3(1, 1, 1)));
+  const std::vector<Vec3> q = {Vec3(std::nan(""), 0, 0), Vec3(2, 0.5, 0.5)};
+  const auto r = index->QueryBatch(q);
+  EXPECT_FALSE(r[0].found());
+  EXPECT_DOUBLE_EQ(r[1].distance, 1.0);
+  EXPECT_GT(index->stats().bvh_bytes, 0u);
+}
+
+TEST(MortonOrder, IsAPermutationAndLocal) {
+  std::mt19937 rng(8);
+  std::uniform_real_distribution<double> u(0, 100);
+  std::vector<Vec3> p(10000);
+  for (Vec3& v : p) v = Vec3(u(rng), u(rng), u(rng));
+  const auto order = spatial::MortonOrder(p);
+  std::vector<uint32_t> sorted = order;
+  std::sort(sorted.begin(), sorted.end());
+  for (uint32_t i = 0; i < sorted.size(); ++i) ASSERT_EQ(sorted[i], i);
+  double along = 0, random = 0;
+  for (size_t i = 1; i < p.size(); ++i) {
+    along += (p[order[i]] - p[order[i - 1]]).norm();
+    random += (p[i] - p[i - 1]).norm();
+  }
+  EXPECT_LT(along, 0.2 * random);
+}
+
+}  // namespace
+}  // namespace deltavol
