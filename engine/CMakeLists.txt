@@ -12,7 +12,7 @@ function(deltavol_engine_library name)
 endfunction()
 
 deltavol_engine_library(common
-  SOURCES common/status.cc common/geometry.cc common/json_writer.cc
+  SOURCES common/status.cc common/geometry.cc common/json_writer.cc common/memory.cc
   PUBLIC Eigen3::Eigen TBB::tbb)
 
 deltavol_engine_library(io

@@ -42,8 +42,8 @@ StatusOr<CloudReadResult> ParsePointCloud(std::string_view data, const std::stri
 
 StatusOr<CloudReadResult> ReadPointCloud(const std::string& path, const ReadSettings& settings,
                                          CloudFormat format) {
-  DELTAVOL_ASSIGN_OR_RETURN(std::string data, ReadFile(path, settings.max_file_bytes));
-  return ParsePointCloud(data, path, settings, format);
+  DELTAVOL_ASSIGN_OR_RETURN(FileContents data, ReadFile(path, settings.max_file_bytes));
+  return ParsePointCloud(data.view(), path, settings, format);
 }
 
 }  // namespace deltavol::io

@@ -14,7 +14,7 @@ std::string ErrnoText() { return std::strerror(errno); }
 
 }  // namespace
 
-StatusOr<std::string> ReadFile(const std::string& path, uint64_t max_bytes) {
+StatusOr<FileContents> ReadFile(const std::string& path, uint64_t max_bytes) {
   const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
   if (fd < 0) {
     if (errno == ENOENT) return NotFoundError(path + ": no such file");
@@ -32,11 +32,10 @@ StatusOr<std::string> ReadFile(const std::string& path, uint64_t max_bytes) {
                                 " bytes, over the limit of " + std::to_string(max_bytes) +
                                 " bytes (raise max_file_bytes to accept it)");
   }
-  std::string data;
-  data.resize(size);
+  FileContents data{AllocateBytes(size)};
   uint64_t done = 0;
   while (done < size) {
-    const ssize_t n = ::read(fd, data.data() + done, size - done);
+    const ssize_t n = ::read(fd, data.bytes.data.get() + done, size - done);
     if (n < 0) {
       if (errno == EINTR) continue;
       const std::string err = ErrnoText();
@@ -48,7 +47,7 @@ StatusOr<std::string> ReadFile(const std::string& path, uint64_t max_bytes) {
     done += static_cast<uint64_t>(n);
   }
   ::close(fd);
-  data.resize(done);
+  data.bytes.size = done;
   return data;
 }
 

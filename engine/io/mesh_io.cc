@@ -53,8 +53,8 @@ StatusOr<MeshReadResult> ParseMesh(std::string_view data, const std::string& nam
 
 StatusOr<MeshReadResult> ReadMesh(const std::string& path, const ReadSettings& settings,
                                   MeshFormat format) {
-  DELTAVOL_ASSIGN_OR_RETURN(std::string data, ReadFile(path, settings.max_file_bytes));
-  return ParseMesh(data, path, settings, format);
+  DELTAVOL_ASSIGN_OR_RETURN(FileContents data, ReadFile(path, settings.max_file_bytes));
+  return ParseMesh(data.view(), path, settings, format);
 }
 
 }  // namespace deltavol::io

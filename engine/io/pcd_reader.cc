@@ -3,6 +3,7 @@
 #include <cstring>
 #include <vector>
 
+#include "common/memory.h"
 #include "io/formats.h"
 #include "io/text_scanner.h"
 
@@ -169,7 +170,7 @@ StatusOr<CloudReadResult> ParsePcd(std::string_view data, const std::string& nam
                                    std::to_string(record) + " bytes, but only " +
                                    std::to_string(avail) + " bytes follow: truncated or lying file");
     }
-    pts.reserve(points);
+    ReserveLarge(&pts, points);
     const char* base = data.data() + body;
     for (uint64_t i = 0; i < points; ++i) {
       const char* r = base + i * record;

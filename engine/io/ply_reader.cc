@@ -10,6 +10,7 @@
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_reduce.h>
 
+#include "common/memory.h"
 #include "io/formats.h"
 #include "io/text_scanner.h"
 
@@ -284,7 +285,7 @@ Status ReadVertices(PlyData& d, const PlyElement& e, const ReadSettings& setting
   if (xyz[0] < 0 || xyz[1] < 0 || xyz[2] < 0) {
     return d.Error("element 'vertex' lacks scalar x, y and z properties");
   }
-  out->resize(e.count);
+  ResizeLarge(out, e.count);
   uint64_t first_bad = e.count;
   if (d.binary() && all_scalar) {
     size_t offset[3], stride = 0;
@@ -393,7 +394,7 @@ StatusOr<PlyContents> ParsePly(std::string_view data, const std::string& name,
       }
     }
     if (list_prop < 0) return d.Error("element 'face' has no vertex_indices list");
-    out.faces.reserve(e.count);
+    ReserveLarge(&out.faces, e.count);
     const double nv = static_cast<double>(vertex->count);
     Status st = ReadElement(d, e, [&](uint64_t i, size_t pi, const double* v, uint64_t n) {
       if (static_cast<int>(pi) != list_prop) return OkStatus();

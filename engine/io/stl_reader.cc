@@ -7,6 +7,7 @@
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_reduce.h>
 
+#include "common/memory.h"
 #include "io/formats.h"
 #include "io/text_scanner.h"
 
@@ -38,8 +39,8 @@ StatusOr<MeshReadResult> ParseBinaryStl(std::string_view data, const std::string
                               " trailing bytes after the last triangle were ignored");
   }
   TriangleMesh& mesh = result.mesh;
-  mesh.vertices.resize(3 * count);
-  mesh.faces.resize(count);
+  ResizeLarge(&mesh.vertices, 3 * count);
+  ResizeLarge(&mesh.faces, count);
   const char* base = data.data() + kHeaderBytes;
   // Parse in parallel; each block reports the first triangle with a non-finite coordinate.
   const uint64_t first_bad = tbb::parallel_reduce(

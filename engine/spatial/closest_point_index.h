@@ -10,9 +10,10 @@
 //
 // Batch queries (QueryBatch) run in parallel with TBB in the caller's task arena. They are sorted
 // along a Morton curve and each query's search radius is seeded with the exact distance to the
-// previous query's closest triangle (an upper bound of the answer), so that the BVH traversal
-// prunes early. Ties between triangles at the same distance go to the lowest face id, so results
-// are bit-identical for any thread count, any batching and the naive per-point query.
+// previous query's closest triangle (an upper bound of the answer); inside the traversal a float
+// lower bound (triangle plane and edge planes) skips most triangles before the exact double test.
+// Ties between triangles at the same distance go to the lowest face id, so results are
+// bit-identical for any thread count, any batching and the naive per-point query.
 #pragma once
 
 #include <cstdint>
@@ -82,9 +83,11 @@ class ClosestPointIndex {
   ClosestPoint Query(const Vec3& q,
                      double max_distance = std::numeric_limits<double>::infinity()) const;
 
-  // N points in parallel; out[i] answers points[i].
+  // N points in parallel; out[i] answers points[i]. The second form reuses the caller's buffer.
   std::vector<ClosestPoint> QueryBatch(std::span<const Vec3> points,
                                        const QuerySettings& settings = {}) const;
+  void QueryBatch(std::span<const Vec3> points, const QuerySettings& settings,
+                  std::vector<ClosestPoint>* out) const;
 
   const TriangleMesh& mesh() const;
   const mesh::MeshTopology& topology() const;

@@ -32,7 +32,7 @@ CliRun Deltavol(const std::string& args) {
   const int status = pclose(p);
   r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
   auto e = io::ReadFile(err, 1 << 20);
-  if (e.ok()) r.out += "\n[stderr]\n" + *e;
+  if (e.ok()) r.out += "\n[stderr]\n" + std::string(e->view());
   return r;
 }
 

@@ -47,8 +47,8 @@ TEST(Writers, PointCloudWithScalarAndColour) {
   EXPECT_EQ(r->cloud.points[1], Vec3(-1, 0.5, 9));
   auto bytes = io::ReadFile(path, 1 << 20);
   ASSERT_TRUE(bytes.ok());
-  EXPECT_NE(bytes->find("property float distance"), std::string::npos);
-  EXPECT_NE(bytes->find("property uchar red"), std::string::npos);
+  EXPECT_NE(bytes->view().find("property float distance"), std::string::npos);
+  EXPECT_NE(bytes->view().find("property uchar red"), std::string::npos);
 
   attr.scalar.pop_back();
   EXPECT_EQ(io::WritePlyPoints(path, c, attr).code(), StatusCode::kInvalidArgument);

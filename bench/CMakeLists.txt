@@ -1,0 +1,13 @@
+# Benchmarks print JSON on stdout. They are built with the project but not run by ctest.
+add_library(deltavol_bench_support STATIC bench_support.cc)
+target_include_directories(deltavol_bench_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_link_libraries(deltavol_bench_support PUBLIC deltavol::common)
+
+add_executable(io_bench io_bench.cc)
+target_link_libraries(io_bench PRIVATE deltavol_bench_support deltavol::io benchmark::benchmark)
+
+add_executable(closest_point_bench closest_point_bench.cc naive_closest.cc)
+target_link_libraries(closest_point_bench PRIVATE deltavol_bench_support deltavol::io
+                                                  deltavol::mesh deltavol::spatial embree)
+target_compile_definitions(closest_point_bench PRIVATE
+  DELTAVOL_OPEN3D_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/open3d_closest.py")
