@@ -101,7 +101,7 @@ class ClosestPointIndex {
 };
 
 // Morton (Z-order) permutation of points: order[k] is the index of the k-th point along the curve
-// (21 bits per axis over the points' bounding box; ties keep input order).
+// (a 1024^3 grid over the points' bounding box, stable radix sort: ties keep input order).
 std::vector<uint32_t> MortonOrder(std::span<const Vec3> points);
 
 }  // namespace deltavol::spatial

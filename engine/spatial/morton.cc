@@ -1,23 +1,33 @@
 #include <algorithm>
-#include <numeric>
 
 #include <tbb/parallel_for.h>
-#include <tbb/parallel_sort.h>
 
 #include "spatial/closest_point_index.h"
 
 namespace deltavol::spatial {
 namespace {
 
-// Spreads the low 21 bits of x so that there are two zero bits between each.
-uint64_t Spread3(uint64_t x) {
-  x &= 0x1fffff;
-  x = (x | x << 32) & 0x1f00000000ffffull;
-  x = (x | x << 16) & 0x1f0000ff0000ffull;
-  x = (x | x << 8) & 0x100f00f00f00f00full;
-  x = (x | x << 4) & 0x10c30c30c30c30c3ull;
-  x = (x | x << 2) & 0x1249249249249249ull;
+constexpr int kBitsPerAxis = 10;  // a 1024^3 grid over the points' bounding box
+constexpr int kDigitBits = 15;    // two stable counting-sort passes over 30-bit codes
+
+// Spreads the low 10 bits of x so that there are two zero bits between each.
+uint32_t Spread3(uint32_t x) {
+  x &= 0x3ff;
+  x = (x | x << 16) & 0x30000ff;
+  x = (x | x << 8) & 0x300f00f;
+  x = (x | x << 4) & 0x30c30c3;
+  x = (x | x << 2) & 0x9249249;
   return x;
+}
+
+// One stable counting-sort pass of `in` by digit `shift` of codes[]: LSD radix sort.
+void CountingPass(const std::vector<uint32_t>& codes, const std::vector<uint32_t>& in,
+                  std::vector<uint32_t>* out, int shift) {
+  std::vector<uint32_t> count((1u << kDigitBits) + 1, 0);
+  const uint32_t mask = (1u << kDigitBits) - 1;
+  for (uint32_t i : in) ++count[((codes[i] >> shift) & mask) + 1];
+  for (size_t d = 1; d < count.size(); ++d) count[d] += count[d - 1];
+  for (uint32_t i : in) (*out)[count[(codes[i] >> shift) & mask]++] = i;
 }
 
 }  // namespace
@@ -26,22 +36,17 @@ std::vector<uint32_t> MortonOrder(std::span<const Vec3> points) {
   const Aabb box = ComputeAabb(points);
   const Vec3 ext = box.extent();
   const double span = std::max({ext.x(), ext.y(), ext.z(), 1e-300});
-  const double scale = double((1u << 21) - 1) / span;
-  struct Keyed {
-    uint64_t code;
-    uint32_t index;
-    bool operator<(const Keyed& o) const { return code != o.code ? code < o.code : index < o.index; }
-  };
-  std::vector<Keyed> keys(points.size());
+  const double scale = double((1u << kBitsPerAxis) - 1) / span;
+  std::vector<uint32_t> codes(points.size());
   tbb::parallel_for(size_t(0), points.size(), [&](size_t i) {
     const Vec3 q = (points[i] - box.min) * scale;
-    keys[i] = {Spread3(static_cast<uint64_t>(q.x())) | Spread3(static_cast<uint64_t>(q.y())) << 1 |
-                   Spread3(static_cast<uint64_t>(q.z())) << 2,
-               static_cast<uint32_t>(i)};
+    auto cell = [](double v) { return static_cast<uint32_t>(std::clamp(v, 0.0, 1023.0)); };
+    codes[i] = Spread3(cell(q.x())) | Spread3(cell(q.y())) << 1 | Spread3(cell(q.z())) << 2;
   });
-  tbb::parallel_sort(keys.begin(), keys.end());
-  std::vector<uint32_t> order(points.size());
-  tbb::parallel_for(size_t(0), points.size(), [&](size_t i) { order[i] = keys[i].index; });
+  std::vector<uint32_t> order(points.size()), tmp(points.size());
+  for (size_t i = 0; i < order.size(); ++i) order[i] = static_cast<uint32_t>(i);
+  CountingPass(codes, order, &tmp, 0);
+  CountingPass(codes, tmp, &order, kDigitBits);
   return order;
 }
 
