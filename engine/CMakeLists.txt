@@ -12,7 +12,7 @@ function(deltavol_engine_library name)
 endfunction()
 
 deltavol_engine_library(common
-  SOURCES common/status.cc common/geometry.cc common/json_writer.cc common/memory.cc
+  SOURCES common/status.cc common/geometry.cc common/json_writer.cc common/json_value.cc common/memory.cc
   PUBLIC Eigen3::Eigen TBB::tbb)
 
 deltavol_engine_library(io
@@ -21,11 +21,42 @@ deltavol_engine_library(io
   PUBLIC deltavol::common)
 
 deltavol_engine_library(mesh
-  SOURCES mesh/weld.cc mesh/topology.cc mesh/normals.cc mesh/analysis.cc
+  SOURCES mesh/weld.cc mesh/topology.cc mesh/normals.cc mesh/analysis.cc mesh/submesh.cc
   PUBLIC deltavol::common)
 
 # Embree is a PRIVATE dependency: no public header includes it.
 deltavol_engine_library(spatial
   SOURCES spatial/point_triangle.cc spatial/morton.cc spatial/closest_point_index.cc spatial/deviation.cc
+          spatial/point_kdtree.cc spatial/ray_caster.cc
   PUBLIC deltavol::mesh
   PRIVATE embree)
+
+deltavol_engine_library(preprocess
+  SOURCES preprocess/outlier_removal.cc preprocess/mesh_sampling.cc
+  PUBLIC deltavol::spatial)
+
+deltavol_engine_library(registration
+  SOURCES registration/icp.cc
+  PUBLIC deltavol::spatial deltavol::preprocess)
+
+deltavol_engine_library(segmentation
+  SOURCES segmentation/segmentation.cc
+  PUBLIC deltavol::spatial)
+
+deltavol_engine_library(offset
+  SOURCES offset/mesh_offset.cc
+  PUBLIC deltavol::spatial)
+
+deltavol_engine_library(volume
+  SOURCES volume/delta_volume.cc
+  PUBLIC deltavol::offset)
+
+deltavol_engine_library(pipeline
+  SOURCES pipeline/pipeline.cc pipeline/settings_json.cc pipeline/report.cc
+  PUBLIC deltavol::preprocess deltavol::registration deltavol::segmentation deltavol::offset
+         deltavol::volume)
+
+# Synthetic cases with ground truth (deltavol synth, tests, benchmarks).
+deltavol_engine_library(synth
+  SOURCES synth/synth.cc
+  PUBLIC deltavol::spatial deltavol::mesh)

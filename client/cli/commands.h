@@ -10,8 +10,11 @@ namespace deltavol::cli {
 inline constexpr int kExitOk = 0;
 inline constexpr int kExitFailure = 1;     // internal error
 inline constexpr int kExitBadInput = 2;    // bad arguments or unreadable / invalid input files
+inline constexpr int kExitCancelled = 4;   // interrupted (SIGINT / SIGTERM)
 
 // argv[0] is the subcommand name.
 int RunInspect(const std::vector<std::string>& argv);
+int RunRun(const std::vector<std::string>& argv);
+int RunSynth(const std::vector<std::string>& argv);
 
 }  // namespace deltavol::cli

@@ -7,6 +7,7 @@
 #include <spdlog/spdlog.h>
 
 #include "cli/args.h"
+#include "cli/inputs.h"
 #include "cli/commands.h"
 #include "common/json_writer.h"
 #include "io/cloud_io.h"
@@ -248,63 +249,20 @@ void CheckUnitRatio(const Aabb& mesh_box, const Aabb& scan_box, std::vector<std:
 }  // namespace
 
 int RunInspect(const std::vector<std::string>& argv) {
-  auto args = Args::Parse(argv,
-                          {"mesh", "scan", "mesh-format", "scan-format", "weld-tolerance",
-                           "max-file-bytes", "max-points", "max-triangles"},
-                          {"json", "skip-invalid-points", "help"});
-  if (!args.ok()) {
-    std::fprintf(stderr, "deltavol inspect: %s\n", args.status().message().c_str());
-    return kExitBadInput;
-  }
+  auto args = Args::Parse(argv, kInputValueFlags, Union(kInputBoolFlags, {"json", "help"}));
+  if (!args.ok()) return Fail("inspect", args.status());
   if (args->Has("help")) {
     std::fputs(kHelp, stdout);
     return kExitOk;
   }
-  auto fail = [](const Status& st) {
-    std::fprintf(stderr, "deltavol inspect: %s\n", st.message().c_str());
-    return st.code() == StatusCode::kInvalidArgument || st.code() == StatusCode::kNotFound ||
-                   st.code() == StatusCode::kFailedPrecondition
-               ? kExitBadInput
-               : kExitFailure;
-  };
-  const auto mesh_path = args->Get("mesh");
-  if (!mesh_path) return fail(InvalidArgumentError("--mesh is required (see --help)"));
-  io::ReadSettings rs;
-  auto max_file = args->GetUint("max-file-bytes", rs.max_file_bytes);
-  auto max_points = args->GetUint("max-points", rs.max_points);
-  auto max_tris = args->GetUint("max-triangles", rs.max_triangles);
-  auto weld_tol = args->GetDouble("weld-tolerance", mesh::WeldSettings().relative_tolerance);
-  for (const Status* st : {&max_file.status(), &max_points.status(), &max_tris.status(),
-                           &weld_tol.status()}) {
-    if (!st->ok()) return fail(*st);
-  }
-  rs.max_file_bytes = *max_file;
-  rs.max_points = *max_points;
-  rs.max_triangles = *max_tris;
-  rs.skip_invalid_points = args->Has("skip-invalid-points");
-  io::MeshFormat mesh_format = io::MeshFormat::kAuto;
-  if (auto f = args->Get("mesh-format")) {
-    auto parsed = io::MeshFormatFromName(*f);
-    if (!parsed.ok()) return fail(parsed.status());
-    mesh_format = *parsed;
-  }
-  io::CloudFormat scan_format = io::CloudFormat::kAuto;
-  if (auto f = args->Get("scan-format")) {
-    auto parsed = io::CloudFormatFromName(*f);
-    if (!parsed.ok()) return fail(parsed.status());
-    scan_format = *parsed;
-  }
-
-  auto read = io::ReadMesh(*mesh_path, rs, mesh_format);
-  if (!read.ok()) return fail(read.status());
+  auto rs = ReadSettingsFromArgs(*args);
+  if (!rs.ok()) return Fail("inspect", rs.status());
+  auto loaded = LoadMesh(*args, *rs);
+  if (!loaded.ok()) return Fail("inspect", loaded.status());
+  const std::string& mesh_path = loaded->path;
+  const io::MeshReadResult* read = &loaded->read;
+  const mesh::WeldResult* weld = &loaded->weld;
   std::vector<std::string> warnings = read->warnings;
-  mesh::WeldSettings ws;
-  ws.relative_tolerance = *weld_tol;
-  auto weld = mesh::WeldMesh(read->mesh, ws);
-  if (!weld.ok()) return fail(weld.status());
-  if (weld->mesh.faces.empty()) {
-    return fail(InvalidArgumentError(*mesh_path + ": no valid triangles after welding"));
-  }
 
   std::unique_ptr<ScanReport> scan;
   std::unique_ptr<spatial::ClosestPointIndex> index;
@@ -312,15 +270,14 @@ int RunInspect(const std::vector<std::string>& argv) {
   const mesh::MeshTopology* topo = nullptr;
   const auto scan_path = args->Get("scan");
   if (scan_path) {
-    auto cloud = io::ReadPointCloud(*scan_path, rs, scan_format);
-    if (!cloud.ok()) return fail(cloud.status());
-    if (cloud->cloud.size() == 0) return fail(InvalidArgumentError(*scan_path + ": scan has no points"));
+    auto cloud = LoadScan(*args, *rs);
+    if (!cloud.ok()) return Fail("inspect", cloud.status());
     auto built = spatial::ClosestPointIndex::Build(weld->mesh);
-    if (!built.ok()) return fail(built.status());
+    if (!built.ok()) return Fail("inspect", built.status());
     index = std::move(built).value();
     topo = &index->topology();
     scan = std::make_unique<ScanReport>();
-    scan->read = std::move(cloud).value();
+    scan->read = std::move(cloud->read);
     for (const std::string& w : scan->read.warnings) warnings.push_back(*scan_path + ": " + w);
     scan->bbox = ComputeAabb(scan->read.cloud.points);
     const auto t0 = std::chrono::steady_clock::now();
@@ -340,10 +297,10 @@ int RunInspect(const std::vector<std::string>& argv) {
   }
   if (scan) CheckUnitRatio(summary.bbox, scan->bbox, &warnings);
   if (args->Has("json")) {
-    PrintJson(*mesh_path, *read, *weld, summary, units, scan.get(), scan_path.value_or(""),
+    PrintJson(mesh_path, *read, *weld, summary, units, scan.get(), scan_path.value_or(""),
               warnings);
   } else {
-    PrintText(*mesh_path, *read, *weld, summary, units, scan.get(), scan_path.value_or(""),
+    PrintText(mesh_path, *read, *weld, summary, units, scan.get(), scan_path.value_or(""),
               warnings);
   }
   return kExitOk;

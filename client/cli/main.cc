@@ -16,6 +16,9 @@ constexpr const char* kUsage = R"(deltavol )" DELTAVOL_VERSION R"( - delta volum
 Usage: deltavol <command> [options]
 
 Commands:
+  run       Compute the delta volume of a damaged part from its reference mesh and a scan:
+            closed STL shells per damaged region and report.json.
+  synth     Generate a synthetic damaged part, its scan and the ground truth.
   inspect   Read a mesh (and optionally a scan) and print what was read: counts, bounding box,
             units guess, watertightness, components, boundary edges and, with a scan, the
             point-to-mesh deviation before registration.
@@ -26,6 +29,7 @@ Exit codes:
   0  success
   1  internal error
   2  bad arguments or bad input (message on stderr names the file and the problem)
+  4  cancelled (SIGINT / SIGTERM)
 )";
 
 }  // namespace
@@ -46,6 +50,8 @@ int main(int argc, char** argv) {
   }
   try {
     if (args[0] == "inspect") return deltavol::cli::RunInspect(args);
+    if (args[0] == "run") return deltavol::cli::RunRun(args);
+    if (args[0] == "synth") return deltavol::cli::RunSynth(args);
   } catch (const std::exception& e) {
     // Third-party code (TBB, Embree, std::bad_alloc) is caught once, here.
     spdlog::error("internal error: {}", e.what());

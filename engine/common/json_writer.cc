@@ -112,6 +112,10 @@ void JsonWriter::Null() {
 
 void JsonWriter::DoubleArray(std::string_view key, const double* values, size_t n) {
   Key(key);
+  InlineDoubles(values, n);
+}
+
+void JsonWriter::InlineDoubles(const double* values, size_t n) {
   BeginArray();
   const int saved = indent_;
   indent_ = 0;  // numeric arrays stay on one line

@@ -41,6 +41,8 @@ class JsonWriter {
   void Field(std::string_view key, int value) { Key(key); Int(value); }
   void Field(std::string_view key, bool value) { Key(key); Bool(value); }
   void DoubleArray(std::string_view key, const double* values, size_t n);
+  // An array of numbers on one line, as a value (e.g. a matrix row).
+  void InlineDoubles(const double* values, size_t n);
 
   const std::string& str() const { return out_; }
 

@@ -1,0 +1,70 @@
+#include "cli/inputs.h"
+
+#include <cstdio>
+
+#include "cli/commands.h"
+
+namespace deltavol::cli {
+
+std::set<std::string> Union(std::set<std::string> a, const std::set<std::string>& b) {
+  a.insert(b.begin(), b.end());
+  return a;
+}
+
+int Fail(const char* command, const Status& st) {
+  std::fprintf(stderr, "deltavol %s: %s\n", command, st.message().c_str());
+  switch (st.code()) {
+    case StatusCode::kInvalidArgument:
+    case StatusCode::kNotFound:
+    case StatusCode::kFailedPrecondition:
+    case StatusCode::kOutOfRange:
+      return kExitBadInput;
+    case StatusCode::kCancelled: return kExitCancelled;
+    default: return kExitFailure;
+  }
+}
+
+StatusOr<io::ReadSettings> ReadSettingsFromArgs(const Args& args) {
+  io::ReadSettings rs;
+  DELTAVOL_ASSIGN_OR_RETURN(rs.max_file_bytes, args.GetUint("max-file-bytes", rs.max_file_bytes));
+  DELTAVOL_ASSIGN_OR_RETURN(rs.max_points, args.GetUint("max-points", rs.max_points));
+  DELTAVOL_ASSIGN_OR_RETURN(rs.max_triangles, args.GetUint("max-triangles", rs.max_triangles));
+  rs.skip_invalid_points = args.Has("skip-invalid-points");
+  return rs;
+}
+
+StatusOr<LoadedMesh> LoadMesh(const Args& args, const io::ReadSettings& rs) {
+  LoadedMesh m;
+  const auto path = args.Get("mesh");
+  if (!path) return InvalidArgumentError("--mesh is required (see --help)");
+  m.path = *path;
+  io::MeshFormat format = io::MeshFormat::kAuto;
+  if (auto f = args.Get("mesh-format")) {
+    DELTAVOL_ASSIGN_OR_RETURN(format, io::MeshFormatFromName(*f));
+  }
+  DELTAVOL_ASSIGN_OR_RETURN(m.read, io::ReadMesh(m.path, rs, format));
+  mesh::WeldSettings ws;
+  DELTAVOL_ASSIGN_OR_RETURN(ws.relative_tolerance,
+                            args.GetDouble("weld-tolerance", ws.relative_tolerance));
+  DELTAVOL_ASSIGN_OR_RETURN(m.weld, mesh::WeldMesh(m.read.mesh, ws));
+  if (m.weld.mesh.faces.empty()) {
+    return InvalidArgumentError(m.path + ": no valid triangles after welding");
+  }
+  return m;
+}
+
+StatusOr<LoadedScan> LoadScan(const Args& args, const io::ReadSettings& rs) {
+  LoadedScan s;
+  const auto path = args.Get("scan");
+  if (!path) return InvalidArgumentError("--scan is required (see --help)");
+  s.path = *path;
+  io::CloudFormat format = io::CloudFormat::kAuto;
+  if (auto f = args.Get("scan-format")) {
+    DELTAVOL_ASSIGN_OR_RETURN(format, io::CloudFormatFromName(*f));
+  }
+  DELTAVOL_ASSIGN_OR_RETURN(s.read, io::ReadPointCloud(s.path, rs, format));
+  if (s.read.cloud.size() == 0) return InvalidArgumentError(s.path + ": scan has no points");
+  return s;
+}
+
+}  // namespace deltavol::cli

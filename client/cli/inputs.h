@@ -1,0 +1,41 @@
+// Input handling shared by the subcommands: reader limits from flags, mesh + weld, scan.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include "cli/args.h"
+#include "io/cloud_io.h"
+#include "io/mesh_io.h"
+#include "mesh/weld.h"
+
+namespace deltavol::cli {
+
+// Flags every command that reads files accepts (value flags and boolean flags).
+inline const std::set<std::string> kInputValueFlags = {
+    "mesh", "scan", "mesh-format", "scan-format", "weld-tolerance", "max-file-bytes",
+    "max-points", "max-triangles"};
+inline const std::set<std::string> kInputBoolFlags = {"skip-invalid-points"};
+
+struct LoadedMesh {
+  std::string path;
+  io::MeshReadResult read;
+  mesh::WeldResult weld;
+};
+
+struct LoadedScan {
+  std::string path;
+  io::CloudReadResult read;
+};
+
+StatusOr<io::ReadSettings> ReadSettingsFromArgs(const Args& args);
+StatusOr<LoadedMesh> LoadMesh(const Args& args, const io::ReadSettings& rs);
+StatusOr<LoadedScan> LoadScan(const Args& args, const io::ReadSettings& rs);
+
+// Prints "deltavol <command>: message" and maps the status to an exit code.
+int Fail(const char* command, const Status& status);
+
+// Merges two flag sets.
+std::set<std::string> Union(std::set<std::string> a, const std::set<std::string>& b);
+
+}  // namespace deltavol::cli

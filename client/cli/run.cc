@@ -1,0 +1,137 @@
+// `deltavol run`: the delta-volume pipeline on local files.
+#include <csignal>
+#include <cstdio>
+#include <filesystem>
+#include <string>
+
+#include <spdlog/spdlog.h>
+
+#include "cli/args.h"
+#include "cli/commands.h"
+#include "cli/inputs.h"
+#include "io/file_buffer.h"
+#include "io/writers.h"
+#include "pipeline/pipeline.h"
+#include "pipeline/report.h"
+#include "pipeline/settings_json.h"
+
+namespace deltavol::cli {
+namespace {
+
+constexpr const char* kHelp = R"(Usage: deltavol run --mesh REF --scan SCAN --out DIR [options]
+
+Computes the delta volume of a damaged part: the material to add to the scanned part to restore
+the reference (CAD) mesh. Pipeline (the paper's Fig. 3): radius outlier removal, ICP registration
+of the scan to the mesh, damaged points (deeper than the threshold below the CAD surface), the
+mesh segments under them, iterative node offset with fixed boundary (Algorithm 1), closed shells
+with boundary flattening.
+
+Writes, in the mesh (CAD) frame, mm:
+  DIR/delta.stl        all regions' closed shells (zero triangles when no damage is found)
+  DIR/region-<k>.stl   one closed shell per region
+  DIR/report.json      inputs, settings, registration, regions, timings (docs/report.md)
+
+Options:
+  --mesh FILE              reference mesh: STL, OBJ, PLY (required)
+  --scan FILE              scan: PLY, PCD, XYZ/ASC/CSV/PTS/TXT (required)
+  --out DIR                output directory, created if missing (required)
+  --threshold-mm X         damage threshold below the CAD surface (default 0.1)
+  --config FILE            settings JSON (docs/report.md, "settings"); flags override it
+  --no-register            the scan is already in the mesh frame: skip ICP
+  --threads N              worker threads (default: all cores)
+  --json                   also print report.json on stdout
+  --mesh-format FMT, --scan-format FMT, --weld-tolerance R, --skip-invalid-points,
+  --max-file-bytes N, --max-points N, --max-triangles N   as for 'deltavol inspect'
+
+Exit codes:
+  0  success (also when no damage is found)
+  1  internal error
+  2  bad arguments or bad input (the message names the file and the problem)
+  4  cancelled (SIGINT / SIGTERM)
+)";
+
+CancelToken g_cancel;
+
+void OnSignal(int) { g_cancel.Cancel(); }
+
+}  // namespace
+
+int RunRun(const std::vector<std::string>& argv) {
+  auto args = Args::Parse(argv, Union(kInputValueFlags, {"out", "threshold-mm", "config", "threads"}),
+                          Union(kInputBoolFlags, {"no-register", "json", "help"}));
+  if (!args.ok()) return Fail("run", args.status());
+  if (args->Has("help")) {
+    std::fputs(kHelp, stdout);
+    return kExitOk;
+  }
+  const auto out_dir = args->Get("out");
+  if (!out_dir) return Fail("run", InvalidArgumentError("--out is required (see --help)"));
+
+  pipeline::PipelineSettings settings;
+  if (auto config = args->Get("config")) {
+    auto text = io::ReadFile(*config, 64u << 20);
+    if (!text.ok()) return Fail("run", text.status());
+    const Status st = pipeline::ReadSettingsJson(text->view(), &settings);
+    if (!st.ok()) return Fail("run", InvalidArgumentError(*config + ": " + st.message()));
+  }
+  auto threshold = args->GetDouble("threshold-mm", settings.damage.threshold_mm);
+  if (!threshold.ok()) return Fail("run", threshold.status());
+  settings.damage.threshold_mm = *threshold;
+  auto threads = args->GetUint("threads", static_cast<uint64_t>(settings.threads));
+  if (!threads.ok()) return Fail("run", threads.status());
+  settings.threads = static_cast<int>(*threads);
+  if (args->Has("no-register")) settings.registration.enabled = false;
+  if (auto w = args->GetDouble("weld-tolerance", settings.weld.relative_tolerance); w.ok()) {
+    settings.weld.relative_tolerance = *w;
+  }
+
+  auto rs = ReadSettingsFromArgs(*args);
+  if (!rs.ok()) return Fail("run", rs.status());
+  auto mesh = LoadMesh(*args, *rs);
+  if (!mesh.ok()) return Fail("run", mesh.status());
+  auto scan = LoadScan(*args, *rs);
+  if (!scan.ok()) return Fail("run", scan.status());
+
+  std::error_code ec;
+  std::filesystem::create_directories(*out_dir, ec);
+  if (ec) return Fail("run", InvalidArgumentError(*out_dir + ": cannot create: " + ec.message()));
+
+  std::signal(SIGINT, OnSignal);
+  std::signal(SIGTERM, OnSignal);
+  auto logger = spdlog::get("cli");
+  auto progress = [&](std::string_view stage, double f) {
+    if (logger) logger->info("{:>3.0f}% {}", 100 * f, stage);
+  };
+  auto result = pipeline::Run(mesh->weld.mesh, scan->read.cloud, settings,
+                              registration::Transform::Identity(), progress, &g_cancel);
+  if (!result.ok()) return Fail("run", result.status());
+
+  pipeline::ReportContext ctx;
+  ctx.mesh = {mesh->path, mesh->read.format, mesh->weld.input_faces, mesh->weld.mesh.faces.size(),
+              ComputeAabb(mesh->weld.mesh.vertices)};
+  ctx.scan = {scan->path, scan->read.format, scan->read.cloud.size() + scan->read.skipped_invalid,
+              scan->read.cloud.size(), ComputeAabb(scan->read.cloud.points)};
+  for (const auto& w : mesh->read.warnings) ctx.input_warnings.push_back(mesh->path + ": " + w);
+  for (const auto& w : scan->read.warnings) ctx.input_warnings.push_back(scan->path + ": " + w);
+  const std::filesystem::path dir(*out_dir);
+  for (const auto& region : result->regions) {
+    const std::string name = "region-" + std::to_string(region.id) + ".stl";
+    const Status st = io::WriteStlBinary((dir / name).string(), region.volume.shell);
+    if (!st.ok()) return Fail("run", st);
+    ctx.region_files.push_back(name);
+  }
+  Status st = io::WriteStlBinary((dir / "delta.stl").string(), pipeline::MergeShells(*result));
+  if (!st.ok()) return Fail("run", st);
+  const std::string report = pipeline::ReportJson(ctx, settings, *result);
+  st = io::WriteFileAtomic((dir / "report.json").string(), report);
+  if (!st.ok()) return Fail("run", st);
+  if (logger) {
+    logger->info("{} region(s), total delta volume {:.4f} mm^3; wrote {}", result->regions.size(),
+                 result->total_volume_mm3, dir.string());
+    for (const auto& w : result->warnings) logger->warn("{}", w);
+  }
+  if (args->Has("json")) std::fputs(report.c_str(), stdout);
+  return kExitOk;
+}
+
+}  // namespace deltavol::cli

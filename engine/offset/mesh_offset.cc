@@ -1,0 +1,120 @@
+#include "offset/mesh_offset.h"
+
+#include <cmath>
+
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_reduce.h>
+#include <tbb/partitioner.h>
+
+#include "mesh/topology.h"
+#include "spatial/closest_point_index.h"
+
+namespace deltavol::offset {
+namespace {
+
+// Points grouped by the element they project onto (counting sort; CSR rows = elements).
+mesh::Csr PointsByElement(const std::vector<spatial::ClosestPoint>& hits, size_t faces) {
+  mesh::Csr csr;
+  csr.offsets.assign(faces + 1, 0);
+  for (const auto& h : hits) {
+    if (h.found()) ++csr.offsets[h.face + 1];
+  }
+  for (size_t f = 0; f < faces; ++f) csr.offsets[f + 1] += csr.offsets[f];
+  csr.items.resize(csr.offsets.back());
+  std::vector<int64_t> fill(csr.offsets.begin(), csr.offsets.end() - 1);
+  for (size_t i = 0; i < hits.size(); ++i) {
+    if (hits[i].found()) csr.items[fill[hits[i].face]++] = static_cast<int32_t>(i);
+  }
+  return csr;
+}
+
+}  // namespace
+
+StatusOr<OffsetResult> OffsetSegment(const mesh::Submesh& segment, std::span<const Vec3> normals,
+                                     std::span<const Vec3> points, const OffsetSettings& s,
+                                     const CancelToken* cancel) {
+  const TriangleMesh& m0 = segment.mesh;
+  const size_t nv = m0.vertices.size(), nf = m0.faces.size();
+  if (nf == 0) return InvalidArgumentError("offset: empty segment");
+  if (normals.size() != nv) return InvalidArgumentError("offset: one normal per node needed");
+  if (s.max_iterations < 1) return InvalidArgumentError("offset max_iterations must be >= 1");
+  if (!(s.tolerance_mm >= 0)) return InvalidArgumentError("offset tolerance_mm must be >= 0");
+
+  const mesh::MeshTopology topo = mesh::BuildTopology(m0);
+  OffsetResult r;
+  r.positions = m0.vertices;
+  r.offsets.assign(nv, 0);
+  r.boundary = topo.boundary_vertex;
+  size_t interior = 0;
+  for (uint8_t b : r.boundary) interior += b == 0;
+  if (interior == 0) return r;  // nothing can move (e.g. a single CAD triangle)
+
+  // Node neighbours through the elements (one-ring), for nodes without data.
+  std::vector<double> face_sum(nf), move(nv);
+  std::vector<uint32_t> face_count(nf);
+  std::vector<uint8_t> has_data(nv);
+  for (int it = 0; it < s.max_iterations; ++it) {
+    if (cancel && cancel->cancelled()) return CancelledError("offset cancelled");
+    // Distance map of the current M_offset (Sec. 4.4, Fig. 12a / 13a).
+    TriangleMesh current{r.positions, m0.faces};
+    DELTAVOL_ASSIGN_OR_RETURN(auto index, spatial::ClosestPointIndex::Build(std::move(current)));
+    const std::vector<spatial::ClosestPoint> hits = index->QueryBatch(points);
+    const mesh::Csr by_face = PointsByElement(hits, nf);
+    tbb::parallel_for(size_t(0), nf, [&](size_t f) {
+      double sum = 0;
+      for (int32_t i : by_face.row(f)) sum += hits[i].signed_distance;
+      face_sum[f] = sum;
+      face_count[f] = static_cast<uint32_t>(by_face.row(f).size());
+    });
+    // Eq. (4): mean projected distance over the adjacent elements' points.
+    tbb::parallel_for(size_t(0), nv, [&](size_t v) {
+      double sum = 0;
+      uint64_t n = 0;
+      for (int32_t f : topo.vertex_faces.row(v)) {
+        sum += face_sum[f];
+        n += face_count[f];
+      }
+      has_data[v] = n > 0 && !r.boundary[v];
+      move[v] = has_data[v] ? sum / static_cast<double>(n) : 0.0;
+    });
+    // Internal nodes without data: mean move of the one-ring nodes that have data.
+    std::vector<double> filled = move;
+    tbb::parallel_for(size_t(0), nv, [&](size_t v) {
+      if (r.boundary[v] || has_data[v]) return;
+      double sum = 0;
+      int n = 0;
+      for (int32_t f : topo.vertex_faces.row(v)) {
+        for (int k = 0; k < 3; ++k) {
+          const int32_t u = m0.faces[f][k];
+          if (has_data[u]) {
+            sum += move[u];
+            ++n;
+          }
+        }
+      }
+      filled[v] = n > 0 ? sum / n : 0.0;
+    });
+    const double total = tbb::parallel_deterministic_reduce(
+        tbb::blocked_range<size_t>(0, nv, 1024), 0.0,
+        [&](const tbb::blocked_range<size_t>& b, double acc) {
+          for (size_t v = b.begin(); v != b.end(); ++v) {
+            if (r.boundary[v]) continue;
+            r.offsets[v] += filled[v];
+            r.positions[v] = m0.vertices[v] + r.offsets[v] * normals[v];
+            acc += std::abs(filled[v]);
+          }
+          return acc;
+        },
+        [](double a, double b) { return a + b; }, tbb::simple_partitioner());
+    r.iterations = it + 1;
+    r.last_mean_move_mm = total / static_cast<double>(interior);
+    if (r.last_mean_move_mm < s.tolerance_mm) {
+      r.converged = true;
+      break;
+    }
+  }
+  return r;
+}
+
+}  // namespace deltavol::offset

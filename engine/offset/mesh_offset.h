@@ -1,0 +1,48 @@
+// Iterative node offset with fixed boundary: the paper's Sec. 4.4, Eq. (4) and Algorithm 1.
+//
+// Each iteration projects the region's scan points onto the current offset mesh M_offset (BVH
+// closest points): every element stores its projected points and their signed distances (the
+// distance map; negative = below the surface). Every internal node then moves along its normal by
+// the mean projected distance over its adjacent elements (Eq. 4: the sum of d_j over the points
+// of the n adjacent elements divided by their count), while boundary nodes stay fixed, so
+// M_offset keeps the boundary of M_segmented. Iteration stops after `max_iterations` or when the
+// mean node move falls below `tolerance_mm`.
+//
+// Nodes none of whose elements received a point would never move; they take the mean move of
+// their neighbouring nodes that did (a one-ring interpolation, not in the paper).
+// Distance maps and node moves are computed in parallel (TBB) by gathering through CSR
+// adjacency: no atomics, the same result for any thread count.
+#pragma once
+
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "common/cancel.h"
+#include "common/geometry.h"
+#include "common/status.h"
+#include "mesh/submesh.h"
+
+namespace deltavol::offset {
+
+struct OffsetSettings {
+  int max_iterations = 50;
+  double tolerance_mm = 1e-4;  // mean |node move| of an iteration below which it stops
+};
+
+struct OffsetResult {
+  std::vector<Vec3> positions;     // #V local: M_offset (boundary nodes unchanged)
+  std::vector<double> offsets;     // #V signed distance moved along the normal (mm, < 0 inward)
+  std::vector<uint8_t> boundary;   // #V 1 = boundary node of M_segmented
+  int iterations = 0;
+  double last_mean_move_mm = 0;
+  bool converged = false;
+};
+
+// `normals`: #V unit offset directions (outward; e.g. the parent mesh's vertex normals).
+// `points`: the region's scan points in the mesh frame.
+StatusOr<OffsetResult> OffsetSegment(const mesh::Submesh& segment, std::span<const Vec3> normals,
+                                     std::span<const Vec3> points, const OffsetSettings& settings,
+                                     const CancelToken* cancel = nullptr);
+
+}  // namespace deltavol::offset

@@ -1,0 +1,165 @@
+#include "pipeline/pipeline.h"
+
+#include <chrono>
+#include <exception>
+#include <new>
+
+#include <tbb/task_arena.h>
+
+#include "mesh/normals.h"
+#include "mesh/submesh.h"
+#include "spatial/closest_point_index.h"
+
+namespace deltavol::pipeline {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+class StageTimer {
+ public:
+  explicit StageTimer(PipelineResult* r) : r_(r), t0_(Clock::now()) {}
+  void Done(const char* stage) {
+    const auto now = Clock::now();
+    r_->timings_s.emplace_back(stage, std::chrono::duration<double>(now - t0_).count());
+    t0_ = now;
+  }
+
+ private:
+  PipelineResult* r_;
+  Clock::time_point t0_;
+};
+
+StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& scan,
+                                   const PipelineSettings& s,
+                                   const registration::Transform& initial,
+                                   const ProgressFn& progress, const CancelToken* cancel) {
+  auto report = [&](const char* stage, double f) {
+    if (progress) progress(stage, f);
+  };
+  auto check = [&]() -> Status {
+    return cancel && cancel->cancelled() ? CancelledError("job cancelled") : OkStatus();
+  };
+  if (mesh.faces.empty()) return InvalidArgumentError("the reference mesh has no triangles");
+  if (scan.points.empty()) return InvalidArgumentError("the scan has no points");
+  PipelineResult r;
+  r.scan_points = scan.points.size();
+  StageTimer timer(&r);
+
+  // 1. Preprocessing (Sec. 4.1): radius outlier removal.
+  report("preprocess", 0.0);
+  DELTAVOL_ASSIGN_OR_RETURN(auto outliers,
+                            preprocess::RemoveRadiusOutliers(scan.points, s.outliers));
+  std::vector<Vec3> clean;
+  clean.reserve(scan.points.size() - outliers.removed);
+  for (size_t i = 0; i < scan.points.size(); ++i) {
+    if (outliers.keep[i]) clean.push_back(scan.points[i]);
+  }
+  r.outliers_removed = outliers.removed;
+  r.outlier_radius_mm = outliers.radius_mm;
+  r.median_spacing_mm = outliers.median_spacing_mm;
+  if (clean.size() < 3) return InvalidArgumentError("fewer than 3 scan points survive outlier removal");
+  timer.Done("preprocess");
+  DELTAVOL_RETURN_IF_ERROR(check());
+
+  report("index", 0.1);
+  DELTAVOL_ASSIGN_OR_RETURN(auto index, spatial::ClosestPointIndex::Build(mesh));
+  timer.Done("index");
+
+  // 2. Registration (Sec. 4.1, Eq. 1).
+  report("registration", 0.15);
+  DELTAVOL_ASSIGN_OR_RETURN(r.registration, registration::RegisterIcp(clean, *index,
+                                                                      s.registration, initial,
+                                                                      cancel));
+  const std::vector<Vec3> registered = registration::TransformPoints(r.registration.T_mesh_scan, clean);
+  if (s.registration.enabled && !r.registration.converged) {
+    r.warnings.push_back("registration did not converge in " +
+                         std::to_string(r.registration.iterations) + " iterations");
+  }
+  timer.Done("registration");
+  DELTAVOL_RETURN_IF_ERROR(check());
+
+  // 3-4. Damaged points (Sec. 4.2) and mesh segments (Sec. 4.3).
+  report("segmentation", 0.4);
+  DELTAVOL_ASSIGN_OR_RETURN(auto seg, segmentation::Segment(*index, registered, s.damage, cancel));
+  r.damaged_points = seg.damaged_points;
+  r.excess_points = seg.excess_points;
+  r.outside_alpha_boxes = seg.outside_alpha_boxes;
+  r.filled_hole_faces = seg.filled_hole_faces;
+  for (const auto& ig : seg.ignored) r.ignored_regions.push_back({ig.faces.size(), ig.damaged_points});
+  if (!seg.ignored.empty()) {
+    r.warnings.push_back(std::to_string(seg.ignored.size()) + " candidate region(s) with fewer than " +
+                         std::to_string(s.damage.min_region_points) +
+                         " damaged points ignored (see ignored_regions)");
+  }
+  timer.Done("segmentation");
+
+  // 5-6. Offset (Sec. 4.4, Algorithm 1) and delta volume (Secs. 4.4-4.5), region by region.
+  const std::vector<Vec3> normals = mesh::VertexNormals(mesh, index->topology());
+  for (size_t k = 0; k < seg.regions.size(); ++k) {
+    DELTAVOL_RETURN_IF_ERROR(check());
+    report("offset", 0.5 + 0.45 * static_cast<double>(k) / seg.regions.size());
+    const segmentation::Region& reg = seg.regions[k];
+    const mesh::Submesh sub = mesh::ExtractSubmesh(mesh, reg.faces);
+    std::vector<Vec3> sub_normals(sub.parent_vertex.size());
+    for (size_t v = 0; v < sub_normals.size(); ++v) sub_normals[v] = normals[sub.parent_vertex[v]];
+    std::vector<Vec3> pts(reg.points.size());
+    for (size_t i = 0; i < pts.size(); ++i) pts[i] = registered[reg.points[i]];
+    DELTAVOL_ASSIGN_OR_RETURN(auto off,
+                              offset::OffsetSegment(sub, sub_normals, pts, s.offset, cancel));
+    RegionResult rr;
+    rr.id = static_cast<int>(r.regions.size());
+    rr.points = reg.points.size();
+    rr.damaged_points = reg.damaged_points;
+    rr.triangles_segment = reg.faces.size();
+    rr.offset_iterations = off.iterations;
+    rr.offset_converged = off.converged;
+    rr.offset_last_move_mm = off.last_mean_move_mm;
+    rr.volume = volume::BuildDeltaVolume(sub, off, s.volume);
+    if (!rr.volume.closed) {
+      r.warnings.push_back("region " + std::to_string(rr.id) + ": the delta-volume shell is not closed");
+    }
+    if (!off.converged) {
+      r.warnings.push_back("region " + std::to_string(rr.id) + ": mesh offset stopped after " +
+                           std::to_string(off.iterations) + " iterations (last mean move " +
+                           std::to_string(off.last_mean_move_mm) + " mm)");
+    }
+    r.total_volume_mm3 += rr.volume.volume_mm3;
+    r.regions.push_back(std::move(rr));
+  }
+  timer.Done("offset_and_volume");
+  report("done", 1.0);
+  return r;
+}
+
+}  // namespace
+
+StatusOr<PipelineResult> Run(const TriangleMesh& mesh, const PointCloud& scan,
+                             const PipelineSettings& settings,
+                             const registration::Transform& initial, const ProgressFn& progress,
+                             const CancelToken* cancel) {
+  if (settings.threads < 0) return InvalidArgumentError("threads must be >= 0");
+  tbb::task_arena arena(settings.threads > 0 ? settings.threads : tbb::task_arena::automatic);
+  StatusOr<PipelineResult> out = InternalError("pipeline did not run");
+  // The job boundary: exceptions from TBB, Embree or the allocator end here as a status.
+  try {
+    arena.execute([&] { out = RunStages(mesh, scan, settings, initial, progress, cancel); });
+  } catch (const std::bad_alloc&) {
+    return ResourceExhaustedError("out of memory while computing the delta volume");
+  } catch (const std::exception& e) {
+    return InternalError(std::string("internal error: ") + e.what());
+  }
+  return out;
+}
+
+TriangleMesh MergeShells(const PipelineResult& result) {
+  TriangleMesh all;
+  for (const RegionResult& r : result.regions) {
+    const int32_t base = static_cast<int32_t>(all.vertices.size());
+    all.vertices.insert(all.vertices.end(), r.volume.shell.vertices.begin(),
+                        r.volume.shell.vertices.end());
+    for (const Tri& f : r.volume.shell.faces) all.faces.emplace_back(f[0] + base, f[1] + base, f[2] + base);
+  }
+  return all;
+}
+
+}  // namespace deltavol::pipeline

@@ -1,0 +1,85 @@
+// The delta-volume pipeline of the paper, end to end (Fig. 3): preprocessing (outlier removal),
+// registration (ICP), damaged-point extraction, mesh-segment extraction, iterative mesh offset,
+// merge into closed volumes with boundary flattening. `deltavol run` and the daemon run exactly
+// this function.
+//
+// Frames: the mesh is in the CAD frame, the scan in its own frame; results are in the CAD frame
+// and registration.T_mesh_scan maps scan points into it. Units: mm.
+#pragma once
+
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "common/cancel.h"
+#include "common/geometry.h"
+#include "common/status.h"
+#include "mesh/weld.h"
+#include "offset/mesh_offset.h"
+#include "preprocess/outlier_removal.h"
+#include "registration/icp.h"
+#include "segmentation/segmentation.h"
+#include "volume/delta_volume.h"
+
+namespace deltavol::pipeline {
+
+inline constexpr const char* kPipelineVersion = "0.1.0";
+
+// Every stage's settings; maps 1:1 to the settings JSON (settings_json.h) and to the proto.
+struct PipelineSettings {
+  mesh::WeldSettings weld;
+  preprocess::RadiusOutlierSettings outliers;
+  registration::IcpSettings registration;
+  segmentation::DamageSettings damage;
+  offset::OffsetSettings offset;
+  volume::VolumeSettings volume;
+  int threads = 0;  // worker threads of the job's task arena; 0 = all cores
+};
+
+struct RegionResult {
+  int id = 0;
+  volume::DeltaVolume volume;
+  uint64_t points = 0;          // scan points that drove the offset
+  uint64_t damaged_points = 0;  // of which below -threshold
+  uint64_t triangles_segment = 0;
+  int offset_iterations = 0;
+  bool offset_converged = false;
+  double offset_last_move_mm = 0;
+};
+
+struct IgnoredRegion {
+  uint64_t triangles = 0;
+  uint64_t damaged_points = 0;
+};
+
+struct PipelineResult {
+  uint64_t scan_points = 0;
+  uint64_t outliers_removed = 0;
+  double outlier_radius_mm = 0;
+  double median_spacing_mm = 0;
+  registration::RegistrationResult registration;
+  uint64_t damaged_points = 0;
+  uint64_t excess_points = 0;
+  uint64_t outside_alpha_boxes = 0;
+  uint64_t filled_hole_faces = 0;
+  std::vector<RegionResult> regions;
+  std::vector<IgnoredRegion> ignored_regions;
+  double total_volume_mm3 = 0;
+  std::vector<std::pair<std::string, double>> timings_s;  // stage name, seconds, in order
+  std::vector<std::string> warnings;
+};
+
+// `mesh` must be welded (mesh::WeldMesh). INVALID_ARGUMENT for bad settings or inputs (empty
+// scan, empty mesh); CANCELLED when `cancel` fires; INTERNAL / RESOURCE_EXHAUSTED if third-party
+// code throws (caught here, the job boundary).
+StatusOr<PipelineResult> Run(const TriangleMesh& mesh, const PointCloud& scan,
+                             const PipelineSettings& settings,
+                             const registration::Transform& initial_T_mesh_scan =
+                                 registration::Transform::Identity(),
+                             const ProgressFn& progress = nullptr,
+                             const CancelToken* cancel = nullptr);
+
+// All regions' shells in one mesh (for delta.stl).
+TriangleMesh MergeShells(const PipelineResult& result);
+
+}  // namespace deltavol::pipeline

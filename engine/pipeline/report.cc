@@ -1,0 +1,130 @@
+#include "pipeline/report.h"
+
+#include "common/json_writer.h"
+#include "pipeline/settings_json.h"
+
+namespace deltavol::pipeline {
+namespace {
+
+void WriteBox(JsonWriter& w, const char* key, const Aabb& b) {
+  w.Key(key);
+  w.BeginObject();
+  w.DoubleArray("min", b.min.data(), 3);
+  w.DoubleArray("max", b.max.data(), 3);
+  w.EndObject();
+}
+
+void WriteInput(JsonWriter& w, const char* key, const InputSummary& in, const char* count_name) {
+  w.Key(key);
+  w.BeginObject();
+  w.Field("path", in.path);
+  w.Field("format", in.format);
+  w.Field((std::string("input_") + count_name).c_str(), in.input_count);
+  w.Field(count_name, in.used_count);
+  WriteBox(w, "bbox", in.bbox);
+  w.EndObject();
+}
+
+}  // namespace
+
+std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
+                       const PipelineResult& r) {
+  JsonWriter w;
+  w.BeginObject();
+  w.Field("version", kPipelineVersion);
+  w.Field("units", "mm");
+  w.Field("output_frame", "mesh");
+  w.Key("inputs");
+  w.BeginObject();
+  WriteInput(w, "mesh", c.mesh, "triangles");
+  WriteInput(w, "scan", c.scan, "points");
+  w.EndObject();
+  w.Key("settings");
+  WriteSettingsJson(settings, &w);
+  w.Key("preprocess");
+  w.BeginObject();
+  w.Field("scan_points", r.scan_points);
+  w.Field("outliers_removed", r.outliers_removed);
+  w.Field("outlier_radius_mm", r.outlier_radius_mm);
+  w.Field("median_spacing_mm", r.median_spacing_mm);
+  w.EndObject();
+  w.Key("registration");
+  w.BeginObject();
+  w.Key("T_mesh_scan");
+  w.BeginArray();
+  for (int i = 0; i < 4; ++i) {
+    const double row[4] = {r.registration.T_mesh_scan(i, 0), r.registration.T_mesh_scan(i, 1),
+                           r.registration.T_mesh_scan(i, 2), r.registration.T_mesh_scan(i, 3)};
+    w.InlineDoubles(row, 4);
+  }
+  w.EndArray();
+  w.Field("rms_mm", r.registration.rms_mm);
+  w.Field("iterations", static_cast<int64_t>(r.registration.iterations));
+  w.Field("converged", r.registration.converged);
+  w.Field("inlier_fraction", r.registration.inlier_fraction);
+  w.Field("points_used", r.registration.points_used);
+  w.EndObject();
+  w.Key("segmentation");
+  w.BeginObject();
+  w.Field("damaged_points", r.damaged_points);
+  w.Field("excess_points", r.excess_points);
+  w.Field("outside_alpha_boxes", r.outside_alpha_boxes);
+  w.Field("filled_hole_triangles", r.filled_hole_faces);
+  w.EndObject();
+  w.Key("regions");
+  w.BeginArray();
+  for (const RegionResult& reg : r.regions) {
+    const auto& v = reg.volume;
+    w.BeginObject();
+    w.Field("id", static_cast<int64_t>(reg.id));
+    if (static_cast<size_t>(reg.id) < c.region_files.size()) w.Field("file", c.region_files[reg.id]);
+    w.Field("volume_mm3", v.volume_mm3);
+    w.Field("area_mm2", v.area_mm2);
+    w.Field("max_depth_mm", v.max_depth_mm);
+    w.Field("mean_depth_mm", v.mean_depth_mm);
+    w.DoubleArray("centroid", v.centroid.data(), 3);
+    WriteBox(w, "bbox", v.bbox);
+    w.Field("points", reg.points);
+    w.Field("damaged_points", reg.damaged_points);
+    w.Field("triangles", static_cast<uint64_t>(v.shell.faces.size()));
+    w.Field("segment_triangles", reg.triangles_segment);
+    w.Field("closed", v.closed);
+    w.Field("flattened_boundary_nodes", v.flattened_nodes);
+    w.Key("offset");
+    w.BeginObject();
+    w.Field("iterations", static_cast<int64_t>(reg.offset_iterations));
+    w.Field("converged", reg.offset_converged);
+    w.Field("last_mean_move_mm", reg.offset_last_move_mm);
+    w.EndObject();
+    w.EndObject();
+  }
+  w.EndArray();
+  w.Key("ignored_regions");
+  w.BeginArray();
+  for (const IgnoredRegion& ig : r.ignored_regions) {
+    w.BeginObject();
+    w.Field("triangles", ig.triangles);
+    w.Field("damaged_points", ig.damaged_points);
+    w.EndObject();
+  }
+  w.EndArray();
+  w.Field("total_volume_mm3", r.total_volume_mm3);
+  w.Key("timings_s");
+  w.BeginObject();
+  double total = 0;
+  for (const auto& [stage, t] : r.timings_s) {
+    w.Field(stage, t);
+    total += t;
+  }
+  w.Field("total", total);
+  w.EndObject();
+  w.Key("warnings");
+  w.BeginArray();
+  for (const std::string& m : c.input_warnings) w.String(m);
+  for (const std::string& m : r.warnings) w.String(m);
+  w.EndArray();
+  w.EndObject();
+  return w.str() + "\n";
+}
+
+}  // namespace deltavol::pipeline

@@ -1,0 +1,173 @@
+#include "pipeline/settings_json.h"
+
+#include <cmath>
+#include <functional>
+#include <set>
+
+namespace deltavol::pipeline {
+namespace {
+
+using Target = registration::IcpSettings::Target;
+
+// Calls v.Section(name, body) for each stage and v.Field(name, ref) for each setting.
+template <typename V>
+void Visit(PipelineSettings& s, V& v) {
+  v.Section("weld", [&] { v.Field("relative_tolerance", s.weld.relative_tolerance); });
+  v.Section("outliers", [&] {
+    v.Field("enabled", s.outliers.enabled);
+    v.Field("radius_mm", s.outliers.radius_mm);
+    v.Field("spacing_factor", s.outliers.spacing_factor);
+    v.Field("min_neighbors", s.outliers.min_neighbors);
+  });
+  v.Section("registration", [&] {
+    v.Field("enabled", s.registration.enabled);
+    v.Field("target", s.registration.target);
+    v.Field("samples", s.registration.samples);
+    v.Field("max_points", s.registration.max_points);
+    v.Field("max_iterations", s.registration.max_iterations);
+    v.Field("relative_tolerance", s.registration.relative_tolerance);
+    v.Field("trim_fraction", s.registration.trim_fraction);
+  });
+  v.Section("damage", [&] {
+    v.Field("threshold_mm", s.damage.threshold_mm);
+    v.Field("alpha", s.damage.alpha);
+    v.Field("min_region_points", s.damage.min_region_points);
+    v.Field("fill_holes", s.damage.fill_holes);
+    v.Field("dilate", s.damage.dilate);
+  });
+  v.Section("offset", [&] {
+    v.Field("max_iterations", s.offset.max_iterations);
+    v.Field("tolerance_mm", s.offset.tolerance_mm);
+  });
+  v.Section("volume", [&] { v.Field("flatten_boundary", s.volume.flatten_boundary); });
+  v.Top("threads", s.threads);
+}
+
+const char* TargetName(Target t) {
+  return t == Target::kMeshSamples ? "mesh_samples" : "mesh_surface";
+}
+
+struct Writer {
+  JsonWriter* w;
+  void Section(const char* name, const std::function<void()>& body) {
+    w->Key(name);
+    w->BeginObject();
+    body();
+    w->EndObject();
+  }
+  void Field(const char* name, bool& v) { w->Field(name, v); }
+  void Field(const char* name, double& v) { w->Field(name, v); }
+  void Field(const char* name, int& v) { w->Field(name, static_cast<int64_t>(v)); }
+  void Field(const char* name, uint64_t& v) { w->Field(name, v); }
+  void Field(const char* name, Target& v) { w->Field(name, TargetName(v)); }
+  void Top(const char* name, int& v) { Field(name, v); }
+};
+
+struct Reader {
+  const JsonValue* section = nullptr;
+  std::string prefix;
+  std::set<std::string> known;      // keys of the current section
+  std::set<std::string> top_known;  // sections and top-level keys
+  Status status;
+  const JsonValue* root;
+
+  void Fail(const std::string& key, const std::string& what) {
+    if (status.ok()) status = InvalidArgumentError("settings: " + prefix + key + ": " + what);
+  }
+  void CheckUnknown(const JsonValue& obj) {
+    for (const auto& [k, v] : obj.members()) {
+      if (!known.count(k)) Fail(k, "unknown setting");
+    }
+  }
+  void Section(const char* name, const std::function<void()>& body) {
+    top_known.insert(name);
+    const JsonValue* s = root->Find(name);
+    if (!s) return;
+    if (!s->is_object()) {
+      Fail(name, "must be an object");
+      return;
+    }
+    section = s;
+    prefix = std::string(name) + ".";
+    known.clear();
+    body();
+    CheckUnknown(*s);
+    prefix.clear();
+    section = nullptr;
+  }
+  const JsonValue* Get(const char* name) {
+    known.insert(name);
+    return section ? section->Find(name) : nullptr;
+  }
+  void Field(const char* name, bool& out) {
+    const JsonValue* v = Get(name);
+    if (!v) return;
+    if (!v->is_bool()) return Fail(name, "must be true or false");
+    out = v->as_bool();
+  }
+  void Field(const char* name, double& out) {
+    const JsonValue* v = Get(name);
+    if (!v) return;
+    if (!v->is_number()) return Fail(name, "must be a number");
+    out = v->as_number();
+  }
+  void Field(const char* name, int& out) {
+    const JsonValue* v = Get(name);
+    if (!v) return;
+    const double d = v->is_number() ? v->as_number() : NAN;
+    if (!(d == std::floor(d) && std::abs(d) < 2e9)) return Fail(name, "must be an integer");
+    out = static_cast<int>(d);
+  }
+  void Field(const char* name, uint64_t& out) {
+    const JsonValue* v = Get(name);
+    if (!v) return;
+    const double d = v->is_number() ? v->as_number() : NAN;
+    if (!(d == std::floor(d) && d >= 0 && d < 9e15)) return Fail(name, "must be a non-negative integer");
+    out = static_cast<uint64_t>(d);
+  }
+  void Field(const char* name, Target& out) {
+    const JsonValue* v = Get(name);
+    if (!v) return;
+    if (v->is_string() && v->as_string() == "mesh_surface") out = Target::kMeshSurface;
+    else if (v->is_string() && v->as_string() == "mesh_samples") out = Target::kMeshSamples;
+    else Fail(name, "must be \"mesh_surface\" or \"mesh_samples\"");
+  }
+  void Top(const char* name, int& out) {
+    top_known.insert(name);
+    const JsonValue* saved = section;
+    section = root;
+    Field(name, out);
+    section = saved;
+  }
+};
+
+}  // namespace
+
+void WriteSettingsJson(const PipelineSettings& settings, JsonWriter* w) {
+  PipelineSettings copy = settings;
+  Writer writer{w};
+  w->BeginObject();
+  Visit(copy, writer);
+  w->EndObject();
+}
+
+Status ReadSettingsJson(const JsonValue& json, PipelineSettings* settings) {
+  if (!json.is_object()) return InvalidArgumentError("settings: the document must be an object");
+  PipelineSettings s = *settings;
+  Reader reader;
+  reader.root = &json;
+  Visit(s, reader);
+  if (!reader.status.ok()) return reader.status;
+  for (const auto& [k, v] : json.members()) {
+    if (!reader.top_known.count(k)) return InvalidArgumentError("settings: " + k + ": unknown setting");
+  }
+  *settings = s;
+  return OkStatus();
+}
+
+Status ReadSettingsJson(std::string_view text, PipelineSettings* settings) {
+  DELTAVOL_ASSIGN_OR_RETURN(JsonValue json, ParseJson(text));
+  return ReadSettingsJson(json, settings);
+}
+
+}  // namespace deltavol::pipeline

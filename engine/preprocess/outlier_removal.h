@@ -1,0 +1,39 @@
+// Radius outlier removal (paper Sec. 4.1, PCL's RadiusOutlierRemoval): a point with fewer than
+// `min_neighbors` other points within `radius_mm` is removed. Parallel (TBB), deterministic.
+#pragma once
+
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "common/geometry.h"
+#include "common/status.h"
+
+namespace deltavol::preprocess {
+
+struct RadiusOutlierSettings {
+  bool enabled = true;
+  // Search radius in mm. 0 = automatic: `spacing_factor` x the median nearest-neighbour spacing
+  // of the scan (the paper used 1 mm for its ball-valve scan).
+  double radius_mm = 0;
+  double spacing_factor = 4.0;
+  // Minimum number of other points within the radius for a point to be kept.
+  int min_neighbors = 4;
+};
+
+struct RadiusOutlierResult {
+  std::vector<uint8_t> keep;  // #P, 1 = inlier
+  uint64_t removed = 0;
+  double radius_mm = 0;       // radius used
+  double median_spacing_mm = 0;
+};
+
+// Median distance from a point to its nearest neighbour, over up to `samples` points taken at a
+// fixed stride (deterministic). 0 for fewer than two points.
+double MedianSpacing(std::span<const Vec3> points, size_t samples = 20000);
+
+// INVALID_ARGUMENT for a negative radius or min_neighbors < 1.
+StatusOr<RadiusOutlierResult> RemoveRadiusOutliers(std::span<const Vec3> points,
+                                                   const RadiusOutlierSettings& settings);
+
+}  // namespace deltavol::preprocess

@@ -1,0 +1,188 @@
+#include "segmentation/segmentation.h"
+
+#include <algorithm>
+#include <queue>
+
+namespace deltavol::segmentation {
+namespace {
+
+bool InsideAlphaBox(const TriangleMesh& m, int32_t f, const Vec3& p, double alpha) {
+  Aabb box;
+  for (int k = 0; k < 3; ++k) box.Extend(m.vertices[m.faces[f][k]]);
+  const double margin = alpha * box.extent().maxCoeff();
+  return (p.array() >= box.min.array() - margin).all() &&
+         (p.array() <= box.max.array() + margin).all();
+}
+
+double FaceArea(const TriangleMesh& m, int32_t f) {
+  const Tri& t = m.faces[f];
+  return 0.5 * (m.vertices[t[1]] - m.vertices[t[0]]).cross(m.vertices[t[2]] - m.vertices[t[0]]).norm();
+}
+
+// Labels edge-connected components of the faces with in_set[f] == want; -1 elsewhere.
+int32_t Components(const mesh::MeshTopology& topo, const std::vector<uint8_t>& in_set, uint8_t want,
+                   std::vector<int32_t>* label) {
+  const size_t nf = in_set.size();
+  label->assign(nf, -1);
+  int32_t count = 0;
+  std::queue<int32_t> q;
+  for (size_t f0 = 0; f0 < nf; ++f0) {
+    if (in_set[f0] != want || (*label)[f0] >= 0) continue;
+    (*label)[f0] = count;
+    q.push(static_cast<int32_t>(f0));
+    while (!q.empty()) {
+      const int32_t f = q.front();
+      q.pop();
+      for (int32_t g : topo.face_faces.row(f)) {
+        if (in_set[g] == want && (*label)[g] < 0) {
+          (*label)[g] = count;
+          q.push(g);
+        }
+      }
+    }
+    ++count;
+  }
+  return count;
+}
+
+// Adds every face that shares a vertex with a face of the set.
+void DilateByVertexRing(const TriangleMesh& m, const mesh::MeshTopology& topo,
+                        std::vector<uint8_t>* in_set) {
+  std::vector<uint8_t> touched(m.vertices.size(), 0);
+  for (size_t f = 0; f < m.faces.size(); ++f) {
+    if ((*in_set)[f]) {
+      for (int k = 0; k < 3; ++k) touched[m.faces[f][k]] = 1;
+    }
+  }
+  for (size_t v = 0; v < touched.size(); ++v) {
+    if (!touched[v]) continue;
+    for (int32_t f : topo.vertex_faces.row(v)) (*in_set)[f] = 1;
+  }
+}
+
+// Marks both nodes of every pinch edge (an edge inside the set whose nodes are both on the set's
+// boundary). Returns whether there is any.
+bool MarkPinchNodes(const TriangleMesh& m, const mesh::MeshTopology& topo,
+                    const std::vector<uint8_t>& in_set, std::vector<uint8_t>* pinch) {
+  std::vector<uint8_t> on_boundary(m.vertices.size(), 0);
+  for (size_t e = 0; e < topo.edges.size(); ++e) {
+    int inside = 0, total = 0;
+    for (int32_t f : topo.edge_faces.row(e)) inside += in_set[f], ++total;
+    if (inside > 0 && inside < total) on_boundary[topo.edges[e][0]] = on_boundary[topo.edges[e][1]] = 1;
+    if (inside > 0 && total == 1) on_boundary[topo.edges[e][0]] = on_boundary[topo.edges[e][1]] = 1;
+  }
+  pinch->assign(m.vertices.size(), 0);
+  bool any = false;
+  for (size_t e = 0; e < topo.edges.size(); ++e) {
+    const auto row = topo.edge_faces.row(e);
+    if (row.size() != 2 || !in_set[row[0]] || !in_set[row[1]]) continue;
+    const int32_t a = topo.edges[e][0], b = topo.edges[e][1];
+    if (on_boundary[a] && on_boundary[b]) {
+      (*pinch)[a] = (*pinch)[b] = 1;
+      any = true;
+    }
+  }
+  return any;
+}
+
+}  // namespace
+
+StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
+                                     std::span<const Vec3> points, const DamageSettings& s,
+                                     const CancelToken* cancel) {
+  if (!(s.threshold_mm > 0)) return InvalidArgumentError("threshold_mm must be > 0");
+  if (!(s.alpha >= 0)) return InvalidArgumentError("alpha must be >= 0");
+  const TriangleMesh& m = index.mesh();
+  const mesh::MeshTopology& topo = index.topology();
+  SegmentationResult r;
+  r.hits = index.QueryBatch(points);
+  if (cancel && cancel->cancelled()) return CancelledError("segmentation cancelled");
+
+  // Damaged points and the faces they project onto (Sec. 4.3).
+  std::vector<uint8_t> segmented(m.faces.size(), 0), pinch;
+  std::vector<uint8_t> damaged(points.size(), 0);
+  for (size_t i = 0; i < points.size(); ++i) {
+    const auto& h = r.hits[i];
+    if (!h.found()) continue;
+    if (h.signed_distance > s.threshold_mm) {
+      ++r.excess_points;
+      continue;
+    }
+    if (h.signed_distance >= -s.threshold_mm) continue;
+    if (s.alpha > 0 && !InsideAlphaBox(m, h.face, points[i], s.alpha)) {
+      ++r.outside_alpha_boxes;
+      continue;
+    }
+    damaged[i] = 1;
+    ++r.damaged_points;
+    segmented[h.face] = 1;
+  }
+
+  if (s.dilate) {
+    // One ring of faces around the damaged ones: the shallow rim of the damage, below the
+    // threshold, joins the region, and its boundary nodes sit where the surface is undamaged.
+    DilateByVertexRing(m, topo, &segmented);
+    // Pinch edges: interior edges whose two nodes are both boundary nodes. The offset moves
+    // neither, so the shell would touch itself along the edge (non-manifold). Adding the faces
+    // around both nodes makes them internal; repeat until none is left (bounded).
+    for (int round = 0; round < 8 && MarkPinchNodes(m, topo, segmented, &pinch); ++round) {
+      for (size_t v = 0; v < pinch.size(); ++v) {
+        if (!pinch[v]) continue;
+        for (int32_t f : topo.vertex_faces.row(v)) segmented[f] = 1;
+      }
+    }
+  }
+  std::vector<int32_t> label;
+  int32_t n_regions = Components(topo, segmented, 1, &label);
+
+  if (s.fill_holes && n_regions > 0) {
+    // Components of the rest of the mesh: all but the largest (by area) that border a single
+    // region smaller... i.e. enclosed by it and smaller than it, are holes of that region.
+    std::vector<int32_t> rest;
+    const int32_t n_rest = Components(topo, segmented, 0, &rest);
+    std::vector<double> rest_area(n_rest, 0), region_area(n_regions, 0);
+    std::vector<int32_t> border(n_rest, -1);  // the single bordering region, or -2 for several
+    for (size_t f = 0; f < m.faces.size(); ++f) {
+      const double a = FaceArea(m, static_cast<int32_t>(f));
+      if (label[f] >= 0) {
+        region_area[label[f]] += a;
+        continue;
+      }
+      rest_area[rest[f]] += a;
+      for (int32_t g : topo.face_faces.row(f)) {
+        if (label[g] < 0) continue;
+        int32_t& b = border[rest[f]];
+        b = (b == -1 || b == label[g]) ? label[g] : -2;
+      }
+    }
+    const int32_t largest =
+        static_cast<int32_t>(std::max_element(rest_area.begin(), rest_area.end()) - rest_area.begin());
+    for (size_t f = 0; f < m.faces.size(); ++f) {
+      if (label[f] >= 0) continue;
+      const int32_t c = rest[f];
+      if (c == largest || border[c] < 0 || rest_area[c] >= region_area[border[c]]) continue;
+      label[f] = border[c];
+      ++r.filled_hole_faces;
+    }
+  }
+
+  std::vector<Region> regions(n_regions);
+  for (size_t f = 0; f < m.faces.size(); ++f) {
+    if (label[f] >= 0) regions[label[f]].faces.push_back(static_cast<int32_t>(f));
+  }
+  // Offset input: every point that projects onto the region and is not above the threshold
+  // (damaged points and the undamaged ones around the rim on the same faces).
+  for (size_t i = 0; i < points.size(); ++i) {
+    const auto& h = r.hits[i];
+    if (!h.found() || label[h.face] < 0 || h.signed_distance > s.threshold_mm) continue;
+    Region& reg = regions[label[h.face]];
+    reg.points.push_back(static_cast<uint32_t>(i));
+    reg.damaged_points += damaged[i];
+  }
+  for (Region& reg : regions) {
+    (reg.damaged_points >= s.min_region_points ? r.regions : r.ignored).push_back(std::move(reg));
+  }
+  return r;
+}
+
+}  // namespace deltavol::segmentation

@@ -1,0 +1,60 @@
+// Damaged points (paper Sec. 4.2, Eqs. 2-3) and the mesh segments under them (Sec. 4.3).
+//
+// Each registered scan point (mesh frame) is projected onto the mesh through the BVH. A point more
+// than `threshold_mm` below the CAD surface (signed distance < -threshold) is damaged. The faces
+// receiving a damaged point's projection form M_segmented; its edge-connected components are the
+// damage regions. Holes in a region (faces without projections, enclosed by it) are filled, so a
+// sparse scan does not pin nodes inside the dent to the CAD surface. With `dilate`, each region
+// also takes the ring of faces around it (the shallow rim below the threshold) and the faces
+// around "pinch" edges (both nodes on the boundary), so that every shell is a manifold.
+// Regions with fewer than
+// `min_region_points` damaged points are not dropped silently: they are returned as ignored.
+#pragma once
+
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "common/cancel.h"
+#include "common/geometry.h"
+#include "common/status.h"
+#include "spatial/closest_point_index.h"
+
+namespace deltavol::segmentation {
+
+struct DamageSettings {
+  // Points deeper than this below the CAD surface are damaged (mm). The paper used 1 mm on its
+  // ball valve; 0.1 mm suits scanners with ~0.02 mm noise (5 sigma).
+  double threshold_mm = 0.1;
+  // The paper's bounding-box expansion coefficient alpha (Fig. 9): a damaged point counts only if
+  // it lies inside the box of its closest triangle grown by alpha times the box's largest side in
+  // every direction. 0 disables the test (the BVH query already finds the right triangle).
+  double alpha = 0;
+  // Regions with fewer damaged points are reported as ignored (noise, stray outliers).
+  uint64_t min_region_points = 10;
+  bool fill_holes = true;
+  bool dilate = true;
+};
+
+struct Region {
+  std::vector<int32_t> faces;         // mesh face ids (ascending)
+  std::vector<uint32_t> points;       // scan points projecting onto the region (offset input)
+  uint64_t damaged_points = 0;        // of which below -threshold
+};
+
+struct SegmentationResult {
+  std::vector<spatial::ClosestPoint> hits;  // #P projections of all registered points
+  std::vector<Region> regions;
+  std::vector<Region> ignored;              // below min_region_points
+  uint64_t damaged_points = 0;
+  uint64_t excess_points = 0;               // more than threshold above the surface
+  uint64_t outside_alpha_boxes = 0;         // damaged by distance but rejected by the alpha test
+  uint64_t filled_hole_faces = 0;
+};
+
+StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
+                                     std::span<const Vec3> registered_points,
+                                     const DamageSettings& settings,
+                                     const CancelToken* cancel = nullptr);
+
+}  // namespace deltavol::segmentation

@@ -1,0 +1,475 @@
+#include "synth/synth.h"
+
+#include <algorithm>
+#include <cmath>
+#include <random>
+
+#include <Eigen/Geometry>
+#include <tbb/parallel_for.h>
+
+#include "common/json_writer.h"
+#include "mesh/analysis.h"
+#include "spatial/ray_caster.h"
+
+namespace deltavol::synth {
+namespace {
+
+int SegmentsForChord(double radius, double chord, int at_least) {
+  const double c = std::clamp(1 - chord / radius, -1.0, 1.0);
+  const int n = static_cast<int>(std::ceil(M_PI / std::acos(c)));
+  return std::max({n, at_least, 8});
+}
+
+int Divisions(double length, double max_edge) {
+  return max_edge > 0 ? std::max(1, static_cast<int>(std::ceil(length / max_edge))) : 1;
+}
+
+// Grid of quads between corner rows, two triangles each, outward given CCW corner order.
+void AddGrid(TriangleMesh* m, const Vec3& o, const Vec3& u, const Vec3& v, int nu, int nv) {
+  const int base = static_cast<int>(m->vertices.size());
+  for (int j = 0; j <= nv; ++j) {
+    for (int i = 0; i <= nu; ++i) m->vertices.push_back(o + u * (double(i) / nu) + v * (double(j) / nv));
+  }
+  auto id = [&](int i, int j) { return base + j * (nu + 1) + i; };
+  for (int j = 0; j < nv; ++j) {
+    for (int i = 0; i < nu; ++i) {
+      m->faces.emplace_back(id(i, j), id(i + 1, j), id(i + 1, j + 1));
+      m->faces.emplace_back(id(i, j), id(i + 1, j + 1), id(i, j + 1));
+    }
+  }
+}
+
+// Box [0,x]x[0,y]x[0,z]; faces as grids (soup of 6 grids, welded later by the reader).
+TriangleMesh MakeBox(const Vec3& s, double max_edge) {
+  TriangleMesh m;
+  const Vec3 X(s.x(), 0, 0), Y(0, s.y(), 0), Z(0, 0, s.z()), O(0, 0, 0);
+  const int nx = Divisions(s.x(), max_edge), ny = Divisions(s.y(), max_edge),
+            nz = Divisions(s.z(), max_edge);
+  AddGrid(&m, O, Y, X, ny, nx);          // z = 0, normal -z
+  AddGrid(&m, Z, X, Y, nx, ny);          // z = top, +z
+  AddGrid(&m, O, X, Z, nx, nz);          // y = 0, -y
+  AddGrid(&m, Y, Z, X, nz, nx);          // y = top, +y
+  AddGrid(&m, O, Z, Y, nz, ny);          // x = 0, -x
+  AddGrid(&m, X, Y, Z, ny, nz);          // x = top, +x
+  return m;
+}
+
+// Indexed UV sphere centred at the origin.
+TriangleMesh MakeSphere(double r, double chord, double max_edge) {
+  const int n = SegmentsForChord(r, chord, max_edge > 0 ? int(std::ceil(2 * M_PI * r / max_edge)) : 0);
+  const int rings = std::max(4, n / 2);
+  TriangleMesh m;
+  m.vertices.emplace_back(0, 0, r);
+  for (int i = 1; i < rings; ++i) {
+    const double th = M_PI * i / rings;
+    for (int j = 0; j < n; ++j) {
+      const double ph = 2 * M_PI * j / n;
+      m.vertices.emplace_back(r * std::sin(th) * std::cos(ph), r * std::sin(th) * std::sin(ph),
+                              r * std::cos(th));
+    }
+  }
+  m.vertices.emplace_back(0, 0, -r);
+  const int south = static_cast<int>(m.vertices.size()) - 1;
+  auto id = [&](int i, int j) { return 1 + (i - 1) * n + (j % n); };
+  for (int j = 0; j < n; ++j) m.faces.emplace_back(0, id(1, j), id(1, j + 1));
+  for (int i = 1; i + 1 < rings; ++i) {
+    for (int j = 0; j < n; ++j) {
+      m.faces.emplace_back(id(i, j), id(i + 1, j), id(i + 1, j + 1));
+      m.faces.emplace_back(id(i, j), id(i + 1, j + 1), id(i, j + 1));
+    }
+  }
+  for (int j = 0; j < n; ++j) m.faces.emplace_back(south, id(rings - 1, j + 1), id(rings - 1, j));
+  return m;
+}
+
+// Closed cylinder of radius r from z = 0 to h.
+TriangleMesh MakeCylinder(double r, double h, double chord, double max_edge) {
+  const int n = SegmentsForChord(r, chord, max_edge > 0 ? int(std::ceil(2 * M_PI * r / max_edge)) : 0);
+  const int nz = Divisions(h, max_edge), nr = Divisions(r, max_edge);
+  TriangleMesh m;
+  // Side rings k = 0..nz; cap rings c = 1..nr-1 inside each cap; centres.
+  auto ring = [&](double z, double rad) {
+    const int base = static_cast<int>(m.vertices.size());
+    for (int j = 0; j < n; ++j) {
+      const double a = 2 * M_PI * j / n;
+      m.vertices.emplace_back(rad * std::cos(a), rad * std::sin(a), z);
+    }
+    return base;
+  };
+  std::vector<int> side(nz + 1);
+  for (int k = 0; k <= nz; ++k) side[k] = ring(h * k / nz, r);
+  auto at = [&](int base, int j) { return base + (j % n); };
+  for (int k = 0; k < nz; ++k) {
+    for (int j = 0; j < n; ++j) {
+      m.faces.emplace_back(at(side[k], j), at(side[k], j + 1), at(side[k + 1], j + 1));
+      m.faces.emplace_back(at(side[k], j), at(side[k + 1], j + 1), at(side[k + 1], j));
+    }
+  }
+  for (int cap = 0; cap < 2; ++cap) {
+    const double z = cap == 0 ? 0 : h;
+    std::vector<int> rings_ids = {side[cap == 0 ? 0 : nz]};
+    for (int c = nr - 1; c >= 1; --c) rings_ids.push_back(ring(z, r * c / nr));
+    const int centre = static_cast<int>(m.vertices.size());
+    m.vertices.emplace_back(0, 0, z);
+    auto tri = [&](int a, int b, int c) {
+      if (cap == 0) m.faces.emplace_back(a, c, b);  // bottom faces -z
+      else m.faces.emplace_back(a, b, c);
+    };
+    for (size_t q = 0; q + 1 < rings_ids.size(); ++q) {
+      for (int j = 0; j < n; ++j) {
+        tri(at(rings_ids[q], j), at(rings_ids[q], j + 1), at(rings_ids[q + 1], j + 1));
+        tri(at(rings_ids[q], j), at(rings_ids[q + 1], j + 1), at(rings_ids[q + 1], j));
+      }
+    }
+    for (int j = 0; j < n; ++j) tri(at(rings_ids.back(), j), at(rings_ids.back(), j + 1), centre);
+  }
+  return m;
+}
+
+// Area of the intersection of two disks of radii a, b whose centres are d apart.
+double DiskIntersection(double a, double b, double d) {
+  if (a <= 0 || b <= 0 || d >= a + b) return 0;
+  if (d <= std::abs(a - b)) return M_PI * std::min(a, b) * std::min(a, b);
+  const double x = (d * d + a * a - b * b) / (2 * d * a), y = (d * d + b * b - a * a) / (2 * d * b);
+  return a * a * std::acos(std::clamp(x, -1.0, 1.0)) + b * b * std::acos(std::clamp(y, -1.0, 1.0)) -
+         0.5 * std::sqrt(std::max(0.0, (-d + a + b) * (d + a - b) * (d - a + b) * (d + a + b)));
+}
+
+// Volume of ball (c, R) inside the cylinder x^2 + y^2 <= rc^2 (no caps reached): Simpson over z
+// of the exact disk-disk intersection area.
+double BallInCylinder(const Vec3& c, double R, double rc) {
+  const int n = 20000;  // even
+  const double z0 = c.z() - R, dz = 2 * R / n, dc = std::hypot(c.x(), c.y());
+  double sum = 0;
+  for (int i = 0; i <= n; ++i) {
+    const double z = z0 + i * dz;
+    const double rho = std::sqrt(std::max(0.0, R * R - (z - c.z()) * (z - c.z())));
+    const double w = (i == 0 || i == n) ? 1 : (i % 2 ? 4 : 2);
+    sum += w * DiskIntersection(rho, rc, dc);
+  }
+  return sum * dz / 3;
+}
+
+// Lens: ball (R) whose centre is d from the centre of a sphere (rp).
+double BallInSphere(double R, double rp, double d) {
+  if (d >= R + rp) return 0;
+  return M_PI * (rp + R - d) * (rp + R - d) *
+         (d * d + 2 * d * R - 3 * R * R + 2 * d * rp + 6 * R * rp - 3 * rp * rp) / (12 * d);
+}
+
+// Volume of ball ∩ solid(ref) by columns along `axis` (midpoint rule, N x N over the disk).
+double BallInMesh(const spatial::RayCaster& rc, const Vec3& c, double R, const Vec3& axis, int N) {
+  const Vec3 n = axis.normalized();
+  const Vec3 e1 = n.unitOrthogonal(), e2 = n.cross(e1);
+  const double h = 2 * R / N;
+  std::vector<double> rows(N, 0);
+  tbb::parallel_for(0, N, [&](int i) {
+    double acc = 0;
+    for (int j = 0; j < N; ++j) {
+      const double u = -R + (i + 0.5) * h, v = -R + (j + 0.5) * h;
+      const double w2 = R * R - u * u - v * v;
+      if (w2 <= 0) continue;
+      const double w = std::sqrt(w2);
+      // Ray from well outside the ball along +n through the column.
+      const double start = -R - 1.0;
+      const Vec3 o = c + u * e1 + v * e2 + start * n;
+      const auto hits = rc.AllHits(o, n, 2 * R + 2.0);
+      // Inside-solid intervals from the hit parity (the ray starts outside if the first
+      // crossing enters; we count parity from the ray origin, which lies outside the part
+      // only if it is outside; find it by casting backwards is unnecessary: origin is in air
+      // above the dent, or inside the part below a deep one; use the mesh's full hit list).
+      const auto back = rc.AllHits(o, -n);
+      bool inside = back.size() % 2 == 1;
+      double prev = 0;
+      double len = 0;
+      const double lo = -start - w, hi = -start + w;  // ball interval in ray parameter
+      auto add = [&](double a, double b) {
+        const double s = std::max(a, lo), e = std::min(b, hi);
+        if (e > s) len += e - s;
+      };
+      for (const auto& hit : hits) {
+        if (inside) add(prev, hit.t);
+        inside = !inside;
+        prev = hit.t;
+      }
+      if (inside) add(prev, 2 * R + 2.0);
+      acc += len;
+    }
+    rows[i] = acc;
+  });
+  double total = 0;
+  for (double r : rows) total += r;
+  return total * h * h;
+}
+
+struct Ball {
+  Vec3 c;
+  double r;
+};
+
+// First surface point of solid(ref) minus the balls along the ray, with its outward normal.
+bool FirstHit(const spatial::RayCaster& rc, const std::vector<Ball>& balls, const Vec3& o,
+              const Vec3& d, Vec3* p, Vec3* normal) {
+  const auto hits = rc.AllHits(o, d);
+  if (hits.empty()) return false;
+  struct Event {
+    double t;
+    int kind;  // -1 mesh crossing, k >= 0 ball k boundary
+    int face;
+  };
+  std::vector<Event> ev;
+  for (const auto& h : hits) ev.push_back({h.t, -1, h.face});
+  for (size_t k = 0; k < balls.size(); ++k) {
+    const Vec3 oc = o - balls[k].c;
+    const double b = oc.dot(d), cc = oc.squaredNorm() - balls[k].r * balls[k].r;
+    const double disc = b * b - cc;
+    if (disc <= 0) continue;
+    const double s = std::sqrt(disc);
+    if (-b + s > 0) {
+      if (-b - s > 0) ev.push_back({-b - s, int(k), -1});
+      ev.push_back({-b + s, int(k), -1});
+    }
+  }
+  std::sort(ev.begin(), ev.end(), [](const Event& a, const Event& b) { return a.t < b.t; });
+  bool in_ref = false;
+  std::vector<uint8_t> in_ball(balls.size(), 0);
+  for (size_t k = 0; k < balls.size(); ++k) in_ball[k] = (o - balls[k].c).norm() < balls[k].r;
+  auto solid = [&] {
+    if (!in_ref) return false;
+    for (uint8_t b : in_ball) {
+      if (b) return false;
+    }
+    return true;
+  };
+  const TriangleMesh& m = rc.mesh();
+  for (const Event& e : ev) {
+    if (e.kind < 0) in_ref = !in_ref;
+    else in_ball[e.kind] = !in_ball[e.kind];
+    if (!solid()) continue;
+    *p = o + e.t * d;
+    if (e.kind < 0) {
+      const Tri& t = m.faces[e.face];
+      *normal = (m.vertices[t[1]] - m.vertices[t[0]]).cross(m.vertices[t[2]] - m.vertices[t[0]]).normalized();
+    } else {
+      *normal = (balls[e.kind].c - *p).normalized();
+    }
+    return true;
+  }
+  return false;
+}
+
+}  // namespace
+
+StatusOr<Part> PartFromName(const std::string& name) {
+  if (name == "sphere") return Part::kSphere;
+  if (name == "cylinder") return Part::kCylinder;
+  if (name == "box") return Part::kBox;
+  return InvalidArgumentError("unknown part '" + name + "' (expected sphere, cylinder or box)");
+}
+
+const char* PartName(Part p) {
+  switch (p) {
+    case Part::kSphere: return "sphere";
+    case Part::kCylinder: return "cylinder";
+    case Part::kBox: return "box";
+  }
+  return "?";
+}
+
+StatusOr<SynthCase> Generate(const SynthSettings& s) {
+  if (!(s.size_mm > 0) || !(s.chord_mm > 0) || !(s.max_edge_mm >= 0) || s.dents < 0 ||
+      !(s.dent_radius_mm > 0) || !(s.dent_depth_mm > 0) || s.dent_depth_mm >= s.dent_radius_mm ||
+      !(s.noise_mm >= 0) || !(s.outlier_share >= 0 && s.outlier_share < 1) || s.stations < 1 ||
+      !(s.spacing_mm > 0) || s.missing_patches < 0) {
+    return InvalidArgumentError("synth: invalid settings (sizes > 0, 0 < depth < radius, ...)");
+  }
+  SynthCase out;
+  std::mt19937 rng(s.seed);
+  std::uniform_real_distribution<double> u(0, 1);
+  const double S = s.size_mm;
+  const double foot = std::sqrt(s.dent_radius_mm * s.dent_radius_mm -
+                                (s.dent_radius_mm - s.dent_depth_mm) * (s.dent_radius_mm - s.dent_depth_mm));
+  // Part, and a sampler of dent sites (point, outward normal) where the cap stays on one face.
+  std::function<std::pair<Vec3, Vec3>()> site;
+  switch (s.part) {
+    case Part::kSphere: {
+      const double r = S / 2;
+      out.ref = MakeSphere(r, s.chord_mm, s.max_edge_mm);
+      out.true_volume_mm3 = 4.0 / 3.0 * M_PI * r * r * r;
+      site = [&, r] {
+        const double z = 2 * u(rng) - 1, a = 2 * M_PI * u(rng);
+        const Vec3 n(std::sqrt(1 - z * z) * std::cos(a), std::sqrt(1 - z * z) * std::sin(a), z);
+        return std::make_pair(Vec3(r * n), n);
+      };
+      break;
+    }
+    case Part::kCylinder: {
+      const double r = S / 2, h = 1.25 * S;
+      if (2 * foot + 2 >= h) return InvalidArgumentError("synth: dent larger than the cylinder");
+      out.ref = MakeCylinder(r, h, s.chord_mm, s.max_edge_mm);
+      out.true_volume_mm3 = M_PI * r * r * h;
+      site = [&, r, h] {
+        const double a = 2 * M_PI * u(rng), z = foot + 1 + u(rng) * (h - 2 * foot - 2);
+        const Vec3 n(std::cos(a), std::sin(a), 0);
+        return std::make_pair(Vec3(r * n.x(), r * n.y(), z), n);
+      };
+      break;
+    }
+    case Part::kBox: {
+      const Vec3 size(S, 0.8 * S, 0.6 * S);
+      if (2 * foot + 2 >= size.y()) return InvalidArgumentError("synth: dent larger than the box face");
+      out.ref = MakeBox(size, s.max_edge_mm);
+      out.true_volume_mm3 = size.prod();
+      site = [&, size] {  // the top face
+        const double x = foot + 1 + u(rng) * (size.x() - 2 * foot - 2);
+        const double y = foot + 1 + u(rng) * (size.y() - 2 * foot - 2);
+        return std::make_pair(Vec3(x, y, size.z()), Vec3(0, 0, 1));
+      };
+      break;
+    }
+  }
+  DELTAVOL_ASSIGN_OR_RETURN(auto caster, spatial::RayCaster::Build(out.ref));
+
+  // Dents, separated so that their footprints do not touch.
+  std::vector<Ball> balls;
+  for (int k = 0, tries = 0; k < s.dents; ++tries) {
+    if (tries > 10000) return InvalidArgumentError("synth: cannot place that many separate dents");
+    const auto [p, n] = site();
+    bool far = true;
+    for (const Dent& d : out.dents) far &= (d.center - d.normal * (d.radius - d.depth) - p).norm() > 2 * foot + 1;
+    if (!far) continue;
+    Dent d;
+    d.radius = s.dent_radius_mm;
+    d.depth = s.dent_depth_mm;
+    d.normal = n;
+    d.center = p + n * (d.radius - d.depth);
+    switch (s.part) {
+      case Part::kSphere: d.volume_mm3 = BallInSphere(d.radius, S / 2, d.center.norm()); break;
+      case Part::kCylinder: d.volume_mm3 = BallInCylinder(d.center, d.radius, S / 2); break;
+      case Part::kBox:
+        d.volume_mm3 = M_PI * d.depth * d.depth * (3 * d.radius - d.depth) / 3;
+        break;
+    }
+    d.volume_vs_ref_mm3 = BallInMesh(*caster, d.center, d.radius, n, 500);
+    out.dents.push_back(d);
+    balls.push_back({d.center, d.radius});
+    ++k;
+  }
+
+  // Missing patches: spheres on the surface, away from the dents.
+  std::vector<Ball> holes;
+  for (int k = 0, tries = 0; k < s.missing_patches && tries < 1000; ++tries) {
+    const auto [p, n] = site();
+    bool far = true;
+    for (const Ball& b : balls) far &= (b.c - p).norm() > b.r + 0.15 * S + 1;
+    if (!far) continue;
+    holes.push_back({p, 0.1 * S});
+    ++k;
+  }
+
+  // Scanner stations on a sphere around the part (Fibonacci directions), rays on a grid.
+  const Aabb box = ComputeAabb(out.ref.vertices);
+  const Vec3 centre = 0.5 * (box.min + box.max);
+  const double reach = 0.5 * box.diagonal() + 1;
+  const double dist = 2.5 * box.diagonal();
+  const int grid = static_cast<int>(std::ceil(2 * reach / s.spacing_mm));
+  const double max_cos = std::cos(s.max_incidence_deg * M_PI / 180);
+  std::vector<std::vector<Vec3>> per_row(static_cast<size_t>(s.stations) * grid);
+  for (int st = 0; st < s.stations; ++st) {
+    const double z = 1 - (st + 0.5) * 2.0 / s.stations, a = st * M_PI * (3 - std::sqrt(5.0));
+    const Vec3 dir(std::sqrt(1 - z * z) * std::cos(a), std::sqrt(1 - z * z) * std::sin(a), z);
+    const Vec3 eye = centre + dist * dir, fwd = -dir;
+    const Vec3 e1 = fwd.unitOrthogonal(), e2 = fwd.cross(e1);
+    tbb::parallel_for(0, grid, [&](int i) {
+      std::mt19937 row_rng(s.seed * 7919u + st * 104729u + i);
+      std::normal_distribution<double> noise(0, s.noise_mm);
+      auto& row = per_row[static_cast<size_t>(st) * grid + i];
+      for (int j = 0; j < grid; ++j) {
+        const Vec3 target = centre + e1 * (-reach + (i + 0.5) * s.spacing_mm) +
+                            e2 * (-reach + (j + 0.5) * s.spacing_mm);
+        const Vec3 d = (target - eye).normalized();
+        Vec3 p, n;
+        if (!FirstHit(*caster, balls, eye, d, &p, &n)) continue;
+        if (std::abs(n.dot(d)) < max_cos) continue;  // grazing: lost
+        bool hidden = false;
+        for (const Ball& h : holes) hidden |= (p - h.c).norm() < h.r;
+        if (hidden) continue;
+        row.push_back(p + noise(row_rng) * d);
+      }
+    });
+  }
+  std::vector<Vec3> pts;
+  for (const auto& row : per_row) pts.insert(pts.end(), row.begin(), row.end());
+  // Outliers: uniform in the bounding box grown by 10 %.
+  const uint64_t n_out = static_cast<uint64_t>(s.outlier_share * pts.size());
+  const Vec3 lo = box.min - 0.1 * box.extent(), ext = 1.2 * box.extent();
+  for (uint64_t k = 0; k < n_out; ++k) pts.push_back(lo + Vec3(u(rng), u(rng), u(rng)).cwiseProduct(ext));
+  out.outliers_added = n_out;
+  std::shuffle(pts.begin(), pts.end(), rng);
+
+  // Random rigid pose: p_scan = R p + t.
+  Vec3 axis(u(rng) - 0.5, u(rng) - 0.5, u(rng) - 0.5);
+  axis = axis.norm() > 1e-9 ? axis.normalized() : Vec3(0, 0, 1);
+  const double angle = s.max_angle_deg * M_PI / 180 * (0.5 + 0.5 * u(rng));
+  Vec3 tdir(u(rng) - 0.5, u(rng) - 0.5, u(rng) - 0.5);
+  tdir = tdir.norm() > 1e-9 ? tdir.normalized() : Vec3(1, 0, 0);
+  const Eigen::Matrix3d R = Eigen::AngleAxisd(angle, axis).toRotationMatrix();
+  const Vec3 t = tdir * s.max_translation_mm * (0.5 + 0.5 * u(rng));
+  out.scan.points.resize(pts.size());
+  for (size_t i = 0; i < pts.size(); ++i) out.scan.points[i] = R * pts[i] + t;
+  out.T_mesh_scan.topLeftCorner<3, 3>() = R.transpose();
+  out.T_mesh_scan.topRightCorner<3, 1>() = -R.transpose() * t;
+  return out;
+}
+
+std::string GroundTruthJson(const SynthSettings& s, const SynthCase& c) {
+  JsonWriter w;
+  w.BeginObject();
+  w.Field("generator", "deltavol synth");
+  w.Field("part", PartName(s.part));
+  w.Field("seed", static_cast<uint64_t>(s.seed));
+  w.Field("size_mm", s.size_mm);
+  w.Field("chord_mm", s.chord_mm);
+  w.Field("max_edge_mm", s.max_edge_mm);
+  w.Field("noise_mm", s.noise_mm);
+  w.Field("outlier_share", s.outlier_share);
+  w.Field("stations", static_cast<int64_t>(s.stations));
+  w.Field("spacing_mm", s.spacing_mm);
+  w.Field("ref_triangles", static_cast<uint64_t>(c.ref.faces.size()));
+  w.Field("ref_volume_mm3", mesh::SignedVolume(c.ref));
+  w.Field("true_volume_mm3", c.true_volume_mm3);
+  w.Field("scan_points", static_cast<uint64_t>(c.scan.points.size()));
+  w.Field("outliers_added", c.outliers_added);
+  w.Field("regions", static_cast<int64_t>(c.dents.size()));
+  double total = 0, total_ref = 0;
+  w.Key("dents");
+  w.BeginArray();
+  for (const Dent& d : c.dents) {
+    w.BeginObject();
+    w.DoubleArray("ball_center", d.center.data(), 3);
+    w.DoubleArray("surface_normal", d.normal.data(), 3);
+    w.Field("ball_radius_mm", d.radius);
+    w.Field("depth_mm", d.depth);
+    w.Field("volume_mm3", d.volume_mm3);
+    w.Field("volume_vs_ref_mm3", d.volume_vs_ref_mm3);
+    w.EndObject();
+    total += d.volume_mm3;
+    total_ref += d.volume_vs_ref_mm3;
+  }
+  w.EndArray();
+  w.Field("delta_volume_mm3", total);
+  w.Field("delta_volume_vs_ref_mm3", total_ref);
+  w.Key("T_mesh_scan");
+  w.BeginArray();
+  for (int i = 0; i < 4; ++i) {
+    const double row[4] = {c.T_mesh_scan(i, 0), c.T_mesh_scan(i, 1), c.T_mesh_scan(i, 2),
+                           c.T_mesh_scan(i, 3)};
+    w.InlineDoubles(row, 4);
+  }
+  w.EndArray();
+  w.Field("note", "scan = R * ref_frame + t; T_mesh_scan maps scan points back into the ref frame");
+  w.EndObject();
+  return w.str() + "\n";
+}
+
+}  // namespace deltavol::synth

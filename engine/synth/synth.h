@@ -1,0 +1,72 @@
+// Synthetic cases with known answers (`deltavol synth`): a CAD-like reference mesh, a simulated
+// scan of the damaged part in a random rigid pose, and the true delta volume computed without the
+// pipeline. Ground truth (docs/synth.md):
+//   - delta_volume_mm3: the removed material of the analytic part, in closed form (spherical cap
+//     on a box face; sphere-sphere lens on a sphere) or by 1-D quadrature of exact
+//     circle-circle intersection areas (ball in a cylinder);
+//   - delta_volume_vs_ref_mm3: the same relative to the tessellated reference mesh, integrated
+//     over columns along the dent's normal with exact ray/mesh crossings (Embree) against the
+//     exact ball interval; this is what the pipeline should reproduce.
+// Frames: ref.stl in the CAD frame; scan.ply in the scan frame, p_scan = R p_cad + t;
+// T_mesh_scan maps scan points back into the CAD frame.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include <Eigen/Core>
+
+#include "common/geometry.h"
+#include "common/status.h"
+
+namespace deltavol::synth {
+
+enum class Part { kSphere, kCylinder, kBox };
+
+struct SynthSettings {
+  Part part = Part::kSphere;
+  double size_mm = 40;       // sphere diameter; cylinder diameter (height 1.25x); box x (y 0.8x, z 0.6x)
+  double chord_mm = 0.01;    // tessellation chord tolerance of curved surfaces
+  double max_edge_mm = 0;    // 0: CAD-like (long triangles); > 0: no edge longer than this
+  int dents = 1;
+  double dent_radius_mm = 6;  // radius of the ball that makes the dent
+  double dent_depth_mm = 1.5; // depth of the dent at its centre
+  double noise_mm = 0.02;     // Gaussian, along the ray
+  double outlier_share = 0.03;
+  int stations = 6;
+  double spacing_mm = 0.2;    // ray spacing at the part
+  double max_incidence_deg = 75;  // hits more grazing than this are lost
+  int missing_patches = 0;    // random surface patches with no points (never on a dent)
+  double max_angle_deg = 10;  // random pose: rotation angle up to this
+  double max_translation_mm = 5;
+  uint32_t seed = 1;
+};
+
+struct Dent {
+  Vec3 center;        // of the ball, CAD frame
+  Vec3 normal;        // outward surface normal at the dent's centre
+  double radius = 0;  // ball radius
+  double depth = 0;
+  double volume_mm3 = 0;      // analytic, vs the true part
+  double volume_vs_ref_mm3 = 0;
+};
+
+struct SynthCase {
+  TriangleMesh ref;
+  PointCloud scan;             // scan frame
+  std::vector<Dent> dents;
+  Eigen::Matrix4d T_mesh_scan = Eigen::Matrix4d::Identity();
+  double true_volume_mm3 = 0;  // analytic volume of the undamaged part
+  uint64_t outliers_added = 0;
+};
+
+StatusOr<SynthCase> Generate(const SynthSettings& settings);
+
+// gt.json for a generated case.
+std::string GroundTruthJson(const SynthSettings& settings, const SynthCase& c);
+
+StatusOr<Part> PartFromName(const std::string& name);
+const char* PartName(Part p);
+
+}  // namespace deltavol::synth

@@ -1,0 +1,152 @@
+#include "volume/delta_volume.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include <Eigen/SVD>
+
+#include "mesh/analysis.h"
+#include "mesh/topology.h"
+
+namespace deltavol::volume {
+namespace {
+
+struct Plane {
+  Vec3 point, normal;
+  bool ok = false;
+};
+
+// Least-squares plane through points (normal: smallest singular vector).
+Plane FitPlane(const std::vector<Vec3>& pts) {
+  Plane p;
+  if (pts.size() < 3) return p;
+  p.point = Vec3::Zero();
+  for (const Vec3& q : pts) p.point += q;
+  p.point /= static_cast<double>(pts.size());
+  Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
+  for (const Vec3& q : pts) C += (q - p.point) * (q - p.point).transpose();
+  Eigen::JacobiSVD<Eigen::Matrix3d> svd(C, Eigen::ComputeFullU);
+  if (svd.singularValues()(1) <= 1e-12 * svd.singularValues()(0)) return p;  // collinear
+  p.normal = svd.matrixU().col(2);
+  p.ok = true;
+  return p;
+}
+
+// Fig. 14 for boundary node b: N_nb = the internal node of b's elements that moved most; the
+// nodes of N_nb's elements other than N_nb give an initial plane (original positions) and an
+// offset plane (offset positions); b is projected onto their intersection line. Returns false
+// (b unchanged) when the planes are nearly parallel or the move would exceed half the local edge.
+bool FlattenNode(int32_t b, const TriangleMesh& m0, const offset::OffsetResult& off,
+                 const mesh::MeshTopology& topo, Vec3* moved) {
+  int32_t nb = -1;
+  for (int32_t f : topo.vertex_faces.row(b)) {
+    for (int k = 0; k < 3; ++k) {
+      const int32_t v = m0.faces[f][k];
+      if (off.boundary[v]) continue;
+      if (nb < 0 || std::abs(off.offsets[v]) > std::abs(off.offsets[nb]) ||
+          (std::abs(off.offsets[v]) == std::abs(off.offsets[nb]) && v < nb)) {
+        nb = v;
+      }
+    }
+  }
+  if (nb < 0) return false;
+  std::vector<int32_t> ring;
+  for (int32_t f : topo.vertex_faces.row(nb)) {
+    for (int k = 0; k < 3; ++k) {
+      const int32_t v = m0.faces[f][k];
+      if (v != nb && std::find(ring.begin(), ring.end(), v) == ring.end()) ring.push_back(v);
+    }
+  }
+  std::vector<Vec3> initial, shifted;
+  for (int32_t v : ring) {
+    initial.push_back(m0.vertices[v]);
+    shifted.push_back(off.positions[v]);
+  }
+  const Plane p0 = FitPlane(initial), p1 = FitPlane(shifted);
+  if (!p0.ok || !p1.ok) return false;
+  const Vec3 dir = p0.normal.cross(p1.normal);
+  const double s = dir.norm();
+  if (s < std::sin(M_PI / 180.0)) return false;  // parallel within 1 degree: nothing to flatten
+  // A point on both planes: solve for x = a n0 + c n1 with n_i . x = n_i . p_i.
+  const double d0 = p0.normal.dot(p0.point), d1 = p1.normal.dot(p1.point);
+  const double c01 = p0.normal.dot(p1.normal);
+  const double det = 1 - c01 * c01;
+  const Vec3 on_line =
+      ((d0 - c01 * d1) / det) * p0.normal + ((d1 - c01 * d0) / det) * p1.normal;
+  const Vec3 u = dir / s;
+  const Vec3& x = m0.vertices[b];
+  const Vec3 target = on_line + (x - on_line).dot(u) * u;
+  double edge = 0;
+  int n = 0;
+  for (int32_t f : topo.vertex_faces.row(b)) {
+    for (int k = 0; k < 3; ++k) {
+      if (m0.faces[f][k] != b) {
+        edge += (m0.vertices[m0.faces[f][k]] - x).norm();
+        ++n;
+      }
+    }
+  }
+  if (n == 0 || (target - x).norm() > 0.5 * edge / n) return false;
+  *moved = target;
+  return true;
+}
+
+}  // namespace
+
+DeltaVolume BuildDeltaVolume(const mesh::Submesh& segment, const offset::OffsetResult& off,
+                             const VolumeSettings& settings) {
+  const TriangleMesh& m0 = segment.mesh;
+  const size_t nv = m0.vertices.size();
+  const mesh::MeshTopology topo = mesh::BuildTopology(m0);
+  DeltaVolume dv;
+
+  // Top: the CAD surface, with flattened boundary nodes. Bottom: offset copies of internal nodes.
+  std::vector<Vec3> top = m0.vertices;
+  if (settings.flatten_boundary) {
+    for (size_t v = 0; v < nv; ++v) {
+      if (!off.boundary[v]) continue;
+      Vec3 moved;
+      if (FlattenNode(static_cast<int32_t>(v), m0, off, topo, &moved)) {
+        top[v] = moved;
+        ++dv.flattened_nodes;
+      }
+    }
+  }
+  std::vector<int32_t> bottom_id(nv);
+  dv.shell.vertices = top;
+  for (size_t v = 0; v < nv; ++v) {
+    if (off.boundary[v]) {
+      bottom_id[v] = static_cast<int32_t>(v);  // shared with the top
+    } else {
+      bottom_id[v] = static_cast<int32_t>(dv.shell.vertices.size());
+      dv.shell.vertices.push_back(off.positions[v]);
+      dv.max_depth_mm = std::max(dv.max_depth_mm, -off.offsets[v]);
+    }
+  }
+  dv.shell.faces = m0.faces;  // outward: the CAD orientation
+  for (const Tri& f : m0.faces) {
+    dv.shell.faces.emplace_back(bottom_id[f[0]], bottom_id[f[2]], bottom_id[f[1]]);  // reversed
+  }
+
+  dv.volume_mm3 = mesh::SignedVolume(dv.shell);
+  TriangleMesh top_mesh{top, m0.faces};
+  dv.area_mm2 = mesh::SurfaceArea(top_mesh);
+  dv.mean_depth_mm = dv.area_mm2 > 0 ? dv.volume_mm3 / dv.area_mm2 : 0;
+  dv.bbox = ComputeAabb(dv.shell.vertices);
+  // Volume centroid: tetrahedra against a vertex of the shell.
+  const Vec3 o = dv.shell.vertices[0];
+  double vol6 = 0;
+  Vec3 acc = Vec3::Zero();
+  for (const Tri& f : dv.shell.faces) {
+    const Vec3 a = dv.shell.vertices[f[0]] - o, b = dv.shell.vertices[f[1]] - o,
+               c = dv.shell.vertices[f[2]] - o;
+    const double v6 = a.dot(b.cross(c));
+    vol6 += v6;
+    acc += v6 * (a + b + c) / 4.0;
+  }
+  dv.centroid = vol6 != 0 ? Vec3(o + acc / vol6) : Vec3(0.5 * (dv.bbox.min + dv.bbox.max));
+  dv.closed = mesh::IsWatertight(mesh::BuildTopology(dv.shell));
+  return dv;
+}
+
+}  // namespace deltavol::volume

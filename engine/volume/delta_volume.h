@@ -1,0 +1,39 @@
+// The closed delta volume of one region (paper Secs. 4.4-4.5): M_segmented (the CAD surface, top)
+// and M_offset (the fitted damaged surface, bottom) merged at their shared boundary nodes into
+// one consistently oriented shell, with the boundary flattening of Fig. 14; volume, area, depth.
+#pragma once
+
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "common/geometry.h"
+#include "common/status.h"
+#include "mesh/submesh.h"
+#include "offset/mesh_offset.h"
+
+namespace deltavol::volume {
+
+struct VolumeSettings {
+  // Fig. 14: move each boundary node along the intersection line of the initial and offset
+  // planes of its neighbourhood, so the shell's rim follows where the damaged surface leaves the
+  // CAD surface instead of the zigzag of element edges.
+  bool flatten_boundary = true;
+};
+
+struct DeltaVolume {
+  TriangleMesh shell;      // closed, outward oriented, mesh frame (mm)
+  double volume_mm3 = 0;   // divergence theorem on the shell
+  double area_mm2 = 0;     // area of the damaged CAD surface (top of the shell)
+  double max_depth_mm = 0; // largest inward node offset
+  double mean_depth_mm = 0;  // volume / area
+  Vec3 centroid = Vec3::Zero();
+  Aabb bbox;
+  bool closed = false;     // every edge shared by two consistently oriented faces
+  uint64_t flattened_nodes = 0;
+};
+
+DeltaVolume BuildDeltaVolume(const mesh::Submesh& segment, const offset::OffsetResult& offset,
+                             const VolumeSettings& settings);
+
+}  // namespace deltavol::volume
