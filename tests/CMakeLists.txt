@@ -8,7 +8,8 @@ function(deltavol_test name)
   add_executable(${name} ${ARGN})
   target_compile_options(${name} PRIVATE -Wall -Wextra)
   target_link_libraries(${name} PRIVATE deltavol_test_support deltavol::io deltavol::mesh
-                                        deltavol::spatial GTest::gmock GTest::gtest GTest::gtest_main)
+                                        deltavol::spatial deltavol::pipeline deltavol::synth
+                                        GTest::gmock GTest::gtest GTest::gtest_main)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 endfunction()
 
@@ -17,6 +18,9 @@ deltavol_test(io_cloud_test engine/io_cloud_test.cc engine/io_writers_test.cc)
 deltavol_test(mesh_test engine/weld_test.cc engine/topology_test.cc engine/normals_test.cc)
 deltavol_test(spatial_test engine/point_triangle_test.cc engine/closest_point_index_test.cc
                            engine/deviation_test.cc)
+deltavol_test(stages_test engine/preprocess_test.cc engine/registration_test.cc
+                          engine/offset_volume_test.cc engine/settings_json_test.cc)
+deltavol_test(pipeline_test engine/pipeline_test.cc engine/synth_test.cc)
 
 # End-to-end: the deltavol binary itself (exit codes, JSON output).
 add_executable(cli_test cli/inspect_cli_test.cc)

@@ -5,6 +5,7 @@
 #include <memory>
 #include <numeric>
 
+#include <Eigen/Geometry>
 #include <Eigen/SVD>
 #include <tbb/parallel_for.h>
 
@@ -111,7 +112,10 @@ StatusOr<RegistrationResult> RegisterIcp(std::span<const Vec3> scan,
     r.iterations = it + 1;
     const Transform step = RigidFit(a, b);
     r.T_mesh_scan = step * r.T_mesh_scan;
-    if (std::abs(prev_rms - rms) <= s.relative_tolerance * std::max(rms, 1e-12)) {
+    const double angle =
+        Eigen::AngleAxisd(Eigen::Matrix3d(step.topLeftCorner<3, 3>())).angle();
+    const bool tiny_step = step.topRightCorner<3, 1>().norm() < 1e-5 && angle < 1e-7;
+    if (tiny_step || std::abs(prev_rms - rms) <= s.relative_tolerance * std::max(rms, 1e-12)) {
       r.converged = true;
       break;
     }

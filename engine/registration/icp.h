@@ -30,10 +30,11 @@ struct IcpSettings {
   Target target = Target::kMeshSurface;
   size_t samples = 100000;
   // Scan points used per iteration (evenly strided subset); 0 = all.
-  size_t max_points = 50000;
-  int max_iterations = 100;
-  // Stop when the RMS changes by less than this fraction between iterations.
-  double relative_tolerance = 1e-7;
+  size_t max_points = 20000;
+  int max_iterations = 200;
+  // Stop when the RMS changes by less than this fraction between iterations, or when an
+  // iteration moves the scan by less than 1e-5 mm (translation) and 1e-7 rad (rotation).
+  double relative_tolerance = 1e-6;
   // Fraction of correspondences kept each iteration, the closest ones (trimmed ICP): the damaged
   // area and remaining outliers disagree with the CAD model and must not pull the fit.
   double trim_fraction = 0.9;

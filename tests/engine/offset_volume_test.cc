@@ -1,0 +1,154 @@
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "mesh/analysis.h"
+#include "mesh/submesh.h"
+#include "mesh/topology.h"
+#include "offset/mesh_offset.h"
+#include "support/shapes.h"
+#include "volume/delta_volume.h"
+
+namespace deltavol {
+namespace {
+
+// (n+1) x (n+1) nodes on z = 0 with spacing h, each quad split along the diagonal that points to
+// the centre, so that for n = 2 every triangle contains the centre node.
+mesh::Submesh FlatPatch(int n, double h) {
+  mesh::Submesh s;
+  for (int j = 0; j <= n; ++j) {
+    for (int i = 0; i <= n; ++i) s.mesh.vertices.emplace_back(i * h, j * h, 0);
+  }
+  auto id = [&](int i, int j) { return j * (n + 1) + i; };
+  for (int j = 0; j < n; ++j) {
+    for (int i = 0; i < n; ++i) {
+      const bool towards = (i < n / 2) == (j < n / 2);
+      if (towards) {
+        s.mesh.faces.emplace_back(id(i, j), id(i + 1, j), id(i + 1, j + 1));
+        s.mesh.faces.emplace_back(id(i, j), id(i + 1, j + 1), id(i, j + 1));
+      } else {
+        s.mesh.faces.emplace_back(id(i, j), id(i + 1, j), id(i, j + 1));
+        s.mesh.faces.emplace_back(id(i + 1, j), id(i + 1, j + 1), id(i, j + 1));
+      }
+    }
+  }
+  for (size_t v = 0; v < s.mesh.vertices.size(); ++v) s.parent_vertex.push_back(int32_t(v));
+  for (size_t f = 0; f < s.mesh.faces.size(); ++f) s.parent_face.push_back(int32_t(f));
+  return s;
+}
+
+std::vector<Vec3> PointsAtDepth(double extent, double depth, int n) {
+  std::vector<Vec3> p;
+  for (int j = 0; j < n; ++j) {
+    for (int i = 0; i < n; ++i) p.emplace_back((i + 0.5) * extent / n, (j + 0.5) * extent / n, -depth);
+  }
+  return p;
+}
+
+TEST(MeshOffset, FirstIterationIsTheMeanProjectedDistance) {
+  // 3x3 nodes: one internal node (the centre). Every point lies 1 mm below the flat patch, so
+  // every element's distance map holds -1 and Eq. (4) moves the centre by exactly -1.
+  const mesh::Submesh patch = FlatPatch(2, 1.0);
+  const std::vector<Vec3> normals(patch.mesh.vertices.size(), Vec3(0, 0, 1));
+  offset::OffsetSettings s;
+  s.max_iterations = 1;
+  auto r = offset::OffsetSegment(patch, normals, PointsAtDepth(2.0, 1.0, 40), s);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  EXPECT_EQ(r->iterations, 1);
+  EXPECT_NEAR(r->offsets[4], -1.0, 1e-12);
+  EXPECT_EQ(r->positions[4], Vec3(1, 1, -1));
+  for (int v = 0; v < 9; ++v) {
+    if (v == 4) continue;
+    EXPECT_EQ(r->boundary[v], 1);
+    EXPECT_EQ(r->positions[v], patch.mesh.vertices[v]) << "boundary node " << v << " moved";
+  }
+}
+
+TEST(MeshOffset, ConvergesOntoAFlatFloorWithBoundaryFixed) {
+  const mesh::Submesh patch = FlatPatch(8, 0.5);
+  const std::vector<Vec3> normals(patch.mesh.vertices.size(), Vec3(0, 0, 1));
+  // Points only over the inner square [1, 3]^2 at depth 0.5 (a flat-bottomed pocket).
+  std::vector<Vec3> pts;
+  for (const Vec3& p : PointsAtDepth(2.0, 0.5, 60)) pts.push_back(p + Vec3(1, 1, 0));
+  offset::OffsetSettings s;
+  s.max_iterations = 200;
+  s.tolerance_mm = 1e-7;
+  auto r = offset::OffsetSegment(patch, normals, pts, s);
+  ASSERT_TRUE(r.ok());
+  EXPECT_TRUE(r->converged);
+  for (size_t v = 0; v < patch.mesh.vertices.size(); ++v) {
+    const Vec3& p0 = patch.mesh.vertices[v];
+    if (r->boundary[v]) {
+      EXPECT_EQ(r->positions[v], p0);
+    } else if (p0.x() > 1.4 && p0.x() < 2.6 && p0.y() > 1.4 && p0.y() < 2.6) {
+      EXPECT_NEAR(r->offsets[v], -0.5, 5e-3) << p0.transpose();  // well inside the pocket
+    }
+  }
+}
+
+TEST(MeshOffset, SameResultWithOneAndManyThreads) {
+  const mesh::Submesh patch = FlatPatch(20, 0.25);
+  const std::vector<Vec3> normals(patch.mesh.vertices.size(), Vec3(0, 0, 1));
+  std::mt19937 rng(1);
+  std::uniform_real_distribution<double> u(0, 5);
+  std::normal_distribution<double> noise(0, 0.02);
+  std::vector<Vec3> pts;
+  for (int i = 0; i < 20000; ++i) {
+    const double x = u(rng), y = u(rng);
+    pts.emplace_back(x, y, -0.3 * std::sin(M_PI * x / 5) * std::sin(M_PI * y / 5) + noise(rng));
+  }
+  offset::OffsetResult a, b;
+  testing::WithThreads(1, [&] { a = *offset::OffsetSegment(patch, normals, pts, {}); });
+  testing::WithThreads(4, [&] { b = *offset::OffsetSegment(patch, normals, pts, {}); });
+  EXPECT_EQ(a.positions, b.positions);
+  EXPECT_EQ(a.iterations, b.iterations);
+  const auto va = volume::BuildDeltaVolume(patch, a, {});
+  const auto vb = volume::BuildDeltaVolume(patch, b, {});
+  EXPECT_EQ(va.volume_mm3, vb.volume_mm3);
+  // Analytic: integral of 0.3 sin(pi x/5) sin(pi y/5) over [0,5]^2 = 0.3 (10/pi)^2.
+  EXPECT_NEAR(va.volume_mm3, 0.3 * 100 / (M_PI * M_PI), 0.01 * 0.3 * 100 / (M_PI * M_PI));
+}
+
+TEST(DeltaVolume, ShellIsClosedAndItsVolumeIsThePyramid) {
+  // Centre node 0.75 mm below a 2 x 2 patch: the shell is a pyramid of volume base * h / 3.
+  const mesh::Submesh patch = FlatPatch(2, 1.0);
+  offset::OffsetResult off;
+  off.positions = patch.mesh.vertices;
+  off.offsets.assign(9, 0);
+  off.boundary.assign(9, 1);
+  off.boundary[4] = 0;
+  off.offsets[4] = -0.75;
+  off.positions[4] = Vec3(1, 1, -0.75);
+  volume::VolumeSettings s;
+  s.flatten_boundary = false;
+  const auto dv = volume::BuildDeltaVolume(patch, off, s);
+  EXPECT_TRUE(dv.closed);
+  EXPECT_NEAR(dv.volume_mm3, 4.0 * 0.75 / 3.0, 1e-12);
+  EXPECT_NEAR(dv.area_mm2, 4.0, 1e-12);
+  EXPECT_NEAR(dv.max_depth_mm, 0.75, 1e-12);
+  EXPECT_NEAR(dv.mean_depth_mm, 0.25, 1e-12);
+  EXPECT_NEAR(dv.centroid.z(), -0.75 / 4, 1e-12);  // a pyramid's centroid is a quarter up
+  EXPECT_EQ(dv.shell.faces.size(), 16u);
+  EXPECT_TRUE(mesh::IsWatertight(mesh::BuildTopology(dv.shell)));
+}
+
+TEST(DeltaVolume, FlatteningMovesBoundaryNodesWithinTheCadPlane) {
+  const mesh::Submesh patch = FlatPatch(6, 0.5);
+  const std::vector<Vec3> normals(patch.mesh.vertices.size(), Vec3(0, 0, 1));
+  std::vector<Vec3> pts;
+  for (const Vec3& p : PointsAtDepth(3.0, 0.2, 80)) {
+    const double r = (p - Vec3(1.5, 1.5, 0)).head<2>().norm();
+    pts.emplace_back(p.x(), p.y(), -std::max(0.0, 0.4 * (1 - r / 1.2)));
+  }
+  auto off = offset::OffsetSegment(patch, normals, pts, {});
+  ASSERT_TRUE(off.ok());
+  const auto dv = volume::BuildDeltaVolume(patch, *off, {});
+  EXPECT_TRUE(dv.closed);
+  for (const Vec3& v : dv.shell.vertices) EXPECT_LE(v.z(), 0.01);  // fitted within noise
+  for (size_t v = 0; v < patch.mesh.vertices.size(); ++v) {
+    if (off->boundary[v]) EXPECT_NEAR(dv.shell.vertices[v].z(), 0, 1e-9);  // stays on z = 0
+  }
+}
+
+}  // namespace
+}  // namespace deltavol

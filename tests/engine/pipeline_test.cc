@@ -1,0 +1,138 @@
+// End-to-end: generated cases with known delta volumes through the whole pipeline.
+#include <gtest/gtest.h>
+
+#include "mesh/analysis.h"
+#include "mesh/topology.h"
+#include "mesh/weld.h"
+#include "pipeline/pipeline.h"
+#include "support/shapes.h"
+#include "synth/synth.h"
+
+namespace deltavol {
+namespace {
+
+struct Case {
+  synth::SynthSettings settings;
+  synth::SynthCase data;
+  TriangleMesh welded;
+};
+
+Case Make(synth::Part part, int dents, uint32_t seed, double max_edge = 0.5) {
+  Case c;
+  c.settings.part = part;
+  c.settings.dents = dents;
+  c.settings.seed = seed;
+  c.settings.max_edge_mm = max_edge;
+  c.settings.size_mm = 36;
+  c.settings.spacing_mm = 0.22;
+  auto g = synth::Generate(c.settings);
+  EXPECT_TRUE(g.ok()) << g.status().ToString();
+  c.data = std::move(g).value();
+  c.welded = mesh::WeldMesh(c.data.ref)->mesh;
+  return c;
+}
+
+double TrueVolume(const Case& c) {
+  double v = 0;
+  for (const auto& d : c.data.dents) v += d.volume_vs_ref_mm3;
+  return v;
+}
+
+void ExpectShellsClosed(const pipeline::PipelineResult& r) {
+  for (const auto& reg : r.regions) {
+    EXPECT_TRUE(reg.volume.closed) << "region " << reg.id;
+    EXPECT_TRUE(mesh::IsWatertight(mesh::BuildTopology(reg.volume.shell)));
+    EXPECT_GT(reg.volume.volume_mm3, 0);
+  }
+}
+
+class DentedPart : public ::testing::TestWithParam<synth::Part> {};
+
+TEST_P(DentedPart, VolumeWithinOnePercent) {
+  const Case c = Make(GetParam(), 1, 11);
+  auto r = pipeline::Run(c.welded, c.data.scan, {});
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  ASSERT_EQ(r->regions.size(), 1u);
+  const double truth = TrueVolume(c);
+  EXPECT_NEAR(r->total_volume_mm3, truth, 0.01 * truth)
+      << synth::PartName(GetParam()) << ": " << r->total_volume_mm3 << " vs " << truth;
+  ExpectShellsClosed(*r);
+  EXPECT_NEAR(r->regions[0].volume.max_depth_mm, c.data.dents[0].depth, 0.1);
+  // Registration fits the undamaged surface to within the noise.
+  EXPECT_TRUE(r->registration.converged);
+  EXPECT_LT(r->registration.rms_mm, 0.03);
+  if (GetParam() == synth::Part::kBox) {
+    // No continuous symmetry: the pose itself is recovered (mean error over the scan), and the
+    // region is where the dent is in the CAD frame.
+    double err = 0;
+    const auto& T = r->registration.T_mesh_scan;
+    const auto& G = c.data.T_mesh_scan;
+    for (const Vec3& p : c.data.scan.points) {
+      err += ((T.topLeftCorner<3, 3>() * p + T.topRightCorner<3, 1>()) -
+              (G.topLeftCorner<3, 3>() * p + G.topRightCorner<3, 1>())).norm();
+    }
+    EXPECT_LT(err / c.data.scan.points.size(), 0.02);
+    const auto& d = c.data.dents[0];
+    EXPECT_LT((r->regions[0].volume.centroid - (d.center - d.normal * (d.radius - d.depth))).norm(),
+              1.0);
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Parts, DentedPart,
+                         ::testing::Values(synth::Part::kSphere, synth::Part::kCylinder,
+                                           synth::Part::kBox),
+                         [](const auto& info) { return std::string(synth::PartName(info.param)); });
+
+TEST(Pipeline, UndamagedPartYieldsNoRegion) {
+  const Case c = Make(synth::Part::kCylinder, 0, 5);
+  auto r = pipeline::Run(c.welded, c.data.scan, {});
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  EXPECT_EQ(r->regions.size(), 0u);
+  EXPECT_EQ(r->total_volume_mm3, 0.0);
+  EXPECT_EQ(pipeline::MergeShells(*r).faces.size(), 0u);
+}
+
+TEST(Pipeline, TwoDentsTwoRegionsSameWithOneAndManyThreads) {
+  const Case c = Make(synth::Part::kSphere, 2, 3);
+  pipeline::PipelineSettings one, many;
+  one.threads = 1;
+  many.threads = 2;
+  auto a = pipeline::Run(c.welded, c.data.scan, one);
+  auto b = pipeline::Run(c.welded, c.data.scan, many);
+  ASSERT_TRUE(a.ok() && b.ok());
+  ASSERT_EQ(a->regions.size(), 2u);
+  ASSERT_EQ(b->regions.size(), 2u);
+  EXPECT_EQ(a->total_volume_mm3, b->total_volume_mm3);
+  EXPECT_EQ(a->registration.T_mesh_scan, b->registration.T_mesh_scan);
+  for (size_t k = 0; k < 2; ++k) {
+    EXPECT_EQ(a->regions[k].volume.shell.vertices, b->regions[k].volume.shell.vertices);
+  }
+  const double truth = TrueVolume(c);
+  EXPECT_NEAR(a->total_volume_mm3, truth, 0.01 * truth);
+  ExpectShellsClosed(*a);
+}
+
+TEST(Pipeline, BadInputsAndCancellation) {
+  const Case c = Make(synth::Part::kBox, 1, 2);
+  EXPECT_EQ(pipeline::Run(c.welded, PointCloud(), {}).status().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(pipeline::Run(TriangleMesh(), c.data.scan, {}).status().code(),
+            StatusCode::kInvalidArgument);
+  pipeline::PipelineSettings bad;
+  bad.damage.threshold_mm = -1;
+  EXPECT_EQ(pipeline::Run(c.welded, c.data.scan, bad).status().code(), StatusCode::kInvalidArgument);
+  CancelToken cancel;
+  cancel.Cancel();
+  EXPECT_EQ(pipeline::Run(c.welded, c.data.scan, {}, registration::Transform::Identity(), nullptr,
+                          &cancel).status().code(),
+            StatusCode::kCancelled);
+  std::vector<std::string> stages;
+  auto ok = pipeline::Run(c.welded, c.data.scan, {}, registration::Transform::Identity(),
+                          [&](std::string_view s, double) { stages.emplace_back(s); });
+  ASSERT_TRUE(ok.ok());
+  EXPECT_EQ(stages.front(), "preprocess");
+  EXPECT_EQ(stages.back(), "done");
+  EXPECT_EQ(ok->timings_s.size(), 5u);
+}
+
+}  // namespace
+}  // namespace deltavol

@@ -1,0 +1,61 @@
+#include <gtest/gtest.h>
+
+#include "mesh/analysis.h"
+#include "mesh/topology.h"
+#include "mesh/weld.h"
+#include "synth/synth.h"
+
+namespace deltavol {
+namespace {
+
+synth::SynthSettings Small(synth::Part part) {
+  synth::SynthSettings s;
+  s.part = part;
+  s.size_mm = 30;
+  s.spacing_mm = 0.5;
+  s.stations = 3;
+  return s;
+}
+
+TEST(Synth, BoxTruthNumericMatchesClosedForm) {
+  // A box face is exact, so the column integration over the mesh must reproduce the cap.
+  auto c = synth::Generate(Small(synth::Part::kBox));
+  ASSERT_TRUE(c.ok()) << c.status().ToString();
+  ASSERT_EQ(c->dents.size(), 1u);
+  const auto& d = c->dents[0];
+  EXPECT_NEAR(d.volume_mm3, M_PI * 1.5 * 1.5 * (3 * 6 - 1.5) / 3, 1e-9);
+  EXPECT_NEAR(d.volume_vs_ref_mm3, d.volume_mm3, 5e-4 * d.volume_mm3);
+}
+
+TEST(Synth, CurvedTruthsAgreeWithEachOther) {
+  for (synth::Part p : {synth::Part::kSphere, synth::Part::kCylinder}) {
+    auto s = Small(p);
+    s.chord_mm = 0.001;  // fine tessellation: mesh and analytic part nearly coincide
+    auto c = synth::Generate(s);
+    ASSERT_TRUE(c.ok());
+    const auto& d = c->dents[0];
+    EXPECT_NEAR(d.volume_vs_ref_mm3, d.volume_mm3, 2e-3 * d.volume_mm3) << synth::PartName(p);
+  }
+}
+
+TEST(Synth, MeshesAreClosedAndTheScanIsPosed) {
+  for (synth::Part p : {synth::Part::kSphere, synth::Part::kCylinder, synth::Part::kBox}) {
+    auto s = Small(p);
+    s.max_edge_mm = 2;
+    auto c = synth::Generate(s);
+    ASSERT_TRUE(c.ok());
+    const auto w = mesh::WeldMesh(c->ref);
+    ASSERT_TRUE(w.ok());
+    EXPECT_TRUE(mesh::IsWatertight(mesh::BuildTopology(w->mesh))) << synth::PartName(p);
+    EXPECT_NEAR(mesh::SignedVolume(w->mesh), c->true_volume_mm3, 0.01 * c->true_volume_mm3);
+    EXPECT_GT(c->scan.points.size(), 1000u);
+    const Eigen::Matrix3d R = c->T_mesh_scan.topLeftCorner(3, 3);
+    EXPECT_NEAR(R.determinant(), 1.0, 1e-12);
+  }
+  auto bad = Small(synth::Part::kBox);
+  bad.dent_depth_mm = 7;  // deeper than the ball radius
+  EXPECT_FALSE(synth::Generate(bad).ok());
+}
+
+}  // namespace
+}  // namespace deltavol
