@@ -22,8 +22,9 @@ deltavol_test(stages_test engine/preprocess_test.cc engine/registration_test.cc
                           engine/offset_volume_test.cc engine/settings_json_test.cc)
 deltavol_test(pipeline_test engine/pipeline_test.cc engine/synth_test.cc)
 
-# End-to-end: the deltavol binary itself (exit codes, JSON output).
-add_executable(cli_test cli/inspect_cli_test.cc)
+# End-to-end: the deltavol binary itself (exit codes, files, JSON output).
+add_executable(cli_test cli/cli_support.cc cli/inspect_cli_test.cc cli/run_cli_test.cc)
+target_include_directories(cli_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(cli_test PRIVATE deltavol_test_support deltavol::io GTest::gmock GTest::gtest
                                        GTest::gtest_main)
 target_compile_definitions(cli_test PRIVATE DELTAVOL_BIN="$<TARGET_FILE:deltavol>")

@@ -1,5 +1,7 @@
 // `deltavol run`: the delta-volume pipeline on local files.
+#include <cmath>
 #include <csignal>
+#include <cstdlib>
 #include <cstdio>
 #include <filesystem>
 #include <string>
@@ -38,6 +40,8 @@ Options:
   --threshold-mm X         damage threshold below the CAD surface (default 0.1)
   --config FILE            settings JSON (docs/report.md, "settings"); flags override it
   --no-register            the scan is already in the mesh frame: skip ICP
+  --initial-transform M    first guess of T_mesh_scan: 16 numbers, row-major, comma-separated
+                           (with --no-register: the transform used as is)
   --threads N              worker threads (default: all cores)
   --json                   also print report.json on stdout
   --mesh-format FMT, --scan-format FMT, --weld-tolerance R, --skip-invalid-points,
@@ -54,10 +58,38 @@ CancelToken g_cancel;
 
 void OnSignal(int) { g_cancel.Cancel(); }
 
+// "r00,r01,...,r33": a rigid 4x4 transform, row-major.
+StatusOr<registration::Transform> ParseMatrix4(const std::string& text) {
+  std::vector<double> v;
+  size_t start = 0;
+  while (start <= text.size()) {
+    const size_t comma = std::min(text.find(',', start), text.size());
+    const std::string tok = text.substr(start, comma - start);
+    char* end = nullptr;
+    const double d = std::strtod(tok.c_str(), &end);
+    if (tok.empty() || end != tok.c_str() + tok.size() || !std::isfinite(d)) {
+      return InvalidArgumentError("--initial-transform: '" + tok + "' is not a number");
+    }
+    v.push_back(d);
+    start = comma + 1;
+  }
+  if (v.size() != 16) {
+    return InvalidArgumentError("--initial-transform needs 16 numbers, got " + std::to_string(v.size()));
+  }
+  registration::Transform T;
+  for (int i = 0; i < 16; ++i) T(i / 4, i % 4) = v[i];
+  const Eigen::Matrix3d R = T.topLeftCorner<3, 3>();
+  if ((R * R.transpose() - Eigen::Matrix3d::Identity()).norm() > 1e-6 || R.determinant() < 0 ||
+      (T.row(3) - Eigen::RowVector4d(0, 0, 0, 1)).norm() > 1e-12) {
+    return InvalidArgumentError("--initial-transform is not a rigid transform (rotation + translation)");
+  }
+  return T;
+}
+
 }  // namespace
 
 int RunRun(const std::vector<std::string>& argv) {
-  auto args = Args::Parse(argv, Union(kInputValueFlags, {"out", "threshold-mm", "config", "threads"}),
+  auto args = Args::Parse(argv, Union(kInputValueFlags, {"out", "threshold-mm", "config", "threads", "initial-transform"}),
                           Union(kInputBoolFlags, {"no-register", "json", "help"}));
   if (!args.ok()) return Fail("run", args.status());
   if (args->Has("help")) {
@@ -81,6 +113,12 @@ int RunRun(const std::vector<std::string>& argv) {
   if (!threads.ok()) return Fail("run", threads.status());
   settings.threads = static_cast<int>(*threads);
   if (args->Has("no-register")) settings.registration.enabled = false;
+  registration::Transform initial = registration::Transform::Identity();
+  if (auto text = args->Get("initial-transform")) {
+    auto parsed = ParseMatrix4(*text);
+    if (!parsed.ok()) return Fail("run", parsed.status());
+    initial = *parsed;
+  }
   if (auto w = args->GetDouble("weld-tolerance", settings.weld.relative_tolerance); w.ok()) {
     settings.weld.relative_tolerance = *w;
   }
@@ -102,8 +140,8 @@ int RunRun(const std::vector<std::string>& argv) {
   auto progress = [&](std::string_view stage, double f) {
     if (logger) logger->info("{:>3.0f}% {}", 100 * f, stage);
   };
-  auto result = pipeline::Run(mesh->weld.mesh, scan->read.cloud, settings,
-                              registration::Transform::Identity(), progress, &g_cancel);
+  auto result =
+      pipeline::Run(mesh->weld.mesh, scan->read.cloud, settings, initial, progress, &g_cancel);
   if (!result.ok()) return Fail("run", result.status());
 
   pipeline::ReportContext ctx;

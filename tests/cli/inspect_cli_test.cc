@@ -2,9 +2,9 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
-#include <cstdio>
 #include <string>
-#include <sys/wait.h>
+
+#include "cli/cli_support.h"
 
 #include "io/file_buffer.h"
 #include "io/writers.h"
@@ -15,26 +15,8 @@ namespace {
 
 using ::testing::HasSubstr;
 
-struct CliRun {
-  int exit_code;
-  std::string out;
-};
-
-// Runs the deltavol binary with `args`; stdout is captured, stderr appended after a marker.
-CliRun Deltavol(const std::string& args) {
-  const std::string err = testing::TempPath("stderr.txt");
-  const std::string cmd = std::string(DELTAVOL_BIN) + " " + args + " 2>" + err;
-  FILE* p = popen(cmd.c_str(), "r");
-  CliRun r{-1, ""};
-  char buf[4096];
-  size_t n;
-  while ((n = fread(buf, 1, sizeof(buf), p)) > 0) r.out.append(buf, n);
-  const int status = pclose(p);
-  r.exit_code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
-  auto e = io::ReadFile(err, 1 << 20);
-  if (e.ok()) r.out += "\n[stderr]\n" + std::string(e->view());
-  return r;
-}
+using testing::CliRun;
+using testing::Deltavol;
 
 TEST(InspectCli, MeshAndScanAsJson) {
   const std::string mesh = testing::TempPath("cube.stl"), scan = testing::TempPath("cube.xyz");

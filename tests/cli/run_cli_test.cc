@@ -1,0 +1,105 @@
+// `deltavol synth` + `deltavol run` end to end, through the binary.
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <filesystem>
+
+#include "cli/cli_support.h"
+#include "common/json_value.h"
+#include "io/file_buffer.h"
+#include "io/mesh_io.h"
+#include "io/writers.h"
+#include "support/shapes.h"
+
+namespace deltavol {
+namespace {
+
+using ::testing::HasSubstr;
+using testing::Deltavol;
+
+JsonValue ReadJson(const std::string& path) {
+  auto text = io::ReadFile(path, 1 << 26);
+  EXPECT_TRUE(text.ok()) << path;
+  auto v = ParseJson(text->view());
+  EXPECT_TRUE(v.ok()) << v.status().ToString();
+  return *v;
+}
+
+TEST(RunCli, SynthThenRunWritesShellsAndReport) {
+  const std::string dir = testing::TempPath("case-box");
+  auto r = Deltavol("synth --part box --size-mm 30 --max-edge-mm 0.5 --spacing-mm 0.25 --seed 4 "
+                    "--out " + dir);
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  const std::string out = dir + "/result";
+  r = Deltavol("run --mesh " + dir + "/ref.stl --scan " + dir + "/scan.ply --out " + out);
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  const JsonValue report = ReadJson(out + "/report.json");
+  const JsonValue gt = ReadJson(dir + "/gt.json");
+  const double truth = gt.Find("delta_volume_vs_ref_mm3")->as_number();
+  const double total = report.Find("total_volume_mm3")->as_number();
+  EXPECT_NEAR(total, truth, 0.01 * truth);
+  const auto& regions = report.Find("regions")->items();
+  ASSERT_EQ(regions.size(), 1u);
+  EXPECT_TRUE(regions[0].Find("closed")->as_bool());
+  EXPECT_EQ(regions[0].Find("file")->as_string(), "region-0.stl");
+  const auto* T = report.Path({"registration", "T_mesh_scan"});
+  ASSERT_TRUE(T && T->items().size() == 4 && T->items()[0].items().size() == 4);
+  EXPECT_TRUE(report.Path({"registration", "converged"})->as_bool());
+  EXPECT_EQ(report.Path({"settings", "damage", "threshold_mm"})->as_number(), 0.1);
+  for (const char* stage : {"preprocess", "registration", "segmentation", "offset_and_volume"}) {
+    EXPECT_NE(report.Path({"timings_s", stage}), nullptr) << stage;
+  }
+  // The region file is a closed mesh with the reported volume.
+  auto shell = io::ReadMesh(out + "/region-0.stl");
+  ASSERT_TRUE(shell.ok());
+  EXPECT_EQ(shell->mesh.faces.size(), regions[0].Find("triangles")->as_number());
+  auto all = io::ReadMesh(out + "/delta.stl");
+  ASSERT_TRUE(all.ok());
+  EXPECT_EQ(all->mesh.faces.size(), shell->mesh.faces.size());
+}
+
+TEST(RunCli, NoDamageIsSuccessWithAnEmptyDeltaAndConfigOverrides) {
+  const std::string dir = testing::TempPath("case-clean");
+  auto r = Deltavol("synth --part cylinder --size-mm 24 --max-edge-mm 0.6 --spacing-mm 0.3 "
+                    "--dents 0 --out " + dir);
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  const std::string config = dir + "/settings.json";
+  ASSERT_TRUE(io::WriteFileAtomic(config, R"({"offset": {"max_iterations": 5}})").ok());
+  r = Deltavol("run --json --config " + config + " --mesh " + dir + "/ref.stl --scan " + dir +
+               "/scan.ply --out " + dir + "/result");
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  EXPECT_THAT(r.out, HasSubstr("\"total_volume_mm3\": 0"));
+  EXPECT_THAT(r.out, HasSubstr("\"max_iterations\": 5"));
+  auto delta = io::ReadFile(dir + "/result/delta.stl", 1 << 20);
+  ASSERT_TRUE(delta.ok());
+  EXPECT_EQ(delta->view().size(), 84u);  // a valid binary STL with zero triangles
+}
+
+TEST(RunCli, BadArgumentsAndInputsExitWithTwo) {
+  const std::string mesh = testing::TempPath("run-box.stl");
+  ASSERT_TRUE(io::WriteStlBinary(mesh, testing::Box(Vec3(0, 0, 0), Vec3(10, 10, 10))).ok());
+  auto r = Deltavol("run --mesh " + mesh + " --scan " + testing::TempPath("none.ply") + " --out " +
+                    testing::TempPath("o"));
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr("no such file"));
+  r = Deltavol("run --mesh " + mesh);
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr("--out is required"));
+  const std::string bad_config = testing::TempPath("bad.json");
+  ASSERT_TRUE(io::WriteFileAtomic(bad_config, R"({"damage": {"threshold": 1}})").ok());
+  r = Deltavol("run --config " + bad_config + " --mesh " + mesh + " --scan x.ply --out o");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr("damage.threshold: unknown setting"));
+  r = Deltavol("run --initial-transform 1,2,3 --mesh " + mesh + " --scan x.ply --out o");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr("16 numbers"));
+  r = Deltavol("synth --part teapot --out " + testing::TempPath("t"));
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr("unknown part"));
+  r = Deltavol("run --help");
+  EXPECT_EQ(r.exit_code, 0);
+  EXPECT_THAT(r.out, HasSubstr("Exit codes"));
+}
+
+}  // namespace
+}  // namespace deltavol
