@@ -11,3 +11,7 @@ target_link_libraries(closest_point_bench PRIVATE deltavol_bench_support deltavo
                                                   deltavol::mesh deltavol::spatial embree)
 target_compile_definitions(closest_point_bench PRIVATE
   DELTAVOL_OPEN3D_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/open3d_closest.py")
+
+add_executable(pipeline_bench pipeline_bench.cc)
+target_link_libraries(pipeline_bench PRIVATE deltavol_bench_support deltavol::pipeline
+                                             deltavol::synth)
