@@ -1,4 +1,4 @@
-// Closest-point throughput: ClosestPointIndex (compact BVH, Morton-sorted queries and faces,
+// Closest-point throughput: ClosestPointIndex (Morton-sorted queries and faces, radius seeding,
 // float pre-rejection) against the naive loop Open3D's RaycastingScene runs (naive_closest.h),
 // and against Open3D itself when python3-open3d is installed, with ablations of each lever.
 // Same mesh, same points, same run; JSON on stdout.
@@ -119,8 +119,8 @@ int main(int argc, char** argv) {
     const TriangleMesh mesh = bench::RibbedTorus(target);
     const auto q = bench::ScanLikeQueries(mesh, n_queries, 0.05, 0.02, 7);
     const bench::NaiveClosest naive(mesh);
-    auto index = Build(mesh, /*compact=*/true);
-    auto robust = Build(mesh, /*compact=*/false);
+    auto index = Build(mesh, /*compact=*/false);  // the default layout
+    auto compact = Build(mesh, /*compact=*/true);
     std::vector<double> naive_d;
     std::vector<int32_t> naive_f;
     std::vector<spatial::ClosestPoint> ours;
@@ -138,7 +138,8 @@ int main(int argc, char** argv) {
         bench::MedianSeconds(reps, [&] { index->QueryBatch(q, unsorted, &scratch); });
     const double t_unseeded =
         bench::MedianSeconds(reps, [&] { index->QueryBatch(q, unseeded, &scratch); });
-    const double t_robust = bench::MedianSeconds(reps, [&] { robust->QueryBatch(q, {}, &scratch); });
+    const double t_compact =
+        bench::MedianSeconds(reps, [&] { compact->QueryBatch(q, {}, &scratch); });
     Open3dResult o3d;
     if (open3d) o3d = RunOpen3d(mesh, q, reps);
 
@@ -147,11 +148,11 @@ int main(int argc, char** argv) {
     w.Key("build");
     w.BeginObject();
     w.Field("naive_scene_s", naive.build_seconds());
-    w.Field("compact_bvh_s", index->stats().bvh_seconds);
-    w.Field("robust_bvh_s", robust->stats().bvh_seconds);
+    w.Field("robust_bvh_s", index->stats().bvh_seconds);
+    w.Field("compact_bvh_s", compact->stats().bvh_seconds);
     w.Field("index_total_s", index->stats().build_seconds);
-    w.Field("compact_bvh_bytes_per_triangle", double(index->stats().bvh_bytes) / mesh.faces.size());
-    w.Field("robust_bvh_bytes_per_triangle", double(robust->stats().bvh_bytes) / mesh.faces.size());
+    w.Field("robust_bvh_bytes_per_triangle", double(index->stats().bvh_bytes) / mesh.faces.size());
+    w.Field("compact_bvh_bytes_per_triangle", double(compact->stats().bvh_bytes) / mesh.faces.size());
     w.Field("index_arrays_bytes_per_triangle",
             double(index->stats().index_bytes) / mesh.faces.size());
     w.EndObject();
@@ -161,7 +162,7 @@ int main(int argc, char** argv) {
     w.Field("deltavol_default", n_queries / t_ours);
     w.Field("deltavol_unsorted", n_queries / t_unsorted);
     w.Field("deltavol_unseeded", n_queries / t_unseeded);
-    w.Field("deltavol_robust_bvh", n_queries / t_robust);
+    w.Field("deltavol_compact_bvh", n_queries / t_compact);
     if (o3d.ran) w.Field("open3d", n_queries / o3d.query_s);
     w.EndObject();
     w.Key("ratios");

@@ -31,10 +31,10 @@
 namespace deltavol::spatial {
 
 struct IndexSettings {
-  // Embree scene layout. true: RTC_SCENE_FLAG_COMPACT (4-wide BVH, index-only leaves; point
-  // queries read our own vertex arrays, so nothing is lost). false: RTC_SCENE_FLAG_ROBUST with
-  // the 8-wide layout Open3D uses. See bench/closest_point_bench for the measured difference.
-  bool compact = true;
+  // Embree scene layout. false (default): RTC_SCENE_FLAG_ROBUST, 8-wide BVH, ~81 B/triangle.
+  // true: RTC_SCENE_FLAG_COMPACT, 4-wide BVH with index-only leaves, ~54 B/triangle, measured
+  // 5-25 % slower for point queries (docs/benchmarks.md).
+  bool compact = false;
   // RTC_BUILD_QUALITY_HIGH (SAH with spatial splits off) instead of MEDIUM.
   bool high_quality = false;
 };
