@@ -13,6 +13,7 @@ find_package(embree 3 REQUIRED)
 find_package(TBB REQUIRED)
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 find_package(spdlog REQUIRED)
+find_package(nanoflann REQUIRED)
 
 add_subdirectory(engine)
 add_subdirectory(client)

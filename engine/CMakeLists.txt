@@ -29,7 +29,7 @@ deltavol_engine_library(spatial
   SOURCES spatial/point_triangle.cc spatial/morton.cc spatial/closest_point_index.cc spatial/deviation.cc
           spatial/point_kdtree.cc spatial/ray_caster.cc
   PUBLIC deltavol::mesh
-  PRIVATE embree)
+  PRIVATE embree nanoflann::nanoflann)
 
 deltavol_engine_library(preprocess
   SOURCES preprocess/outlier_removal.cc preprocess/mesh_sampling.cc

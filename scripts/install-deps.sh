@@ -7,7 +7,7 @@ PACKAGES=(
   # toolchain
   g++ cmake ninja-build
   # engine
-  libembree-dev libtbb-dev libeigen3-dev libspdlog-dev
+  libembree-dev libtbb-dev libeigen3-dev libspdlog-dev libnanoflann-dev
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev
 )
