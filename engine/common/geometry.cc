@@ -5,6 +5,24 @@
 
 namespace deltavol {
 
+Status ValidateMesh(const TriangleMesh& mesh) {
+  const int64_t nv = static_cast<int64_t>(mesh.vertices.size());
+  for (size_t f = 0; f < mesh.faces.size(); ++f) {
+    for (int k = 0; k < 3; ++k) {
+      if (mesh.faces[f][k] < 0 || mesh.faces[f][k] >= nv) {
+        return InvalidArgumentError("face " + std::to_string(f) + " references vertex " +
+                                    std::to_string(mesh.faces[f][k]) + " of " + std::to_string(nv));
+      }
+    }
+  }
+  for (size_t v = 0; v < mesh.vertices.size(); ++v) {
+    if (!mesh.vertices[v].allFinite()) {
+      return InvalidArgumentError("vertex " + std::to_string(v) + " has a NaN or infinite coordinate");
+    }
+  }
+  return OkStatus();
+}
+
 Aabb ComputeAabb(std::span<const Vec3> points) {
   return tbb::parallel_reduce(
       tbb::blocked_range<size_t>(0, points.size(), 1 << 14), Aabb(),

@@ -12,6 +12,8 @@
 #include <Eigen/Core>
 #include <Eigen/Geometry>
 
+#include "common/status.h"
+
 namespace deltavol {
 
 using Vec3 = Eigen::Vector3d;
@@ -48,6 +50,10 @@ struct Aabb {
   Vec3 extent() const { return empty() ? Vec3::Zero() : Vec3(max - min); }
   double diagonal() const { return empty() ? 0.0 : (max - min).norm(); }
 };
+
+// INVALID_ARGUMENT naming the first face whose vertex index is out of range, or the first
+// non-finite vertex.
+Status ValidateMesh(const TriangleMesh& mesh);
 
 // Bounding box of a set of points (parallel).
 Aabb ComputeAabb(std::span<const Vec3> points);

@@ -92,16 +92,7 @@ StatusOr<WeldResult> WeldMesh(const TriangleMesh& input, const WeldSettings& set
   if (!(settings.relative_tolerance >= 0)) {
     return InvalidArgumentError("weld relative_tolerance must be >= 0");
   }
-  const int64_t nv = static_cast<int64_t>(input.vertices.size());
-  for (size_t f = 0; f < input.faces.size(); ++f) {
-    for (int k = 0; k < 3; ++k) {
-      if (input.faces[f][k] < 0 || input.faces[f][k] >= nv) {
-        return InvalidArgumentError("face " + std::to_string(f) + " references vertex " +
-                                    std::to_string(input.faces[f][k]) + " of " +
-                                    std::to_string(nv));
-      }
-    }
-  }
+  DELTAVOL_RETURN_IF_ERROR(ValidateMesh(input));
   WeldResult out;
   out.input_vertices = input.vertices.size();
   out.input_faces = input.faces.size();

@@ -225,18 +225,7 @@ StatusOr<std::unique_ptr<ClosestPointIndex>> ClosestPointIndex::Build(
   if (mesh.faces.size() > static_cast<size_t>(INT32_MAX / 3)) {
     return InvalidArgumentError("mesh has too many triangles for the index");
   }
-  const int64_t nv = static_cast<int64_t>(mesh.vertices.size());
-  for (size_t f = 0; f < mesh.faces.size(); ++f) {
-    for (int k = 0; k < 3; ++k) {
-      if (mesh.faces[f][k] < 0 || mesh.faces[f][k] >= nv) {
-        return InvalidArgumentError("face " + std::to_string(f) + " references vertex " +
-                                    std::to_string(mesh.faces[f][k]) + " of " + std::to_string(nv));
-      }
-    }
-  }
-  for (const Vec3& v : mesh.vertices) {
-    if (!v.allFinite()) return InvalidArgumentError("mesh has a NaN or infinite vertex");
-  }
+  DELTAVOL_RETURN_IF_ERROR(ValidateMesh(mesh));
   auto impl = std::make_unique<Impl>();
   impl->mesh = std::move(mesh);
   const TriangleMesh& m = impl->mesh;
