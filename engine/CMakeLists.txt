@@ -36,7 +36,7 @@ deltavol_engine_library(preprocess
   PUBLIC deltavol::spatial)
 
 deltavol_engine_library(registration
-  SOURCES registration/icp.cc
+  SOURCES registration/icp.cc registration/robust_registration.cc
   PUBLIC deltavol::spatial deltavol::preprocess)
 
 deltavol_engine_library(segmentation

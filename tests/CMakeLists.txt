@@ -19,7 +19,8 @@ deltavol_test(mesh_test engine/weld_test.cc engine/topology_test.cc engine/norma
 deltavol_test(spatial_test engine/point_triangle_test.cc engine/closest_point_index_test.cc
                            engine/deviation_test.cc)
 deltavol_test(stages_test engine/preprocess_test.cc engine/registration_test.cc
-                          engine/offset_volume_test.cc engine/settings_json_test.cc)
+                          engine/offset_volume_test.cc engine/settings_json_test.cc
+                          engine/robust_registration_test.cc)
 deltavol_test(pipeline_test engine/pipeline_test.cc engine/synth_test.cc)
 
 # End-to-end: the deltavol binary itself (exit codes, files, JSON output).

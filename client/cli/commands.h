@@ -10,6 +10,7 @@ namespace deltavol::cli {
 inline constexpr int kExitOk = 0;
 inline constexpr int kExitFailure = 1;     // internal error
 inline constexpr int kExitBadInput = 2;    // bad arguments or unreadable / invalid input files
+inline constexpr int kExitMismatch = 3;    // the scan does not match the part
 inline constexpr int kExitCancelled = 4;   // interrupted (SIGINT / SIGTERM)
 
 // argv[0] is the subcommand name.

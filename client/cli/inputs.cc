@@ -16,9 +16,9 @@ int Fail(const char* command, const Status& st) {
   switch (st.code()) {
     case StatusCode::kInvalidArgument:
     case StatusCode::kNotFound:
-    case StatusCode::kFailedPrecondition:
     case StatusCode::kOutOfRange:
       return kExitBadInput;
+    case StatusCode::kFailedPrecondition: return kExitMismatch;
     case StatusCode::kCancelled: return kExitCancelled;
     default: return kExitFailure;
   }

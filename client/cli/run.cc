@@ -39,9 +39,11 @@ Options:
   --out DIR                output directory, created if missing (required)
   --threshold-mm X         damage threshold below the CAD surface (default 0.1)
   --config FILE            settings JSON (docs/report.md, "settings"); flags override it
-  --no-register            the scan is already in the mesh frame: skip ICP
-  --initial-transform M    first guess of T_mesh_scan: 16 numbers, row-major, comma-separated
-                           (with --no-register: the transform used as is)
+  --no-register            the scan is already in the mesh frame: skip registration
+  --initial-transform M    first guess of T_mesh_scan: 16 numbers, row-major, comma-separated;
+                           skips the global search (with --no-register: used as is)
+  --registration M         robust (default: global alignment + robust point-to-plane) or
+                           paper_icp (the paper's point-to-point ICP from the given pose)
   --threads N              worker threads (default: all cores)
   --json                   also print report.json on stdout
   --mesh-format FMT, --scan-format FMT, --weld-tolerance R, --skip-invalid-points,
@@ -51,6 +53,7 @@ Exit codes:
   0  success (also when no damage is found)
   1  internal error
   2  bad arguments or bad input (the message names the file and the problem)
+  3  the scan does not match the part (registration found too few inliers)
   4  cancelled (SIGINT / SIGTERM)
 )";
 
@@ -89,7 +92,9 @@ StatusOr<registration::Transform> ParseMatrix4(const std::string& text) {
 }  // namespace
 
 int RunRun(const std::vector<std::string>& argv) {
-  auto args = Args::Parse(argv, Union(kInputValueFlags, {"out", "threshold-mm", "config", "threads", "initial-transform"}),
+  auto args = Args::Parse(argv, Union(kInputValueFlags,
+                                {"out", "threshold-mm", "config", "threads", "initial-transform",
+                                 "registration"}),
                           Union(kInputBoolFlags, {"no-register", "json", "help"}));
   if (!args.ok()) return Fail("run", args.status());
   if (args->Has("help")) {
@@ -113,7 +118,16 @@ int RunRun(const std::vector<std::string>& argv) {
   if (!threads.ok()) return Fail("run", threads.status());
   settings.threads = static_cast<int>(*threads);
   if (args->Has("no-register")) settings.registration.enabled = false;
-  registration::Transform initial = registration::Transform::Identity();
+  if (auto m = args->Get("registration")) {
+    if (*m == "robust") {
+      settings.registration.method = pipeline::PipelineSettings::Registration::Method::kRobust;
+    } else if (*m == "paper_icp") {
+      settings.registration.method = pipeline::PipelineSettings::Registration::Method::kPaperIcp;
+    } else {
+      return Fail("run", InvalidArgumentError("--registration must be robust or paper_icp"));
+    }
+  }
+  std::optional<registration::Transform> initial;
   if (auto text = args->Get("initial-transform")) {
     auto parsed = ParseMatrix4(*text);
     if (!parsed.ok()) return Fail("run", parsed.status());

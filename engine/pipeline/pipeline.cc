@@ -31,7 +31,7 @@ class StageTimer {
 
 StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& scan,
                                    const PipelineSettings& s,
-                                   const registration::Transform& initial,
+                                   const std::optional<registration::Transform>& initial,
                                    const ProgressFn& progress, const CancelToken* cancel) {
   auto report = [&](const char* stage, double f) {
     if (progress) progress(stage, f);
@@ -65,11 +65,29 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
   DELTAVOL_ASSIGN_OR_RETURN(auto index, spatial::ClosestPointIndex::Build(mesh));
   timer.Done("index");
 
-  // 2. Registration (Sec. 4.1, Eq. 1).
+  // 2. Registration (Sec. 4.1, Eq. 1; robust by default).
   report("registration", 0.15);
-  DELTAVOL_ASSIGN_OR_RETURN(r.registration, registration::RegisterIcp(clean, *index,
-                                                                      s.registration, initial,
-                                                                      cancel));
+  const registration::Transform T0 = initial.value_or(registration::Transform::Identity());
+  r.registration.T_mesh_scan = T0;
+  if (s.registration.enabled &&
+      s.registration.method == PipelineSettings::Registration::Method::kPaperIcp) {
+    DELTAVOL_ASSIGN_OR_RETURN(r.registration,
+                              registration::RegisterIcp(clean, *index, s.icp, T0, cancel));
+  } else if (s.registration.enabled) {
+    DELTAVOL_ASSIGN_OR_RETURN(auto robust,
+                              registration::RegisterRobust(clean, *index, s.robust_registration,
+                                                           initial.has_value(), T0, cancel));
+    r.registration = robust.fit;
+    r.registration_sigma_mm = robust.sigma_mm;
+    r.hypothesis_score = robust.hypothesis_score;
+    r.runner_up_score = robust.runner_up_score;
+    if (robust.hypothesis >= 0 && robust.runner_up_score > 0.95 * robust.hypothesis_score) {
+      r.warnings.push_back("registration: another pose fits almost as well (inlier fraction " +
+                           std::to_string(robust.runner_up_score) + " vs " +
+                           std::to_string(robust.hypothesis_score) +
+                           "): the part may be symmetric");
+    }
+  }
   const std::vector<Vec3> registered = registration::TransformPoints(r.registration.T_mesh_scan, clean);
   if (s.registration.enabled && !r.registration.converged) {
     r.warnings.push_back("registration did not converge in " +
@@ -135,7 +153,8 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
 
 StatusOr<PipelineResult> Run(const TriangleMesh& mesh, const PointCloud& scan,
                              const PipelineSettings& settings,
-                             const registration::Transform& initial, const ProgressFn& progress,
+                             const std::optional<registration::Transform>& initial,
+                             const ProgressFn& progress,
                              const CancelToken* cancel) {
   if (settings.threads < 0) return InvalidArgumentError("threads must be >= 0");
   tbb::task_arena arena(settings.threads > 0 ? settings.threads : tbb::task_arena::automatic);

@@ -7,6 +7,7 @@
 // and registration.T_mesh_scan maps scan points into it. Units: mm.
 #pragma once
 
+#include <optional>
 #include <string>
 #include <utility>
 #include <vector>
@@ -18,6 +19,7 @@
 #include "offset/mesh_offset.h"
 #include "preprocess/outlier_removal.h"
 #include "registration/icp.h"
+#include "registration/robust_registration.h"
 #include "segmentation/segmentation.h"
 #include "volume/delta_volume.h"
 
@@ -29,7 +31,15 @@ inline constexpr const char* kPipelineVersion = "0.1.0";
 struct PipelineSettings {
   mesh::WeldSettings weld;
   preprocess::RadiusOutlierSettings outliers;
-  registration::IcpSettings registration;
+  struct Registration {
+    bool enabled = true;  // false: the scan is used in the pose given (--no-register)
+    // kRobust: global alignment + robust point-to-plane (robust_registration.h);
+    // kPaperIcp: the paper's point-to-point ICP from the given pose (icp.h).
+    enum class Method { kRobust, kPaperIcp };
+    Method method = Method::kRobust;
+  } registration;
+  registration::IcpSettings icp;
+  registration::RobustSettings robust_registration;
   segmentation::DamageSettings damage;
   offset::OffsetSettings offset;
   volume::VolumeSettings volume;
@@ -58,6 +68,9 @@ struct PipelineResult {
   double outlier_radius_mm = 0;
   double median_spacing_mm = 0;
   registration::RegistrationResult registration;
+  double registration_sigma_mm = 0;   // robust residual scale (robust method)
+  double hypothesis_score = 0;        // coarse alignment: best and runner-up inlier fractions
+  double runner_up_score = 0;
   uint64_t damaged_points = 0;
   uint64_t excess_points = 0;
   uint64_t outside_alpha_boxes = 0;
@@ -70,12 +83,14 @@ struct PipelineResult {
 };
 
 // `mesh` must be welded (mesh::WeldMesh). INVALID_ARGUMENT for bad settings or inputs (empty
-// scan, empty mesh); CANCELLED when `cancel` fires; INTERNAL / RESOURCE_EXHAUSTED if third-party
+// scan, empty mesh); FAILED_PRECONDITION when the scan does not match the part; CANCELLED when
+// `cancel` fires; INTERNAL / RESOURCE_EXHAUSTED if third-party
 // code throws (caught here, the job boundary).
+// `initial_T_mesh_scan`, when given, is the first guess of the pose (no global search).
 StatusOr<PipelineResult> Run(const TriangleMesh& mesh, const PointCloud& scan,
                              const PipelineSettings& settings,
-                             const registration::Transform& initial_T_mesh_scan =
-                                 registration::Transform::Identity(),
+                             const std::optional<registration::Transform>& initial_T_mesh_scan =
+                                 std::nullopt,
                              const ProgressFn& progress = nullptr,
                              const CancelToken* cancel = nullptr);
 

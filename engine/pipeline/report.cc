@@ -63,6 +63,13 @@ std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
   w.Field("converged", r.registration.converged);
   w.Field("inlier_fraction", r.registration.inlier_fraction);
   w.Field("points_used", r.registration.points_used);
+  w.Field("method", !settings.registration.enabled ? "none"
+                    : settings.registration.method == PipelineSettings::Registration::Method::kPaperIcp
+                        ? "paper_icp"
+                        : "robust");
+  w.Field("residual_sigma_mm", r.registration_sigma_mm);
+  w.Field("hypothesis_score", r.hypothesis_score);
+  w.Field("runner_up_score", r.runner_up_score);
   w.EndObject();
   w.Key("segmentation");
   w.BeginObject();

@@ -8,6 +8,7 @@ namespace deltavol::pipeline {
 namespace {
 
 using Target = registration::IcpSettings::Target;
+using Method = PipelineSettings::Registration::Method;
 
 // Calls v.Section(name, body) for each stage and v.Field(name, ref) for each setting.
 template <typename V>
@@ -21,12 +22,29 @@ void Visit(PipelineSettings& s, V& v) {
   });
   v.Section("registration", [&] {
     v.Field("enabled", s.registration.enabled);
-    v.Field("target", s.registration.target);
-    v.Field("samples", s.registration.samples);
-    v.Field("max_points", s.registration.max_points);
-    v.Field("max_iterations", s.registration.max_iterations);
-    v.Field("relative_tolerance", s.registration.relative_tolerance);
-    v.Field("trim_fraction", s.registration.trim_fraction);
+    v.Field("method", s.registration.method);
+  });
+  v.Section("icp", [&] {
+    v.Field("target", s.icp.target);
+    v.Field("samples", s.icp.samples);
+    v.Field("max_points", s.icp.max_points);
+    v.Field("max_iterations", s.icp.max_iterations);
+    v.Field("relative_tolerance", s.icp.relative_tolerance);
+    v.Field("trim_fraction", s.icp.trim_fraction);
+  });
+  v.Section("robust_registration", [&] {
+    auto& r = s.robust_registration;
+    v.Field("global", r.global);
+    v.Field("coarse_points", r.coarse_points);
+    v.Field("coarse_iterations", r.coarse_iterations);
+    v.Field("max_points", r.max_points);
+    v.Field("max_iterations", r.max_iterations);
+    v.Field("final_iterations", r.final_iterations);
+    v.Field("tolerance_mm", r.tolerance_mm);
+    v.Field("tukey_c", r.tukey_c);
+    v.Field("min_sigma_mm", r.min_sigma_mm);
+    v.Field("inlier_distance_mm", r.inlier_distance_mm);
+    v.Field("min_inlier_fraction", r.min_inlier_fraction);
   });
   v.Section("damage", [&] {
     v.Field("threshold_mm", s.damage.threshold_mm);
@@ -60,6 +78,9 @@ struct Writer {
   void Field(const char* name, int& v) { w->Field(name, static_cast<int64_t>(v)); }
   void Field(const char* name, uint64_t& v) { w->Field(name, v); }
   void Field(const char* name, Target& v) { w->Field(name, TargetName(v)); }
+  void Field(const char* name, Method& v) {
+    w->Field(name, v == Method::kPaperIcp ? "paper_icp" : "robust");
+  }
   void Top(const char* name, int& v) { Field(name, v); }
 };
 
@@ -131,6 +152,13 @@ struct Reader {
     if (v->is_string() && v->as_string() == "mesh_surface") out = Target::kMeshSurface;
     else if (v->is_string() && v->as_string() == "mesh_samples") out = Target::kMeshSamples;
     else Fail(name, "must be \"mesh_surface\" or \"mesh_samples\"");
+  }
+  void Field(const char* name, Method& out) {
+    const JsonValue* v = Get(name);
+    if (!v) return;
+    if (v->is_string() && v->as_string() == "robust") out = Method::kRobust;
+    else if (v->is_string() && v->as_string() == "paper_icp") out = Method::kPaperIcp;
+    else Fail(name, "must be \"robust\" or \"paper_icp\"");
   }
   void Top(const char* name, int& out) {
     top_known.insert(name);

@@ -55,7 +55,6 @@ StatusOr<RegistrationResult> RegisterIcp(std::span<const Vec3> scan,
   if (scan.size() < 3) return InvalidArgumentError("registration needs at least 3 scan points");
   RegistrationResult r;
   r.T_mesh_scan = initial;
-  if (!s.enabled) return r;
 
   // Evenly strided subset of the scan.
   const size_t stride =

@@ -22,7 +22,6 @@ namespace deltavol::registration {
 using Transform = Eigen::Matrix4d;
 
 struct IcpSettings {
-  bool enabled = true;
   // Correspondence target. kMeshSamples: the paper's P_sampling, `samples` points sampled on the
   // mesh (nearest neighbour in a k-d tree). kMeshSurface: the closest point on the mesh itself
   // through the BVH (no sampling error; default).

@@ -122,11 +122,11 @@ TEST(Pipeline, BadInputsAndCancellation) {
   EXPECT_EQ(pipeline::Run(c.welded, c.data.scan, bad).status().code(), StatusCode::kInvalidArgument);
   CancelToken cancel;
   cancel.Cancel();
-  EXPECT_EQ(pipeline::Run(c.welded, c.data.scan, {}, registration::Transform::Identity(), nullptr,
+  EXPECT_EQ(pipeline::Run(c.welded, c.data.scan, {}, std::nullopt, nullptr,
                           &cancel).status().code(),
             StatusCode::kCancelled);
   std::vector<std::string> stages;
-  auto ok = pipeline::Run(c.welded, c.data.scan, {}, registration::Transform::Identity(),
+  auto ok = pipeline::Run(c.welded, c.data.scan, {}, std::nullopt,
                           [&](std::string_view s, double) { stages.emplace_back(s); });
   ASSERT_TRUE(ok.ok());
   EXPECT_EQ(stages.front(), "preprocess");

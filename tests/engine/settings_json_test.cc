@@ -29,7 +29,8 @@ TEST(Json, ParsesAndRejects) {
 TEST(SettingsJson, RoundTripAndErrors) {
   pipeline::PipelineSettings s;
   s.damage.threshold_mm = 0.25;
-  s.registration.target = registration::IcpSettings::Target::kMeshSamples;
+  s.icp.target = registration::IcpSettings::Target::kMeshSamples;
+  s.registration.method = pipeline::PipelineSettings::Registration::Method::kPaperIcp;
   s.offset.max_iterations = 7;
   s.outliers.enabled = false;
   s.threads = 3;
@@ -54,7 +55,7 @@ TEST(SettingsJson, RoundTripAndErrors) {
               HasSubstr("offsets: unknown setting"));
   EXPECT_THAT(pipeline::ReadSettingsJson(R"({"offset": {"max_iterations": 2.5}})", &partial).message(),
               HasSubstr("must be an integer"));
-  EXPECT_THAT(pipeline::ReadSettingsJson(R"({"registration": {"target": "points"}})", &partial)
+  EXPECT_THAT(pipeline::ReadSettingsJson(R"({"icp": {"target": "points"}})", &partial)
                   .message(),
               HasSubstr("mesh_surface"));
 }

@@ -1,0 +1,248 @@
+#include "registration/robust_registration.h"
+
+#include <algorithm>
+#include <cmath>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+#include <Eigen/Geometry>
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_reduce.h>
+#include <tbb/partitioner.h>
+
+#include "preprocess/mesh_sampling.h"
+
+namespace deltavol::registration {
+namespace {
+
+using Mat6 = Eigen::Matrix<double, 6, 6>;
+using Vec6 = Eigen::Matrix<double, 6, 1>;
+
+struct Normal6 {
+  Mat6 H = Mat6::Zero();
+  Vec6 g = Vec6::Zero();
+  double wsum = 0, wr2 = 0;
+  Normal6& operator+=(const Normal6& o) {
+    H += o.H;
+    g += o.g;
+    wsum += o.wsum;
+    wr2 += o.wr2;
+    return *this;
+  }
+};
+
+std::vector<Vec3> Strided(std::span<const Vec3> pts, size_t max) {
+  const size_t stride = max == 0 ? 1 : std::max<size_t>(1, (pts.size() + max - 1) / max);
+  std::vector<Vec3> out;
+  for (size_t i = 0; i < pts.size(); i += stride) out.push_back(pts[i]);
+  return out;
+}
+
+Transform Exp(const Vec6& x) {
+  Transform T = Transform::Identity();
+  const Vec3 w = x.head<3>();
+  const double a = w.norm();
+  T.topLeftCorner<3, 3>() =
+      a > 0 ? Eigen::AngleAxisd(a, w / a).toRotationMatrix() : Eigen::Matrix3d::Identity();
+  T.topRightCorner<3, 1>() = x.tail<3>();
+  return T;
+}
+
+// Robust scale: 1.4826 x median |residual| (MAD around zero), floored.
+double RobustSigma(std::vector<double> r, double floor) {
+  if (r.empty()) return floor;
+  for (double& v : r) v = std::abs(v);
+  std::nth_element(r.begin(), r.begin() + r.size() / 2, r.end());
+  return std::max(1.4826 * r[r.size() / 2], floor);
+}
+
+struct FitState {
+  Transform T;
+  double sigma;
+  int iterations = 0;
+  bool converged = false;
+};
+
+// Point-to-plane Gauss-Newton with Tukey weights on `pts` starting at `T`.
+// `radius`: the part's half-diagonal, to turn the rotation step into a point move.
+FitState Refine(std::span<const Vec3> pts, const spatial::ClosestPointIndex& mesh,
+                const RobustSettings& s, Transform T, double sigma, int iterations, double radius,
+                const CancelToken* cancel) {
+  FitState st{T, sigma};
+  const auto& faces = mesh.pseudo_normals().face;
+  std::vector<double> res(pts.size());
+  for (int it = 0; it < iterations; ++it) {
+    if (cancel && cancel->cancelled()) break;
+    const std::vector<Vec3> moved = TransformPoints(st.T, pts);
+    const auto hits = mesh.QueryBatch(moved);
+    for (size_t i = 0; i < pts.size(); ++i) {
+      res[i] = hits[i].found() ? (moved[i] - hits[i].point).dot(faces[hits[i].face]) : 1e30;
+    }
+    const double c = s.tukey_c * st.sigma;
+    const Normal6 ne = tbb::parallel_deterministic_reduce(
+        tbb::blocked_range<size_t>(0, pts.size(), 1024), Normal6(),
+        [&](const tbb::blocked_range<size_t>& r, Normal6 acc) {
+          for (size_t i = r.begin(); i != r.end(); ++i) {
+            const double e = res[i];
+            if (!(std::abs(e) < c)) continue;
+            const double u = e / c, w = (1 - u * u) * (1 - u * u);
+            const Vec3& n = faces[hits[i].face];
+            Vec6 J;
+            J.head<3>() = moved[i].cross(n);
+            J.tail<3>() = n;
+            acc.H += w * J * J.transpose();
+            acc.g += w * J * e;
+            acc.wsum += w;
+            acc.wr2 += w * e * e;
+          }
+          return acc;
+        },
+        [](Normal6 a, const Normal6& b) { return a += b; }, tbb::simple_partitioner());
+    st.iterations = it + 1;
+    if (ne.wsum < 6) break;
+    // A little damping keeps directions the surface does not constrain (the rotation of a
+    // cylinder about its axis) from drifting: they get no step instead of an arbitrary one.
+    const Mat6 H = ne.H + 1e-6 * (ne.H.trace() / 6 + 1e-12) * Mat6::Identity();
+    const Vec6 x = H.ldlt().solve(-ne.g);
+    if (!x.allFinite()) break;
+    st.T = Exp(x) * st.T;
+    // Scale from the residuals of the points inside the cut-off, shrinking with convergence.
+    std::vector<double> inside;
+    for (double e : res) {
+      if (std::abs(e) < c) inside.push_back(e);
+    }
+    st.sigma = std::min(st.sigma, RobustSigma(inside, s.min_sigma_mm) * 1.5);
+    st.sigma = std::max(st.sigma, s.min_sigma_mm);
+    // RMS move of the points along their normals, sqrt(x' H x / sum w): sliding along the
+    // surface, which a symmetric part cannot constrain, does not count.
+    (void)radius;
+    const double move = std::sqrt(std::max(0.0, x.dot(ne.H * x)) / ne.wsum);
+    if (move < s.tolerance_mm) {
+      st.converged = true;
+      break;
+    }
+  }
+  return st;
+}
+
+// Fraction of points within `d` of the mesh under T.
+double InlierFraction(std::span<const Vec3> pts, const spatial::ClosestPointIndex& mesh,
+                      const Transform& T, double d) {
+  spatial::QuerySettings q;
+  q.max_distance = d;
+  const auto hits = mesh.QueryBatch(TransformPoints(T, pts), q);
+  size_t n = 0;
+  for (const auto& h : hits) n += h.found();
+  return pts.empty() ? 0 : static_cast<double>(n) / pts.size();
+}
+
+// Centroid and principal axes (columns, descending variance, right-handed).
+std::pair<Vec3, Eigen::Matrix3d> Principal(std::span<const Vec3> pts) {
+  Vec3 c = Vec3::Zero();
+  for (const Vec3& p : pts) c += p;
+  c /= static_cast<double>(pts.size());
+  Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
+  for (const Vec3& p : pts) C += (p - c) * (p - c).transpose();
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(C);
+  Eigen::Matrix3d E;
+  for (int k = 0; k < 3; ++k) E.col(k) = es.eigenvectors().col(2 - k);
+  if (E.determinant() < 0) E.col(2) = -E.col(2);
+  return {c, E};
+}
+
+}  // namespace
+
+StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
+                                      const spatial::ClosestPointIndex& mesh,
+                                      const RobustSettings& s, bool has_initial,
+                                      const Transform& initial, const CancelToken* cancel) {
+  if (scan.size() < 6) return InvalidArgumentError("registration needs at least 6 scan points");
+  if (!(s.min_inlier_fraction >= 0 && s.min_inlier_fraction <= 1)) {
+    return InvalidArgumentError("min_inlier_fraction must be in [0, 1]");
+  }
+  if (s.max_iterations < 1 || s.coarse_iterations < 1 || !(s.tukey_c > 0) ||
+      !(s.min_sigma_mm > 0)) {
+    return InvalidArgumentError("registration: iterations, tukey_c and min_sigma_mm must be > 0");
+  }
+  RobustResult out;
+  const double diag = ComputeAabb(mesh.mesh().vertices).diagonal();
+  const double start_sigma = std::max(0.02 * diag, s.min_sigma_mm);
+  Transform T = initial;
+
+  if (!has_initial && s.global) {
+    const std::vector<Vec3> few = Strided(scan, s.coarse_points);
+    const auto [cs, Es] = Principal(scan);
+    const auto samples = preprocess::SampleSurface(mesh.mesh(), 20000, 1);
+    if (samples.size() < 6) return InvalidArgumentError("the mesh is too small to register to");
+    const auto [cm, Em] = Principal(samples);
+    // The 24 proper rotations mapping the scan's axes onto the mesh's, up to order and sign.
+    const int perms[6][3] = {{0, 1, 2}, {0, 2, 1}, {1, 0, 2}, {1, 2, 0}, {2, 0, 1}, {2, 1, 0}};
+    std::vector<std::pair<double, Transform>> scored;
+    for (const auto& p : perms) {
+      for (int signs = 0; signs < 8; ++signs) {
+        Eigen::Matrix3d P = Eigen::Matrix3d::Zero();
+        for (int k = 0; k < 3; ++k) P(p[k], k) = (signs >> k) & 1 ? -1 : 1;
+        if (P.determinant() < 0) continue;
+        Transform H = Transform::Identity();
+        H.topLeftCorner<3, 3>() = Em * P * Es.transpose();
+        H.topRightCorner<3, 1>() = cm - H.topLeftCorner<3, 3>() * cs;
+        const FitState f = Refine(few, mesh, s, H, start_sigma, s.coarse_iterations, diag / 2, cancel);
+        const double score = InlierFraction(few, mesh, f.T, std::max(0.005 * diag, 0.1));
+        scored.emplace_back(score, f.T);
+      }
+    }
+    if (cancel && cancel->cancelled()) return CancelledError("registration cancelled");
+    int best = 0;
+    for (size_t k = 1; k < scored.size(); ++k) {
+      if (scored[k].first > scored[best].first) best = static_cast<int>(k);
+    }
+    // Runner-up: the best hypothesis that ended in a clearly different pose.
+    const std::vector<Vec3> probe = Strided(scan, 200);
+    for (size_t k = 0; k < scored.size(); ++k) {
+      if (static_cast<int>(k) == best) continue;
+      double d = 0;
+      const auto a = TransformPoints(scored[k].second, probe), b = TransformPoints(scored[best].second, probe);
+      for (size_t i = 0; i < a.size(); ++i) d += (a[i] - b[i]).norm();
+      if (d / probe.size() > 0.01 * diag) out.runner_up_score = std::max(out.runner_up_score, scored[k].first);
+    }
+    out.hypothesis = best;
+    out.hypothesis_score = scored[best].first;
+    T = scored[best].second;
+  }
+
+  // Fine: subset until converged, then every point.
+  const std::vector<Vec3> subset = Strided(scan, s.max_points);
+  FitState f = Refine(subset, mesh, s, T, has_initial || !s.global ? start_sigma : start_sigma * 0.25,
+                      s.max_iterations, diag / 2, cancel);
+  if (cancel && cancel->cancelled()) return CancelledError("registration cancelled");
+  const FitState last = Refine(scan, mesh, s, f.T, f.sigma, s.final_iterations, diag / 2, cancel);
+  out.fit.T_mesh_scan = last.T;
+  out.fit.iterations = f.iterations + last.iterations;
+  out.fit.converged = f.converged;
+  out.sigma_mm = last.sigma;
+  out.fit.points_used = scan.size();
+  // Inliers and their RMS with the final pose.
+  const double d_in = s.inlier_distance_mm > 0 ? s.inlier_distance_mm : std::max(3 * last.sigma, 0.05);
+  spatial::QuerySettings q;
+  q.max_distance = d_in;
+  const auto hits = mesh.QueryBatch(TransformPoints(last.T, scan), q);
+  size_t n = 0;
+  double sum = 0;
+  for (const auto& h : hits) {
+    if (!h.found()) continue;
+    ++n;
+    sum += h.distance * h.distance;
+  }
+  out.fit.inlier_fraction = static_cast<double>(n) / scan.size();
+  out.fit.rms_mm = n ? std::sqrt(sum / n) : 0;
+  if (out.fit.inlier_fraction < s.min_inlier_fraction) {
+    return FailedPreconditionError(
+        "the scan does not match this part: only " +
+        std::to_string(static_cast<int>(100 * out.fit.inlier_fraction)) + " % of its points lie within " +
+        std::to_string(d_in) + " mm of the mesh after registration (at least " +
+        std::to_string(static_cast<int>(100 * s.min_inlier_fraction)) + " % needed)");
+  }
+  return out;
+}
+
+}  // namespace deltavol::registration

@@ -1,0 +1,54 @@
+// Registration from any pose, robust to the damage (issue 4, first part):
+//   1. coarse global alignment (unless an initial pose is given): principal axes of the scan and
+//      of the mesh surface, all 24 proper axis permutations/sign flips as hypotheses, each refined
+//      briefly and scored by its inlier fraction; the best one wins (deterministic);
+//   2. fine alignment: point-to-plane ICP directly against the mesh (closest points through the
+//      BVH, the closest face's plane), Gauss-Newton on the 6 pose parameters with Tukey
+//      weights whose scale (a robust sigma from the residuals' MAD) shrinks as it converges, so
+//      the damaged area and remaining outliers do not pull the fit. The 6x6 normal equations are
+//      accumulated with tbb::parallel_deterministic_reduce. A strided subset of the scan is used
+//      until convergence, then all points for the last iterations;
+//   3. a check: if fewer than `min_inlier_fraction` of the points lie within the inlier distance
+//      of the mesh, the scan does not show this part: FAILED_PRECONDITION, never a delta volume.
+// Frames: T_mesh_scan maps scan points into the mesh frame (mm).
+#pragma once
+
+#include <span>
+
+#include "common/cancel.h"
+#include "common/status.h"
+#include "registration/icp.h"
+#include "spatial/closest_point_index.h"
+
+namespace deltavol::registration {
+
+struct RobustSettings {
+  bool global = true;            // coarse alignment from any pose when no initial pose is given
+  size_t coarse_points = 2000;   // points per hypothesis
+  int coarse_iterations = 15;
+  size_t max_points = 20000;     // subset for the fine iterations before the last ones
+  int max_iterations = 60;
+  int final_iterations = 3;      // with all points
+  double tolerance_mm = 1e-4;    // stop when an iteration moves points (RMS, along normals) less
+  double tukey_c = 4.685;        // Tukey constant, in robust sigmas
+  double min_sigma_mm = 0.005;   // floor of the robust scale
+  double inlier_distance_mm = 0; // 0 = max(3 x robust sigma, 0.05 mm)
+  double min_inlier_fraction = 0.6;
+};
+
+struct RobustResult {
+  RegistrationResult fit;   // T_mesh_scan, rms of inliers, iterations, converged, inliers
+  double sigma_mm = 0;      // robust residual scale at the end (noise estimate)
+  int hypothesis = -1;      // the winning coarse hypothesis, -1 if none was needed
+  double hypothesis_score = 0;
+  double runner_up_score = 0;  // second best distinct hypothesis (symmetry indicator)
+};
+
+// `has_initial`: use `initial` and skip the global search.
+StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
+                                      const spatial::ClosestPointIndex& mesh,
+                                      const RobustSettings& settings, bool has_initial,
+                                      const Transform& initial = Transform::Identity(),
+                                      const CancelToken* cancel = nullptr);
+
+}  // namespace deltavol::registration

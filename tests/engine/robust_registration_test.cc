@@ -1,0 +1,113 @@
+#include <gmock/gmock.h>
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include <Eigen/Geometry>
+
+#include "mesh/weld.h"
+#include "pipeline/pipeline.h"
+#include "preprocess/mesh_sampling.h"
+#include "registration/robust_registration.h"
+#include "support/shapes.h"
+#include "synth/synth.h"
+
+namespace deltavol {
+namespace {
+
+using registration::Transform;
+
+TriangleMesh LPart() {
+  return testing::Merge(testing::Box(Vec3(0, 0, 0), Vec3(40, 20, 8)),
+                        testing::Box(Vec3(0, 0, 8), Vec3(8, 20, 30)));
+}
+
+Transform RandomPose(std::mt19937& rng, double angle_deg, double translation) {
+  std::normal_distribution<double> g(0, 1);
+  Transform T = Transform::Identity();
+  T.topLeftCorner<3, 3>() =
+      Eigen::AngleAxisd(angle_deg * M_PI / 180, Vec3(g(rng), g(rng), g(rng)).normalized())
+          .toRotationMatrix();
+  T.topRightCorner<3, 1>() = translation * Vec3(g(rng), g(rng), g(rng)).normalized();
+  return T;
+}
+
+double MeanDisplacement(const Transform& a, const Transform& b, const std::vector<Vec3>& pts) {
+  double s = 0;
+  for (const Vec3& p : pts) {
+    s += ((a.topLeftCorner<3, 3>() * p + a.topRightCorner<3, 1>()) -
+          (b.topLeftCorner<3, 3>() * p + b.topRightCorner<3, 1>())).norm();
+  }
+  return s / pts.size();
+}
+
+TEST(RobustRegistration, AnyPoseOfAnAsymmetricPartWithNoiseAndOutliers) {
+  const TriangleMesh part = LPart();
+  auto index = std::move(spatial::ClosestPointIndex::Build(part)).value();
+  std::mt19937 rng(5);
+  std::normal_distribution<double> noise(0, 0.02);
+  std::uniform_real_distribution<double> u(-10, 50);
+  std::vector<Vec3> cad = preprocess::SampleSurface(part, 30000, 2);
+  for (Vec3& p : cad) p += Vec3(noise(rng), noise(rng), noise(rng));
+  for (int i = 0; i < 900; ++i) cad.emplace_back(u(rng), u(rng), u(rng));  // 3 % outliers
+  for (double angle : {30.0, 120.0, 179.0}) {
+    const Transform scan_from_cad = RandomPose(rng, angle, 1000);
+    const auto scan = registration::TransformPoints(scan_from_cad, cad);
+    auto r = registration::RegisterRobust(scan, *index, {}, /*has_initial=*/false);
+    ASSERT_TRUE(r.ok()) << r.status().ToString();
+    EXPECT_LT(MeanDisplacement(r->fit.T_mesh_scan, scan_from_cad.inverse(), scan), 0.01)
+        << "angle " << angle;
+    EXPECT_NEAR(r->sigma_mm, 0.02, 0.01);  // the noise estimate
+    EXPECT_GT(r->fit.inlier_fraction, 0.9);
+  }
+}
+
+TEST(RobustRegistration, AScanOfAnotherPartIsRefused) {
+  auto index = std::move(spatial::ClosestPointIndex::Build(LPart())).value();
+  const auto other = preprocess::SampleSurface(testing::IcoSphere(Vec3(5, 5, 5), 15, 3), 5000, 1);
+  auto r = registration::RegisterRobust(other, *index, {}, false);
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_THAT(r.status().message(), ::testing::HasSubstr("does not match this part"));
+}
+
+TEST(RobustRegistration, SameResultWithOneAndManyThreads) {
+  auto index = std::move(spatial::ClosestPointIndex::Build(LPart())).value();
+  std::mt19937 rng(1);
+  const auto scan =
+      registration::TransformPoints(RandomPose(rng, 90, 100), preprocess::SampleSurface(LPart(), 8000, 3));
+  registration::RobustResult a, b;
+  testing::WithThreads(1, [&] { a = *registration::RegisterRobust(scan, *index, {}, false); });
+  testing::WithThreads(4, [&] { b = *registration::RegisterRobust(scan, *index, {}, false); });
+  EXPECT_EQ(a.fit.T_mesh_scan, b.fit.T_mesh_scan);
+  EXPECT_EQ(a.hypothesis, b.hypothesis);
+}
+
+// Dented parts from a random pose of 90-180 degrees and up to 1 m: the delta volume is right
+// whichever of the part's equivalent poses registration picks.
+class AnyPose : public ::testing::TestWithParam<synth::Part> {};
+
+TEST_P(AnyPose, DeltaVolumeWithinOnePercent) {
+  synth::SynthSettings s;
+  s.part = GetParam();
+  s.size_mm = 36;
+  s.max_edge_mm = 0.5;
+  s.spacing_mm = 0.22;
+  s.max_angle_deg = 180;
+  s.max_translation_mm = 1000;
+  s.seed = 21;
+  auto c = synth::Generate(s);
+  ASSERT_TRUE(c.ok());
+  auto r = pipeline::Run(mesh::WeldMesh(c->ref)->mesh, c->scan, {});
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  ASSERT_EQ(r->regions.size(), 1u);
+  EXPECT_NEAR(r->total_volume_mm3, c->dents[0].volume_vs_ref_mm3, 0.01 * c->dents[0].volume_vs_ref_mm3);
+  EXPECT_LT(r->registration.rms_mm, 0.03);
+}
+
+INSTANTIATE_TEST_SUITE_P(Parts, AnyPose,
+                         ::testing::Values(synth::Part::kSphere, synth::Part::kBox),
+                         [](const auto& info) { return std::string(synth::PartName(info.param)); });
+
+}  // namespace
+}  // namespace deltavol
