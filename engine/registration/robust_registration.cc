@@ -136,18 +136,67 @@ double InlierFraction(std::span<const Vec3> pts, const spatial::ClosestPointInde
   return pts.empty() ? 0 : static_cast<double>(n) / pts.size();
 }
 
-// Centroid and principal axes (columns, descending variance, right-handed).
-std::pair<Vec3, Eigen::Matrix3d> Principal(std::span<const Vec3> pts) {
-  Vec3 c = Vec3::Zero();
-  for (const Vec3& p : pts) c += p;
-  c /= static_cast<double>(pts.size());
+struct Principal {
+  Vec3 centroid;
+  Eigen::Matrix3d axes;  // columns, descending variance, right-handed
+  Vec3 variances;        // descending
+};
+
+Principal PrincipalAxes(std::span<const Vec3> pts) {
+  Principal p;
+  p.centroid = Vec3::Zero();
+  for (const Vec3& q : pts) p.centroid += q;
+  p.centroid /= static_cast<double>(pts.size());
   Eigen::Matrix3d C = Eigen::Matrix3d::Zero();
-  for (const Vec3& p : pts) C += (p - c) * (p - c).transpose();
-  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(C);
-  Eigen::Matrix3d E;
-  for (int k = 0; k < 3; ++k) E.col(k) = es.eigenvectors().col(2 - k);
-  if (E.determinant() < 0) E.col(2) = -E.col(2);
-  return {c, E};
+  for (const Vec3& q : pts) C += (q - p.centroid) * (q - p.centroid).transpose();
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> es(C / static_cast<double>(pts.size()));
+  for (int k = 0; k < 3; ++k) {
+    p.axes.col(k) = es.eigenvectors().col(2 - k);
+    p.variances[k] = es.eigenvalues()[2 - k];
+  }
+  if (p.axes.determinant() < 0) p.axes.col(2) = -p.axes.col(2);
+  return p;
+}
+
+// Coarse hypotheses for T_mesh_scan: the given pose, the centroid shift, and rotations taking
+// the scan's principal axes onto the mesh's: the 24 proper axis permutations / sign flips, and,
+// where two variances are within 15 % (an axis of near rotational symmetry, whose two other
+// axes are then arbitrary), 12 turns of 30 degrees about the distinct axis in both directions.
+std::vector<Transform> Hypotheses(const Principal& scan, const Principal& mesh) {
+  std::vector<Transform> out;
+  auto add = [&](const Eigen::Matrix3d& R) {
+    Transform H = Transform::Identity();
+    H.topLeftCorner<3, 3>() = R;
+    H.topRightCorner<3, 1>() = mesh.centroid - R * scan.centroid;
+    out.push_back(H);
+  };
+  out.push_back(Transform::Identity());
+  add(Eigen::Matrix3d::Identity());
+  const int perms[6][3] = {{0, 1, 2}, {0, 2, 1}, {1, 0, 2}, {1, 2, 0}, {2, 0, 1}, {2, 1, 0}};
+  for (const auto& p : perms) {
+    for (int signs = 0; signs < 8; ++signs) {
+      Eigen::Matrix3d P = Eigen::Matrix3d::Zero();
+      for (int k = 0; k < 3; ++k) P(p[k], k) = (signs >> k) & 1 ? -1 : 1;
+      if (P.determinant() > 0) add(mesh.axes * P * scan.axes.transpose());
+    }
+  }
+  auto close = [](double a, double b) { return std::abs(a - b) <= 0.15 * std::max(a, b); };
+  int unique = -1;
+  if (close(mesh.variances[0], mesh.variances[1])) unique = 2;
+  else if (close(mesh.variances[1], mesh.variances[2])) unique = 0;
+  if (unique >= 0) {
+    for (int flip = 0; flip < 2; ++flip) {
+      // Map the scan's distinct axis onto the mesh's (or its opposite), then turn about it.
+      Eigen::Matrix3d P = Eigen::Matrix3d::Identity();
+      if (flip) P(unique, unique) = -1, P((unique + 1) % 3, (unique + 1) % 3) = -1;
+      const Eigen::Matrix3d base = mesh.axes * P * scan.axes.transpose();
+      const Vec3 axis = mesh.axes.col(unique);
+      for (int k = 1; k < 12; ++k) {
+        add(Eigen::AngleAxisd(k * M_PI / 6, axis).toRotationMatrix() * base);
+      }
+    }
+  }
+  return out;
 }
 
 }  // namespace
@@ -171,25 +220,14 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
 
   if (!has_initial && s.global) {
     const std::vector<Vec3> few = Strided(scan, s.coarse_points);
-    const auto [cs, Es] = Principal(scan);
     const auto samples = preprocess::SampleSurface(mesh.mesh(), 20000, 1);
     if (samples.size() < 6) return InvalidArgumentError("the mesh is too small to register to");
-    const auto [cm, Em] = Principal(samples);
-    // The 24 proper rotations mapping the scan's axes onto the mesh's, up to order and sign.
-    const int perms[6][3] = {{0, 1, 2}, {0, 2, 1}, {1, 0, 2}, {1, 2, 0}, {2, 0, 1}, {2, 1, 0}};
+    const std::vector<Transform> hyps =
+        Hypotheses(PrincipalAxes(scan), PrincipalAxes(samples));
     std::vector<std::pair<double, Transform>> scored;
-    for (const auto& p : perms) {
-      for (int signs = 0; signs < 8; ++signs) {
-        Eigen::Matrix3d P = Eigen::Matrix3d::Zero();
-        for (int k = 0; k < 3; ++k) P(p[k], k) = (signs >> k) & 1 ? -1 : 1;
-        if (P.determinant() < 0) continue;
-        Transform H = Transform::Identity();
-        H.topLeftCorner<3, 3>() = Em * P * Es.transpose();
-        H.topRightCorner<3, 1>() = cm - H.topLeftCorner<3, 3>() * cs;
-        const FitState f = Refine(few, mesh, s, H, start_sigma, s.coarse_iterations, diag / 2, cancel);
-        const double score = InlierFraction(few, mesh, f.T, std::max(0.005 * diag, 0.1));
-        scored.emplace_back(score, f.T);
-      }
+    for (const Transform& H : hyps) {
+      const FitState f = Refine(few, mesh, s, H, start_sigma, s.coarse_iterations, diag / 2, cancel);
+      scored.emplace_back(InlierFraction(few, mesh, f.T, std::max(0.005 * diag, 0.1)), f.T);
     }
     if (cancel && cancel->cancelled()) return CancelledError("registration cancelled");
     int best = 0;
