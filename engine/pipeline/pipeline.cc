@@ -54,6 +54,16 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
   for (size_t i = 0; i < scan.points.size(); ++i) {
     if (outliers.keep[i]) clean.push_back(scan.points[i]);
   }
+  DELTAVOL_ASSIGN_OR_RETURN(auto stat,
+                            preprocess::RemoveStatisticalOutliers(clean, s.statistical_outliers));
+  if (stat.removed > 0) {
+    size_t w = 0;
+    for (size_t i = 0; i < clean.size(); ++i) {
+      if (stat.keep[i]) clean[w++] = clean[i];
+    }
+    clean.resize(w);
+  }
+  r.statistical_outliers_removed = stat.removed;
   r.outliers_removed = outliers.removed;
   r.outlier_radius_mm = outliers.radius_mm;
   r.median_spacing_mm = outliers.median_spacing_mm;

@@ -31,6 +31,7 @@ inline constexpr const char* kPipelineVersion = "0.1.0";
 struct PipelineSettings {
   mesh::WeldSettings weld;
   preprocess::RadiusOutlierSettings outliers;
+  preprocess::StatisticalOutlierSettings statistical_outliers;
   struct Registration {
     bool enabled = true;  // false: the scan is used in the pose given (--no-register)
     // kRobust: global alignment + robust point-to-plane (robust_registration.h);
@@ -64,7 +65,8 @@ struct IgnoredRegion {
 
 struct PipelineResult {
   uint64_t scan_points = 0;
-  uint64_t outliers_removed = 0;
+  uint64_t outliers_removed = 0;              // radius outlier removal
+  uint64_t statistical_outliers_removed = 0;
   double outlier_radius_mm = 0;
   double median_spacing_mm = 0;
   registration::RegistrationResult registration;

@@ -45,6 +45,7 @@ std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
   w.BeginObject();
   w.Field("scan_points", r.scan_points);
   w.Field("outliers_removed", r.outliers_removed);
+  w.Field("statistical_outliers_removed", r.statistical_outliers_removed);
   w.Field("outlier_radius_mm", r.outlier_radius_mm);
   w.Field("median_spacing_mm", r.median_spacing_mm);
   w.EndObject();

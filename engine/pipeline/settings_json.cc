@@ -20,6 +20,11 @@ void Visit(PipelineSettings& s, V& v) {
     v.Field("spacing_factor", s.outliers.spacing_factor);
     v.Field("min_neighbors", s.outliers.min_neighbors);
   });
+  v.Section("statistical_outliers", [&] {
+    v.Field("enabled", s.statistical_outliers.enabled);
+    v.Field("k", s.statistical_outliers.k);
+    v.Field("std_ratio", s.statistical_outliers.std_ratio);
+  });
   v.Section("registration", [&] {
     v.Field("enabled", s.registration.enabled);
     v.Field("method", s.registration.method);
@@ -35,6 +40,7 @@ void Visit(PipelineSettings& s, V& v) {
   v.Section("robust_registration", [&] {
     auto& r = s.robust_registration;
     v.Field("global", r.global);
+    v.Field("voxel_mm", r.voxel_mm);
     v.Field("coarse_points", r.coarse_points);
     v.Field("coarse_iterations", r.coarse_iterations);
     v.Field("max_points", r.max_points);

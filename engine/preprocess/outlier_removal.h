@@ -28,6 +28,28 @@ struct RadiusOutlierResult {
   double median_spacing_mm = 0;
 };
 
+// Statistical outlier removal (PCL's StatisticalOutlierRemoval): for every point the mean
+// distance d to its k nearest neighbours; points with d > mean(d) + std_ratio * stddev(d) are
+// removed. Parallel, deterministic.
+struct StatisticalOutlierSettings {
+  bool enabled = false;
+  int k = 16;
+  double std_ratio = 2.0;
+};
+
+struct StatisticalOutlierResult {
+  std::vector<uint8_t> keep;  // #P, 1 = inlier
+  uint64_t removed = 0;
+  double mean_distance_mm = 0, stddev_mm = 0, cutoff_mm = 0;
+};
+
+StatusOr<StatisticalOutlierResult> RemoveStatisticalOutliers(
+    std::span<const Vec3> points, const StatisticalOutlierSettings& settings);
+
+// Centroid of the points in each cubic voxel of side `voxel_mm` (deterministic: voxels in
+// lexicographic order of their integer coordinates). INVALID_ARGUMENT for voxel_mm <= 0.
+StatusOr<std::vector<Vec3>> VoxelDownsample(std::span<const Vec3> points, double voxel_mm);
+
 // Median distance from a point to its nearest neighbour, over up to `samples` points taken at a
 // fixed stride (deterministic). 0 for fewer than two points.
 double MedianSpacing(std::span<const Vec3> points, size_t samples = 20000);

@@ -11,6 +11,7 @@
 #include <tbb/partitioner.h>
 
 #include "preprocess/mesh_sampling.h"
+#include "preprocess/outlier_removal.h"
 
 namespace deltavol::registration {
 namespace {
@@ -210,7 +211,7 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
     return InvalidArgumentError("min_inlier_fraction must be in [0, 1]");
   }
   if (s.max_iterations < 1 || s.coarse_iterations < 1 || !(s.tukey_c > 0) ||
-      !(s.min_sigma_mm > 0)) {
+      !(s.min_sigma_mm > 0) || !(s.voxel_mm >= 0)) {
     return InvalidArgumentError("registration: iterations, tukey_c and min_sigma_mm must be > 0");
   }
   RobustResult out;
@@ -248,8 +249,14 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
     T = scored[best].second;
   }
 
-  // Fine: subset until converged, then every point.
-  const std::vector<Vec3> subset = Strided(scan, s.max_points);
+  // Fine: a subset (voxel centroids or a strided sample) until converged, then every point.
+  std::vector<Vec3> subset;
+  if (s.voxel_mm > 0) {
+    DELTAVOL_ASSIGN_OR_RETURN(subset, preprocess::VoxelDownsample(scan, s.voxel_mm));
+    subset = Strided(subset, s.max_points);
+  } else {
+    subset = Strided(scan, s.max_points);
+  }
   FitState f = Refine(subset, mesh, s, T, has_initial || !s.global ? start_sigma : start_sigma * 0.25,
                       s.max_iterations, diag / 2, cancel);
   if (cancel && cancel->cancelled()) return CancelledError("registration cancelled");

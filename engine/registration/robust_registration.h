@@ -24,6 +24,7 @@ namespace deltavol::registration {
 
 struct RobustSettings {
   bool global = true;            // coarse alignment from any pose when no initial pose is given
+  double voxel_mm = 0;           // > 0: register voxel centroids (the last iterations use all points)
   size_t coarse_points = 2000;   // points per hypothesis
   int coarse_iterations = 15;
   size_t max_points = 20000;     // subset for the fine iterations before the last ones

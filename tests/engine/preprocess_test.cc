@@ -1,5 +1,7 @@
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <random>
 
 #include "preprocess/mesh_sampling.h"
@@ -58,6 +60,57 @@ TEST(RadiusOutliers, AutomaticRadiusFromSpacing) {
   EXPECT_EQ(r->keep.back(), 0);
   s.min_neighbors = 0;
   EXPECT_FALSE(preprocess::RemoveRadiusOutliers(grid, s).ok());
+}
+
+TEST(StatisticalOutliers, MatchesBruteForceWithOneAndManyThreads) {
+  std::mt19937 rng(4);
+  const auto pts = NoisyPlaneWithOutliers(rng, 2000, 40);
+  preprocess::StatisticalOutlierSettings s;
+  s.enabled = true;
+  s.k = 8;
+  s.std_ratio = 1.5;
+  preprocess::StatisticalOutlierResult one, many;
+  testing::WithThreads(1, [&] { one = *preprocess::RemoveStatisticalOutliers(pts, s); });
+  testing::WithThreads(4, [&] { many = *preprocess::RemoveStatisticalOutliers(pts, s); });
+  EXPECT_EQ(one.keep, many.keep);
+  // Brute force: k nearest by sorting all distances.
+  std::vector<double> mean_d(pts.size());
+  for (size_t i = 0; i < pts.size(); ++i) {
+    std::vector<double> d;
+    for (size_t j = 0; j < pts.size(); ++j) {
+      if (j != i) d.push_back((pts[i] - pts[j]).norm());
+    }
+    std::partial_sort(d.begin(), d.begin() + s.k, d.end());
+    double sum = 0;
+    for (int k = 0; k < s.k; ++k) sum += d[k];
+    mean_d[i] = sum / s.k;
+  }
+  double mu = 0, sq = 0;
+  for (double d : mean_d) mu += d, sq += d * d;
+  mu /= mean_d.size();
+  const double sigma = std::sqrt(sq / mean_d.size() - mu * mu);
+  EXPECT_NEAR(one.cutoff_mm, mu + s.std_ratio * sigma, 1e-9);
+  size_t removed = 0;
+  for (size_t i = 0; i < pts.size(); ++i) {
+    if (std::abs(mean_d[i] - one.cutoff_mm) < 1e-9) continue;  // rounding at the cut-off
+    EXPECT_EQ(one.keep[i], mean_d[i] <= mu + s.std_ratio * sigma) << i;
+    removed += mean_d[i] > mu + s.std_ratio * sigma;
+  }
+  EXPECT_GE(removed, 35u);  // the far outliers are isolated
+  s.k = 0;
+  EXPECT_FALSE(preprocess::RemoveStatisticalOutliers(pts, s).ok());
+}
+
+TEST(VoxelDownsample, CentroidsPerVoxel) {
+  const std::vector<Vec3> pts = {Vec3(0.1, 0.1, 0.1), Vec3(0.3, 0.3, 0.3), Vec3(1.5, 0.2, 0.2),
+                                 Vec3(1.7, 0.4, 0.4), Vec3(0.2, 0.2, 5.1)};
+  auto v = preprocess::VoxelDownsample(pts, 1.0);
+  ASSERT_TRUE(v.ok());
+  ASSERT_EQ(v->size(), 3u);
+  EXPECT_TRUE((*v)[0].isApprox(Vec3(0.2, 0.2, 0.2)));
+  EXPECT_TRUE((*v)[1].isApprox(Vec3(0.2, 0.2, 5.1)));
+  EXPECT_TRUE((*v)[2].isApprox(Vec3(1.6, 0.3, 0.3)));
+  EXPECT_FALSE(preprocess::VoxelDownsample(pts, 0).ok());
 }
 
 TEST(MeshSampling, AreaProportionalAndOnTheSurface) {
