@@ -15,3 +15,9 @@ target_compile_definitions(closest_point_bench PRIVATE
 add_executable(pipeline_bench pipeline_bench.cc)
 target_link_libraries(pipeline_bench PRIVATE deltavol_bench_support deltavol::pipeline
                                              deltavol::synth)
+
+add_executable(registration_bench registration_bench.cc)
+target_link_libraries(registration_bench PRIVATE deltavol_bench_support deltavol::registration
+                                                 deltavol::io deltavol::synth)
+target_compile_definitions(registration_bench PRIVATE
+  DELTAVOL_OPEN3D_REG_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/open3d_registration.py")

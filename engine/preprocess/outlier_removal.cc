@@ -5,6 +5,7 @@
 #include <cmath>
 
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_sort.h>
 
 #include "spatial/point_kdtree.h"
 
@@ -25,6 +26,33 @@ double MedianSpacing(std::span<const Vec3> points, size_t samples) {
   return d[d.size() / 2];
 }
 
+namespace {
+
+// Points bucketed in a uniform grid of cubic cells of side `cell` (sorted by cell key).
+struct CellGrid {
+  struct Entry {
+    uint64_t key;
+    uint32_t index;
+    bool operator<(const Entry& o) const { return key != o.key ? key < o.key : index < o.index; }
+  };
+  std::vector<Entry> entries;
+  Vec3 origin;
+  double cell = 1;
+
+  static uint64_t Pack(int64_t x, int64_t y, int64_t z) {
+    return (static_cast<uint64_t>(x) << 42) | (static_cast<uint64_t>(y) << 21) | static_cast<uint64_t>(z);
+  }
+  // [begin, end) of the cell, or an empty range.
+  std::pair<size_t, size_t> Range(uint64_t key) const {
+    auto lo = std::lower_bound(entries.begin(), entries.end(), Entry{key, 0});
+    auto hi = lo;
+    while (hi != entries.end() && hi->key == key) ++hi;
+    return {static_cast<size_t>(lo - entries.begin()), static_cast<size_t>(hi - entries.begin())};
+  }
+};
+
+}  // namespace
+
 StatusOr<RadiusOutlierResult> RemoveRadiusOutliers(std::span<const Vec3> points,
                                                    const RadiusOutlierSettings& settings) {
   if (!(settings.radius_mm >= 0)) return InvalidArgumentError("outlier radius_mm must be >= 0");
@@ -35,15 +63,61 @@ StatusOr<RadiusOutlierResult> RemoveRadiusOutliers(std::span<const Vec3> points,
   RadiusOutlierResult r;
   r.keep.assign(points.size(), 1);
   if (!settings.enabled || points.empty()) return r;
-  r.median_spacing_mm = MedianSpacing(points);
-  r.radius_mm = settings.radius_mm > 0 ? settings.radius_mm
-                                       : settings.spacing_factor * r.median_spacing_mm;
+  if (settings.radius_mm > 0) {
+    r.radius_mm = settings.radius_mm;
+  } else {
+    r.median_spacing_mm = MedianSpacing(points);
+    r.radius_mm = settings.spacing_factor * r.median_spacing_mm;
+  }
   if (!(r.radius_mm > 0)) return r;  // all points coincide: nothing is isolated
-  const spatial::PointKdTree tree(points);
-  // The point itself is inside its own radius: stop at min_neighbors + 1.
-  const size_t need = static_cast<size_t>(settings.min_neighbors) + 1;
+  // Uniform grid with cells of the radius: neighbours lie in the 27 cells around a point's.
+  // Cell coordinates need 21 bits per axis; a coarser grid (larger cells) stays exact.
+  const Aabb box = ComputeAabb(points);
+  CellGrid grid;
+  grid.origin = box.min;
+  grid.cell = std::max(r.radius_mm, box.extent().maxCoeff() / double((1 << 21) - 3));
+  grid.entries.resize(points.size());
   tbb::parallel_for(size_t(0), points.size(), [&](size_t i) {
-    r.keep[i] = tree.CountWithin(points[i], r.radius_mm, need) >= need ? 1 : 0;
+    const Vec3 q = (points[i] - grid.origin) / grid.cell;
+    grid.entries[i] = {CellGrid::Pack(int64_t(q.x()) + 1, int64_t(q.y()) + 1, int64_t(q.z()) + 1),
+                       static_cast<uint32_t>(i)};
+  });
+  tbb::parallel_sort(grid.entries.begin(), grid.entries.end());
+  // Cell starts, then one task per block of cells: 27 range look-ups per cell, shared by its points.
+  std::vector<size_t> starts;
+  for (size_t i = 0; i < grid.entries.size(); ++i) {
+    if (i == 0 || grid.entries[i].key != grid.entries[i - 1].key) starts.push_back(i);
+  }
+  starts.push_back(grid.entries.size());
+  const double r2 = r.radius_mm * r.radius_mm;
+  const size_t need = static_cast<size_t>(settings.min_neighbors);
+  const uint64_t mask = (1u << 21) - 1;
+  tbb::parallel_for(size_t(0), starts.size() - 1, [&](size_t c) {
+    const uint64_t key = grid.entries[starts[c]].key;
+    const int64_t cx = key >> 42, cy = (key >> 21) & mask, cz = key & mask;
+    // The point's own cell first: most neighbours are there, so the count stops early.
+    std::pair<size_t, size_t> ranges[27] = {{starts[c], starts[c + 1]}};
+    int nr = 1;
+    for (int dx = -1; dx <= 1; ++dx) {
+      for (int dy = -1; dy <= 1; ++dy) {
+        for (int dz = -1; dz <= 1; ++dz) {
+          if (dx == 0 && dy == 0 && dz == 0) continue;
+          const auto range = grid.Range(CellGrid::Pack(cx + dx, cy + dy, cz + dz));
+          if (range.first < range.second) ranges[nr++] = range;
+        }
+      }
+    }
+    for (size_t e = starts[c]; e < starts[c + 1]; ++e) {
+      const uint32_t i = grid.entries[e].index;
+      size_t found = 0;
+      for (int k = 0; k < nr && found < need; ++k) {
+        for (size_t f = ranges[k].first; f < ranges[k].second && found < need; ++f) {
+          const uint32_t j = grid.entries[f].index;
+          found += j != i && (points[j] - points[i]).squaredNorm() < r2;
+        }
+      }
+      r.keep[i] = found >= need ? 1 : 0;
+    }
   });
   for (uint8_t k : r.keep) r.removed += k == 0;
   return r;
