@@ -28,7 +28,7 @@ of the scan to the mesh, damaged points (deeper than the threshold below the CAD
 mesh segments under them, iterative node offset with fixed boundary (Algorithm 1), closed shells
 with boundary flattening.
 
-Writes, in the mesh (CAD) frame, mm:
+Writes, in the mesh (CAD) frame unless --output-frame scan, mm:
   DIR/delta.stl        all regions' closed shells (zero triangles when no damage is found)
   DIR/region-<k>.stl   one closed shell per region
   DIR/report.json      inputs, settings, registration, regions, timings (docs/report.md)
@@ -44,6 +44,8 @@ Options:
                            skips the global search (with --no-register: used as is)
   --registration M         robust (default: global alignment + robust point-to-plane) or
                            paper_icp (the paper's point-to-point ICP from the given pose)
+  --output-frame F         mesh (default): outputs in the CAD frame; scan: in the scan's frame
+                           (the DED cell's, where the part is fixtured)
   --threads N              worker threads (default: all cores)
   --json                   also print report.json on stdout
   --mesh-format FMT, --scan-format FMT, --weld-tolerance R, --skip-invalid-points,
@@ -94,7 +96,7 @@ StatusOr<registration::Transform> ParseMatrix4(const std::string& text) {
 int RunRun(const std::vector<std::string>& argv) {
   auto args = Args::Parse(argv, Union(kInputValueFlags,
                                 {"out", "threshold-mm", "config", "threads", "initial-transform",
-                                 "registration"}),
+                                 "registration", "output-frame"}),
                           Union(kInputBoolFlags, {"no-register", "json", "help"}));
   if (!args.ok()) return Fail("run", args.status());
   if (args->Has("help")) {
@@ -118,6 +120,15 @@ int RunRun(const std::vector<std::string>& argv) {
   if (!threads.ok()) return Fail("run", threads.status());
   settings.threads = static_cast<int>(*threads);
   if (args->Has("no-register")) settings.registration.enabled = false;
+  if (auto f = args->Get("output-frame")) {
+    if (*f == "mesh") {
+      settings.output_frame = pipeline::PipelineSettings::OutputFrame::kMesh;
+    } else if (*f == "scan") {
+      settings.output_frame = pipeline::PipelineSettings::OutputFrame::kScan;
+    } else {
+      return Fail("run", InvalidArgumentError("--output-frame must be mesh or scan"));
+    }
+  }
   if (auto m = args->Get("registration")) {
     if (*m == "robust") {
       settings.registration.method = pipeline::PipelineSettings::Registration::Method::kRobust;

@@ -91,6 +91,14 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
     r.registration_sigma_mm = robust.sigma_mm;
     r.hypothesis_score = robust.hypothesis_score;
     r.runner_up_score = robust.runner_up_score;
+    r.translation_stddev_mm = robust.translation_stddev_mm;
+    r.rotation_stddev_deg = robust.rotation_stddev_deg;
+    r.free_dofs = robust.free_dofs;
+    if (robust.free_dofs > 0) {
+      r.warnings.push_back("registration: " + std::to_string(robust.free_dofs) +
+                           " pose direction(s) are not constrained by the surface (a symmetric "
+                           "part): equivalent poses give the same delta volume");
+    }
     if (robust.hypothesis >= 0 && robust.runner_up_score > 0.95 * robust.hypothesis_score) {
       r.warnings.push_back("registration: another pose fits almost as well (inlier fraction " +
                            std::to_string(robust.runner_up_score) + " vs " +
@@ -153,6 +161,17 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
     }
     r.total_volume_mm3 += rr.volume.volume_mm3;
     r.regions.push_back(std::move(rr));
+  }
+  if (s.output_frame == PipelineSettings::OutputFrame::kScan) {
+    // Shells, centroids and boxes into the scan frame: p_scan = T_mesh_scan^-1 p_mesh.
+    const registration::Transform T = r.registration.T_mesh_scan.inverse();
+    const Eigen::Matrix3d R = T.topLeftCorner<3, 3>();
+    const Vec3 t = T.topRightCorner<3, 1>();
+    for (RegionResult& reg : r.regions) {
+      for (Vec3& v : reg.volume.shell.vertices) v = R * v + t;
+      reg.volume.centroid = R * reg.volume.centroid + t;
+      reg.volume.bbox = ComputeAabb(reg.volume.shell.vertices);
+    }
   }
   timer.Done("offset_and_volume");
   report("done", 1.0);

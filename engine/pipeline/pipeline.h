@@ -44,6 +44,10 @@ struct PipelineSettings {
   segmentation::DamageSettings damage;
   offset::OffsetSettings offset;
   volume::VolumeSettings volume;
+  // Frame of the output shells, centroids and boxes: the mesh (CAD) frame, or the scan's frame
+  // (where a DED cell prints the part as it is fixtured for scanning).
+  enum class OutputFrame { kMesh, kScan };
+  OutputFrame output_frame = OutputFrame::kMesh;
   int threads = 0;  // worker threads of the job's task arena; 0 = all cores
 };
 
@@ -73,6 +77,9 @@ struct PipelineResult {
   double registration_sigma_mm = 0;   // robust residual scale (robust method)
   double hypothesis_score = 0;        // coarse alignment: best and runner-up inlier fractions
   double runner_up_score = 0;
+  double translation_stddev_mm = 0;   // sensitivity of the fit (robust method)
+  double rotation_stddev_deg = 0;
+  int free_dofs = 0;
   uint64_t damaged_points = 0;
   uint64_t excess_points = 0;
   uint64_t outside_alpha_boxes = 0;

@@ -33,7 +33,8 @@ std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
   w.BeginObject();
   w.Field("version", kPipelineVersion);
   w.Field("units", "mm");
-  w.Field("output_frame", "mesh");
+  w.Field("output_frame",
+          settings.output_frame == PipelineSettings::OutputFrame::kScan ? "scan" : "mesh");
   w.Key("inputs");
   w.BeginObject();
   WriteInput(w, "mesh", c.mesh, "triangles");
@@ -59,6 +60,14 @@ std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
     w.InlineDoubles(row, 4);
   }
   w.EndArray();
+  w.Key("T_scan_mesh");
+  w.BeginArray();
+  const registration::Transform inv = r.registration.T_mesh_scan.inverse();
+  for (int i = 0; i < 4; ++i) {
+    const double row[4] = {inv(i, 0), inv(i, 1), inv(i, 2), inv(i, 3)};
+    w.InlineDoubles(row, 4);
+  }
+  w.EndArray();
   w.Field("rms_mm", r.registration.rms_mm);
   w.Field("iterations", static_cast<int64_t>(r.registration.iterations));
   w.Field("converged", r.registration.converged);
@@ -71,6 +80,12 @@ std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
   w.Field("residual_sigma_mm", r.registration_sigma_mm);
   w.Field("hypothesis_score", r.hypothesis_score);
   w.Field("runner_up_score", r.runner_up_score);
+  w.Key("sensitivity");
+  w.BeginObject();
+  w.Field("translation_stddev_mm", r.translation_stddev_mm);
+  w.Field("rotation_stddev_deg", r.rotation_stddev_deg);
+  w.Field("free_dofs", static_cast<int64_t>(r.free_dofs));
+  w.EndObject();
   w.EndObject();
   w.Key("segmentation");
   w.BeginObject();

@@ -9,6 +9,7 @@ namespace {
 
 using Target = registration::IcpSettings::Target;
 using Method = PipelineSettings::Registration::Method;
+using Frame = PipelineSettings::OutputFrame;
 
 // Calls v.Section(name, body) for each stage and v.Field(name, ref) for each setting.
 template <typename V>
@@ -64,6 +65,7 @@ void Visit(PipelineSettings& s, V& v) {
     v.Field("tolerance_mm", s.offset.tolerance_mm);
   });
   v.Section("volume", [&] { v.Field("flatten_boundary", s.volume.flatten_boundary); });
+  v.Top("output_frame", s.output_frame);
   v.Top("threads", s.threads);
 }
 
@@ -87,7 +89,11 @@ struct Writer {
   void Field(const char* name, Method& v) {
     w->Field(name, v == Method::kPaperIcp ? "paper_icp" : "robust");
   }
-  void Top(const char* name, int& v) { Field(name, v); }
+  void Field(const char* name, Frame& v) { w->Field(name, v == Frame::kScan ? "scan" : "mesh"); }
+  template <typename T>
+  void Top(const char* name, T& v) {
+    Field(name, v);
+  }
 };
 
 struct Reader {
@@ -166,7 +172,15 @@ struct Reader {
     else if (v->is_string() && v->as_string() == "paper_icp") out = Method::kPaperIcp;
     else Fail(name, "must be \"robust\" or \"paper_icp\"");
   }
-  void Top(const char* name, int& out) {
+  void Field(const char* name, Frame& out) {
+    const JsonValue* v = Get(name);
+    if (!v) return;
+    if (v->is_string() && v->as_string() == "mesh") out = Frame::kMesh;
+    else if (v->is_string() && v->as_string() == "scan") out = Frame::kScan;
+    else Fail(name, "must be \"mesh\" or \"scan\"");
+  }
+  template <typename T>
+  void Top(const char* name, T& out) {
     top_known.insert(name);
     const JsonValue* saved = section;
     section = root;

@@ -62,6 +62,8 @@ struct FitState {
   double sigma;
   int iterations = 0;
   bool converged = false;
+  Mat6 H = Mat6::Zero();  // normal matrix of the last iteration
+  double wsum = 0;
 };
 
 // Point-to-plane Gauss-Newton with Tukey weights on `pts` starting at `T`.
@@ -100,6 +102,8 @@ FitState Refine(std::span<const Vec3> pts, const spatial::ClosestPointIndex& mes
         },
         [](Normal6 a, const Normal6& b) { return a += b; }, tbb::simple_partitioner());
     st.iterations = it + 1;
+    st.H = ne.H;
+    st.wsum = ne.wsum;
     if (ne.wsum < 6) break;
     // A little damping keeps directions the surface does not constrain (the rotation of a
     // cylinder about its axis) from drifting: they get no step instead of an arbitrary one.
@@ -279,6 +283,29 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
     sum += h.distance * h.distance;
   }
   out.fit.inlier_fraction = static_cast<double>(n) / scan.size();
+  // Sensitivity: rotation rows scaled by the part radius so both blocks are in mm.
+  {
+    const double rad = std::max(diag / 2, 1e-9);
+    Vec6 scale;
+    scale << rad, rad, rad, 1, 1, 1;
+    const Mat6 Hs = scale.asDiagonal().inverse() * last.H * scale.asDiagonal().inverse();
+    Eigen::SelfAdjointEigenSolver<Mat6> es(Hs);
+    const double top = std::max(es.eigenvalues().maxCoeff(), 1e-300);
+    Mat6 cov = Mat6::Zero();
+    for (int k = 0; k < 6; ++k) {
+      const double ev = es.eigenvalues()[k];
+      if (ev < 2e-3 * top) {  // weaker than 1/500 of the best-constrained direction
+        ++out.free_dofs;
+        continue;
+      }
+      cov += (last.sigma * last.sigma / ev) * es.eigenvectors().col(k) * es.eigenvectors().col(k).transpose();
+    }
+    cov = scale.asDiagonal().inverse() * cov * scale.asDiagonal().inverse();
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> et(cov.bottomRightCorner<3, 3>());
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> er(cov.topLeftCorner<3, 3>());
+    out.translation_stddev_mm = std::sqrt(std::max(0.0, et.eigenvalues().maxCoeff()));
+    out.rotation_stddev_deg = std::sqrt(std::max(0.0, er.eigenvalues().maxCoeff())) * 180 / M_PI;
+  }
   out.fit.rms_mm = n ? std::sqrt(sum / n) : 0;
   if (out.fit.inlier_fraction < s.min_inlier_fraction) {
     return FailedPreconditionError(

@@ -43,6 +43,14 @@ struct RobustResult {
   int hypothesis = -1;      // the winning coarse hypothesis, -1 if none was needed
   double hypothesis_score = 0;
   double runner_up_score = 0;  // second best distinct hypothesis (symmetry indicator)
+  // Sensitivity of the fit: the pose covariance sigma^2 H^-1 of the final Gauss-Newton system,
+  // as standard deviations of the translation (mm) and rotation (degrees) along their worst
+  // directions, over the pose directions the surface constrains; `free_dofs` counts those it
+  // constrains less than 1/500 as well as its best one (rotation scaled by the part's radius):
+  // 1 for a cylinder's rotation about its axis, 3 for a sphere's rotations.
+  double translation_stddev_mm = 0;
+  double rotation_stddev_deg = 0;
+  int free_dofs = 0;
 };
 
 // `has_initial`: use `initial` and skip the global search.

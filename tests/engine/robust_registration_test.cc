@@ -83,8 +83,8 @@ TEST(RobustRegistration, SameResultWithOneAndManyThreads) {
   EXPECT_EQ(a.hypothesis, b.hypothesis);
 }
 
-// Dented parts from a random pose of 90-180 degrees and up to 1 m: the delta volume is right
-// whichever of the part's equivalent poses registration picks.
+// Dented parts from a random pose of 90-180 degrees and up to 1 m: the delta volume, and its
+// place in the scan frame, are right whichever of the part's equivalent poses registration picks.
 class AnyPose : public ::testing::TestWithParam<synth::Part> {};
 
 TEST_P(AnyPose, DeltaVolumeWithinOnePercent) {
@@ -98,11 +98,41 @@ TEST_P(AnyPose, DeltaVolumeWithinOnePercent) {
   s.seed = 21;
   auto c = synth::Generate(s);
   ASSERT_TRUE(c.ok());
-  auto r = pipeline::Run(mesh::WeldMesh(c->ref)->mesh, c->scan, {});
+  pipeline::PipelineSettings settings;
+  settings.output_frame = pipeline::PipelineSettings::OutputFrame::kScan;
+  auto r = pipeline::Run(mesh::WeldMesh(c->ref)->mesh, c->scan, settings);
   ASSERT_TRUE(r.ok()) << r.status().ToString();
   ASSERT_EQ(r->regions.size(), 1u);
   EXPECT_NEAR(r->total_volume_mm3, c->dents[0].volume_vs_ref_mm3, 0.01 * c->dents[0].volume_vs_ref_mm3);
   EXPECT_LT(r->registration.rms_mm, 0.03);
+  // In the scan frame the region is where the dent really is, whichever equivalent pose was
+  // chosen: the true dent centre mapped with the true pose.
+  const auto& d = c->dents[0];
+  const Vec3 cad = d.center - d.normal * (d.radius - d.depth);
+  const Eigen::Matrix4d scan_from_cad = c->T_mesh_scan.inverse();
+  const Vec3 truth = scan_from_cad.topLeftCorner<3, 3>() * cad + scan_from_cad.topRightCorner<3, 1>();
+  EXPECT_LT((r->regions[0].volume.centroid - truth).norm(), 1.0);
+}
+
+TEST(RobustRegistration, SensitivityCountsTheDirectionsASymmetricPartLeavesFree) {
+  const struct {
+    TriangleMesh mesh;
+    int free;
+  } cases[] = {{LPart(), 0},
+               {testing::Cylinder(15, 40, 128, 8), 1},
+               {testing::IcoSphere(Vec3(0, 0, 0), 15, 4), 3}};
+  std::mt19937 rng(2);
+  std::normal_distribution<double> noise(0, 0.02);
+  for (const auto& c : cases) {
+    auto index = std::move(spatial::ClosestPointIndex::Build(c.mesh)).value();
+    auto pts = preprocess::SampleSurface(c.mesh, 20000, 4);
+    for (Vec3& p : pts) p += Vec3(noise(rng), noise(rng), noise(rng));
+    auto r = registration::RegisterRobust(pts, *index, {}, /*has_initial=*/true);
+    ASSERT_TRUE(r.ok());
+    EXPECT_EQ(r->free_dofs, c.free);
+    EXPECT_GT(r->translation_stddev_mm, 0);
+    EXPECT_LT(r->translation_stddev_mm, 0.01);  // 20k points at 0.02 mm noise
+  }
 }
 
 INSTANTIATE_TEST_SUITE_P(Parts, AnyPose,
