@@ -115,6 +115,13 @@ void JsonWriter::DoubleArray(std::string_view key, const double* values, size_t 
   InlineDoubles(values, n);
 }
 
+void JsonWriter::MatrixRows(std::string_view key, const double* values, int rows, int cols) {
+  Key(key);
+  BeginArray();
+  for (int i = 0; i < rows; ++i) InlineDoubles(values + static_cast<size_t>(i) * cols, cols);
+  EndArray();
+}
+
 void JsonWriter::InlineDoubles(const double* values, size_t n) {
   BeginArray();
   const int saved = indent_;

@@ -43,6 +43,8 @@ class JsonWriter {
   void DoubleArray(std::string_view key, const double* values, size_t n);
   // An array of numbers on one line, as a value (e.g. a matrix row).
   void InlineDoubles(const double* values, size_t n);
+  // Key(key) and a rows x cols matrix as an array of rows; `values` in row-major order.
+  void MatrixRows(std::string_view key, const double* values, int rows, int cols);
 
   const std::string& str() const { return out_; }
 

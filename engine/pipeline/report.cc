@@ -52,22 +52,10 @@ std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
   w.EndObject();
   w.Key("registration");
   w.BeginObject();
-  w.Key("T_mesh_scan");
-  w.BeginArray();
-  for (int i = 0; i < 4; ++i) {
-    const double row[4] = {r.registration.T_mesh_scan(i, 0), r.registration.T_mesh_scan(i, 1),
-                           r.registration.T_mesh_scan(i, 2), r.registration.T_mesh_scan(i, 3)};
-    w.InlineDoubles(row, 4);
-  }
-  w.EndArray();
-  w.Key("T_scan_mesh");
-  w.BeginArray();
-  const registration::Transform inv = r.registration.T_mesh_scan.inverse();
-  for (int i = 0; i < 4; ++i) {
-    const double row[4] = {inv(i, 0), inv(i, 1), inv(i, 2), inv(i, 3)};
-    w.InlineDoubles(row, 4);
-  }
-  w.EndArray();
+  const Eigen::Matrix<double, 4, 4, Eigen::RowMajor> T = r.registration.T_mesh_scan;
+  const Eigen::Matrix<double, 4, 4, Eigen::RowMajor> T_inv = r.registration.T_mesh_scan.inverse();
+  w.MatrixRows("T_mesh_scan", T.data(), 4, 4);
+  w.MatrixRows("T_scan_mesh", T_inv.data(), 4, 4);
   w.Field("rms_mm", r.registration.rms_mm);
   w.Field("iterations", static_cast<int64_t>(r.registration.iterations));
   w.Field("converged", r.registration.converged);

@@ -459,14 +459,8 @@ std::string GroundTruthJson(const SynthSettings& s, const SynthCase& c) {
   w.EndArray();
   w.Field("delta_volume_mm3", total);
   w.Field("delta_volume_vs_ref_mm3", total_ref);
-  w.Key("T_mesh_scan");
-  w.BeginArray();
-  for (int i = 0; i < 4; ++i) {
-    const double row[4] = {c.T_mesh_scan(i, 0), c.T_mesh_scan(i, 1), c.T_mesh_scan(i, 2),
-                           c.T_mesh_scan(i, 3)};
-    w.InlineDoubles(row, 4);
-  }
-  w.EndArray();
+  const Eigen::Matrix<double, 4, 4, Eigen::RowMajor> T = c.T_mesh_scan;
+  w.MatrixRows("T_mesh_scan", T.data(), 4, 4);
   w.Field("note", "scan = R * ref_frame + t; T_mesh_scan maps scan points back into the ref frame");
   w.EndObject();
   return w.str() + "\n";
