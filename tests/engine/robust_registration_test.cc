@@ -1,6 +1,7 @@
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <limits>
 #include <random>
 
 #include <Eigen/Geometry>
@@ -112,6 +113,26 @@ TEST_P(AnyPose, DeltaVolumeWithinOnePercent) {
   const Eigen::Matrix4d scan_from_cad = c->T_mesh_scan.inverse();
   const Vec3 truth = scan_from_cad.topLeftCorner<3, 3>() * cad + scan_from_cad.topRightCorner<3, 1>();
   EXPECT_LT((r->regions[0].volume.centroid - truth).norm(), 1.0);
+  // The pose itself, up to the part's symmetry, within 0.01 mm (mean point displacement).
+  const Transform& T = r->registration.T_mesh_scan;
+  if (GetParam() == synth::Part::kSphere) {
+    // Any rotation about the centre (the CAD origin) is equivalent: the centre must map home.
+    const Vec3 centre_scan = scan_from_cad.topRightCorner<3, 1>();
+    EXPECT_LT((T.topLeftCorner<3, 3>() * centre_scan + T.topRightCorner<3, 1>()).norm(), 0.01);
+  } else {
+    // A box with three different sides: identity and the three half turns about its axes.
+    const Vec3 centre = 0.5 * Vec3(s.size_mm, 0.8 * s.size_mm, 0.6 * s.size_mm);
+    double best = std::numeric_limits<double>::infinity();
+    for (int k = -1; k < 3; ++k) {
+      Transform S = Transform::Identity();
+      if (k >= 0) {
+        S.topLeftCorner<3, 3>() = Eigen::AngleAxisd(M_PI, Vec3::Unit(k)).toRotationMatrix();
+        S.topRightCorner<3, 1>() = centre - S.topLeftCorner<3, 3>() * centre;
+      }
+      best = std::min(best, MeanDisplacement(T, S * c->T_mesh_scan, c->scan.points));
+    }
+    EXPECT_LT(best, 0.01);
+  }
 }
 
 TEST(RobustRegistration, SensitivityCountsTheDirectionsASymmetricPartLeavesFree) {
