@@ -37,7 +37,8 @@ Options:
   --mesh FILE              reference mesh: STL, OBJ, PLY (required)
   --scan FILE              scan: PLY, PCD, XYZ/ASC/CSV/PTS/TXT (required)
   --out DIR                output directory, created if missing (required)
-  --threshold-mm X         damage threshold below the CAD surface (default 0.1)
+  --threshold-mm X         fixed damage threshold below the CAD surface (high; low = X/2);
+                           default: automatic, 6 / 3 x the scan noise estimated from the data
   --config FILE            settings JSON (docs/report.md, "settings"); flags override it
   --no-register            the scan is already in the mesh frame: skip registration
   --initial-transform M    first guess of T_mesh_scan: 16 numbers, row-major, comma-separated;

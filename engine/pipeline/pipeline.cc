@@ -121,6 +121,9 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
   r.excess_points = seg.excess_points;
   r.outside_alpha_boxes = seg.outside_alpha_boxes;
   r.filled_hole_faces = seg.filled_hole_faces;
+  r.noise_sigma_mm = seg.noise_sigma_mm;
+  r.high_threshold_mm = seg.high_threshold_mm;
+  r.low_threshold_mm = seg.low_threshold_mm;
   for (const auto& ig : seg.ignored) r.ignored_regions.push_back({ig.faces.size(), ig.damaged_points});
   if (!seg.ignored.empty()) {
     r.warnings.push_back(std::to_string(seg.ignored.size()) + " candidate region(s) with fewer than " +

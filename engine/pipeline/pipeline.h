@@ -84,6 +84,8 @@ struct PipelineResult {
   uint64_t excess_points = 0;
   uint64_t outside_alpha_boxes = 0;
   uint64_t filled_hole_faces = 0;
+  double noise_sigma_mm = 0;
+  double high_threshold_mm = 0, low_threshold_mm = 0;
   std::vector<RegionResult> regions;
   std::vector<IgnoredRegion> ignored_regions;
   double total_volume_mm3 = 0;

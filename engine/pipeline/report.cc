@@ -77,6 +77,9 @@ std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
   w.EndObject();
   w.Key("segmentation");
   w.BeginObject();
+  w.Field("noise_sigma_mm", r.noise_sigma_mm);
+  w.Field("high_threshold_mm", r.high_threshold_mm);
+  w.Field("low_threshold_mm", r.low_threshold_mm);
   w.Field("damaged_points", r.damaged_points);
   w.Field("excess_points", r.excess_points);
   w.Field("outside_alpha_boxes", r.outside_alpha_boxes);

@@ -55,6 +55,10 @@ void Visit(PipelineSettings& s, V& v) {
   });
   v.Section("damage", [&] {
     v.Field("threshold_mm", s.damage.threshold_mm);
+    v.Field("low_fraction", s.damage.low_fraction);
+    v.Field("high_sigmas", s.damage.high_sigmas);
+    v.Field("low_sigmas", s.damage.low_sigmas);
+    v.Field("min_threshold_mm", s.damage.min_threshold_mm);
     v.Field("alpha", s.damage.alpha);
     v.Field("min_region_points", s.damage.min_region_points);
     v.Field("fill_holes", s.damage.fill_holes);

@@ -90,7 +90,12 @@ bool MarkPinchNodes(const TriangleMesh& m, const mesh::MeshTopology& topo,
 StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
                                      std::span<const Vec3> points, const DamageSettings& s,
                                      const CancelToken* cancel) {
-  if (!(s.threshold_mm > 0)) return InvalidArgumentError("threshold_mm must be > 0");
+  if (!(s.threshold_mm >= 0)) return InvalidArgumentError("threshold_mm must be >= 0 (0 = automatic)");
+  if (!(s.low_fraction > 0 && s.low_fraction <= 1) || !(s.high_sigmas > 0) ||
+      !(s.low_sigmas > 0 && s.low_sigmas <= s.high_sigmas) || !(s.min_threshold_mm > 0)) {
+    return InvalidArgumentError("damage: need 0 < low_fraction <= 1, 0 < low_sigmas <= high_sigmas, "
+                                "min_threshold_mm > 0");
+  }
   if (!(s.alpha >= 0)) return InvalidArgumentError("alpha must be >= 0");
   const TriangleMesh& m = index.mesh();
   const mesh::MeshTopology& topo = index.topology();
@@ -98,24 +103,70 @@ StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
   r.hits = index.QueryBatch(points);
   if (cancel && cancel->cancelled()) return CancelledError("segmentation cancelled");
 
-  // Damaged points and the faces they project onto (Sec. 4.3).
-  std::vector<uint8_t> segmented(m.faces.size(), 0), pinch;
-  std::vector<uint8_t> damaged(points.size(), 0);
+  // Thresholds: fixed, or from the robust noise of the signed distances.
+  {
+    std::vector<double> a;
+    a.reserve(points.size());
+    for (const auto& h : r.hits) {
+      if (h.found()) a.push_back(std::abs(h.signed_distance));
+    }
+    if (!a.empty()) {
+      std::nth_element(a.begin(), a.begin() + a.size() / 2, a.end());
+      r.noise_sigma_mm = 1.4826 * a[a.size() / 2];
+    }
+  }
+  if (s.threshold_mm > 0) {
+    r.high_threshold_mm = s.threshold_mm;
+    r.low_threshold_mm = s.low_fraction * s.threshold_mm;
+  } else {
+    r.high_threshold_mm = std::max(s.high_sigmas * r.noise_sigma_mm, s.min_threshold_mm);
+    r.low_threshold_mm = std::max(s.low_sigmas * r.noise_sigma_mm, s.min_threshold_mm);
+  }
+  const double high = r.high_threshold_mm, low = r.low_threshold_mm;
+
+  // Per face: does it receive a point deeper than high (a seed) / than low (may join)?
+  std::vector<uint8_t> seed(m.faces.size(), 0), weak(m.faces.size(), 0);
+  std::vector<uint8_t> deep(points.size(), 0);  // deeper than low, inside the alpha box
   for (size_t i = 0; i < points.size(); ++i) {
     const auto& h = r.hits[i];
     if (!h.found()) continue;
-    if (h.signed_distance > s.threshold_mm) {
+    if (h.signed_distance > high) {
       ++r.excess_points;
       continue;
     }
-    if (h.signed_distance >= -s.threshold_mm) continue;
+    if (h.signed_distance >= -low) continue;
     if (s.alpha > 0 && !InsideAlphaBox(m, h.face, points[i], s.alpha)) {
       ++r.outside_alpha_boxes;
       continue;
     }
-    damaged[i] = 1;
-    ++r.damaged_points;
-    segmented[h.face] = 1;
+    deep[i] = 1;
+    weak[h.face] = 1;
+    if (h.signed_distance < -high) seed[h.face] = 1;
+  }
+  // Hysteresis: grow from the seeds over edge-adjacent weak faces (Sec. 4.3's M_segmented).
+  std::vector<uint8_t> segmented = seed, pinch;
+  {
+    std::queue<int32_t> q;
+    for (size_t f = 0; f < seed.size(); ++f) {
+      if (seed[f]) q.push(static_cast<int32_t>(f));
+    }
+    while (!q.empty()) {
+      const int32_t f = q.front();
+      q.pop();
+      for (int32_t g : topo.face_faces.row(f)) {
+        if (weak[g] && !segmented[g]) {
+          segmented[g] = 1;
+          q.push(g);
+        }
+      }
+    }
+  }
+  std::vector<uint8_t> damaged(points.size(), 0);
+  for (size_t i = 0; i < points.size(); ++i) {
+    if (deep[i] && segmented[r.hits[i].face]) {
+      damaged[i] = 1;
+      ++r.damaged_points;
+    }
   }
 
   if (s.dilate) {
@@ -174,7 +225,7 @@ StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
   // (damaged points and the undamaged ones around the rim on the same faces).
   for (size_t i = 0; i < points.size(); ++i) {
     const auto& h = r.hits[i];
-    if (!h.found() || label[h.face] < 0 || h.signed_distance > s.threshold_mm) continue;
+    if (!h.found() || label[h.face] < 0 || h.signed_distance > high) continue;
     Region& reg = regions[label[h.face]];
     reg.points.push_back(static_cast<uint32_t>(i));
     reg.damaged_points += damaged[i];

@@ -1,9 +1,9 @@
 // Damaged points (paper Sec. 4.2, Eqs. 2-3) and the mesh segments under them (Sec. 4.3).
 //
-// Each registered scan point (mesh frame) is projected onto the mesh through the BVH. A point more
-// than `threshold_mm` below the CAD surface (signed distance < -threshold) is damaged. The faces
-// receiving a damaged point's projection form M_segmented; its edge-connected components are the
-// damage regions. Holes in a region (faces without projections, enclosed by it) are filled, so a
+// Each registered scan point (mesh frame) is projected onto the mesh through the BVH. A point
+// below the CAD surface by more than the thresholds (hysteresis, see DamageSettings) is damaged.
+// The faces receiving a damaged point's projection form M_segmented; its edge-connected
+// components are the damage regions. Holes in a region (faces without projections, enclosed by it) are filled, so a
 // sparse scan does not pin nodes inside the dent to the CAD surface. With `dilate`, each region
 // also takes the ring of faces around it (the shallow rim below the threshold) and the faces
 // around "pinch" edges (both nodes on the boundary), so that every shell is a manifold.
@@ -23,9 +23,19 @@
 namespace deltavol::segmentation {
 
 struct DamageSettings {
-  // Points deeper than this below the CAD surface are damaged (mm). The paper used 1 mm on its
-  // ball valve; 0.1 mm suits scanners with ~0.02 mm noise (5 sigma).
-  double threshold_mm = 0.1;
+  // Damage threshold below the CAD surface (mm), with hysteresis: faces receiving a point deeper
+  // than the high threshold seed a region, which grows over adjacent faces receiving a point
+  // deeper than the low one (so a dent's shallow rim is kept and isolated noisy points are not).
+  // threshold_mm > 0 sets high = threshold_mm and low = low_fraction x high (the paper used one
+  // fixed threshold, 1 mm on its ball valve). threshold_mm = 0 (default) derives both from the
+  // scan's noise: sigma = 1.4826 x median |signed distance| of all registered points (robust:
+  // the damage is a minority), high = high_sigmas x sigma, low = low_sigmas x sigma, never below
+  // min_threshold_mm.
+  double threshold_mm = 0;
+  double low_fraction = 0.5;
+  double high_sigmas = 6;
+  double low_sigmas = 3;
+  double min_threshold_mm = 0.01;
   // The paper's bounding-box expansion coefficient alpha (Fig. 9): a damaged point counts only if
   // it lies inside the box of its closest triangle grown by alpha times the box's largest side in
   // every direction. 0 disables the test (the BVH query already finds the right triangle).
@@ -50,6 +60,8 @@ struct SegmentationResult {
   uint64_t excess_points = 0;               // more than threshold above the surface
   uint64_t outside_alpha_boxes = 0;         // damaged by distance but rejected by the alpha test
   uint64_t filled_hole_faces = 0;
+  double noise_sigma_mm = 0;                // robust scale of the signed distances
+  double high_threshold_mm = 0, low_threshold_mm = 0;  // used
 };
 
 StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,

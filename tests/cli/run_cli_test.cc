@@ -45,7 +45,8 @@ TEST(RunCli, SynthThenRunWritesShellsAndReport) {
   const auto* T = report.Path({"registration", "T_mesh_scan"});
   ASSERT_TRUE(T && T->items().size() == 4 && T->items()[0].items().size() == 4);
   EXPECT_TRUE(report.Path({"registration", "converged"})->as_bool());
-  EXPECT_EQ(report.Path({"settings", "damage", "threshold_mm"})->as_number(), 0.1);
+  EXPECT_EQ(report.Path({"settings", "damage", "threshold_mm"})->as_number(), 0);  // automatic
+  EXPECT_NEAR(report.Path({"segmentation", "noise_sigma_mm"})->as_number(), 0.02, 0.01);
   for (const char* stage : {"preprocess", "registration", "segmentation", "offset_and_volume"}) {
     EXPECT_NE(report.Path({"timings_s", stage}), nullptr) << stage;
   }
