@@ -1,6 +1,7 @@
 #include "pipeline/pipeline.h"
 
 #include <chrono>
+#include <algorithm>
 #include <exception>
 #include <new>
 
@@ -124,11 +125,8 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
   r.noise_sigma_mm = seg.noise_sigma_mm;
   r.high_threshold_mm = seg.high_threshold_mm;
   r.low_threshold_mm = seg.low_threshold_mm;
-  for (const auto& ig : seg.ignored) r.ignored_regions.push_back({ig.faces.size(), ig.damaged_points});
-  if (!seg.ignored.empty()) {
-    r.warnings.push_back(std::to_string(seg.ignored.size()) + " candidate region(s) with fewer than " +
-                         std::to_string(s.damage.min_region_points) +
-                         " damaged points ignored (see ignored_regions)");
+  for (const auto& ig : seg.ignored) {
+    r.ignored_regions.push_back({ig.faces.size(), ig.damaged_points, 0.0, "too few damaged points"});
   }
   timer.Done("segmentation");
 
@@ -145,6 +143,14 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
     for (size_t i = 0; i < pts.size(); ++i) pts[i] = registered[reg.points[i]];
     DELTAVOL_ASSIGN_OR_RETURN(auto off,
                               offset::OffsetSegment(sub, sub_normals, pts, s.offset, cancel));
+    const volume::DeltaVolume dv = volume::BuildDeltaVolume(sub, off, s.volume);
+    if (dv.max_depth_mm < seg.high_threshold_mm) {
+      // The fitted damaged surface never gets below the high threshold: noise on a large
+      // (coarse) triangle, not damage.
+      r.ignored_regions.push_back({reg.faces.size(), reg.damaged_points, dv.max_depth_mm,
+                                   "fitted surface shallower than the high threshold"});
+      continue;
+    }
     RegionResult rr;
     rr.id = static_cast<int>(r.regions.size());
     rr.points = reg.points.size();
@@ -153,9 +159,18 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
     rr.offset_iterations = off.iterations;
     rr.offset_converged = off.converged;
     rr.offset_last_move_mm = off.last_mean_move_mm;
-    rr.volume = volume::BuildDeltaVolume(sub, off, s.volume);
+    rr.volume = dv;
     if (!rr.volume.closed) {
       r.warnings.push_back("region " + std::to_string(rr.id) + ": the delta-volume shell is not closed");
+    }
+    if (off.boundary.end() == std::find(off.boundary.begin(), off.boundary.end(), uint8_t{1})) {
+      r.warnings.push_back("region " + std::to_string(rr.id) +
+                           " covers a whole closed component of the mesh (its triangles are "
+                           "larger than the damage: coarse CAD tessellation?)");
+    }
+    if (rr.volume.volume_mm3 < 0) {
+      r.warnings.push_back("region " + std::to_string(rr.id) +
+                           " has a negative volume: its fitted surface lies above the CAD surface");
     }
     if (!off.converged) {
       r.warnings.push_back("region " + std::to_string(rr.id) + ": mesh offset stopped after " +
@@ -175,6 +190,10 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
       reg.volume.centroid = R * reg.volume.centroid + t;
       reg.volume.bbox = ComputeAabb(reg.volume.shell.vertices);
     }
+  }
+  if (!r.ignored_regions.empty()) {
+    r.warnings.push_back(std::to_string(r.ignored_regions.size()) +
+                         " candidate region(s) ignored as noise (see ignored_regions)");
   }
   timer.Done("offset_and_volume");
   report("done", 1.0);

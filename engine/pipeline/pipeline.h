@@ -65,6 +65,8 @@ struct RegionResult {
 struct IgnoredRegion {
   uint64_t triangles = 0;
   uint64_t damaged_points = 0;
+  double max_depth_mm = 0;  // of the fitted surface, when it got that far
+  std::string reason;
 };
 
 struct PipelineResult {

@@ -119,6 +119,8 @@ std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
     w.BeginObject();
     w.Field("triangles", ig.triangles);
     w.Field("damaged_points", ig.damaged_points);
+    w.Field("max_depth_mm", ig.max_depth_mm);
+    w.Field("reason", ig.reason);
     w.EndObject();
   }
   w.EndArray();
