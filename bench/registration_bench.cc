@@ -86,6 +86,7 @@ int main() {
   w.BeginObject();
   w.Field("registration_s", t_ours);
   w.Field("registration_error_mm", MeanError(ours.fit.T_mesh_scan, c->T_mesh_scan, scan));
+  w.Field("registration_iterations", static_cast<int64_t>(ours.fit.iterations));
   w.Field("radius_outlier_s", t_ror);
   w.Field("radius_outlier_kept", static_cast<uint64_t>(scan.size() - ror_r.removed));
   w.EndObject();

@@ -64,6 +64,7 @@ struct FitState {
   bool converged = false;
   Mat6 H = Mat6::Zero();  // normal matrix of the last iteration
   double wsum = 0;
+  std::vector<double> distances;  // point-to-mesh distances at the last iteration's start pose
 };
 
 // Point-to-plane Gauss-Newton with Tukey weights on `pts` starting at `T`.
@@ -78,8 +79,10 @@ FitState Refine(std::span<const Vec3> pts, const spatial::ClosestPointIndex& mes
     if (cancel && cancel->cancelled()) break;
     const std::vector<Vec3> moved = TransformPoints(st.T, pts);
     const auto hits = mesh.QueryBatch(moved);
+    st.distances.resize(pts.size());
     for (size_t i = 0; i < pts.size(); ++i) {
       res[i] = hits[i].found() ? (moved[i] - hits[i].point).dot(faces[hits[i].face]) : 1e30;
+      st.distances[i] = hits[i].distance;
     }
     const double c = s.tukey_c * st.sigma;
     const Normal6 ne = tbb::parallel_deterministic_reduce(
@@ -214,7 +217,7 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
   if (!(s.min_inlier_fraction >= 0 && s.min_inlier_fraction <= 1)) {
     return InvalidArgumentError("min_inlier_fraction must be in [0, 1]");
   }
-  if (s.max_iterations < 1 || s.coarse_iterations < 1 || !(s.tukey_c > 0) ||
+  if (s.max_iterations < 1 || s.coarse_iterations < 1 || s.final_iterations < 1 || !(s.tukey_c > 0) ||
       !(s.min_sigma_mm > 0) || !(s.voxel_mm >= 0)) {
     return InvalidArgumentError("registration: iterations, tukey_c and min_sigma_mm must be > 0");
   }
@@ -270,19 +273,25 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
   out.fit.converged = f.converged;
   out.sigma_mm = last.sigma;
   out.fit.points_used = scan.size();
-  // Inliers and their RMS with the final pose.
+  // Inliers and their RMS from the last pass over every point (its step moved points by less
+  // than the tolerance, so there is no need for another pass).
   const double d_in = s.inlier_distance_mm > 0 ? s.inlier_distance_mm : std::max(3 * last.sigma, 0.05);
-  spatial::QuerySettings q;
-  q.max_distance = d_in;
-  const auto hits = mesh.QueryBatch(TransformPoints(last.T, scan), q);
   size_t n = 0;
   double sum = 0;
-  for (const auto& h : hits) {
-    if (!h.found()) continue;
+  for (double d : last.distances) {
+    if (!(d <= d_in)) continue;
     ++n;
-    sum += h.distance * h.distance;
+    sum += d * d;
   }
   out.fit.inlier_fraction = static_cast<double>(n) / scan.size();
+  out.fit.rms_mm = n ? std::sqrt(sum / n) : 0;
+  if (out.fit.inlier_fraction < s.min_inlier_fraction) {
+    return FailedPreconditionError(
+        "the scan does not match this part: only " +
+        std::to_string(static_cast<int>(100 * out.fit.inlier_fraction)) + " % of its points lie within " +
+        std::to_string(d_in) + " mm of the mesh after registration (at least " +
+        std::to_string(static_cast<int>(100 * s.min_inlier_fraction)) + " % needed)");
+  }
   // Sensitivity: rotation rows scaled by the part radius so both blocks are in mm.
   {
     const double rad = std::max(diag / 2, 1e-9);

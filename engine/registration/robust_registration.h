@@ -29,7 +29,7 @@ struct RobustSettings {
   int coarse_iterations = 15;
   size_t max_points = 20000;     // subset for the fine iterations before the last ones
   int max_iterations = 60;
-  int final_iterations = 3;      // with all points
+  int final_iterations = 1;      // with every point (>= 1)
   double tolerance_mm = 1e-4;    // stop when an iteration moves points (RMS, along normals) less
   double tukey_c = 4.685;        // Tukey constant, in robust sigmas
   double min_sigma_mm = 0.005;   // floor of the robust scale
