@@ -187,8 +187,8 @@ StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
   int32_t n_regions = Components(topo, segmented, 1, &label);
 
   if (s.fill_holes && n_regions > 0) {
-    // Components of the rest of the mesh: all but the largest (by area) that border a single
-    // region smaller... i.e. enclosed by it and smaller than it, are holes of that region.
+    // Components of the rest of the mesh: each one, except the largest (by area), that borders a
+    // single region and is smaller than it is enclosed by it: a hole, filled.
     std::vector<int32_t> rest;
     const int32_t n_rest = Components(topo, segmented, 0, &rest);
     std::vector<double> rest_area(n_rest, 0), region_area(n_regions, 0);

@@ -174,10 +174,8 @@ double BallInMesh(const spatial::RayCaster& rc, const Vec3& c, double R, const V
       const double start = -R - 1.0;
       const Vec3 o = c + u * e1 + v * e2 + start * n;
       const auto hits = rc.AllHits(o, n, 2 * R + 2.0);
-      // Inside-solid intervals from the hit parity (the ray starts outside if the first
-      // crossing enters; we count parity from the ray origin, which lies outside the part
-      // only if it is outside; find it by casting backwards is unnecessary: origin is in air
-      // above the dent, or inside the part below a deep one; use the mesh's full hit list).
+      // Inside-solid intervals from the crossing parity. Whether the ray's origin is inside the
+      // part is the parity of the crossings behind it (a second ray, backwards).
       const auto back = rc.AllHits(o, -n);
       bool inside = back.size() % 2 == 1;
       double prev = 0;
