@@ -40,7 +40,8 @@ std::vector<uint32_t> MortonOrder(std::span<const Vec3> points) {
   std::vector<uint32_t> codes(points.size());
   tbb::parallel_for(size_t(0), points.size(), [&](size_t i) {
     const Vec3 q = (points[i] - box.min) * scale;
-    auto cell = [](double v) { return static_cast<uint32_t>(std::clamp(v, 0.0, 1023.0)); };
+    // NaN and out-of-range coordinates go to the border cells (no cast of NaN to an integer).
+    auto cell = [](double v) { return v >= 0 ? (v <= 1023 ? static_cast<uint32_t>(v) : 1023u) : 0u; };
     codes[i] = Spread3(cell(q.x())) | Spread3(cell(q.y())) << 1 | Spread3(cell(q.z())) << 2;
   });
   std::vector<uint32_t> order(points.size()), tmp(points.size());
