@@ -22,6 +22,7 @@ deltavol_engine_library(io
 
 deltavol_engine_library(mesh
   SOURCES mesh/weld.cc mesh/topology.cc mesh/normals.cc mesh/analysis.cc mesh/submesh.cc
+          mesh/refine.cc
   PUBLIC deltavol::common)
 
 # Embree is a PRIVATE dependency: no public header includes it.

@@ -8,6 +8,7 @@
 #include <tbb/task_arena.h>
 
 #include "mesh/normals.h"
+#include "mesh/refine.h"
 #include "mesh/submesh.h"
 #include "spatial/closest_point_index.h"
 
@@ -131,54 +132,94 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
   timer.Done("segmentation");
 
   // 5-6. Offset (Sec. 4.4, Algorithm 1) and delta volume (Secs. 4.4-4.5), region by region.
+  // One region's offset, shell and report entry (or its place among the ignored ones).
+  auto emit = [&](const mesh::Submesh& sub, const std::vector<Vec3>& sub_normals,
+                  const std::vector<Vec3>& pts, uint64_t damaged) -> Status {
+    DELTAVOL_ASSIGN_OR_RETURN(auto off,
+                              offset::OffsetSegment(sub, sub_normals, pts, s.offset, cancel));
+    const volume::DeltaVolume dv = volume::BuildDeltaVolume(sub, off, s.volume);
+    if (dv.max_depth_mm < seg.high_threshold_mm) {
+      // The fitted damaged surface never gets below the high threshold: noise, not damage.
+      r.ignored_regions.push_back({sub.mesh.faces.size(), damaged, dv.max_depth_mm,
+                                   "fitted surface shallower than the high threshold"});
+      return OkStatus();
+    }
+    RegionResult rr;
+    rr.id = static_cast<int>(r.regions.size());
+    rr.points = pts.size();
+    rr.damaged_points = damaged;
+    rr.triangles_segment = sub.mesh.faces.size();
+    rr.offset_iterations = off.iterations;
+    rr.offset_converged = off.converged;
+    rr.offset_last_move_mm = off.last_mean_move_mm;
+    rr.volume = dv;
+    const std::string name = "region " + std::to_string(rr.id);
+    if (!rr.volume.closed) r.warnings.push_back(name + ": the delta-volume shell is not closed");
+    if (off.boundary.end() == std::find(off.boundary.begin(), off.boundary.end(), uint8_t{1})) {
+      r.warnings.push_back(name + " covers a whole closed component of the mesh (its triangles "
+                                  "are larger than the damage: coarse CAD tessellation?)");
+    }
+    if (rr.volume.volume_mm3 < 0) {
+      r.warnings.push_back(name + " has a negative volume: its fitted surface lies above the CAD "
+                                  "surface");
+    }
+    if (!off.converged) {
+      r.warnings.push_back(name + ": mesh offset stopped after " + std::to_string(off.iterations) +
+                           " iterations (last mean move " + std::to_string(off.last_mean_move_mm) +
+                           " mm)");
+    }
+    r.total_volume_mm3 += rr.volume.volume_mm3;
+    r.regions.push_back(std::move(rr));
+    return OkStatus();
+  };
   const std::vector<Vec3> normals = mesh::VertexNormals(mesh, index->topology());
+  double spacing = r.median_spacing_mm;
   for (size_t k = 0; k < seg.regions.size(); ++k) {
     DELTAVOL_RETURN_IF_ERROR(check());
     report("offset", 0.5 + 0.45 * static_cast<double>(k) / seg.regions.size());
     const segmentation::Region& reg = seg.regions[k];
     const mesh::Submesh sub = mesh::ExtractSubmesh(mesh, reg.faces);
-    std::vector<Vec3> sub_normals(sub.parent_vertex.size());
-    for (size_t v = 0; v < sub_normals.size(); ++v) sub_normals[v] = normals[sub.parent_vertex[v]];
     std::vector<Vec3> pts(reg.points.size());
     for (size_t i = 0; i < pts.size(); ++i) pts[i] = registered[reg.points[i]];
-    DELTAVOL_ASSIGN_OR_RETURN(auto off,
-                              offset::OffsetSegment(sub, sub_normals, pts, s.offset, cancel));
-    const volume::DeltaVolume dv = volume::BuildDeltaVolume(sub, off, s.volume);
-    if (dv.max_depth_mm < seg.high_threshold_mm) {
-      // The fitted damaged surface never gets below the high threshold: noise on a large
-      // (coarse) triangle, not damage.
-      r.ignored_regions.push_back({reg.faces.size(), reg.damaged_points, dv.max_depth_mm,
-                                   "fitted surface shallower than the high threshold"});
+    // Coarse CAD triangles (issue 5): when the segment leaves Algorithm 1 (almost) no internal
+    // node to move, or covers a whole closed component, refine it to edges of about h and
+    // segment again at that level with the same thresholds, so that the offset has nodes to
+    // move and the region is no larger than the damage.
+    bool coarse = false;
+    if (s.refine.enabled) {
+      const mesh::MeshTopology st = mesh::BuildTopology(sub.mesh);
+      uint64_t internal = 0, boundary = 0;
+      for (uint8_t b : st.boundary_vertex) (b ? boundary : internal) += 1;
+      coarse = boundary == 0 || internal < s.refine.min_internal_nodes;
+      if (coarse && spacing <= 0) spacing = preprocess::MedianSpacing(registered);
+    }
+    const double h = s.refine.edge_factor * spacing;
+    if (coarse && h > 0 && mesh::MaxEdgeLength(sub.mesh) > 2 * h) {
+      DELTAVOL_ASSIGN_OR_RETURN(TriangleMesh fine,
+                                mesh::RefineLongEdges(sub.mesh, h, s.refine.max_triangles));
+      DELTAVOL_ASSIGN_OR_RETURN(auto fine_index, spatial::ClosestPointIndex::Build(std::move(fine)));
+      segmentation::DamageSettings ds = s.damage;
+      ds.threshold_mm = seg.high_threshold_mm;
+      ds.low_fraction = seg.low_threshold_mm / seg.high_threshold_mm;
+      DELTAVOL_ASSIGN_OR_RETURN(auto fine_seg, segmentation::Segment(*fine_index, pts, ds, cancel));
+      ++r.refined_regions;
+      const std::vector<Vec3> fine_normals =
+          mesh::VertexNormals(fine_index->mesh(), fine_index->topology());
+      for (const auto& ig : fine_seg.ignored) {
+        r.ignored_regions.push_back({ig.faces.size(), ig.damaged_points, 0.0, "too few damaged points"});
+      }
+      for (const auto& freg : fine_seg.regions) {
+        const mesh::Submesh fsub = mesh::ExtractSubmesh(fine_index->mesh(), freg.faces);
+        std::vector<Vec3> fn(fsub.parent_vertex.size()), fpts(freg.points.size());
+        for (size_t v = 0; v < fn.size(); ++v) fn[v] = fine_normals[fsub.parent_vertex[v]];
+        for (size_t i = 0; i < fpts.size(); ++i) fpts[i] = pts[freg.points[i]];
+        DELTAVOL_RETURN_IF_ERROR(emit(fsub, fn, fpts, freg.damaged_points));
+      }
       continue;
     }
-    RegionResult rr;
-    rr.id = static_cast<int>(r.regions.size());
-    rr.points = reg.points.size();
-    rr.damaged_points = reg.damaged_points;
-    rr.triangles_segment = reg.faces.size();
-    rr.offset_iterations = off.iterations;
-    rr.offset_converged = off.converged;
-    rr.offset_last_move_mm = off.last_mean_move_mm;
-    rr.volume = dv;
-    if (!rr.volume.closed) {
-      r.warnings.push_back("region " + std::to_string(rr.id) + ": the delta-volume shell is not closed");
-    }
-    if (off.boundary.end() == std::find(off.boundary.begin(), off.boundary.end(), uint8_t{1})) {
-      r.warnings.push_back("region " + std::to_string(rr.id) +
-                           " covers a whole closed component of the mesh (its triangles are "
-                           "larger than the damage: coarse CAD tessellation?)");
-    }
-    if (rr.volume.volume_mm3 < 0) {
-      r.warnings.push_back("region " + std::to_string(rr.id) +
-                           " has a negative volume: its fitted surface lies above the CAD surface");
-    }
-    if (!off.converged) {
-      r.warnings.push_back("region " + std::to_string(rr.id) + ": mesh offset stopped after " +
-                           std::to_string(off.iterations) + " iterations (last mean move " +
-                           std::to_string(off.last_mean_move_mm) + " mm)");
-    }
-    r.total_volume_mm3 += rr.volume.volume_mm3;
-    r.regions.push_back(std::move(rr));
+    std::vector<Vec3> sub_normals(sub.parent_vertex.size());
+    for (size_t v = 0; v < sub_normals.size(); ++v) sub_normals[v] = normals[sub.parent_vertex[v]];
+    DELTAVOL_RETURN_IF_ERROR(emit(sub, sub_normals, pts, reg.damaged_points));
   }
   if (s.output_frame == PipelineSettings::OutputFrame::kScan) {
     // Shells, centroids and boxes into the scan frame: p_scan = T_mesh_scan^-1 p_mesh.

@@ -42,6 +42,16 @@ struct PipelineSettings {
   registration::IcpSettings icp;
   registration::RobustSettings robust_registration;
   segmentation::DamageSettings damage;
+  // Refinement of coarse segments (issue 5): a region with fewer than min_internal_nodes
+  // internal nodes (Algorithm 1 keeps boundary nodes fixed, so it has nothing to move), or with no
+  // boundary at all (it covers a whole closed component), is refined to edges of edge_factor x
+  // the median point spacing and segmented again at that level before the offset.
+  struct Refine {
+    bool enabled = true;
+    uint64_t min_internal_nodes = 4;
+    double edge_factor = 3.0;
+    uint64_t max_triangles = 2'000'000;
+  } refine;
   offset::OffsetSettings offset;
   volume::VolumeSettings volume;
   // Frame of the output shells, centroids and boxes: the mesh (CAD) frame, or the scan's frame
@@ -86,6 +96,7 @@ struct PipelineResult {
   uint64_t excess_points = 0;
   uint64_t outside_alpha_boxes = 0;
   uint64_t filled_hole_faces = 0;
+  uint64_t refined_regions = 0;  // coarse regions refined and segmented again
   double noise_sigma_mm = 0;
   double high_threshold_mm = 0, low_threshold_mm = 0;
   std::vector<RegionResult> regions;

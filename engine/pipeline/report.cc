@@ -84,6 +84,7 @@ std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
   w.Field("excess_points", r.excess_points);
   w.Field("outside_alpha_boxes", r.outside_alpha_boxes);
   w.Field("filled_hole_triangles", r.filled_hole_faces);
+  w.Field("refined_regions", r.refined_regions);
   w.EndObject();
   w.Key("regions");
   w.BeginArray();

@@ -64,6 +64,12 @@ void Visit(PipelineSettings& s, V& v) {
     v.Field("fill_holes", s.damage.fill_holes);
     v.Field("dilate", s.damage.dilate);
   });
+  v.Section("refine", [&] {
+    v.Field("enabled", s.refine.enabled);
+    v.Field("min_internal_nodes", s.refine.min_internal_nodes);
+    v.Field("edge_factor", s.refine.edge_factor);
+    v.Field("max_triangles", s.refine.max_triangles);
+  });
   v.Section("offset", [&] {
     v.Field("max_iterations", s.offset.max_iterations);
     v.Field("tolerance_mm", s.offset.tolerance_mm);

@@ -3,6 +3,7 @@
 #include <random>
 
 #include "mesh/analysis.h"
+#include "mesh/refine.h"
 #include "mesh/submesh.h"
 #include "mesh/topology.h"
 #include "offset/mesh_offset.h"
@@ -148,6 +149,25 @@ TEST(DeltaVolume, FlatteningMovesBoundaryNodesWithinTheCadPlane) {
   for (size_t v = 0; v < patch.mesh.vertices.size(); ++v) {
     if (off->boundary[v]) EXPECT_NEAR(dv.shell.vertices[v].z(), 0, 1e-9);  // stays on z = 0
   }
+}
+
+}  // namespace
+}  // namespace deltavol
+
+namespace deltavol {
+namespace {
+
+TEST(RefineLongEdges, ConformingAndAreaPreserving) {
+  const TriangleMesh box = testing::Box(Vec3(0, 0, 0), Vec3(10, 6, 4));
+  auto r = mesh::RefineLongEdges(box, 1.0);
+  ASSERT_TRUE(r.ok());
+  EXPECT_LE(mesh::MaxEdgeLength(*r), 1.0);
+  EXPECT_GT(r->faces.size(), 100u);
+  EXPECT_TRUE(mesh::IsWatertight(mesh::BuildTopology(*r)));  // conforming, oriented
+  EXPECT_NEAR(mesh::SignedVolume(*r), 240.0, 1e-9);
+  EXPECT_NEAR(mesh::SurfaceArea(*r), mesh::SurfaceArea(box), 1e-9);
+  EXPECT_FALSE(mesh::RefineLongEdges(box, 0).ok());
+  EXPECT_EQ(mesh::RefineLongEdges(box, 0.01, 1000).status().code(), StatusCode::kResourceExhausted);
 }
 
 }  // namespace

@@ -83,6 +83,25 @@ INSTANTIATE_TEST_SUITE_P(Parts, DentedPart,
                                            synth::Part::kBox),
                          [](const auto& info) { return std::string(synth::PartName(info.param)); });
 
+TEST(Pipeline, CoarseCadBoxIsRefined) {
+  // Two triangles per face: the paper's offset has no internal node to move (volume ~0); the
+  // segment is refined and segmented again, and the volume comes out right.
+  const Case c = Make(synth::Part::kBox, 1, 11, /*max_edge=*/0);
+  ASSERT_EQ(c.welded.faces.size(), 12u);
+  auto r = pipeline::Run(c.welded, c.data.scan, {});
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  ASSERT_EQ(r->regions.size(), 1u);
+  EXPECT_GE(r->refined_regions, 1u);
+  const double truth = TrueVolume(c);
+  EXPECT_NEAR(r->total_volume_mm3, truth, 0.01 * truth);
+  ExpectShellsClosed(*r);
+  pipeline::PipelineSettings paper;
+  paper.refine.enabled = false;
+  auto p = pipeline::Run(c.welded, c.data.scan, paper);
+  ASSERT_TRUE(p.ok());
+  EXPECT_LT(std::abs(p->total_volume_mm3), 0.1 * truth);  // the paper's limit, reproduced
+}
+
 TEST(Pipeline, UndamagedPartYieldsNoRegion) {
   const Case c = Make(synth::Part::kCylinder, 0, 5);
   auto r = pipeline::Run(c.welded, c.data.scan, {});
