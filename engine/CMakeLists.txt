@@ -45,7 +45,7 @@ deltavol_engine_library(segmentation
   PUBLIC deltavol::spatial)
 
 deltavol_engine_library(offset
-  SOURCES offset/mesh_offset.cc
+  SOURCES offset/mesh_offset.cc offset/least_squares_offset.cc
   PUBLIC deltavol::spatial)
 
 deltavol_engine_library(volume

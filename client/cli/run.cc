@@ -45,6 +45,8 @@ Options:
                            skips the global search (with --no-register: used as is)
   --registration M         robust (default: global alignment + robust point-to-plane) or
                            paper_icp (the paper's point-to-point ICP from the given pose)
+  --offset M               least_squares (default: node offsets fitted to the points with a
+                           smoothness term) or paper (Algorithm 1, iterative mean offset)
   --output-frame F         mesh (default): outputs in the CAD frame; scan: in the scan's frame
                            (the DED cell's, where the part is fixtured)
   --threads N              worker threads (default: all cores)
@@ -97,7 +99,7 @@ StatusOr<registration::Transform> ParseMatrix4(const std::string& text) {
 int RunRun(const std::vector<std::string>& argv) {
   auto args = Args::Parse(argv, Union(kInputValueFlags,
                                 {"out", "threshold-mm", "config", "threads", "initial-transform",
-                                 "registration", "output-frame"}),
+                                 "registration", "output-frame", "offset"}),
                           Union(kInputBoolFlags, {"no-register", "json", "help"}));
   if (!args.ok()) return Fail("run", args.status());
   if (args->Has("help")) {
@@ -121,6 +123,15 @@ int RunRun(const std::vector<std::string>& argv) {
   if (!threads.ok()) return Fail("run", threads.status());
   settings.threads = static_cast<int>(*threads);
   if (args->Has("no-register")) settings.registration.enabled = false;
+  if (auto o = args->Get("offset")) {
+    if (*o == "paper") {
+      settings.offset.method = offset::OffsetSettings::Method::kPaper;
+    } else if (*o == "least_squares") {
+      settings.offset.method = offset::OffsetSettings::Method::kLeastSquares;
+    } else {
+      return Fail("run", InvalidArgumentError("--offset must be least_squares or paper"));
+    }
+  }
   if (auto f = args->Get("output-frame")) {
     if (*f == "mesh") {
       settings.output_frame = pipeline::PipelineSettings::OutputFrame::kMesh;

@@ -26,7 +26,11 @@
 namespace deltavol::offset {
 
 struct OffsetSettings {
-  int max_iterations = 50;
+  // kLeastSquares: least_squares_offset.h (default); kPaper: Algorithm 1 below.
+  enum class Method { kLeastSquares, kPaper };
+  Method method = Method::kLeastSquares;
+  double smoothness = 0.01;  // least squares: membrane weight per point per node
+  int max_iterations = 50;  // Algorithm 1
   double tolerance_mm = 1e-4;  // mean |node move| of an iteration below which it stops
 };
 

@@ -10,6 +10,7 @@
 #include "mesh/normals.h"
 #include "mesh/refine.h"
 #include "mesh/submesh.h"
+#include "offset/least_squares_offset.h"
 #include "spatial/closest_point_index.h"
 
 namespace deltavol::pipeline {
@@ -135,8 +136,13 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
   // One region's offset, shell and report entry (or its place among the ignored ones).
   auto emit = [&](const mesh::Submesh& sub, const std::vector<Vec3>& sub_normals,
                   const std::vector<Vec3>& pts, uint64_t damaged) -> Status {
-    DELTAVOL_ASSIGN_OR_RETURN(auto off,
-                              offset::OffsetSegment(sub, sub_normals, pts, s.offset, cancel));
+    offset::OffsetResult off;
+    if (s.offset.method == offset::OffsetSettings::Method::kPaper) {
+      DELTAVOL_ASSIGN_OR_RETURN(off, offset::OffsetSegment(sub, sub_normals, pts, s.offset, cancel));
+    } else {
+      DELTAVOL_ASSIGN_OR_RETURN(off, offset::LeastSquaresOffset(sub, sub_normals, pts,
+                                                                {s.offset.smoothness}));
+    }
     const volume::DeltaVolume dv = volume::BuildDeltaVolume(sub, off, s.volume);
     if (dv.max_depth_mm < seg.high_threshold_mm) {
       // The fitted damaged surface never gets below the high threshold: noise, not damage.

@@ -10,6 +10,7 @@ namespace {
 using Target = registration::IcpSettings::Target;
 using Method = PipelineSettings::Registration::Method;
 using Frame = PipelineSettings::OutputFrame;
+using OffsetMethod = offset::OffsetSettings::Method;
 
 // Calls v.Section(name, body) for each stage and v.Field(name, ref) for each setting.
 template <typename V>
@@ -71,6 +72,8 @@ void Visit(PipelineSettings& s, V& v) {
     v.Field("max_triangles", s.refine.max_triangles);
   });
   v.Section("offset", [&] {
+    v.Field("method", s.offset.method);
+    v.Field("smoothness", s.offset.smoothness);
     v.Field("max_iterations", s.offset.max_iterations);
     v.Field("tolerance_mm", s.offset.tolerance_mm);
   });
@@ -100,6 +103,9 @@ struct Writer {
     w->Field(name, v == Method::kPaperIcp ? "paper_icp" : "robust");
   }
   void Field(const char* name, Frame& v) { w->Field(name, v == Frame::kScan ? "scan" : "mesh"); }
+  void Field(const char* name, OffsetMethod& v) {
+    w->Field(name, v == OffsetMethod::kPaper ? "paper" : "least_squares");
+  }
   template <typename T>
   void Top(const char* name, T& v) {
     Field(name, v);
@@ -181,6 +187,13 @@ struct Reader {
     if (v->is_string() && v->as_string() == "robust") out = Method::kRobust;
     else if (v->is_string() && v->as_string() == "paper_icp") out = Method::kPaperIcp;
     else Fail(name, "must be \"robust\" or \"paper_icp\"");
+  }
+  void Field(const char* name, OffsetMethod& out) {
+    const JsonValue* v = Get(name);
+    if (!v) return;
+    if (v->is_string() && v->as_string() == "paper") out = OffsetMethod::kPaper;
+    else if (v->is_string() && v->as_string() == "least_squares") out = OffsetMethod::kLeastSquares;
+    else Fail(name, "must be \"least_squares\" or \"paper\"");
   }
   void Field(const char* name, Frame& out) {
     const JsonValue* v = Get(name);

@@ -6,6 +6,7 @@
 #include "mesh/refine.h"
 #include "mesh/submesh.h"
 #include "mesh/topology.h"
+#include "offset/least_squares_offset.h"
 #include "offset/mesh_offset.h"
 #include "support/shapes.h"
 #include "volume/delta_volume.h"
@@ -168,6 +169,43 @@ TEST(RefineLongEdges, ConformingAndAreaPreserving) {
   EXPECT_NEAR(mesh::SurfaceArea(*r), mesh::SurfaceArea(box), 1e-9);
   EXPECT_FALSE(mesh::RefineLongEdges(box, 0).ok());
   EXPECT_EQ(mesh::RefineLongEdges(box, 0.01, 1000).status().code(), StatusCode::kResourceExhausted);
+}
+
+}  // namespace
+}  // namespace deltavol
+
+namespace deltavol {
+namespace {
+
+TEST(LeastSquaresOffset, FitsABumpFillsNodesWithoutPointsAndIsDeterministic) {
+  const mesh::Submesh patch = FlatPatch(20, 0.25);
+  const std::vector<Vec3> normals(patch.mesh.vertices.size(), Vec3(0, 0, 1));
+  std::mt19937 rng(1);
+  std::uniform_real_distribution<double> u(0, 5);
+  std::normal_distribution<double> noise(0, 0.02);
+  std::vector<Vec3> pts;
+  for (int i = 0; i < 20000; ++i) {
+    const double x = u(rng), y = u(rng);
+    if (std::abs(x - 2.5) < 0.6 && std::abs(y - 2.5) < 0.6) continue;  // a hole in the data
+    pts.emplace_back(x, y, -0.3 * std::sin(M_PI * x / 5) * std::sin(M_PI * y / 5) + noise(rng));
+  }
+  offset::OffsetResult a, b;
+  testing::WithThreads(1, [&] { a = *offset::LeastSquaresOffset(patch, normals, pts, {}); });
+  testing::WithThreads(4, [&] { b = *offset::LeastSquaresOffset(patch, normals, pts, {}); });
+  EXPECT_EQ(a.positions, b.positions);
+  for (size_t v = 0; v < patch.mesh.vertices.size(); ++v) {
+    if (a.boundary[v]) EXPECT_EQ(a.offsets[v], 0.0);
+  }
+  // The centre node got no point; the membrane carries it near the true -0.3.
+  const size_t centre = 10 * 21 + 10;
+  EXPECT_NEAR(a.offsets[centre], -0.3, 0.03);
+  const auto dv = volume::BuildDeltaVolume(patch, a, {});
+  const double truth = 0.3 * 100 / (M_PI * M_PI);
+  EXPECT_NEAR(dv.volume_mm3, truth, 0.01 * truth);
+  EXPECT_TRUE(dv.closed);
+  offset::LeastSquaresSettings bad;
+  bad.smoothness = 0;
+  EXPECT_FALSE(offset::LeastSquaresOffset(patch, normals, pts, bad).ok());
 }
 
 }  // namespace
