@@ -14,6 +14,7 @@
 #include "mesh/normals.h"
 #include "mesh/submesh.h"
 #include "mesh/weld.h"
+#include "offset/least_squares_offset.h"
 #include "offset/mesh_offset.h"
 #include "preprocess/outlier_removal.h"
 #include "registration/icp.h"
@@ -30,7 +31,8 @@ struct StageTimes {
   double segmentation = 0, offset_volume = 0, total = 0, volume = 0;
 };
 
-StageTimes RunStages(const spatial::ClosestPointIndex& index, const std::vector<Vec3>& pts) {
+StageTimes RunStages(const spatial::ClosestPointIndex& index, const std::vector<Vec3>& pts,
+                     bool paper) {
   using Clock = std::chrono::steady_clock;
   const auto t0 = Clock::now();
   auto seg = segmentation::Segment(index, pts, {});
@@ -42,7 +44,7 @@ StageTimes RunStages(const spatial::ClosestPointIndex& index, const std::vector<
     std::vector<Vec3> n(sub.parent_vertex.size()), p(reg.points.size());
     for (size_t v = 0; v < n.size(); ++v) n[v] = normals[sub.parent_vertex[v]];
     for (size_t i = 0; i < p.size(); ++i) p[i] = pts[reg.points[i]];
-    auto off = offset::OffsetSegment(sub, n, p, {});
+    auto off = paper ? offset::OffsetSegment(sub, n, p, {}) : offset::LeastSquaresOffset(sub, n, p, {});
     t.volume += volume::BuildDeltaVolume(sub, *off, {}).volume_mm3;
   }
   const auto t2 = Clock::now();
@@ -93,16 +95,18 @@ int main() {
   w.Field("true_volume_mm3", truth);
   w.Key("runs");
   w.BeginArray();
+  for (bool paper : {false, true}) {
   for (int threads : {1, static_cast<int>(tbb::info::default_concurrency())}) {
     tbb::task_arena arena(threads);
     StageTimes best;
     best.total = 1e30;
     for (int rep = 0; rep < 5; ++rep) {
       StageTimes t;
-      arena.execute([&] { t = RunStages(*index, pts); });
+      arena.execute([&] { t = RunStages(*index, pts, paper); });
       if (t.total < best.total) best = t;
     }
     w.BeginObject();
+    w.Field("offset", paper ? "paper" : "least_squares");
     w.Field("threads", static_cast<int64_t>(threads));
     w.Field("segmentation_s", best.segmentation);
     w.Field("offset_and_volume_s", best.offset_volume);
@@ -110,6 +114,7 @@ int main() {
     w.Field("vs_paper", 0.143 / best.total);
     w.Field("volume_mm3", best.volume);
     w.EndObject();
+  }
   }
   w.EndArray();
   w.EndObject();
