@@ -31,6 +31,7 @@ with boundary flattening.
 Writes, in the mesh (CAD) frame unless --output-frame scan, mm:
   DIR/delta.stl        all regions' closed shells (zero triangles when no damage is found)
   DIR/region-<k>.stl   one closed shell per region
+  DIR/excess-<k>.stl   material above the CAD surface (to machine off), never in delta.stl
   DIR/report.json      inputs, settings, registration, regions, timings (docs/report.md)
 
 Options:
@@ -195,14 +196,22 @@ int RunRun(const std::vector<std::string>& argv) {
     if (!st.ok()) return Fail("run", st);
     ctx.region_files.push_back(name);
   }
+  for (const auto& region : result->excess_regions) {
+    const std::string name = "excess-" + std::to_string(region.id) + ".stl";
+    const Status st = io::WriteStlBinary((dir / name).string(), region.volume.shell);
+    if (!st.ok()) return Fail("run", st);
+    ctx.excess_files.push_back(name);
+  }
   Status st = io::WriteStlBinary((dir / "delta.stl").string(), pipeline::MergeShells(*result));
   if (!st.ok()) return Fail("run", st);
   const std::string report = pipeline::ReportJson(ctx, settings, *result);
   st = io::WriteFileAtomic((dir / "report.json").string(), report);
   if (!st.ok()) return Fail("run", st);
   if (logger) {
-    logger->info("{} region(s), total delta volume {:.4f} mm^3; wrote {}", result->regions.size(),
-                 result->total_volume_mm3, dir.string());
+    logger->info("{} region(s), total delta volume {:.4f} mm^3; {} excess region(s), {:.4f} mm^3; "
+                 "wrote {}",
+                 result->regions.size(), result->total_volume_mm3, result->excess_regions.size(),
+                 result->total_excess_volume_mm3, dir.string());
     for (const auto& w : result->warnings) logger->warn("{}", w);
   }
   if (args->Has("json")) std::fputs(report.c_str(), stdout);

@@ -33,6 +33,9 @@ Options (defaults in brackets):
   --dents N                  number of dents [1]
   --dent-radius-mm R         radius of the ball that makes each dent [6]
   --dent-depth-mm H          depth of each dent [1.5]
+  --bumps N                  number of bumps: excess material [0]
+  --bump-radius-mm R         radius of the ball that makes each bump [6]
+  --bump-height-mm H         height of each bump above the surface [1]
   --noise-mm SIGMA           Gaussian noise along the ray [0.02]
   --outliers F               outliers as a fraction of the points [0.03]
   --stations K               scanner stations around the part [6]
@@ -51,7 +54,7 @@ int RunSynth(const std::vector<std::string>& argv) {
   auto args = Args::Parse(
       argv,
       {"part", "out", "seed", "size-mm", "chord-mm", "max-edge-mm", "dents", "dent-radius-mm",
-       "dent-depth-mm", "noise-mm", "outliers", "stations", "spacing-mm", "max-incidence-deg",
+       "dent-depth-mm", "bumps", "bump-radius-mm", "bump-height-mm", "noise-mm", "outliers", "stations", "spacing-mm", "max-incidence-deg",
        "missing", "max-angle-deg", "max-translation-mm"},
       {"help"});
   if (!args.ok()) return Fail("synth", args.status());
@@ -74,6 +77,8 @@ int RunSynth(const std::vector<std::string>& argv) {
                  {"max-edge-mm", &s.max_edge_mm},
                  {"dent-radius-mm", &s.dent_radius_mm},
                  {"dent-depth-mm", &s.dent_depth_mm},
+                 {"bump-radius-mm", &s.bump_radius_mm},
+                 {"bump-height-mm", &s.bump_height_mm},
                  {"noise-mm", &s.noise_mm},
                  {"outliers", &s.outlier_share},
                  {"spacing-mm", &s.spacing_mm},
@@ -88,7 +93,8 @@ int RunSynth(const std::vector<std::string>& argv) {
   const struct {
     const char* flag;
     int* value;
-  } ints[] = {{"dents", &s.dents}, {"stations", &s.stations}, {"missing", &s.missing_patches}};
+  } ints[] = {{"dents", &s.dents}, {"bumps", &s.bumps}, {"stations", &s.stations},
+              {"missing", &s.missing_patches}};
   for (const auto& d : ints) {
     auto v = args->GetUint(d.flag, static_cast<uint64_t>(*d.value));
     if (!v.ok()) return Fail("synth", v.status());

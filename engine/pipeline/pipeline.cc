@@ -134,8 +134,17 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
 
   // 5-6. Offset (Sec. 4.4, Algorithm 1) and delta volume (Secs. 4.4-4.5), region by region.
   // One region's offset, shell and report entry (or its place among the ignored ones).
-  auto emit = [&](const mesh::Submesh& sub, const std::vector<Vec3>& sub_normals,
+  // Excess regions are the mirror image: reversed faces and normals turn material above the CAD
+  // surface into material "below" it, so the same offset and shell apply (outward oriented).
+  bool excess = false;
+  auto emit = [&](const mesh::Submesh& in_sub, const std::vector<Vec3>& in_normals,
                   const std::vector<Vec3>& pts, uint64_t damaged) -> Status {
+    mesh::Submesh sub = in_sub;
+    std::vector<Vec3> sub_normals = in_normals;
+    if (excess) {
+      for (Tri& f : sub.mesh.faces) std::swap(f[1], f[2]);
+      for (Vec3& n : sub_normals) n = -n;
+    }
     offset::OffsetResult off;
     if (s.offset.method == offset::OffsetSettings::Method::kPaper) {
       DELTAVOL_ASSIGN_OR_RETURN(off, offset::OffsetSegment(sub, sub_normals, pts, s.offset, cancel));
@@ -151,7 +160,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
       return OkStatus();
     }
     RegionResult rr;
-    rr.id = static_cast<int>(r.regions.size());
+    rr.id = static_cast<int>(excess ? r.excess_regions.size() : r.regions.size());
     rr.points = pts.size();
     rr.damaged_points = damaged;
     rr.triangles_segment = sub.mesh.faces.size();
@@ -159,7 +168,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
     rr.offset_converged = off.converged;
     rr.offset_last_move_mm = off.last_mean_move_mm;
     rr.volume = dv;
-    const std::string name = "region " + std::to_string(rr.id);
+    const std::string name = (excess ? "excess region " : "region ") + std::to_string(rr.id);
     if (!rr.volume.closed) r.warnings.push_back(name + ": the delta-volume shell is not closed");
     if (off.boundary.end() == std::find(off.boundary.begin(), off.boundary.end(), uint8_t{1})) {
       r.warnings.push_back(name + " covers a whole closed component of the mesh (its triangles "
@@ -174,16 +183,17 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
                            " iterations (last mean move " + std::to_string(off.last_mean_move_mm) +
                            " mm)");
     }
-    r.total_volume_mm3 += rr.volume.volume_mm3;
-    r.regions.push_back(std::move(rr));
+    (excess ? r.total_excess_volume_mm3 : r.total_volume_mm3) += rr.volume.volume_mm3;
+    (excess ? r.excess_regions : r.regions).push_back(std::move(rr));
     return OkStatus();
   };
   const std::vector<Vec3> normals = mesh::VertexNormals(mesh, index->topology());
   double spacing = r.median_spacing_mm;
-  for (size_t k = 0; k < seg.regions.size(); ++k) {
+  auto process = [&](const segmentation::SegmentationResult& found) -> Status {
+  for (size_t k = 0; k < found.regions.size(); ++k) {
     DELTAVOL_RETURN_IF_ERROR(check());
-    report("offset", 0.5 + 0.45 * static_cast<double>(k) / seg.regions.size());
-    const segmentation::Region& reg = seg.regions[k];
+    report("offset", 0.5 + 0.45 * static_cast<double>(k) / found.regions.size());
+    const segmentation::Region& reg = found.regions[k];
     const mesh::Submesh sub = mesh::ExtractSubmesh(mesh, reg.faces);
     std::vector<Vec3> pts(reg.points.size());
     for (size_t i = 0; i < pts.size(); ++i) pts[i] = registered[reg.points[i]];
@@ -207,7 +217,10 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
       segmentation::DamageSettings ds = s.damage;
       ds.threshold_mm = seg.high_threshold_mm;
       ds.low_fraction = seg.low_threshold_mm / seg.high_threshold_mm;
-      DELTAVOL_ASSIGN_OR_RETURN(auto fine_seg, segmentation::Segment(*fine_index, pts, ds, cancel));
+      DELTAVOL_ASSIGN_OR_RETURN(
+          auto fine_seg,
+          segmentation::Segment(*fine_index, pts, ds, cancel,
+                                excess ? segmentation::Side::kExcess : segmentation::Side::kMissing));
       ++r.refined_regions;
       const std::vector<Vec3> fine_normals =
           mesh::VertexNormals(fine_index->mesh(), fine_index->topology());
@@ -227,11 +240,29 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
     for (size_t v = 0; v < sub_normals.size(); ++v) sub_normals[v] = normals[sub.parent_vertex[v]];
     DELTAVOL_RETURN_IF_ERROR(emit(sub, sub_normals, pts, reg.damaged_points));
   }
+  return OkStatus();
+  };
+  DELTAVOL_RETURN_IF_ERROR(process(seg));
+  if (s.excess.enabled) {
+    // Excess material (Sec. 4.2 mirrored): points above the surface, with the same thresholds.
+    segmentation::DamageSettings ds = s.damage;
+    ds.threshold_mm = seg.high_threshold_mm;
+    ds.low_fraction = seg.low_threshold_mm / seg.high_threshold_mm;
+    DELTAVOL_ASSIGN_OR_RETURN(auto ex, segmentation::Segment(*index, registered, ds, cancel,
+                                                             segmentation::Side::kExcess));
+    excess = true;
+    DELTAVOL_RETURN_IF_ERROR(process(ex));
+  }
   if (s.output_frame == PipelineSettings::OutputFrame::kScan) {
     // Shells, centroids and boxes into the scan frame: p_scan = T_mesh_scan^-1 p_mesh.
     const registration::Transform T = r.registration.T_mesh_scan.inverse();
     const Eigen::Matrix3d R = T.topLeftCorner<3, 3>();
     const Vec3 t = T.topRightCorner<3, 1>();
+    for (RegionResult& reg : r.excess_regions) {
+      for (Vec3& v : reg.volume.shell.vertices) v = R * v + t;
+      reg.volume.centroid = R * reg.volume.centroid + t;
+      reg.volume.bbox = ComputeAabb(reg.volume.shell.vertices);
+    }
     for (RegionResult& reg : r.regions) {
       for (Vec3& v : reg.volume.shell.vertices) v = R * v + t;
       reg.volume.centroid = R * reg.volume.centroid + t;

@@ -53,6 +53,11 @@ struct PipelineSettings {
     uint64_t max_triangles = 2'000'000;
   } refine;
   offset::OffsetSettings offset;
+  // Excess material (bumps, spatter): regions above the CAD surface, reported apart from the
+  // delta volume (material to machine off), never part of it.
+  struct Excess {
+    bool enabled = true;
+  } excess;
   volume::VolumeSettings volume;
   // Frame of the output shells, centroids and boxes: the mesh (CAD) frame, or the scan's frame
   // (where a DED cell prints the part as it is fixtured for scanning).
@@ -102,6 +107,8 @@ struct PipelineResult {
   std::vector<RegionResult> regions;
   std::vector<IgnoredRegion> ignored_regions;
   double total_volume_mm3 = 0;
+  std::vector<RegionResult> excess_regions;
+  double total_excess_volume_mm3 = 0;
   std::vector<std::pair<std::string, double>> timings_s;  // stage name, seconds, in order
   std::vector<std::string> warnings;
 };

@@ -25,6 +25,38 @@ void WriteInput(JsonWriter& w, const char* key, const InputSummary& in, const ch
   w.EndObject();
 }
 
+void WriteRegions(JsonWriter& w, const char* key, const std::vector<RegionResult>& regions,
+                  const std::vector<std::string>& files) {
+  w.Key(key);
+  w.BeginArray();
+  for (const RegionResult& reg : regions) {
+    const auto& v = reg.volume;
+    w.BeginObject();
+    w.Field("id", static_cast<int64_t>(reg.id));
+    if (static_cast<size_t>(reg.id) < files.size()) w.Field("file", files[reg.id]);
+    w.Field("volume_mm3", v.volume_mm3);
+    w.Field("area_mm2", v.area_mm2);
+    w.Field("max_depth_mm", v.max_depth_mm);
+    w.Field("mean_depth_mm", v.mean_depth_mm);
+    w.DoubleArray("centroid", v.centroid.data(), 3);
+    WriteBox(w, "bbox", v.bbox);
+    w.Field("points", reg.points);
+    w.Field("damaged_points", reg.damaged_points);
+    w.Field("triangles", static_cast<uint64_t>(v.shell.faces.size()));
+    w.Field("segment_triangles", reg.triangles_segment);
+    w.Field("closed", v.closed);
+    w.Field("flattened_boundary_nodes", v.flattened_nodes);
+    w.Key("offset");
+    w.BeginObject();
+    w.Field("iterations", static_cast<int64_t>(reg.offset_iterations));
+    w.Field("converged", reg.offset_converged);
+    w.Field("last_mean_move_mm", reg.offset_last_move_mm);
+    w.EndObject();
+    w.EndObject();
+  }
+  w.EndArray();
+}
+
 }  // namespace
 
 std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
@@ -86,34 +118,8 @@ std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
   w.Field("filled_hole_triangles", r.filled_hole_faces);
   w.Field("refined_regions", r.refined_regions);
   w.EndObject();
-  w.Key("regions");
-  w.BeginArray();
-  for (const RegionResult& reg : r.regions) {
-    const auto& v = reg.volume;
-    w.BeginObject();
-    w.Field("id", static_cast<int64_t>(reg.id));
-    if (static_cast<size_t>(reg.id) < c.region_files.size()) w.Field("file", c.region_files[reg.id]);
-    w.Field("volume_mm3", v.volume_mm3);
-    w.Field("area_mm2", v.area_mm2);
-    w.Field("max_depth_mm", v.max_depth_mm);
-    w.Field("mean_depth_mm", v.mean_depth_mm);
-    w.DoubleArray("centroid", v.centroid.data(), 3);
-    WriteBox(w, "bbox", v.bbox);
-    w.Field("points", reg.points);
-    w.Field("damaged_points", reg.damaged_points);
-    w.Field("triangles", static_cast<uint64_t>(v.shell.faces.size()));
-    w.Field("segment_triangles", reg.triangles_segment);
-    w.Field("closed", v.closed);
-    w.Field("flattened_boundary_nodes", v.flattened_nodes);
-    w.Key("offset");
-    w.BeginObject();
-    w.Field("iterations", static_cast<int64_t>(reg.offset_iterations));
-    w.Field("converged", reg.offset_converged);
-    w.Field("last_mean_move_mm", reg.offset_last_move_mm);
-    w.EndObject();
-    w.EndObject();
-  }
-  w.EndArray();
+  WriteRegions(w, "regions", r.regions, c.region_files);
+  WriteRegions(w, "excess_regions", r.excess_regions, c.excess_files);
   w.Key("ignored_regions");
   w.BeginArray();
   for (const IgnoredRegion& ig : r.ignored_regions) {
@@ -126,6 +132,7 @@ std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
   }
   w.EndArray();
   w.Field("total_volume_mm3", r.total_volume_mm3);
+  w.Field("total_excess_volume_mm3", r.total_excess_volume_mm3);
   w.Key("timings_s");
   w.BeginObject();
   double total = 0;

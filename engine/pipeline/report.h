@@ -20,6 +20,7 @@ struct ReportContext {
   InputSummary mesh;
   InputSummary scan;
   std::vector<std::string> region_files;  // per region, relative to the output directory
+  std::vector<std::string> excess_files;  // per excess region
   std::vector<std::string> input_warnings;
 };
 

@@ -77,6 +77,7 @@ void Visit(PipelineSettings& s, V& v) {
     v.Field("max_iterations", s.offset.max_iterations);
     v.Field("tolerance_mm", s.offset.tolerance_mm);
   });
+  v.Section("excess", [&] { v.Field("enabled", s.excess.enabled); });
   v.Section("volume", [&] { v.Field("flatten_boundary", s.volume.flatten_boundary); });
   v.Top("output_frame", s.output_frame);
   v.Top("threads", s.threads);

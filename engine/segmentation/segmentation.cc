@@ -89,7 +89,10 @@ bool MarkPinchNodes(const TriangleMesh& m, const mesh::MeshTopology& topo,
 
 StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
                                      std::span<const Vec3> points, const DamageSettings& s,
-                                     const CancelToken* cancel) {
+                                     const CancelToken* cancel, Side side) {
+  // Signed depth below the surface on the side that is segmented.
+  const double sign = side == Side::kExcess ? -1.0 : 1.0;
+  auto depth = [sign](const spatial::ClosestPoint& h) { return sign * h.signed_distance; };
   if (!(s.threshold_mm >= 0)) return InvalidArgumentError("threshold_mm must be >= 0 (0 = automatic)");
   if (!(s.low_fraction > 0 && s.low_fraction <= 1) || !(s.high_sigmas > 0) ||
       !(s.low_sigmas > 0 && s.low_sigmas <= s.high_sigmas) || !(s.min_threshold_mm > 0)) {
@@ -130,18 +133,18 @@ StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
   for (size_t i = 0; i < points.size(); ++i) {
     const auto& h = r.hits[i];
     if (!h.found()) continue;
-    if (h.signed_distance > high) {
+    if (depth(h) > high) {
       ++r.excess_points;
       continue;
     }
-    if (h.signed_distance >= -low) continue;
+    if (depth(h) >= -low) continue;
     if (s.alpha > 0 && !InsideAlphaBox(m, h.face, points[i], s.alpha)) {
       ++r.outside_alpha_boxes;
       continue;
     }
     deep[i] = 1;
     weak[h.face] = 1;
-    if (h.signed_distance < -high) seed[h.face] = 1;
+    if (depth(h) < -high) seed[h.face] = 1;
   }
   // Hysteresis: grow from the seeds over edge-adjacent weak faces (Sec. 4.3's M_segmented).
   std::vector<uint8_t> segmented = seed, pinch;
@@ -225,7 +228,7 @@ StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
   // (damaged points and the undamaged ones around the rim on the same faces).
   for (size_t i = 0; i < points.size(); ++i) {
     const auto& h = r.hits[i];
-    if (!h.found() || label[h.face] < 0 || h.signed_distance > high) continue;
+    if (!h.found() || label[h.face] < 0 || depth(h) > high) continue;
     Region& reg = regions[label[h.face]];
     reg.points.push_back(static_cast<uint32_t>(i));
     reg.damaged_points += damaged[i];

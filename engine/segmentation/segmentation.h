@@ -64,9 +64,15 @@ struct SegmentationResult {
   double high_threshold_mm = 0, low_threshold_mm = 0;  // used
 };
 
+// kMissing: material missing below the CAD surface (damage, the delta volume); kExcess: material
+// above it (a bump, spatter: to machine off). kExcess mirrors every test: "deeper" means higher,
+// and `excess_points` then counts the points below the surface.
+enum class Side { kMissing, kExcess };
+
 StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
                                      std::span<const Vec3> registered_points,
                                      const DamageSettings& settings,
-                                     const CancelToken* cancel = nullptr);
+                                     const CancelToken* cancel = nullptr,
+                                     Side side = Side::kMissing);
 
 }  // namespace deltavol::segmentation

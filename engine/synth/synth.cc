@@ -206,8 +206,9 @@ struct Ball {
 };
 
 // First surface point of solid(ref) minus the balls along the ray, with its outward normal.
-bool FirstHit(const spatial::RayCaster& rc, const std::vector<Ball>& balls, const Vec3& o,
-              const Vec3& d, Vec3* p, Vec3* normal) {
+// `balls`: dents (removed) then bumps (added) from index `first_bump` on.
+bool FirstHit(const spatial::RayCaster& rc, const std::vector<Ball>& balls, size_t first_bump,
+              const Vec3& o, const Vec3& d, Vec3* p, Vec3* normal) {
   const auto hits = rc.AllHits(o, d);
   if (hits.empty()) return false;
   struct Event {
@@ -233,9 +234,12 @@ bool FirstHit(const spatial::RayCaster& rc, const std::vector<Ball>& balls, cons
   std::vector<uint8_t> in_ball(balls.size(), 0);
   for (size_t k = 0; k < balls.size(); ++k) in_ball[k] = (o - balls[k].c).norm() < balls[k].r;
   auto solid = [&] {
+    for (size_t k = first_bump; k < balls.size(); ++k) {
+      if (in_ball[k]) return true;
+    }
     if (!in_ref) return false;
-    for (uint8_t b : in_ball) {
-      if (b) return false;
+    for (size_t k = 0; k < first_bump; ++k) {
+      if (in_ball[k]) return false;
     }
     return true;
   };
@@ -248,8 +252,10 @@ bool FirstHit(const spatial::RayCaster& rc, const std::vector<Ball>& balls, cons
     if (e.kind < 0) {
       const Tri& t = m.faces[e.face];
       *normal = (m.vertices[t[1]] - m.vertices[t[0]]).cross(m.vertices[t[2]] - m.vertices[t[0]]).normalized();
+    } else if (static_cast<size_t>(e.kind) < first_bump) {
+      *normal = (balls[e.kind].c - *p).normalized();  // dent wall: towards the removed ball
     } else {
-      *normal = (balls[e.kind].c - *p).normalized();
+      *normal = (*p - balls[e.kind].c).normalized();  // bump: out of the added ball
     }
     return true;
   }
@@ -354,6 +360,39 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
     ++k;
   }
 
+  // Bumps: balls centred below the surface so that they protrude bump_height_mm.
+  const size_t first_bump = balls.size();
+  if (s.bumps > 0 && !(s.bump_height_mm > 0 && s.bump_height_mm < s.bump_radius_mm)) {
+    return InvalidArgumentError("synth: need 0 < bump height < bump radius");
+  }
+  const double bump_foot = std::sqrt(s.bump_radius_mm * s.bump_radius_mm -
+                                     (s.bump_radius_mm - s.bump_height_mm) *
+                                         (s.bump_radius_mm - s.bump_height_mm));
+  for (int k = 0, tries = 0; k < s.bumps; ++tries) {
+    if (tries > 10000) return InvalidArgumentError("synth: cannot place that many separate bumps");
+    const auto [p, n] = site();
+    bool far = true;
+    for (const Ball& b : balls) far &= (b.c - p).norm() > b.r + bump_foot + 1;
+    if (!far) continue;
+    Dent d;
+    d.radius = s.bump_radius_mm;
+    d.depth = s.bump_height_mm;
+    d.normal = n;
+    d.center = p - n * (d.radius - d.depth);
+    const double ball = 4.0 / 3.0 * M_PI * d.radius * d.radius * d.radius;
+    switch (s.part) {
+      case Part::kSphere: d.volume_mm3 = ball - BallInSphere(d.radius, S / 2, d.center.norm()); break;
+      case Part::kCylinder: d.volume_mm3 = ball - BallInCylinder(d.center, d.radius, S / 2); break;
+      case Part::kBox:
+        d.volume_mm3 = M_PI * d.depth * d.depth * (3 * d.radius - d.depth) / 3;
+        break;
+    }
+    d.volume_vs_ref_mm3 = ball - BallInMesh(*caster, d.center, d.radius, n, 500);
+    out.bumps.push_back(d);
+    balls.push_back({d.center, d.radius});
+    ++k;
+  }
+
   // Missing patches: spheres on the surface, away from the dents.
   std::vector<Ball> holes;
   for (int k = 0, tries = 0; k < s.missing_patches && tries < 1000; ++tries) {
@@ -387,7 +426,7 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
                             e2 * (-reach + (j + 0.5) * s.spacing_mm);
         const Vec3 d = (target - eye).normalized();
         Vec3 p, n;
-        if (!FirstHit(*caster, balls, eye, d, &p, &n)) continue;
+        if (!FirstHit(*caster, balls, first_bump, eye, d, &p, &n)) continue;
         if (std::abs(n.dot(d)) < max_cos) continue;  // grazing: lost
         bool hidden = false;
         for (const Ball& h : holes) hidden |= (p - h.c).norm() < h.r;
@@ -457,6 +496,25 @@ std::string GroundTruthJson(const SynthSettings& s, const SynthCase& c) {
   w.EndArray();
   w.Field("delta_volume_mm3", total);
   w.Field("delta_volume_vs_ref_mm3", total_ref);
+  double excess = 0, excess_ref = 0;
+  w.Key("bumps");
+  w.BeginArray();
+  for (const Dent& b : c.bumps) {
+    w.BeginObject();
+    w.DoubleArray("ball_center", b.center.data(), 3);
+    w.DoubleArray("surface_normal", b.normal.data(), 3);
+    w.Field("ball_radius_mm", b.radius);
+    w.Field("height_mm", b.depth);
+    w.Field("volume_mm3", b.volume_mm3);
+    w.Field("volume_vs_ref_mm3", b.volume_vs_ref_mm3);
+    w.EndObject();
+    excess += b.volume_mm3;
+    excess_ref += b.volume_vs_ref_mm3;
+  }
+  w.EndArray();
+  w.Field("excess_regions", static_cast<int64_t>(c.bumps.size()));
+  w.Field("excess_volume_mm3", excess);
+  w.Field("excess_volume_vs_ref_mm3", excess_ref);
   const Eigen::Matrix<double, 4, 4, Eigen::RowMajor> T = c.T_mesh_scan;
   w.MatrixRows("T_mesh_scan", T.data(), 4, 4);
   w.Field("note", "scan = R * ref_frame + t; T_mesh_scan maps scan points back into the ref frame");

@@ -32,6 +32,9 @@ struct SynthSettings {
   int dents = 1;
   double dent_radius_mm = 6;  // radius of the ball that makes the dent
   double dent_depth_mm = 1.5; // depth of the dent at its centre
+  int bumps = 0;              // excess material: balls protruding from the surface
+  double bump_radius_mm = 6;
+  double bump_height_mm = 1.0;
   double noise_mm = 0.02;     // Gaussian, along the ray
   double outlier_share = 0.03;
   int stations = 6;
@@ -56,6 +59,7 @@ struct SynthCase {
   TriangleMesh ref;
   PointCloud scan;             // scan frame
   std::vector<Dent> dents;
+  std::vector<Dent> bumps;     // depth = height; volumes are of the ball outside the part
   Eigen::Matrix4d T_mesh_scan = Eigen::Matrix4d::Identity();
   double true_volume_mm3 = 0;  // analytic volume of the undamaged part
   uint64_t outliers_added = 0;

@@ -102,6 +102,34 @@ TEST(Pipeline, CoarseCadBoxIsRefined) {
   EXPECT_LT(std::abs(p->total_volume_mm3), 0.1 * truth);  // the paper's limit, reproduced
 }
 
+TEST(Pipeline, ABumpIsExcessNeverDelta) {
+  Case c;
+  c.settings.part = synth::Part::kSphere;
+  c.settings.size_mm = 36;
+  c.settings.max_edge_mm = 0.5;
+  c.settings.spacing_mm = 0.22;
+  c.settings.bumps = 1;
+  c.settings.seed = 12;
+  c.data = *synth::Generate(c.settings);
+  c.welded = mesh::WeldMesh(c.data.ref)->mesh;
+  auto r = pipeline::Run(c.welded, c.data.scan, {});
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  ASSERT_EQ(r->regions.size(), 1u);         // the dent
+  ASSERT_EQ(r->excess_regions.size(), 1u);  // the bump
+  const double dent = TrueVolume(c), bump = c.data.bumps[0].volume_vs_ref_mm3;
+  EXPECT_NEAR(r->total_volume_mm3, dent, 0.01 * dent);
+  EXPECT_NEAR(r->total_excess_volume_mm3, bump, 0.01 * bump);
+  EXPECT_TRUE(r->excess_regions[0].volume.closed);
+  EXPECT_GT(r->excess_regions[0].volume.volume_mm3, 0);
+  // delta.stl holds the delta regions only.
+  EXPECT_EQ(pipeline::MergeShells(*r).faces.size(), r->regions[0].volume.shell.faces.size());
+  pipeline::PipelineSettings off;
+  off.excess.enabled = false;
+  auto n = pipeline::Run(c.welded, c.data.scan, off);
+  ASSERT_TRUE(n.ok());
+  EXPECT_TRUE(n->excess_regions.empty());
+}
+
 TEST(Pipeline, UndamagedPartYieldsNoRegion) {
   const Case c = Make(synth::Part::kCylinder, 0, 5);
   auto r = pipeline::Run(c.welded, c.data.scan, {});
