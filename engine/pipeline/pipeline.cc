@@ -249,7 +249,8 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
     ds.threshold_mm = seg.high_threshold_mm;
     ds.low_fraction = seg.low_threshold_mm / seg.high_threshold_mm;
     DELTAVOL_ASSIGN_OR_RETURN(auto ex, segmentation::Segment(*index, registered, ds, cancel,
-                                                             segmentation::Side::kExcess));
+                                                             segmentation::Side::kExcess,
+                                                             &seg.hits));
     excess = true;
     DELTAVOL_RETURN_IF_ERROR(process(ex));
   }

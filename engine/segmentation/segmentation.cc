@@ -89,7 +89,8 @@ bool MarkPinchNodes(const TriangleMesh& m, const mesh::MeshTopology& topo,
 
 StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
                                      std::span<const Vec3> points, const DamageSettings& s,
-                                     const CancelToken* cancel, Side side) {
+                                     const CancelToken* cancel, Side side,
+                                     const std::vector<spatial::ClosestPoint>* hits) {
   // Signed depth below the surface on the side that is segmented.
   const double sign = side == Side::kExcess ? -1.0 : 1.0;
   auto depth = [sign](const spatial::ClosestPoint& h) { return sign * h.signed_distance; };
@@ -103,7 +104,11 @@ StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
   const TriangleMesh& m = index.mesh();
   const mesh::MeshTopology& topo = index.topology();
   SegmentationResult r;
-  r.hits = index.QueryBatch(points);
+  if (hits && hits->size() == points.size()) {
+    r.hits = *hits;
+  } else {
+    r.hits = index.QueryBatch(points);
+  }
   if (cancel && cancel->cancelled()) return CancelledError("segmentation cancelled");
 
   // Thresholds: fixed, or from the robust noise of the signed distances.

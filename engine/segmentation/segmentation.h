@@ -73,6 +73,8 @@ StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
                                      std::span<const Vec3> registered_points,
                                      const DamageSettings& settings,
                                      const CancelToken* cancel = nullptr,
-                                     Side side = Side::kMissing);
+                                     Side side = Side::kMissing,
+                                     const std::vector<spatial::ClosestPoint>* hits = nullptr);
+// `hits`: the points' projections when already known (a previous Segment's result.hits).
 
 }  // namespace deltavol::segmentation
