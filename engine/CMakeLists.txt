@@ -50,7 +50,7 @@ deltavol_engine_library(offset
 
 deltavol_engine_library(volume
   SOURCES volume/delta_volume.cc
-  PUBLIC deltavol::offset)
+  PUBLIC deltavol::offset deltavol::spatial)
 
 deltavol_engine_library(pipeline
   SOURCES pipeline/pipeline.cc pipeline/settings_json.cc pipeline/report.cc

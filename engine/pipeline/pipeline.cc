@@ -152,12 +152,17 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
       DELTAVOL_ASSIGN_OR_RETURN(off, offset::LeastSquaresOffset(sub, sub_normals, pts,
                                                                 {s.offset.smoothness}));
     }
-    const volume::DeltaVolume dv = volume::BuildDeltaVolume(sub, off, s.volume);
+    volume::VolumeSettings vs = s.volume;
+    vs.check_self_intersections = false;  // only for the regions kept, below
+    volume::DeltaVolume dv = volume::BuildDeltaVolume(sub, off, vs);
     if (dv.max_depth_mm < seg.high_threshold_mm) {
       // The fitted damaged surface never gets below the high threshold: noise, not damage.
       r.ignored_regions.push_back({sub.mesh.faces.size(), damaged, dv.max_depth_mm,
                                    "fitted surface shallower than the high threshold"});
       return OkStatus();
+    }
+    if (s.volume.check_self_intersections) {
+      dv.self_intersections = volume::CountSelfIntersections(dv.shell);
     }
     RegionResult rr;
     rr.id = static_cast<int>(excess ? r.excess_regions.size() : r.regions.size());
@@ -169,7 +174,12 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
     rr.offset_last_move_mm = off.last_mean_move_mm;
     rr.volume = dv;
     const std::string name = (excess ? "excess region " : "region ") + std::to_string(rr.id);
-    if (!rr.volume.closed) r.warnings.push_back(name + ": the delta-volume shell is not closed");
+    if (!rr.volume.closed) r.warnings.push_back(name + ": the shell is not closed (check failed)");
+    if (rr.volume.self_intersections > 0) {
+      r.warnings.push_back(name + ": the shell intersects itself (" +
+                           std::to_string(rr.volume.self_intersections) +
+                           " edge crossings; check failed)");
+    }
     if (off.boundary.end() == std::find(off.boundary.begin(), off.boundary.end(), uint8_t{1})) {
       r.warnings.push_back(name + " covers a whole closed component of the mesh (its triangles "
                                   "are larger than the damage: coarse CAD tessellation?)");

@@ -45,6 +45,8 @@ void WriteRegions(JsonWriter& w, const char* key, const std::vector<RegionResult
     w.Field("triangles", static_cast<uint64_t>(v.shell.faces.size()));
     w.Field("segment_triangles", reg.triangles_segment);
     w.Field("closed", v.closed);
+    w.Field("self_intersections", v.self_intersections);
+    w.Field("valid", v.valid());
     w.Field("flattened_boundary_nodes", v.flattened_nodes);
     w.Key("offset");
     w.BeginObject();

@@ -78,7 +78,10 @@ void Visit(PipelineSettings& s, V& v) {
     v.Field("tolerance_mm", s.offset.tolerance_mm);
   });
   v.Section("excess", [&] { v.Field("enabled", s.excess.enabled); });
-  v.Section("volume", [&] { v.Field("flatten_boundary", s.volume.flatten_boundary); });
+  v.Section("volume", [&] {
+    v.Field("flatten_boundary", s.volume.flatten_boundary);
+    v.Field("check_self_intersections", s.volume.check_self_intersections);
+  });
   v.Top("output_frame", s.output_frame);
   v.Top("threads", s.threads);
 }

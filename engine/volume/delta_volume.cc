@@ -7,6 +7,7 @@
 
 #include "mesh/analysis.h"
 #include "mesh/topology.h"
+#include "spatial/ray_caster.h"
 
 namespace deltavol::volume {
 namespace {
@@ -119,8 +120,12 @@ DeltaVolume BuildDeltaVolume(const mesh::Submesh& segment, const offset::OffsetR
       bottom_id[v] = static_cast<int32_t>(v);  // shared with the top
     } else {
       bottom_id[v] = static_cast<int32_t>(dv.shell.vertices.size());
-      dv.shell.vertices.push_back(off.positions[v]);
-      dv.max_depth_mm = std::max(dv.max_depth_mm, -off.offsets[v]);
+      // A node fitted above the CAD surface (noise near the rim) would put the damaged surface
+      // through the CAD one: damage is missing material, so such nodes stay on the surface.
+      const double o = std::min(off.offsets[v], 0.0);
+      const Vec3 dir = o != 0 ? Vec3((off.positions[v] - m0.vertices[v]) / off.offsets[v]) : Vec3::Zero();
+      dv.shell.vertices.push_back(m0.vertices[v] + o * dir);
+      dv.max_depth_mm = std::max(dv.max_depth_mm, -o);
     }
   }
   dv.shell.faces = m0.faces;  // outward: the CAD orientation
@@ -146,7 +151,39 @@ DeltaVolume BuildDeltaVolume(const mesh::Submesh& segment, const offset::OffsetR
   }
   dv.centroid = vol6 != 0 ? Vec3(o + acc / vol6) : Vec3(0.5 * (dv.bbox.min + dv.bbox.max));
   dv.closed = mesh::IsWatertight(mesh::BuildTopology(dv.shell));
+  if (settings.check_self_intersections) dv.self_intersections = CountSelfIntersections(dv.shell);
   return dv;
+}
+
+uint64_t CountSelfIntersections(const TriangleMesh& shell) {
+  auto caster = spatial::RayCaster::Build(shell);
+  if (!caster.ok()) return 0;
+  const mesh::MeshTopology topo = mesh::BuildTopology(shell);
+  const double eps = 1e-9 * std::max(ComputeAabb(shell.vertices).diagonal(), 1e-12);
+  uint64_t crossings = 0;
+  for (const auto& e : topo.edges) {
+    const Vec3& a = shell.vertices[e[0]];
+    const Vec3& b = shell.vertices[e[1]];
+    const double len = (b - a).norm();
+    if (!(len > 2 * eps)) continue;
+    const Vec3 dir = (b - a) / len;
+    for (const auto& hit : (*caster)->AllHits(a, b - a, len)) {
+      // Hits at the edge's own end points (float ray parameters are good to ~1e-6 of the
+      // coordinates) are contacts at a shared position, not crossings.
+      const double end_eps = std::max(eps, 1e-4 * len);
+      if (hit.t <= end_eps || hit.t >= len - end_eps) continue;
+      const Tri& f = shell.faces[hit.face];
+      // An edge in (or nearly in) the face's plane does not cross it: float ray tests of
+      // coplanar neighbours on a flat CAD face report spurious hits.
+      const Vec3 n = (shell.vertices[f[1]] - shell.vertices[f[0]])
+                         .cross(shell.vertices[f[2]] - shell.vertices[f[0]]);
+      if (std::abs(n.normalized().dot(dir)) < 1e-3) continue;
+      const bool touches = f[0] == e[0] || f[1] == e[0] || f[2] == e[0] || f[0] == e[1] ||
+                           f[1] == e[1] || f[2] == e[1];
+      if (!touches) ++crossings;
+    }
+  }
+  return crossings;
 }
 
 }  // namespace deltavol::volume

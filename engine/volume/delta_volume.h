@@ -19,6 +19,8 @@ struct VolumeSettings {
   // planes of its neighbourhood, so the shell's rim follows where the damaged surface leaves the
   // CAD surface instead of the zigzag of element edges.
   bool flatten_boundary = true;
+  // Ray-cast every shell edge against the shell (CountSelfIntersections).
+  bool check_self_intersections = true;
 };
 
 struct DeltaVolume {
@@ -30,8 +32,18 @@ struct DeltaVolume {
   Vec3 centroid = Vec3::Zero();
   Aabb bbox;
   bool closed = false;     // every edge shared by two consistently oriented faces
+  uint64_t self_intersections = 0;  // edges crossing a non-adjacent face of the shell
   uint64_t flattened_nodes = 0;
+  // The output check: closed, consistently oriented, not self-intersecting, positive volume.
+  bool valid() const { return closed && self_intersections == 0 && volume_mm3 > 0; }
 };
+
+// Edges of `shell` that cross one of its faces not sharing a vertex with the edge, found by
+// casting each edge as a segment through the shell's BVH (Embree). Two triangles that intersect
+// properly have an edge of one crossing the other, so 0 means no self-intersection (up to
+// coplanar overlaps, which a closed, consistently oriented shell cannot have without also
+// failing the edge check).
+uint64_t CountSelfIntersections(const TriangleMesh& shell);
 
 DeltaVolume BuildDeltaVolume(const mesh::Submesh& segment, const offset::OffsetResult& offset,
                              const VolumeSettings& settings);

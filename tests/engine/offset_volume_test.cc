@@ -210,3 +210,20 @@ TEST(LeastSquaresOffset, FitsABumpFillsNodesWithoutPointsAndIsDeterministic) {
 
 }  // namespace
 }  // namespace deltavol
+
+namespace deltavol {
+namespace {
+
+TEST(DeltaVolume, SelfIntersectionCheck) {
+  EXPECT_EQ(volume::CountSelfIntersections(testing::IcoSphere(Vec3(0, 0, 0), 5, 2)), 0u);
+  // Two overlapping closed boxes in one mesh: edges of each cross faces of the other.
+  const TriangleMesh two = testing::Merge(testing::Box(Vec3(0, 0, 0), Vec3(2, 2, 2)),
+                                          testing::Box(Vec3(1, 1, 1), Vec3(3, 3.1, 3.2)));
+  EXPECT_GT(volume::CountSelfIntersections(two), 0u);
+  const TriangleMesh apart = testing::Merge(testing::Box(Vec3(0, 0, 0), Vec3(1, 1, 1)),
+                                            testing::Box(Vec3(2, 2, 2), Vec3(3, 3, 3)));
+  EXPECT_EQ(volume::CountSelfIntersections(apart), 0u);
+}
+
+}  // namespace
+}  // namespace deltavol

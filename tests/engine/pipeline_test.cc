@@ -43,6 +43,8 @@ void ExpectShellsClosed(const pipeline::PipelineResult& r) {
     EXPECT_TRUE(reg.volume.closed) << "region " << reg.id;
     EXPECT_TRUE(mesh::IsWatertight(mesh::BuildTopology(reg.volume.shell)));
     EXPECT_GT(reg.volume.volume_mm3, 0);
+    EXPECT_EQ(reg.volume.self_intersections, 0u) << "region " << reg.id;
+    EXPECT_TRUE(reg.volume.valid());
   }
 }
 
