@@ -31,6 +31,7 @@ Options (defaults in brackets):
   --chord-mm C               chord tolerance of curved surfaces [0.01]
   --max-edge-mm E            subdivide so that no edge is longer than E; 0 = CAD-like [0]
   --dents N                  number of dents [1]
+  --dent-on-edge             box: centre the dents on the top front edge (a chip across it)
   --dent-radius-mm R         radius of the ball that makes each dent [6]
   --dent-depth-mm H          depth of each dent [1.5]
   --bumps N                  number of bumps: excess material [0]
@@ -56,7 +57,7 @@ int RunSynth(const std::vector<std::string>& argv) {
       {"part", "out", "seed", "size-mm", "chord-mm", "max-edge-mm", "dents", "dent-radius-mm",
        "dent-depth-mm", "bumps", "bump-radius-mm", "bump-height-mm", "noise-mm", "outliers", "stations", "spacing-mm", "max-incidence-deg",
        "missing", "max-angle-deg", "max-translation-mm"},
-      {"help"});
+      {"help", "dent-on-edge"});
   if (!args.ok()) return Fail("synth", args.status());
   if (args->Has("help")) {
     std::fputs(kHelp, stdout);
@@ -104,6 +105,7 @@ int RunSynth(const std::vector<std::string>& argv) {
   auto seed = args->GetUint("seed", s.seed);
   if (!seed.ok()) return Fail("synth", seed.status());
   s.seed = static_cast<uint32_t>(*seed);
+  s.dent_on_edge = args->Has("dent-on-edge");
 
   auto c = synth::Generate(s);
   if (!c.ok()) return Fail("synth", c.status());

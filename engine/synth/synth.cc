@@ -324,8 +324,11 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
       if (2 * foot + 2 >= size.y()) return InvalidArgumentError("synth: dent larger than the box face");
       out.ref = MakeBox(size, s.max_edge_mm);
       out.true_volume_mm3 = size.prod();
-      site = [&, size] {  // the top face
+      site = [&, size] {  // the top face, or its front edge (y = 0, z = top)
         const double x = foot + 1 + u(rng) * (size.x() - 2 * foot - 2);
+        if (s.dent_on_edge) {
+          return std::make_pair(Vec3(x, 0, size.z()), Vec3(0, -1, 1).normalized());
+        }
         const double y = foot + 1 + u(rng) * (size.y() - 2 * foot - 2);
         return std::make_pair(Vec3(x, y, size.z()), Vec3(0, 0, 1));
       };
@@ -347,14 +350,17 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
     d.depth = s.dent_depth_mm;
     d.normal = n;
     d.center = p + n * (d.radius - d.depth);
+    d.volume_vs_ref_mm3 = BallInMesh(*caster, d.center, d.radius, n, 500);
     switch (s.part) {
       case Part::kSphere: d.volume_mm3 = BallInSphere(d.radius, S / 2, d.center.norm()); break;
       case Part::kCylinder: d.volume_mm3 = BallInCylinder(d.center, d.radius, S / 2); break;
       case Part::kBox:
-        d.volume_mm3 = M_PI * d.depth * d.depth * (3 * d.radius - d.depth) / 3;
+        // On a face: the spherical cap. Across an edge: the box mesh is exact, so the column
+        // integration is the truth.
+        d.volume_mm3 = s.dent_on_edge ? d.volume_vs_ref_mm3
+                                      : M_PI * d.depth * d.depth * (3 * d.radius - d.depth) / 3;
         break;
     }
-    d.volume_vs_ref_mm3 = BallInMesh(*caster, d.center, d.radius, n, 500);
     out.dents.push_back(d);
     balls.push_back({d.center, d.radius});
     ++k;

@@ -30,6 +30,7 @@ struct SynthSettings {
   double chord_mm = 0.01;    // tessellation chord tolerance of curved surfaces
   double max_edge_mm = 0;    // 0: CAD-like (long triangles); > 0: no edge longer than this
   int dents = 1;
+  bool dent_on_edge = false;  // box: dents centred on the top front edge (a chip across it)
   double dent_radius_mm = 6;  // radius of the ball that makes the dent
   double dent_depth_mm = 1.5; // depth of the dent at its centre
   int bumps = 0;              // excess material: balls protruding from the surface

@@ -132,6 +132,32 @@ TEST(Pipeline, ABumpIsExcessNeverDelta) {
   EXPECT_TRUE(n->excess_regions.empty());
 }
 
+TEST(Pipeline, AChipAcrossASharpEdgeIsFlaggedNotSilentlyWritten) {
+  // The paper's Fig. 21a limit, not solved yet: the offset directions at the edge are averaged
+  // normals and the shell folds. The output check must say so.
+  Case c;
+  c.settings.part = synth::Part::kBox;
+  c.settings.size_mm = 36;
+  c.settings.max_edge_mm = 0.5;
+  c.settings.spacing_mm = 0.22;
+  c.settings.dent_on_edge = true;
+  c.settings.seed = 13;
+  c.data = *synth::Generate(c.settings);
+  c.welded = mesh::WeldMesh(c.data.ref)->mesh;
+  auto r = pipeline::Run(c.welded, c.data.scan, {});
+  ASSERT_TRUE(r.ok());
+  ASSERT_EQ(r->regions.size(), 1u);
+  const auto& v = r->regions[0].volume;
+  if (!v.valid()) {
+    bool warned = false;
+    for (const auto& w : r->warnings) warned |= w.find("check failed") != std::string::npos;
+    EXPECT_TRUE(warned);
+  } else {
+    // Should the shell come out valid, it must then also be right.
+    EXPECT_NEAR(r->total_volume_mm3, TrueVolume(c), 0.01 * TrueVolume(c));
+  }
+}
+
 TEST(Pipeline, UndamagedPartYieldsNoRegion) {
   const Case c = Make(synth::Part::kCylinder, 0, 5);
   auto r = pipeline::Run(c.welded, c.data.scan, {});
