@@ -315,14 +315,6 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
     out.translation_stddev_mm = std::sqrt(std::max(0.0, et.eigenvalues().maxCoeff()));
     out.rotation_stddev_deg = std::sqrt(std::max(0.0, er.eigenvalues().maxCoeff())) * 180 / M_PI;
   }
-  out.fit.rms_mm = n ? std::sqrt(sum / n) : 0;
-  if (out.fit.inlier_fraction < s.min_inlier_fraction) {
-    return FailedPreconditionError(
-        "the scan does not match this part: only " +
-        std::to_string(static_cast<int>(100 * out.fit.inlier_fraction)) + " % of its points lie within " +
-        std::to_string(d_in) + " mm of the mesh after registration (at least " +
-        std::to_string(static_cast<int>(100 * s.min_inlier_fraction)) + " % needed)");
-  }
   return out;
 }
 

@@ -262,6 +262,26 @@ bool FirstHit(const spatial::RayCaster& rc, const std::vector<Ball>& balls, size
   return false;
 }
 
+// The dents or bumps of a case as a JSON array; sums their two volumes.
+void WriteBalls(JsonWriter& w, const char* key, const char* depth_key, const std::vector<Dent>& balls,
+                double* total, double* total_ref) {
+  w.Key(key);
+  w.BeginArray();
+  for (const Dent& d : balls) {
+    w.BeginObject();
+    w.DoubleArray("ball_center", d.center.data(), 3);
+    w.DoubleArray("surface_normal", d.normal.data(), 3);
+    w.Field("ball_radius_mm", d.radius);
+    w.Field(depth_key, d.depth);
+    w.Field("volume_mm3", d.volume_mm3);
+    w.Field("volume_vs_ref_mm3", d.volume_vs_ref_mm3);
+    w.EndObject();
+    *total += d.volume_mm3;
+    *total_ref += d.volume_vs_ref_mm3;
+  }
+  w.EndArray();
+}
+
 }  // namespace
 
 StatusOr<Part> PartFromName(const std::string& name) {
@@ -484,40 +504,11 @@ std::string GroundTruthJson(const SynthSettings& s, const SynthCase& c) {
   w.Field("scan_points", static_cast<uint64_t>(c.scan.points.size()));
   w.Field("outliers_added", c.outliers_added);
   w.Field("regions", static_cast<int64_t>(c.dents.size()));
-  double total = 0, total_ref = 0;
-  w.Key("dents");
-  w.BeginArray();
-  for (const Dent& d : c.dents) {
-    w.BeginObject();
-    w.DoubleArray("ball_center", d.center.data(), 3);
-    w.DoubleArray("surface_normal", d.normal.data(), 3);
-    w.Field("ball_radius_mm", d.radius);
-    w.Field("depth_mm", d.depth);
-    w.Field("volume_mm3", d.volume_mm3);
-    w.Field("volume_vs_ref_mm3", d.volume_vs_ref_mm3);
-    w.EndObject();
-    total += d.volume_mm3;
-    total_ref += d.volume_vs_ref_mm3;
-  }
-  w.EndArray();
+  double total = 0, total_ref = 0, excess = 0, excess_ref = 0;
+  WriteBalls(w, "dents", "depth_mm", c.dents, &total, &total_ref);
   w.Field("delta_volume_mm3", total);
   w.Field("delta_volume_vs_ref_mm3", total_ref);
-  double excess = 0, excess_ref = 0;
-  w.Key("bumps");
-  w.BeginArray();
-  for (const Dent& b : c.bumps) {
-    w.BeginObject();
-    w.DoubleArray("ball_center", b.center.data(), 3);
-    w.DoubleArray("surface_normal", b.normal.data(), 3);
-    w.Field("ball_radius_mm", b.radius);
-    w.Field("height_mm", b.depth);
-    w.Field("volume_mm3", b.volume_mm3);
-    w.Field("volume_vs_ref_mm3", b.volume_vs_ref_mm3);
-    w.EndObject();
-    excess += b.volume_mm3;
-    excess_ref += b.volume_vs_ref_mm3;
-  }
-  w.EndArray();
+  WriteBalls(w, "bumps", "height_mm", c.bumps, &excess, &excess_ref);
   w.Field("excess_regions", static_cast<int64_t>(c.bumps.size()));
   w.Field("excess_volume_mm3", excess);
   w.Field("excess_volume_vs_ref_mm3", excess_ref);
