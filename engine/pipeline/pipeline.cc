@@ -261,6 +261,10 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
     DELTAVOL_ASSIGN_OR_RETURN(auto ex, segmentation::Segment(*index, registered, ds, cancel,
                                                              segmentation::Side::kExcess,
                                                              &seg.hits));
+    for (const auto& ig : ex.ignored) {
+      r.ignored_regions.push_back({ig.faces.size(), ig.damaged_points, 0.0,
+                                   "excess: too few points above the surface"});
+    }
     excess = true;
     DELTAVOL_RETURN_IF_ERROR(process(ex));
   }
