@@ -32,6 +32,15 @@ class StageTimer {
   Clock::time_point t0_;
 };
 
+// Damage settings that reuse the thresholds a first segmentation derived (fixed high and low).
+segmentation::DamageSettings SameThresholds(const segmentation::DamageSettings& base,
+                                            const segmentation::SegmentationResult& first) {
+  segmentation::DamageSettings ds = base;
+  ds.threshold_mm = first.high_threshold_mm;
+  ds.low_fraction = first.low_threshold_mm / first.high_threshold_mm;
+  return ds;
+}
+
 StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& scan,
                                    const PipelineSettings& s,
                                    const std::optional<registration::Transform>& initial,
@@ -224,9 +233,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
       DELTAVOL_ASSIGN_OR_RETURN(TriangleMesh fine,
                                 mesh::RefineLongEdges(sub.mesh, h, s.refine.max_triangles));
       DELTAVOL_ASSIGN_OR_RETURN(auto fine_index, spatial::ClosestPointIndex::Build(std::move(fine)));
-      segmentation::DamageSettings ds = s.damage;
-      ds.threshold_mm = seg.high_threshold_mm;
-      ds.low_fraction = seg.low_threshold_mm / seg.high_threshold_mm;
+      const segmentation::DamageSettings ds = SameThresholds(s.damage, seg);
       DELTAVOL_ASSIGN_OR_RETURN(
           auto fine_seg,
           segmentation::Segment(*fine_index, pts, ds, cancel,
@@ -255,9 +262,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
   DELTAVOL_RETURN_IF_ERROR(process(seg));
   if (s.excess.enabled) {
     // Excess material (Sec. 4.2 mirrored): points above the surface, with the same thresholds.
-    segmentation::DamageSettings ds = s.damage;
-    ds.threshold_mm = seg.high_threshold_mm;
-    ds.low_fraction = seg.low_threshold_mm / seg.high_threshold_mm;
+    const segmentation::DamageSettings ds = SameThresholds(s.damage, seg);
     DELTAVOL_ASSIGN_OR_RETURN(auto ex, segmentation::Segment(*index, registered, ds, cancel,
                                                              segmentation::Side::kExcess,
                                                              &seg.hits));

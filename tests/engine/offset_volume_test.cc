@@ -47,6 +47,21 @@ std::vector<Vec3> PointsAtDepth(double extent, double depth, int n) {
   return p;
 }
 
+// 20 000 draws over [0, 5]^2 of a dent 0.3 sin(pi x / 5) sin(pi y / 5) deep with 0.02 mm noise;
+// with_hole leaves out the points near the centre. Analytic volume 0.3 (10 / pi)^2.
+std::vector<Vec3> SineBumpPoints(bool with_hole) {
+  std::mt19937 rng(1);
+  std::uniform_real_distribution<double> u(0, 5);
+  std::normal_distribution<double> noise(0, 0.02);
+  std::vector<Vec3> pts;
+  for (int i = 0; i < 20000; ++i) {
+    const double x = u(rng), y = u(rng);
+    if (with_hole && std::abs(x - 2.5) < 0.6 && std::abs(y - 2.5) < 0.6) continue;
+    pts.emplace_back(x, y, -0.3 * std::sin(M_PI * x / 5) * std::sin(M_PI * y / 5) + noise(rng));
+  }
+  return pts;
+}
+
 TEST(MeshOffset, FirstIterationIsTheMeanProjectedDistance) {
   // 3x3 nodes: one internal node (the centre). Every point lies 1 mm below the flat patch, so
   // every element's distance map holds -1 and Eq. (4) moves the centre by exactly -1.
@@ -91,14 +106,7 @@ TEST(MeshOffset, ConvergesOntoAFlatFloorWithBoundaryFixed) {
 TEST(MeshOffset, SameResultWithOneAndManyThreads) {
   const mesh::Submesh patch = FlatPatch(20, 0.25);
   const std::vector<Vec3> normals(patch.mesh.vertices.size(), Vec3(0, 0, 1));
-  std::mt19937 rng(1);
-  std::uniform_real_distribution<double> u(0, 5);
-  std::normal_distribution<double> noise(0, 0.02);
-  std::vector<Vec3> pts;
-  for (int i = 0; i < 20000; ++i) {
-    const double x = u(rng), y = u(rng);
-    pts.emplace_back(x, y, -0.3 * std::sin(M_PI * x / 5) * std::sin(M_PI * y / 5) + noise(rng));
-  }
+  const std::vector<Vec3> pts = SineBumpPoints(/*with_hole=*/false);
   offset::OffsetResult a, b;
   testing::WithThreads(1, [&] { a = *offset::OffsetSegment(patch, normals, pts, {}); });
   testing::WithThreads(4, [&] { b = *offset::OffsetSegment(patch, normals, pts, {}); });
@@ -180,15 +188,7 @@ namespace {
 TEST(LeastSquaresOffset, FitsABumpFillsNodesWithoutPointsAndIsDeterministic) {
   const mesh::Submesh patch = FlatPatch(20, 0.25);
   const std::vector<Vec3> normals(patch.mesh.vertices.size(), Vec3(0, 0, 1));
-  std::mt19937 rng(1);
-  std::uniform_real_distribution<double> u(0, 5);
-  std::normal_distribution<double> noise(0, 0.02);
-  std::vector<Vec3> pts;
-  for (int i = 0; i < 20000; ++i) {
-    const double x = u(rng), y = u(rng);
-    if (std::abs(x - 2.5) < 0.6 && std::abs(y - 2.5) < 0.6) continue;  // a hole in the data
-    pts.emplace_back(x, y, -0.3 * std::sin(M_PI * x / 5) * std::sin(M_PI * y / 5) + noise(rng));
-  }
+  const std::vector<Vec3> pts = SineBumpPoints(/*with_hole=*/true);
   offset::OffsetResult a, b;
   testing::WithThreads(1, [&] { a = *offset::LeastSquaresOffset(patch, normals, pts, {}); });
   testing::WithThreads(4, [&] { b = *offset::LeastSquaresOffset(patch, normals, pts, {}); });
