@@ -53,8 +53,9 @@ deltavol_engine_library(volume
   PUBLIC deltavol::offset deltavol::spatial)
 
 deltavol_engine_library(pipeline
-  SOURCES pipeline/pipeline.cc pipeline/settings_json.cc pipeline/report.cc
-  PUBLIC deltavol::preprocess deltavol::registration deltavol::segmentation deltavol::offset
+  SOURCES pipeline/pipeline.cc pipeline/settings_json.cc pipeline/report.cc pipeline/validate.cc
+          pipeline/job.cc
+  PUBLIC deltavol::io deltavol::preprocess deltavol::registration deltavol::segmentation deltavol::offset
          deltavol::volume)
 
 # Synthetic cases with ground truth (deltavol synth, tests, benchmarks).

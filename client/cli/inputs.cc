@@ -3,6 +3,7 @@
 #include <cstdio>
 
 #include "cli/commands.h"
+#include "io/file_buffer.h"
 
 namespace deltavol::cli {
 
@@ -65,6 +66,29 @@ StatusOr<LoadedScan> LoadScan(const Args& args, const io::ReadSettings& rs) {
   DELTAVOL_ASSIGN_OR_RETURN(s.read, io::ReadPointCloud(s.path, rs, format));
   if (s.read.cloud.size() == 0) return InvalidArgumentError(s.path + ": scan has no points");
   return s;
+}
+
+StatusOr<std::shared_ptr<const pipeline::PreparedMesh>> PrepareMeshFromArgs(
+    const Args& args, const io::ReadSettings& rs, const mesh::WeldSettings& weld) {
+  const auto path = args.Get("mesh");
+  if (!path) return InvalidArgumentError("--mesh is required (see --help)");
+  io::MeshFormat format = io::MeshFormat::kAuto;
+  if (auto f = args.Get("mesh-format")) {
+    DELTAVOL_ASSIGN_OR_RETURN(format, io::MeshFormatFromName(*f));
+  }
+  DELTAVOL_ASSIGN_OR_RETURN(io::FileContents data, io::ReadFile(*path, rs.max_file_bytes));
+  return pipeline::PrepareMesh(data.view(), *path, format, rs, weld);
+}
+
+StatusOr<pipeline::PreparedScan> PrepareScanFromArgs(const Args& args, const io::ReadSettings& rs) {
+  const auto path = args.Get("scan");
+  if (!path) return InvalidArgumentError("--scan is required (see --help)");
+  io::CloudFormat format = io::CloudFormat::kAuto;
+  if (auto f = args.Get("scan-format")) {
+    DELTAVOL_ASSIGN_OR_RETURN(format, io::CloudFormatFromName(*f));
+  }
+  DELTAVOL_ASSIGN_OR_RETURN(io::FileContents data, io::ReadFile(*path, rs.max_file_bytes));
+  return pipeline::PrepareScan(data.view(), *path, format, rs);
 }
 
 }  // namespace deltavol::cli

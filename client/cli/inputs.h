@@ -8,6 +8,7 @@
 #include "io/cloud_io.h"
 #include "io/mesh_io.h"
 #include "mesh/weld.h"
+#include "pipeline/job.h"
 
 namespace deltavol::cli {
 
@@ -31,6 +32,11 @@ struct LoadedScan {
 StatusOr<io::ReadSettings> ReadSettingsFromArgs(const Args& args);
 StatusOr<LoadedMesh> LoadMesh(const Args& args, const io::ReadSettings& rs);
 StatusOr<LoadedScan> LoadScan(const Args& args, const io::ReadSettings& rs);
+
+// --mesh / --scan read and prepared for pipeline::RunJob (the daemon's code path).
+StatusOr<std::shared_ptr<const pipeline::PreparedMesh>> PrepareMeshFromArgs(
+    const Args& args, const io::ReadSettings& rs, const mesh::WeldSettings& weld);
+StatusOr<pipeline::PreparedScan> PrepareScanFromArgs(const Args& args, const io::ReadSettings& rs);
 
 // Prints "deltavol <command>: message" and maps the status to an exit code.
 int Fail(const char* command, const Status& status);

@@ -12,9 +12,8 @@
 #include "cli/commands.h"
 #include "cli/inputs.h"
 #include "io/file_buffer.h"
-#include "io/writers.h"
+#include "pipeline/job.h"
 #include "pipeline/pipeline.h"
-#include "pipeline/report.h"
 #include "pipeline/settings_json.h"
 
 namespace deltavol::cli {
@@ -157,15 +156,15 @@ int RunRun(const std::vector<std::string>& argv) {
     if (!parsed.ok()) return Fail("run", parsed.status());
     initial = *parsed;
   }
-  if (auto w = args->GetDouble("weld-tolerance", settings.weld.relative_tolerance); w.ok()) {
-    settings.weld.relative_tolerance = *w;
-  }
+  auto weld = args->GetDouble("weld-tolerance", settings.weld.relative_tolerance);
+  if (!weld.ok()) return Fail("run", weld.status());
+  settings.weld.relative_tolerance = *weld;
 
   auto rs = ReadSettingsFromArgs(*args);
   if (!rs.ok()) return Fail("run", rs.status());
-  auto mesh = LoadMesh(*args, *rs);
+  auto mesh = PrepareMeshFromArgs(*args, *rs, settings.weld);
   if (!mesh.ok()) return Fail("run", mesh.status());
-  auto scan = LoadScan(*args, *rs);
+  auto scan = PrepareScanFromArgs(*args, *rs);
   if (!scan.ok()) return Fail("run", scan.status());
 
   std::error_code ec;
@@ -178,34 +177,16 @@ int RunRun(const std::vector<std::string>& argv) {
   auto progress = [&](std::string_view stage, double f) {
     if (logger) logger->info("{:>3.0f}% {}", 100 * f, stage);
   };
-  auto result =
-      pipeline::Run(mesh->weld.mesh, scan->read.cloud, settings, initial, progress, &g_cancel);
-  if (!result.ok()) return Fail("run", result.status());
-
-  pipeline::ReportContext ctx;
-  ctx.mesh = {mesh->path, mesh->read.format, mesh->weld.input_faces, mesh->weld.mesh.faces.size(),
-              ComputeAabb(mesh->weld.mesh.vertices)};
-  ctx.scan = {scan->path, scan->read.format, scan->read.cloud.size() + scan->read.skipped_invalid,
-              scan->read.cloud.size(), ComputeAabb(scan->read.cloud.points)};
-  for (const auto& w : mesh->read.warnings) ctx.input_warnings.push_back(mesh->path + ": " + w);
-  for (const auto& w : scan->read.warnings) ctx.input_warnings.push_back(scan->path + ": " + w);
+  auto job = pipeline::RunJob(**mesh, *scan, settings, initial, progress, &g_cancel);
+  if (!job.ok()) return Fail("run", job.status());
+  const pipeline::PipelineResult* result = &job->result;
   const std::filesystem::path dir(*out_dir);
-  for (const auto& region : result->regions) {
-    const std::string name = "region-" + std::to_string(region.id) + ".stl";
-    const Status st = io::WriteStlBinary((dir / name).string(), region.volume.shell);
+  for (const auto& file : job->files) {
+    const Status st = io::WriteFileAtomic((dir / file.name).string(), file.bytes);
     if (!st.ok()) return Fail("run", st);
-    ctx.region_files.push_back(name);
   }
-  for (const auto& region : result->excess_regions) {
-    const std::string name = "excess-" + std::to_string(region.id) + ".stl";
-    const Status st = io::WriteStlBinary((dir / name).string(), region.volume.shell);
-    if (!st.ok()) return Fail("run", st);
-    ctx.excess_files.push_back(name);
-  }
-  Status st = io::WriteStlBinary((dir / "delta.stl").string(), pipeline::MergeShells(*result));
-  if (!st.ok()) return Fail("run", st);
-  const std::string report = pipeline::ReportJson(ctx, settings, *result);
-  st = io::WriteFileAtomic((dir / "report.json").string(), report);
+  const std::string& report = job->report_json;
+  const Status st = io::WriteFileAtomic((dir / "report.json").string(), report);
   if (!st.ok()) return Fail("run", st);
   if (logger) {
     logger->info("{} region(s), total delta volume {:.4f} mm^3; {} excess region(s), {:.4f} mm^3; "

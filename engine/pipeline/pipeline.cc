@@ -41,8 +41,10 @@ segmentation::DamageSettings SameThresholds(const segmentation::DamageSettings& 
   return ds;
 }
 
-StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& scan,
-                                   const PipelineSettings& s,
+// `prebuilt` (may be null) is the mesh's index built beforehand (the daemon's BVH cache).
+StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
+                                   const spatial::ClosestPointIndex* prebuilt,
+                                   const PointCloud& scan, const PipelineSettings& s,
                                    const std::optional<registration::Transform>& initial,
                                    const ProgressFn& progress, const CancelToken* cancel) {
   auto report = [&](const char* stage, double f) {
@@ -84,7 +86,12 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
   DELTAVOL_RETURN_IF_ERROR(check());
 
   report("index", 0.1);
-  DELTAVOL_ASSIGN_OR_RETURN(auto index, spatial::ClosestPointIndex::Build(mesh));
+  std::unique_ptr<spatial::ClosestPointIndex> owned;
+  const spatial::ClosestPointIndex* index = prebuilt;
+  if (index == nullptr) {
+    DELTAVOL_ASSIGN_OR_RETURN(owned, spatial::ClosestPointIndex::Build(mesh));
+    index = owned.get();
+  }
   timer.Done("index");
 
   // 2. Registration (Sec. 4.1, Eq. 1; robust by default).
@@ -298,25 +305,41 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh, const PointCloud& s
   return r;
 }
 
-}  // namespace
-
-StatusOr<PipelineResult> Run(const TriangleMesh& mesh, const PointCloud& scan,
-                             const PipelineSettings& settings,
-                             const std::optional<registration::Transform>& initial,
-                             const ProgressFn& progress,
-                             const CancelToken* cancel) {
-  if (settings.threads < 0) return InvalidArgumentError("threads must be >= 0");
+// The job boundary: the stages run in the job's own task arena, and exceptions from TBB, Embree
+// or the allocator end here as a status.
+StatusOr<PipelineResult> RunInArena(const TriangleMesh& mesh,
+                                    const spatial::ClosestPointIndex* prebuilt,
+                                    const PointCloud& scan, const PipelineSettings& settings,
+                                    const std::optional<registration::Transform>& initial,
+                                    const ProgressFn& progress, const CancelToken* cancel) {
+  DELTAVOL_RETURN_IF_ERROR(ValidateSettings(settings));
   tbb::task_arena arena(settings.threads > 0 ? settings.threads : tbb::task_arena::automatic);
   StatusOr<PipelineResult> out = InternalError("pipeline did not run");
-  // The job boundary: exceptions from TBB, Embree or the allocator end here as a status.
   try {
-    arena.execute([&] { out = RunStages(mesh, scan, settings, initial, progress, cancel); });
+    arena.execute(
+        [&] { out = RunStages(mesh, prebuilt, scan, settings, initial, progress, cancel); });
   } catch (const std::bad_alloc&) {
     return ResourceExhaustedError("out of memory while computing the delta volume");
   } catch (const std::exception& e) {
     return InternalError(std::string("internal error: ") + e.what());
   }
   return out;
+}
+
+}  // namespace
+
+StatusOr<PipelineResult> Run(const TriangleMesh& mesh, const PointCloud& scan,
+                             const PipelineSettings& settings,
+                             const std::optional<registration::Transform>& initial,
+                             const ProgressFn& progress, const CancelToken* cancel) {
+  return RunInArena(mesh, nullptr, scan, settings, initial, progress, cancel);
+}
+
+StatusOr<PipelineResult> Run(const spatial::ClosestPointIndex& index, const PointCloud& scan,
+                             const PipelineSettings& settings,
+                             const std::optional<registration::Transform>& initial,
+                             const ProgressFn& progress, const CancelToken* cancel) {
+  return RunInArena(index.mesh(), &index, scan, settings, initial, progress, cancel);
 }
 
 TriangleMesh MergeShells(const PipelineResult& result) {

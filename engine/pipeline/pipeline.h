@@ -23,6 +23,10 @@
 #include "segmentation/segmentation.h"
 #include "volume/delta_volume.h"
 
+namespace deltavol::spatial {
+class ClosestPointIndex;
+}
+
 namespace deltavol::pipeline {
 
 inline constexpr const char* kPipelineVersion = "0.1.0";
@@ -124,6 +128,19 @@ StatusOr<PipelineResult> Run(const TriangleMesh& mesh, const PointCloud& scan,
                                  std::nullopt,
                              const ProgressFn& progress = nullptr,
                              const CancelToken* cancel = nullptr);
+
+// Same, with the reference mesh's index built beforehand (the daemon's BVH cache keeps one per
+// reference mesh); the mesh is index.mesh(), welded.
+StatusOr<PipelineResult> Run(const spatial::ClosestPointIndex& index, const PointCloud& scan,
+                             const PipelineSettings& settings,
+                             const std::optional<registration::Transform>& initial_T_mesh_scan =
+                                 std::nullopt,
+                             const ProgressFn& progress = nullptr,
+                             const CancelToken* cancel = nullptr);
+
+// OK, or INVALID_ARGUMENT naming the first setting out of range by its settings-JSON key
+// ("settings: damage.low_fraction must be in (0, 1]"). Run calls it first.
+Status ValidateSettings(const PipelineSettings& settings);
 
 // All regions' shells in one mesh (for delta.stl).
 TriangleMesh MergeShells(const PipelineResult& result);

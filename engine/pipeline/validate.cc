@@ -1,0 +1,90 @@
+// ValidateSettings (pipeline.h): every range check of PipelineSettings in one place, so that the
+// daemon rejects bad settings at Submit with the key named, before any work is queued.
+#include <cmath>
+#include <string>
+
+#include "pipeline/pipeline.h"
+
+namespace deltavol::pipeline {
+namespace {
+
+// Collects the first violation; keys are the settings-JSON paths ("damage.low_fraction").
+class Checker {
+ public:
+  void Require(bool ok, const char* key, const char* what) {
+    if (!ok && status_.ok()) status_ = InvalidArgumentError(std::string("settings: ") + key + " " + what);
+  }
+  void Positive(double v, const char* key) { Require(std::isfinite(v) && v > 0, key, "must be > 0"); }
+  void NonNegative(double v, const char* key) {
+    Require(std::isfinite(v) && v >= 0, key, "must be >= 0");
+  }
+  void Between(double v, double lo, double hi, const char* key, const char* what) {
+    Require(std::isfinite(v) && v >= lo && v <= hi, key, what);
+  }
+  Status status() const { return status_; }
+
+ private:
+  Status status_;
+};
+
+}  // namespace
+
+Status ValidateSettings(const PipelineSettings& s) {
+  Checker c;
+  c.Between(s.weld.relative_tolerance, 0, 0.01, "weld.relative_tolerance", "must be in [0, 0.01]");
+  c.NonNegative(s.outliers.radius_mm, "outliers.radius_mm");
+  c.Positive(s.outliers.spacing_factor, "outliers.spacing_factor");
+  c.Require(s.outliers.min_neighbors >= 1 && s.outliers.min_neighbors <= 1000,
+            "outliers.min_neighbors", "must be in [1, 1000]");
+  c.Require(s.statistical_outliers.k >= 1 && s.statistical_outliers.k <= 1000,
+            "statistical_outliers.k", "must be in [1, 1000]");
+  c.Positive(s.statistical_outliers.std_ratio, "statistical_outliers.std_ratio");
+  c.Require(s.icp.samples >= 100 && s.icp.samples <= 10'000'000, "icp.samples",
+            "must be in [100, 10000000]");
+  c.Require(s.icp.max_points >= 10 && s.icp.max_points <= 100'000'000, "icp.max_points",
+            "must be in [10, 100000000]");
+  c.Require(s.icp.max_iterations >= 1 && s.icp.max_iterations <= 10000, "icp.max_iterations",
+            "must be in [1, 10000]");
+  c.NonNegative(s.icp.relative_tolerance, "icp.relative_tolerance");
+  c.Require(s.icp.trim_fraction > 0 && s.icp.trim_fraction <= 1, "icp.trim_fraction",
+            "must be in (0, 1]");
+  const auto& r = s.robust_registration;
+  c.NonNegative(r.voxel_mm, "robust_registration.voxel_mm");
+  c.Require(r.coarse_points >= 6 && r.coarse_points <= 10'000'000,
+            "robust_registration.coarse_points", "must be in [6, 10000000]");
+  c.Require(r.coarse_iterations >= 1 && r.coarse_iterations <= 10000,
+            "robust_registration.coarse_iterations", "must be in [1, 10000]");
+  c.Require(r.max_points >= 6 && r.max_points <= 100'000'000, "robust_registration.max_points",
+            "must be in [6, 100000000]");
+  c.Require(r.max_iterations >= 1 && r.max_iterations <= 10000,
+            "robust_registration.max_iterations", "must be in [1, 10000]");
+  c.Require(r.final_iterations >= 1 && r.final_iterations <= 100,
+            "robust_registration.final_iterations", "must be in [1, 100]");
+  c.NonNegative(r.tolerance_mm, "robust_registration.tolerance_mm");
+  c.Positive(r.tukey_c, "robust_registration.tukey_c");
+  c.Positive(r.min_sigma_mm, "robust_registration.min_sigma_mm");
+  c.NonNegative(r.inlier_distance_mm, "robust_registration.inlier_distance_mm");
+  c.Between(r.min_inlier_fraction, 0, 1, "robust_registration.min_inlier_fraction",
+            "must be in [0, 1]");
+  const auto& d = s.damage;
+  c.NonNegative(d.threshold_mm, "damage.threshold_mm");
+  c.Require(d.low_fraction > 0 && d.low_fraction <= 1, "damage.low_fraction", "must be in (0, 1]");
+  c.Positive(d.high_sigmas, "damage.high_sigmas");
+  c.Require(d.low_sigmas > 0 && d.low_sigmas <= d.high_sigmas, "damage.low_sigmas",
+            "must be in (0, damage.high_sigmas]");
+  c.NonNegative(d.min_threshold_mm, "damage.min_threshold_mm");
+  c.NonNegative(d.alpha, "damage.alpha");
+  c.Require(s.refine.min_internal_nodes <= 1'000'000, "refine.min_internal_nodes",
+            "must be <= 1000000");
+  c.Positive(s.refine.edge_factor, "refine.edge_factor");
+  c.Require(s.refine.max_triangles >= 1 && s.refine.max_triangles <= 100'000'000,
+            "refine.max_triangles", "must be in [1, 100000000]");
+  c.Positive(s.offset.smoothness, "offset.smoothness");
+  c.Require(s.offset.max_iterations >= 1 && s.offset.max_iterations <= 100000,
+            "offset.max_iterations", "must be in [1, 100000]");
+  c.NonNegative(s.offset.tolerance_mm, "offset.tolerance_mm");
+  c.Require(s.threads >= 0 && s.threads <= 1024, "threads", "must be in [0, 1024] (0 = all cores)");
+  return c.status();
+}
+
+}  // namespace deltavol::pipeline
