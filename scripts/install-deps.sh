@@ -8,6 +8,8 @@ PACKAGES=(
   g++ cmake ninja-build
   # engine
   libembree-dev libtbb-dev libeigen3-dev libspdlog-dev libnanoflann-dev
+  # daemon and client: gRPC + Protobuf, SQLite job store, SHA-256 (OpenSSL libcrypto)
+  libgrpc++-dev libprotobuf-dev protobuf-compiler protobuf-compiler-grpc libsqlite3-dev libssl-dev
   # tests and benchmarks
   libgtest-dev libgmock-dev libbenchmark-dev
 )

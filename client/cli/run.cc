@@ -86,10 +86,8 @@ StatusOr<registration::Transform> ParseMatrix4(const std::string& text) {
   }
   registration::Transform T;
   for (int i = 0; i < 16; ++i) T(i / 4, i % 4) = v[i];
-  const Eigen::Matrix3d R = T.topLeftCorner<3, 3>();
-  if ((R * R.transpose() - Eigen::Matrix3d::Identity()).norm() > 1e-6 || R.determinant() < 0 ||
-      (T.row(3) - Eigen::RowVector4d(0, 0, 0, 1)).norm() > 1e-12) {
-    return InvalidArgumentError("--initial-transform is not a rigid transform (rotation + translation)");
+  if (Status st = registration::ValidateRigid(T); !st.ok()) {
+    return InvalidArgumentError("--initial-transform is " + st.message());
   }
   return T;
 }

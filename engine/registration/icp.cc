@@ -14,6 +14,15 @@
 
 namespace deltavol::registration {
 
+Status ValidateRigid(const Transform& T) {
+  const Eigen::Matrix3d R = T.topLeftCorner<3, 3>();
+  if (!T.allFinite() || (R * R.transpose() - Eigen::Matrix3d::Identity()).norm() > 1e-6 ||
+      R.determinant() < 0 || (T.row(3) - Eigen::RowVector4d(0, 0, 0, 1)).norm() > 1e-12) {
+    return InvalidArgumentError("not a rigid transform (rotation + translation)");
+  }
+  return OkStatus();
+}
+
 std::vector<Vec3> TransformPoints(const Transform& T, std::span<const Vec3> points) {
   std::vector<Vec3> out(points.size());
   const Eigen::Matrix3d R = T.topLeftCorner<3, 3>();

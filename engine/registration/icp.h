@@ -57,6 +57,10 @@ StatusOr<RegistrationResult> RegisterIcp(std::span<const Vec3> scan,
                                          const CancelToken* cancel = nullptr);
 
 // Applies T to points (parallel).
+// OK if T is a proper rigid transform (orthonormal rotation with det +1, translation, last row
+// 0 0 0 1, all finite); INVALID_ARGUMENT otherwise.
+Status ValidateRigid(const Transform& T);
+
 std::vector<Vec3> TransformPoints(const Transform& T, std::span<const Vec3> points);
 
 // Best rigid transform (no scaling) taking src[i] to dst[i], least squares (Umeyama/Kabsch SVD).

@@ -1,0 +1,25 @@
+# deltavold: storage (blob store, job store), queue (scheduler, events), service (gRPC handlers,
+# convert.* between proto and engine types), and the daemon binary.
+add_library(deltavol_server STATIC
+  common/log.cc
+  storage/disk_blob_store.cc
+  storage/sqlite_job_store.cc
+  queue/job_events.cc
+  queue/scheduler.cc
+  service/convert.cc
+  service/mesh_cache.cc
+  service/executor.cc
+  service/cas_service.cc
+  service/jobs_service.cc
+  daemon.cc)
+add_library(deltavol::server ALIAS deltavol_server)
+target_compile_features(deltavol_server PUBLIC cxx_std_20)
+target_include_directories(deltavol_server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+target_compile_definitions(deltavol_server PUBLIC DELTAVOL_VERSION="${PROJECT_VERSION}")
+target_link_libraries(deltavol_server
+  PUBLIC deltavol::proto deltavol::digest deltavol::pipeline gRPC::grpc++ spdlog::spdlog
+         SQLite::SQLite3
+  PRIVATE gRPC::grpc++_reflection TBB::tbb)
+
+add_executable(deltavold main.cc)
+target_link_libraries(deltavold PRIVATE deltavol::server)

@@ -1,0 +1,155 @@
+#include "daemon.h"
+
+#include <grpcpp/ext/proto_server_reflection_plugin.h>
+#include <grpcpp/grpcpp.h>
+#include <grpcpp/health_check_service_interface.h>
+
+#include <fcntl.h>
+#include <sys/file.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <mutex>
+
+#include "common/log.h"
+#include "queue/job_events.h"
+#include "queue/scheduler.h"
+#include "service/cas_service.h"
+#include "service/executor.h"
+#include "service/jobs_service.h"
+#include "service/mesh_cache.h"
+#include "storage/disk_blob_store.h"
+#include "storage/sqlite_job_store.h"
+
+namespace deltavol::server {
+
+struct Daemon::Impl {
+  DaemonOptions options;
+  std::unique_ptr<DiskBlobStore> blobs;
+  std::unique_ptr<SqliteJobStore> jobs;
+  std::unique_ptr<MeshCache> meshes;
+  std::unique_ptr<JobExecutor> executor;
+  JobEvents events;
+  std::unique_ptr<Scheduler> scheduler;
+  std::unique_ptr<CasService> cas_service;
+  std::unique_ptr<JobsService> jobs_service;
+  std::unique_ptr<grpc::Server> server;
+  int port = 0;
+  int lock_fd = -1;  // flock on <data-dir>/LOCK: one daemon per data dir
+  std::once_flag shutdown_once;
+  ~Impl() {
+    if (lock_fd >= 0) ::close(lock_fd);
+  }
+};
+
+namespace {
+
+Status CheckOptions(const DaemonOptions& o) {
+  if (o.workers < 1 || o.workers > 256) return InvalidArgumentError("--workers must be in [1, 256]");
+  if (o.job_threads < 0 || o.job_threads > 1024) {
+    return InvalidArgumentError("--job-threads must be in [0, 1024]");
+  }
+  if (o.max_queued < 1) return InvalidArgumentError("--max-queued must be >= 1");
+  if (o.max_blob_bytes < 1) return InvalidArgumentError("--max-blob-bytes must be >= 1");
+  if (o.max_message_bytes < (64 << 10)) {
+    return InvalidArgumentError("--max-message-bytes must be >= 65536");
+  }
+  if (o.max_attempts < 1 || o.max_attempts > 100) {
+    return InvalidArgumentError("--max-attempts must be in [1, 100]");
+  }
+  if (o.job_timeout_s < 1) return InvalidArgumentError("--job-timeout must be >= 1 s");
+  if (o.drain_timeout_s < 0) return InvalidArgumentError("--drain-timeout must be >= 0 s");
+  if (o.data_dir.empty()) return InvalidArgumentError("--data-dir must not be empty");
+  return OkStatus();
+}
+
+}  // namespace
+
+Daemon::Daemon(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+
+Daemon::~Daemon() { Shutdown(); }
+
+int Daemon::port() const { return impl_->port; }
+
+StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
+  DELTAVOL_RETURN_IF_ERROR(CheckOptions(options));
+  auto log = Logger("deltavold");
+  auto impl = std::make_unique<Impl>();
+  impl->options = options;
+  std::error_code ec;
+  std::filesystem::create_directories(options.data_dir, ec);
+  if (ec) return InvalidArgumentError(options.data_dir + ": cannot create --data-dir: " + ec.message());
+  const std::string lock_path = options.data_dir + "/LOCK";
+  impl->lock_fd = ::open(lock_path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  if (impl->lock_fd < 0) return InvalidArgumentError(lock_path + ": cannot open");
+  if (::flock(impl->lock_fd, LOCK_EX | LOCK_NB) != 0) {
+    return FailedPreconditionError(options.data_dir +
+                                   " is in use by another deltavold (one daemon per --data-dir)");
+  }
+  DELTAVOL_ASSIGN_OR_RETURN(impl->blobs, DiskBlobStore::Open(options.data_dir + "/cas"));
+  DELTAVOL_ASSIGN_OR_RETURN(impl->jobs, SqliteJobStore::Open(options.data_dir + "/jobs.sqlite"));
+  impl->meshes = std::make_unique<MeshCache>(options.mesh_cache_bytes);
+  impl->executor = std::make_unique<JobExecutor>(
+      impl->blobs.get(), impl->meshes.get(), ExecutorOptions{options.job_threads, options.read});
+
+  SchedulerOptions so;
+  so.workers = options.workers;
+  so.max_queued = options.max_queued;
+  so.max_attempts = options.max_attempts;
+  so.default_timeout_s = options.job_timeout_s;
+  JobExecutor* executor = impl->executor.get();
+  impl->scheduler = std::make_unique<Scheduler>(
+      impl->jobs.get(), &impl->events,
+      [executor](const v1::Job& job, const CancelToken& cancel, const ProgressFn& progress,
+                 v1::Job* out) { return executor->Execute(job, cancel, progress, out); },
+      so);
+
+  impl->cas_service = std::make_unique<CasService>(
+      impl->blobs.get(), CasOptions{options.max_blob_bytes, 1 << 20});
+  JobsOptions jo;
+  jo.max_blob_bytes = options.max_blob_bytes;
+  jo.max_message_bytes = options.max_message_bytes;
+  jo.max_queued = options.max_queued;
+  jo.workers = options.workers;
+  jo.default_timeout_s = options.job_timeout_s;
+  jo.max_attempts = options.max_attempts;
+  impl->jobs_service = std::make_unique<JobsService>(impl->scheduler.get(), &impl->events,
+                                                     impl->blobs.get(), jo);
+
+  grpc::EnableDefaultHealthCheckService(true);
+  grpc::reflection::InitProtoReflectionServerBuilderPlugin();
+  grpc::ServerBuilder builder;
+  builder.AddListeningPort(options.listen, grpc::InsecureServerCredentials(), &impl->port);
+  builder.SetMaxReceiveMessageSize(static_cast<int>(options.max_message_bytes));
+  builder.RegisterService(impl->cas_service.get());
+  builder.RegisterService(impl->jobs_service.get());
+  impl->server = builder.BuildAndStart();
+  if (!impl->server || impl->port == 0) {
+    return Status(StatusCode::kUnavailable, "cannot listen on " + options.listen);
+  }
+  // Recovery and workers only once the port is ours (a second daemon on the same data dir
+  // would fail above if it used the same port; the data dir is one daemon's).
+  DELTAVOL_RETURN_IF_ERROR(impl->scheduler->Start());
+  auto* health = impl->server->GetHealthCheckService();
+  health->SetServingStatus(true);
+  log->info("listening on {} (port {}), data dir {}, {} worker(s), {} thread(s) per job",
+            options.listen, impl->port, options.data_dir, options.workers,
+            options.job_threads > 0 ? std::to_string(options.job_threads) : "all");
+  return std::unique_ptr<Daemon>(new Daemon(std::move(impl)));
+}
+
+void Daemon::Shutdown() {
+  std::call_once(impl_->shutdown_once, [this] {
+    auto log = Logger("deltavold");
+    log->info("shutting down: not serving, draining for up to {} s", impl_->options.drain_timeout_s);
+    impl_->server->GetHealthCheckService()->SetServingStatus(false);
+    impl_->scheduler->Drain(std::chrono::steady_clock::now() +
+                            std::chrono::seconds(impl_->options.drain_timeout_s));
+    impl_->events.CloseAll();
+    impl_->server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(5));
+    impl_->server->Wait();
+    log->info("stopped");
+  });
+}
+
+}  // namespace deltavol::server

@@ -1,0 +1,48 @@
+// deltavold assembled: blob store + job store under --data-dir, scheduler and workers, the gRPC
+// server (ContentStore, Jobs, grpc.health.v1, reflection). Used by main.cc and by in-process
+// tests (listen on port 0).
+#pragma once
+
+#include <memory>
+#include <string>
+
+#include "common/status.h"
+#include "io/read_settings.h"
+
+namespace deltavol::server {
+
+struct DaemonOptions {
+  std::string listen = "127.0.0.1:50051";  // host:port; port 0 picks a free one
+  std::string data_dir = "./deltavol-data";
+  int workers = 1;                          // jobs running at once
+  int job_threads = 0;                      // TBB threads per job; 0 = all cores
+  int64_t max_queued = 1000;
+  int64_t max_blob_bytes = 4LL << 30;
+  int64_t max_message_bytes = 4 << 20;      // gRPC receive limit
+  int max_attempts = 3;
+  int64_t job_timeout_s = 3600;
+  int64_t drain_timeout_s = 30;             // SIGTERM: wait this long for running jobs
+  uint64_t mesh_cache_bytes = 2ULL << 30;   // BVH cache budget; 0 disables it
+  io::ReadSettings read;                    // parser limits for job inputs
+};
+
+class Daemon {
+ public:
+  // INVALID_ARGUMENT for bad options or an unusable data dir; UNAVAILABLE if it cannot listen.
+  static StatusOr<std::unique_ptr<Daemon>> Start(const DaemonOptions& options);
+  ~Daemon();
+
+  int port() const;
+  // Graceful stop: health NOT_SERVING, Submit UNAVAILABLE, no new claims; running jobs get
+  // drain_timeout_s to finish, then are cancelled and queued again; watchers are closed; the
+  // gRPC server shuts down. Idempotent.
+  void Shutdown();
+
+  struct Impl;
+
+ private:
+  explicit Daemon(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+}  // namespace deltavol::server

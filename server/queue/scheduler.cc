@@ -1,0 +1,282 @@
+#include "queue/scheduler.h"
+
+#include <spdlog/spdlog.h>
+
+#include <exception>
+
+#include "common/log.h"
+
+namespace deltavol::server {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+google::protobuf::Timestamp Now() {
+  const auto ns = std::chrono::duration_cast<std::chrono::nanoseconds>(
+                      std::chrono::system_clock::now().time_since_epoch())
+                      .count();
+  google::protobuf::Timestamp t;
+  t.set_seconds(ns / 1'000'000'000);
+  t.set_nanos(static_cast<int32_t>(ns % 1'000'000'000));
+  return t;
+}
+
+bool Transient(StatusCode c) {
+  return c == StatusCode::kInternal || c == StatusCode::kUnknown || c == StatusCode::kAborted ||
+         c == StatusCode::kResourceExhausted || c == StatusCode::kUnavailable;
+}
+
+void SetError(v1::Job* job, StatusCode code, const std::string& message) {
+  job->mutable_error()->set_code(static_cast<int>(code));
+  job->mutable_error()->set_message(message);
+}
+
+}  // namespace
+
+Scheduler::Scheduler(JobStore* store, JobEvents* events, Executor executor,
+                     SchedulerOptions options)
+    : store_(store), events_(events), executor_(std::move(executor)),
+      options_(options), log_(Logger("scheduler")) {}
+
+Scheduler::~Scheduler() { Drain(Clock::now()); }
+
+Status Scheduler::Start() {
+  DELTAVOL_ASSIGN_OR_RETURN(std::vector<v1::Job> orphans, store_->AllInState(v1::RUNNING));
+  for (v1::Job& job : orphans) {
+    const int attempt = job.attempt();
+    job.set_stage("");
+    job.set_progress(0);
+    if (attempt >= options_.max_attempts) {
+      job.set_state(v1::FAILED);
+      *job.mutable_finish_time() = Now();
+      SetError(&job, StatusCode::kInternal,
+               "the daemon stopped " + std::to_string(attempt) +
+                   " times while running this job; giving up (max attempts " +
+                   std::to_string(options_.max_attempts) + ")");
+      log_->error("job {}: failed after {} interrupted attempts", job.id(), attempt);
+    } else {
+      job.set_state(v1::QUEUED);
+      log_->warn("job {}: was running when the daemon stopped (attempt {}); queued again",
+                 job.id(), attempt);
+    }
+    DELTAVOL_RETURN_IF_ERROR(store_->Update(job, v1::RUNNING, attempt));
+  }
+  std::lock_guard<std::mutex> lock(mu_);
+  if (started_) return FailedPreconditionError("scheduler already started");
+  started_ = true;
+  for (int i = 0; i < std::max(1, options_.workers); ++i) workers_.emplace_back([this] { WorkerLoop(); });
+  watchdog_ = std::thread([this] { WatchdogLoop(); });
+  return OkStatus();
+}
+
+StatusOr<v1::Job> Scheduler::Enqueue(const v1::Job& job) {
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    if (draining_) return Status(StatusCode::kUnavailable, "the server is shutting down");
+  }
+  DELTAVOL_ASSIGN_OR_RETURN(v1::Job stored, store_->Insert(job, options_.max_queued));
+  if (stored.id() == job.id()) {
+    log_->info("job {}: {} (priority {}, mesh {}, scan {})", job.id(),
+               job.state() == v1::QUEUED ? "queued" : "result from cache",
+               job.request().priority(), job.request().mesh().hash().substr(0, 12),
+               job.request().scan().hash().substr(0, 12));
+    work_cv_.notify_one();
+  }
+  return stored;
+}
+
+void Scheduler::Overlay(v1::Job* job) const {
+  auto it = running_.find(job->id());
+  if (it == running_.end()) return;
+  job->set_stage(it->second.stage);
+  job->set_progress(it->second.progress);
+}
+
+StatusOr<v1::Job> Scheduler::Get(const std::string& id) {
+  DELTAVOL_ASSIGN_OR_RETURN(v1::Job job, store_->Get(id));
+  std::lock_guard<std::mutex> lock(mu_);
+  Overlay(&job);
+  return job;
+}
+
+StatusOr<ListPage> Scheduler::List(const ListQuery& query) {
+  DELTAVOL_ASSIGN_OR_RETURN(ListPage page, store_->List(query));
+  std::lock_guard<std::mutex> lock(mu_);
+  for (v1::Job& job : page.jobs) Overlay(&job);
+  return page;
+}
+
+StatusOr<v1::Job> Scheduler::Cancel(const std::string& id) {
+  std::unique_lock<std::mutex> lock(mu_);
+  if (auto it = running_.find(id); it != running_.end()) {
+    if (it->second.reason == Reason::kNone) it->second.reason = Reason::kUser;
+    it->second.token->Cancel();
+    log_->info("job {}: cancel requested while running", id);
+    DELTAVOL_ASSIGN_OR_RETURN(v1::Job job, store_->Get(id));
+    Overlay(&job);
+    return job;
+  }
+  // Not running: claims also happen under mu_, so a QUEUED job stays queued until updated here.
+  DELTAVOL_ASSIGN_OR_RETURN(v1::Job job, store_->Get(id));
+  if (job.state() != v1::QUEUED) return job;
+  job.set_state(v1::CANCELLED);
+  *job.mutable_finish_time() = Now();
+  SetError(&job, StatusCode::kCancelled, "cancelled by a client while queued");
+  DELTAVOL_RETURN_IF_ERROR(store_->Update(job, v1::QUEUED, job.attempt()));
+  lock.unlock();
+  log_->info("job {}: cancelled while queued", id);
+  events_->Notify(id);
+  return job;
+}
+
+void Scheduler::WorkerLoop() {
+  std::unique_lock<std::mutex> lock(mu_);
+  while (!draining_) {
+    auto claimed = store_->ClaimNext();
+    if (!claimed.ok()) {
+      log_->error("claiming a job failed: {}", claimed.status().message());
+      work_cv_.wait_for(lock, options_.poll);
+      continue;
+    }
+    if (!claimed->has_value()) {
+      work_cv_.wait_for(lock, options_.poll);
+      continue;
+    }
+    v1::Job job = std::move(**claimed);
+    Running& r = running_[job.id()];
+    r.token = std::make_shared<CancelToken>();
+    r.timeout_s = job.request().timeout_seconds() > 0 ? job.request().timeout_seconds()
+                                                      : options_.default_timeout_s;
+    r.deadline = Clock::now() + std::chrono::seconds(r.timeout_s);
+    r.stage = job.stage();
+    auto token = r.token;
+    lock.unlock();
+    log_->info("job {}: running (attempt {})", job.id(), job.attempt());
+    events_->Notify(job.id());
+    RunOne(std::move(job), std::move(token));
+    lock.lock();
+  }
+}
+
+void Scheduler::RunOne(v1::Job job, std::shared_ptr<CancelToken> token) {
+  const std::string id = job.id();
+  const int attempt = job.attempt();
+  const auto t0 = Clock::now();
+  auto progress = [&](std::string_view stage, double fraction) {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      auto it = running_.find(id);
+      if (it == running_.end()) return;
+      it->second.stage = std::string(stage);
+      it->second.progress = fraction;
+    }
+    events_->Notify(id);
+  };
+  v1::Job out = job;
+  Status st;
+  try {
+    st = executor_(job, *token, progress, &out);
+  } catch (const std::exception& e) {
+    st = InternalError(std::string("internal error: ") + e.what());
+  } catch (...) {
+    st = InternalError("internal error: unknown exception");
+  }
+  Reason reason;
+  int64_t timeout_s;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    reason = running_[id].reason;
+    timeout_s = running_[id].timeout_s;
+  }
+  const double seconds = std::chrono::duration<double>(Clock::now() - t0).count();
+  out.set_stage("");
+  out.set_progress(st.ok() ? 1.0 : out.progress());
+  if (st.ok()) {
+    out.set_state(v1::SUCCEEDED);
+    out.clear_error();
+    log_->info("job {}: succeeded in {:.3f} s", id, seconds);
+  } else if (reason == Reason::kDrain) {
+    out.set_state(v1::QUEUED);
+    out.set_attempt(attempt - 1);  // interrupted by the shutdown, not by the job
+    log_->warn("job {}: interrupted by shutdown after {:.3f} s; queued again", id, seconds);
+  } else if (reason == Reason::kUser) {
+    out.set_state(v1::CANCELLED);
+    SetError(&out, StatusCode::kCancelled, "cancelled by a client while running");
+    log_->info("job {}: cancelled after {:.3f} s", id, seconds);
+  } else if (reason == Reason::kTimeout) {
+    out.set_state(v1::FAILED);
+    SetError(&out, StatusCode::kDeadlineExceeded,
+             "the job exceeded its time limit of " + std::to_string(timeout_s) + " s");
+    log_->warn("job {}: timed out after {:.3f} s", id, seconds);
+  } else if (Transient(st.code()) && attempt < options_.max_attempts) {
+    out.set_state(v1::QUEUED);
+    SetError(&out, st.code(), "attempt " + std::to_string(attempt) + " failed: " + st.message());
+    log_->warn("job {}: attempt {} failed ({}); queued again", id, attempt, st.ToString());
+  } else {
+    out.set_state(v1::FAILED);
+    SetError(&out, st.code(), st.message());
+    log_->warn("job {}: failed: {}", id, st.ToString());
+  }
+  if (out.state() != v1::QUEUED) *out.mutable_finish_time() = Now();
+  {
+    // The store update and the removal from running_ happen together, so Get never sees the
+    // job neither running nor finished.
+    std::lock_guard<std::mutex> lock(mu_);
+    const Status saved = store_->Update(out, v1::RUNNING, attempt);
+    if (!saved.ok()) log_->error("job {}: cannot store the result: {}", id, saved.ToString());
+    running_.erase(id);
+  }
+  idle_cv_.notify_all();
+  if (out.state() == v1::QUEUED) work_cv_.notify_one();
+  events_->Notify(id);
+}
+
+void Scheduler::WatchdogLoop() {
+  std::unique_lock<std::mutex> lock(mu_);
+  while (!draining_ || !running_.empty()) {
+    const auto now = Clock::now();
+    for (auto& [id, r] : running_) {
+      if (r.reason == Reason::kNone && now > r.deadline) {
+        r.reason = Reason::kTimeout;
+        r.token->Cancel();
+        log_->warn("job {}: time limit of {} s reached; cancelling", id, r.timeout_s);
+      }
+    }
+    idle_cv_.wait_for(lock, std::chrono::milliseconds(100));
+  }
+}
+
+void Scheduler::Drain(Clock::time_point deadline) {
+  {
+    std::unique_lock<std::mutex> lock(mu_);
+    if (!started_) return;
+    draining_ = true;
+    work_cv_.notify_all();
+    if (!running_.empty()) {
+      log_->info("draining: waiting for {} running job(s)", running_.size());
+    }
+    idle_cv_.wait_until(lock, deadline, [&] { return running_.empty(); });
+    for (auto& [id, r] : running_) {
+      r.reason = Reason::kDrain;
+      r.token->Cancel();
+    }
+  }
+  for (std::thread& t : workers_) t.join();
+  workers_.clear();
+  idle_cv_.notify_all();
+  if (watchdog_.joinable()) watchdog_.join();
+  std::lock_guard<std::mutex> lock(mu_);
+  started_ = false;
+}
+
+bool Scheduler::draining() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return draining_;
+}
+
+int Scheduler::running() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return static_cast<int>(running_.size());
+}
+
+}  // namespace deltavol::server

@@ -1,0 +1,179 @@
+#include "service/cas_service.h"
+
+#include <set>
+
+#include "common/log.h"
+#include "digest/digest.h"
+#include "service/convert.h"
+
+namespace deltavol::server {
+namespace {
+
+grpc::ServerUnaryReactor* Done(grpc::CallbackServerContext* ctx, const Status& st) {
+  auto* reactor = ctx->DefaultReactor();
+  reactor->Finish(ToGrpc(st));
+  return reactor;
+}
+
+// Client-streaming upload: each chunk is appended to the blob's partial file; the last one
+// (finish_write) verifies the digest and publishes the blob.
+class WriteReactor : public grpc::ServerReadReactor<v1::WriteRequest> {
+ public:
+  WriteReactor(BlobStore* blobs, int64_t max_blob_bytes, v1::WriteResponse* response)
+      : blobs_(blobs), max_blob_bytes_(max_blob_bytes), response_(response) {
+    StartRead(&request_);
+  }
+
+  void OnReadDone(bool ok) override {
+    if (!ok) {
+      // The client half-closed without finish_write: report what is held, so it can resume.
+      response_->set_committed_size(upload_ ? upload_->committed_size() : 0);
+      return Finish(grpc::Status::OK);
+    }
+    const Status st = Handle();
+    if (!st.ok()) return Finish(ToGrpc(st));
+    if (finished_) return Finish(grpc::Status::OK);
+    StartRead(&request_);
+  }
+
+  void OnDone() override { delete this; }
+
+ private:
+  Status Handle() {
+    if (!upload_) {
+      if (!request_.has_digest()) {
+        return InvalidArgumentError("the first WriteRequest must carry the blob's digest");
+      }
+      digest_ = request_.digest();
+      DELTAVOL_RETURN_IF_ERROR(digest::Validate(digest_, max_blob_bytes_));
+      if (blobs_->Contains(digest_)) {  // already stored: nothing to upload
+        response_->set_committed_size(digest_.size_bytes());
+        finished_ = true;
+        return OkStatus();
+      }
+      DELTAVOL_ASSIGN_OR_RETURN(upload_, blobs_->BeginUpload(digest_));
+    } else if (request_.has_digest() && !(digest::operator==(request_.digest(), digest_))) {
+      return InvalidArgumentError("a Write stream carries one blob; got a second digest");
+    }
+    DELTAVOL_RETURN_IF_ERROR(upload_->Append(request_.write_offset(), request_.data()));
+    if (request_.finish_write()) {
+      DELTAVOL_RETURN_IF_ERROR(upload_->Finish());
+      Logger("cas")->info("stored blob {}", digest::ToString(digest_));
+      response_->set_committed_size(digest_.size_bytes());
+      finished_ = true;
+    }
+    return OkStatus();
+  }
+
+  BlobStore* blobs_;
+  int64_t max_blob_bytes_;
+  v1::WriteResponse* response_;
+  v1::WriteRequest request_;
+  v1::Digest digest_;
+  std::unique_ptr<BlobUpload> upload_;
+  bool finished_ = false;
+};
+
+// Server-streaming download, one chunk in flight at a time.
+class ReadReactor : public grpc::ServerWriteReactor<v1::ReadResponse> {
+ public:
+  ReadReactor(std::unique_ptr<BlobReader> reader, int64_t offset, int64_t end, int64_t chunk)
+      : reader_(std::move(reader)), offset_(offset), end_(end), chunk_(chunk) {
+    Next();
+  }
+  void OnWriteDone(bool ok) override {
+    if (!ok) return Finish(grpc::Status(grpc::StatusCode::CANCELLED, "client went away"));
+    Next();
+  }
+  void OnDone() override { delete this; }
+
+ private:
+  void Next() {
+    if (offset_ >= end_ && sent_any_) return Finish(grpc::Status::OK);
+    const Status st = reader_->ReadAt(offset_, std::min(chunk_, end_ - offset_),
+                                      response_.mutable_data());
+    if (!st.ok()) return Finish(ToGrpc(st));
+    offset_ += static_cast<int64_t>(response_.data().size());
+    sent_any_ = true;
+    StartWrite(&response_);
+  }
+
+  std::unique_ptr<BlobReader> reader_;
+  int64_t offset_, end_, chunk_;
+  bool sent_any_ = false;
+  v1::ReadResponse response_;
+};
+
+}  // namespace
+
+grpc::ServerUnaryReactor* CasService::FindMissing(grpc::CallbackServerContext* ctx,
+                                                  const v1::FindMissingRequest* request,
+                                                  v1::FindMissingResponse* response) {
+  if (request->digests_size() > 10000) {
+    return Done(ctx, InvalidArgumentError("FindMissing takes at most 10000 digests"));
+  }
+  std::set<std::string> seen;
+  for (const v1::Digest& d : request->digests()) {
+    const Status st = digest::Validate(d, options_.max_blob_bytes);
+    if (!st.ok()) return Done(ctx, st);
+    if (seen.insert(digest::ToString(d)).second && !blobs_->Contains(d)) {
+      *response->add_missing() = d;
+    }
+  }
+  return Done(ctx, OkStatus());
+}
+
+grpc::ServerReadReactor<v1::WriteRequest>* CasService::Write(grpc::CallbackServerContext*,
+                                                             v1::WriteResponse* response) {
+  return new WriteReactor(blobs_, options_.max_blob_bytes, response);
+}
+
+grpc::ServerUnaryReactor* CasService::QueryWriteStatus(grpc::CallbackServerContext* ctx,
+                                                       const v1::QueryWriteStatusRequest* request,
+                                                       v1::QueryWriteStatusResponse* response) {
+  const Status st = digest::Validate(request->digest(), options_.max_blob_bytes);
+  if (!st.ok()) return Done(ctx, st);
+  const WriteStatus ws = blobs_->QueryWriteStatus(request->digest());
+  response->set_committed_size(ws.committed_size);
+  response->set_complete(ws.complete);
+  return Done(ctx, OkStatus());
+}
+
+grpc::ServerWriteReactor<v1::ReadResponse>* CasService::Read(grpc::CallbackServerContext* ctx,
+                                                             const v1::ReadRequest* request) {
+  Status st = digest::Validate(request->digest(), options_.max_blob_bytes);
+  std::unique_ptr<BlobReader> reader;
+  int64_t end = 0;
+  if (st.ok()) {
+    auto opened = blobs_->OpenRead(request->digest());
+    if (!opened.ok()) {
+      st = opened.status();
+    } else {
+      reader = std::move(*opened);
+      const int64_t size = reader->size();
+      if (request->read_offset() < 0 || request->read_offset() > size) {
+        st = OutOfRangeError("read_offset " + std::to_string(request->read_offset()) +
+                             " outside blob of " + std::to_string(size) + " bytes");
+      } else if (request->read_limit() < 0) {
+        st = InvalidArgumentError("read_limit must be >= 0");
+      } else {
+        end = request->read_limit() > 0
+                  ? std::min(size, request->read_offset() + request->read_limit())
+                  : size;
+      }
+    }
+  }
+  if (!st.ok()) {
+    // A reactor that only finishes.
+    class Failed : public grpc::ServerWriteReactor<v1::ReadResponse> {
+     public:
+      explicit Failed(const grpc::Status& s) { Finish(s); }
+      void OnDone() override { delete this; }
+    };
+    (void)ctx;
+    return new Failed(ToGrpc(st));
+  }
+  return new ReadReactor(std::move(reader), request->read_offset(), end, options_.chunk_bytes);
+}
+
+}  // namespace deltavol::server

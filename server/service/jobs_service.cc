@@ -1,0 +1,309 @@
+#include "service/jobs_service.h"
+
+#include <google/protobuf/util/message_differencer.h>
+
+#include <mutex>
+#include <random>
+
+#include "common/log.h"
+#include "deltavol/v1/cas.pb.h"
+#include "digest/digest.h"
+#include "google/rpc/error_details.pb.h"
+#include "google/rpc/status.pb.h"
+#include "pipeline/pipeline.h"
+#include "service/convert.h"
+
+namespace deltavol::server {
+namespace {
+
+grpc::ServerUnaryReactor* Done(grpc::CallbackServerContext* ctx, const grpc::Status& st) {
+  auto* reactor = ctx->DefaultReactor();
+  reactor->Finish(st);
+  return reactor;
+}
+
+bool Terminal(v1::JobState s) {
+  return s == v1::SUCCEEDED || s == v1::FAILED || s == v1::CANCELLED;
+}
+
+std::string NewJobId() {
+  static std::mutex mu;
+  static std::mt19937_64 rng(std::random_device{}());
+  std::lock_guard<std::mutex> lock(mu);
+  char buf[24];
+  std::snprintf(buf, sizeof(buf), "j-%016llx", static_cast<unsigned long long>(rng()));
+  return buf;
+}
+
+google::protobuf::Timestamp Now() {
+  const auto ns = std::chrono::duration_cast<std::chrono::nanoseconds>(
+                      std::chrono::system_clock::now().time_since_epoch())
+                      .count();
+  google::protobuf::Timestamp t;
+  t.set_seconds(ns / 1'000'000'000);
+  t.set_nanos(static_cast<int32_t>(ns % 1'000'000'000));
+  return t;
+}
+
+// A grpc::Status carrying a google.rpc.Status with one detail message.
+template <typename Detail>
+grpc::Status WithDetail(grpc::StatusCode code, const std::string& message, const Detail& detail) {
+  google::rpc::Status s;
+  s.set_code(code);
+  s.set_message(message);
+  s.add_details()->PackFrom(detail);
+  return grpc::Status(code, message, s.SerializeAsString());
+}
+
+Status ValidateLabels(const google::protobuf::Map<std::string, std::string>& labels) {
+  if (labels.size() > 32) return InvalidArgumentError("at most 32 labels per job");
+  for (const auto& [k, v] : labels) {
+    bool ok = !k.empty() && k.size() <= 63;
+    for (char c : k) {
+      ok = ok && ((c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '_' || c == '.' ||
+                  c == '-');
+    }
+    if (!ok) return InvalidArgumentError("label key '" + k.substr(0, 80) + "' must match [a-z0-9_.-]{1,63}");
+    if (v.size() > 256) return InvalidArgumentError("label '" + k + "': value longer than 256");
+  }
+  return OkStatus();
+}
+
+// Server-streaming Watch. Woken by JobEvents (any thread) and by its own write completions; it
+// reads the job when it is about to write, so a slow client skips states instead of queueing
+// them. State is guarded by a mutex shared with the event callback, which outlives the reactor.
+class WatchReactor : public grpc::ServerWriteReactor<v1::Job> {
+ public:
+  struct Shared {
+    std::recursive_mutex mu;
+    WatchReactor* reactor = nullptr;
+  };
+
+  WatchReactor(Scheduler* scheduler, JobEvents* events, std::string id)
+      : scheduler_(scheduler), events_(events), id_(std::move(id)),
+        shared_(std::make_shared<Shared>()) {
+    std::lock_guard<std::recursive_mutex> lock(shared_->mu);
+    shared_->reactor = this;
+    handle_ = events_->Subscribe(id_, [shared = shared_] {
+      std::lock_guard<std::recursive_mutex> l(shared->mu);
+      if (shared->reactor) shared->reactor->Kick();
+    });
+    Kick();
+  }
+
+  void OnWriteDone(bool ok) override {
+    std::lock_guard<std::recursive_mutex> lock(shared_->mu);
+    writing_ = false;
+    if (!ok) return End(grpc::Status(grpc::StatusCode::CANCELLED, "watcher went away"));
+    if (last_terminal_) return End(grpc::Status::OK);
+    if (dirty_ || events_->closed()) Kick();
+  }
+
+  void OnCancel() override {
+    std::lock_guard<std::recursive_mutex> lock(shared_->mu);
+    if (!writing_) End(grpc::Status(grpc::StatusCode::CANCELLED, "watch cancelled"));
+  }
+
+  void OnDone() override {
+    {
+      std::lock_guard<std::recursive_mutex> lock(shared_->mu);
+      shared_->reactor = nullptr;
+    }
+    handle_.reset();
+    delete this;
+  }
+
+ private:
+  // Needs shared_->mu.
+  void Kick() {
+    if (finished_) return;
+    if (writing_) {
+      dirty_ = true;
+      return;
+    }
+    dirty_ = false;
+    if (events_->closed()) {
+      return End(grpc::Status(grpc::StatusCode::UNAVAILABLE,
+                              "the server is shutting down; watch again later"));
+    }
+    auto job = scheduler_->Get(id_);
+    if (!job.ok()) return End(ToGrpc(job.status()));
+    // Skip a snapshot identical to the last one written (e.g. a repeated progress value).
+    if (sent_any_ && job->state() == message_.state() && job->stage() == message_.stage() &&
+        job->progress() == message_.progress()) {
+      return;
+    }
+    message_ = std::move(*job);
+    last_terminal_ = Terminal(message_.state());
+    writing_ = true;
+    sent_any_ = true;
+    StartWrite(&message_);
+  }
+
+  void End(const grpc::Status& st) {
+    if (finished_) return;
+    finished_ = true;
+    Finish(st);
+  }
+
+  Scheduler* scheduler_;
+  JobEvents* events_;
+  std::string id_;
+  std::shared_ptr<Shared> shared_;
+  JobEvents::Handle handle_;
+  v1::Job message_;
+  bool writing_ = false, dirty_ = false, finished_ = false, sent_any_ = false;
+  bool last_terminal_ = false;
+};
+
+}  // namespace
+
+grpc::Status JobsService::DoSubmit(const v1::SubmitRequest& req, v1::Job* response) {
+  // Everything that can be checked before queueing is checked here, so that a job that is
+  // accepted fails later only on the content of its files.
+  if (!req.has_mesh() || !req.has_scan()) {
+    return ToGrpc(InvalidArgumentError("mesh and scan digests are required"));
+  }
+  Status st = digest::Validate(req.mesh(), options_.max_blob_bytes);
+  if (st.ok()) st = digest::Validate(req.scan(), options_.max_blob_bytes);
+  if (!st.ok()) return ToGrpc(st);
+  auto settings = SettingsFromProto(req.settings());
+  if (!settings.ok()) return ToGrpc(settings.status());
+  if (auto f = MeshFormatOf(req); !f.ok()) return ToGrpc(f.status());
+  if (auto f = ScanFormatOf(req); !f.ok()) return ToGrpc(f.status());
+  if (auto t = InitialTransformOf(req); !t.ok()) return ToGrpc(t.status());
+  if (req.priority() < -100 || req.priority() > 100) {
+    return ToGrpc(InvalidArgumentError("priority must be in [-100, 100]"));
+  }
+  if (req.request_id().size() > 128) return ToGrpc(InvalidArgumentError("request_id longer than 128"));
+  if (req.timeout_seconds() < 0) return ToGrpc(InvalidArgumentError("timeout_seconds must be >= 0"));
+  if (req.mesh_name().size() > 1024 || req.scan_name().size() > 1024) {
+    return ToGrpc(InvalidArgumentError("mesh_name / scan_name longer than 1024"));
+  }
+  if (st = ValidateLabels(req.labels()); !st.ok()) return ToGrpc(st);
+
+  google::rpc::PreconditionFailure missing;
+  for (const auto& [what, d] : {std::pair{"mesh", &req.mesh()}, std::pair{"scan", &req.scan()}}) {
+    if (blobs_->Contains(*d)) continue;
+    auto* v = missing.add_violations();
+    v->set_type("MISSING");
+    v->set_subject("blobs/" + digest::ToString(*d));
+    v->set_description(std::string(what) + " blob not found: upload it first");
+  }
+  if (missing.violations_size() > 0) {
+    std::string msg = "missing blobs:";
+    for (const auto& v : missing.violations()) msg += " " + v.subject();
+    return WithDetail(grpc::StatusCode::FAILED_PRECONDITION, msg, missing);
+  }
+
+  v1::Job job;
+  job.set_id(NewJobId());
+  job.set_state(v1::QUEUED);
+  *job.mutable_request() = req;
+  *job.mutable_create_time() = Now();
+  job.set_cache_key(CacheKey(req, *settings));
+  if (!req.skip_cache_lookup()) {
+    // The newest identical job that succeeded (failed results are never cached).
+    auto cached = scheduler_->FindCached(job.cache_key());
+    if (!cached.ok()) return ToGrpc(cached.status());
+    if (cached->has_value()) {
+      job.set_state(v1::SUCCEEDED);
+      *job.mutable_result() = (*cached)->result();
+      job.set_cached(true);
+      job.set_cached_from((*cached)->id());
+      job.set_progress(1.0);
+      *job.mutable_start_time() = job.create_time();
+      *job.mutable_finish_time() = job.create_time();
+    }
+  }
+  auto stored = scheduler_->Enqueue(job);
+  if (!stored.ok()) {
+    if (stored.status().code() == StatusCode::kResourceExhausted) {
+      google::rpc::RetryInfo retry;
+      retry.mutable_retry_delay()->set_seconds(options_.retry_after_s);
+      return WithDetail(grpc::StatusCode::RESOURCE_EXHAUSTED, stored.status().message(), retry);
+    }
+    return ToGrpc(stored.status());
+  }
+  if (stored->id() != job.id() &&
+      !google::protobuf::util::MessageDifferencer::Equals(stored->request(), req)) {
+    return ToGrpc(Status(StatusCode::kAlreadyExists,
+                         "request_id '" + req.request_id() + "' was used for job " +
+                             stored->id() + " with a different request"));
+  }
+  *response = std::move(*stored);
+  return grpc::Status::OK;
+}
+
+grpc::ServerUnaryReactor* JobsService::Submit(grpc::CallbackServerContext* ctx,
+                                              const v1::SubmitRequest* request,
+                                              v1::Job* response) {
+  return Done(ctx, DoSubmit(*request, response));
+}
+
+grpc::ServerUnaryReactor* JobsService::Get(grpc::CallbackServerContext* ctx,
+                                           const v1::GetJobRequest* request, v1::Job* response) {
+  auto job = scheduler_->Get(request->id());
+  if (job.ok()) *response = std::move(*job);
+  return Done(ctx, ToGrpc(job.status()));
+}
+
+grpc::ServerWriteReactor<v1::Job>* JobsService::Watch(grpc::CallbackServerContext*,
+                                                      const v1::WatchJobRequest* request) {
+  return new WatchReactor(scheduler_, events_, request->id());
+}
+
+grpc::ServerUnaryReactor* JobsService::Cancel(grpc::CallbackServerContext* ctx,
+                                              const v1::CancelJobRequest* request,
+                                              v1::Job* response) {
+  auto job = scheduler_->Cancel(request->id());
+  if (job.ok()) *response = std::move(*job);
+  return Done(ctx, ToGrpc(job.status()));
+}
+
+grpc::ServerUnaryReactor* JobsService::List(grpc::CallbackServerContext* ctx,
+                                            const v1::ListJobsRequest* request,
+                                            v1::ListJobsResponse* response) {
+  ListQuery q;
+  for (int s : request->states()) q.states.push_back(static_cast<v1::JobState>(s));
+  for (const auto& [k, v] : request->labels()) q.labels.emplace_back(k, v);
+  if (request->page_size() < 0 || request->page_size() > 1000) {
+    return Done(ctx, ToGrpc(InvalidArgumentError("page_size must be in [0, 1000]")));
+  }
+  q.limit = request->page_size() > 0 ? request->page_size() : 50;
+  if (!request->page_token().empty()) {
+    char* end = nullptr;
+    const long long seq = std::strtoll(request->page_token().c_str(), &end, 10);
+    if (*end != '\0' || seq <= 0) {
+      return Done(ctx, ToGrpc(InvalidArgumentError("invalid page_token")));
+    }
+    q.before_seq = seq;
+  }
+  auto page = scheduler_->List(q);
+  if (!page.ok()) return Done(ctx, ToGrpc(page.status()));
+  for (v1::Job& job : page->jobs) {
+    job.mutable_result()->clear_report_json();
+    *response->add_jobs() = std::move(job);
+  }
+  if (page->next_before_seq > 0) response->set_next_page_token(std::to_string(page->next_before_seq));
+  return Done(ctx, grpc::Status::OK);
+}
+
+grpc::ServerUnaryReactor* JobsService::Capabilities(grpc::CallbackServerContext* ctx,
+                                                    const v1::CapabilitiesRequest*,
+                                                    v1::ServerCapabilities* r) {
+  r->set_server_version(DELTAVOL_VERSION);
+  r->set_pipeline_version(pipeline::kPipelineVersion);
+  r->set_max_blob_bytes(options_.max_blob_bytes);
+  r->set_max_message_bytes(options_.max_message_bytes);
+  r->set_chunk_bytes(options_.chunk_bytes);
+  r->set_max_queued_jobs(static_cast<int32_t>(options_.max_queued));
+  r->set_workers(options_.workers);
+  for (const char* f : {"stl", "obj", "ply"}) r->add_mesh_formats(f);
+  for (const char* f : {"ply", "pcd", "xyz"}) r->add_scan_formats(f);
+  r->set_default_timeout_seconds(options_.default_timeout_s);
+  r->set_max_attempts(options_.max_attempts);
+  return Done(ctx, grpc::Status::OK);
+}
+
+}  // namespace deltavol::server

@@ -1,0 +1,40 @@
+// The embedded CAS: one file per blob under <dir>/blobs/<hash[0:2]>/<hash>-<size>, uploads under
+// <dir>/uploads/<hash>-<size>.part. Publishing is fsync + atomic rename + directory fsync, so a
+// crash never leaves a visible partial blob. Thread-safe.
+#pragma once
+
+#include <mutex>
+#include <set>
+#include <string>
+
+#include "storage/blob_store.h"
+
+namespace deltavol::server {
+
+class DiskBlobStore : public BlobStore {
+ public:
+  // Creates the directories. INVALID_ARGUMENT if `dir` cannot be created or written.
+  static StatusOr<std::unique_ptr<DiskBlobStore>> Open(const std::string& dir);
+
+  bool Contains(const v1::Digest& digest) override;
+  WriteStatus QueryWriteStatus(const v1::Digest& digest) override;
+  StatusOr<std::unique_ptr<BlobUpload>> BeginUpload(const v1::Digest& digest) override;
+  StatusOr<std::unique_ptr<BlobReader>> OpenRead(const v1::Digest& digest) override;
+  StatusOr<std::string> ReadAll(const v1::Digest& digest) override;
+  StatusOr<v1::Digest> Put(std::string_view data) override;
+
+  std::string BlobPath(const v1::Digest& digest) const;
+  std::string UploadPath(const v1::Digest& digest) const;
+  // Called by an upload when it closes.
+  void Release(const std::string& key);
+  // Publishes a verified file (fsync'ed) at `tmp_path` as the blob.
+  Status Publish(const std::string& tmp_path, const v1::Digest& digest);
+
+ private:
+  explicit DiskBlobStore(std::string dir) : dir_(std::move(dir)) {}
+  std::string dir_;
+  std::mutex mu_;
+  std::set<std::string> open_uploads_;
+};
+
+}  // namespace deltavol::server

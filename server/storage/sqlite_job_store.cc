@@ -1,0 +1,301 @@
+#include "storage/sqlite_job_store.h"
+
+#include <sqlite3.h>
+
+#include <chrono>
+
+namespace deltavol::server {
+namespace {
+
+constexpr const char* kSchema = R"sql(
+CREATE TABLE IF NOT EXISTS jobs (
+  seq INTEGER PRIMARY KEY AUTOINCREMENT,  -- submission order (FIFO within a priority)
+  id TEXT NOT NULL UNIQUE,
+  state INTEGER NOT NULL,                 -- deltavol.v1.JobState
+  priority INTEGER NOT NULL,
+  attempt INTEGER NOT NULL,
+  request_id TEXT UNIQUE,                 -- NULL when the client gave none
+  cache_key TEXT NOT NULL,
+  job BLOB NOT NULL                       -- deltavol.v1.Job, serialized
+);
+CREATE INDEX IF NOT EXISTS jobs_queue ON jobs (state, priority DESC, seq);
+CREATE INDEX IF NOT EXISTS jobs_cache ON jobs (cache_key, state);
+CREATE TABLE IF NOT EXISTS labels (
+  seq INTEGER NOT NULL REFERENCES jobs (seq),
+  key TEXT NOT NULL,
+  value TEXT NOT NULL,
+  PRIMARY KEY (seq, key)
+);
+CREATE INDEX IF NOT EXISTS labels_kv ON labels (key, value, seq);
+)sql";
+
+// One prepared statement; finalized on scope exit.
+class Stmt {
+ public:
+  Stmt(sqlite3* db, const char* sql) : db_(db) {
+    rc_ = sqlite3_prepare_v2(db, sql, -1, &stmt_, nullptr);
+  }
+  ~Stmt() { sqlite3_finalize(stmt_); }
+  Stmt(const Stmt&) = delete;
+  Stmt& operator=(const Stmt&) = delete;
+
+  Status prepared() const { return rc_ == SQLITE_OK ? OkStatus() : Error("prepare"); }
+  Stmt& Bind(int i, int64_t v) {
+    sqlite3_bind_int64(stmt_, i, v);
+    return *this;
+  }
+  Stmt& Bind(int i, const std::string& v) {
+    sqlite3_bind_text(stmt_, i, v.data(), static_cast<int>(v.size()), SQLITE_TRANSIENT);
+    return *this;
+  }
+  Stmt& BindBlob(int i, const std::string& v) {
+    sqlite3_bind_blob(stmt_, i, v.data(), static_cast<int>(v.size()), SQLITE_TRANSIENT);
+    return *this;
+  }
+  Stmt& BindNull(int i) {
+    sqlite3_bind_null(stmt_, i);
+    return *this;
+  }
+  // SQLITE_ROW, SQLITE_DONE or an error code.
+  int Step() { return rc_ = sqlite3_step(stmt_); }
+  Status Run() {
+    const int rc = Step();
+    return rc == SQLITE_DONE || rc == SQLITE_ROW ? OkStatus() : Error("step");
+  }
+  int64_t Int(int col) const { return sqlite3_column_int64(stmt_, col); }
+  std::string Blob(int col) const {
+    const void* p = sqlite3_column_blob(stmt_, col);
+    return p ? std::string(static_cast<const char*>(p), sqlite3_column_bytes(stmt_, col)) : "";
+  }
+  int rc() const { return rc_; }
+
+  Status Error(const char* what) const {
+    return Status(rc_ == SQLITE_FULL ? StatusCode::kResourceExhausted : StatusCode::kInternal,
+                  std::string("job store (SQLite) ") + what + ": " + sqlite3_errmsg(db_));
+  }
+
+ private:
+  sqlite3* db_;
+  sqlite3_stmt* stmt_ = nullptr;
+  int rc_ = SQLITE_OK;
+};
+
+Status Exec(sqlite3* db, const char* sql) {
+  char* err = nullptr;
+  if (sqlite3_exec(db, sql, nullptr, nullptr, &err) != SQLITE_OK) {
+    std::string msg = err ? err : "unknown error";
+    sqlite3_free(err);
+    return InternalError(std::string("job store (SQLite): ") + msg + " in: " + sql);
+  }
+  return OkStatus();
+}
+
+StatusOr<v1::Job> Parse(const std::string& bytes) {
+  v1::Job job;
+  if (!job.ParseFromString(bytes)) return Status(StatusCode::kDataLoss, "job store: corrupt job record");
+  return job;
+}
+
+// BEGIN IMMEDIATE ... COMMIT, rolled back if not committed.
+class Transaction {
+ public:
+  explicit Transaction(sqlite3* db) : db_(db) { status_ = Exec(db, "BEGIN IMMEDIATE"); }
+  ~Transaction() {
+    if (status_.ok() && !done_) (void)Exec(db_, "ROLLBACK");
+  }
+  const Status& status() const { return status_; }
+  Status Commit() {
+    done_ = true;
+    return Exec(db_, "COMMIT");
+  }
+
+ private:
+  sqlite3* db_;
+  Status status_;
+  bool done_ = false;
+};
+
+google::protobuf::Timestamp Now() {
+  const auto ns = std::chrono::duration_cast<std::chrono::nanoseconds>(
+                      std::chrono::system_clock::now().time_since_epoch())
+                      .count();
+  google::protobuf::Timestamp t;
+  t.set_seconds(ns / 1'000'000'000);
+  t.set_nanos(static_cast<int32_t>(ns % 1'000'000'000));
+  return t;
+}
+
+StatusOr<std::vector<v1::Job>> Collect(Stmt& q, int job_col, std::vector<int64_t>* seqs) {
+  std::vector<v1::Job> out;
+  while (q.Step() == SQLITE_ROW) {
+    DELTAVOL_ASSIGN_OR_RETURN(v1::Job job, Parse(q.Blob(job_col)));
+    out.push_back(std::move(job));
+    if (seqs) seqs->push_back(q.Int(0));
+  }
+  if (q.rc() != SQLITE_DONE) return q.Error("query");
+  return out;
+}
+
+}  // namespace
+
+StatusOr<std::unique_ptr<SqliteJobStore>> SqliteJobStore::Open(const std::string& path) {
+  sqlite3* db = nullptr;
+  if (sqlite3_open_v2(path.c_str(), &db,
+                      SQLITE_OPEN_READWRITE | SQLITE_OPEN_CREATE | SQLITE_OPEN_FULLMUTEX,
+                      nullptr) != SQLITE_OK) {
+    const std::string msg = db ? sqlite3_errmsg(db) : "out of memory";
+    sqlite3_close(db);
+    return InvalidArgumentError(path + ": cannot open the job database: " + msg);
+  }
+  std::unique_ptr<SqliteJobStore> store(new SqliteJobStore(db));
+  sqlite3_busy_timeout(db, 5000);
+  DELTAVOL_RETURN_IF_ERROR(Exec(db, "PRAGMA journal_mode=WAL"));
+  DELTAVOL_RETURN_IF_ERROR(Exec(db, "PRAGMA synchronous=FULL"));
+  DELTAVOL_RETURN_IF_ERROR(Exec(db, "PRAGMA foreign_keys=ON"));
+  DELTAVOL_RETURN_IF_ERROR(Exec(db, kSchema));
+  return store;
+}
+
+SqliteJobStore::~SqliteJobStore() { sqlite3_close(db_); }
+
+StatusOr<v1::Job> SqliteJobStore::Insert(const v1::Job& job, int64_t max_queued) {
+  std::lock_guard<std::mutex> lock(mu_);
+  Transaction tx(db_);
+  DELTAVOL_RETURN_IF_ERROR(tx.status());
+  const std::string& rid = job.request().request_id();
+  if (!rid.empty()) {
+    Stmt q(db_, "SELECT job FROM jobs WHERE request_id = ?");
+    q.Bind(1, rid);
+    if (q.Step() == SQLITE_ROW) return Parse(q.Blob(0));
+  }
+  if (job.state() == v1::QUEUED) {
+    Stmt c(db_, "SELECT COUNT(*) FROM jobs WHERE state = ?");
+    c.Bind(1, v1::QUEUED);
+    if (c.Step() != SQLITE_ROW) return c.Error("count");
+    if (c.Int(0) >= max_queued) {
+      return ResourceExhaustedError("the job queue is full (" + std::to_string(c.Int(0)) +
+                                    " queued, --max-queued " + std::to_string(max_queued) + ")");
+    }
+  }
+  Stmt ins(db_,
+           "INSERT INTO jobs (id, state, priority, attempt, request_id, cache_key, job) "
+           "VALUES (?, ?, ?, ?, ?, ?, ?)");
+  ins.Bind(1, job.id()).Bind(2, job.state()).Bind(3, job.request().priority())
+      .Bind(4, job.attempt()).Bind(6, job.cache_key()).BindBlob(7, job.SerializeAsString());
+  if (rid.empty()) ins.BindNull(5); else ins.Bind(5, rid);
+  DELTAVOL_RETURN_IF_ERROR(ins.Run());
+  const int64_t seq = sqlite3_last_insert_rowid(db_);
+  for (const auto& [k, v] : job.request().labels()) {
+    Stmt l(db_, "INSERT INTO labels (seq, key, value) VALUES (?, ?, ?)");
+    l.Bind(1, seq).Bind(2, k).Bind(3, v);
+    DELTAVOL_RETURN_IF_ERROR(l.Run());
+  }
+  DELTAVOL_RETURN_IF_ERROR(tx.Commit());
+  return job;
+}
+
+StatusOr<v1::Job> SqliteJobStore::Get(const std::string& id) {
+  std::lock_guard<std::mutex> lock(mu_);
+  Stmt q(db_, "SELECT job FROM jobs WHERE id = ?");
+  q.Bind(1, id);
+  const int rc = q.Step();
+  if (rc == SQLITE_ROW) return Parse(q.Blob(0));
+  if (rc == SQLITE_DONE) return NotFoundError("job '" + id + "' not found");
+  return q.Error("get");
+}
+
+Status SqliteJobStore::Update(const v1::Job& job, v1::JobState expected_state,
+                              int expected_attempt) {
+  std::lock_guard<std::mutex> lock(mu_);
+  Stmt u(db_,
+         "UPDATE jobs SET state = ?, attempt = ?, job = ? "
+         "WHERE id = ? AND state = ? AND attempt = ?");
+  u.Bind(1, job.state()).Bind(2, job.attempt()).BindBlob(3, job.SerializeAsString())
+      .Bind(4, job.id()).Bind(5, expected_state).Bind(6, expected_attempt);
+  DELTAVOL_RETURN_IF_ERROR(u.Run());
+  if (sqlite3_changes(db_) != 1) {
+    return FailedPreconditionError("job " + job.id() + " changed under this update");
+  }
+  return OkStatus();
+}
+
+StatusOr<std::optional<v1::Job>> SqliteJobStore::ClaimNext() {
+  std::lock_guard<std::mutex> lock(mu_);
+  Transaction tx(db_);
+  DELTAVOL_RETURN_IF_ERROR(tx.status());
+  Stmt q(db_, "SELECT job FROM jobs WHERE state = ? ORDER BY priority DESC, seq LIMIT 1");
+  q.Bind(1, v1::QUEUED);
+  const int rc = q.Step();
+  if (rc == SQLITE_DONE) return std::optional<v1::Job>();
+  if (rc != SQLITE_ROW) return q.Error("claim");
+  DELTAVOL_ASSIGN_OR_RETURN(v1::Job job, Parse(q.Blob(0)));
+  job.set_state(v1::RUNNING);
+  job.set_attempt(job.attempt() + 1);
+  *job.mutable_start_time() = Now();
+  job.set_stage("starting");
+  job.set_progress(0);
+  Stmt u(db_, "UPDATE jobs SET state = ?, attempt = ?, job = ? WHERE id = ?");
+  u.Bind(1, job.state()).Bind(2, job.attempt()).BindBlob(3, job.SerializeAsString())
+      .Bind(4, job.id());
+  DELTAVOL_RETURN_IF_ERROR(u.Run());
+  DELTAVOL_RETURN_IF_ERROR(tx.Commit());
+  return std::optional<v1::Job>(std::move(job));
+}
+
+StatusOr<int64_t> SqliteJobStore::CountInState(v1::JobState state) {
+  std::lock_guard<std::mutex> lock(mu_);
+  Stmt q(db_, "SELECT COUNT(*) FROM jobs WHERE state = ?");
+  q.Bind(1, state);
+  if (q.Step() != SQLITE_ROW) return q.Error("count");
+  return q.Int(0);
+}
+
+StatusOr<std::optional<v1::Job>> SqliteJobStore::FindSucceeded(const std::string& cache_key) {
+  std::lock_guard<std::mutex> lock(mu_);
+  Stmt q(db_, "SELECT job FROM jobs WHERE cache_key = ? AND state = ? ORDER BY seq DESC LIMIT 1");
+  q.Bind(1, cache_key).Bind(2, v1::SUCCEEDED);
+  const int rc = q.Step();
+  if (rc == SQLITE_DONE) return std::optional<v1::Job>();
+  if (rc != SQLITE_ROW) return q.Error("cache lookup");
+  DELTAVOL_ASSIGN_OR_RETURN(v1::Job job, Parse(q.Blob(0)));
+  return std::optional<v1::Job>(std::move(job));
+}
+
+StatusOr<ListPage> SqliteJobStore::List(const ListQuery& query) {
+  std::lock_guard<std::mutex> lock(mu_);
+  std::string sql = "SELECT seq, job FROM jobs j WHERE seq < ?";
+  if (!query.states.empty()) {
+    sql += " AND state IN (";
+    for (size_t i = 0; i < query.states.size(); ++i) sql += i ? ", ?" : "?";
+    sql += ")";
+  }
+  for (size_t i = 0; i < query.labels.size(); ++i) {
+    sql += " AND EXISTS (SELECT 1 FROM labels l WHERE l.seq = j.seq AND l.key = ? AND l.value = ?)";
+  }
+  sql += " ORDER BY seq DESC LIMIT ?";
+  Stmt q(db_, sql.c_str());
+  DELTAVOL_RETURN_IF_ERROR(q.prepared());
+  int i = 1;
+  q.Bind(i++, query.before_seq > 0 ? query.before_seq : INT64_MAX);
+  for (v1::JobState s : query.states) q.Bind(i++, static_cast<int64_t>(s));
+  for (const auto& [k, v] : query.labels) q.Bind(i++, k).Bind(i++, v);
+  q.Bind(i, static_cast<int64_t>(query.limit) + 1);
+  std::vector<int64_t> seqs;
+  DELTAVOL_ASSIGN_OR_RETURN(std::vector<v1::Job> jobs, Collect(q, 1, &seqs));
+  ListPage page;
+  if (static_cast<int>(jobs.size()) > query.limit) {
+    jobs.resize(query.limit);
+    page.next_before_seq = seqs[query.limit - 1];
+  }
+  page.jobs = std::move(jobs);
+  return page;
+}
+
+StatusOr<std::vector<v1::Job>> SqliteJobStore::AllInState(v1::JobState state) {
+  std::lock_guard<std::mutex> lock(mu_);
+  Stmt q(db_, "SELECT seq, job FROM jobs WHERE state = ? ORDER BY seq");
+  q.Bind(1, state);
+  return Collect(q, 1, nullptr);
+}
+
+}  // namespace deltavol::server

@@ -1,0 +1,36 @@
+// The embedded job store: one SQLite database (WAL, synchronous=FULL: a job acknowledged by
+// Submit survives a power loss). One connection behind a mutex; SQLite on a local disk only.
+#pragma once
+
+#include <memory>
+#include <mutex>
+#include <string>
+
+#include "storage/job_store.h"
+
+struct sqlite3;
+
+namespace deltavol::server {
+
+class SqliteJobStore : public JobStore {
+ public:
+  // Opens or creates `path` and its schema. INVALID_ARGUMENT if it cannot be opened.
+  static StatusOr<std::unique_ptr<SqliteJobStore>> Open(const std::string& path);
+  ~SqliteJobStore() override;
+
+  StatusOr<v1::Job> Insert(const v1::Job& job, int64_t max_queued) override;
+  StatusOr<v1::Job> Get(const std::string& id) override;
+  Status Update(const v1::Job& job, v1::JobState expected_state, int expected_attempt) override;
+  StatusOr<std::optional<v1::Job>> ClaimNext() override;
+  StatusOr<int64_t> CountInState(v1::JobState state) override;
+  StatusOr<std::optional<v1::Job>> FindSucceeded(const std::string& cache_key) override;
+  StatusOr<ListPage> List(const ListQuery& query) override;
+  StatusOr<std::vector<v1::Job>> AllInState(v1::JobState state) override;
+
+ private:
+  explicit SqliteJobStore(sqlite3* db) : db_(db) {}
+  std::mutex mu_;
+  sqlite3* db_;
+};
+
+}  // namespace deltavol::server
