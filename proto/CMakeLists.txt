@@ -5,7 +5,8 @@ set(DELTAVOL_PROTOS
   ${CMAKE_CURRENT_SOURCE_DIR}/deltavol/v1/settings.proto
   ${CMAKE_CURRENT_SOURCE_DIR}/deltavol/v1/jobs.proto
   ${CMAKE_CURRENT_SOURCE_DIR}/google/rpc/status.proto
-  ${CMAKE_CURRENT_SOURCE_DIR}/google/rpc/error_details.proto)
+  ${CMAKE_CURRENT_SOURCE_DIR}/google/rpc/error_details.proto
+  ${CMAKE_CURRENT_SOURCE_DIR}/grpc/health/v1/health.proto)
 set(DELTAVOL_PROTOS ${DELTAVOL_PROTOS} PARENT_SCOPE)
 
 add_library(deltavol_proto STATIC ${DELTAVOL_PROTOS})

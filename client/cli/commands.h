@@ -11,11 +11,21 @@ inline constexpr int kExitOk = 0;
 inline constexpr int kExitFailure = 1;     // internal error
 inline constexpr int kExitBadInput = 2;    // bad arguments or unreadable / invalid input files
 inline constexpr int kExitMismatch = 3;    // the scan does not match the part
-inline constexpr int kExitCancelled = 4;   // interrupted (SIGINT / SIGTERM)
+inline constexpr int kExitCancelled = 4;   // interrupted (SIGINT / SIGTERM), or job cancelled
+inline constexpr int kExitUnavailable = 5; // server unreachable, busy or too slow (after retries)
 
 // argv[0] is the subcommand name.
 int RunInspect(const std::vector<std::string>& argv);
 int RunRun(const std::vector<std::string>& argv);
 int RunSynth(const std::vector<std::string>& argv);
+// Commands that talk to deltavold (remote.cc).
+int RunSubmit(const std::vector<std::string>& argv);
+int RunWatch(const std::vector<std::string>& argv);
+int RunGet(const std::vector<std::string>& argv);
+int RunFetch(const std::vector<std::string>& argv);
+int RunCancel(const std::vector<std::string>& argv);
+int RunList(const std::vector<std::string>& argv);
+int RunHealth(const std::vector<std::string>& argv);
+int RunCapabilities(const std::vector<std::string>& argv);
 
 }  // namespace deltavol::cli

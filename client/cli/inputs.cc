@@ -1,6 +1,8 @@
 #include "cli/inputs.h"
 
+#include <cmath>
 #include <cstdio>
+#include <cstdlib>
 
 #include "cli/commands.h"
 #include "io/file_buffer.h"
@@ -12,6 +14,23 @@ std::set<std::string> Union(std::set<std::string> a, const std::set<std::string>
   return a;
 }
 
+StatusOr<std::vector<double>> ParseNumberList(const std::string& text, const char* flag) {
+  std::vector<double> v;
+  size_t start = 0;
+  while (start <= text.size()) {
+    const size_t comma = std::min(text.find(',', start), text.size());
+    const std::string tok = text.substr(start, comma - start);
+    char* end = nullptr;
+    const double d = std::strtod(tok.c_str(), &end);
+    if (tok.empty() || end != tok.c_str() + tok.size() || !std::isfinite(d)) {
+      return InvalidArgumentError(std::string("--") + flag + ": '" + tok + "' is not a number");
+    }
+    v.push_back(d);
+    start = comma + 1;
+  }
+  return v;
+}
+
 int Fail(const char* command, const Status& st) {
   std::fprintf(stderr, "deltavol %s: %s\n", command, st.message().c_str());
   switch (st.code()) {
@@ -21,6 +40,9 @@ int Fail(const char* command, const Status& st) {
       return kExitBadInput;
     case StatusCode::kFailedPrecondition: return kExitMismatch;
     case StatusCode::kCancelled: return kExitCancelled;
+    case StatusCode::kUnavailable:
+    case StatusCode::kDeadlineExceeded:
+      return kExitUnavailable;
     default: return kExitFailure;
   }
 }

@@ -38,6 +38,9 @@ StatusOr<std::shared_ptr<const pipeline::PreparedMesh>> PrepareMeshFromArgs(
     const Args& args, const io::ReadSettings& rs, const mesh::WeldSettings& weld);
 StatusOr<pipeline::PreparedScan> PrepareScanFromArgs(const Args& args, const io::ReadSettings& rs);
 
+// "a,b,c": comma-separated finite numbers (for --initial-transform).
+StatusOr<std::vector<double>> ParseNumberList(const std::string& text, const char* flag);
+
 // Prints "deltavol <command>: message" and maps the status to an exit code.
 int Fail(const char* command, const Status& status);
 

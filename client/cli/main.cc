@@ -23,13 +23,26 @@ Commands:
             units guess, watertightness, components, boundary edges and, with a scan, the
             point-to-mesh deviation before registration.
 
+Commands that talk to the daemon deltavold (--server HOST:PORT, default 127.0.0.1:50051):
+  submit        Upload a mesh and a scan (only what the server lacks) and queue a repair job;
+                --wait follows it and --out downloads the results.
+  watch         Follow a job to the end.
+  get           Print a job.
+  fetch         Download a job's outputs.
+  cancel        Cancel a job.
+  list          List jobs (filters: state, labels).
+  health        The server's health (grpc.health.v1).
+  capabilities  The server's versions, limits and formats.
+
 Run 'deltavol <command> --help' for the options of a command.
 
 Exit codes:
   0  success
   1  internal error
   2  bad arguments or bad input (message on stderr names the file and the problem)
-  4  cancelled (SIGINT / SIGTERM)
+  3  the scan does not match the part
+  4  cancelled (SIGINT / SIGTERM, or the job was cancelled)
+  5  server unavailable, overloaded or too slow (after retries)
 )";
 
 }  // namespace
@@ -52,6 +65,14 @@ int main(int argc, char** argv) {
     if (args[0] == "inspect") return deltavol::cli::RunInspect(args);
     if (args[0] == "run") return deltavol::cli::RunRun(args);
     if (args[0] == "synth") return deltavol::cli::RunSynth(args);
+    if (args[0] == "submit") return deltavol::cli::RunSubmit(args);
+    if (args[0] == "watch") return deltavol::cli::RunWatch(args);
+    if (args[0] == "get") return deltavol::cli::RunGet(args);
+    if (args[0] == "fetch") return deltavol::cli::RunFetch(args);
+    if (args[0] == "cancel") return deltavol::cli::RunCancel(args);
+    if (args[0] == "list") return deltavol::cli::RunList(args);
+    if (args[0] == "health") return deltavol::cli::RunHealth(args);
+    if (args[0] == "capabilities") return deltavol::cli::RunCapabilities(args);
   } catch (const std::exception& e) {
     // Third-party code (TBB, Embree, std::bad_alloc) is caught once, here.
     spdlog::error("internal error: {}", e.what());

@@ -68,19 +68,7 @@ void OnSignal(int) { g_cancel.Cancel(); }
 
 // "r00,r01,...,r33": a rigid 4x4 transform, row-major.
 StatusOr<registration::Transform> ParseMatrix4(const std::string& text) {
-  std::vector<double> v;
-  size_t start = 0;
-  while (start <= text.size()) {
-    const size_t comma = std::min(text.find(',', start), text.size());
-    const std::string tok = text.substr(start, comma - start);
-    char* end = nullptr;
-    const double d = std::strtod(tok.c_str(), &end);
-    if (tok.empty() || end != tok.c_str() + tok.size() || !std::isfinite(d)) {
-      return InvalidArgumentError("--initial-transform: '" + tok + "' is not a number");
-    }
-    v.push_back(d);
-    start = comma + 1;
-  }
+  DELTAVOL_ASSIGN_OR_RETURN(std::vector<double> v, ParseNumberList(text, "initial-transform"));
   if (v.size() != 16) {
     return InvalidArgumentError("--initial-transform needs 16 numbers, got " + std::to_string(v.size()));
   }

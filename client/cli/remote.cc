@@ -1,0 +1,522 @@
+// Commands that talk to deltavold: submit, watch, get, fetch, cancel, list, health,
+// capabilities. Results on stdout (a human summary, or one JSON document with --json); progress
+// and logs on stderr (a redrawn bar on a terminal, plain lines otherwise).
+#include <unistd.h>
+
+#include <google/protobuf/util/json_util.h>
+
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <string>
+
+#include "cli/args.h"
+#include "cli/commands.h"
+#include "cli/inputs.h"
+#include "io/file_buffer.h"
+#include "io/read_settings.h"
+#include "rpc/client.h"
+
+namespace deltavol::cli {
+namespace {
+
+constexpr const char* kRemoteOptions = R"(
+Server options (every remote command):
+  --server HOST:PORT   deltavold address (default $DELTAVOL_SERVER or 127.0.0.1:50051)
+  --deadline S         per-call deadline in seconds (default 30)
+  --retries N          retries with exponential backoff on UNAVAILABLE and on a full queue
+                       (RESOURCE_EXHAUSTED with RetryInfo); default 6
+  --tls                TLS with the system roots (or --ca-file PEM)
+  --token T            bearer token (default $DELTAVOL_TOKEN); needs --tls
+  --json               one JSON document on stdout (proto3 JSON of the job / response)
+
+Exit codes:
+  0  success (for a waited job: it SUCCEEDED)
+  1  internal error
+  2  bad arguments or bad input; a job that FAILED on its input
+  3  the scan does not match the part
+  4  cancelled (the job, or this command by SIGINT)
+  5  server unavailable, overloaded or too slow after the retries; a job that timed out
+)";
+
+const std::set<std::string> kRemoteValueFlags = {"server", "deadline", "retries", "ca-file",
+                                                 "token"};
+const std::set<std::string> kRemoteBoolFlags = {"tls", "json", "help"};
+
+int FailRemote(const char* command, const Status& st) {
+  if (st.code() == StatusCode::kResourceExhausted) {
+    std::fprintf(stderr, "deltavol %s: %s\n", command, st.message().c_str());
+    return kExitUnavailable;
+  }
+  return Fail(command, st);
+}
+
+StatusOr<std::unique_ptr<client::Client>> Connect(const Args& args) {
+  client::ClientOptions o;
+  if (const char* env = std::getenv("DELTAVOL_SERVER")) o.server = env;
+  if (const char* env = std::getenv("DELTAVOL_TOKEN")) o.token = env;
+  if (auto v = args.Get("server")) o.server = *v;
+  if (auto v = args.Get("token")) o.token = *v;
+  if (auto v = args.Get("ca-file")) o.ca_file = *v;
+  o.tls = args.Has("tls") || args.Has("ca-file");
+  DELTAVOL_ASSIGN_OR_RETURN(o.deadline_s, args.GetDouble("deadline", o.deadline_s));
+  DELTAVOL_ASSIGN_OR_RETURN(uint64_t retries, args.GetUint("retries", o.max_retries));
+  o.max_retries = static_cast<int>(std::min<uint64_t>(retries, 100));
+  return client::Client::Connect(o);
+}
+
+std::string ToJson(const google::protobuf::Message& m) {
+  google::protobuf::util::JsonPrintOptions opts;
+  opts.preserve_proto_field_names = true;
+  opts.add_whitespace = true;
+  std::string out;
+  (void)google::protobuf::util::MessageToJsonString(m, &out, opts);
+  return out;
+}
+
+// Exit code of a finished job.
+int JobExit(const v1::Job& job) {
+  switch (job.state()) {
+    case v1::SUCCEEDED: return kExitOk;
+    case v1::CANCELLED: return kExitCancelled;
+    case v1::FAILED: {
+      const auto code = static_cast<StatusCode>(job.error().code());
+      if (code == StatusCode::kDeadlineExceeded) return kExitUnavailable;
+      if (code == StatusCode::kFailedPrecondition) return kExitMismatch;
+      if (code == StatusCode::kInvalidArgument || code == StatusCode::kNotFound ||
+          code == StatusCode::kOutOfRange) {
+        return kExitBadInput;
+      }
+      return kExitFailure;
+    }
+    default: return kExitFailure;
+  }
+}
+
+void PrintJobSummary(const v1::Job& job) {
+  std::printf("%s  %s", job.id().c_str(), client::StateName(job.state()).c_str());
+  if (job.state() == v1::RUNNING) std::printf("  %s %.0f%%", job.stage().c_str(), 100 * job.progress());
+  if (job.cached()) std::printf("  (cached result of %s)", job.cached_from().c_str());
+  std::printf("\n");
+  if (job.state() == v1::SUCCEEDED) {
+    const auto& r = job.result();
+    std::printf("  delta volume %.4f mm^3 in %d region(s); excess %.4f mm^3 in %d region(s); "
+                "registration RMS %.4f mm\n",
+                r.total_volume_mm3(), r.regions(), r.total_excess_volume_mm3(),
+                r.excess_regions(), r.registration_rms_mm());
+    for (const auto& w : r.warnings()) std::printf("  warning: %s\n", w.c_str());
+  }
+  if (job.has_error() && job.error().code() != 0) {
+    std::printf("  error: %s: %s\n", StatusCodeName(static_cast<StatusCode>(job.error().code())),
+                job.error().message().c_str());
+  }
+}
+
+// Progress on stderr: a bar redrawn in place on a terminal, one line per change otherwise.
+class Progress {
+ public:
+  explicit Progress(bool quiet) : quiet_(quiet), tty_(isatty(STDERR_FILENO) == 1) {}
+  ~Progress() { End(); }
+  void Bytes(const std::string& what, int64_t done, int64_t total) {
+    if (quiet_) return;
+    const int pct = total > 0 ? static_cast<int>(100.0 * done / total) : 100;
+    if (tty_) {
+      std::fprintf(stderr, "\r%-24s [%-30s] %3d%% %8.1f MiB", what.c_str(),
+                   std::string(pct * 30 / 100, '=').c_str(), pct, done / 1048576.0);
+      open_ = true;
+      if (done >= total) End();
+    } else if (pct / 25 != last_pct_ / 25 || done >= total) {
+      std::fprintf(stderr, "%s: %d%% (%lld of %lld bytes)\n", what.c_str(), pct,
+                   static_cast<long long>(done), static_cast<long long>(total));
+    }
+    last_pct_ = done >= total ? -100 : pct;
+  }
+  void Job(const v1::Job& job) {
+    if (quiet_) return;
+    const std::string state = client::StateName(job.state());
+    const int pct = static_cast<int>(std::lround(100 * job.progress()));
+    if (tty_) {
+      std::fprintf(stderr, "\r%-20s %-9s [%-30s] %3d%% %-18s", job.id().c_str(), state.c_str(),
+                   std::string(pct * 30 / 100, '=').c_str(), pct, job.stage().c_str());
+      open_ = true;
+      if (client::IsFinished(job.state())) End();
+    } else if (state != last_state_ || job.stage() != last_stage_) {
+      std::fprintf(stderr, "%s %s %d%% %s\n", job.id().c_str(), state.c_str(), pct,
+                   job.stage().c_str());
+    }
+    last_state_ = state;
+    last_stage_ = job.stage();
+  }
+
+ private:
+  void End() {
+    if (open_) std::fputc('\n', stderr);
+    open_ = false;
+  }
+  bool quiet_, tty_, open_ = false;
+  int last_pct_ = -100;
+  std::string last_state_, last_stage_;
+};
+
+// Watches `job` to the end (with progress), downloads outputs into --out when given, prints.
+int FinishJob(const char* command, client::Client& c, const Args& args, v1::Job job) {
+  const bool json = args.Has("json");
+  Progress progress(false);
+  if (!client::IsFinished(job.state())) {
+    auto done = c.Watch(job.id(), [&](const v1::Job& j) { progress.Job(j); });
+    if (!done.ok()) return FailRemote(command, done.status());
+    job = *done;
+  } else {
+    progress.Job(job);
+  }
+  if (auto out = args.Get("out"); out && job.state() == v1::SUCCEEDED) {
+    auto files = c.FetchOutputs(job, *out);
+    if (!files.ok()) return FailRemote(command, files.status());
+    if (!json) std::fprintf(stderr, "wrote %zu file(s) to %s\n", files->size(), out->c_str());
+  }
+  if (json) {
+    std::fputs(ToJson(job).c_str(), stdout);
+  } else {
+    PrintJobSummary(job);
+  }
+  return JobExit(job);
+}
+
+StatusOr<v1::SubmitRequest> BuildRequest(const Args& args) {
+  v1::SubmitRequest req;
+  if (auto config = args.Get("config")) {
+    DELTAVOL_ASSIGN_OR_RETURN(io::FileContents text, io::ReadFile(*config, 64u << 20));
+    google::protobuf::util::JsonParseOptions opts;
+    opts.case_insensitive_enum_parsing = true;  // "robust" in settings JSON = ROBUST
+    const auto st = google::protobuf::util::JsonStringToMessage(
+        std::string(text.view()), req.mutable_settings(), opts);
+    if (!st.ok()) return InvalidArgumentError(*config + ": " + std::string(st.message()));
+  }
+  auto* s = req.mutable_settings();
+  if (args.Has("threshold-mm")) {
+    DELTAVOL_ASSIGN_OR_RETURN(double t, args.GetDouble("threshold-mm", 0));
+    s->mutable_damage()->set_threshold_mm(t);
+  }
+  if (args.Has("threads")) {
+    DELTAVOL_ASSIGN_OR_RETURN(uint64_t t, args.GetUint("threads", 0));
+    s->set_threads(static_cast<int32_t>(std::min<uint64_t>(t, 1 << 20)));
+  }
+  if (args.Has("no-register")) s->mutable_registration()->set_enabled(false);
+  if (auto o = args.Get("offset")) {
+    if (*o != "paper" && *o != "least_squares") {
+      return InvalidArgumentError("--offset must be least_squares or paper");
+    }
+    s->mutable_offset()->set_method(*o == "paper" ? v1::PAPER : v1::LEAST_SQUARES);
+  }
+  if (auto m = args.Get("registration")) {
+    if (*m != "robust" && *m != "paper_icp") {
+      return InvalidArgumentError("--registration must be robust or paper_icp");
+    }
+    s->mutable_registration()->set_method(*m == "robust" ? v1::ROBUST : v1::PAPER_ICP);
+  }
+  if (auto f = args.Get("output-frame")) {
+    if (*f != "mesh" && *f != "scan") return InvalidArgumentError("--output-frame must be mesh or scan");
+    s->set_output_frame(*f == "mesh" ? v1::MESH : v1::SCAN);
+  }
+  if (auto t = args.Get("initial-transform")) {
+    DELTAVOL_ASSIGN_OR_RETURN(std::vector<double> v, ParseNumberList(*t, "initial-transform"));
+    for (double x : v) req.add_initial_transform(x);
+  }
+  if (auto p = args.Get("priority")) {
+    char* end = nullptr;
+    const long v = std::strtol(p->c_str(), &end, 10);
+    if (p->empty() || *end != '\0') return InvalidArgumentError("--priority: not an integer");
+    req.set_priority(static_cast<int32_t>(std::clamp<long>(v, -1000, 1000)));
+  }
+  if (auto labels = args.Get("labels")) {
+    size_t start = 0;
+    while (start < labels->size()) {
+      const size_t comma = std::min(labels->find(',', start), labels->size());
+      const std::string kv = labels->substr(start, comma - start);
+      const size_t eq = kv.find('=');
+      if (eq == std::string::npos || eq == 0) {
+        return InvalidArgumentError("--labels: '" + kv + "' is not key=value");
+      }
+      (*req.mutable_labels())[kv.substr(0, eq)] = kv.substr(eq + 1);
+      start = comma + 1;
+    }
+  }
+  if (auto r = args.Get("request-id")) req.set_request_id(*r);
+  DELTAVOL_ASSIGN_OR_RETURN(uint64_t timeout, args.GetUint("timeout", 0));
+  req.set_timeout_seconds(static_cast<int64_t>(std::min<uint64_t>(timeout, 1ull << 40)));
+  req.set_skip_cache_lookup(args.Has("skip-cache"));
+  if (auto f = args.Get("mesh-format")) req.set_mesh_format(*f);
+  if (auto f = args.Get("scan-format")) req.set_scan_format(*f);
+  return req;
+}
+
+// Parses flags; on --help prints `help` + the server options and returns kExitOk in *exit.
+StatusOr<Args> ParseRemote(const std::vector<std::string>& argv, const char* help,
+                           const std::set<std::string>& value_flags,
+                           const std::set<std::string>& bool_flags, int* exit) {
+  *exit = -1;
+  DELTAVOL_ASSIGN_OR_RETURN(Args args, Args::Parse(argv, Union(value_flags, kRemoteValueFlags),
+                                                   Union(bool_flags, kRemoteBoolFlags)));
+  if (args.Has("help")) {
+    std::fputs(help, stdout);
+    std::fputs(kRemoteOptions, stdout);
+    *exit = kExitOk;
+  }
+  return args;
+}
+
+StatusOr<std::string> OneId(const Args& args, const char* command) {
+  if (args.positional().size() != 1) {
+    return InvalidArgumentError(std::string("usage: deltavol ") + command + " JOB_ID (see --help)");
+  }
+  return args.positional()[0];
+}
+
+}  // namespace
+
+int RunSubmit(const std::vector<std::string>& argv) {
+  constexpr const char* kHelp = R"(Usage: deltavol submit --mesh REF --scan SCAN [--wait [--out DIR]] [options]
+
+Uploads the reference mesh and the scan to deltavold (only what the server does not already
+hold: a reference mesh is uploaded once for all its scans; interrupted uploads resume), queues a
+repair job and prints its id. With --wait, shows the job's progress until it finishes and, with
+--out, downloads delta.stl, region-<k>.stl, excess-<k>.stl and report.json into DIR.
+
+Job options:
+  --mesh FILE, --scan FILE   inputs (required); --mesh-format / --scan-format to force a format
+  --config FILE              settings JSON, the same file as 'deltavol run --config'
+  --threshold-mm X, --offset M, --registration M, --output-frame F, --no-register,
+  --initial-transform M, --threads N     as for 'deltavol run'
+  --priority N               higher runs first, FIFO within a priority; [-100, 100] (default 0)
+  --labels k=v[,k=v...]      e.g. part_id=P-1234,station=scan-2,order=4711
+  --request-id ID            makes retries idempotent: the same id returns the same job
+  --timeout S                job time limit in seconds (default: the server's)
+  --skip-cache               run even if an identical job already succeeded
+  --wait                     follow the job to the end; exit code from its final state
+  --out DIR                  with --wait: download the outputs here
+)";
+  int exit;
+  auto args = ParseRemote(argv, kHelp,
+                          {"mesh", "scan", "mesh-format", "scan-format", "config", "threshold-mm",
+                           "offset", "registration", "output-frame", "initial-transform",
+                           "threads", "priority", "labels", "request-id", "timeout", "out"},
+                          {"no-register", "skip-cache", "wait"}, &exit);
+  if (!args.ok()) return Fail("submit", args.status());
+  if (exit >= 0) return exit;
+  const auto mesh_path = args->Get("mesh");
+  const auto scan_path = args->Get("scan");
+  if (!mesh_path || !scan_path) {
+    return Fail("submit", InvalidArgumentError("--mesh and --scan are required (see --help)"));
+  }
+  if (args->Has("out") && !args->Has("wait")) {
+    return Fail("submit", InvalidArgumentError("--out needs --wait"));
+  }
+  auto req = BuildRequest(*args);
+  if (!req.ok()) return Fail("submit", req.status());
+  auto c = Connect(*args);
+  if (!c.ok()) return Fail("submit", c.status());
+  const io::ReadSettings limits;
+  Progress progress(args->Has("json"));
+  for (const auto& [path, name, digest] :
+       {std::tuple{*mesh_path, req->mutable_mesh_name(), req->mutable_mesh()},
+        std::tuple{*scan_path, req->mutable_scan_name(), req->mutable_scan()}}) {
+    auto data = io::ReadFile(path, limits.max_file_bytes);
+    if (!data.ok()) return Fail("submit", data.status());
+    bool uploaded = false;
+    const std::string label = "upload " + path.substr(path.find_last_of('/') + 1);
+    auto d = (*c)->Upload(
+        data->view(), [&](int64_t done, int64_t total) { progress.Bytes(label, done, total); },
+        &uploaded);
+    if (!d.ok()) return FailRemote("submit", d.status());
+    *name = path.substr(path.find_last_of('/') + 1);
+    *digest = *d;
+    if (!uploaded && !args->Has("json")) {
+      std::fprintf(stderr, "%s: already on the server\n", path.c_str());
+    }
+  }
+  auto job = (*c)->Submit(*req);
+  if (!job.ok()) return FailRemote("submit", job.status());
+  if (!args->Has("wait")) {
+    if (args->Has("json")) {
+      std::fputs(ToJson(*job).c_str(), stdout);
+    } else {
+      PrintJobSummary(*job);
+    }
+    return kExitOk;
+  }
+  return FinishJob("submit", **c, *args, *job);
+}
+
+int RunWatch(const std::vector<std::string>& argv) {
+  int exit;
+  auto args = ParseRemote(argv, "Usage: deltavol watch JOB_ID [--out DIR]\n\nFollows a job to the "
+                          "end (re-attaching after a server restart); with --out downloads its "
+                          "outputs. Exit code from the job's final state.\n",
+                          {"out"}, {}, &exit);
+  if (!args.ok()) return Fail("watch", args.status());
+  if (exit >= 0) return exit;
+  auto id = OneId(*args, "watch");
+  if (!id.ok()) return Fail("watch", id.status());
+  auto c = Connect(*args);
+  if (!c.ok()) return Fail("watch", c.status());
+  auto job = (*c)->Get(*id);
+  if (!job.ok()) return FailRemote("watch", job.status());
+  return FinishJob("watch", **c, *args, *job);
+}
+
+int RunGet(const std::vector<std::string>& argv) {
+  int exit;
+  auto args = ParseRemote(argv, "Usage: deltavol get JOB_ID\n\nPrints a job: state, stage, result "
+                          "summary or error (with --json: the whole Job, report included).\n",
+                          {}, {}, &exit);
+  if (!args.ok()) return Fail("get", args.status());
+  if (exit >= 0) return exit;
+  auto id = OneId(*args, "get");
+  if (!id.ok()) return Fail("get", id.status());
+  auto c = Connect(*args);
+  if (!c.ok()) return Fail("get", c.status());
+  auto job = (*c)->Get(*id);
+  if (!job.ok()) return FailRemote("get", job.status());
+  if (args->Has("json")) {
+    std::fputs(ToJson(*job).c_str(), stdout);
+  } else {
+    PrintJobSummary(*job);
+  }
+  return kExitOk;
+}
+
+int RunFetch(const std::vector<std::string>& argv) {
+  int exit;
+  auto args = ParseRemote(argv, "Usage: deltavol fetch JOB_ID --out DIR\n\nDownloads the outputs "
+                          "of a succeeded job (each verified against its digest).\n",
+                          {"out"}, {}, &exit);
+  if (!args.ok()) return Fail("fetch", args.status());
+  if (exit >= 0) return exit;
+  auto id = OneId(*args, "fetch");
+  if (!id.ok()) return Fail("fetch", id.status());
+  const auto out = args->Get("out");
+  if (!out) return Fail("fetch", InvalidArgumentError("--out is required"));
+  auto c = Connect(*args);
+  if (!c.ok()) return Fail("fetch", c.status());
+  auto job = (*c)->Get(*id);
+  if (!job.ok()) return FailRemote("fetch", job.status());
+  auto files = (*c)->FetchOutputs(*job, *out);
+  if (!files.ok()) return FailRemote("fetch", files.status());
+  if (args->Has("json")) {
+    std::string doc = "{\"job\": \"" + job->id() + "\", \"files\": [";
+    for (size_t i = 0; i < files->size(); ++i) doc += (i ? ", \"" : "\"") + (*files)[i] + "\"";
+    std::printf("%s]}\n", doc.c_str());
+  } else {
+    for (const auto& f : *files) std::printf("%s\n", f.c_str());
+  }
+  return kExitOk;
+}
+
+int RunCancel(const std::vector<std::string>& argv) {
+  int exit;
+  auto args = ParseRemote(argv, "Usage: deltavol cancel JOB_ID\n\nCancels a queued job at once, a "
+                          "running one within a second; a finished job is left as it is.\n",
+                          {}, {}, &exit);
+  if (!args.ok()) return Fail("cancel", args.status());
+  if (exit >= 0) return exit;
+  auto id = OneId(*args, "cancel");
+  if (!id.ok()) return Fail("cancel", id.status());
+  auto c = Connect(*args);
+  if (!c.ok()) return Fail("cancel", c.status());
+  auto job = (*c)->Cancel(*id);
+  if (!job.ok()) return FailRemote("cancel", job.status());
+  if (args->Has("json")) {
+    std::fputs(ToJson(*job).c_str(), stdout);
+  } else {
+    PrintJobSummary(*job);
+  }
+  return kExitOk;
+}
+
+int RunList(const std::vector<std::string>& argv) {
+  int exit;
+  auto args = ParseRemote(argv, R"(Usage: deltavol list [--state S[,S...]] [--labels k=v[,...]] [--limit N] [--page-token T]
+
+Lists jobs, newest first. States: QUEUED RUNNING SUCCEEDED FAILED CANCELLED.
+)",
+                          {"state", "labels", "limit", "page-token"}, {}, &exit);
+  if (!args.ok()) return Fail("list", args.status());
+  if (exit >= 0) return exit;
+  v1::ListJobsRequest req;
+  if (auto states = args->Get("state")) {
+    size_t start = 0;
+    while (start < states->size()) {
+      const size_t comma = std::min(states->find(',', start), states->size());
+      std::string name = states->substr(start, comma - start);
+      for (char& ch : name) ch = static_cast<char>(std::toupper(ch));
+      v1::JobState s;
+      if (!v1::JobState_Parse(name, &s) || s == v1::JOB_STATE_UNSPECIFIED) {
+        return Fail("list", InvalidArgumentError("--state: unknown state '" + name + "'"));
+      }
+      req.add_states(s);
+      start = comma + 1;
+    }
+  }
+  auto limit = args->GetUint("limit", 50);
+  if (!limit.ok()) return Fail("list", limit.status());
+  req.set_page_size(static_cast<int32_t>(std::min<uint64_t>(*limit, 1000)));
+  if (auto t = args->Get("page-token")) req.set_page_token(*t);
+  if (auto labels = args->Get("labels")) {
+    size_t start = 0;
+    while (start < labels->size()) {
+      const size_t comma = std::min(labels->find(',', start), labels->size());
+      const std::string kv = labels->substr(start, comma - start);
+      const size_t eq = kv.find('=');
+      if (eq == std::string::npos) return Fail("list", InvalidArgumentError("--labels: key=value"));
+      (*req.mutable_labels())[kv.substr(0, eq)] = kv.substr(eq + 1);
+      start = comma + 1;
+    }
+  }
+  auto c = Connect(*args);
+  if (!c.ok()) return Fail("list", c.status());
+  auto resp = (*c)->List(req);
+  if (!resp.ok()) return FailRemote("list", resp.status());
+  if (args->Has("json")) {
+    std::fputs(ToJson(*resp).c_str(), stdout);
+    return kExitOk;
+  }
+  for (const auto& job : resp->jobs()) PrintJobSummary(job);
+  if (!resp->next_page_token().empty()) {
+    std::printf("more: --page-token %s\n", resp->next_page_token().c_str());
+  }
+  return kExitOk;
+}
+
+int RunHealth(const std::vector<std::string>& argv) {
+  int exit;
+  auto args = ParseRemote(argv, "Usage: deltavol health\n\nAsks the server's grpc.health.v1 "
+                          "service; exit 0 when SERVING, 5 otherwise.\n", {}, {}, &exit);
+  if (!args.ok()) return Fail("health", args.status());
+  if (exit >= 0) return exit;
+  auto c = Connect(*args);
+  if (!c.ok()) return Fail("health", c.status());
+  auto status = (*c)->Health();
+  if (!status.ok()) return FailRemote("health", status.status());
+  if (args->Has("json")) {
+    std::printf("{\"status\": \"%s\"}\n", status->c_str());
+  } else {
+    std::printf("%s\n", status->c_str());
+  }
+  return *status == "SERVING" ? kExitOk : kExitUnavailable;
+}
+
+int RunCapabilities(const std::vector<std::string>& argv) {
+  int exit;
+  auto args = ParseRemote(argv, "Usage: deltavol capabilities\n\nPrints the server's versions, "
+                          "limits and formats.\n", {}, {}, &exit);
+  if (!args.ok()) return Fail("capabilities", args.status());
+  if (exit >= 0) return exit;
+  auto c = Connect(*args);
+  if (!c.ok()) return Fail("capabilities", c.status());
+  auto caps = (*c)->Capabilities();
+  if (!caps.ok()) return FailRemote("capabilities", caps.status());
+  std::fputs(ToJson(*caps).c_str(), stdout);
+  return kExitOk;
+}
+
+}  // namespace deltavol::cli

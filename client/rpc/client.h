@@ -1,0 +1,77 @@
+// The deltavold client library: everything `deltavol submit/watch/get/fetch/cancel/list/health/
+// capabilities/batch` does over gRPC, through proto/ only. Uploads send only what the server
+// lacks (FindMissing) and resume interrupted uploads (QueryWriteStatus); calls are retried with
+// exponential backoff on UNAVAILABLE and on RESOURCE_EXHAUSTED with RetryInfo (a full queue).
+#pragma once
+
+#include <functional>
+#include <memory>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include "common/status.h"
+#include "deltavol/v1/cas.pb.h"
+#include "deltavol/v1/jobs.pb.h"
+
+namespace deltavol::client {
+
+struct ClientOptions {
+  std::string server = "127.0.0.1:50051";  // host:port, or any gRPC target ("dns:///...")
+  double deadline_s = 30;    // per unary call and per upload/download chunk stream
+  int max_retries = 6;       // attempts after the first on UNAVAILABLE / RESOURCE_EXHAUSTED
+  double backoff_s = 0.2;    // first retry delay, doubled each time (capped at 10 s)
+  int64_t chunk_bytes = 1 << 20;
+  // Transport security (for the hardening work): TLS with the system roots or ca_file, and a
+  // bearer token sent as "authorization: Bearer <token>" (only over TLS).
+  bool tls = false;
+  std::string ca_file;
+  std::string token;
+};
+
+// bytes done, bytes total
+using ByteProgress = std::function<void(int64_t, int64_t)>;
+
+class Client {
+ public:
+  // INVALID_ARGUMENT for bad options (e.g. a token without TLS, an unreadable ca_file).
+  static StatusOr<std::unique_ptr<Client>> Connect(const ClientOptions& options);
+  ~Client();
+
+  // Uploads `data` unless the server has it; returns its digest. *uploaded tells whether bytes
+  // were sent.
+  StatusOr<v1::Digest> Upload(std::string_view data, const ByteProgress& progress = nullptr,
+                              bool* uploaded = nullptr);
+  // Which of `digests` the server lacks.
+  StatusOr<std::vector<v1::Digest>> FindMissing(const std::vector<v1::Digest>& digests);
+  StatusOr<std::string> Read(const v1::Digest& digest, const ByteProgress& progress = nullptr);
+
+  StatusOr<v1::Job> Submit(const v1::SubmitRequest& request);
+  StatusOr<v1::Job> Get(const std::string& id);
+  StatusOr<v1::Job> Cancel(const std::string& id);
+  StatusOr<v1::ListJobsResponse> List(const v1::ListJobsRequest& request);
+  StatusOr<v1::ServerCapabilities> Capabilities();
+  // "SERVING", "NOT_SERVING", ... of the whole server.
+  StatusOr<std::string> Health();
+
+  // Streams the job's states to `on_update` until it is finished; re-attaches when the stream
+  // breaks (UNAVAILABLE) within the retry budget. Returns the final job.
+  StatusOr<v1::Job> Watch(const std::string& id, const std::function<void(const v1::Job&)>& on_update);
+
+  // Downloads every output of a SUCCEEDED job into `dir` (created), each verified against its
+  // digest and written atomically. Returns the paths written.
+  StatusOr<std::vector<std::string>> FetchOutputs(const v1::Job& job, const std::string& dir);
+
+  struct Impl;
+
+ private:
+  explicit Client(std::unique_ptr<Impl> impl);
+  std::unique_ptr<Impl> impl_;
+};
+
+// "QUEUED", "RUNNING", ...
+std::string StateName(v1::JobState state);
+bool IsFinished(v1::JobState state);
+
+}  // namespace deltavol::client
