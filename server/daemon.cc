@@ -98,10 +98,14 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
   so.max_attempts = options.max_attempts;
   so.default_timeout_s = options.job_timeout_s;
   JobExecutor* executor = impl->executor.get();
+  auto hook = options.before_attempt;
   impl->scheduler = std::make_unique<Scheduler>(
       impl->jobs.get(), &impl->events,
-      [executor](const v1::Job& job, const CancelToken& cancel, const ProgressFn& progress,
-                 v1::Job* out) { return executor->Execute(job, cancel, progress, out); },
+      [executor, hook](const v1::Job& job, const CancelToken& cancel, const ProgressFn& progress,
+                       v1::Job* out) {
+        if (hook) DELTAVOL_RETURN_IF_ERROR(hook(job.id(), job.attempt(), cancel));
+        return executor->Execute(job, cancel, progress, out);
+      },
       so);
 
   impl->cas_service = std::make_unique<CasService>(

@@ -3,8 +3,11 @@
 // tests (listen on port 0).
 #pragma once
 
+#include <functional>
 #include <memory>
 #include <string>
+
+#include "common/cancel.h"
 
 #include "common/status.h"
 #include "io/read_settings.h"
@@ -24,6 +27,11 @@ struct DaemonOptions {
   int64_t drain_timeout_s = 30;             // SIGTERM: wait this long for running jobs
   uint64_t mesh_cache_bytes = 2ULL << 30;   // BVH cache budget; 0 disables it
   io::ReadSettings read;                    // parser limits for job inputs
+  // Test instrumentation only (no flag sets it): called on the worker before each attempt's
+  // real work, e.g. to hold a job RUNNING until the test releases or cancels it; a non-OK status
+  // fails that attempt as if the work had (fault injection for the retry path).
+  std::function<Status(const std::string& job_id, int attempt, const CancelToken& cancel)>
+      before_attempt;
 };
 
 class Daemon {

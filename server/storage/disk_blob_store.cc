@@ -176,7 +176,7 @@ StatusOr<std::unique_ptr<BlobUpload>> DiskBlobStore::BeginUpload(const v1::Diges
     }
   }
   const std::string path = UploadPath(d);
-  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
+  const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
   if (fd < 0) {
     Release(key);
     return Errno("open " + path);

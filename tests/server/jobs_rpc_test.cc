@@ -1,0 +1,428 @@
+// Jobs RPCs against an in-process deltavold: Submit (validation, missing blobs, idempotency,
+// result cache, queue full, draining), Get, Watch, Cancel (queued, running), List, Capabilities,
+// health; timeouts, retries and restarts. Results are compared with the local pipeline.
+#include <grpcpp/grpcpp.h>
+#include <gtest/gtest.h>
+
+#include <condition_variable>
+#include <mutex>
+#include <set>
+#include <thread>
+
+#include "deltavol/v1/jobs.grpc.pb.h"
+#include "digest/digest.h"
+#include "google/rpc/error_details.pb.h"
+#include "google/rpc/status.pb.h"
+#include "pipeline/job.h"
+#include "server/server_support.h"
+
+namespace deltavol::testing {
+namespace {
+
+using Clock = std::chrono::steady_clock;
+
+// Holds jobs RUNNING (before their real work) until opened, or until the job is cancelled.
+class Gate {
+ public:
+  server::DaemonOptions Install(server::DaemonOptions o = {}) {
+    o.before_attempt = [this](const std::string& id, int, const CancelToken& cancel) {
+      std::unique_lock<std::mutex> lock(mu_);
+      entered_.insert(id);
+      cv_.notify_all();
+      while (!open_ && !cancel.cancelled()) cv_.wait_for(lock, std::chrono::milliseconds(10));
+      return OkStatus();
+    };
+    return o;
+  }
+  void Open() {
+    std::lock_guard<std::mutex> lock(mu_);
+    open_ = true;
+    cv_.notify_all();
+  }
+  // Waits until job `id` is held (10 s at most).
+  bool WaitEntered(const std::string& id) {
+    std::unique_lock<std::mutex> lock(mu_);
+    return cv_.wait_for(lock, std::chrono::seconds(10), [&] { return entered_.count(id) > 0; });
+  }
+
+ private:
+  std::mutex mu_;
+  std::condition_variable cv_;
+  bool open_ = false;
+  std::set<std::string> entered_;
+};
+
+v1::Job WaitFinished(client::Client& c, const std::string& id) {
+  auto job = c.Watch(id, nullptr);
+  EXPECT_TRUE(job.ok()) << job.status().ToString();
+  return job.ok() ? *job : v1::Job();
+}
+
+// google.rpc detail of a failed call.
+template <typename Detail>
+bool Unpack(const grpc::Status& st, Detail* out) {
+  google::rpc::Status s;
+  if (!s.ParseFromString(st.error_details())) return false;
+  for (const auto& any : s.details()) {
+    if (any.UnpackTo(out)) return true;
+  }
+  return false;
+}
+
+class JobsRpcTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    sample_ = new SampleFiles(MakeSample(11));
+    other_ = new SampleFiles(MakeSample(12));
+  }
+  static void TearDownTestSuite() {
+    delete sample_;
+    delete other_;
+  }
+  void Start(server::DaemonOptions o = {}, const std::string& dir = "") {
+    daemon_ = std::make_unique<TestDaemon>(std::move(o), dir);
+    client_ = daemon_->Connect();
+    channel_ = grpc::CreateChannel(daemon_->address(), grpc::InsecureChannelCredentials());
+    stub_ = v1::Jobs::NewStub(channel_);
+  }
+  grpc::Status RawSubmit(const v1::SubmitRequest& req, v1::Job* job) {
+    grpc::ClientContext ctx;
+    return stub_->Submit(&ctx, req, job);
+  }
+
+  static SampleFiles* sample_;
+  static SampleFiles* other_;
+  std::unique_ptr<TestDaemon> daemon_;
+  std::unique_ptr<client::Client> client_;
+  std::shared_ptr<grpc::Channel> channel_;
+  std::unique_ptr<v1::Jobs::Stub> stub_;
+};
+SampleFiles* JobsRpcTest::sample_ = nullptr;
+SampleFiles* JobsRpcTest::other_ = nullptr;
+
+// The same job run locally (what `deltavol run` does).
+pipeline::JobOutput LocalRun(const SampleFiles& f, int threads) {
+  pipeline::PipelineSettings s;
+  s.threads = threads;
+  auto mesh = pipeline::PrepareMesh(f.ref_stl, "ref.stl", io::MeshFormat::kAuto, {}, s.weld);
+  EXPECT_TRUE(mesh.ok());
+  auto scan = pipeline::PrepareScan(f.scan_ply, "scan.ply", io::CloudFormat::kAuto, {});
+  EXPECT_TRUE(scan.ok());
+  auto out = pipeline::RunJob(**mesh, *scan, s, std::nullopt, nullptr, nullptr);
+  EXPECT_TRUE(out.ok()) << out.status().ToString();
+  return std::move(*out);
+}
+
+TEST_F(JobsRpcTest, JobMatchesTheLocalRunWithOneAndTwoThreads) {
+  Start();
+  const pipeline::JobOutput local = LocalRun(*sample_, 2);
+  ASSERT_GE(local.result.regions.size(), 1u);
+  for (int threads : {1, 2}) {
+    v1::SubmitRequest req = UploadSample(*client_, *sample_);
+    req.mutable_settings()->set_threads(threads);
+    req.set_skip_cache_lookup(true);
+    auto job = client_->Submit(req);
+    ASSERT_TRUE(job.ok()) << job.status().ToString();
+    EXPECT_TRUE(job->state() == v1::QUEUED || job->state() == v1::RUNNING);
+    std::vector<v1::JobState> seen;
+    auto done = client_->Watch(job->id(), [&](const v1::Job& j) { seen.push_back(j.state()); });
+    ASSERT_TRUE(done.ok());
+    ASSERT_EQ(done->state(), v1::SUCCEEDED) << done->error().message();
+    EXPECT_EQ(seen.back(), v1::SUCCEEDED);
+    EXPECT_EQ(done->attempt(), 1);
+    EXPECT_DOUBLE_EQ(done->result().total_volume_mm3(), local.result.total_volume_mm3);
+    EXPECT_EQ(done->result().regions(), static_cast<int>(local.result.regions.size()));
+    ASSERT_EQ(done->result().outputs_size(), static_cast<int>(local.files.size()) + 1);
+    for (size_t i = 0; i < local.files.size(); ++i) {
+      const auto& o = done->result().outputs(static_cast<int>(i));
+      EXPECT_EQ(o.name(), local.files[i].name);
+      auto bytes = client_->Read(o.digest());
+      ASSERT_TRUE(bytes.ok());
+      EXPECT_EQ(*bytes, local.files[i].bytes) << o.name() << " differs from the local run";
+    }
+    EXPECT_EQ(done->result().outputs(done->result().outputs_size() - 1).name(), "report.json");
+    EXPECT_NE(done->result().report_json().find("\"total_volume_mm3\""), std::string::npos);
+  }
+}
+
+TEST_F(JobsRpcTest, ResultCacheAndBvhCache) {
+  Start();
+  v1::SubmitRequest req = UploadSample(*client_, *sample_);
+  auto first = client_->Submit(req);
+  ASSERT_TRUE(first.ok());
+  const v1::Job a = WaitFinished(*client_, first->id());
+  ASSERT_EQ(a.state(), v1::SUCCEEDED);
+  EXPECT_FALSE(a.mesh_cache_hit());
+
+  auto again = client_->Submit(req);  // identical work: answered from the cache at once
+  ASSERT_TRUE(again.ok());
+  EXPECT_NE(again->id(), a.id());
+  EXPECT_EQ(again->state(), v1::SUCCEEDED);
+  EXPECT_TRUE(again->cached());
+  EXPECT_EQ(again->cached_from(), a.id());
+  EXPECT_EQ(again->result().total_volume_mm3(), a.result().total_volume_mm3());
+
+  req.mutable_settings()->set_threads(1);  // threads are not part of the key
+  auto threads = client_->Submit(req);
+  EXPECT_TRUE(threads->cached());
+
+  req.mutable_settings()->mutable_damage()->set_high_sigmas(7);  // different settings: runs
+  auto other = client_->Submit(req);
+  ASSERT_TRUE(other.ok());
+  EXPECT_FALSE(other->cached());
+  const v1::Job b = WaitFinished(*client_, other->id());
+  EXPECT_EQ(b.state(), v1::SUCCEEDED);
+  EXPECT_TRUE(b.mesh_cache_hit());  // same reference mesh: BVH reused
+
+  req.set_skip_cache_lookup(true);
+  auto forced = client_->Submit(req);
+  EXPECT_FALSE(forced->cached());
+  EXPECT_EQ(WaitFinished(*client_, forced->id()).state(), v1::SUCCEEDED);
+}
+
+TEST_F(JobsRpcTest, IdempotentSubmitWithRequestId) {
+  Start();
+  v1::SubmitRequest req = UploadSample(*client_, *sample_);
+  req.set_request_id("station-2/order-4711/part-1");
+  (*req.mutable_labels())["part_id"] = "P-1";
+  auto a = client_->Submit(req);
+  auto b = client_->Submit(req);
+  ASSERT_TRUE(a.ok() && b.ok());
+  EXPECT_EQ(a->id(), b->id());
+  v1::ListJobsRequest list;
+  (*list.mutable_labels())["part_id"] = "P-1";
+  EXPECT_EQ(client_->List(list)->jobs_size(), 1);
+  req.set_priority(5);  // same id, different request
+  v1::Job j;
+  EXPECT_EQ(RawSubmit(req, &j).error_code(), grpc::StatusCode::ALREADY_EXISTS);
+  WaitFinished(*client_, a->id());
+}
+
+TEST_F(JobsRpcTest, MissingBlobsAreListed) {
+  Start();
+  v1::SubmitRequest req;
+  auto mesh = client_->Upload(sample_->ref_stl);
+  *req.mutable_mesh() = *mesh;
+  *req.mutable_scan() = digest::DigestOf(other_->scan_ply);  // never uploaded
+  v1::Job j;
+  grpc::Status st = RawSubmit(req, &j);
+  ASSERT_EQ(st.error_code(), grpc::StatusCode::FAILED_PRECONDITION);
+  google::rpc::PreconditionFailure pf;
+  ASSERT_TRUE(Unpack(st, &pf));
+  ASSERT_EQ(pf.violations_size(), 1);
+  EXPECT_EQ(pf.violations(0).type(), "MISSING");
+  EXPECT_EQ(pf.violations(0).subject(), "blobs/" + digest::ToString(req.scan()));
+}
+
+TEST_F(JobsRpcTest, BadRequestsAreInvalidArguments) {
+  Start();
+  const v1::SubmitRequest good = UploadSample(*client_, *sample_);
+  v1::Job j;
+  auto expect_invalid = [&](v1::SubmitRequest req, const std::string& needle) {
+    grpc::Status st = RawSubmit(req, &j);
+    EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT) << needle;
+    EXPECT_NE(st.error_message().find(needle), std::string::npos) << st.error_message();
+  };
+  v1::SubmitRequest r = good;
+  r.mutable_settings()->mutable_damage()->set_low_fraction(2);
+  expect_invalid(r, "damage.low_fraction");
+  r = good;
+  r.mutable_settings()->mutable_offset()->set_method(static_cast<v1::OffsetMethod>(42));
+  expect_invalid(r, "offset.method");
+  r = good;
+  r.set_mesh_format("step");
+  expect_invalid(r, "step");
+  r = good;
+  for (int i = 0; i < 16; ++i) r.add_initial_transform(i == 0 ? 2.0 : (i % 5 == 0 ? 1.0 : 0.0));
+  expect_invalid(r, "rigid");
+  r = good;
+  r.set_priority(1000);
+  expect_invalid(r, "priority");
+  r = good;
+  (*r.mutable_labels())["Bad Key"] = "x";
+  expect_invalid(r, "label");
+  r = good;
+  r.mutable_mesh()->set_hash("abc");
+  expect_invalid(r, "64 lowercase hex");
+}
+
+TEST_F(JobsRpcTest, CancelQueuedAndRunningJobs) {
+  Gate gate;
+  server::DaemonOptions o = gate.Install();
+  o.workers = 1;
+  Start(o);
+  v1::SubmitRequest req = UploadSample(*client_, *sample_);
+  req.set_skip_cache_lookup(true);
+  auto running = client_->Submit(req);
+  ASSERT_TRUE(gate.WaitEntered(running->id()));
+  auto queued = client_->Submit(req);
+  ASSERT_EQ(client_->Get(queued->id())->state(), v1::QUEUED);
+
+  auto c1 = client_->Cancel(queued->id());
+  ASSERT_TRUE(c1.ok());
+  EXPECT_EQ(c1->state(), v1::CANCELLED);  // at once
+
+  const auto t0 = Clock::now();
+  auto c2 = client_->Cancel(running->id());
+  ASSERT_TRUE(c2.ok());
+  const v1::Job done = WaitFinished(*client_, running->id());
+  EXPECT_EQ(done.state(), v1::CANCELLED);
+  EXPECT_EQ(done.error().code(), static_cast<int>(grpc::StatusCode::CANCELLED));
+  EXPECT_LT(std::chrono::duration<double>(Clock::now() - t0).count(), 5.0);
+  // Cancelling a finished job changes nothing.
+  EXPECT_EQ(client_->Cancel(running->id())->state(), v1::CANCELLED);
+  EXPECT_EQ(client_->Cancel("j-0000000000000000").status().code(), StatusCode::kNotFound);
+}
+
+TEST_F(JobsRpcTest, FullQueueIsResourceExhaustedWithRetryInfo) {
+  Gate gate;
+  server::DaemonOptions o = gate.Install();
+  o.workers = 1;
+  o.max_queued = 1;
+  Start(o);
+  v1::SubmitRequest req = UploadSample(*client_, *sample_);
+  req.set_skip_cache_lookup(true);
+  auto a = client_->Submit(req);
+  ASSERT_TRUE(gate.WaitEntered(a->id()));
+  ASSERT_TRUE(client_->Submit(req).ok());  // queued: the queue is now full
+  v1::Job j;
+  grpc::Status st = RawSubmit(req, &j);
+  ASSERT_EQ(st.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED);
+  google::rpc::RetryInfo retry;
+  ASSERT_TRUE(Unpack(st, &retry));
+  EXPECT_GT(retry.retry_delay().seconds(), 0);
+  gate.Open();
+}
+
+TEST_F(JobsRpcTest, TimeoutFailsTheJobWithDeadlineExceeded) {
+  Gate gate;  // never opened: the job waits until the watchdog cancels it
+  Start(gate.Install());
+  v1::SubmitRequest req = UploadSample(*client_, *sample_);
+  req.set_timeout_seconds(1);
+  auto job = client_->Submit(req);
+  const v1::Job done = WaitFinished(*client_, job->id());
+  EXPECT_EQ(done.state(), v1::FAILED);
+  EXPECT_EQ(done.error().code(), static_cast<int>(grpc::StatusCode::DEADLINE_EXCEEDED));
+}
+
+TEST_F(JobsRpcTest, TransientFailuresAreRetriedThenKept) {
+  server::DaemonOptions o;
+  o.max_attempts = 2;
+  o.before_attempt = [](const std::string&, int attempt, const CancelToken&) {
+    return attempt == 1 ? InternalError("injected failure") : OkStatus();
+  };
+  Start(o);
+  v1::SubmitRequest req = UploadSample(*client_, *sample_);
+  const v1::Job ok = WaitFinished(*client_, client_->Submit(req)->id());
+  EXPECT_EQ(ok.state(), v1::SUCCEEDED);
+  EXPECT_EQ(ok.attempt(), 2);
+  daemon_->Stop();
+
+  o.before_attempt = [](const std::string&, int, const CancelToken&) {
+    return InternalError("injected failure");
+  };
+  Start(o);  // a fresh data dir: upload again
+  req = UploadSample(*client_, *sample_);
+  auto submitted = client_->Submit(req);
+  ASSERT_TRUE(submitted.ok()) << submitted.status().ToString();
+  const v1::Job bad = WaitFinished(*client_, submitted->id());
+  EXPECT_EQ(bad.state(), v1::FAILED);
+  EXPECT_EQ(bad.attempt(), 2);
+  EXPECT_EQ(bad.error().code(), static_cast<int>(grpc::StatusCode::INTERNAL));
+  EXPECT_NE(bad.error().message().find("injected failure"), std::string::npos);
+}
+
+TEST_F(JobsRpcTest, BadInputFailsOnceAndWrongPartIsFailedPrecondition) {
+  Start();
+  v1::SubmitRequest req = UploadSample(*client_, *sample_);
+  *req.mutable_mesh() = *client_->Upload("solid nothing\nendsolid\n");
+  const v1::Job bad = WaitFinished(*client_, client_->Submit(req)->id());
+  EXPECT_EQ(bad.state(), v1::FAILED);
+  EXPECT_EQ(bad.attempt(), 1);  // deterministic errors are not retried
+  EXPECT_EQ(bad.error().code(), static_cast<int>(grpc::StatusCode::INVALID_ARGUMENT));
+  EXPECT_NE(bad.error().message().find("ref.stl"), std::string::npos) << bad.error().message();
+
+  const SampleFiles box = MakeSample(13, "box");
+  req = UploadSample(*client_, *sample_);
+  *req.mutable_mesh() = *client_->Upload(box.ref_stl);
+  const v1::Job wrong = WaitFinished(*client_, client_->Submit(req)->id());
+  EXPECT_EQ(wrong.state(), v1::FAILED);
+  EXPECT_EQ(wrong.error().code(), static_cast<int>(grpc::StatusCode::FAILED_PRECONDITION))
+      << wrong.error().message();
+}
+
+TEST_F(JobsRpcTest, DrainRejectsSubmitsAndRequeuesRunningJobs) {
+  Gate gate;
+  server::DaemonOptions o = gate.Install();
+  o.drain_timeout_s = 1;
+  Start(o);
+  v1::SubmitRequest req = UploadSample(*client_, *sample_);
+  auto job = client_->Submit(req);
+  ASSERT_TRUE(gate.WaitEntered(job->id()));
+  std::thread stopper([&] { daemon_->daemon().Shutdown(); });
+  // Health turns NOT_SERVING and Submit UNAVAILABLE while the running job drains.
+  std::string health;
+  for (int i = 0; i < 200 && health != "NOT_SERVING"; ++i) {
+    auto h = client_->Health();
+    health = h.ok() ? *h : "";
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  EXPECT_EQ(health, "NOT_SERVING");
+  v1::Job j;
+  EXPECT_EQ(RawSubmit(req, &j).error_code(), grpc::StatusCode::UNAVAILABLE);
+  stopper.join();
+  const std::string dir = daemon_->data_dir();
+  daemon_.reset();
+
+  Start({}, dir);  // restart: the interrupted job runs again, not counted as a failed attempt
+  const v1::Job done = WaitFinished(*client_, job->id());
+  EXPECT_EQ(done.state(), v1::SUCCEEDED);
+  EXPECT_EQ(done.attempt(), 1);
+}
+
+TEST_F(JobsRpcTest, GetListWatchAndCapabilities) {
+  Start();
+  EXPECT_EQ(*client_->Health(), "SERVING");
+  auto caps = client_->Capabilities();
+  ASSERT_TRUE(caps.ok());
+  EXPECT_EQ(caps->pipeline_version(), pipeline::kPipelineVersion);
+  EXPECT_GT(caps->max_blob_bytes(), 0);
+  EXPECT_LT(caps->chunk_bytes(), caps->max_message_bytes());
+
+  v1::SubmitRequest req = UploadSample(*client_, *sample_);
+  std::vector<std::string> ids;
+  for (int i = 0; i < 3; ++i) {
+    (*req.mutable_labels())["part_id"] = i < 2 ? "A" : "B";
+    req.set_skip_cache_lookup(true);
+    ids.push_back(client_->Submit(req)->id());
+  }
+  for (const auto& id : ids) WaitFinished(*client_, id);
+  v1::ListJobsRequest list;
+  (*list.mutable_labels())["part_id"] = "A";
+  auto a = client_->List(list);
+  ASSERT_EQ(a->jobs_size(), 2);
+  EXPECT_EQ(a->jobs(0).id(), ids[1]);  // newest first
+  EXPECT_TRUE(a->jobs(0).result().report_json().empty());  // lists stay small
+
+  list.clear_labels();
+  list.set_page_size(2);
+  list.add_states(v1::SUCCEEDED);
+  auto p1 = client_->List(list);
+  ASSERT_EQ(p1->jobs_size(), 2);
+  ASSERT_FALSE(p1->next_page_token().empty());
+  list.set_page_token(p1->next_page_token());
+  auto p2 = client_->List(list);
+  ASSERT_EQ(p2->jobs_size(), 1);
+  EXPECT_EQ(p2->jobs(0).id(), ids[0]);
+  EXPECT_TRUE(p2->next_page_token().empty());
+
+  EXPECT_EQ(client_->Get("j-nope").status().code(), StatusCode::kNotFound);
+  EXPECT_EQ(client_->Watch("j-nope", nullptr).status().code(), StatusCode::kNotFound);
+  // A finished job's watch is one message.
+  int messages = 0;
+  client_->Watch(ids[0], [&](const v1::Job&) { ++messages; });
+  EXPECT_EQ(messages, 1);
+}
+
+}  // namespace
+}  // namespace deltavol::testing

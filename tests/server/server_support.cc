@@ -1,0 +1,78 @@
+#include "server/server_support.h"
+
+#include <gtest/gtest.h>
+
+#include <atomic>
+#include <filesystem>
+
+#include "io/writers.h"
+#include "support/shapes.h"
+#include "synth/synth.h"
+
+namespace deltavol::testing {
+
+SampleFiles MakeSample(uint32_t seed, const std::string& part) {
+  synth::SynthSettings s;
+  s.part = part == "box" ? synth::Part::kBox : synth::Part::kCylinder;
+  s.size_mm = 20;
+  s.max_edge_mm = 1;
+  s.spacing_mm = 0.3;
+  s.dent_radius_mm = 4;
+  s.dent_depth_mm = 1;
+  s.seed = seed;
+  auto c = synth::Generate(s);
+  EXPECT_TRUE(c.ok()) << c.status().ToString();
+  SampleFiles f;
+  f.ref_stl = io::EncodeStlBinary(c->ref);
+  auto ply = io::EncodePlyPoints(c->scan);
+  EXPECT_TRUE(ply.ok());
+  f.scan_ply = *ply;
+  return f;
+}
+
+TestDaemon::TestDaemon(server::DaemonOptions options, const std::string& data_dir) {
+  static std::atomic<int> counter{0};
+  data_dir_ = data_dir.empty() ? TempPath("deltavold-" + std::to_string(counter++)) : data_dir;
+  if (data_dir.empty()) std::filesystem::remove_all(data_dir_);
+  options.listen = "127.0.0.1:0";
+  options.data_dir = data_dir_;
+  auto d = server::Daemon::Start(options);
+  EXPECT_TRUE(d.ok()) << d.status().ToString();
+  if (d.ok()) daemon_ = std::move(*d);
+}
+
+TestDaemon::~TestDaemon() { Stop(); }
+
+void TestDaemon::Stop() {
+  if (daemon_) daemon_->Shutdown();
+  daemon_.reset();
+}
+
+std::string TestDaemon::address() const {
+  return "127.0.0.1:" + std::to_string(daemon_ ? daemon_->port() : 0);
+}
+
+std::unique_ptr<client::Client> TestDaemon::Connect(int retries) const {
+  client::ClientOptions o;
+  o.server = address();
+  o.max_retries = retries;
+  o.backoff_s = 0.05;
+  auto c = client::Client::Connect(o);
+  EXPECT_TRUE(c.ok());
+  return std::move(*c);
+}
+
+v1::SubmitRequest UploadSample(client::Client& c, const SampleFiles& sample) {
+  v1::SubmitRequest req;
+  auto mesh = c.Upload(sample.ref_stl);
+  auto scan = c.Upload(sample.scan_ply);
+  EXPECT_TRUE(mesh.ok()) << mesh.status().ToString();
+  EXPECT_TRUE(scan.ok()) << scan.status().ToString();
+  *req.mutable_mesh() = *mesh;
+  *req.mutable_scan() = *scan;
+  req.set_mesh_name("ref.stl");
+  req.set_scan_name("scan.ply");
+  return req;
+}
+
+}  // namespace deltavol::testing

@@ -1,0 +1,42 @@
+// Test support for the daemon: small generated cases as file bytes, and a deltavold started in
+// process on port 0 with its own data directory.
+#pragma once
+
+#include <memory>
+#include <string>
+
+#include "daemon.h"
+#include "rpc/client.h"
+
+namespace deltavol::testing {
+
+struct SampleFiles {
+  std::string ref_stl;   // binary STL bytes
+  std::string scan_ply;  // binary PLY bytes
+};
+
+// A dented cylinder (20 mm, 1 mm edges, 0.3 mm ray spacing): a job of well under a second.
+// Different seeds give different scans (and poses) of different parts.
+// part: "cylinder" or "box" (a different part, for the wrong-scan case).
+SampleFiles MakeSample(uint32_t seed, const std::string& part = "cylinder");
+
+class TestDaemon {
+ public:
+  // Starts a daemon on 127.0.0.1:0 in a fresh data dir (or `data_dir` when given: restarts).
+  explicit TestDaemon(server::DaemonOptions options = {}, const std::string& data_dir = "");
+  ~TestDaemon();
+  server::Daemon& daemon() { return *daemon_; }
+  const std::string& data_dir() const { return data_dir_; }
+  std::string address() const;
+  std::unique_ptr<client::Client> Connect(int retries = 2) const;
+  void Stop();
+
+ private:
+  std::string data_dir_;
+  std::unique_ptr<server::Daemon> daemon_;
+};
+
+// Uploads the sample's files and returns a request for them.
+v1::SubmitRequest UploadSample(client::Client& c, const SampleFiles& sample);
+
+}  // namespace deltavol::testing
