@@ -23,3 +23,5 @@ target_link_libraries(deltavol_server
 
 add_executable(deltavold main.cc)
 target_link_libraries(deltavold PRIVATE deltavol::server)
+
+install(TARGETS deltavold RUNTIME DESTINATION bin)

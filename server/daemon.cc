@@ -150,7 +150,9 @@ void Daemon::Shutdown() {
     impl_->scheduler->Drain(std::chrono::steady_clock::now() +
                             std::chrono::seconds(impl_->options.drain_timeout_s));
     impl_->events.CloseAll();
-    impl_->server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(5));
+    // gRPC waits for idle client connections until the deadline; calls still in flight get a
+    // second (uploads are resumable, watchers were closed above).
+    impl_->server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(1));
     impl_->server->Wait();
     log->info("stopped");
   });

@@ -41,3 +41,19 @@ target_link_libraries(server_test PRIVATE deltavol_test_support deltavol::server
                                           deltavol::client_rpc deltavol::synth deltavol::io
                                           GTest::gmock GTest::gtest GTest::gtest_main)
 gtest_discover_tests(server_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+
+# The deltavold binary as a process: SIGKILL and restart, SIGTERM, the systemd unit's ExecStart.
+add_executable(daemon_process_test server/server_support.cc server/daemon_process_test.cc)
+target_include_directories(daemon_process_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+target_compile_options(daemon_process_test PRIVATE -Wall -Wextra)
+target_link_libraries(daemon_process_test PRIVATE deltavol_test_support deltavol::server
+                                                  deltavol::client_rpc deltavol::synth deltavol::io
+                                                  GTest::gtest GTest::gtest_main)
+target_compile_definitions(daemon_process_test PRIVATE
+  DELTAVOLD_BIN="$<TARGET_FILE:deltavold>" DELTAVOL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+add_dependencies(daemon_process_test deltavold)
+gtest_discover_tests(daemon_process_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+
+add_test(NAME deploy_check
+  COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/deploy_check.sh ${PROJECT_SOURCE_DIR}
+          $<TARGET_FILE:deltavold> $<TARGET_FILE:deltavol>)

@@ -4,3 +4,5 @@ target_compile_options(deltavol PRIVATE -Wall -Wextra)
 target_link_libraries(deltavol PRIVATE deltavol::io deltavol::mesh deltavol::spatial deltavol::pipeline
                                        deltavol::synth deltavol::client_rpc spdlog::spdlog)
 target_compile_definitions(deltavol PRIVATE DELTAVOL_VERSION="${PROJECT_VERSION}")
+
+install(TARGETS deltavol RUNTIME DESTINATION bin)

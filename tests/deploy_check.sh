@@ -1,0 +1,30 @@
+#!/usr/bin/env bash
+# Packaging checks that need no Docker engine: the Dockerfile's build stage installs only
+# packages of scripts/install-deps.sh, and its runtime stage lists the Debian package of every
+# shared library the built binaries load.
+set -euo pipefail
+root="$1"; shift
+deps=$(sed -n '/^PACKAGES=(/,/^)/p' "$root/scripts/install-deps.sh" | grep -v '^ *#' | tr -s ' ()' '\n' | grep -v '^PACKAGES=' | sort -u)
+build_pkgs=$(awk '/^FROM .* AS build/{b=1} /^FROM debian:12-slim/{b=0} b' "$root/Dockerfile" | sed -n '/apt-get install/,/rm -rf/p' | tr ' \\' '\n\n' | grep -E '^[a-z0-9][a-z0-9+.-]+$' | grep -vE '^(apt-get|install|no-install-recommends|rm|rf|y|update|RUN)$' | sort -u)
+runtime_pkgs=$(awk '/^FROM debian:12-slim/{r=1} r' "$root/Dockerfile" | sed -n '/apt-get install/,/rm -rf/p' | tr ' \\' '\n\n' | grep -E '^lib[a-z0-9+.-]+$' | sort -u)
+fail=0
+for p in $build_pkgs; do
+  if ! grep -qx "$p" <<<"$deps"; then echo "Dockerfile build stage installs $p, not in install-deps.sh"; fail=1; fi
+done
+for bin in "$@"; do
+  for lib in $(ldd "$bin" | awk '/=>/{print $3}'); do
+    real=$(readlink -f "$lib")
+    pkg=$( (dpkg -S "$real" 2>/dev/null || dpkg -S "${real#/usr}" 2>/dev/null || true) | head -1 | cut -d: -f1)
+    case "$pkg" in ""|libc6|libgcc-s1|libstdc++6|zlib1g|libssl3|libcrypto*) continue ;; esac
+    # Direct dependencies must be listed or pulled in by a listed package.
+    if ! grep -qx "$pkg" <<<"$runtime_pkgs"; then
+      pulled=0
+      for r in $runtime_pkgs; do
+        if apt-cache depends "$r" 2>/dev/null | grep -q "Depends: $pkg\$"; then pulled=1; break; fi
+      done
+      if [ $pulled -eq 0 ]; then echo "$bin needs $lib from $pkg, missing in the runtime stage"; fail=1; fi
+    fi
+  done
+done
+[ $fail -eq 0 ] && echo "packaging: Dockerfile consistent with install-deps.sh and the binaries' libraries"
+exit $fail

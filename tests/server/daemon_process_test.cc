@@ -1,0 +1,178 @@
+// The real deltavold binary: SIGKILL mid-job and restart (no accepted job lost, results equal to
+// the local run), SIGTERM drains and exits 0, and the systemd unit's command line starts it.
+#include <fcntl.h>
+#include <signal.h>
+#include <spawn.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+#include <regex>
+#include <sstream>
+#include <thread>
+
+#include "pipeline/job.h"
+#include "server/server_support.h"
+#include "support/shapes.h"
+
+extern char** environ;
+
+namespace deltavol::testing {
+namespace {
+
+// A deltavold child process; its stderr goes to a log file, from which the port is read.
+class DaemonProcess {
+ public:
+  explicit DaemonProcess(std::vector<std::string> args) {
+    static int n = 0;
+    log_ = TempPath("deltavold-proc-" + std::to_string(n++) + ".log");
+    std::vector<char*> argv;
+    for (auto& a : args) argv.push_back(a.data());
+    argv.push_back(nullptr);
+    posix_spawn_file_actions_t fa;
+    posix_spawn_file_actions_init(&fa);
+    posix_spawn_file_actions_addopen(&fa, 2, log_.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+    EXPECT_EQ(posix_spawn(&pid_, argv[0], &fa, nullptr, argv.data(), environ), 0);
+    posix_spawn_file_actions_destroy(&fa);
+  }
+  ~DaemonProcess() {
+    if (pid_ > 0) {
+      kill(pid_, SIGKILL);
+      waitpid(pid_, nullptr, 0);
+    }
+  }
+  // The port from "listening on ... (port N)", waiting up to 20 s.
+  int Port() {
+    const std::regex re("\\(port ([0-9]+)\\)");
+    for (int i = 0; i < 2000; ++i) {
+      std::ifstream in(log_);
+      std::stringstream ss;
+      ss << in.rdbuf();
+      std::smatch m;
+      const std::string text = ss.str();
+      if (std::regex_search(text, m, re)) return std::stoi(m[1]);
+      std::this_thread::sleep_for(std::chrono::milliseconds(10));
+    }
+    ADD_FAILURE() << "deltavold did not start; log:\n" << Log();
+    return 0;
+  }
+  std::string Log() const {
+    std::ifstream in(log_);
+    std::stringstream ss;
+    ss << in.rdbuf();
+    return ss.str();
+  }
+  void Kill(int sig) { kill(pid_, sig); }
+  int Wait() {
+    int status = 0;
+    waitpid(pid_, &status, 0);
+    pid_ = -1;
+    return WIFEXITED(status) ? WEXITSTATUS(status) : 128 + WTERMSIG(status);
+  }
+
+ private:
+  pid_t pid_ = -1;
+  std::string log_;
+};
+
+std::unique_ptr<client::Client> ConnectTo(int port) {
+  client::ClientOptions o;
+  o.server = "127.0.0.1:" + std::to_string(port);
+  o.backoff_s = 0.05;
+  auto c = client::Client::Connect(o);
+  EXPECT_TRUE(c.ok());
+  return std::move(*c);
+}
+
+std::string LocalDelta(const SampleFiles& f) {
+  pipeline::PipelineSettings s;
+  auto mesh = pipeline::PrepareMesh(f.ref_stl, "ref.stl", io::MeshFormat::kAuto, {}, s.weld);
+  auto scan = pipeline::PrepareScan(f.scan_ply, "scan.ply", io::CloudFormat::kAuto, {});
+  auto out = pipeline::RunJob(**mesh, *scan, s, std::nullopt, nullptr, nullptr);
+  EXPECT_TRUE(out.ok()) << out.status().ToString();
+  return out->files.at(0).bytes;  // delta.stl
+}
+
+TEST(DaemonProcessTest, SigkillMidJobLosesNothingAndResultsMatchTheLocalRun) {
+  const std::string dir = TempPath("deltavold-kill");
+  std::filesystem::remove_all(dir);
+  std::vector<SampleFiles> samples;
+  for (uint32_t seed : {21u, 22u, 23u}) samples.push_back(MakeSample(seed));
+
+  std::vector<std::string> ids;
+  {
+    DaemonProcess d({DELTAVOLD_BIN, "--listen", "127.0.0.1:0", "--data-dir", dir, "--workers",
+                     "1"});
+    auto c = ConnectTo(d.Port());
+    for (const auto& s : samples) {
+      auto job = c->Submit(UploadSample(*c, s));
+      ASSERT_TRUE(job.ok()) << job.status().ToString();
+      ids.push_back(job->id());
+    }
+    // Kill -9 while the first job runs.
+    bool running = false;
+    for (int i = 0; i < 4000 && !running; ++i) {
+      running = c->Get(ids[0])->state() == v1::RUNNING;
+      if (!running) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    ASSERT_TRUE(running);
+    d.Kill(SIGKILL);
+    EXPECT_EQ(d.Wait(), 128 + SIGKILL);
+  }
+  DaemonProcess d({DELTAVOLD_BIN, "--listen", "127.0.0.1:0", "--data-dir", dir, "--workers", "1"});
+  auto c = ConnectTo(d.Port());
+  for (size_t i = 0; i < ids.size(); ++i) {
+    auto job = c->Watch(ids[i], nullptr);
+    ASSERT_TRUE(job.ok()) << job.status().ToString();
+    ASSERT_EQ(job->state(), v1::SUCCEEDED) << job->error().message();
+    if (i == 0) EXPECT_EQ(job->attempt(), 2);  // the killed attempt counts
+    ASSERT_GE(job->result().outputs_size(), 1);
+    EXPECT_EQ(job->result().outputs(0).name(), "delta.stl");
+    auto bytes = c->Read(job->result().outputs(0).digest());
+    ASSERT_TRUE(bytes.ok());
+    EXPECT_EQ(*bytes, LocalDelta(samples[i])) << "job " << ids[i];
+  }
+  d.Kill(SIGTERM);
+  EXPECT_EQ(d.Wait(), 0) << d.Log();
+}
+
+// ExecStart of deploy/systemd/deltavold.service, with the binary from this build and the data
+// dir and address of the test appended (later flags override earlier ones).
+TEST(DaemonProcessTest, SystemdUnitCommandLineStartsTheDaemon) {
+  std::ifstream unit(std::string(DELTAVOL_SOURCE_DIR) + "/deploy/systemd/deltavold.service");
+  ASSERT_TRUE(unit.good());
+  std::string line, exec;
+  while (std::getline(unit, line)) {
+    if (line.rfind("ExecStart=", 0) == 0) exec = line.substr(10);
+  }
+  ASSERT_FALSE(exec.empty());
+  std::istringstream words(exec);
+  std::vector<std::string> args;
+  for (std::string w; words >> w;) args.push_back(w);
+  EXPECT_EQ(std::filesystem::path(args[0]).filename(), "deltavold");
+  args[0] = DELTAVOLD_BIN;
+  const std::string dir = TempPath("deltavold-unit");
+  args.insert(args.end(), {"--data-dir", dir, "--listen", "127.0.0.1:0"});
+  DaemonProcess d(args);
+  auto c = ConnectTo(d.Port());
+  auto health = c->Health();
+  ASSERT_TRUE(health.ok()) << health.status().ToString() << d.Log();
+  EXPECT_EQ(*health, "SERVING");
+  d.Kill(SIGTERM);
+  EXPECT_EQ(d.Wait(), 0) << d.Log();
+}
+
+TEST(DaemonProcessTest, BadOptionsExitTwoWithAMessage) {
+  DaemonProcess d({DELTAVOLD_BIN, "--workers", "0"});
+  EXPECT_EQ(d.Wait(), 2);
+  EXPECT_NE(d.Log().find("--workers"), std::string::npos) << d.Log();
+  DaemonProcess e({DELTAVOLD_BIN, "--no-such-flag"});
+  EXPECT_EQ(e.Wait(), 2);
+  EXPECT_NE(e.Log().find("unknown option"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace deltavol::testing
