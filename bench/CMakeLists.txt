@@ -21,3 +21,7 @@ target_link_libraries(registration_bench PRIVATE deltavol_bench_support deltavol
                                                  deltavol::io deltavol::synth)
 target_compile_definitions(registration_bench PRIVATE
   DELTAVOL_OPEN3D_REG_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/open3d_registration.py")
+
+add_executable(daemon_bench daemon_bench.cc)
+target_link_libraries(daemon_bench PRIVATE deltavol_bench_support deltavol::server
+                                           deltavol::client_rpc deltavol::synth deltavol::io)

@@ -34,6 +34,12 @@ struct DaemonOptions {
       before_attempt;
 };
 
+// glibc malloc settings for a process that streams blobs in 16 KiB - 1 MiB messages: keep
+// buffers up to 4 MiB on the heap instead of fresh mmap()s (each would be paged in again, at a
+// few hundred MB/s on VMs), and return memory to the OS above 64 MiB of free heap top.
+// Called by deltavold's main (and by benchmarks embedding the daemon) before any thread starts.
+void TuneAllocator();
+
 class Daemon {
  public:
   // INVALID_ARGUMENT for bad options or an unusable data dir; UNAVAILABLE if it cannot listen.

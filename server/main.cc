@@ -160,6 +160,7 @@ int main(int argc, char** argv) {
   }
   o.mesh_cache_bytes = static_cast<uint64_t>(mesh_cache_mb) << 20;
 
+  deltavol::server::TuneAllocator();
   // Signals are taken synchronously by this thread (sigwait); every other thread, started
   // after this, inherits the blocked mask.
   sigset_t set;

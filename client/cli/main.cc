@@ -1,4 +1,6 @@
 // deltavol: command-line front end of the deltavol engine.
+#include <malloc.h>
+
 #include <cstdio>
 #include <exception>
 #include <string>
@@ -48,6 +50,9 @@ Exit codes:
 }  // namespace
 
 int main(int argc, char** argv) {
+  // Upload/download buffers (1 MiB messages) stay on the heap instead of fresh mmap()s that are
+  // paged in again for every message.
+  mallopt(M_MMAP_THRESHOLD, 4 << 20);
   // Logs go to stderr so that stdout carries only results (e.g. --json documents).
   auto logger = spdlog::stderr_color_mt("cli");
   spdlog::set_default_logger(logger);

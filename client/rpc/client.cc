@@ -152,14 +152,14 @@ StatusOr<v1::Digest> Client::Upload(std::string_view data, const ByteProgress& p
         v1::WriteResponse resp;
         auto writer = impl_->cas->Write(ctx, &resp);
         int64_t offset = qresp.committed_size();
-        bool first = true;
+        // One request reused for every chunk: its buffer is allocated (and paged in) once.
+        v1::WriteRequest req;
+        *req.mutable_digest() = d;
         do {
-          v1::WriteRequest req;
-          if (first) *req.mutable_digest() = d;
-          first = false;
+          if (offset > qresp.committed_size()) req.clear_digest();
           const int64_t n = std::min(chunk, size - offset);
           req.set_write_offset(offset);
-          req.set_data(data.data() + offset, static_cast<size_t>(n));
+          req.mutable_data()->assign(data.data() + offset, static_cast<size_t>(n));
           offset += n;
           req.set_finish_write(offset == size);
           if (!writer->Write(req)) break;

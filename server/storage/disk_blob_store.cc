@@ -77,6 +77,11 @@ class DiskUpload : public BlobUpload {
     DELTAVOL_RETURN_IF_ERROR(WriteAll(fd_, data, path_));
     hash_.Update(data);
     committed_ += static_cast<int64_t>(data.size());
+    // Start writeback while the upload goes on, so the fsync of Finish has little left to do.
+    if (committed_ - flushed_ >= kWritebackBytes) {
+      ::sync_file_range(fd_, flushed_, committed_ - flushed_, SYNC_FILE_RANGE_WRITE);
+      flushed_ = committed_;
+    }
     return OkStatus();
   }
 
@@ -104,8 +109,10 @@ class DiskUpload : public BlobUpload {
   DiskBlobStore* store_;
   v1::Digest digest_;
   std::string path_;
+  static constexpr int64_t kWritebackBytes = 8 << 20;
   int fd_;
   int64_t committed_;
+  int64_t flushed_ = 0;
   digest::Sha256 hash_;
 };
 

@@ -1,0 +1,213 @@
+// deltavold end to end, in process over loopback TCP, JSON on stdout:
+//  - upload throughput of a 256 MiB blob (client Write stream -> verified blob on disk) against
+//    the floor of the same work without gRPC (SHA-256 + write + fsync of the same bytes);
+//  - latency of a small job (Submit -> Watch -> SUCCEEDED, blobs already uploaded) against the
+//    same job run locally (pipeline::RunJob);
+//  - jobs/s for a queue of N scans of one part with the BVH cache and without it (same scans).
+// Usage: daemon_bench [--jobs N] (default 100).
+#include <fcntl.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <cstdio>
+#include <cstring>
+#include <filesystem>
+#include <random>
+
+#include "bench_support.h"
+#include "common/json_writer.h"
+#include "common/log.h"
+#include "daemon.h"
+#include "digest/digest.h"
+#include "io/writers.h"
+#include "pipeline/job.h"
+#include "rpc/client.h"
+#include "synth/synth.h"
+
+using namespace deltavol;
+using Clock = std::chrono::steady_clock;
+
+namespace {
+
+double Since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+
+struct Case {
+  std::string ref, scan;
+};
+
+Case MakeCase(uint32_t seed, double spacing) {
+  synth::SynthSettings s;
+  s.part = synth::Part::kCylinder;
+  s.size_mm = 40;
+  s.max_edge_mm = 0.5;  // ~90k triangles: a BVH worth caching
+  s.spacing_mm = spacing;
+  s.seed = seed;
+  auto c = synth::Generate(s);
+  if (!c.ok()) std::abort();
+  return {io::EncodeStlBinary(c->ref), *io::EncodePlyPoints(c->scan)};
+}
+
+std::unique_ptr<server::Daemon> StartDaemon(const std::string& dir, uint64_t cache_bytes) {
+  std::filesystem::remove_all(dir);
+  server::DaemonOptions o;
+  o.listen = "127.0.0.1:0";
+  o.data_dir = dir;
+  o.mesh_cache_bytes = cache_bytes;
+  auto d = server::Daemon::Start(o);
+  if (!d.ok()) {
+    std::fprintf(stderr, "%s\n", d.status().ToString().c_str());
+    std::abort();
+  }
+  return std::move(*d);
+}
+
+std::unique_ptr<client::Client> ConnectTo(const server::Daemon& d) {
+  client::ClientOptions o;
+  o.server = "127.0.0.1:" + std::to_string(d.port());
+  auto c = client::Client::Connect(o);
+  if (!c.ok()) std::abort();
+  return std::move(*c);
+}
+
+// Upload of `data` (MB/s) and the local floor: hash, write, fsync.
+// *stream_mbs: from the first chunk sent to the blob stored (without the client's own SHA-256).
+std::pair<double, double> UploadThroughput(const std::string& dir, const std::string& data,
+                                           double* stream_mbs) {
+  auto d = StartDaemon(dir + "/upload", 0);
+  auto c = ConnectTo(*d);
+  const auto t0 = Clock::now();
+  Clock::time_point first_chunk;
+  bool started = false;
+  auto up = c->Upload(data, [&](int64_t, int64_t) {
+    if (!started) first_chunk = Clock::now();
+    started = true;
+  });
+  const double upload_s = Since(t0);
+  if (!up.ok()) std::abort();
+  *stream_mbs = data.size() / 1e6 / std::chrono::duration<double>(Clock::now() - first_chunk).count();
+  const std::string path = dir + "/floor.bin";
+  const auto t1 = Clock::now();
+  digest::Sha256 h;
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC, 0644);
+  for (size_t off = 0; off < data.size(); off += 1 << 20) {
+    const std::string_view chunk(data.data() + off, std::min<size_t>(1 << 20, data.size() - off));
+    h.Update(chunk);
+    if (::write(fd, chunk.data(), chunk.size()) != static_cast<ssize_t>(chunk.size())) std::abort();
+  }
+  ::fsync(fd);
+  ::close(fd);
+  (void)h.FinalHex();
+  const double floor_s = Since(t1);
+  const double mb = data.size() / 1e6;
+  return {mb / upload_s, mb / floor_s};
+}
+
+double RunQueue(const std::string& dir, uint64_t cache_bytes, const std::vector<Case>& cases,
+                int* cache_hits) {
+  auto d = StartDaemon(dir, cache_bytes);
+  auto c = ConnectTo(*d);
+  std::vector<v1::SubmitRequest> reqs;
+  for (const Case& k : cases) {
+    v1::SubmitRequest r;
+    *r.mutable_mesh() = *c->Upload(k.ref);
+    *r.mutable_scan() = *c->Upload(k.scan);
+    r.set_mesh_name("ref.stl");
+    r.set_scan_name("scan.ply");
+    reqs.push_back(r);
+  }
+  const auto t0 = Clock::now();
+  std::vector<std::string> ids;
+  for (const auto& r : reqs) ids.push_back(c->Submit(r)->id());
+  *cache_hits = 0;
+  for (const auto& id : ids) {
+    auto job = c->Watch(id, nullptr);
+    if (!job.ok() || job->state() != v1::SUCCEEDED) std::abort();
+    *cache_hits += job->mesh_cache_hit();
+  }
+  return ids.size() / Since(t0);
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  int jobs = 100;
+  for (int i = 1; i + 1 < argc; ++i) {
+    if (std::strcmp(argv[i], "--jobs") == 0) jobs = std::max(1, std::atoi(argv[i + 1]));
+  }
+  server::TuneAllocator();  // as deltavold's main does
+  server::SetLogLevel("warn");
+  const std::string dir = bench::ScratchDir() + "/daemon_bench";
+  std::filesystem::create_directories(dir);
+
+  std::string blob(256u << 20, '\0');
+  std::mt19937_64 rng(1);
+  for (size_t i = 0; i + 8 <= blob.size(); i += 8) {
+    const uint64_t v = rng();
+    std::memcpy(&blob[i], &v, 8);
+  }
+  double stream_mbs = 0;
+  const auto [upload_mbs, floor_mbs] = UploadThroughput(dir, blob, &stream_mbs);
+  blob.clear();
+  blob.shrink_to_fit();
+
+  // Small job latency: daemon vs local, same inputs.
+  const Case small = MakeCase(5, 0.6);
+  double daemon_s = 0, local_s = 0;
+  {
+    auto d = StartDaemon(dir + "/latency", 0);
+    auto c = ConnectTo(*d);
+    v1::SubmitRequest r;
+    *r.mutable_mesh() = *c->Upload(small.ref);
+    *r.mutable_scan() = *c->Upload(small.scan);
+    r.set_skip_cache_lookup(true);
+    daemon_s = bench::MedianSeconds(5, [&] {
+      auto job = c->Watch(c->Submit(r)->id(), nullptr);
+      if (!job.ok() || job->state() != v1::SUCCEEDED) std::abort();
+    });
+    local_s = bench::MedianSeconds(5, [&] {
+      pipeline::PipelineSettings s;
+      auto mesh = pipeline::PrepareMesh(small.ref, "ref.stl", io::MeshFormat::kAuto, {}, s.weld);
+      auto scan = pipeline::PrepareScan(small.scan, "scan.ply", io::CloudFormat::kAuto, {});
+      if (!pipeline::RunJob(**mesh, *scan, s, std::nullopt, nullptr, nullptr).ok()) std::abort();
+    });
+  }
+
+  // A queue of scans of one part (same reference mesh bytes, different damage and poses).
+  std::vector<Case> cases;
+  for (int i = 0; i < jobs; ++i) cases.push_back(MakeCase(100 + i, 0.8));
+  int hits_on = 0, hits_off = 0;
+  const double with_cache = RunQueue(dir + "/queue-cache", 2ULL << 30, cases, &hits_on);
+  const double without = RunQueue(dir + "/queue-nocache", 0, cases, &hits_off);
+
+  JsonWriter w;
+  w.BeginObject();
+  w.Key("upload");
+  w.BeginObject();
+  w.Field("bytes", static_cast<uint64_t>(256u << 20));
+  w.Field("mb_per_s", upload_mbs);
+  w.Field("stream_mb_per_s", stream_mbs);
+  w.Field("local_hash_write_fsync_mb_per_s", floor_mbs);
+  w.Field("ratio_to_local_floor", upload_mbs / floor_mbs);
+  w.Field("goal_mb_per_s", 500.0);
+  w.EndObject();
+  w.Key("small_job_latency");
+  w.BeginObject();
+  w.Field("daemon_s", daemon_s);
+  w.Field("local_run_s", local_s);
+  w.Field("overhead_ratio", daemon_s / local_s);
+  w.EndObject();
+  w.Key("queue_one_part");
+  w.BeginObject();
+  w.Field("jobs", static_cast<int64_t>(jobs));
+  w.Field("reference_triangles_note", "cylinder 40 mm, 0.5 mm edges");
+  w.Field("jobs_per_s_bvh_cache", with_cache);
+  w.Field("jobs_per_s_no_cache", without);
+  w.Field("speedup", with_cache / without);
+  w.Field("bvh_cache_hits", static_cast<int64_t>(hits_on));
+  w.Field("bvh_cache_hits_without_cache", static_cast<int64_t>(hits_off));
+  w.EndObject();
+  w.EndObject();
+  std::printf("%s\n", w.str().c_str());
+  std::filesystem::remove_all(dir);
+  return 0;
+}
