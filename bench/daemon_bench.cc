@@ -35,12 +35,15 @@ struct Case {
   std::string ref, scan;
 };
 
-Case MakeCase(uint32_t seed, double spacing) {
+// A dented cylinder of `size` mm with edges of at most `edge` mm, scanned at `spacing` mm.
+Case MakeCase(uint32_t seed, double size, double edge, double spacing) {
   synth::SynthSettings s;
   s.part = synth::Part::kCylinder;
-  s.size_mm = 40;
-  s.max_edge_mm = 0.5;  // ~90k triangles: a BVH worth caching
+  s.size_mm = size;
+  s.max_edge_mm = edge;
   s.spacing_mm = spacing;
+  s.dent_radius_mm = size / 8;
+  s.dent_depth_mm = size / 30;
   s.seed = seed;
   auto c = synth::Generate(s);
   if (!c.ok()) std::abort();
@@ -151,7 +154,7 @@ int main(int argc, char** argv) {
   blob.shrink_to_fit();
 
   // Small job latency: daemon vs local, same inputs.
-  const Case small = MakeCase(5, 0.6);
+  const Case small = MakeCase(5, 20, 1.0, 0.3);  // 6k triangles, ~20k points
   double daemon_s = 0, local_s = 0;
   {
     auto d = StartDaemon(dir + "/latency", 0);
@@ -174,7 +177,8 @@ int main(int argc, char** argv) {
 
   // A queue of scans of one part (same reference mesh bytes, different damage and poses).
   std::vector<Case> cases;
-  for (int i = 0; i < jobs; ++i) cases.push_back(MakeCase(100 + i, 0.8));
+  // 40 mm, 0.25 mm edges: ~360k triangles; scans at 1 mm spacing.
+  for (int i = 0; i < jobs; ++i) cases.push_back(MakeCase(100 + i, 40, 0.25, 1.0));
   int hits_on = 0, hits_off = 0;
   const double with_cache = RunQueue(dir + "/queue-cache", 2ULL << 30, cases, &hits_on);
   const double without = RunQueue(dir + "/queue-nocache", 0, cases, &hits_off);
@@ -199,7 +203,7 @@ int main(int argc, char** argv) {
   w.Key("queue_one_part");
   w.BeginObject();
   w.Field("jobs", static_cast<int64_t>(jobs));
-  w.Field("reference_triangles_note", "cylinder 40 mm, 0.5 mm edges");
+  w.Field("part", "cylinder 40 mm, edges <= 0.25 mm, scans at 1 mm spacing");
   w.Field("jobs_per_s_bvh_cache", with_cache);
   w.Field("jobs_per_s_no_cache", without);
   w.Field("speedup", with_cache / without);

@@ -7,24 +7,22 @@ root="$1"; shift
 deps=$(sed -n '/^PACKAGES=(/,/^)/p' "$root/scripts/install-deps.sh" | grep -v '^ *#' | tr -s ' ()' '\n' | grep -v '^PACKAGES=' | sort -u)
 build_pkgs=$(awk '/^FROM .* AS build/{b=1} /^FROM debian:12-slim/{b=0} b' "$root/Dockerfile" | sed -n '/apt-get install/,/rm -rf/p' | tr ' \\' '\n\n' | grep -E '^[a-z0-9][a-z0-9+.-]+$' | grep -vE '^(apt-get|install|no-install-recommends|rm|rf|y|update|RUN)$' | sort -u)
 runtime_pkgs=$(awk '/^FROM debian:12-slim/{r=1} r' "$root/Dockerfile" | sed -n '/apt-get install/,/rm -rf/p' | tr ' \\' '\n\n' | grep -E '^lib[a-z0-9+.-]+$' | sort -u)
+# What the listed runtime packages pull in themselves (one apt-cache call).
+pulled_in=$(apt-cache depends $runtime_pkgs 2>/dev/null | awk '/Depends:/{print $2}' | sort -u)
 fail=0
 for p in $build_pkgs; do
   if ! grep -qx "$p" <<<"$deps"; then echo "Dockerfile build stage installs $p, not in install-deps.sh"; fail=1; fi
 done
-for bin in "$@"; do
-  for lib in $(ldd "$bin" | awk '/=>/{print $3}'); do
-    real=$(readlink -f "$lib")
-    pkg=$( (dpkg -S "$real" 2>/dev/null || dpkg -S "${real#/usr}" 2>/dev/null || true) | head -1 | cut -d: -f1)
-    case "$pkg" in ""|libc6|libgcc-s1|libstdc++6|zlib1g|libssl3|libcrypto*) continue ;; esac
-    # Direct dependencies must be listed or pulled in by a listed package.
-    if ! grep -qx "$pkg" <<<"$runtime_pkgs"; then
-      pulled=0
-      for r in $runtime_pkgs; do
-        if apt-cache depends "$r" 2>/dev/null | grep -q "Depends: $pkg\$"; then pulled=1; break; fi
-      done
-      if [ $pulled -eq 0 ]; then echo "$bin needs $lib from $pkg, missing in the runtime stage"; fail=1; fi
-    fi
-  done
+# Every shared library the binaries load, and its package (one dpkg call; usrmerge paths).
+libs=$(for bin in "$@"; do ldd "$bin" | awk '/=>/{print $3}'; done | xargs -r readlink -f | sort -u)
+owners=$( (dpkg -S $libs $(sed 's|^/usr||' <<<"$libs") 2>/dev/null || true) | cut -d: -f1 | tr ',' '\n' | tr -d ' ' | sort -u)
+for pkg in $owners; do
+  case "$pkg" in libc6|libgcc-s1|libstdc++6|zlib1g|libssl3) continue ;; esac
+  # Direct dependencies must be listed or pulled in by a listed package.
+  if ! grep -qx "$pkg" <<<"$runtime_pkgs" && ! grep -qx "$pkg" <<<"$pulled_in"; then
+    echo "the binaries need $pkg, missing in the Dockerfile's runtime stage"
+    fail=1
+  fi
 done
 [ $fail -eq 0 ] && echo "packaging: Dockerfile consistent with install-deps.sh and the binaries' libraries"
 exit $fail

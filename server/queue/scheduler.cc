@@ -1,5 +1,6 @@
 #include "queue/scheduler.h"
 
+#include <google/protobuf/util/time_util.h>
 #include <spdlog/spdlog.h>
 
 #include <exception>
@@ -9,17 +10,10 @@
 namespace deltavol::server {
 namespace {
 
+using google::protobuf::util::TimeUtil;
+
 using Clock = std::chrono::steady_clock;
 
-google::protobuf::Timestamp Now() {
-  const auto ns = std::chrono::duration_cast<std::chrono::nanoseconds>(
-                      std::chrono::system_clock::now().time_since_epoch())
-                      .count();
-  google::protobuf::Timestamp t;
-  t.set_seconds(ns / 1'000'000'000);
-  t.set_nanos(static_cast<int32_t>(ns % 1'000'000'000));
-  return t;
-}
 
 bool Transient(StatusCode c) {
   return c == StatusCode::kInternal || c == StatusCode::kUnknown || c == StatusCode::kAborted ||
@@ -48,7 +42,7 @@ Status Scheduler::Start() {
     job.set_progress(0);
     if (attempt >= options_.max_attempts) {
       job.set_state(v1::FAILED);
-      *job.mutable_finish_time() = Now();
+      *job.mutable_finish_time() = TimeUtil::GetCurrentTime();
       SetError(&job, StatusCode::kInternal,
                "the daemon stopped " + std::to_string(attempt) +
                    " times while running this job; giving up (max attempts " +
@@ -120,7 +114,7 @@ StatusOr<v1::Job> Scheduler::Cancel(const std::string& id) {
   DELTAVOL_ASSIGN_OR_RETURN(v1::Job job, store_->Get(id));
   if (job.state() != v1::QUEUED) return job;
   job.set_state(v1::CANCELLED);
-  *job.mutable_finish_time() = Now();
+  *job.mutable_finish_time() = TimeUtil::GetCurrentTime();
   SetError(&job, StatusCode::kCancelled, "cancelled by a client while queued");
   DELTAVOL_RETURN_IF_ERROR(store_->Update(job, v1::QUEUED, job.attempt()));
   lock.unlock();
@@ -217,7 +211,7 @@ void Scheduler::RunOne(v1::Job job, std::shared_ptr<CancelToken> token) {
     SetError(&out, st.code(), st.message());
     log_->warn("job {}: failed: {}", id, st.ToString());
   }
-  if (out.state() != v1::QUEUED) *out.mutable_finish_time() = Now();
+  if (out.state() != v1::QUEUED) *out.mutable_finish_time() = TimeUtil::GetCurrentTime();
   {
     // The store update and the removal from running_ happen together, so Get never sees the
     // job neither running nor finished.

@@ -28,17 +28,24 @@ class WriteReactor : public grpc::ServerReadReactor<v1::WriteRequest> {
     if (!ok) {
       // The client half-closed without finish_write: report what is held, so it can resume.
       response_->set_committed_size(upload_ ? upload_->committed_size() : 0);
-      return Finish(grpc::Status::OK);
+      return End(grpc::Status::OK);
     }
     const Status st = Handle();
-    if (!st.ok()) return Finish(ToGrpc(st));
-    if (finished_) return Finish(grpc::Status::OK);
+    if (!st.ok()) return End(ToGrpc(st));
+    if (finished_) return End(grpc::Status::OK);
     StartRead(&request_);
   }
 
   void OnDone() override { delete this; }
 
  private:
+  // Closes the upload session before the call ends, so a client that resumes right after this
+  // answer never finds the blob still "in progress".
+  void End(const grpc::Status& st) {
+    upload_.reset();
+    Finish(st);
+  }
+
   Status Handle() {
     if (!upload_) {
       if (!request_.has_digest()) {

@@ -1,5 +1,6 @@
 #include "service/jobs_service.h"
 
+#include <google/protobuf/util/time_util.h>
 #include <google/protobuf/util/message_differencer.h>
 
 #include <mutex>
@@ -15,6 +16,8 @@
 
 namespace deltavol::server {
 namespace {
+
+using google::protobuf::util::TimeUtil;
 
 grpc::ServerUnaryReactor* Done(grpc::CallbackServerContext* ctx, const grpc::Status& st) {
   auto* reactor = ctx->DefaultReactor();
@@ -35,15 +38,6 @@ std::string NewJobId() {
   return buf;
 }
 
-google::protobuf::Timestamp Now() {
-  const auto ns = std::chrono::duration_cast<std::chrono::nanoseconds>(
-                      std::chrono::system_clock::now().time_since_epoch())
-                      .count();
-  google::protobuf::Timestamp t;
-  t.set_seconds(ns / 1'000'000'000);
-  t.set_nanos(static_cast<int32_t>(ns % 1'000'000'000));
-  return t;
-}
 
 // A grpc::Status carrying a google.rpc.Status with one detail message.
 template <typename Detail>
@@ -200,7 +194,7 @@ grpc::Status JobsService::DoSubmit(const v1::SubmitRequest& req, v1::Job* respon
   job.set_id(NewJobId());
   job.set_state(v1::QUEUED);
   *job.mutable_request() = req;
-  *job.mutable_create_time() = Now();
+  *job.mutable_create_time() = TimeUtil::GetCurrentTime();
   job.set_cache_key(CacheKey(req, *settings));
   if (!req.skip_cache_lookup()) {
     // The newest identical job that succeeded (failed results are never cached).

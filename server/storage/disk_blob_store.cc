@@ -148,6 +148,10 @@ StatusOr<std::unique_ptr<DiskBlobStore>> DiskBlobStore::Open(const std::string& 
   if (!ec) fs::create_directories(fs::path(dir) / "uploads", ec);
   if (!ec) fs::create_directories(fs::path(dir) / "tmp", ec);
   if (ec) return InvalidArgumentError(dir + ": cannot create the blob store: " + ec.message());
+  // Outputs half-written by a process that died (uploads are kept: they resume).
+  for (const auto& entry : fs::directory_iterator(fs::path(dir) / "tmp", ec)) {
+    fs::remove(entry.path(), ec);
+  }
   if (::access(dir.c_str(), W_OK) != 0) return InvalidArgumentError(dir + ": not writable");
   return std::unique_ptr<DiskBlobStore>(new DiskBlobStore(dir));
 }

@@ -1,11 +1,14 @@
 #include "storage/sqlite_job_store.h"
 
+#include <google/protobuf/util/time_util.h>
 #include <sqlite3.h>
 
 #include <chrono>
 
 namespace deltavol::server {
 namespace {
+
+using google::protobuf::util::TimeUtil;
 
 constexpr const char* kSchema = R"sql(
 CREATE TABLE IF NOT EXISTS jobs (
@@ -115,15 +118,6 @@ class Transaction {
   bool done_ = false;
 };
 
-google::protobuf::Timestamp Now() {
-  const auto ns = std::chrono::duration_cast<std::chrono::nanoseconds>(
-                      std::chrono::system_clock::now().time_since_epoch())
-                      .count();
-  google::protobuf::Timestamp t;
-  t.set_seconds(ns / 1'000'000'000);
-  t.set_nanos(static_cast<int32_t>(ns % 1'000'000'000));
-  return t;
-}
 
 StatusOr<std::vector<v1::Job>> Collect(Stmt& q, int job_col, std::vector<int64_t>* seqs) {
   std::vector<v1::Job> out;
@@ -231,7 +225,7 @@ StatusOr<std::optional<v1::Job>> SqliteJobStore::ClaimNext() {
   DELTAVOL_ASSIGN_OR_RETURN(v1::Job job, Parse(q.Blob(0)));
   job.set_state(v1::RUNNING);
   job.set_attempt(job.attempt() + 1);
-  *job.mutable_start_time() = Now();
+  *job.mutable_start_time() = TimeUtil::GetCurrentTime();
   job.set_stage("starting");
   job.set_progress(0);
   Stmt u(db_, "UPDATE jobs SET state = ?, attempt = ?, job = ? WHERE id = ?");
