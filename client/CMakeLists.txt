@@ -6,3 +6,4 @@ target_link_libraries(deltavol_client_rpc PUBLIC deltavol::proto deltavol::diges
                       PRIVATE deltavol::io gRPC::grpc++)
 
 add_subdirectory(cli)
+add_subdirectory(python)

@@ -24,12 +24,14 @@ deltavol_test(stages_test engine/preprocess_test.cc engine/registration_test.cc
 deltavol_test(pipeline_test engine/pipeline_test.cc engine/synth_test.cc)
 
 # End-to-end: the deltavol binary itself (exit codes, files, JSON output).
-add_executable(cli_test cli/cli_support.cc cli/inspect_cli_test.cc cli/run_cli_test.cc)
+add_executable(cli_test cli/cli_support.cc cli/inspect_cli_test.cc cli/run_cli_test.cc
+                        cli/remote_cli_test.cc)
 target_include_directories(cli_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(cli_test PRIVATE deltavol_test_support deltavol::io GTest::gmock GTest::gtest
                                        GTest::gtest_main)
-target_compile_definitions(cli_test PRIVATE DELTAVOL_BIN="$<TARGET_FILE:deltavol>")
-add_dependencies(cli_test deltavol)
+target_compile_definitions(cli_test PRIVATE DELTAVOL_BIN="$<TARGET_FILE:deltavol>"
+                                            DELTAVOLD_BIN="$<TARGET_FILE:deltavold>")
+add_dependencies(cli_test deltavol deltavold)
 gtest_discover_tests(cli_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 
 # The daemon in process (port 0): every RPC and error code, against the local pipeline.
@@ -57,3 +59,9 @@ gtest_discover_tests(daemon_process_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT
 add_test(NAME deploy_check
   COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/deploy_check.sh ${PROJECT_SOURCE_DIR}
           $<TARGET_FILE:deltavold> $<TARGET_FILE:deltavol>)
+
+# The Python client example against a real daemon (Debian's python3-grpcio).
+add_test(NAME python_client_test
+  COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/python_client_test.sh $<TARGET_FILE:deltavold>
+          $<TARGET_FILE:deltavol> ${PROJECT_BINARY_DIR}/client/python/gen ${PROJECT_SOURCE_DIR})
+set_tests_properties(python_client_test PROPERTIES TIMEOUT 300)

@@ -27,5 +27,6 @@ int RunCancel(const std::vector<std::string>& argv);
 int RunList(const std::vector<std::string>& argv);
 int RunHealth(const std::vector<std::string>& argv);
 int RunCapabilities(const std::vector<std::string>& argv);
+int RunBatch(const std::vector<std::string>& argv);  // batch.cc
 
 }  // namespace deltavol::cli

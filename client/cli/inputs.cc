@@ -31,8 +31,7 @@ StatusOr<std::vector<double>> ParseNumberList(const std::string& text, const cha
   return v;
 }
 
-int Fail(const char* command, const Status& st) {
-  std::fprintf(stderr, "deltavol %s: %s\n", command, st.message().c_str());
+int ExitCodeOf(const Status& st) {
   switch (st.code()) {
     case StatusCode::kInvalidArgument:
     case StatusCode::kNotFound:
@@ -45,6 +44,11 @@ int Fail(const char* command, const Status& st) {
       return kExitUnavailable;
     default: return kExitFailure;
   }
+}
+
+int Fail(const char* command, const Status& st) {
+  std::fprintf(stderr, "deltavol %s: %s\n", command, st.message().c_str());
+  return ExitCodeOf(st);
 }
 
 StatusOr<io::ReadSettings> ReadSettingsFromArgs(const Args& args) {

@@ -41,7 +41,9 @@ StatusOr<pipeline::PreparedScan> PrepareScanFromArgs(const Args& args, const io:
 // "a,b,c": comma-separated finite numbers (for --initial-transform).
 StatusOr<std::vector<double>> ParseNumberList(const std::string& text, const char* flag);
 
-// Prints "deltavol <command>: message" and maps the status to an exit code.
+// The exit code of a status (docs/cli.md).
+int ExitCodeOf(const Status& status);
+// Prints "deltavol <command>: message" and returns ExitCodeOf(status).
 int Fail(const char* command, const Status& status);
 
 // Merges two flag sets.

@@ -35,6 +35,7 @@ Commands that talk to the daemon deltavold (--server HOST:PORT, default 127.0.0.
   list          List jobs (filters: state, labels).
   health        The server's health (grpc.health.v1).
   capabilities  The server's versions, limits and formats.
+  batch         Submit every part of a CSV manifest, follow them, write a summary table.
 
 Run 'deltavol <command> --help' for the options of a command.
 
@@ -78,6 +79,7 @@ int main(int argc, char** argv) {
     if (args[0] == "list") return deltavol::cli::RunList(args);
     if (args[0] == "health") return deltavol::cli::RunHealth(args);
     if (args[0] == "capabilities") return deltavol::cli::RunCapabilities(args);
+    if (args[0] == "batch") return deltavol::cli::RunBatch(args);
   } catch (const std::exception& e) {
     // Third-party code (TBB, Embree, std::bad_alloc) is caught once, here.
     spdlog::error("internal error: {}", e.what());

@@ -8,6 +8,8 @@ namespace deltavol::testing {
 struct CliRun {
   int exit_code;
   std::string out;  // stdout, then "[stderr]" and stderr
+  std::string stdout_text;
+  std::string stderr_text;
 };
 
 CliRun Deltavol(const std::string& args);

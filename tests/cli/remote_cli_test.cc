@@ -1,0 +1,184 @@
+// The deltavol client commands end to end against a real deltavold process: submit --wait with
+// --json and --out, batch of several parts sharing one mesh (uploaded once; re-run idempotent),
+// cancel, get/list/health/capabilities, exit codes, progress as plain lines without a terminal
+// and as a redrawn bar on one.
+#include <gtest/gtest.h>
+
+#include <filesystem>
+#include <fstream>
+
+#include "cli/cli_support.h"
+#include "common/json_value.h"
+#include "server/daemon_process.h"
+#include "support/shapes.h"
+
+namespace deltavol::testing {
+namespace {
+
+const std::string kCase =
+    " --part cylinder --size-mm 20 --max-edge-mm 1 --spacing-mm 0.3 --dent-radius-mm 4"
+    " --dent-depth-mm 1";
+
+class RemoteCliTest : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    dir_ = new std::string(TempPath("remote-cli"));
+    std::filesystem::remove_all(*dir_);
+    for (int seed : {51, 52, 53}) {
+      const auto r = Deltavol("synth" + kCase + " --seed " + std::to_string(seed) + " --out " +
+                              *dir_ + "/case" + std::to_string(seed));
+      ASSERT_EQ(r.exit_code, 0) << r.out;
+    }
+    daemon_ = new DaemonProcess({DELTAVOLD_BIN, "--listen", "127.0.0.1:0", "--data-dir",
+                                 *dir_ + "/data", "--workers", "1"});
+    server_ = new std::string(" --server 127.0.0.1:" + std::to_string(daemon_->Port()));
+  }
+  static void TearDownTestSuite() {
+    daemon_->Kill(SIGTERM);
+    EXPECT_EQ(daemon_->Wait(), 0);
+    delete daemon_;
+    delete server_;
+    delete dir_;
+  }
+  static std::string Case(int seed) { return *dir_ + "/case" + std::to_string(seed); }
+  static JsonValue Json(const CliRun& r) {
+    auto j = ParseJson(r.stdout_text);
+    EXPECT_TRUE(j.ok()) << r.out;
+    return j.ok() ? *j : JsonValue();
+  }
+
+  static std::string* dir_;
+  static std::string* server_;
+  static DaemonProcess* daemon_;
+};
+std::string* RemoteCliTest::dir_ = nullptr;
+std::string* RemoteCliTest::server_ = nullptr;
+DaemonProcess* RemoteCliTest::daemon_ = nullptr;
+
+TEST_F(RemoteCliTest, SubmitWaitMatchesTheLocalRunAndPrintsOneJsonDocument) {
+  const std::string c = Case(51);
+  const auto local = Deltavol("run --mesh " + c + "/ref.stl --scan " + c + "/scan.ply --out " +
+                              c + "/local --json");
+  ASSERT_EQ(local.exit_code, 0) << local.out;
+  const auto r = Deltavol("submit" + *server_ + " --mesh " + c + "/ref.stl --scan " + c +
+                          "/scan.ply --labels part_id=P-51 --wait --out " + c + "/remote --json");
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  const JsonValue job = Json(r);
+  EXPECT_EQ(job.Find("state")->as_string(), "SUCCEEDED");
+  const double remote_volume = job.Find("result")->Find("total_volume_mm3")->as_number();
+  EXPECT_DOUBLE_EQ(remote_volume, Json(local).Find("total_volume_mm3")->as_number());
+  for (const char* f : {"delta.stl", "region-0.stl", "report.json"}) {
+    EXPECT_TRUE(std::filesystem::exists(c + "/remote/" + f)) << f;
+  }
+  std::ifstream a(c + "/remote/delta.stl", std::ios::binary), b(c + "/local/delta.stl", std::ios::binary);
+  EXPECT_EQ(std::string(std::istreambuf_iterator<char>(a), {}),
+            std::string(std::istreambuf_iterator<char>(b), {}));
+  // Not a terminal: progress is plain lines, never a carriage return.
+  EXPECT_EQ(r.stderr_text.find('\r'), std::string::npos);
+  EXPECT_NE(r.stderr_text.find("RUNNING"), std::string::npos) << r.stderr_text;
+
+  // get / list see it; get of an unknown job is exit 2.
+  const std::string id = job.Find("id")->as_string();
+  const auto g = Deltavol("get " + id + *server_ + " --json");
+  ASSERT_EQ(g.exit_code, 0);
+  EXPECT_EQ(Json(g).Find("id")->as_string(), id);
+  const auto l = Deltavol("list" + *server_ + " --labels part_id=P-51 --json");
+  ASSERT_EQ(l.exit_code, 0);
+  EXPECT_EQ(Json(l).Find("jobs")->items().size(), 1u);
+  EXPECT_EQ(Deltavol("get j-0000000000000000" + *server_).exit_code, 2);
+}
+
+TEST_F(RemoteCliTest, BatchUploadsASharedMeshOnceAndIsIdempotent) {
+  const std::string m = *dir_ + "/batch.csv";
+  {
+    std::ofstream f(m);
+    f << "# three scans of one part\nmesh,scan,part_id,priority\n";
+    for (int seed : {51, 52, 53}) {
+      f << "case" << seed << "/ref.stl,case" << seed << "/scan.ply,B-" << seed << ","
+        << (seed == 53 ? 5 : 0) << "\n";
+    }
+  }
+  const std::string out = *dir_ + "/batch-out";
+  const auto r = Deltavol("batch " + m + *server_ + " --out " + out + " --json");
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  const JsonValue s = Json(r);
+  const auto& parts = s.Find("parts")->items();
+  ASSERT_EQ(parts.size(), 3u);
+  for (const auto& p : parts) {
+    EXPECT_EQ(p.Find("state")->as_string(), "SUCCEEDED") << p.Find("error")->as_string();
+    EXPECT_GT(p.Find("volume_mm3")->as_number(), 0);
+    EXPECT_TRUE(std::filesystem::exists(out + "/" + p.Find("part_id")->as_string() + "/delta.stl"));
+  }
+  // The three rows name three identical mesh files: one upload at most (case51's mesh may
+  // already be on the server from another test), the three scans at most three.
+  EXPECT_LE(s.Find("uploaded_files")->as_number(), 4);
+  EXPECT_GE(s.Find("reused_files")->as_number(), 2);
+  std::ifstream summary(out + "/summary.csv");
+  std::string header;
+  std::getline(summary, header);
+  EXPECT_EQ(header.rfind("part_id,job_id,state,volume_mm3", 0), 0u) << header;
+
+  // The same manifest again: the same jobs, nothing uploaded.
+  const auto again = Deltavol("batch " + m + *server_ + " --json");
+  ASSERT_EQ(again.exit_code, 0) << again.out;
+  const JsonValue s2 = Json(again);
+  EXPECT_EQ(s2.Find("uploaded_files")->as_number(), 0);
+  for (size_t i = 0; i < 3; ++i) {
+    EXPECT_EQ(s2.Find("parts")->items()[i].Find("job_id")->as_string(),
+              parts[i].Find("job_id")->as_string());
+  }
+  // A bad manifest names the line.
+  {
+    std::ofstream f(*dir_ + "/bad.csv");
+    f << "mesh,scan\ncase51/ref.stl,missing.ply\n";
+  }
+  const auto bad = Deltavol("batch " + *dir_ + "/bad.csv" + *server_);
+  EXPECT_EQ(bad.exit_code, 2);
+  EXPECT_NE(bad.out.find("bad.csv:2"), std::string::npos) << bad.out;
+}
+
+TEST_F(RemoteCliTest, CancelAQueuedJob) {
+  // One worker: the second job waits behind the first.
+  const std::string c = Case(52);
+  const std::string submit = "submit" + *server_ + " --mesh " + c + "/ref.stl --scan " + c +
+                             "/scan.ply --skip-cache --json";
+  const auto first = Deltavol(submit);
+  const auto second = Deltavol(submit);
+  ASSERT_EQ(first.exit_code, 0) << first.out;
+  ASSERT_EQ(second.exit_code, 0) << second.out;
+  const std::string id = Json(second).Find("id")->as_string();
+  const auto cancel = Deltavol("cancel " + id + *server_ + " --json");
+  ASSERT_EQ(cancel.exit_code, 0) << cancel.out;
+  const auto watch = Deltavol("watch " + id + *server_ + " --json");
+  EXPECT_EQ(watch.exit_code, 4) << watch.out;  // cancelled
+  EXPECT_EQ(Json(watch).Find("state")->as_string(), "CANCELLED");
+  EXPECT_EQ(Deltavol("watch " + Json(first).Find("id")->as_string() + *server_).exit_code, 0);
+}
+
+TEST_F(RemoteCliTest, HealthCapabilitiesAndAnUnreachableServer) {
+  const auto h = Deltavol("health" + *server_ + " --json");
+  EXPECT_EQ(h.exit_code, 0);
+  EXPECT_EQ(Json(h).Find("status")->as_string(), "SERVING");
+  const auto caps = Deltavol("capabilities" + *server_);
+  ASSERT_EQ(caps.exit_code, 0);
+  EXPECT_TRUE(Json(caps).Find("pipeline_version") != nullptr);
+  const auto down = Deltavol("health --server 127.0.0.1:1 --retries 0 --deadline 2");
+  EXPECT_EQ(down.exit_code, 5) << down.out;
+}
+
+TEST_F(RemoteCliTest, ProgressIsARedrawnBarOnATerminal) {
+  // script(1) gives the command a pseudo-terminal for stdout and stderr.
+  const std::string c = Case(53);
+  const std::string cmd = std::string(DELTAVOL_BIN) + " submit" + *server_ + " --mesh " + c +
+                          "/ref.stl --scan " + c + "/scan.ply --skip-cache --wait";
+  const std::string log = *dir_ + "/tty.txt";
+  const std::string run = "script -qec '" + cmd + "' " + log + " > /dev/null 2>&1";
+  ASSERT_EQ(std::system(run.c_str()), 0);
+  std::ifstream in(log);
+  const std::string text((std::istreambuf_iterator<char>(in)), {});
+  EXPECT_NE(text.find('\r'), std::string::npos) << text;
+  EXPECT_NE(text.find("SUCCEEDED"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace deltavol::testing
