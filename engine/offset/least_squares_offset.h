@@ -10,8 +10,17 @@
 // with lambda = smoothness x (points per internal node): a membrane that fills nodes no point
 // reaches, weak against the data where points are dense. Boundary offsets are 0. Solved with
 // Eigen's sparse Cholesky (SimplicialLDLT).
+//
+// Across sharp edges (the paper's Fig. 21a limit) vertex normals fan out: on a 90-degree edge
+// the top face's nodes, moved down, and the front face's, moved in, sweep the same damaged
+// surface twice and the shell folds. Such a segment is offset along one common direction d
+// instead (CommonOffsetDirection): every node moves along d, and each point is matched to the
+// place where the line through it along d crosses M_segmented (not to its closest point), so the
+// fitted surface is a height field over the segment along d and cannot fold:
+//   p = x + o(x) d,   o(x) = sum_k b_k o_k at the crossing x.
 #pragma once
 
+#include <optional>
 #include <span>
 
 #include "common/cancel.h"
@@ -26,9 +35,19 @@ struct LeastSquaresSettings {
   double smoothness = 0.01;  // measured on generated parts: docs/accuracy.md
 };
 
+// normals: #V unit node directions (outward); offsets are along them. With `common_direction`
+// set, every node moves along it instead and points are matched along it (above).
 StatusOr<OffsetResult> LeastSquaresOffset(const mesh::Submesh& segment,
                                           std::span<const Vec3> normals,
                                           std::span<const Vec3> points,
-                                          const LeastSquaresSettings& settings);
+                                          const LeastSquaresSettings& settings,
+                                          const std::optional<Vec3>& common_direction = {});
+
+// The direction to offset a segment along when it spans a sharp edge: the normalised
+// area-weighted mean of its face normals, if two adjacent faces meet at more than
+// `sharp_edge_deg` (dihedral turn between their normals) and every face sees that direction at
+// less than 80 degrees (so lines along it cross the segment once). nullopt otherwise (smooth
+// segments keep their vertex normals), and always for sharp_edge_deg <= 0.
+std::optional<Vec3> CommonOffsetDirection(const TriangleMesh& segment, double sharp_edge_deg);
 
 }  // namespace deltavol::offset

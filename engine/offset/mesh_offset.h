@@ -32,6 +32,9 @@ struct OffsetSettings {
   double smoothness = 0.01;  // least squares: membrane weight per point per node
   int max_iterations = 50;  // Algorithm 1
   double tolerance_mm = 1e-4;  // mean |node move| of an iteration below which it stops
+  // Least squares: a segment with a dihedral turn above this between adjacent faces is offset
+  // along one common direction (least_squares_offset.h: CommonOffsetDirection); 0 = never.
+  double sharp_edge_deg = 30;
 };
 
 struct OffsetResult {

@@ -165,8 +165,11 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     if (s.offset.method == offset::OffsetSettings::Method::kPaper) {
       DELTAVOL_ASSIGN_OR_RETURN(off, offset::OffsetSegment(sub, sub_normals, pts, s.offset, cancel));
     } else {
+      // Across a sharp edge, one common direction instead of the fanning vertex normals.
+      const std::optional<Vec3> along =
+          offset::CommonOffsetDirection(sub.mesh, s.offset.sharp_edge_deg);
       DELTAVOL_ASSIGN_OR_RETURN(off, offset::LeastSquaresOffset(sub, sub_normals, pts,
-                                                                {s.offset.smoothness}));
+                                                                {s.offset.smoothness}, along));
     }
     volume::VolumeSettings vs = s.volume;
     vs.check_self_intersections = false;  // only for the regions kept, below

@@ -76,6 +76,7 @@ void Visit(PipelineSettings& s, V& v) {
     v.Field("smoothness", s.offset.smoothness);
     v.Field("max_iterations", s.offset.max_iterations);
     v.Field("tolerance_mm", s.offset.tolerance_mm);
+    v.Field("sharp_edge_deg", s.offset.sharp_edge_deg);
   });
   v.Section("excess", [&] { v.Field("enabled", s.excess.enabled); });
   v.Section("volume", [&] {

@@ -178,8 +178,13 @@ uint64_t CountSelfIntersections(const TriangleMesh& shell) {
       const Vec3 n = (shell.vertices[f[1]] - shell.vertices[f[0]])
                          .cross(shell.vertices[f[2]] - shell.vertices[f[0]]);
       if (std::abs(n.normalized().dot(dir)) < 1e-3) continue;
-      const bool touches = f[0] == e[0] || f[1] == e[0] || f[2] == e[0] || f[0] == e[1] ||
-                           f[1] == e[1] || f[2] == e[1];
+      // Contacts at a shared corner are not crossings, also where the corner is shared by
+      // position only: a node left on the CAD surface (offset 0) sits where its top twin is.
+      bool touches = false;
+      for (int32_t v : f) {
+        const Vec3& p = shell.vertices[v];
+        touches |= v == e[0] || v == e[1] || (p - a).norm() <= eps || (p - b).norm() <= eps;
+      }
       if (!touches) ++crossings;
     }
   }

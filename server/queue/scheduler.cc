@@ -63,12 +63,13 @@ Status Scheduler::Start() {
   return OkStatus();
 }
 
-StatusOr<v1::Job> Scheduler::Enqueue(const v1::Job& job) {
+StatusOr<v1::Job> Scheduler::Enqueue(const v1::Job& job, bool* queue_full) {
+  *queue_full = false;
   {
     std::lock_guard<std::mutex> lock(mu_);
     if (draining_) return Status(StatusCode::kUnavailable, "the server is shutting down");
   }
-  DELTAVOL_ASSIGN_OR_RETURN(v1::Job stored, store_->Insert(job, options_.max_queued));
+  DELTAVOL_ASSIGN_OR_RETURN(v1::Job stored, store_->Insert(job, options_.max_queued, queue_full));
   if (stored.id() == job.id()) {
     log_->info("job {}: {} (priority {}, mesh {}, scan {})", job.id(),
                job.state() == v1::QUEUED ? "queued" : "result from cache",

@@ -55,8 +55,8 @@ class Scheduler {
 
   // Stores `job` (QUEUED, or already SUCCEEDED for a result-cache hit). Returns the stored job:
   // the existing one for a repeated request_id. UNAVAILABLE while draining; RESOURCE_EXHAUSTED
-  // when the queue is full.
-  StatusOr<v1::Job> Enqueue(const v1::Job& job);
+  // with *queue_full set when the queue is full.
+  StatusOr<v1::Job> Enqueue(const v1::Job& job, bool* queue_full);
   // The stored job with the live stage and progress of a running one.
   StatusOr<v1::Job> Get(const std::string& id);
   // QUEUED -> CANCELLED at once; RUNNING: the token fires, the worker ends it CANCELLED.

@@ -103,6 +103,7 @@ StatusOr<pipeline::PipelineSettings> SettingsFromProto(const v1::PipelineSetting
   In(off.has_smoothness(), off.smoothness(), &s.offset.smoothness);
   In(off.has_max_iterations(), off.max_iterations(), &s.offset.max_iterations);
   In(off.has_tolerance_mm(), off.tolerance_mm(), &s.offset.tolerance_mm);
+  In(off.has_sharp_edge_deg(), off.sharp_edge_deg(), &s.offset.sharp_edge_deg);
 
   In(p.excess().has_enabled(), p.excess().enabled(), &s.excess.enabled);
   In(p.volume().has_flatten_boundary(), p.volume().flatten_boundary(),
@@ -186,6 +187,7 @@ v1::PipelineSettings SettingsToProto(const pipeline::PipelineSettings& s) {
   off->set_smoothness(s.offset.smoothness);
   off->set_max_iterations(s.offset.max_iterations);
   off->set_tolerance_mm(s.offset.tolerance_mm);
+  off->set_sharp_edge_deg(s.offset.sharp_edge_deg);
 
   p.mutable_excess()->set_enabled(s.excess.enabled);
   p.mutable_volume()->set_flatten_boundary(s.volume.flatten_boundary);

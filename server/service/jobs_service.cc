@@ -210,9 +210,10 @@ grpc::Status JobsService::DoSubmit(const v1::SubmitRequest& req, v1::Job* respon
       *job.mutable_finish_time() = job.create_time();
     }
   }
-  auto stored = scheduler_->Enqueue(job);
+  bool queue_full = false;
+  auto stored = scheduler_->Enqueue(job, &queue_full);
   if (!stored.ok()) {
-    if (stored.status().code() == StatusCode::kResourceExhausted) {
+    if (queue_full) {
       google::rpc::RetryInfo retry;
       retry.mutable_retry_delay()->set_seconds(options_.retry_after_s);
       return WithDetail(grpc::StatusCode::RESOURCE_EXHAUSTED, stored.status().message(), retry);

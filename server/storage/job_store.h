@@ -29,9 +29,11 @@ class JobStore {
   virtual ~JobStore() = default;
 
   // Stores a new job (request.request_id may be empty). If a job with the same non-empty
-  // request_id exists, stores nothing and returns that job instead. RESOURCE_EXHAUSTED if the job
-  // is QUEUED and `max_queued` jobs already are (checked in the same transaction).
-  virtual StatusOr<v1::Job> Insert(const v1::Job& job, int64_t max_queued) = 0;
+  // request_id exists, stores nothing and returns that job instead. If the job is QUEUED and
+  // `max_queued` jobs already are (checked in the same transaction), stores nothing, sets
+  // *queue_full and returns RESOURCE_EXHAUSTED (a full disk is RESOURCE_EXHAUSTED too, without
+  // *queue_full: only a full queue is worth retrying soon).
+  virtual StatusOr<v1::Job> Insert(const v1::Job& job, int64_t max_queued, bool* queue_full) = 0;
   // NOT_FOUND for an unknown id.
   virtual StatusOr<v1::Job> Get(const std::string& id) = 0;
   // Replaces a job's record if its stored state and attempt equal the expected ones (fencing:

@@ -152,8 +152,10 @@ StatusOr<std::unique_ptr<SqliteJobStore>> SqliteJobStore::Open(const std::string
 
 SqliteJobStore::~SqliteJobStore() { sqlite3_close(db_); }
 
-StatusOr<v1::Job> SqliteJobStore::Insert(const v1::Job& job, int64_t max_queued) {
+StatusOr<v1::Job> SqliteJobStore::Insert(const v1::Job& job, int64_t max_queued,
+                                         bool* queue_full) {
   std::lock_guard<std::mutex> lock(mu_);
+  *queue_full = false;
   Transaction tx(db_);
   DELTAVOL_RETURN_IF_ERROR(tx.status());
   const std::string& rid = job.request().request_id();
@@ -167,6 +169,7 @@ StatusOr<v1::Job> SqliteJobStore::Insert(const v1::Job& job, int64_t max_queued)
     c.Bind(1, v1::QUEUED);
     if (c.Step() != SQLITE_ROW) return c.Error("count");
     if (c.Int(0) >= max_queued) {
+      *queue_full = true;
       return ResourceExhaustedError("the job queue is full (" + std::to_string(c.Int(0)) +
                                     " queued, --max-queued " + std::to_string(max_queued) + ")");
     }

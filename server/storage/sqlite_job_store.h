@@ -18,7 +18,7 @@ class SqliteJobStore : public JobStore {
   static StatusOr<std::unique_ptr<SqliteJobStore>> Open(const std::string& path);
   ~SqliteJobStore() override;
 
-  StatusOr<v1::Job> Insert(const v1::Job& job, int64_t max_queued) override;
+  StatusOr<v1::Job> Insert(const v1::Job& job, int64_t max_queued, bool* queue_full) override;
   StatusOr<v1::Job> Get(const std::string& id) override;
   Status Update(const v1::Job& job, v1::JobState expected_state, int expected_attempt) override;
   StatusOr<std::optional<v1::Job>> ClaimNext() override;

@@ -3,6 +3,7 @@
 #include <random>
 
 #include "mesh/analysis.h"
+#include "mesh/normals.h"
 #include "mesh/refine.h"
 #include "mesh/submesh.h"
 #include "mesh/topology.h"
@@ -158,6 +159,90 @@ TEST(DeltaVolume, FlatteningMovesBoundaryNodesWithinTheCadPlane) {
   for (size_t v = 0; v < patch.mesh.vertices.size(); ++v) {
     if (off->boundary[v]) EXPECT_NEAR(dv.shell.vertices[v].z(), 0, 1e-9);  // stays on z = 0
   }
+}
+
+// An L-shaped patch around the edge x-axis of a part occupying y < 0, z < 0: the top face z = 0
+// (y = u for u < 0) and the front face y = 0 (z = -u for u > 0), outward normals +z and +y;
+// x in [0, 5], u in [-2.5, 2.5] (arc length across the edge), grid step 0.25 mm.
+Vec3 LPoint(double x, double u) { return u < 0 ? Vec3(x, u, 0) : Vec3(x, 0, -u); }
+
+mesh::Submesh LPatch() {
+  mesh::Submesh s;
+  const int nx = 20, nu = 20;
+  for (int i = 0; i <= nx; ++i) {
+    for (int j = 0; j <= nu; ++j) s.mesh.vertices.push_back(LPoint(0.25 * i, -2.5 + 0.25 * j));
+  }
+  auto id = [&](int i, int j) { return i * (nu + 1) + j; };
+  for (int i = 0; i < nx; ++i) {
+    for (int j = 0; j < nu; ++j) {
+      // Diagonals towards the centre, as FlatPatch: no interior edge joins two boundary nodes.
+      const bool towards = (i < nx / 2) == (j < nu / 2);
+      const std::array<Tri, 2> cell =
+          towards ? std::array<Tri, 2>{Tri(id(i, j), id(i + 1, j), id(i + 1, j + 1)),
+                                       Tri(id(i, j), id(i + 1, j + 1), id(i, j + 1))}
+                  : std::array<Tri, 2>{Tri(id(i, j), id(i + 1, j), id(i, j + 1)),
+                                       Tri(id(i + 1, j), id(i + 1, j + 1), id(i, j + 1))};
+      for (Tri t : cell) {
+        const Vec3& a = s.mesh.vertices[t[0]];
+        const Vec3 n = (s.mesh.vertices[t[1]] - a).cross(s.mesh.vertices[t[2]] - a);
+        const Vec3 out = (j < nu / 2) ? Vec3(0, 0, 1) : Vec3(0, 1, 0);
+        if (n.dot(out) < 0) std::swap(t[1], t[2]);
+        s.mesh.faces.push_back(t);
+      }
+    }
+  }
+  return s;
+}
+
+TEST(CommonOffsetDirection, OnlyForSegmentsAcrossSharpEdgesThatSeeOneDirection) {
+  EXPECT_FALSE(offset::CommonOffsetDirection(FlatPatch(10, 0.25).mesh, 30).has_value());
+  const mesh::Submesh l = LPatch();
+  const auto d = offset::CommonOffsetDirection(l.mesh, 30);
+  ASSERT_TRUE(d.has_value());
+  EXPECT_NEAR((*d - Vec3(0, 1, 1).normalized()).norm(), 0, 1e-9);
+  EXPECT_FALSE(offset::CommonOffsetDirection(l.mesh, 0).has_value());   // disabled
+  // A gentle 20-degree fold is not a sharp edge at 30 degrees.
+  TriangleMesh fold;
+  fold.vertices = {Vec3(0, 0, 0), Vec3(1, 0, 0), Vec3(0.5, -1, 0),
+                   Vec3(0.5, std::cos(20 * M_PI / 180), -std::sin(20 * M_PI / 180))};
+  fold.faces = {Tri(0, 2, 1), Tri(0, 1, 3)};
+  EXPECT_FALSE(offset::CommonOffsetDirection(fold, 30).has_value());
+  EXPECT_TRUE(offset::CommonOffsetDirection(fold, 10).has_value());
+  // A fin (two faces back to back, 180 degrees): no direction is seen from both.
+  TriangleMesh fin;
+  fin.vertices = {Vec3(0, 0, 0), Vec3(1, 0, 0), Vec3(0, 1, 0), Vec3(0, 1, -1e-3)};
+  fin.faces = {Tri(0, 1, 2), Tri(0, 3, 1)};  // the second folded back under the first
+  EXPECT_FALSE(offset::CommonOffsetDirection(fin, 30).has_value());
+}
+
+TEST(LeastSquaresOffset, AlongACommonDirectionAcrossASharpEdgeIsExactAndDoesNotFold) {
+  // A bump across the edge, offset along d = (0, 1, 1)/sqrt(2):
+  //   p = X(x, u) - 0.3 sin(pi x / 5) sin(pi (u + 2.5) / 5) d.
+  // Volume between the L surface and the offset surface: integral of |o| (d . n) dA with
+  // d . n = 1/sqrt(2) on both faces: 0.3 (10 / pi)^2 / sqrt(2).
+  const mesh::Submesh l = LPatch();
+  const Vec3 d = Vec3(0, 1, 1).normalized();
+  std::vector<Vec3> pts;
+  for (double x = 0.05; x < 5; x += 0.1) {
+    for (double u = -2.45; u < 2.5; u += 0.1) {
+      const double o = -0.3 * std::sin(M_PI * x / 5) * std::sin(M_PI * (u + 2.5) / 5);
+      pts.push_back(LPoint(x, u) + o * d);
+    }
+  }
+  const std::vector<Vec3> normals = mesh::VertexNormals(l.mesh, mesh::BuildTopology(l.mesh));
+  offset::OffsetResult a, b;
+  testing::WithThreads(1, [&] { a = *offset::LeastSquaresOffset(l, normals, pts, {}, d); });
+  testing::WithThreads(4, [&] { b = *offset::LeastSquaresOffset(l, normals, pts, {}, d); });
+  EXPECT_EQ(a.positions, b.positions);
+  // The node on the edge at x = 2.5 moves by the full 0.3 along d.
+  const size_t mid = 10 * 21 + 10;
+  EXPECT_NEAR(a.offsets[mid], -0.3, 0.01);
+  EXPECT_NEAR((a.positions[mid] - (l.mesh.vertices[mid] - 0.3 * d)).norm(), 0, 0.01);
+  const auto dv = volume::BuildDeltaVolume(l, a, {});
+  const double truth = 0.3 * 100 / (M_PI * M_PI) / std::sqrt(2.0);
+  EXPECT_NEAR(dv.volume_mm3, truth, 0.01 * truth);
+  EXPECT_TRUE(dv.closed);
+  EXPECT_EQ(volume::CountSelfIntersections(dv.shell), 0u);
 }
 
 }  // namespace

@@ -145,6 +145,29 @@ TEST_F(JobsRpcTest, JobMatchesTheLocalRunWithOneAndTwoThreads) {
   }
 }
 
+TEST_F(JobsRpcTest, TwoWorkersRunJobsAtOnceWithTheSameResults) {
+  Gate gate;
+  server::DaemonOptions o = gate.Install();
+  o.workers = 2;
+  o.job_threads = 1;  // one arena of one thread per job: the two jobs truly overlap
+  Start(o);
+  const pipeline::JobOutput a_local = LocalRun(*sample_, 1), b_local = LocalRun(*other_, 1);
+  v1::SubmitRequest a = UploadSample(*client_, *sample_), b = UploadSample(*client_, *other_);
+  auto ja = client_->Submit(a), jb = client_->Submit(b);
+  ASSERT_TRUE(ja.ok() && jb.ok());
+  // Both are held RUNNING at the same time, then released together.
+  ASSERT_TRUE(gate.WaitEntered(ja->id()));
+  ASSERT_TRUE(gate.WaitEntered(jb->id()));
+  EXPECT_EQ(client_->Get(ja->id())->state(), v1::RUNNING);
+  EXPECT_EQ(client_->Get(jb->id())->state(), v1::RUNNING);
+  gate.Open();
+  const v1::Job da = WaitFinished(*client_, ja->id()), db = WaitFinished(*client_, jb->id());
+  ASSERT_EQ(da.state(), v1::SUCCEEDED);
+  ASSERT_EQ(db.state(), v1::SUCCEEDED);
+  EXPECT_EQ(*client_->Read(da.result().outputs(0).digest()), a_local.files[0].bytes);
+  EXPECT_EQ(*client_->Read(db.result().outputs(0).digest()), b_local.files[0].bytes);
+}
+
 TEST_F(JobsRpcTest, ResultCacheAndBvhCache) {
   Start();
   v1::SubmitRequest req = UploadSample(*client_, *sample_);
