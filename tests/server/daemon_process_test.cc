@@ -86,6 +86,41 @@ TEST(DaemonProcessTest, SigkillMidJobLosesNothingAndResultsMatchTheLocalRun) {
   EXPECT_EQ(d.Wait(), 0) << d.Log();
 }
 
+// A job that was running every time the daemon died is failed after --max-attempts, instead of
+// killing the daemon again at every restart (a poison input).
+TEST(DaemonProcessTest, AJobInterruptedMaxAttemptsTimesFailsWithTheReason) {
+  const std::string dir = TempPath("deltavold-poison");
+  std::filesystem::remove_all(dir);
+  const SampleFiles sample = MakeSample(24);
+  std::string id;
+  {
+    DaemonProcess d({DELTAVOLD_BIN, "--listen", "127.0.0.1:0", "--data-dir", dir,
+                     "--max-attempts", "1"});
+    auto c = ConnectTo(d.Port());
+    auto job = c->Submit(UploadSample(*c, sample));
+    ASSERT_TRUE(job.ok());
+    id = job->id();
+    bool running = false;
+    for (int i = 0; i < 4000 && !running; ++i) {
+      running = c->Get(id)->state() == v1::RUNNING;
+      if (!running) std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    }
+    ASSERT_TRUE(running);
+    d.Kill(SIGKILL);
+    d.Wait();
+  }
+  DaemonProcess d({DELTAVOLD_BIN, "--listen", "127.0.0.1:0", "--data-dir", dir,
+                   "--max-attempts", "1"});
+  auto c = ConnectTo(d.Port());
+  auto job = c->Get(id);
+  ASSERT_TRUE(job.ok());
+  EXPECT_EQ(job->state(), v1::FAILED);
+  EXPECT_NE(job->error().message().find("stopped 1 times"), std::string::npos)
+      << job->error().message();
+  d.Kill(SIGTERM);
+  EXPECT_EQ(d.Wait(), 0);
+}
+
 // ExecStart of deploy/systemd/deltavold.service, with the binary from this build and the data
 // dir and address of the test appended (later flags override earlier ones).
 TEST(DaemonProcessTest, SystemdUnitCommandLineStartsTheDaemon) {
