@@ -4,10 +4,11 @@
 //  - latency of a small job (Submit -> Watch -> SUCCEEDED, blobs already uploaded) against the
 //    same job run locally (pipeline::RunJob);
 //  - jobs/s for a queue of N scans of one part with the BVH cache and without it (same scans).
-// Usage: daemon_bench [--jobs N] (default 100).
+// Upload numbers are medians of 3 runs. Usage: daemon_bench [--jobs N] (default 100).
 #include <fcntl.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 #include <cstring>
@@ -76,6 +77,7 @@ std::unique_ptr<client::Client> ConnectTo(const server::Daemon& d) {
 // *stream_mbs: from the first chunk sent to the blob stored (without the client's own SHA-256).
 std::pair<double, double> UploadThroughput(const std::string& dir, const std::string& data,
                                            double* stream_mbs) {
+  std::filesystem::create_directories(dir);
   auto d = StartDaemon(dir + "/upload", 0);
   auto c = ConnectTo(*d);
   const auto t0 = Clock::now();
@@ -142,16 +144,27 @@ int main(int argc, char** argv) {
   const std::string dir = bench::ScratchDir() + "/daemon_bench";
   std::filesystem::create_directories(dir);
 
-  std::string blob(256u << 20, '\0');
-  std::mt19937_64 rng(1);
-  for (size_t i = 0; i + 8 <= blob.size(); i += 8) {
-    const uint64_t v = rng();
-    std::memcpy(&blob[i], &v, 8);
+  // Upload: median of 3 runs, each a fresh 256 MiB blob against the local floor of the same bytes.
+  std::vector<double> up_runs, stream_runs, floor_runs;
+  for (int rep = 0; rep < 3; ++rep) {
+    std::string blob(256u << 20, '\0');
+    std::mt19937_64 rng(1 + rep);
+    for (size_t i = 0; i + 8 <= blob.size(); i += 8) {
+      const uint64_t v = rng();
+      std::memcpy(&blob[i], &v, 8);
+    }
+    double stream = 0;
+    const auto [up, fl] = UploadThroughput(dir + "/u" + std::to_string(rep), blob, &stream);
+    up_runs.push_back(up);
+    stream_runs.push_back(stream);
+    floor_runs.push_back(fl);
   }
-  double stream_mbs = 0;
-  const auto [upload_mbs, floor_mbs] = UploadThroughput(dir, blob, &stream_mbs);
-  blob.clear();
-  blob.shrink_to_fit();
+  auto median = [](std::vector<double> v) {
+    std::sort(v.begin(), v.end());
+    return v[v.size() / 2];
+  };
+  const double upload_mbs = median(up_runs), stream_mbs = median(stream_runs),
+               floor_mbs = median(floor_runs);
 
   // Small job latency: daemon vs local, same inputs.
   const Case small = MakeCase(5, 20, 1.0, 0.3);  // 6k triangles, ~20k points
