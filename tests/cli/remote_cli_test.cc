@@ -138,21 +138,24 @@ TEST_F(RemoteCliTest, BatchUploadsASharedMeshOnceAndIsIdempotent) {
 }
 
 TEST_F(RemoteCliTest, CancelAQueuedJob) {
-  // One worker: the second job waits behind the first.
   const std::string c = Case(52);
   const std::string submit = "submit" + *server_ + " --mesh " + c + "/ref.stl --scan " + c +
                              "/scan.ply --skip-cache --json";
+  // One worker: the third job waits behind two others when it is cancelled.
   const auto first = Deltavol(submit);
   const auto second = Deltavol(submit);
+  const auto third = Deltavol(submit);
   ASSERT_EQ(first.exit_code, 0) << first.out;
   ASSERT_EQ(second.exit_code, 0) << second.out;
-  const std::string id = Json(second).Find("id")->as_string();
+  ASSERT_EQ(third.exit_code, 0) << third.out;
+  const std::string id = Json(third).Find("id")->as_string();
   const auto cancel = Deltavol("cancel " + id + *server_ + " --json");
   ASSERT_EQ(cancel.exit_code, 0) << cancel.out;
   const auto watch = Deltavol("watch " + id + *server_ + " --json");
   EXPECT_EQ(watch.exit_code, 4) << watch.out;  // cancelled
   EXPECT_EQ(Json(watch).Find("state")->as_string(), "CANCELLED");
   EXPECT_EQ(Deltavol("watch " + Json(first).Find("id")->as_string() + *server_).exit_code, 0);
+  EXPECT_EQ(Deltavol("watch " + Json(second).Find("id")->as_string() + *server_).exit_code, 0);
 }
 
 TEST_F(RemoteCliTest, HealthCapabilitiesAndAnUnreachableServer) {
