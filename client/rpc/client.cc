@@ -152,6 +152,11 @@ StatusOr<v1::Digest> Client::Upload(std::string_view data, const ByteProgress& p
         v1::WriteResponse resp;
         auto writer = impl_->cas->Write(ctx, &resp);
         int64_t offset = qresp.committed_size();
+        if (offset < 0 || offset > size) {
+          return grpc::Status(grpc::StatusCode::INTERNAL,
+                              "the server reports " + std::to_string(offset) +
+                                  " bytes committed of a " + std::to_string(size) + "-byte blob");
+        }
         // One request reused for every chunk: its buffer is allocated (and paged in) once.
         v1::WriteRequest req;
         *req.mutable_digest() = d;
@@ -166,7 +171,14 @@ StatusOr<v1::Digest> Client::Upload(std::string_view data, const ByteProgress& p
           if (progress) progress(offset, size);
         } while (offset < size);
         writer->WritesDone();
-        return writer->Finish();
+        grpc::Status done = writer->Finish();
+        if (done.ok() && resp.committed_size() != size) {
+          // The stream ended before the blob was complete: resume (retried as UNAVAILABLE).
+          return grpc::Status(grpc::StatusCode::UNAVAILABLE,
+                              "upload stopped at " + std::to_string(resp.committed_size()) +
+                                  " of " + std::to_string(size) + " bytes");
+        }
+        return done;
       }));
   if (uploaded) *uploaded = true;
   return d;
