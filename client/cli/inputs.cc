@@ -60,16 +60,26 @@ StatusOr<io::ReadSettings> ReadSettingsFromArgs(const Args& args) {
   return rs;
 }
 
-StatusOr<LoadedMesh> LoadMesh(const Args& args, const io::ReadSettings& rs) {
-  LoadedMesh m;
+namespace {
+
+// --mesh and --mesh-format.
+StatusOr<std::pair<std::string, io::MeshFormat>> MeshPathAndFormat(const Args& args) {
   const auto path = args.Get("mesh");
   if (!path) return InvalidArgumentError("--mesh is required (see --help)");
-  m.path = *path;
   io::MeshFormat format = io::MeshFormat::kAuto;
   if (auto f = args.Get("mesh-format")) {
     DELTAVOL_ASSIGN_OR_RETURN(format, io::MeshFormatFromName(*f));
   }
-  DELTAVOL_ASSIGN_OR_RETURN(m.read, io::ReadMesh(m.path, rs, format));
+  return std::pair{*path, format};
+}
+
+}  // namespace
+
+StatusOr<LoadedMesh> LoadMesh(const Args& args, const io::ReadSettings& rs) {
+  LoadedMesh m;
+  DELTAVOL_ASSIGN_OR_RETURN(auto input, MeshPathAndFormat(args));
+  m.path = input.first;
+  DELTAVOL_ASSIGN_OR_RETURN(m.read, io::ReadMesh(m.path, rs, input.second));
   mesh::WeldSettings ws;
   DELTAVOL_ASSIGN_OR_RETURN(ws.relative_tolerance,
                             args.GetDouble("weld-tolerance", ws.relative_tolerance));
@@ -80,30 +90,11 @@ StatusOr<LoadedMesh> LoadMesh(const Args& args, const io::ReadSettings& rs) {
   return m;
 }
 
-StatusOr<LoadedScan> LoadScan(const Args& args, const io::ReadSettings& rs) {
-  LoadedScan s;
-  const auto path = args.Get("scan");
-  if (!path) return InvalidArgumentError("--scan is required (see --help)");
-  s.path = *path;
-  io::CloudFormat format = io::CloudFormat::kAuto;
-  if (auto f = args.Get("scan-format")) {
-    DELTAVOL_ASSIGN_OR_RETURN(format, io::CloudFormatFromName(*f));
-  }
-  DELTAVOL_ASSIGN_OR_RETURN(s.read, io::ReadPointCloud(s.path, rs, format));
-  if (s.read.cloud.size() == 0) return InvalidArgumentError(s.path + ": scan has no points");
-  return s;
-}
-
 StatusOr<std::shared_ptr<const pipeline::PreparedMesh>> PrepareMeshFromArgs(
     const Args& args, const io::ReadSettings& rs, const mesh::WeldSettings& weld) {
-  const auto path = args.Get("mesh");
-  if (!path) return InvalidArgumentError("--mesh is required (see --help)");
-  io::MeshFormat format = io::MeshFormat::kAuto;
-  if (auto f = args.Get("mesh-format")) {
-    DELTAVOL_ASSIGN_OR_RETURN(format, io::MeshFormatFromName(*f));
-  }
-  DELTAVOL_ASSIGN_OR_RETURN(io::FileContents data, io::ReadFile(*path, rs.max_file_bytes));
-  return pipeline::PrepareMesh(data.view(), *path, format, rs, weld);
+  DELTAVOL_ASSIGN_OR_RETURN(auto input, MeshPathAndFormat(args));
+  DELTAVOL_ASSIGN_OR_RETURN(io::FileContents data, io::ReadFile(input.first, rs.max_file_bytes));
+  return pipeline::PrepareMesh(data.view(), input.first, input.second, rs, weld);
 }
 
 StatusOr<pipeline::PreparedScan> PrepareScanFromArgs(const Args& args, const io::ReadSettings& rs) {

@@ -24,14 +24,8 @@ struct LoadedMesh {
   mesh::WeldResult weld;
 };
 
-struct LoadedScan {
-  std::string path;
-  io::CloudReadResult read;
-};
-
 StatusOr<io::ReadSettings> ReadSettingsFromArgs(const Args& args);
 StatusOr<LoadedMesh> LoadMesh(const Args& args, const io::ReadSettings& rs);
-StatusOr<LoadedScan> LoadScan(const Args& args, const io::ReadSettings& rs);
 
 // --mesh / --scan read and prepared for pipeline::RunJob (the daemon's code path).
 StatusOr<std::shared_ptr<const pipeline::PreparedMesh>> PrepareMeshFromArgs(

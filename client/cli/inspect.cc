@@ -270,7 +270,7 @@ int RunInspect(const std::vector<std::string>& argv) {
   const mesh::MeshTopology* topo = nullptr;
   const auto scan_path = args->Get("scan");
   if (scan_path) {
-    auto cloud = LoadScan(*args, *rs);
+    auto cloud = PrepareScanFromArgs(*args, *rs);
     if (!cloud.ok()) return Fail("inspect", cloud.status());
     auto built = spatial::ClosestPointIndex::Build(weld->mesh);
     if (!built.ok()) return Fail("inspect", built.status());
