@@ -1,5 +1,7 @@
 #include "offset/least_squares_offset.h"
 
+#include <array>
+
 #include <Eigen/Sparse>
 #include <Eigen/SparseCholesky>
 
@@ -10,6 +12,10 @@
 
 namespace deltavol::offset {
 namespace {
+
+// Gauss-Newton steps of the one-sided fit (header); the active set settles in a few on the
+// generated cases, the cap bounds the time on pathological input.
+constexpr int kMaxOneSidedSteps = 30;
 
 // Where a point sits over M_segmented: face (-1: nowhere), barycentrics, signed height (mm).
 struct Footprint {
@@ -63,6 +69,92 @@ StatusOr<std::vector<Footprint>> FootprintsAlong(const TriangleMesh& m,
   }
   return out;
 }
+
+// The least-squares system: points (footprints, node weights) and the membrane.
+struct Fit {
+  const TriangleMesh& m;
+  const std::vector<Footprint>& feet;
+  const std::vector<std::array<double, 3>>& weights;
+  const std::vector<int32_t>& unknown;  // #V -> unknown index, -1 for boundary nodes
+  const mesh::MeshTopology& topo;
+  int32_t n;      // unknowns
+  double lambda;  // membrane weight per edge
+
+  // The model height of point j above M_segmented: sum_k a_k o_k (boundary offsets 0).
+  double Height(const Eigen::VectorXd& o, size_t j) const {
+    const Tri& f = m.faces[feet[j].face];
+    double z = 0;
+    for (int k = 0; k < 3; ++k) {
+      if (unknown[f[k]] >= 0) z += weights[j][k] * o[unknown[f[k]]];
+    }
+    return z;
+  }
+
+  // sum_j (min(0, height_j) - d_j)^2 + lambda sum_edges (o_u - o_v)^2.
+  double OneSidedObjective(const Eigen::VectorXd& o) const {
+    double e = 0;
+    for (size_t j = 0; j < feet.size(); ++j) {
+      if (feet[j].face < 0) continue;
+      const double r = std::min(0.0, Height(o, j)) - feet[j].height;
+      e += r * r;
+    }
+    for (const auto& edge : topo.edges) {
+      const int32_t u = unknown[edge[0]], v = unknown[edge[1]];
+      const double d = (u >= 0 ? o[u] : 0.0) - (v >= 0 ? o[v] : 0.0);
+      e += lambda * d * d;
+    }
+    return e;
+  }
+
+  // Normal matrix of the points with active[j] plus the membrane; its pattern is the edge
+  // graph's whichever points take part, so one symbolic analysis serves every solve.
+  Eigen::SparseMatrix<double> NormalMatrix(const std::vector<uint8_t>& active,
+                                           Eigen::VectorXd* rhs = nullptr) const {
+    std::vector<Eigen::Triplet<double>> t;
+    if (rhs) *rhs = Eigen::VectorXd::Zero(n);
+    for (size_t j = 0; j < feet.size(); ++j) {
+      if (!active[j]) continue;
+      const Tri& f = m.faces[feet[j].face];
+      for (int i = 0; i < 3; ++i) {
+        const int32_t ui = unknown[f[i]];
+        if (ui < 0) continue;
+        if (rhs) (*rhs)[ui] += weights[j][i] * feet[j].height;
+        for (int k = 0; k < 3; ++k) {
+          const int32_t uk = unknown[f[k]];
+          if (uk >= 0) t.emplace_back(ui, uk, weights[j][i] * weights[j][k]);
+        }
+      }
+    }
+    for (const auto& e : topo.edges) {
+      const int32_t u = unknown[e[0]], v = unknown[e[1]];
+      // (o_u - o_v)^2 with o = 0 on the boundary.
+      if (u >= 0) t.emplace_back(u, u, lambda);
+      if (v >= 0) t.emplace_back(v, v, lambda);
+      if (u >= 0 && v >= 0) {
+        t.emplace_back(u, v, -lambda);
+        t.emplace_back(v, u, -lambda);
+      }
+    }
+    Eigen::SparseMatrix<double> A(n, n);
+    A.setFromTriplets(t.begin(), t.end());
+    return A;
+  }
+
+  // Least-squares offsets over the active points (Eigen sparse Cholesky, pattern analysed).
+  StatusOr<Eigen::VectorXd> Solve(const std::vector<uint8_t>& active,
+                                  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>>* solver) const {
+    Eigen::VectorXd rhs;
+    solver->factorize(NormalMatrix(active, &rhs));
+    if (solver->info() != Eigen::Success) {
+      return InternalError("offset: least-squares system is singular");
+    }
+    Eigen::VectorXd o = solver->solve(rhs);
+    if (solver->info() != Eigen::Success || !o.allFinite()) {
+      return InternalError("offset: least-squares solve failed");
+    }
+    return o;
+  }
+};
 
 }  // namespace
 
@@ -123,55 +215,62 @@ StatusOr<OffsetResult> LeastSquaresOffset(const mesh::Submesh& segment,
   }
   const std::vector<Vec3> face_normals = mesh::FaceNormals(m);
   auto direction = [&](size_t v) -> const Vec3& { return common ? *common : normals[v]; };
-  std::vector<Eigen::Triplet<double>> t;
-  Eigen::VectorXd rhs = Eigen::VectorXd::Zero(n);
+  // Per point: the weights a_k of its element's nodes in the model height sum_k a_k o_k.
+  // Along a common direction the height is the offset itself; along node normals, its part
+  // along the element normal.
+  std::vector<std::array<double, 3>> weights(feet.size());
   size_t used = 0;
-  for (const Footprint& h : feet) {
-    if (h.face < 0) continue;
-    const Tri& f = m.faces[h.face];
-    double a[3];
-    // Along a common direction the height is the offset itself; along node normals, its part
-    // along the element normal.
+  for (size_t j = 0; j < feet.size(); ++j) {
+    if (feet[j].face < 0) continue;
+    const Tri& f = m.faces[feet[j].face];
     for (int k = 0; k < 3; ++k) {
-      a[k] = common ? h.bary[k] : h.bary[k] * normals[f[k]].dot(face_normals[h.face]);
-    }
-    for (int i = 0; i < 3; ++i) {
-      const int32_t ui = unknown[f[i]];
-      if (ui < 0) continue;
-      rhs[ui] += a[i] * h.height;
-      for (int j = 0; j < 3; ++j) {
-        const int32_t uj = unknown[f[j]];
-        if (uj >= 0) t.emplace_back(ui, uj, a[i] * a[j]);
-      }
+      weights[j][k] =
+          common ? feet[j].bary[k] : feet[j].bary[k] * normals[f[k]].dot(face_normals[feet[j].face]);
     }
     ++used;
   }
   const double lambda = s.smoothness * std::max(1.0, static_cast<double>(used) / n);
-  for (const auto& e : topo.edges) {
-    const int32_t u = unknown[e[0]], v = unknown[e[1]];
-    // (o_u - o_v)^2 with o = 0 on the boundary.
-    if (u >= 0) t.emplace_back(u, u, lambda);
-    if (v >= 0) t.emplace_back(v, v, lambda);
-    if (u >= 0 && v >= 0) {
-      t.emplace_back(u, v, -lambda);
-      t.emplace_back(v, u, -lambda);
+  const Fit fit{m, feet, weights, unknown, topo, n, lambda};
+  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> solver;
+  solver.analyzePattern(fit.NormalMatrix(std::vector<uint8_t>(feet.size(), 0)));
+
+  // Every point first; then the one-sided model (header), by Gauss-Newton steps on its active
+  // set, each step halved until the objective decreases, so the iteration cannot cycle.
+  std::vector<uint8_t> active(feet.size());
+  for (size_t j = 0; j < feet.size(); ++j) active[j] = feet[j].face >= 0;
+  DELTAVOL_ASSIGN_OR_RETURN(Eigen::VectorXd o, fit.Solve(active, &solver));
+  double objective = fit.OneSidedObjective(o);
+  int steps = 0;
+  bool settled = false;
+  for (; steps < kMaxOneSidedSteps && !settled; ++steps) {
+    size_t changed = 0;
+    for (size_t j = 0; j < feet.size(); ++j) {
+      if (feet[j].face < 0) continue;
+      const uint8_t below = fit.Height(o, j) < 0;
+      changed += below != active[j];
+      active[j] = below;
+    }
+    if (changed == 0) break;
+    DELTAVOL_ASSIGN_OR_RETURN(const Eigen::VectorXd target, fit.Solve(active, &solver));
+    settled = true;  // unless a step below lowers the objective noticeably
+    for (double step = 1; step >= 1.0 / 64; step /= 2) {
+      const Eigen::VectorXd trial = o + step * (target - o);
+      const double value = fit.OneSidedObjective(trial);
+      if (value < objective) {
+        settled = objective - value <= 1e-12 * objective;
+        o = trial;
+        objective = value;
+        break;
+      }
     }
   }
-  Eigen::SparseMatrix<double> A(n, n);
-  A.setFromTriplets(t.begin(), t.end());
-  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> solver(A);
-  if (solver.info() != Eigen::Success) return InternalError("offset: least-squares system is singular");
-  const Eigen::VectorXd o = solver.solve(rhs);
-  if (solver.info() != Eigen::Success || !o.allFinite()) {
-    return InternalError("offset: least-squares solve failed");
-  }
+  r.iterations = 1 + steps;
+  r.converged = steps < kMaxOneSidedSteps || settled;
   for (size_t v = 0; v < nv; ++v) {
     if (unknown[v] < 0) continue;
     r.offsets[v] = o[unknown[v]];
     r.positions[v] = m.vertices[v] + r.offsets[v] * direction(v);
   }
-  r.iterations = 1;
-  r.converged = true;
   return r;
 }
 

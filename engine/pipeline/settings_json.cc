@@ -81,6 +81,7 @@ void Visit(PipelineSettings& s, V& v) {
   v.Section("excess", [&] { v.Field("enabled", s.excess.enabled); });
   v.Section("volume", [&] {
     v.Field("flatten_boundary", s.volume.flatten_boundary);
+    v.Field("clip_at_surface", s.volume.clip_at_surface);
     v.Field("check_self_intersections", s.volume.check_self_intersections);
   });
   v.Top("output_frame", s.output_frame);

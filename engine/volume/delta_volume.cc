@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <unordered_map>
 
 #include <Eigen/SVD>
 
@@ -92,6 +93,77 @@ bool FlattenNode(int32_t b, const TriangleMesh& m0, const offset::OffsetResult& 
   return true;
 }
 
+// The shell of the part of the segment where the damaged surface lies below the CAD surface:
+// the offsets o(x), linear over each element, are cut at their zero level (clipping each element
+// to o <= 0, Sutherland-Hodgman against one linear function), so a dent's rim that crosses an
+// element is followed exactly instead of being spread over the element. Top: the clipped CAD
+// surface (positions `top`); bottom: its nodes moved by o along their direction, reversed;
+// nodes with o = 0 (cut points, boundary nodes) are shared by both, closing the shell.
+template <typename OffsetFn, typename DirFn>
+void ClipAtSurface(const TriangleMesh& m0, const std::vector<Vec3>& top, OffsetFn offset,
+                   DirFn dir, DeltaVolume* dv) {
+  const size_t nv = m0.vertices.size();
+  std::vector<int32_t> top_id(nv, -1), bottom_id(nv, -1);
+  std::unordered_map<uint64_t, int32_t> cut;  // edge (lo, hi) -> shared cut vertex
+  std::vector<Vec3>& out = dv->shell.vertices;
+  std::vector<Tri> top_faces, bottom_faces;
+  auto node = [&](int32_t v) {
+    if (top_id[v] < 0) {
+      top_id[v] = static_cast<int32_t>(out.size());
+      out.push_back(top[v]);
+      const double o = offset(v);
+      if (o < 0) {
+        bottom_id[v] = static_cast<int32_t>(out.size());
+        out.push_back(m0.vertices[v] + o * dir(v));
+        dv->max_depth_mm = std::max(dv->max_depth_mm, -o);
+      } else {
+        bottom_id[v] = top_id[v];
+      }
+    }
+  };
+  auto cut_point = [&](int32_t a, int32_t b) {
+    const uint64_t key = (static_cast<uint64_t>(std::min(a, b)) << 32) | std::max(a, b);
+    auto [it, fresh] = cut.try_emplace(key, static_cast<int32_t>(out.size()));
+    if (fresh) {
+      const double oa = offset(a), ob = offset(b);
+      const double t = oa / (oa - ob);  // o(a + t (b - a)) = 0
+      out.push_back(top[a] + t * (top[b] - top[a]));
+    }
+    return it->second;
+  };
+  double area = 0;
+  for (const Tri& f : m0.faces) {
+    bool below = false;
+    for (int32_t v : f) below |= offset(v) < 0;
+    if (!below) continue;
+    // Polygon (top ids, bottom ids) of the element where o <= 0.
+    int32_t pt[4], pb[4];
+    int n = 0;
+    for (int k = 0; k < 3; ++k) {
+      const int32_t a = f[k], b = f[(k + 1) % 3];
+      const double oa = offset(a), ob = offset(b);
+      if (oa <= 0) {
+        node(a);
+        pt[n] = top_id[a];
+        pb[n++] = bottom_id[a];
+      }
+      if ((oa < 0 && ob > 0) || (oa > 0 && ob < 0)) {
+        const int32_t c = cut_point(a, b);
+        pt[n] = c;
+        pb[n++] = c;
+      }
+    }
+    for (int k = 1; k + 1 < n; ++k) {
+      top_faces.emplace_back(pt[0], pt[k], pt[k + 1]);  // outward: the CAD orientation
+      bottom_faces.emplace_back(pb[0], pb[k + 1], pb[k]);
+      area += 0.5 * (out[pt[k]] - out[pt[0]]).cross(out[pt[k + 1]] - out[pt[0]]).norm();
+    }
+  }
+  dv->shell.faces = std::move(top_faces);
+  dv->shell.faces.insert(dv->shell.faces.end(), bottom_faces.begin(), bottom_faces.end());
+  dv->area_mm2 = area;
+}
+
 }  // namespace
 
 DeltaVolume BuildDeltaVolume(const mesh::Submesh& segment, const offset::OffsetResult& off,
@@ -103,7 +175,9 @@ DeltaVolume BuildDeltaVolume(const mesh::Submesh& segment, const offset::OffsetR
 
   // Top: the CAD surface, with flattened boundary nodes. Bottom: offset copies of internal nodes.
   std::vector<Vec3> top = m0.vertices;
-  if (settings.flatten_boundary) {
+  // With the cut at the surface the rim is followed inside the elements; moving boundary nodes
+  // off the CAD surface as well can fold the clipped top, so Fig. 14 applies without the cut.
+  if (settings.flatten_boundary && !settings.clip_at_surface) {
     for (size_t v = 0; v < nv; ++v) {
       if (!off.boundary[v]) continue;
       Vec3 moved;
@@ -113,30 +187,39 @@ DeltaVolume BuildDeltaVolume(const mesh::Submesh& segment, const offset::OffsetR
       }
     }
   }
-  std::vector<int32_t> bottom_id(nv);
-  dv.shell.vertices = top;
-  for (size_t v = 0; v < nv; ++v) {
-    if (off.boundary[v]) {
-      bottom_id[v] = static_cast<int32_t>(v);  // shared with the top
-    } else {
-      bottom_id[v] = static_cast<int32_t>(dv.shell.vertices.size());
-      // A node fitted above the CAD surface (noise near the rim) would put the damaged surface
-      // through the CAD one: damage is missing material, so such nodes stay on the surface.
-      const double o = std::min(off.offsets[v], 0.0);
-      const Vec3 dir = o != 0 ? Vec3((off.positions[v] - m0.vertices[v]) / off.offsets[v]) : Vec3::Zero();
-      dv.shell.vertices.push_back(m0.vertices[v] + o * dir);
+  // A node's direction of offset (unit): recovered from its move (zero for unmoved nodes).
+  auto dir = [&](size_t v) -> Vec3 {
+    const double o = off.offsets[v];
+    return o != 0 ? Vec3((off.positions[v] - m0.vertices[v]) / o) : Vec3::Zero();
+  };
+  auto offset = [&](size_t v) { return off.boundary[v] ? 0.0 : off.offsets[v]; };
+  if (settings.clip_at_surface) {
+    ClipAtSurface(m0, top, offset, dir, &dv);
+  } else {
+    // Every element; a node fitted above the CAD surface (noise near the rim) would put the
+    // damaged surface through the CAD one: damage is missing material, so it stays on it.
+    std::vector<int32_t> bottom_id(nv);
+    dv.shell.vertices = top;
+    for (size_t v = 0; v < nv; ++v) {
+      const double o = std::min(offset(v), 0.0);
+      if (off.boundary[v]) {
+        bottom_id[v] = static_cast<int32_t>(v);  // shared with the top
+      } else {
+        bottom_id[v] = static_cast<int32_t>(dv.shell.vertices.size());
+        dv.shell.vertices.push_back(m0.vertices[v] + o * dir(v));
+      }
       dv.max_depth_mm = std::max(dv.max_depth_mm, -o);
     }
-  }
-  dv.shell.faces = m0.faces;  // outward: the CAD orientation
-  for (const Tri& f : m0.faces) {
-    dv.shell.faces.emplace_back(bottom_id[f[0]], bottom_id[f[2]], bottom_id[f[1]]);  // reversed
+    dv.shell.faces = m0.faces;  // outward: the CAD orientation
+    for (const Tri& f : m0.faces) {
+      dv.shell.faces.emplace_back(bottom_id[f[0]], bottom_id[f[2]], bottom_id[f[1]]);
+    }
+    dv.area_mm2 = mesh::SurfaceArea(TriangleMesh{top, m0.faces});
   }
 
   dv.volume_mm3 = mesh::SignedVolume(dv.shell);
-  TriangleMesh top_mesh{top, m0.faces};
-  dv.area_mm2 = mesh::SurfaceArea(top_mesh);
   dv.mean_depth_mm = dv.area_mm2 > 0 ? dv.volume_mm3 / dv.area_mm2 : 0;
+  if (dv.shell.faces.empty()) return dv;  // nothing below the CAD surface
   dv.bbox = ComputeAabb(dv.shell.vertices);
   // Volume centroid: tetrahedra against a vertex of the shell.
   const Vec3 o = dv.shell.vertices[0];

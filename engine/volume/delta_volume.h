@@ -17,8 +17,15 @@ namespace deltavol::volume {
 struct VolumeSettings {
   // Fig. 14: move each boundary node along the intersection line of the initial and offset
   // planes of its neighbourhood, so the shell's rim follows where the damaged surface leaves the
-  // CAD surface instead of the zigzag of element edges.
+  // CAD surface instead of the zigzag of element edges. Only without clip_at_surface, which
+  // follows the rim inside the elements instead.
   bool flatten_boundary = true;
+  // Cut the damaged surface where it crosses the CAD surface (the zero level of the node
+  // offsets, linear over each element) and keep only the part below it, so the rim of a dent
+  // runs through the elements where it lies. false: every element is kept and nodes fitted
+  // above the CAD surface are put back on it (their elements then carry volume the part never
+  // lost).
+  bool clip_at_surface = true;
   // Ray-cast every shell edge against the shell (CountSelfIntersections).
   bool check_self_intersections = true;
 };

@@ -110,6 +110,7 @@ StatusOr<pipeline::PipelineSettings> SettingsFromProto(const v1::PipelineSetting
      &s.volume.flatten_boundary);
   In(p.volume().has_check_self_intersections(), p.volume().check_self_intersections(),
      &s.volume.check_self_intersections);
+  In(p.volume().has_clip_at_surface(), p.volume().clip_at_surface(), &s.volume.clip_at_surface);
 
   switch (p.output_frame()) {
     case v1::OUTPUT_FRAME_UNSPECIFIED: break;
@@ -192,6 +193,7 @@ v1::PipelineSettings SettingsToProto(const pipeline::PipelineSettings& s) {
   p.mutable_excess()->set_enabled(s.excess.enabled);
   p.mutable_volume()->set_flatten_boundary(s.volume.flatten_boundary);
   p.mutable_volume()->set_check_self_intersections(s.volume.check_self_intersections);
+  p.mutable_volume()->set_clip_at_surface(s.volume.clip_at_surface);
   p.set_output_frame(s.output_frame == EngineFrame::kScan ? v1::SCAN : v1::MESH);
   p.set_threads(s.threads);
   return p;

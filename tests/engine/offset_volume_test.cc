@@ -143,6 +143,94 @@ TEST(DeltaVolume, ShellIsClosedAndItsVolumeIsThePyramid) {
   EXPECT_TRUE(mesh::IsWatertight(mesh::BuildTopology(dv.shell)));
 }
 
+// Exact integral of max(0, -o) over a triangle where o is linear with node values o[0..2], by
+// brute force: midpoint rule on an n x n barycentric subdivision (area weights).
+double NegativePartIntegral(const std::array<double, 3>& o, double area, int n = 200) {
+  double sum = 0;
+  for (int i = 0; i < n; ++i) {
+    for (int j = 0; i + j < n; ++j) {
+      // Upward small triangle (i, j) and, unless on the edge, the downward one next to it.
+      const double a = (i + 1.0 / 3) / n, b = (j + 1.0 / 3) / n;
+      sum += std::max(0.0, -(o[0] * (1 - a - b) + o[1] * a + o[2] * b));
+      if (i + j + 1 < n) {
+        const double c = (i + 2.0 / 3) / n, d = (j + 2.0 / 3) / n;
+        sum += std::max(0.0, -(o[0] * (1 - c - d) + o[1] * c + o[2] * d));
+      }
+    }
+  }
+  return sum * area / (static_cast<double>(n) * n);
+}
+
+TEST(DeltaVolume, CutAtTheSurfaceKeepsExactlyThePartBelowIt) {
+  // Random offsets, many of them above the CAD surface: the shell holds the integral of the
+  // negative part of the piecewise-linear offset, no more, and is closed.
+  const mesh::Submesh patch = FlatPatch(8, 0.5);
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> u(-0.3, 0.2);
+  offset::OffsetResult off;
+  const mesh::MeshTopology topo = mesh::BuildTopology(patch.mesh);
+  off.boundary = topo.boundary_vertex;
+  off.positions = patch.mesh.vertices;
+  off.offsets.assign(patch.mesh.vertices.size(), 0);
+  for (size_t v = 0; v < off.offsets.size(); ++v) {
+    if (off.boundary[v]) continue;
+    off.offsets[v] = u(rng);
+    off.positions[v].z() = off.offsets[v];
+  }
+  double truth = 0, min_offset = 0;
+  for (const Tri& f : patch.mesh.faces) {
+    truth += NegativePartIntegral({off.offsets[f[0]], off.offsets[f[1]], off.offsets[f[2]]},
+                                  0.125);
+  }
+  for (double o : off.offsets) min_offset = std::min(min_offset, o);
+  const auto dv = volume::BuildDeltaVolume(patch, off, {});
+  EXPECT_TRUE(dv.closed);
+  EXPECT_EQ(volume::CountSelfIntersections(dv.shell), 0u);
+  EXPECT_NEAR(dv.volume_mm3, truth, 1e-3 * truth);
+  EXPECT_LT(dv.area_mm2, 16.0);  // only where the offset is below the surface
+  EXPECT_DOUBLE_EQ(dv.max_depth_mm, -min_offset);
+  for (const Vec3& v : dv.shell.vertices) EXPECT_LE(v.z(), 0.0);
+  // Without the cut, nodes above the surface are put back on it: more volume than the part lost.
+  volume::VolumeSettings uncut;
+  uncut.clip_at_surface = false;
+  uncut.flatten_boundary = false;
+  EXPECT_GT(volume::BuildDeltaVolume(patch, off, uncut).volume_mm3, truth * 1.01);
+}
+
+TEST(LeastSquaresOffset, SphericalCapDentMatchesItsClosedForm) {
+  // A ball of radius R pressed h deep into a flat face: the cap's volume pi h^2 (3R - h) / 3.
+  // The rim (radius sqrt(2Rh - h^2) = 3.97 mm) crosses the 0.5 mm elements anywhere; noise-free
+  // points on a 0.1 mm grid, the whole face around the dent as the segment.
+  const double R = 6, h = 1.5, side = 12;
+  const Vec3 centre(6.03, 5.98, R - h);
+  const mesh::Submesh patch = FlatPatch(24, 0.5);
+  const std::vector<Vec3> normals(patch.mesh.vertices.size(), Vec3(0, 0, 1));
+  std::vector<Vec3> pts;
+  for (double y = 0.05; y < side; y += 0.1) {
+    for (double x = 0.05; x < side; x += 0.1) {
+      const double r2 = (x - centre.x()) * (x - centre.x()) + (y - centre.y()) * (y - centre.y());
+      const double z = r2 < R * R ? std::min(0.0, centre.z() - std::sqrt(R * R - r2)) : 0.0;
+      pts.emplace_back(x, y, z);
+    }
+  }
+  const double truth = M_PI * h * h * (3 * R - h) / 3;
+  offset::OffsetResult a, b;
+  testing::WithThreads(1, [&] { a = *offset::LeastSquaresOffset(patch, normals, pts, {}); });
+  testing::WithThreads(4, [&] { b = *offset::LeastSquaresOffset(patch, normals, pts, {}); });
+  EXPECT_EQ(a.offsets, b.offsets);
+  EXPECT_TRUE(a.converged);
+  const auto dv = volume::BuildDeltaVolume(patch, a, {});
+  EXPECT_TRUE(dv.valid());
+  EXPECT_EQ(dv.self_intersections, 0u);
+  EXPECT_NEAR(dv.volume_mm3, truth, 1e-3 * truth);
+  EXPECT_NEAR(dv.max_depth_mm, h, 0.02);
+  // The area of the damaged surface: the rim's disc, pi (2Rh - h^2), plus the elements just
+  // outside it where the fit settles a hair (micrometres) below the surface.
+  const double disc = M_PI * (2 * R * h - h * h);
+  EXPECT_GT(dv.area_mm2, 0.99 * disc);
+  EXPECT_LT(dv.area_mm2, 1.1 * disc);
+}
+
 TEST(DeltaVolume, FlatteningMovesBoundaryNodesWithinTheCadPlane) {
   const mesh::Submesh patch = FlatPatch(6, 0.5);
   const std::vector<Vec3> normals(patch.mesh.vertices.size(), Vec3(0, 0, 1));
@@ -153,7 +241,10 @@ TEST(DeltaVolume, FlatteningMovesBoundaryNodesWithinTheCadPlane) {
   }
   auto off = offset::OffsetSegment(patch, normals, pts, {});
   ASSERT_TRUE(off.ok());
-  const auto dv = volume::BuildDeltaVolume(patch, *off, {});
+  volume::VolumeSettings s;
+  s.clip_at_surface = false;  // flattening is for the uncut shell
+  const auto dv = volume::BuildDeltaVolume(patch, *off, s);
+  EXPECT_GT(dv.flattened_nodes, 0u);
   EXPECT_TRUE(dv.closed);
   for (const Vec3& v : dv.shell.vertices) EXPECT_LE(v.z(), 0.01);  // fitted within noise
   for (size_t v = 0; v < patch.mesh.vertices.size(); ++v) {
