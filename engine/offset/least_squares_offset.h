@@ -11,6 +11,16 @@
 // reaches, weak against the data where points are dense. Boundary offsets are 0. Solved with
 // Eigen's sparse Cholesky (SimplicialLDLT).
 //
+// One-sided model: damage is missing material, so where the fitted surface would lie on or above
+// the CAD surface the part is the CAD surface, whatever o is there; the data term is
+//   sum_j (min(0, sum_k a_k o_k) - d_j)^2,
+// whose points above the fitted zero level carry no information on o. Without it, the fit of a
+// dent's sharp rim overshoots above the surface outside the rim (and the cut at the surface,
+// volume/delta_volume.h, would drop that overshoot, adding volume). It is solved from the plain
+// fit by Gauss-Newton steps on the set of points below the surface, each step halved until the
+// objective decreases (so it cannot cycle), until that set stops changing (at most 30 steps;
+// OffsetResult::iterations counts the solves, converged is false if the cap was hit).
+//
 // Across sharp edges (the paper's Fig. 21a limit) vertex normals fan out: on a 90-degree edge
 // the top face's nodes, moved down, and the front face's, moved in, sweep the same damaged
 // surface twice and the shell folds. Such a segment is offset along one common direction d
