@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <condition_variable>
+#include <memory>
 #include <mutex>
 #include <set>
 #include <thread>
@@ -24,32 +25,38 @@ using Clock = std::chrono::steady_clock;
 // Holds jobs RUNNING (before their real work) until opened, or until the job is cancelled.
 class Gate {
  public:
+  // The hook shares the gate's state, so a worker still inside it when the test body ends (and
+  // the Gate goes out of scope before the fixture stops the daemon) never touches a dead mutex.
   server::DaemonOptions Install(server::DaemonOptions o = {}) {
-    o.before_attempt = [this](const std::string& id, int, const CancelToken& cancel) {
-      std::unique_lock<std::mutex> lock(mu_);
-      entered_.insert(id);
-      cv_.notify_all();
-      while (!open_ && !cancel.cancelled()) cv_.wait_for(lock, std::chrono::milliseconds(10));
+    o.before_attempt = [s = s_](const std::string& id, int, const CancelToken& cancel) {
+      std::unique_lock<std::mutex> lock(s->mu);
+      s->entered.insert(id);
+      s->cv.notify_all();
+      while (!s->open && !cancel.cancelled()) s->cv.wait_for(lock, std::chrono::milliseconds(10));
       return OkStatus();
     };
     return o;
   }
   void Open() {
-    std::lock_guard<std::mutex> lock(mu_);
-    open_ = true;
-    cv_.notify_all();
+    std::lock_guard<std::mutex> lock(s_->mu);
+    s_->open = true;
+    s_->cv.notify_all();
   }
   // Waits until job `id` is held (10 s at most).
   bool WaitEntered(const std::string& id) {
-    std::unique_lock<std::mutex> lock(mu_);
-    return cv_.wait_for(lock, std::chrono::seconds(10), [&] { return entered_.count(id) > 0; });
+    std::unique_lock<std::mutex> lock(s_->mu);
+    return s_->cv.wait_for(lock, std::chrono::seconds(10),
+                           [&] { return s_->entered.count(id) > 0; });
   }
 
  private:
-  std::mutex mu_;
-  std::condition_variable cv_;
-  bool open_ = false;
-  std::set<std::string> entered_;
+  struct State {
+    std::mutex mu;
+    std::condition_variable cv;
+    bool open = false;
+    std::set<std::string> entered;
+  };
+  std::shared_ptr<State> s_ = std::make_shared<State>();
 };
 
 v1::Job WaitFinished(client::Client& c, const std::string& id) {
