@@ -145,7 +145,7 @@ int main(int argc, char** argv) {
   std::filesystem::create_directories(dir);
 
   // Upload: median of 3 runs, each a fresh 256 MiB blob against the local floor of the same bytes.
-  std::vector<double> up_runs, stream_runs, floor_runs;
+  std::vector<double> up_runs, stream_runs, floor_runs, hash_runs;
   for (int rep = 0; rep < 3; ++rep) {
     std::string blob(256u << 20, '\0');
     std::mt19937_64 rng(1 + rep);
@@ -158,6 +158,9 @@ int main(int argc, char** argv) {
     up_runs.push_back(up);
     stream_runs.push_back(stream);
     floor_runs.push_back(fl);
+    const auto th = Clock::now();
+    (void)digest::Sha256Hex(blob);
+    hash_runs.push_back(blob.size() / 1e6 / Since(th));
   }
   auto median = [](std::vector<double> v) {
     std::sort(v.begin(), v.end());
@@ -204,6 +207,9 @@ int main(int argc, char** argv) {
   w.Field("mb_per_s", upload_mbs);
   w.Field("stream_mb_per_s", stream_mbs);
   w.Field("local_hash_write_fsync_mb_per_s", floor_mbs);
+  // The client hashes the blob before its upload starts (the digest names it): with the stream
+  // at S and hashing at H, no client can upload faster than 1 / (1/H + 1/S).
+  w.Field("client_sha256_mb_per_s", median(hash_runs));
   w.Field("ratio_to_local_floor", upload_mbs / floor_mbs);
   w.Field("goal_mb_per_s", 500.0);
   w.EndObject();

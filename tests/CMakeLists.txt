@@ -36,6 +36,7 @@ gtest_discover_tests(cli_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 
 # The daemon in process (port 0): every RPC and error code, against the local pipeline.
 add_executable(server_test server/server_support.cc server/cas_rpc_test.cc
+                           server/disk_blob_store_test.cc
                            server/jobs_rpc_test.cc server/convert_test.cc
                            server/mesh_cache_test.cc)
 target_include_directories(server_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})

@@ -4,9 +4,16 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <array>
 #include <cerrno>
+#include <condition_variable>
+#include <cstdlib>
 #include <cstring>
+#include <deque>
 #include <filesystem>
+#include <memory>
+#include <mutex>
+#include <thread>
 
 #include "digest/digest.h"
 
@@ -51,54 +58,100 @@ Status HashPrefix(int fd, int64_t size, digest::Sha256* h, const std::string& pa
   return OkStatus();
 }
 
+// Bytes of an upload are staged in aligned buffers and written with O_DIRECT in whole stages:
+// on these VMs buffered writes run at the page cache's first-touch speed (~0.4 GB/s), direct
+// ones at the disk's (docs/benchmarks.md). A writer thread hashes and writes each full stage
+// while the stream delivers the next (Append only copies), so hashing, disk and network overlap;
+// Append blocks when both spare stages are in flight. The last partial stage goes through the
+// page cache when the stream ends (Finish, or a broken stream: what was accepted is kept for a
+// resume). Without O_DIRECT (e.g. tmpfs) whole stages go through the page cache instead.
 class DiskUpload : public BlobUpload {
  public:
   DiskUpload(DiskBlobStore* store, v1::Digest digest, std::string path, int fd, int64_t size)
       : store_(store), digest_(std::move(digest)), path_(std::move(path)), fd_(fd),
-        committed_(size) {}
+        fill_begin_(size / kAlign * kAlign) {}
   ~DiskUpload() override {
+    Status st = Drain();  // what was accepted stays in the file, for a resume
+    if (fd_ >= 0 && st.ok()) (void)WriteTail();
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      stop_ = true;
+    }
+    cv_.notify_all();
+    if (writer_.joinable()) writer_.join();
+    if (direct_fd_ >= 0) ::close(direct_fd_);
     if (fd_ >= 0) ::close(fd_);
     store_->Release(digest::ToString(digest_));
   }
-  Status Init() { return HashPrefix(fd_, committed_, &hash_, path_); }
 
-  int64_t committed_size() const override { return committed_; }
+  // Hashes what an earlier, interrupted upload left and stages its last partial block, so that
+  // direct writes stay aligned.
+  Status Init(int64_t size) {
+    for (auto& b : buffers_) {
+      void* p = nullptr;
+      if (::posix_memalign(&p, kAlign, kStageBytes) != 0) {
+        return ResourceExhaustedError("no memory for an upload buffer");
+      }
+      b.reset(static_cast<char*>(p));
+    }
+    for (size_t i = 1; i < buffers_.size(); ++i) free_.push_back(i);
+    DELTAVOL_RETURN_IF_ERROR(HashPrefix(fd_, size, &hash_, path_));
+    const size_t partial = static_cast<size_t>(size - fill_begin_);
+    if (partial > 0 && ::pread(fd_, buffers_[fill_].get(), partial, fill_begin_) !=
+                           static_cast<ssize_t>(partial)) {
+      return Errno("read " + path_);
+    }
+    fill_len_ = fill_hashed_ = partial;
+    direct_fd_ = ::open(path_.c_str(), O_WRONLY | O_DIRECT | O_CLOEXEC);  // -1: unsupported
+    writer_ = std::thread([this] { WriterLoop(); });
+    return OkStatus();
+  }
+
+  int64_t committed_size() const override {
+    return fill_begin_ + static_cast<int64_t>(fill_len_);
+  }
 
   Status Append(int64_t offset, std::string_view data) override {
-    if (offset != committed_) {
+    const int64_t committed = committed_size();
+    if (offset != committed) {
       return InvalidArgumentError("write_offset " + std::to_string(offset) + " for blob " +
                                   digest::ToString(digest_) + ": the server holds " +
-                                  std::to_string(committed_) + " bytes; resume from there");
+                                  std::to_string(committed) + " bytes; resume from there");
     }
-    if (static_cast<int64_t>(data.size()) > digest_.size_bytes() - committed_) {
+    if (static_cast<int64_t>(data.size()) > digest_.size_bytes() - committed) {
       return InvalidArgumentError("upload of blob " + digest::ToString(digest_) +
                                   " is longer than its digest's size_bytes");
     }
-    DELTAVOL_RETURN_IF_ERROR(WriteAll(fd_, data, path_));
-    hash_.Update(data);
-    committed_ += static_cast<int64_t>(data.size());
-    // Start writeback while the upload goes on, so the fsync of Finish has little left to do.
-    if (committed_ - flushed_ >= kWritebackBytes) {
-      ::sync_file_range(fd_, flushed_, committed_ - flushed_, SYNC_FILE_RANGE_WRITE);
-      flushed_ = committed_;
+    while (!data.empty()) {
+      const size_t n = std::min(data.size(), kStageBytes - fill_len_);
+      std::memcpy(buffers_[fill_].get() + fill_len_, data.data(), n);
+      fill_len_ += n;
+      data.remove_prefix(n);
+      if (fill_len_ == kStageBytes) DELTAVOL_RETURN_IF_ERROR(HandOver());
     }
     return OkStatus();
   }
 
   Status Finish() override {
-    if (committed_ != digest_.size_bytes()) {
+    const int64_t committed = committed_size();
+    if (committed != digest_.size_bytes()) {
       return InvalidArgumentError("finish_write for blob " + digest::ToString(digest_) +
-                                  " after " + std::to_string(committed_) + " bytes");
+                                  " after " + std::to_string(committed) + " bytes");
     }
+    DELTAVOL_RETURN_IF_ERROR(Drain());
+    hash_.Update(std::string_view(buffers_[fill_].get() + fill_hashed_, fill_len_ - fill_hashed_));
+    fill_hashed_ = fill_len_;
     const std::string got = hash_.FinalHex();
     if (got != digest_.hash()) {
       ::close(fd_);
       fd_ = -1;
       ::unlink(path_.c_str());
-      committed_ = 0;
+      fill_begin_ = 0;
+      fill_len_ = 0;
       return InvalidArgumentError("digest mismatch: the uploaded bytes hash to " + got +
                                   ", not " + digest_.hash() + "; upload discarded");
     }
+    DELTAVOL_RETURN_IF_ERROR(WriteTail());
     if (::fsync(fd_) != 0) return Errno("fsync " + path_);
     ::close(fd_);
     fd_ = -1;
@@ -106,14 +159,110 @@ class DiskUpload : public BlobUpload {
   }
 
  private:
+  static constexpr size_t kAlign = 4096;
+  static constexpr size_t kStageBytes = 4 << 20;
+
+  struct FreeDeleter {
+    void operator()(char* p) const { std::free(p); }
+  };
+  struct Job {
+    size_t buffer;
+    int64_t offset;     // file offset, a multiple of kAlign
+    size_t hash_from;   // bytes at the start already hashed (a resumed upload's last block)
+  };
+
+  // The full fill stage to the writer; the next free buffer becomes the fill stage.
+  Status HandOver() {
+    std::unique_lock<std::mutex> lock(mu_);
+    if (!error_.ok()) return error_;
+    jobs_.push_back({fill_, fill_begin_, fill_hashed_});
+    cv_.notify_all();
+    cv_.wait(lock, [&] { return !free_.empty() || !error_.ok(); });
+    if (!error_.ok()) return error_;
+    fill_ = free_.front();
+    free_.pop_front();
+    fill_begin_ += static_cast<int64_t>(kStageBytes);
+    fill_len_ = 0;
+    fill_hashed_ = 0;
+    return OkStatus();
+  }
+
+  // Waits until the writer has written every handed-over stage.
+  Status Drain() {
+    std::unique_lock<std::mutex> lock(mu_);
+    cv_.wait(lock, [&] { return (jobs_.empty() && !busy_) || !error_.ok(); });
+    return error_;
+  }
+
+  void WriterLoop() {
+    std::unique_lock<std::mutex> lock(mu_);
+    while (true) {
+      cv_.wait(lock, [&] { return stop_ || !jobs_.empty(); });
+      if (jobs_.empty()) return;  // stop_
+      const Job job = jobs_.front();
+      jobs_.pop_front();
+      busy_ = true;
+      lock.unlock();
+      const char* b = buffers_[job.buffer].get();
+      hash_.Update(std::string_view(b + job.hash_from, kStageBytes - job.hash_from));
+      Status st = WriteStage(b, job.offset);
+      lock.lock();
+      busy_ = false;
+      if (!st.ok() && error_.ok()) error_ = st;
+      free_.push_back(job.buffer);
+      cv_.notify_all();
+    }
+  }
+
+  // One full stage at `offset` (aligned), direct when possible.
+  Status WriteStage(const char* b, int64_t offset) {
+    const int fd = direct_fd_ >= 0 ? direct_fd_ : fd_;
+    size_t done = 0;
+    while (done < kStageBytes) {
+      const ssize_t n = ::pwrite(fd, b + done, kStageBytes - done, offset + int64_t(done));
+      if (n < 0 && errno == EINTR) continue;
+      if (n <= 0) return Errno("write " + path_);
+      done += static_cast<size_t>(n);
+    }
+    if (direct_fd_ < 0) {  // start writeback now, so the fsync of Finish has little left to do
+      ::sync_file_range(fd_, offset, kStageBytes, SYNC_FILE_RANGE_WRITE);
+    }
+    return OkStatus();
+  }
+
+  // The fill stage (< one stage) through the page cache, at its place in the file.
+  Status WriteTail() {
+    size_t done = 0;
+    const char* b = buffers_[fill_].get();
+    while (done < fill_len_) {
+      const ssize_t n = ::pwrite(fd_, b + done, fill_len_ - done, fill_begin_ + int64_t(done));
+      if (n < 0 && errno == EINTR) continue;
+      if (n <= 0) return Errno("write " + path_);
+      done += static_cast<size_t>(n);
+    }
+    return OkStatus();
+  }
+
   DiskBlobStore* store_;
   v1::Digest digest_;
   std::string path_;
-  static constexpr int64_t kWritebackBytes = 8 << 20;
   int fd_;
-  int64_t committed_;
-  int64_t flushed_ = 0;
-  digest::Sha256 hash_;
+  int direct_fd_ = -1;
+  // Three stage buffers: one filling (owned by the stream), up to two with the writer.
+  std::array<std::unique_ptr<char, FreeDeleter>, 3> buffers_;
+  size_t fill_ = 0;
+  int64_t fill_begin_;      // file offset of the fill stage, a multiple of kAlign
+  size_t fill_len_ = 0;
+  size_t fill_hashed_ = 0;  // of the fill stage, bytes already hashed (resume)
+  digest::Sha256 hash_;     // in byte order: the writer's stages, then the fill stage at Finish
+  std::mutex mu_;           // guards the fields below
+  std::condition_variable cv_;
+  std::deque<Job> jobs_;
+  std::deque<size_t> free_;
+  bool busy_ = false;
+  bool stop_ = false;
+  Status error_;
+  std::thread writer_;
 };
 
 class DiskReader : public BlobReader {
@@ -187,7 +336,7 @@ StatusOr<std::unique_ptr<BlobUpload>> DiskBlobStore::BeginUpload(const v1::Diges
     }
   }
   const std::string path = UploadPath(d);
-  const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_APPEND | O_CLOEXEC, 0644);
+  const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
   if (fd < 0) {
     Release(key);
     return Errno("open " + path);
@@ -204,7 +353,7 @@ StatusOr<std::unique_ptr<BlobUpload>> DiskBlobStore::BeginUpload(const v1::Diges
     size = 0;
   }
   auto up = std::make_unique<DiskUpload>(this, d, path, fd, size);
-  DELTAVOL_RETURN_IF_ERROR(up->Init());
+  DELTAVOL_RETURN_IF_ERROR(up->Init(size));
   return std::unique_ptr<BlobUpload>(std::move(up));
 }
 

@@ -12,13 +12,6 @@
 namespace deltavol::testing {
 namespace {
 
-std::string RandomBytes(size_t n, uint32_t seed) {
-  std::mt19937 rng(seed);
-  std::string s(n, '\0');
-  for (char& c : s) c = static_cast<char>(rng());
-  return s;
-}
-
 class CasRpcTest : public ::testing::Test {
  protected:
   void SetUp() override {

@@ -4,6 +4,7 @@
 
 #include <atomic>
 #include <filesystem>
+#include <random>
 
 #include "io/writers.h"
 #include "support/shapes.h"
@@ -73,6 +74,13 @@ v1::SubmitRequest UploadSample(client::Client& c, const SampleFiles& sample) {
   req.set_mesh_name("ref.stl");
   req.set_scan_name("scan.ply");
   return req;
+}
+
+std::string RandomBytes(size_t n, uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::string s(n, '\0');
+  for (char& c : s) c = static_cast<char>(rng());
+  return s;
 }
 
 }  // namespace deltavol::testing

@@ -39,4 +39,7 @@ class TestDaemon {
 // Uploads the sample's files and returns a request for them.
 v1::SubmitRequest UploadSample(client::Client& c, const SampleFiles& sample);
 
+// n pseudo-random bytes (deterministic per seed), for blobs.
+std::string RandomBytes(size_t n, uint32_t seed);
+
 }  // namespace deltavol::testing

@@ -1,0 +1,101 @@
+// The embedded CAS's upload path: aligned stages written by a writer thread (O_DIRECT where the
+// file system has it), resumes at any offset, digest checks over many stages.
+#include <gtest/gtest.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
+#include <filesystem>
+#include <string>
+
+#include "digest/digest.h"
+#include "server/server_support.h"
+#include "storage/disk_blob_store.h"
+
+namespace deltavol::server {
+namespace {
+
+using testing::RandomBytes;
+
+std::string FreshDir(const std::string& base, const std::string& name) {
+  const std::string dir = base + "/deltavol-blob-test-" + name + "-" + std::to_string(::getpid());
+  std::filesystem::remove_all(dir);
+  return dir;
+}
+
+// Appends data[from, to) in pieces of varying, odd sizes.
+void AppendRange(BlobUpload* up, const std::string& data, size_t from, size_t to) {
+  const size_t sizes[] = {777, (1 << 20) + 5, 4096, 3 << 20, 1, 65537};
+  size_t k = 0;
+  for (size_t off = from; off < to; ++k) {
+    const size_t n = std::min(sizes[k % 6], to - off);
+    ASSERT_TRUE(up->Append(static_cast<int64_t>(off), std::string_view(data).substr(off, n)).ok());
+    off += n;
+  }
+}
+
+void ResumeAtAnUnalignedOffset(const std::string& base) {
+  const std::string dir = FreshDir(base, "resume");
+  auto store = DiskBlobStore::Open(dir);
+  ASSERT_TRUE(store.ok()) << store.status().ToString();
+  const std::string data = RandomBytes((13 << 20) + 1234, 1);
+  const v1::Digest d = digest::DigestOf(data);
+  const size_t cut = (5 << 20) + 4097 + 3;  // inside the second stage, not block aligned
+  {
+    auto up = (*store)->BeginUpload(d);
+    ASSERT_TRUE(up.ok());
+    AppendRange(up->get(), data, 0, cut);
+    EXPECT_EQ((*up)->committed_size(), static_cast<int64_t>(cut));
+  }  // the stream breaks: what was accepted is kept
+  EXPECT_EQ((*store)->QueryWriteStatus(d).committed_size, static_cast<int64_t>(cut));
+  struct stat st;
+  ASSERT_EQ(::stat((*store)->UploadPath(d).c_str(), &st), 0);
+  EXPECT_EQ(st.st_size, static_cast<off_t>(cut));
+  {
+    auto up = (*store)->BeginUpload(d);
+    ASSERT_TRUE(up.ok());
+    ASSERT_EQ((*up)->committed_size(), static_cast<int64_t>(cut));
+    EXPECT_FALSE((*up)->Append(0, "x").ok());  // not at the committed size
+    AppendRange(up->get(), data, cut, data.size());
+    ASSERT_TRUE((*up)->Finish().ok());
+  }
+  EXPECT_TRUE((*store)->Contains(d));
+  auto back = (*store)->ReadAll(d);
+  ASSERT_TRUE(back.ok());
+  EXPECT_TRUE(*back == data);
+  EXPECT_FALSE(std::filesystem::exists((*store)->UploadPath(d)));
+  std::filesystem::remove_all(dir);
+}
+
+TEST(DiskBlobStore, UploadResumesAtAnUnalignedOffsetAcrossStages) {
+  ResumeAtAnUnalignedOffset(::testing::TempDir());
+}
+
+TEST(DiskBlobStore, UploadWorksOnTmpfs) {
+  // tmpfs may refuse O_DIRECT: stages then go through the page cache.
+  if (!std::filesystem::is_directory("/dev/shm")) GTEST_SKIP() << "no /dev/shm";
+  ResumeAtAnUnalignedOffset("/dev/shm");
+}
+
+TEST(DiskBlobStore, DigestMismatchOverManyStagesIsRejectedAndDiscarded) {
+  const std::string dir = FreshDir(::testing::TempDir(), "mismatch");
+  auto store = DiskBlobStore::Open(dir);
+  ASSERT_TRUE(store.ok());
+  const std::string data = RandomBytes(9 << 20, 2);
+  std::string other = data;
+  other[(7 << 20) + 11] ^= 1;  // one bit in the third stage
+  const v1::Digest d = digest::DigestOf(other);
+  auto up = (*store)->BeginUpload(d);
+  ASSERT_TRUE(up.ok());
+  AppendRange(up->get(), data, 0, data.size());
+  const Status st = (*up)->Finish();
+  EXPECT_EQ(st.code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(st.message().find("digest mismatch"), std::string::npos);
+  up->reset();
+  EXPECT_FALSE((*store)->Contains(d));
+  EXPECT_FALSE(std::filesystem::exists((*store)->UploadPath(d)));
+  EXPECT_EQ((*store)->QueryWriteStatus(d).committed_size, 0);
+  std::filesystem::remove_all(dir);
+}
+
+}  // namespace
+}  // namespace deltavol::server
