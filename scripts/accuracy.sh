@@ -5,13 +5,14 @@
 set -euo pipefail
 cd "$(dirname "$0")/.."
 bin=build/client/cli/deltavol
+pose_tool=build/tests/truth_at_pose  # the truth at the pose the pipeline found
 samples="${1:-../shared/samples}"
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 
 row() {  # name dir truth-key
   local name="$1" dir="$2" key="$3"
-  local cells=""
+  local cells="" pose_cell=" n/a |"
   for mode in default paper; do
     local extra=""
     [ "$mode" = paper ] && extra="--offset paper"
@@ -38,8 +39,30 @@ flag = ", shell flagged" if bad else ""
 print(f" {got:.3f} | {err}{flag} |", end="")
 PY
 )
+    if [ "$mode" = default ]; then
+      # The truth again with the scan placed by the pose found (symmetric parts: docs/accuracy.md).
+      pose_cell=$(/usr/bin/python3 - "$dir" "$work/out-$mode/report.json" "$key" "$pose_tool" <<'PY'
+import json, subprocess, sys
+d, rep, key, tool = sys.argv[1:5]
+gt = json.load(open(d + "/gt.json"))
+try:
+    r = json.load(open(rep))
+    out = json.loads(subprocess.run([tool, d, rep], check=True, capture_output=True,
+                                    text=True).stdout)
+except Exception:
+    print(" n/a |", end=""); sys.exit()
+if key == "excess":
+    truth, got = out["excess_volume_vs_ref_at_found_pose_mm3"], r["total_excess_volume_mm3"]
+else:
+    truth, got = out["delta_volume_vs_ref_at_found_pose_mm3"], r["total_volume_mm3"]
+print(" exact |" if truth == 0 and got == 0 else
+      (f" {truth:.3f}: {100 * (got - truth) / truth:+.2f} % |" if truth else " n/a |"), end="")
+PY
+)
+    fi
     rm -f "$work/out-$mode/report.json"
   done
+  cells+="$pose_cell"
   /usr/bin/python3 - "$dir/gt.json" "$name" "$cells" "$key" <<'PY'
 import json, sys
 gt = json.load(open(sys.argv[1])); key = sys.argv[4]
@@ -55,8 +78,8 @@ synth() {  # name args...
   rm -rf "$work/case"
 }
 
-echo "| case | true mm^3 | default | error | \`--offset paper\` | error |"
-echo "|---|---|---|---|---|---|"
+echo "| case | true mm^3 | default | error | \`--offset paper\` | error | default vs the truth at its pose |"
+echo "|---|---|---|---|---|---|---|"
 synth "sphere, 0.5 mm edges, seed 1" --part sphere --max-edge-mm 0.5 --seed 1
 synth "cylinder, 0.5 mm edges, seed 1" --part cylinder --max-edge-mm 0.5 --seed 1
 synth "box, 0.5 mm edges, seed 1" --part box --max-edge-mm 0.5 --seed 1

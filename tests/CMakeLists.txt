@@ -67,3 +67,8 @@ add_test(NAME python_client_test
   COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/python_client_test.sh $<TARGET_FILE:deltavold>
           $<TARGET_FILE:deltavol> ${PROJECT_BINARY_DIR}/client/python/gen ${PROJECT_SOURCE_DIR})
 set_tests_properties(python_client_test PROPERTIES TIMEOUT 300)
+
+# Ground truth of a generated case at the pose the pipeline found (scripts/accuracy.sh).
+add_executable(truth_at_pose tools/truth_at_pose.cc)
+target_compile_options(truth_at_pose PRIVATE -Wall -Wextra)
+target_link_libraries(truth_at_pose PRIVATE deltavol::io deltavol::mesh deltavol::synth)

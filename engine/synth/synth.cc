@@ -284,6 +284,15 @@ void WriteBalls(JsonWriter& w, const char* key, const char* depth_key, const std
 
 }  // namespace
 
+StatusOr<double> BallVolumeInMesh(const TriangleMesh& ref, const Vec3& centre, double radius,
+                                  const Vec3& axis, int n) {
+  if (!(radius > 0) || n < 1 || !(axis.norm() > 0)) {
+    return InvalidArgumentError("ball volume: radius, axis and n must be positive");
+  }
+  DELTAVOL_ASSIGN_OR_RETURN(auto caster, spatial::RayCaster::Build(ref));
+  return BallInMesh(*caster, centre, radius, axis, n);
+}
+
 StatusOr<Part> PartFromName(const std::string& name) {
   if (name == "sphere") return Part::kSphere;
   if (name == "cylinder") return Part::kCylinder;

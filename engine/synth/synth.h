@@ -71,6 +71,12 @@ StatusOr<SynthCase> Generate(const SynthSettings& settings);
 // gt.json for a generated case.
 std::string GroundTruthJson(const SynthSettings& settings, const SynthCase& c);
 
+// Volume (mm^3) of the ball (centre, radius; mm) inside the solid bounded by the closed mesh
+// `ref`: columns along `axis`, N x N midpoint rule over the ball's disc, inside intervals from
+// ray crossings (how gt.json's *_vs_ref volumes are computed). INTERNAL if Embree fails.
+StatusOr<double> BallVolumeInMesh(const TriangleMesh& ref, const Vec3& centre, double radius,
+                                  const Vec3& axis, int n = 500);
+
 StatusOr<Part> PartFromName(const std::string& name);
 const char* PartName(Part p);
 

@@ -3,6 +3,7 @@
 #include "mesh/analysis.h"
 #include "mesh/topology.h"
 #include "mesh/weld.h"
+#include "support/shapes.h"
 #include "synth/synth.h"
 
 namespace deltavol {
@@ -55,6 +56,28 @@ TEST(Synth, MeshesAreClosedAndTheScanIsPosed) {
   auto bad = Small(synth::Part::kBox);
   bad.dent_depth_mm = 7;  // deeper than the ball radius
   EXPECT_FALSE(synth::Generate(bad).ok());
+}
+
+}  // namespace
+}  // namespace deltavol
+
+namespace deltavol {
+namespace {
+
+TEST(Synth, BallVolumeInMeshMatchesClosedForms) {
+  const TriangleMesh box = testing::Box(Vec3(0, 0, 0), Vec3(10, 10, 10));
+  const double R = 2, ball = 4.0 / 3.0 * M_PI * R * R * R;
+  // Wholly inside, half through a face, a cap of height 1 through a face, wholly outside.
+  auto inside = synth::BallVolumeInMesh(box, Vec3(5, 5, 5), R, Vec3(0, 0, 1));
+  auto half = synth::BallVolumeInMesh(box, Vec3(5, 5, 10), R, Vec3(0, 0, 1));
+  auto cap = synth::BallVolumeInMesh(box, Vec3(5, 5, 11), R, Vec3(0.3, 0.1, 1));
+  auto out = synth::BallVolumeInMesh(box, Vec3(5, 5, 20), R, Vec3(0, 0, 1));
+  ASSERT_TRUE(inside.ok() && half.ok() && cap.ok() && out.ok());
+  EXPECT_NEAR(*inside, ball, 1e-3 * ball);
+  EXPECT_NEAR(*half, ball / 2, 1e-3 * ball);
+  EXPECT_NEAR(*cap, M_PI * 1 * 1 * (3 * R - 1) / 3, 2e-3 * ball);
+  EXPECT_EQ(*out, 0.0);
+  EXPECT_FALSE(synth::BallVolumeInMesh(box, Vec3(5, 5, 5), 0, Vec3(0, 0, 1)).ok());
 }
 
 }  // namespace
