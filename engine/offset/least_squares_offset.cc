@@ -70,6 +70,26 @@ StatusOr<std::vector<Footprint>> FootprintsAlong(const TriangleMesh& m,
   return out;
 }
 
+// The membrane's weight per edge: 2 sqrt(3) A_e / |e|^2, A_e a third of the area of the edge's
+// elements. It approximates the Dirichlet energy (integral of |grad o|^2) with positive weights,
+// is 1 on equilateral elements (the uniform weight the smoothness was chosen with) and follows
+// the surface rather than the tessellation: fans and slivers (the pole of a UV sphere, CAD fans)
+// couple their close nodes strongly and their far ones weakly.
+std::vector<double> MembraneWeights(const TriangleMesh& m, const mesh::MeshTopology& topo) {
+  std::vector<double> w(topo.edges.size(), 0.0);
+  for (size_t f = 0; f < m.faces.size(); ++f) {
+    const Tri& t = m.faces[f];
+    const double third =
+        (m.vertices[t[1]] - m.vertices[t[0]]).cross(m.vertices[t[2]] - m.vertices[t[0]]).norm() / 6;
+    for (int k = 0; k < 3; ++k) w[topo.face_edges[f][k]] += third;
+  }
+  for (size_t e = 0; e < w.size(); ++e) {
+    const double len2 = (m.vertices[topo.edges[e][1]] - m.vertices[topo.edges[e][0]]).squaredNorm();
+    w[e] = len2 > 0 ? 2 * std::sqrt(3.0) * w[e] / len2 : 0.0;
+  }
+  return w;
+}
+
 // The least-squares system: points (footprints, node weights) and the membrane.
 struct Fit {
   const TriangleMesh& m;
@@ -78,7 +98,8 @@ struct Fit {
   const std::vector<int32_t>& unknown;  // #V -> unknown index, -1 for boundary nodes
   const mesh::MeshTopology& topo;
   int32_t n;      // unknowns
-  double lambda;  // membrane weight per edge
+  double lambda;  // membrane weight
+  const std::vector<double>& edge_weight;  // per topo edge (MembraneWeights)
 
   // The model height of point j above M_segmented: sum_k a_k o_k (boundary offsets 0).
   double Height(const Eigen::VectorXd& o, size_t j) const {
@@ -98,10 +119,10 @@ struct Fit {
       const double r = std::min(0.0, Height(o, j)) - feet[j].height;
       e += r * r;
     }
-    for (const auto& edge : topo.edges) {
-      const int32_t u = unknown[edge[0]], v = unknown[edge[1]];
+    for (size_t k = 0; k < topo.edges.size(); ++k) {
+      const int32_t u = unknown[topo.edges[k][0]], v = unknown[topo.edges[k][1]];
       const double d = (u >= 0 ? o[u] : 0.0) - (v >= 0 ? o[v] : 0.0);
-      e += lambda * d * d;
+      e += lambda * edge_weight[k] * d * d;
     }
     return e;
   }
@@ -125,14 +146,15 @@ struct Fit {
         }
       }
     }
-    for (const auto& e : topo.edges) {
-      const int32_t u = unknown[e[0]], v = unknown[e[1]];
-      // (o_u - o_v)^2 with o = 0 on the boundary.
-      if (u >= 0) t.emplace_back(u, u, lambda);
-      if (v >= 0) t.emplace_back(v, v, lambda);
+    for (size_t k = 0; k < topo.edges.size(); ++k) {
+      const int32_t u = unknown[topo.edges[k][0]], v = unknown[topo.edges[k][1]];
+      const double w = lambda * edge_weight[k];
+      // w (o_u - o_v)^2 with o = 0 on the boundary.
+      if (u >= 0) t.emplace_back(u, u, w);
+      if (v >= 0) t.emplace_back(v, v, w);
       if (u >= 0 && v >= 0) {
-        t.emplace_back(u, v, -lambda);
-        t.emplace_back(v, u, -lambda);
+        t.emplace_back(u, v, -w);
+        t.emplace_back(v, u, -w);
       }
     }
     Eigen::SparseMatrix<double> A(n, n);
@@ -230,7 +252,8 @@ StatusOr<OffsetResult> LeastSquaresOffset(const mesh::Submesh& segment,
     ++used;
   }
   const double lambda = s.smoothness * std::max(1.0, static_cast<double>(used) / n);
-  const Fit fit{m, feet, weights, unknown, topo, n, lambda};
+  const std::vector<double> edge_weight = MembraneWeights(m, topo);
+  const Fit fit{m, feet, weights, unknown, topo, n, lambda, edge_weight};
   Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> solver;
   solver.analyzePattern(fit.NormalMatrix(std::vector<uint8_t>(feet.size(), 0)));
 

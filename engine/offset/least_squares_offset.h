@@ -6,9 +6,13 @@
 // signed distance d_j to the CAD surface, the offset surface passes at height
 //   sum_k b_k (n_k . N_f) o_k     (n_k: node normals, N_f: the element normal, o_k: offsets)
 // above it; the data term is sum_j (that - d_j)^2. The smoothness term is
-//   lambda * sum over internal edges (u, v) of (o_u - o_v)^2,
-// with lambda = smoothness x (points per internal node): a membrane that fills nodes no point
-// reaches, weak against the data where points are dense. Boundary offsets are 0. Solved with
+//   lambda * sum over edges (u, v) of w_uv (o_u - o_v)^2,   w_uv = 2 sqrt(3) A_uv / |uv|^2
+// (A_uv: a third of the area of the edge's elements; w = 1 on equilateral elements), with
+// lambda = smoothness x (points per internal node): a membrane that fills nodes no point
+// reaches, weak against the data where points are dense. The weights approximate the integral
+// of |grad o|^2 with positive weights, so the fit follows the surface, not its tessellation
+// (fans and slivers; uniform weights lost 1.1 % of a dent on a 720-sliver fan). Boundary
+// offsets are 0. Solved with
 // Eigen's sparse Cholesky (SimplicialLDLT).
 //
 // One-sided model: damage is missing material, so where the fitted surface would lie on or above

@@ -403,3 +403,56 @@ TEST(DeltaVolume, SelfIntersectionCheck) {
 
 }  // namespace
 }  // namespace deltavol
+
+namespace deltavol {
+namespace {
+
+// A disc of radius `radius` on z = 0 as a polar fan: `rings` rings of `per_ring` nodes around a
+// centre node, so the inner elements are slivers meeting at a node of valence `per_ring`
+// (like the pole of a UV sphere or a CAD fan around a hole).
+mesh::Submesh PolarFan(double radius, int rings, int per_ring) {
+  mesh::Submesh s;
+  s.mesh.vertices.emplace_back(0, 0, 0);
+  for (int r = 1; r <= rings; ++r) {
+    for (int k = 0; k < per_ring; ++k) {
+      const double a = 2 * M_PI * k / per_ring, rr = radius * r / rings;
+      s.mesh.vertices.emplace_back(rr * std::cos(a), rr * std::sin(a), 0);
+    }
+  }
+  auto id = [&](int r, int k) { return 1 + (r - 1) * per_ring + (k % per_ring); };
+  for (int k = 0; k < per_ring; ++k) s.mesh.faces.emplace_back(0, id(1, k), id(1, k + 1));
+  for (int r = 1; r < rings; ++r) {
+    for (int k = 0; k < per_ring; ++k) {
+      s.mesh.faces.emplace_back(id(r, k), id(r + 1, k), id(r + 1, k + 1));
+      s.mesh.faces.emplace_back(id(r, k), id(r + 1, k + 1), id(r, k + 1));
+    }
+  }
+  for (size_t v = 0; v < s.mesh.vertices.size(); ++v) s.parent_vertex.push_back(int32_t(v));
+  return s;
+}
+
+TEST(LeastSquaresOffset, DentVolumeDoesNotDependOnTheTessellation) {
+  // A spherical cap (R 6, h 1.5, rim 3.97 mm) centred on a fan's centre node, where 720 slivers
+  // meet; noise-free points on a 0.2 mm grid, sparser than the inner elements.
+  const double R = 6, h = 1.5, truth = M_PI * h * h * (3 * R - h) / 3;
+  std::vector<Vec3> pts;
+  for (double y = -5.9; y < 6; y += 0.2) {
+    for (double x = -5.9; x < 6; x += 0.2) {
+      if (x * x + y * y > 5.9 * 5.9) continue;
+      const double r2 = x * x + y * y;
+      pts.emplace_back(x, y, r2 < R * R ? std::min(0.0, (R - h) - std::sqrt(R * R - r2)) : 0.0);
+    }
+  }
+  for (const auto& [rings, per_ring] : {std::pair{24, 720}, std::pair{48, 96}}) {
+    const mesh::Submesh fan = PolarFan(6, rings, per_ring);
+    const std::vector<Vec3> normals(fan.mesh.vertices.size(), Vec3(0, 0, 1));
+    auto off = offset::LeastSquaresOffset(fan, normals, pts, {});
+    ASSERT_TRUE(off.ok());
+    const auto dv = volume::BuildDeltaVolume(fan, *off, {});
+    EXPECT_TRUE(dv.valid());
+    EXPECT_NEAR(dv.volume_mm3, truth, 0.005 * truth) << rings << " rings of " << per_ring;
+  }
+}
+
+}  // namespace
+}  // namespace deltavol
