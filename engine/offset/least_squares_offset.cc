@@ -75,6 +75,8 @@ StatusOr<std::vector<Footprint>> FootprintsAlong(const TriangleMesh& m,
 // is 1 on equilateral elements (the uniform weight the smoothness was chosen with) and follows
 // the surface rather than the tessellation: fans and slivers (the pole of a UV sphere, CAD fans)
 // couple their close nodes strongly and their far ones weakly.
+constexpr double kMinEdgeWeight = 1e-3;
+
 std::vector<double> MembraneWeights(const TriangleMesh& m, const mesh::MeshTopology& topo) {
   std::vector<double> w(topo.edges.size(), 0.0);
   for (size_t f = 0; f < m.faces.size(); ++f) {
@@ -85,7 +87,8 @@ std::vector<double> MembraneWeights(const TriangleMesh& m, const mesh::MeshTopol
   }
   for (size_t e = 0; e < w.size(); ++e) {
     const double len2 = (m.vertices[topo.edges[e][1]] - m.vertices[topo.edges[e][0]]).squaredNorm();
-    w[e] = len2 > 0 ? 2 * std::sqrt(3.0) * w[e] / len2 : 0.0;
+    // Floored, so that no node is left without a membrane (a fan of zero-area elements).
+    w[e] = std::max(kMinEdgeWeight, len2 > 0 ? 2 * std::sqrt(3.0) * w[e] / len2 : 0.0);
   }
   return w;
 }
