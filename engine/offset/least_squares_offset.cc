@@ -100,8 +100,8 @@ struct Fit {
   const std::vector<std::array<double, 3>>& weights;
   const std::vector<int32_t>& unknown;  // #V -> unknown index, -1 for boundary nodes
   const mesh::MeshTopology& topo;
-  int32_t n;      // unknowns
-  double lambda;  // membrane weight
+  int32_t n;                               // unknowns
+  double lambda;                           // membrane weight
   const std::vector<double>& edge_weight;  // per topo edge (MembraneWeights)
 
   // The model height of point j above M_segmented: sum_k a_k o_k (boundary offsets 0).
@@ -166,8 +166,9 @@ struct Fit {
   }
 
   // Least-squares offsets over the active points (Eigen sparse Cholesky, pattern analysed).
-  StatusOr<Eigen::VectorXd> Solve(const std::vector<uint8_t>& active,
-                                  Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>>* solver) const {
+  StatusOr<Eigen::VectorXd> Solve(
+      const std::vector<uint8_t>& active,
+      Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>>* solver) const {
     Eigen::VectorXd rhs;
     solver->factorize(NormalMatrix(active, &rhs));
     if (solver->info() != Eigen::Success) {
@@ -207,7 +208,6 @@ std::optional<Vec3> CommonOffsetDirection(const TriangleMesh& m, double sharp_ed
   }
   return d;
 }
-
 
 StatusOr<OffsetResult> LeastSquaresOffset(const mesh::Submesh& segment,
                                           std::span<const Vec3> normals,
@@ -249,8 +249,8 @@ StatusOr<OffsetResult> LeastSquaresOffset(const mesh::Submesh& segment,
     if (feet[j].face < 0) continue;
     const Tri& f = m.faces[feet[j].face];
     for (int k = 0; k < 3; ++k) {
-      weights[j][k] =
-          common ? feet[j].bary[k] : feet[j].bary[k] * normals[f[k]].dot(face_normals[feet[j].face]);
+      weights[j][k] = common ? feet[j].bary[k]
+                             : feet[j].bary[k] * normals[f[k]].dot(face_normals[feet[j].face]);
     }
     ++used;
   }

@@ -1,5 +1,7 @@
 // The embedded CAS's upload path: aligned stages written by a writer thread (O_DIRECT where the
 // file system has it), resumes at any offset, digest checks over many stages.
+#include "storage/disk_blob_store.h"
+
 #include <gtest/gtest.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -9,7 +11,6 @@
 
 #include "digest/digest.h"
 #include "server/server_support.h"
-#include "storage/disk_blob_store.h"
 
 namespace deltavol::server {
 namespace {

@@ -5,10 +5,9 @@
 // tessellated mesh; gt.json's *_vs_ref volumes assume the true pose. Only meaningful when the
 // found pose differs from the true one by a symmetry of the part (the tool prints both poses'
 // volumes and the rotation between them). Used by scripts/accuracy.sh. Prints JSON.
+#include <Eigen/Geometry>
 #include <cstdio>
 #include <string>
-
-#include <Eigen/Geometry>
 
 #include "common/json_value.h"
 #include "io/file_buffer.h"
@@ -27,7 +26,8 @@ StatusOr<JsonValue> ReadJson(const std::string& path) {
 }
 
 StatusOr<Eigen::Matrix4d> Matrix(const JsonValue* m, const std::string& what) {
-  if (!m || !m->is_array() || m->items().size() != 4) return InvalidArgumentError(what + ": not 4x4");
+  if (!m || !m->is_array() || m->items().size() != 4)
+    return InvalidArgumentError(what + ": not 4x4");
   Eigen::Matrix4d T;
   for (int r = 0; r < 4; ++r) {
     const JsonValue& row = m->items()[r];
@@ -70,7 +70,8 @@ StatusOr<double> Balls(const JsonValue& gt, const char* key, const TriangleMesh&
 Status Run(const std::string& dir, const std::string& report_path) {
   DELTAVOL_ASSIGN_OR_RETURN(const JsonValue gt, ReadJson(dir + "/gt.json"));
   DELTAVOL_ASSIGN_OR_RETURN(const JsonValue report, ReadJson(report_path));
-  DELTAVOL_ASSIGN_OR_RETURN(const Eigen::Matrix4d T_true, Matrix(gt.Find("T_mesh_scan"), "gt.json"));
+  DELTAVOL_ASSIGN_OR_RETURN(const Eigen::Matrix4d T_true,
+                            Matrix(gt.Find("T_mesh_scan"), "gt.json"));
   DELTAVOL_ASSIGN_OR_RETURN(
       const Eigen::Matrix4d T_found,
       Matrix(report.Path({"registration", "T_mesh_scan"}), "report.json registration"));
