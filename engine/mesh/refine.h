@@ -6,6 +6,7 @@
 
 #include "common/geometry.h"
 #include "common/status.h"
+#include "mesh/submesh.h"
 
 namespace deltavol::mesh {
 
@@ -14,5 +15,12 @@ StatusOr<TriangleMesh> RefineLongEdges(const TriangleMesh& mesh, double max_edge
                                        size_t max_faces = 5'000'000);
 
 double MaxEdgeLength(const TriangleMesh& mesh);
+
+// Splits at its midpoint every interior edge (two faces) whose two nodes are both boundary nodes:
+// a fixed-boundary offset moves neither, so the shell would pinch along such an edge (a
+// non-manifold edge shared by four faces). The midpoints are appended after the existing
+// vertices (whose ids are kept; parent_vertex -1 for the new ones) and become internal nodes;
+// the halves of a face keep its parent_face. *splits (optional): edges split.
+Submesh SplitPinchEdges(const Submesh& segment, size_t* splits = nullptr);
 
 }  // namespace deltavol::mesh

@@ -10,6 +10,7 @@
 #include "mesh/normals.h"
 #include "mesh/refine.h"
 #include "mesh/submesh.h"
+#include "mesh/topology.h"
 #include "offset/least_squares_offset.h"
 #include "spatial/closest_point_index.h"
 
@@ -155,8 +156,14 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
   bool excess = false;
   auto emit = [&](const mesh::Submesh& in_sub, const std::vector<Vec3>& in_normals,
                   const std::vector<Vec3>& pts, uint64_t damaged) -> Status {
-    mesh::Submesh sub = in_sub;
+    // Interior edges between two boundary nodes would pinch the shell (fixed boundary): split.
+    size_t pinches = 0;
+    mesh::Submesh sub = mesh::SplitPinchEdges(in_sub, &pinches);
     std::vector<Vec3> sub_normals = in_normals;
+    if (pinches > 0) {
+      const std::vector<Vec3> fresh = mesh::VertexNormals(sub.mesh, mesh::BuildTopology(sub.mesh));
+      sub_normals.insert(sub_normals.end(), fresh.begin() + in_normals.size(), fresh.end());
+    }
     if (excess) {
       for (Tri& f : sub.mesh.faces) std::swap(f[1], f[2]);
       for (Vec3& n : sub_normals) n = -n;

@@ -456,3 +456,82 @@ TEST(LeastSquaresOffset, DentVolumeDoesNotDependOnTheTessellation) {
 
 }  // namespace
 }  // namespace deltavol
+
+namespace deltavol {
+namespace {
+
+// A 1 x n strip of unit squares on z = 0, each split by a diagonal: every node is a boundary
+// node, so every interior edge (the n - 1 rungs and the n diagonals) joins two of them.
+mesh::Submesh Strip(int n) {
+  mesh::Submesh s;
+  for (int i = 0; i <= n; ++i) {
+    s.mesh.vertices.emplace_back(i, 0, 0);
+    s.mesh.vertices.emplace_back(i, 1, 0);
+  }
+  for (int i = 0; i < n; ++i) {
+    const int a = 2 * i, b = 2 * i + 2, c = 2 * i + 3, d = 2 * i + 1;
+    s.mesh.faces.emplace_back(a, b, c);
+    s.mesh.faces.emplace_back(a, c, d);
+  }
+  for (size_t v = 0; v < s.mesh.vertices.size(); ++v) s.parent_vertex.push_back(int32_t(v));
+  for (size_t f = 0; f < s.mesh.faces.size(); ++f) s.parent_face.push_back(int32_t(100 + f));
+  return s;
+}
+
+TEST(SplitPinchEdges, EveryInteriorEdgeBetweenBoundaryNodesGetsAnInternalMidpoint) {
+  const mesh::Submesh strip = Strip(4);
+  size_t splits = 0;
+  const mesh::Submesh out = mesh::SplitPinchEdges(strip, &splits);
+  EXPECT_EQ(splits, 7u);  // 3 rungs + 4 diagonals
+  ASSERT_EQ(out.mesh.vertices.size(), strip.mesh.vertices.size() + 7);
+  for (size_t v = 0; v < strip.mesh.vertices.size(); ++v) {
+    EXPECT_EQ(out.mesh.vertices[v], strip.mesh.vertices[v]);  // ids kept
+    EXPECT_EQ(out.parent_vertex[v], strip.parent_vertex[v]);
+  }
+  for (size_t v = strip.mesh.vertices.size(); v < out.mesh.vertices.size(); ++v) {
+    EXPECT_EQ(out.parent_vertex[v], -1);
+  }
+  ASSERT_EQ(out.parent_face.size(), out.mesh.faces.size());
+  for (int32_t p : out.parent_face) EXPECT_TRUE(p >= 100 && p < 108);
+  EXPECT_NEAR(mesh::SurfaceArea(out.mesh), 4.0, 1e-12);
+  const mesh::MeshTopology topo = mesh::BuildTopology(out.mesh);
+  for (size_t e = 0; e < topo.edges.size(); ++e) {
+    const bool interior = topo.edge_faces.row(static_cast<int32_t>(e)).size() == 2;
+    EXPECT_FALSE(interior && topo.boundary_vertex[topo.edges[e][0]] &&
+                 topo.boundary_vertex[topo.edges[e][1]]);
+  }
+  for (size_t f = 0; f < out.mesh.faces.size(); ++f) {  // orientation kept: all up
+    const Tri& t = out.mesh.faces[f];
+    const Vec3 n = (out.mesh.vertices[t[1]] - out.mesh.vertices[t[0]])
+                       .cross(out.mesh.vertices[t[2]] - out.mesh.vertices[t[0]]);
+    EXPECT_GT(n.z(), 0);
+  }
+  size_t none = 1;
+  mesh::SplitPinchEdges(out, &none);
+  EXPECT_EQ(none, 0u);
+}
+
+TEST(SplitPinchEdges, GiveAStripOfBoundaryNodesAClosedShell) {
+  // Points 0.2 mm under a strip: without the split no node can move (no volume); with it the
+  // midpoints carry the dent and the shell is valid.
+  const mesh::Submesh strip = Strip(4);
+  std::vector<Vec3> pts;
+  for (double x = 0.025; x < 4; x += 0.05) {
+    for (double y = 0.025; y < 1; y += 0.05) pts.emplace_back(x, y, -0.2);
+  }
+  const std::vector<Vec3> up(strip.mesh.vertices.size(), Vec3(0, 0, 1));
+  auto plain = offset::LeastSquaresOffset(strip, up, pts, {});
+  ASSERT_TRUE(plain.ok());
+  EXPECT_EQ(volume::BuildDeltaVolume(strip, *plain, {}).volume_mm3, 0.0);
+  const mesh::Submesh split = mesh::SplitPinchEdges(strip);
+  const std::vector<Vec3> up2(split.mesh.vertices.size(), Vec3(0, 0, 1));
+  auto fitted = offset::LeastSquaresOffset(split, up2, pts, {});
+  ASSERT_TRUE(fitted.ok());
+  const auto dv = volume::BuildDeltaVolume(split, *fitted, {});
+  EXPECT_TRUE(dv.valid());
+  EXPECT_GT(dv.volume_mm3, 0.1);
+  EXPECT_LT(dv.volume_mm3, 0.8);  // below the 4 mm^2 x 0.2 mm slab: the boundary stays at 0
+}
+
+}  // namespace
+}  // namespace deltavol
