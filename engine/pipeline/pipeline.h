@@ -29,7 +29,10 @@ class ClosestPointIndex;
 
 namespace deltavol::pipeline {
 
-inline constexpr const char* kPipelineVersion = "0.1.0";
+// In report.json and in the result cache's key: bumped whenever the same inputs and settings
+// give other results (0.2.0: one-sided offset fit, shells cut at the CAD surface, area-weighted
+// membrane, pinch edges split).
+inline constexpr const char* kPipelineVersion = "0.2.0";
 
 // Every stage's settings; maps 1:1 to the settings JSON (settings_json.h) and to the proto.
 struct PipelineSettings {
