@@ -117,4 +117,45 @@ StatusOr<OffsetResult> OffsetSegment(const mesh::Submesh& segment, std::span<con
   return r;
 }
 
+size_t DropShallowPatches(const TriangleMesh& m, double min_depth_mm, OffsetResult* off) {
+  const size_t nv = off->offsets.size();
+  if (!(min_depth_mm > 0) || nv != m.vertices.size()) return 0;
+  const mesh::MeshTopology topo = mesh::BuildTopology(m);
+  std::vector<std::vector<int32_t>> next(nv);  // edge neighbours
+  for (const auto& e : topo.edges) {
+    next[e[0]].push_back(e[1]);
+    next[e[1]].push_back(e[0]);
+  }
+  std::vector<uint8_t> seen(nv, 0);
+  std::vector<int32_t> stack, patch;
+  size_t dropped = 0;
+  for (size_t v0 = 0; v0 < nv; ++v0) {
+    if (seen[v0] || !(off->offsets[v0] < 0)) continue;
+    seen[v0] = 1;
+    stack.assign(1, static_cast<int32_t>(v0));
+    patch.clear();
+    double deepest = 0;
+    while (!stack.empty()) {
+      const int32_t v = stack.back();
+      stack.pop_back();
+      patch.push_back(v);
+      deepest = std::min(deepest, off->offsets[v]);
+      for (int32_t u : next[v]) {
+        if (!seen[u] && off->offsets[u] < 0) {
+          seen[u] = 1;
+          stack.push_back(u);
+        }
+      }
+    }
+    if (deepest > -min_depth_mm) {
+      for (int32_t v : patch) {
+        off->offsets[v] = 0;
+        off->positions[v] = m.vertices[v];
+      }
+      dropped += patch.size();
+    }
+  }
+  return dropped;
+}
+
 }  // namespace deltavol::offset

@@ -46,6 +46,15 @@ struct OffsetResult {
   bool converged = false;
 };
 
+// Noise patches: puts back on the CAD surface every connected patch of nodes below it (offset
+// < 0, connected through element edges) whose deepest node is shallower than `min_depth_mm`
+// (the noise floor damage is called at, e.g. the segmentation's low threshold), as the pipeline
+// already does for whole regions: the fitted offsets of undamaged surface inside a segment
+// scatter around 0, and the cut at the surface (volume/delta_volume.h) would keep their negative
+// half. Patches are separated by nodes on or above the surface, so no patch that is kept
+// changes. Returns the number of nodes put back.
+size_t DropShallowPatches(const TriangleMesh& segment, double min_depth_mm, OffsetResult* offset);
+
 // `normals`: #V unit offset directions (outward; e.g. the parent mesh's vertex normals).
 // `points`: the region's scan points in the mesh frame.
 StatusOr<OffsetResult> OffsetSegment(const mesh::Submesh& segment, std::span<const Vec3> normals,

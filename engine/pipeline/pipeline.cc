@@ -178,6 +178,9 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
       DELTAVOL_ASSIGN_OR_RETURN(off, offset::LeastSquaresOffset(sub, sub_normals, pts,
                                                                 {s.offset.smoothness}, along));
     }
+    // Patches of the fitted surface shallower than the high threshold are noise, as whole
+    // regions are below (the cut would keep their negative half).
+    offset::DropShallowPatches(sub.mesh, seg.high_threshold_mm, &off);
     volume::VolumeSettings vs = s.volume;
     vs.check_self_intersections = false;  // only for the regions kept, below
     volume::DeltaVolume dv = volume::BuildDeltaVolume(sub, off, vs);

@@ -535,3 +535,49 @@ TEST(SplitPinchEdges, GiveAStripOfBoundaryNodesAClosedShell) {
 
 }  // namespace
 }  // namespace deltavol
+
+namespace deltavol {
+namespace {
+
+TEST(DropShallowPatches, OnlyPatchesShallowerThanTheFloorGoBackOnTheSurface) {
+  // 9 x 9 nodes, spacing 1: a deep patch around (2, 2), a shallow one around (6, 6), separated
+  // by nodes at 0; one node above the surface.
+  mesh::Submesh patch;
+  for (int j = 0; j <= 8; ++j) {
+    for (int i = 0; i <= 8; ++i) patch.mesh.vertices.emplace_back(i, j, 0);
+  }
+  for (int j = 0; j < 8; ++j) {
+    for (int i = 0; i < 8; ++i) {
+      const int a = j * 9 + i;
+      patch.mesh.faces.emplace_back(a, a + 1, a + 10);
+      patch.mesh.faces.emplace_back(a, a + 10, a + 9);
+    }
+  }
+  offset::OffsetResult off;
+  off.offsets.assign(81, 0.0);
+  off.boundary.assign(81, 0);
+  off.positions = patch.mesh.vertices;
+  auto set = [&](int i, int j, double o) {
+    off.offsets[j * 9 + i] = o;
+    off.positions[j * 9 + i].z() = o;
+  };
+  set(2, 2, -0.5);
+  set(2, 3, -0.04);
+  set(3, 2, -0.02);
+  set(6, 6, -0.01);
+  set(6, 7, -0.03);
+  set(4, 6, 0.02);
+  const size_t dropped = offset::DropShallowPatches(patch.mesh, 0.05, &off);
+  EXPECT_EQ(dropped, 2u);  // (6, 6) and (6, 7)
+  EXPECT_EQ(off.offsets[6 * 9 + 6], 0.0);
+  EXPECT_EQ(off.offsets[7 * 9 + 6], 0.0);
+  EXPECT_EQ(off.positions[7 * 9 + 6], patch.mesh.vertices[7 * 9 + 6]);
+  EXPECT_EQ(off.offsets[2 * 9 + 2], -0.5);  // the deep patch is kept whole, its rim too
+  EXPECT_EQ(off.offsets[3 * 9 + 2], -0.04);
+  EXPECT_EQ(off.offsets[2 * 9 + 3], -0.02);
+  EXPECT_EQ(off.offsets[6 * 9 + 4], 0.02);  // above the surface: not a patch
+  EXPECT_EQ(offset::DropShallowPatches(patch.mesh, 0, &off), 0u);  // disabled
+}
+
+}  // namespace
+}  // namespace deltavol
