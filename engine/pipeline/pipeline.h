@@ -52,11 +52,14 @@ struct PipelineSettings {
   // Refinement of coarse segments (issue 5): a region with fewer than min_internal_nodes
   // internal nodes (Algorithm 1 keeps boundary nodes fixed, so it has nothing to move), or with no
   // boundary at all (it covers a whole closed component), is refined to edges of edge_factor x
-  // the median point spacing and segmented again at that level before the offset.
+  // the median point spacing and segmented again at that level before the offset. The refined
+  // faces (between h^2/8 and h^2/2) then hold about (factor / 2)^2 = 4 points on average, so the
+  // hysteresis growth over edge-adjacent faces stays connected; at 3 (2.25 points) a chip across
+  // a CAD box's edge fell apart into noise-sized pieces (docs/accuracy.md).
   struct Refine {
     bool enabled = true;
     uint64_t min_internal_nodes = 4;
-    double edge_factor = 3.0;
+    double edge_factor = 4.0;
     uint64_t max_triangles = 2'000'000;
   } refine;
   offset::OffsetSettings offset;

@@ -134,8 +134,8 @@ TEST(Pipeline, ABumpIsExcessNeverDelta) {
 
 // The paper's Fig. 21a limit: a chip across a sharp edge of a box. Vertex normals fan out at the
 // edge and Algorithm 1's shell folds (the check must flag it); the default offsets the segment
-// along one common direction and must be valid, with 1 thread and with N. Accuracy: measured
-// +1.0 to +1.2 % (docs/accuracy.md; the 0.5 % is not reached yet), asserted within 2 %.
+// along one common direction and must be valid, with 1 thread and with N. Accuracy on the
+// generated table: +0.1 to +0.4 % (docs/accuracy.md); asserted within 2 % here.
 TEST(Pipeline, AChipAcrossASharpEdgeIsValidAndAccurate) {
   for (uint32_t seed : {13u, 14u}) {
     Case c;
@@ -170,6 +170,25 @@ TEST(Pipeline, AChipAcrossASharpEdgeIsValidAndAccurate) {
     for (const auto& w : p->warnings) warned |= w.find("check failed") != std::string::npos;
     EXPECT_TRUE(warned);
   }
+}
+
+// A chip across the edge of a CAD box (2 triangles per face), deltavol synth's defaults, seed
+// 116: found on held-out seeds, where the refined segment used to fall apart into noise-sized
+// pieces (-68.6 %; refine.edge_factor 3 left ~2 points per refined face).
+TEST(Pipeline, AChipOnACoarseCadBoxStaysOneRegion) {
+  Case c;
+  c.settings.part = synth::Part::kBox;
+  c.settings.dent_on_edge = true;
+  c.settings.seed = 116;
+  c.data = *synth::Generate(c.settings);
+  c.welded = mesh::WeldMesh(c.data.ref)->mesh;
+  ASSERT_EQ(c.welded.faces.size(), 12u);
+  auto r = pipeline::Run(c.welded, c.data.scan, {});
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  ASSERT_EQ(r->regions.size(), 1u);
+  EXPECT_GE(r->refined_regions, 1u);
+  EXPECT_NEAR(r->total_volume_mm3, TrueVolume(c), 0.01 * TrueVolume(c));
+  ExpectShellsClosed(*r);
 }
 
 TEST(Pipeline, UndamagedPartYieldsNoRegion) {
