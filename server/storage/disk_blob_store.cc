@@ -221,6 +221,13 @@ class DiskUpload : public BlobUpload {
     while (done < kStageBytes) {
       const ssize_t n = ::pwrite(fd, b + done, kStageBytes - done, offset + int64_t(done));
       if (n < 0 && errno == EINTR) continue;
+      if (n < 0 && errno == EINVAL && fd == direct_fd_) {
+        // Opened, but the file system refuses this direct write (e.g. a larger block size):
+        // from here on through the page cache. Only the writer thread uses direct_fd_.
+        ::close(direct_fd_);
+        direct_fd_ = -1;
+        return WriteStage(b, offset);
+      }
       if (n <= 0) return Errno("write " + path_);
       done += static_cast<size_t>(n);
     }
