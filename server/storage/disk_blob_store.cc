@@ -34,14 +34,21 @@ Status FsyncDir(const std::string& dir) {
   return rc == 0 ? OkStatus() : Errno("fsync " + dir);
 }
 
-Status WriteAll(int fd, std::string_view data, const std::string& path) {
+// Writes all of `data` at `offset`; 0 or the errno of the failed write (EIO for a write of 0).
+int PwriteAll(int fd, std::string_view data, int64_t offset) {
   while (!data.empty()) {
-    const ssize_t n = ::write(fd, data.data(), data.size());
+    const ssize_t n = ::pwrite(fd, data.data(), data.size(), offset);
     if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) return Errno("write " + path);
+    if (n <= 0) return n < 0 ? errno : EIO;
     data.remove_prefix(static_cast<size_t>(n));
+    offset += n;
   }
-  return OkStatus();
+  return 0;
+}
+
+Status WriteError(int err, const std::string& path) {
+  errno = err;
+  return Errno("write " + path);
 }
 
 // Hashes [0, size) of an open file (to resume an upload after a restart).
@@ -216,21 +223,15 @@ class DiskUpload : public BlobUpload {
 
   // One full stage at `offset` (aligned), direct when possible.
   Status WriteStage(const char* b, int64_t offset) {
-    const int fd = direct_fd_ >= 0 ? direct_fd_ : fd_;
-    size_t done = 0;
-    while (done < kStageBytes) {
-      const ssize_t n = ::pwrite(fd, b + done, kStageBytes - done, offset + int64_t(done));
-      if (n < 0 && errno == EINTR) continue;
-      if (n < 0 && errno == EINVAL && fd == direct_fd_) {
-        // Opened, but the file system refuses this direct write (e.g. a larger block size):
-        // from here on through the page cache. Only the writer thread uses direct_fd_.
-        ::close(direct_fd_);
-        direct_fd_ = -1;
-        return WriteStage(b, offset);
-      }
-      if (n <= 0) return Errno("write " + path_);
-      done += static_cast<size_t>(n);
+    const int err = PwriteAll(direct_fd_ >= 0 ? direct_fd_ : fd_, {b, kStageBytes}, offset);
+    if (err == EINVAL && direct_fd_ >= 0) {
+      // Opened, but the file system refuses this direct write (e.g. a larger block size): from
+      // here on through the page cache. Only the writer thread uses direct_fd_.
+      ::close(direct_fd_);
+      direct_fd_ = -1;
+      return WriteStage(b, offset);
     }
+    if (err != 0) return WriteError(err, path_);
     if (direct_fd_ < 0) {  // start writeback now, so the fsync of Finish has little left to do
       ::sync_file_range(fd_, offset, kStageBytes, SYNC_FILE_RANGE_WRITE);
     }
@@ -239,15 +240,8 @@ class DiskUpload : public BlobUpload {
 
   // The fill stage (< one stage) through the page cache, at its place in the file.
   Status WriteTail() {
-    size_t done = 0;
-    const char* b = buffers_[fill_].get();
-    while (done < fill_len_) {
-      const ssize_t n = ::pwrite(fd_, b + done, fill_len_ - done, fill_begin_ + int64_t(done));
-      if (n < 0 && errno == EINTR) continue;
-      if (n <= 0) return Errno("write " + path_);
-      done += static_cast<size_t>(n);
-    }
-    return OkStatus();
+    const int err = PwriteAll(fd_, {buffers_[fill_].get(), fill_len_}, fill_begin_);
+    return err == 0 ? OkStatus() : WriteError(err, path_);
   }
 
   DiskBlobStore* store_;
@@ -405,7 +399,8 @@ StatusOr<v1::Digest> DiskBlobStore::Put(std::string_view data) {
   std::string path = tmpl;
   const int fd = ::mkstemp(path.data());
   if (fd < 0) return Errno("create " + tmpl);
-  Status st = WriteAll(fd, data, path);
+  const int err = PwriteAll(fd, data, 0);
+  Status st = err == 0 ? OkStatus() : WriteError(err, path);
   if (st.ok() && ::fsync(fd) != 0) st = Errno("fsync " + path);
   ::close(fd);
   if (st.ok()) st = Publish(path, d);

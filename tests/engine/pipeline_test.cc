@@ -17,19 +17,32 @@ struct Case {
   TriangleMesh welded;
 };
 
-Case Make(synth::Part part, int dents, uint32_t seed, double max_edge = 0.5) {
+// A generated case and its welded reference mesh.
+Case Generated(const synth::SynthSettings& settings) {
   Case c;
-  c.settings.part = part;
-  c.settings.dents = dents;
-  c.settings.seed = seed;
-  c.settings.max_edge_mm = max_edge;
-  c.settings.size_mm = 36;
-  c.settings.spacing_mm = 0.22;
+  c.settings = settings;
   auto g = synth::Generate(c.settings);
   EXPECT_TRUE(g.ok()) << g.status().ToString();
   c.data = std::move(g).value();
   c.welded = mesh::WeldMesh(c.data.ref)->mesh;
   return c;
+}
+
+// The tests' usual part: 36 mm, scanned at 0.22 mm.
+synth::SynthSettings Usual(synth::Part part, uint32_t seed, double max_edge = 0.5) {
+  synth::SynthSettings s;
+  s.part = part;
+  s.seed = seed;
+  s.max_edge_mm = max_edge;
+  s.size_mm = 36;
+  s.spacing_mm = 0.22;
+  return s;
+}
+
+Case Make(synth::Part part, int dents, uint32_t seed, double max_edge = 0.5) {
+  synth::SynthSettings s = Usual(part, seed, max_edge);
+  s.dents = dents;
+  return Generated(s);
 }
 
 double TrueVolume(const Case& c) {
@@ -105,15 +118,9 @@ TEST(Pipeline, CoarseCadBoxIsRefined) {
 }
 
 TEST(Pipeline, ABumpIsExcessNeverDelta) {
-  Case c;
-  c.settings.part = synth::Part::kSphere;
-  c.settings.size_mm = 36;
-  c.settings.max_edge_mm = 0.5;
-  c.settings.spacing_mm = 0.22;
-  c.settings.bumps = 1;
-  c.settings.seed = 12;
-  c.data = *synth::Generate(c.settings);
-  c.welded = mesh::WeldMesh(c.data.ref)->mesh;
+  synth::SynthSettings bumped = Usual(synth::Part::kSphere, 12);
+  bumped.bumps = 1;
+  const Case c = Generated(bumped);
   auto r = pipeline::Run(c.welded, c.data.scan, {});
   ASSERT_TRUE(r.ok()) << r.status().ToString();
   ASSERT_EQ(r->regions.size(), 1u);         // the dent
@@ -138,15 +145,9 @@ TEST(Pipeline, ABumpIsExcessNeverDelta) {
 // generated table: +0.1 to +0.4 % (docs/accuracy.md); asserted within 2 % here.
 TEST(Pipeline, AChipAcrossASharpEdgeIsValidAndAccurate) {
   for (uint32_t seed : {13u, 14u}) {
-    Case c;
-    c.settings.part = synth::Part::kBox;
-    c.settings.size_mm = 36;
-    c.settings.max_edge_mm = 0.5;
-    c.settings.spacing_mm = 0.22;
-    c.settings.dent_on_edge = true;
-    c.settings.seed = seed;
-    c.data = *synth::Generate(c.settings);
-    c.welded = mesh::WeldMesh(c.data.ref)->mesh;
+    synth::SynthSettings chip = Usual(synth::Part::kBox, seed);
+    chip.dent_on_edge = true;
+    const Case c = Generated(chip);
     pipeline::PipelineSettings one, many;
     one.threads = 1;
     many.threads = 2;
@@ -176,12 +177,11 @@ TEST(Pipeline, AChipAcrossASharpEdgeIsValidAndAccurate) {
 // 116: found on held-out seeds, where the refined segment used to fall apart into noise-sized
 // pieces (-68.6 %; refine.edge_factor 3 left ~2 points per refined face).
 TEST(Pipeline, AChipOnACoarseCadBoxStaysOneRegion) {
-  Case c;
-  c.settings.part = synth::Part::kBox;
-  c.settings.dent_on_edge = true;
-  c.settings.seed = 116;
-  c.data = *synth::Generate(c.settings);
-  c.welded = mesh::WeldMesh(c.data.ref)->mesh;
+  synth::SynthSettings chip;  // deltavol synth's defaults
+  chip.part = synth::Part::kBox;
+  chip.dent_on_edge = true;
+  chip.seed = 116;
+  const Case c = Generated(chip);
   ASSERT_EQ(c.welded.faces.size(), 12u);
   auto r = pipeline::Run(c.welded, c.data.scan, {});
   ASSERT_TRUE(r.ok()) << r.status().ToString();
