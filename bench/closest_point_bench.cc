@@ -151,6 +151,7 @@ int main(int argc, char** argv) {
     w.Field("robust_bvh_s", index->stats().bvh_seconds);
     w.Field("compact_bvh_s", compact->stats().bvh_seconds);
     w.Field("index_total_s", index->stats().build_seconds);
+    w.Field("neighbourhoods_s", index->stats().neighbourhood_seconds);
     w.Field("robust_bvh_bytes_per_triangle", double(index->stats().bvh_bytes) / mesh.faces.size());
     w.Field("compact_bvh_bytes_per_triangle", double(compact->stats().bvh_bytes) / mesh.faces.size());
     w.Field("index_arrays_bytes_per_triangle",

@@ -1,8 +1,10 @@
 #include "spatial/closest_point_index.h"
 
-#include "common/memory.h"
-
 #include <embree3/rtcore.h>
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_reduce.h>
+#include <tbb/partitioner.h>
 
 #include <algorithm>
 #include <array>
@@ -13,10 +15,8 @@
 #include <mutex>
 #include <string>
 
-#include <tbb/blocked_range.h>
-#include <tbb/parallel_reduce.h>
-#include <tbb/parallel_for.h>
-#include <tbb/partitioner.h>
+#include "common/memory.h"
+#include "spatial/morton.h"
 
 namespace deltavol::spatial {
 namespace {
@@ -68,7 +68,8 @@ inline float Plane(const float* p, float x, float y, float z) {
 
 inline float LowerBound2(const Prism& t, float x, float y, float z) {
   const float h = Plane(t.n, x, y, z);
-  const float e = std::max({0.0f, Plane(t.m0, x, y, z), Plane(t.m1, x, y, z), Plane(t.m2, x, y, z)});
+  const float e =
+      std::max({0.0f, Plane(t.m0, x, y, z), Plane(t.m1, x, y, z), Plane(t.m2, x, y, z)});
   return h * h + e * e;
 }
 
@@ -94,6 +95,14 @@ Prism MakePrism(const Vec3& a, const Vec3& b, const Vec3& c) {
   return p;
 }
 
+// Neighbourhood balls (see ScanHood): radius in units of the face's circumradius, and the most
+// faces a list holds (a face with more within that radius gets a smaller ball).
+constexpr double kHoodFactor = 1.5;
+constexpr size_t kMaxHood = 24;
+// Batch scratch kept for the next batch (Impl::pool).
+constexpr size_t kPooledBuffers = 2;
+constexpr size_t kMaxPooledBytes = size_t(64) << 20;
+
 struct ClosestPointIndex::Impl {
   TriangleMesh mesh;
   mesh::MeshTopology topo;
@@ -104,10 +113,31 @@ struct ClosestPointIndex::Impl {
   std::vector<int32_t> orig;
   std::vector<std::array<Vec3, 3>> corners;  // per internal face, mesh frame (exact tests)
   std::vector<Prism> prisms;                 // per internal face, index frame
+  // Neighbourhood ball of each internal face f (IndexSettings::neighbourhoods): every face at
+  // distance < s from the centroid c (mesh frame) is listed in hood_faces[f * kMaxHood, + count),
+  // nearest first (by a lower bound of that distance). See ScanHood.
+  struct Hood {
+    double c[3];
+    double s;
+    uint32_t count;
+  };
+  std::vector<Hood> hoods;
+  struct HoodFace {
+    int32_t face;
+    float delta;  // distance from the ball's centre, rounded down
+  };
+  std::vector<HoodFace> hood_faces;
+  // Internal id of the face across edge k of each internal face (-1: boundary or non-manifold).
+  std::vector<std::array<int32_t, 3>> across;
   IndexStats stats;
   Vec3 origin = Vec3::Zero();  // Embree and the float bounds see (v - origin)
-  float radius_slack = 0;       // covers float rounding of bounds and query positions
+  float radius_slack = 0;      // covers float rounding of bounds and query positions
   DeviceErrors errors;
+  // Scratch of earlier batches (Morton keys and sorted queries), kept for the next batch: fresh
+  // memory costs first-touch page faults, and ICP queries the same index with the same number of
+  // points many times. At most kPooledBuffers buffers of at most kMaxPooledBytes each.
+  mutable std::mutex pool_mu;
+  mutable std::vector<ByteBuffer> pool;
   RTCDevice device = nullptr;
   RTCScene scene = nullptr;
 
@@ -125,6 +155,10 @@ struct ClosestPointIndex::Impl {
     double best_d2;
     int32_t best_face = -1;
     TrianglePoint best{Vec3::Zero(), Vec3::Zero(), 0, Feature::kNone, 0};
+    // Build time (BuildHoods): collect the faces near q instead of searching the closest one.
+    std::vector<int32_t>* collect = nullptr;
+    double collect_r = 0;
+    const std::vector<double>* rho = nullptr;  // circumradius per internal face
   };
 
   Search NewSearch(const Vec3& q, double max_distance) const {
@@ -132,8 +166,12 @@ struct ClosestPointIndex::Impl {
     // Float rounding of bounds and query grows with |q - origin|: 8 ulps of it on top of the
     // mesh's own margin.
     const float slack = radius_slack + static_cast<float>(8 * std::ldexp(1.0, -23) * l.norm());
-    Search s{this, q, static_cast<float>(l.x()), static_cast<float>(l.y()),
-             static_cast<float>(l.z()), slack,
+    Search s{this,
+             q,
+             static_cast<float>(l.x()),
+             static_cast<float>(l.y()),
+             static_cast<float>(l.z()),
+             slack,
              std::isinf(max_distance) ? std::numeric_limits<double>::infinity()
                                       : max_distance * max_distance};
     return s;
@@ -170,6 +208,15 @@ struct ClosestPointIndex::Impl {
     auto* s = static_cast<Search*>(args->userPtr);
     const Impl* impl = s->impl;
     const int32_t f = static_cast<int32_t>(args->primID);
+    if (s->collect) {
+      // Build time: every face whose bounding sphere (centroid, circumradius) reaches into the
+      // ball of radius collect_r around q.
+      const Hood& h = impl->hoods[f];
+      const double gx = h.c[0] - s->q.x(), gy = h.c[1] - s->q.y(), gz = h.c[2] - s->q.z();
+      const double reach = s->collect_r + (*s->rho)[f] + s->slack;
+      if (gx * gx + gy * gy + gz * gz <= reach * reach) s->collect->push_back(f);
+      return false;
+    }
     if (!impl->ConsiderBounded(s, f, args->query->radius)) return false;
     const float r = impl->BestRadius(*s);
     if (r < args->query->radius) {
@@ -198,6 +245,121 @@ struct ClosestPointIndex::Impl {
     EmbreeQuery(s, BestRadius(*s));
   }
 
+  // Scans the neighbourhood of internal face b behind the float bound, then returns whether the
+  // scan is a certificate. Every face at distance <= d from q (d: the best distance found, or the
+  // cut-off while there is none) lies within qc + d of the ball's centre (qc = |q - c_b|); the list
+  // is sorted by that distance, so the scan stops at the first face beyond it, and if qc + d < s_b
+  // every such face is in the list: the best one found is the answer.
+  bool ScanHood(Search* s, int32_t b, bool* hopeless) const {
+    const Hood& h = hoods[b];
+    const double dx = s->q.x() - h.c[0], dy = s->q.y() - h.c[1], dz = s->q.z() - h.c[2];
+    const double qc = std::sqrt(dx * dx + dy * dy + dz * dz);
+    // q outside the ball: no certificate here, and the list is unlikely to lead closer.
+    if (qc >= h.s) {
+      *hopeless = true;
+      return false;
+    }
+    const HoodFace* items = hood_faces.data() + static_cast<size_t>(b) * kMaxHood;
+    // Float bounds of every face within reach first; then the exact tests, the face with the
+    // smallest bound first (usually the answer, after which the radius rejects the rest).
+    float bound[kMaxHood];
+    int32_t face[kMaxHood];
+    int n = 0;
+    const double reach = qc + std::sqrt(s->best_d2);
+    for (uint32_t k = 0; k < h.count && items[k].delta <= reach; ++k) {
+      const int32_t g = items[k].face;
+      if (g == s->best_face) continue;
+      face[n] = g;
+      bound[n++] = LowerBound2(prisms[g], s->qx, s->qy, s->qz);
+    }
+    if (n > 0) {
+      int first = 0;
+      for (int k = 1; k < n; ++k) first = bound[k] < bound[first] ? k : first;
+      float r = BestRadius(*s);
+      if (bound[first] <= r * r) Consider(s, face[first]);
+      for (int k = 0; k < n; ++k) {
+        r = BestRadius(*s);
+        if (k != first && bound[k] <= r * r) Consider(s, face[k]);
+      }
+    }
+    return qc + std::sqrt(s->best_d2) < h.s;
+  }
+
+  // Walks from internal face f across the edge whose plane q lies farthest beyond (a point-location
+  // walk on the surface, at most kMaxSteps faces) and returns the face reached: one whose prism
+  // holds q's projection when the walk ends early. Only a start for the scans, never an answer.
+  int32_t Walk(const Search& s, int32_t f) const {
+    constexpr int kMaxSteps = 8;
+    for (int step = 0; step < kMaxSteps; ++step) {
+      const Prism& p = prisms[f];
+      const float e[3] = {Plane(p.m0, s.qx, s.qy, s.qz), Plane(p.m1, s.qx, s.qy, s.qz),
+                          Plane(p.m2, s.qx, s.qy, s.qz)};
+      const int k = e[0] >= e[1] ? (e[0] >= e[2] ? 0 : 2) : (e[1] >= e[2] ? 1 : 2);
+      if (!(e[k] > 0) || across[f][k] < 0) return f;
+      f = across[f][k];
+    }
+    return f;
+  }
+
+  // Closest point from a seed face (the previous query's answer): the seed's exact distance bounds
+  // the answer; the neighbourhood of the best face so far is scanned until one scan certifies the
+  // result (at most kMaxHops scans), else Embree finishes with the best radius found.
+  void LocalSearch(Search* s, int32_t seed) const {
+    constexpr int kMaxHops = 3;
+    Consider(s, seed);
+    int32_t b = seed;
+    {
+      // q outside the seed's ball (the previous query was a face or more away): walk towards it
+      // when it is a few balls away; a jump of the curve goes to the BVH at once.
+      constexpr double kWalkReach = 6;
+      const Hood& h = hoods[b];
+      const double dx = s->q.x() - h.c[0], dy = s->q.y() - h.c[1], dz = s->q.z() - h.c[2];
+      const double d2 = dx * dx + dy * dy + dz * dz;
+      if (d2 >= h.s * h.s) {
+        if (d2 >= kWalkReach * kWalkReach * h.s * h.s) {
+          EmbreeQuery(s, BestRadius(*s));
+          return;
+        }
+        b = Walk(*s, b);
+      }
+    }
+    bool hopeless = false;
+    for (int hop = 0; hop < kMaxHops; ++hop) {
+      if (ScanHood(s, b, &hopeless)) return;
+      if (hopeless || s->best_face < 0 || s->best_face == b) break;
+      b = s->best_face;
+    }
+    EmbreeQuery(s, BestRadius(*s));
+  }
+
+  void BuildHoods();
+
+  ByteBuffer TakeScratch(size_t bytes) const {
+    {
+      std::lock_guard<std::mutex> lock(pool_mu);
+      for (size_t i = 0; i < pool.size(); ++i) {
+        if (pool[i].size >= bytes) {
+          ByteBuffer b = std::move(pool[i]);
+          pool.erase(pool.begin() + i);
+          return b;
+        }
+      }
+    }
+    return AllocateBytes(bytes);
+  }
+
+  void ReturnScratch(ByteBuffer b) const {
+    if (b.size == 0 || b.size > kMaxPooledBytes) return;
+    std::lock_guard<std::mutex> lock(pool_mu);
+    if (pool.size() < kPooledBuffers) {
+      pool.push_back(std::move(b));
+      return;
+    }
+    auto smallest = std::min_element(pool.begin(), pool.end(),
+                                     [](const auto& x, const auto& y) { return x.size < y.size; });
+    if (smallest->size < b.size) *smallest = std::move(b);
+  }
+
   ClosestPoint Finish(const Search& s, double max_distance) const {
     ClosestPoint out;
     if (s.best_face < 0 || s.best_d2 > max_distance * max_distance) return out;
@@ -208,12 +370,84 @@ struct ClosestPointIndex::Impl {
     out.feature = s.best.feature;
     out.local_index = s.best.local_index;
     const Vec3* n = &normals.face[out.face];
-    if (out.feature == Feature::kEdge) n = &normals.edge[topo.face_edges[out.face][out.local_index]];
+    if (out.feature == Feature::kEdge)
+      n = &normals.edge[topo.face_edges[out.face][out.local_index]];
     if (out.feature == Feature::kVertex) n = &normals.vertex[mesh.faces[out.face][out.local_index]];
     out.signed_distance = (s.q - out.point).dot(*n) < 0 ? -out.distance : out.distance;
     return out;
   }
 };
+
+// The neighbourhood of each face: one Embree query around its centroid c gathers the faces whose
+// bounding sphere reaches within s of c, and those whose float bound from c is below s stay,
+// nearest first; a face with more than kMaxHood of them gets the smaller ball that holds kMaxHood.
+void ClosestPointIndex::Impl::BuildHoods() {
+  const size_t nf = corners.size();
+  {
+    std::vector<int32_t> internal(nf);
+    for (size_t f = 0; f < nf; ++f) internal[orig[f]] = static_cast<int32_t>(f);
+    ResizeLarge(&across, nf);
+    tbb::parallel_for(size_t(0), nf, [&](size_t f) {
+      const int32_t mf = orig[f];
+      for (int k = 0; k < 3; ++k) {
+        const auto row = topo.edge_faces.row(topo.face_edges[mf][k]);
+        across[f][k] = -1;
+        if (row.size() == 2) across[f][k] = internal[row[0] == mf ? row[1] : row[0]];
+      }
+    });
+  }
+  ResizeLarge(&hoods, nf);
+  ResizeLarge(&hood_faces, nf * kMaxHood);
+  // Centroids and circumradii (distance from the centroid to the farthest corner) first: the
+  // queries read those of their neighbours.
+  std::vector<double> rho(nf);
+  tbb::parallel_for(size_t(0), nf, [&](size_t f) {
+    const auto& t = corners[f];
+    const Vec3 c = (t[0] + t[1] + t[2]) / 3.0;
+    rho[f] = std::max({(t[0] - c).norm(), (t[1] - c).norm(), (t[2] - c).norm()});
+    hoods[f].c[0] = c.x();
+    hoods[f].c[1] = c.y();
+    hoods[f].c[2] = c.z();
+  });
+  tbb::parallel_for(
+      tbb::blocked_range<size_t>(0, nf, 256), [&](const tbb::blocked_range<size_t>& r) {
+        std::vector<int32_t> near;
+        std::vector<std::pair<double, int32_t>> found;
+        for (size_t f = r.begin(); f != r.end(); ++f) {
+          Hood& h = hoods[f];
+          const Vec3 c(h.c[0], h.c[1], h.c[2]);
+          const double want = kHoodFactor * rho[f];
+          Search s = NewSearch(c, std::numeric_limits<double>::infinity());
+          near.clear();
+          s.collect = &near;
+          s.collect_r = want;
+          s.rho = &rho;
+          EmbreeQuery(&s, Radius(want, s.slack));
+          found.clear();
+          for (const int32_t g : near) {
+            const double lb =
+                std::sqrt(static_cast<double>(LowerBound2(prisms[g], s.qx, s.qy, s.qz))) - s.slack;
+            if (lb < want) found.emplace_back(std::max(0.0, lb), g);
+          }
+          double radius = want;
+          if (found.size() > kMaxHood) {
+            std::nth_element(found.begin(), found.begin() + kMaxHood, found.end());
+            radius = found[kMaxHood].first;
+            found.resize(kMaxHood);
+            found.erase(std::remove_if(found.begin(), found.end(),
+                                       [radius](const auto& e) { return e.first >= radius; }),
+                        found.end());
+          }
+          std::sort(found.begin(), found.end());
+          h.s = radius * (1 - 1e-9);
+          h.count = static_cast<uint32_t>(found.size());
+          HoodFace* items = hood_faces.data() + f * kMaxHood;
+          for (size_t k = 0; k < found.size(); ++k) {
+            items[k] = {found[k].second, std::nextafter(static_cast<float>(found[k].first), 0.0f)};
+          }
+        }
+      });
+}
 
 ClosestPointIndex::ClosestPointIndex(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 ClosestPointIndex::~ClosestPointIndex() = default;
@@ -236,7 +470,8 @@ StatusOr<std::unique_ptr<ClosestPointIndex>> ClosestPointIndex::Build(
   impl->origin = 0.5 * (box.min + box.max);
   // Float rounding of (v - origin) and of the query is below 2^-23 of the largest magnitude;
   // 8 ulps of the half-diagonal is a safe margin (about 1e-5 mm on a 10 m part).
-  impl->radius_slack = static_cast<float>(8 * std::ldexp(1.0, -23) * (0.5 * box.diagonal() + 1e-30));
+  impl->radius_slack =
+      static_cast<float>(8 * std::ldexp(1.0, -23) * (0.5 * box.diagonal() + 1e-30));
 
   // Internal face order (Morton curve of the centroids) and per-face data in that order: corners
   // for the exact tests, float bounds (prism, bounding sphere), and the mean edge length.
@@ -269,15 +504,13 @@ StatusOr<std::unique_ptr<ClosestPointIndex>> ClosestPointIndex::Build(
   const auto t_bvh = Clock::now();
   impl->scene = rtcNewScene(impl->device);
   rtcSetSceneFlags(impl->scene, settings.compact ? RTC_SCENE_FLAG_COMPACT : RTC_SCENE_FLAG_ROBUST);
-  rtcSetSceneBuildQuality(impl->scene,
-                          settings.high_quality ? RTC_BUILD_QUALITY_HIGH : RTC_BUILD_QUALITY_MEDIUM);
+  rtcSetSceneBuildQuality(
+      impl->scene, settings.high_quality ? RTC_BUILD_QUALITY_HIGH : RTC_BUILD_QUALITY_MEDIUM);
   RTCGeometry geom = rtcNewGeometry(impl->device, RTC_GEOMETRY_TYPE_TRIANGLE);
-  auto* vb = static_cast<float*>(rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_VERTEX, 0,
-                                                         RTC_FORMAT_FLOAT3, 3 * sizeof(float),
-                                                         m.vertices.size()));
-  auto* ib = static_cast<uint32_t*>(rtcSetNewGeometryBuffer(geom, RTC_BUFFER_TYPE_INDEX, 0,
-                                                            RTC_FORMAT_UINT3, 3 * sizeof(uint32_t),
-                                                            m.faces.size()));
+  auto* vb = static_cast<float*>(rtcSetNewGeometryBuffer(
+      geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), m.vertices.size()));
+  auto* ib = static_cast<uint32_t*>(rtcSetNewGeometryBuffer(
+      geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(uint32_t), m.faces.size()));
   if (!vb || !ib) {
     rtcReleaseGeometry(geom);
     return ResourceExhaustedError("Embree could not allocate geometry buffers: " +
@@ -301,15 +534,23 @@ StatusOr<std::unique_ptr<ClosestPointIndex>> ClosestPointIndex::Build(
     if (!impl->errors.first.empty()) return InternalError(impl->errors.first);
   }
   impl->stats.bvh_bytes = static_cast<uint64_t>(std::max<int64_t>(0, impl->errors.bytes.load()));
+  if (settings.neighbourhoods) {
+    const auto t_hoods = Clock::now();
+    impl->BuildHoods();
+    impl->stats.neighbourhood_seconds = Seconds(t_hoods);
+  }
   const auto& t = impl->topo;
   impl->stats.index_bytes =
       m.vertices.size() * sizeof(Vec3) + m.faces.size() * sizeof(Tri) +
       (t.vertex_faces.items.size() + t.edge_faces.items.size() + t.face_faces.items.size()) * 4 +
       (t.vertex_faces.offsets.size() + t.edge_faces.offsets.size() + t.face_faces.offsets.size()) *
           8 +
-      t.edges.size() * 8 + t.face_edges.size() * 12 + impl->prisms.size() * (sizeof(Prism) + 4 + 9 * sizeof(double)) +
+      t.edges.size() * 8 + t.face_edges.size() * 12 +
+      impl->prisms.size() * (sizeof(Prism) + 4 + 9 * sizeof(double)) +
       (impl->normals.face.size() + impl->normals.edge.size() + impl->normals.vertex.size()) *
-          sizeof(Vec3);
+          sizeof(Vec3) +
+      impl->hoods.size() * sizeof(Impl::Hood) + impl->hood_faces.size() * sizeof(Impl::HoodFace) +
+      impl->across.size() * sizeof(impl->across[0]);
   impl->stats.build_seconds = Seconds(t0);
   return std::unique_ptr<ClosestPointIndex>(new ClosestPointIndex(std::move(impl)));
 }
@@ -337,35 +578,58 @@ std::vector<ClosestPoint> ClosestPointIndex::QueryBatch(std::span<const Vec3> po
 void ClosestPointIndex::QueryBatch(std::span<const Vec3> points, const QuerySettings& settings,
                                    std::vector<ClosestPoint>* out) const {
   ResizeLarge(out, points.size());
-  std::vector<uint32_t> order;
-  std::vector<Vec3> sorted;
+  const size_t n = points.size();
+  // One scratch block (huge pages: first-touch faults of fresh 4 KiB pages would cost more than
+  // the sort): Morton keys, the radix sort's second buffer, and the queries in curve order.
+  ByteBuffer scratch;
+  std::span<const uint64_t> keys;
   std::span<const Vec3> queries = points;
-  if (settings.sort_queries) {
-    order = MortonOrder(points);
-    ResizeLarge(&sorted, points.size());
-    tbb::parallel_for(size_t(0), points.size(), [&](size_t k) { sorted[k] = points[order[k]]; });
-    queries = sorted;
+  if (settings.sort_queries && n > 1) {
+    scratch = impl_->TakeScratch(n * (2 * sizeof(uint64_t) + sizeof(Vec3)));
+    auto* key_data = reinterpret_cast<uint64_t*>(scratch.data.get());
+    auto* sorted = reinterpret_cast<Vec3*>(key_data + 2 * n);
+    MortonSort(points, {key_data, n}, {key_data + n, n});
+    tbb::parallel_for(size_t(0), n, [&](size_t k) {
+      new (&sorted[k]) Vec3(points[static_cast<uint32_t>(key_data[k])]);
+    });
+    keys = {key_data, n};
+    queries = {sorted, n};
   }
   const size_t block = std::max<size_t>(1, settings.block_size);
   const Impl& impl = *impl_;
+  const bool local = settings.local_search && !impl.hoods.empty();
   // simple_partitioner + fixed block: the same blocks, hence the same seeds, for any thread count.
   tbb::parallel_for(
-      tbb::blocked_range<size_t>(0, queries.size(), block),
+      tbb::blocked_range<size_t>(0, n, block),
       [&](const tbb::blocked_range<size_t>& r) {
+        // Results in curve order first, then scattered to input order in one burst: random
+        // stores between the searches stall them (measured 2x slower).
+        thread_local std::vector<ClosestPoint> staged;
+        staged.resize(r.size());
         int32_t prev_face = -1;
         for (size_t k = r.begin(); k != r.end(); ++k) {
-          ClosestPoint& result = (*out)[order.empty() ? k : order[k]];
-          if (!queries[k].allFinite()) {
+          ClosestPoint& result = staged[k - r.begin()];
+          const Vec3& q = queries[k];
+          if (!q.allFinite()) {
             result = ClosestPoint();
             continue;
           }
-          Impl::Search s = impl.NewSearch(queries[k], settings.max_distance);
-          impl.Traverse(&s, settings.seed_radius ? prev_face : -1);
+          Impl::Search s = impl.NewSearch(q, settings.max_distance);
+          const int32_t seed = settings.seed_radius ? prev_face : -1;
+          if (seed >= 0 && local) {
+            impl.LocalSearch(&s, seed);
+          } else {
+            impl.Traverse(&s, seed);
+          }
           result = impl.Finish(s, settings.max_distance);
           if (s.best_face >= 0) prev_face = s.best_face;
         }
+        for (size_t k = r.begin(); k != r.end(); ++k) {
+          (*out)[keys.empty() ? k : static_cast<uint32_t>(keys[k])] = staged[k - r.begin()];
+        }
       },
       tbb::simple_partitioner());
+  impl_->ReturnScratch(std::move(scratch));
 }
 
 const TriangleMesh& ClosestPointIndex::mesh() const { return impl_->mesh; }

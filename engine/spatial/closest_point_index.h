@@ -9,10 +9,14 @@
 // Frames and units: queries and results are in the mesh frame, mm.
 //
 // Batch queries (QueryBatch) run in parallel with TBB in the caller's task arena. They are sorted
-// along a Morton curve and each query's search radius is seeded with the exact distance to the
-// previous query's closest triangle (an upper bound of the answer); inside the traversal a float
-// lower bound (triangle plane and edge planes) skips most triangles before the exact double test.
-// Ties between triangles at the same distance go to the lowest face id, so results are
+// along a Morton curve and each query starts from the face its predecessor found: the exact
+// distance d to it bounds the answer. Every face has a precomputed neighbourhood: a ball
+// B(c, s) around its centroid and the list of all faces that come within s of c (IndexSettings::
+// neighbourhoods). A face closer to q than d lies within |q - c| + d of c, so when
+// |q - c| + d < s the list holds the answer and scanning it (float bounds first, exact tests
+// after) is a certificate; otherwise the scan moves to the best face found and tries its ball,
+// and after a few balls, or when q lies outside the ball, Embree's BVH traversal finishes with
+// radius d. Ties between triangles at the same distance go to the lowest face id, so results are
 // bit-identical for any thread count, any batching and the naive per-point query.
 #pragma once
 
@@ -37,6 +41,9 @@ struct IndexSettings {
   bool compact = false;
   // RTC_BUILD_QUALITY_HIGH (SAH with spatial splits off) instead of MEDIUM.
   bool high_quality = false;
+  // Precompute the per-face neighbourhoods of batch queries (about 1.2 us and 230 B per triangle
+  // on 2 cores; docs/benchmarks.md). Without them batches use the seeded BVH traversal alone.
+  bool neighbourhoods = true;
 };
 
 struct QuerySettings {
@@ -46,6 +53,9 @@ struct QuerySettings {
   bool sort_queries = true;
   // Seed each query's radius from its predecessor's triangle (needs a predecessor in the batch).
   bool seed_radius = true;
+  // From the seed, certify the answer from the face neighbourhoods before any BVH traversal
+  // (needs seed_radius and an index built with neighbourhoods).
+  bool local_search = true;
   // Queries per task; seeding runs within one block. Results do not depend on this value.
   size_t block_size = 256;
 };
@@ -65,8 +75,10 @@ struct ClosestPoint {
 struct IndexStats {
   double build_seconds = 0;     // topology + pseudo-normals + BVH
   double bvh_seconds = 0;       // Embree BVH commit alone
+  double neighbourhood_seconds = 0;  // per-face neighbourhood lists (0 when disabled)
   uint64_t bvh_bytes = 0;       // bytes Embree allocated for the scene (memory monitor)
-  uint64_t index_bytes = 0;     // our own arrays (mesh copy, topology, pseudo-normals)
+  uint64_t index_bytes = 0;     // our own arrays (mesh copy, topology, pseudo-normals,
+                                // neighbourhoods)
 };
 
 class ClosestPointIndex {
@@ -84,6 +96,7 @@ class ClosestPointIndex {
                      double max_distance = std::numeric_limits<double>::infinity()) const;
 
   // N points in parallel; out[i] answers points[i]. The second form reuses the caller's buffer.
+  // The index keeps the scratch of a batch (40 B per point, buffers up to 64 MiB) for the next.
   std::vector<ClosestPoint> QueryBatch(std::span<const Vec3> points,
                                        const QuerySettings& settings = {}) const;
   void QueryBatch(std::span<const Vec3> points, const QuerySettings& settings,

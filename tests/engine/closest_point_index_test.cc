@@ -187,12 +187,132 @@ TEST(ClosestPointIndex, IdenticalResultsForOneAndManyThreadsAndAnyBatching) {
   spatial::QuerySettings blocks;
   blocks.block_size = 7;
   small_blocks = index->QueryBatch(q, blocks);
+  spatial::QuerySettings bvh_only;
+  bvh_only.local_search = false;
+  std::vector<ClosestPoint> traversal = index->QueryBatch(q, bvh_only);
   for (size_t i = 0; i < q.size(); ++i) {
-    for (const auto* other : {&many, &unsorted, &small_blocks}) {
+    for (const auto* other : {&many, &unsorted, &small_blocks, &traversal}) {
       ASSERT_EQ(one[i].face, (*other)[i].face) << i;
       ASSERT_EQ(one[i].point, (*other)[i].point) << i;
       ASSERT_EQ(one[i].signed_distance, (*other)[i].signed_distance) << i;
       ASSERT_EQ(one[i].feature, (*other)[i].feature) << i;
+    }
+  }
+}
+
+// Scan-like queries: on the surface plus noise far below the edge length, in random order, so
+// that nearly every query is answered by the neighbourhood certificate (IndexSettings::
+// neighbourhoods), not by the BVH.
+std::vector<Vec3> ScanLike(const TriangleMesh& m, int n, double noise_mm, std::mt19937& rng) {
+  std::uniform_real_distribution<double> u(0, 1);
+  std::normal_distribution<double> noise(0, noise_mm);
+  std::vector<Vec3> q;
+  for (int i = 0; i < n; ++i) {
+    const Tri& t = m.faces[rng() % m.faces.size()];
+    double a = u(rng), b = u(rng);
+    if (a + b > 1) a = 1 - a, b = 1 - b;
+    const Vec3& A = m.vertices[t[0]];
+    const Vec3 n_hat = (m.vertices[t[1]] - A).cross(m.vertices[t[2]] - A).normalized();
+    q.push_back(A + a * (m.vertices[t[1]] - A) + b * (m.vertices[t[2]] - A) + noise(rng) * n_hat);
+  }
+  return q;
+}
+
+// A grid of w x h unit squares (two triangles each) in the plane z = z0, scaled by `cell`.
+TriangleMesh Sheet(int w, int h, double cell, double z0) {
+  TriangleMesh m;
+  for (int j = 0; j <= h; ++j) {
+    for (int i = 0; i <= w; ++i) m.vertices.push_back(Vec3(i * cell, j * cell, z0));
+  }
+  for (int j = 0; j < h; ++j) {
+    for (int i = 0; i < w; ++i) {
+      const int a = j * (w + 1) + i, b = a + 1, c = a + w + 1, d = c + 1;
+      m.faces.emplace_back(a, b, d);
+      m.faces.emplace_back(a, d, c);
+    }
+  }
+  return m;
+}
+
+TEST(ClosestPointIndex, NeighbourhoodSearchMatchesBruteForceOnScanLikeQueries) {
+  std::mt19937 rng(11);
+  const TriangleMesh m = testing::Torus(40, 10, 120, 40);  // 9600 triangles, ~2 mm edges
+  const auto q = ScanLike(m, 3000, 0.02, rng);
+  for (const int threads : {1, 4}) {
+    auto index = Index(m, /*compact=*/false);
+    std::vector<ClosestPoint> got;
+    testing::WithThreads(threads, [&] { got = index->QueryBatch(q); });
+    ExpectMatchesBruteForce(m, q, got, std::numeric_limits<double>::infinity());
+  }
+}
+
+TEST(ClosestPointIndex, NeighbourhoodsSeeACloseSecondSheet) {
+  // Two parallel sheets 0.01 mm apart (a thin wall): each face's neighbourhood must hold the
+  // faces of the other sheet, or queries between them would get the wrong sheet.
+  const TriangleMesh m = testing::Merge(Sheet(30, 30, 1.0, 0.0), Sheet(30, 30, 1.0, 0.01));
+  std::mt19937 rng(12);
+  std::uniform_real_distribution<double> u(0.5, 29.5), z(-0.01, 0.02);
+  std::vector<Vec3> q;
+  for (int i = 0; i < 4000; ++i) q.push_back(Vec3(u(rng), u(rng), z(rng)));
+  auto index = Index(m, /*compact=*/false);
+  ExpectMatchesBruteForce(m, q, index->QueryBatch(q), std::numeric_limits<double>::infinity());
+}
+
+TEST(ClosestPointIndex, NeighbourhoodsOnAFanOfSlivers) {
+  // 720 slivers around one vertex (a CAD disc): every list is full, the balls shrink to fit.
+  TriangleMesh m;
+  m.vertices.push_back(Vec3(0, 0, 0));
+  const int n = 720;
+  for (int i = 0; i < n; ++i) {
+    const double a = 2 * M_PI * i / n;
+    m.vertices.push_back(Vec3(20 * std::cos(a), 20 * std::sin(a), 0));
+  }
+  for (int i = 0; i < n; ++i) m.faces.emplace_back(0, 1 + i, 1 + (i + 1) % n);
+  std::mt19937 rng(13);
+  auto q = ScanLike(m, 3000, 0.01, rng);
+  std::normal_distribution<double> g(0, 0.5);
+  for (int i = 0; i < 1000; ++i) q.push_back(Vec3(g(rng), g(rng), 0.1 * g(rng)));
+  auto index = Index(m, /*compact=*/false);
+  ExpectMatchesBruteForce(m, q, index->QueryBatch(q), std::numeric_limits<double>::infinity());
+}
+
+TEST(ClosestPointIndex, NeighbourhoodSearchHonoursTheCutOff) {
+  const TriangleMesh s = testing::IcoSphere(Vec3(0, 0, 0), 10, 4);
+  std::mt19937 rng(14);
+  const auto q = ScanLike(s, 3000, 0.3, rng);  // a third of them beyond the cut-off
+  auto index = Index(s, /*compact=*/false);
+  spatial::QuerySettings qs;
+  qs.max_distance = 0.2;
+  const auto r = index->QueryBatch(q, qs);
+  ExpectMatchesBruteForce(s, q, r, 0.2);
+  int found = 0;
+  for (const auto& h : r) found += h.found();
+  EXPECT_GT(found, 1000);
+  EXPECT_LT(found, 2900);
+}
+
+TEST(ClosestPointIndex, NeighbourhoodSearchEqualsTheBvhSearch) {
+  std::mt19937 rng(15);
+  const TriangleMesh m = testing::Torus(50, 12, 300, 100);  // 60k triangles
+  auto q = ScanLike(m, 100000, 0.02, rng);
+  const auto far = Queries(m, 2000, rng);
+  q.insert(q.end(), far.begin(), far.end());
+  auto with = Index(m, /*compact=*/false);
+  spatial::IndexSettings no_hoods;
+  no_hoods.neighbourhoods = false;
+  auto without = std::move(ClosestPointIndex::Build(m, no_hoods)).value();
+  EXPECT_GT(with->stats().neighbourhood_seconds, 0);
+  EXPECT_EQ(without->stats().neighbourhood_seconds, 0);
+  EXPECT_GT(with->stats().index_bytes, without->stats().index_bytes);
+  std::vector<ClosestPoint> local1, local4, bvh;
+  testing::WithThreads(1, [&] { local1 = with->QueryBatch(q); });
+  testing::WithThreads(4, [&] { local4 = with->QueryBatch(q); });
+  bvh = without->QueryBatch(q);
+  for (size_t i = 0; i < q.size(); ++i) {
+    for (const auto* other : {&local4, &bvh}) {
+      ASSERT_EQ(local1[i].face, (*other)[i].face) << i;
+      ASSERT_EQ(local1[i].point, (*other)[i].point) << i;
+      ASSERT_EQ(local1[i].signed_distance, (*other)[i].signed_distance) << i;
     }
   }
 }
@@ -228,6 +348,23 @@ TEST(MortonOrder, IsAPermutationAndLocal) {
     random += (p[i] - p[i - 1]).norm();
   }
   EXPECT_LT(along, 0.2 * random);
+}
+
+TEST(MortonOrder, StableAcrossManyChunks) {
+  // 100k points on 10 positions (more keys than one counting chunk): equal codes keep input
+  // order, and the order does not depend on the thread count.
+  std::vector<Vec3> p(100000);
+  for (size_t i = 0; i < p.size(); ++i) p[i] = Vec3(double((i * 7) % 10), 0.5 * double(i % 3), 0);
+  std::vector<uint32_t> one, many;
+  testing::WithThreads(1, [&] { one = spatial::MortonOrder(p); });
+  testing::WithThreads(4, [&] { many = spatial::MortonOrder(p); });
+  EXPECT_EQ(one, many);
+  for (size_t k = 1; k < one.size(); ++k) {
+    if (p[one[k]] == p[one[k - 1]]) ASSERT_LT(one[k - 1], one[k]) << k;
+  }
+  std::vector<uint32_t> sorted = one;
+  std::sort(sorted.begin(), sorted.end());
+  for (uint32_t i = 0; i < sorted.size(); ++i) ASSERT_EQ(sorted[i], i);
 }
 
 }  // namespace
