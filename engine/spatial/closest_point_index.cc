@@ -301,12 +301,12 @@ struct ClosestPointIndex::Impl {
     return f;
   }
 
-  // Closest point from a seed face (the previous query's answer): the seed's exact distance bounds
-  // the answer; the neighbourhood of the best face so far is scanned until one scan certifies the
-  // result (at most kMaxHops scans), else Embree finishes with the best radius found.
+  // Closest point from a seed face (the previous query's answer), or the face a walk from it
+  // reaches: its exact distance bounds the answer; the neighbourhood of the best face so far is
+  // scanned until one scan certifies the result (at most kMaxHops scans), else Embree finishes
+  // with the best radius found.
   void LocalSearch(Search* s, int32_t seed) const {
     constexpr int kMaxHops = 3;
-    Consider(s, seed);
     int32_t b = seed;
     {
       // q outside the seed's ball (the previous query was a face or more away): walk towards it
@@ -317,12 +317,13 @@ struct ClosestPointIndex::Impl {
       const double d2 = dx * dx + dy * dy + dz * dz;
       if (d2 >= h.s * h.s) {
         if (d2 >= kWalkReach * kWalkReach * h.s * h.s) {
-          EmbreeQuery(s, BestRadius(*s));
+          Traverse(s, seed);
           return;
         }
         b = Walk(*s, b);
       }
     }
+    Consider(s, b);
     bool hopeless = false;
     for (int hop = 0; hop < kMaxHops; ++hop) {
       if (ScanHood(s, b, &hopeless)) return;
