@@ -41,7 +41,7 @@ struct IndexSettings {
   bool compact = false;
   // RTC_BUILD_QUALITY_HIGH (SAH with spatial splits off) instead of MEDIUM.
   bool high_quality = false;
-  // Precompute the per-face neighbourhoods of batch queries (about 1.2 us and 230 B per triangle
+  // Precompute the per-face neighbourhoods of batch queries (about 1.2 us and 244 B per triangle
   // on 2 cores; docs/benchmarks.md). Without them batches use the seeded BVH traversal alone.
   bool neighbourhoods = true;
 };
