@@ -4,7 +4,8 @@
 //  - latency of a small job (Submit -> Watch -> SUCCEEDED, blobs already uploaded) against the
 //    same job run locally (pipeline::RunJob);
 //  - jobs/s for a queue of N scans of one part with the BVH cache and without it (same scans).
-// Upload numbers are medians of 3 runs. Usage: daemon_bench [--jobs N] (default 100).
+// Upload numbers are medians of 3 runs. Usage: daemon_bench [--jobs N] (default 100)
+// [--upload-only].
 #include <fcntl.h>
 #include <unistd.h>
 
@@ -30,7 +31,9 @@ using Clock = std::chrono::steady_clock;
 
 namespace {
 
-double Since(Clock::time_point t0) { return std::chrono::duration<double>(Clock::now() - t0).count(); }
+double Since(Clock::time_point t0) {
+  return std::chrono::duration<double>(Clock::now() - t0).count();
+}
 
 struct Case {
   std::string ref, scan;
@@ -89,7 +92,8 @@ std::pair<double, double> UploadThroughput(const std::string& dir, const std::st
   });
   const double upload_s = Since(t0);
   if (!up.ok()) std::abort();
-  *stream_mbs = data.size() / 1e6 / std::chrono::duration<double>(Clock::now() - first_chunk).count();
+  *stream_mbs =
+      data.size() / 1e6 / std::chrono::duration<double>(Clock::now() - first_chunk).count();
   const std::string path = dir + "/floor.bin";
   const auto t1 = Clock::now();
   digest::Sha256 h;
@@ -105,6 +109,31 @@ std::pair<double, double> UploadThroughput(const std::string& dir, const std::st
   const double floor_s = Since(t1);
   const double mb = data.size() / 1e6;
   return {mb / upload_s, mb / floor_s};
+}
+
+// The disk's durable write speed for the same bytes: 4 MiB O_DIRECT writes, then fsync (what the
+// CAS does; no client can upload faster). 0 where O_DIRECT is refused (e.g. tmpfs).
+double DirectWriteFsync(const std::string& dir, const std::string& data) {
+  const std::string path = dir + "/direct.bin";
+  constexpr size_t kStage = 4 << 20;
+  void* buf = nullptr;
+  if (::posix_memalign(&buf, 4096, kStage) != 0) std::abort();
+  const int fd = ::open(path.c_str(), O_WRONLY | O_CREAT | O_TRUNC | O_DIRECT, 0644);
+  double mbs = 0;
+  if (fd >= 0) {
+    const auto t0 = Clock::now();
+    bool ok = true;
+    for (size_t off = 0; ok && off + kStage <= data.size(); off += kStage) {
+      std::memcpy(buf, data.data() + off, kStage);
+      ok = ::pwrite(fd, buf, kStage, static_cast<off_t>(off)) == static_cast<ssize_t>(kStage);
+    }
+    ok = ok && ::fsync(fd) == 0;
+    if (ok) mbs = data.size() / kStage * kStage / 1e6 / Since(t0);
+    ::close(fd);
+  }
+  std::free(buf);
+  std::filesystem::remove(path);
+  return mbs;
 }
 
 double RunQueue(const std::string& dir, uint64_t cache_bytes, const std::vector<Case>& cases,
@@ -136,8 +165,16 @@ double RunQueue(const std::string& dir, uint64_t cache_bytes, const std::vector<
 
 int main(int argc, char** argv) {
   int jobs = 100;
-  for (int i = 1; i + 1 < argc; ++i) {
-    if (std::strcmp(argv[i], "--jobs") == 0) jobs = std::max(1, std::atoi(argv[i + 1]));
+  bool upload_only = false;
+  for (int i = 1; i < argc; ++i) {
+    if (std::strcmp(argv[i], "--jobs") == 0 && i + 1 < argc) {
+      jobs = std::max(1, std::atoi(argv[++i]));
+    } else if (std::strcmp(argv[i], "--upload-only") == 0) {
+      upload_only = true;
+    } else {
+      std::fprintf(stderr, "usage: %s [--jobs N] [--upload-only]\n", argv[0]);
+      return 2;
+    }
   }
   server::TuneAllocator();  // as deltavold's main does
   server::SetLogLevel("warn");
@@ -145,7 +182,7 @@ int main(int argc, char** argv) {
   std::filesystem::create_directories(dir);
 
   // Upload: median of 3 runs, each a fresh 256 MiB blob against the local floor of the same bytes.
-  std::vector<double> up_runs, stream_runs, floor_runs, hash_runs;
+  std::vector<double> up_runs, stream_runs, floor_runs, hash_runs, direct_runs;
   for (int rep = 0; rep < 3; ++rep) {
     std::string blob(256u << 20, '\0');
     std::mt19937_64 rng(1 + rep);
@@ -161,6 +198,7 @@ int main(int argc, char** argv) {
     const auto th = Clock::now();
     (void)digest::Sha256Hex(blob);
     hash_runs.push_back(blob.size() / 1e6 / Since(th));
+    direct_runs.push_back(DirectWriteFsync(dir, blob));
   }
   auto median = [](std::vector<double> v) {
     std::sort(v.begin(), v.end());
@@ -168,6 +206,29 @@ int main(int argc, char** argv) {
   };
   const double upload_mbs = median(up_runs), stream_mbs = median(stream_runs),
                floor_mbs = median(floor_runs);
+
+  JsonWriter w;
+  w.BeginObject();
+  w.Key("upload");
+  w.BeginObject();
+  w.Field("bytes", static_cast<uint64_t>(256u << 20));
+  w.Field("mb_per_s", upload_mbs);
+  w.Field("stream_mb_per_s", stream_mbs);
+  w.Field("local_hash_write_fsync_mb_per_s", floor_mbs);
+  // The disk's durable speed (O_DIRECT + fsync, no hashing): the ceiling of the stream.
+  w.Field("local_direct_write_fsync_mb_per_s", median(direct_runs));
+  // The client hashes the blob before its upload starts (the digest names it): with the stream
+  // at S and hashing at H, no client can upload faster than 1 / (1/H + 1/S).
+  w.Field("client_sha256_mb_per_s", median(hash_runs));
+  w.Field("ratio_to_local_floor", upload_mbs / floor_mbs);
+  w.Field("goal_mb_per_s", 500.0);
+  w.EndObject();
+  if (upload_only) {
+    w.EndObject();
+    std::printf("%s\n", w.str().c_str());
+    std::filesystem::remove_all(dir);
+    return 0;
+  }
 
   // Small job latency: daemon vs local, same inputs.
   const Case small = MakeCase(5, 20, 1.0, 0.3);  // 6k triangles, ~20k points
@@ -199,20 +260,6 @@ int main(int argc, char** argv) {
   const double with_cache = RunQueue(dir + "/queue-cache", 2ULL << 30, cases, &hits_on);
   const double without = RunQueue(dir + "/queue-nocache", 0, cases, &hits_off);
 
-  JsonWriter w;
-  w.BeginObject();
-  w.Key("upload");
-  w.BeginObject();
-  w.Field("bytes", static_cast<uint64_t>(256u << 20));
-  w.Field("mb_per_s", upload_mbs);
-  w.Field("stream_mb_per_s", stream_mbs);
-  w.Field("local_hash_write_fsync_mb_per_s", floor_mbs);
-  // The client hashes the blob before its upload starts (the digest names it): with the stream
-  // at S and hashing at H, no client can upload faster than 1 / (1/H + 1/S).
-  w.Field("client_sha256_mb_per_s", median(hash_runs));
-  w.Field("ratio_to_local_floor", upload_mbs / floor_mbs);
-  w.Field("goal_mb_per_s", 500.0);
-  w.EndObject();
   w.Key("small_job_latency");
   w.BeginObject();
   w.Field("daemon_s", daemon_s);

@@ -22,9 +22,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-Status Errno(const std::string& what) {
-  return InternalError(what + ": " + std::strerror(errno));
-}
+Status Errno(const std::string& what) { return InternalError(what + ": " + std::strerror(errno)); }
 
 Status FsyncDir(const std::string& dir) {
   const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY);
@@ -67,15 +65,19 @@ Status HashPrefix(int fd, int64_t size, digest::Sha256* h, const std::string& pa
 
 // Bytes of an upload are staged in aligned buffers and written with O_DIRECT in whole stages:
 // on these VMs buffered writes run at the page cache's first-touch speed (~0.4 GB/s), direct
-// ones at the disk's (docs/benchmarks.md). A writer thread hashes and writes each full stage
-// while the stream delivers the next (Append only copies), so hashing, disk and network overlap;
-// Append blocks when both spare stages are in flight. The last partial stage goes through the
+// ones at the disk's (docs/benchmarks.md). Each full stage goes to two threads at once, one
+// hashing (in byte order) and one writing, while the stream delivers the next (Append only
+// copies), so hashing, disk and network overlap; Append blocks when every spare stage is in
+// flight. The last partial stage goes through the
 // page cache when the stream ends (Finish, or a broken stream: what was accepted is kept for a
 // resume). Without O_DIRECT (e.g. tmpfs) whole stages go through the page cache instead.
 class DiskUpload : public BlobUpload {
  public:
   DiskUpload(DiskBlobStore* store, v1::Digest digest, std::string path, int fd, int64_t size)
-      : store_(store), digest_(std::move(digest)), path_(std::move(path)), fd_(fd),
+      : store_(store),
+        digest_(std::move(digest)),
+        path_(std::move(path)),
+        fd_(fd),
         fill_begin_(size / kAlign * kAlign) {}
   ~DiskUpload() override {
     Status st = Drain();  // what was accepted stays in the file, for a resume
@@ -85,6 +87,7 @@ class DiskUpload : public BlobUpload {
       stop_ = true;
     }
     cv_.notify_all();
+    if (hasher_.joinable()) hasher_.join();
     if (writer_.joinable()) writer_.join();
     if (direct_fd_ >= 0) ::close(direct_fd_);
     if (fd_ >= 0) ::close(fd_);
@@ -110,13 +113,22 @@ class DiskUpload : public BlobUpload {
     }
     fill_len_ = fill_hashed_ = partial;
     direct_fd_ = ::open(path_.c_str(), O_WRONLY | O_DIRECT | O_CLOEXEC);  // -1: unsupported
-    writer_ = std::thread([this] { WriterLoop(); });
+    hasher_ = std::thread([this] {
+      WorkerLoop(&hash_jobs_, [this](const Job& job) {
+        hash_.Update(std::string_view(buffers_[job.buffer].get() + job.hash_from,
+                                      kStageBytes - job.hash_from));
+        return OkStatus();
+      });
+    });
+    writer_ = std::thread([this] {
+      WorkerLoop(&write_jobs_, [this](const Job& job) {
+        return WriteStage(buffers_[job.buffer].get(), job.offset);
+      });
+    });
     return OkStatus();
   }
 
-  int64_t committed_size() const override {
-    return fill_begin_ + static_cast<int64_t>(fill_len_);
-  }
+  int64_t committed_size() const override { return fill_begin_ + static_cast<int64_t>(fill_len_); }
 
   Status Append(int64_t offset, std::string_view data) override {
     const int64_t committed = committed_size();
@@ -142,8 +154,8 @@ class DiskUpload : public BlobUpload {
   Status Finish() override {
     const int64_t committed = committed_size();
     if (committed != digest_.size_bytes()) {
-      return InvalidArgumentError("finish_write for blob " + digest::ToString(digest_) +
-                                  " after " + std::to_string(committed) + " bytes");
+      return InvalidArgumentError("finish_write for blob " + digest::ToString(digest_) + " after " +
+                                  std::to_string(committed) + " bytes");
     }
     DELTAVOL_RETURN_IF_ERROR(Drain());
     hash_.Update(std::string_view(buffers_[fill_].get() + fill_hashed_, fill_len_ - fill_hashed_));
@@ -155,8 +167,8 @@ class DiskUpload : public BlobUpload {
       ::unlink(path_.c_str());
       fill_begin_ = 0;
       fill_len_ = 0;
-      return InvalidArgumentError("digest mismatch: the uploaded bytes hash to " + got +
-                                  ", not " + digest_.hash() + "; upload discarded");
+      return InvalidArgumentError("digest mismatch: the uploaded bytes hash to " + got + ", not " +
+                                  digest_.hash() + "; upload discarded");
     }
     DELTAVOL_RETURN_IF_ERROR(WriteTail());
     if (::fsync(fd_) != 0) return Errno("fsync " + path_);
@@ -174,15 +186,17 @@ class DiskUpload : public BlobUpload {
   };
   struct Job {
     size_t buffer;
-    int64_t offset;     // file offset, a multiple of kAlign
-    size_t hash_from;   // bytes at the start already hashed (a resumed upload's last block)
+    int64_t offset;    // file offset, a multiple of kAlign
+    size_t hash_from;  // bytes at the start already hashed (a resumed upload's last block)
   };
 
-  // The full fill stage to the writer; the next free buffer becomes the fill stage.
+  // The full fill stage to the hasher and the writer; the next free buffer becomes the fill stage.
   Status HandOver() {
     std::unique_lock<std::mutex> lock(mu_);
     if (!error_.ok()) return error_;
-    jobs_.push_back({fill_, fill_begin_, fill_hashed_});
+    hash_jobs_.push_back({fill_, fill_begin_, fill_hashed_});
+    write_jobs_.push_back({fill_, fill_begin_, fill_hashed_});
+    users_[fill_] = 2;
     cv_.notify_all();
     cv_.wait(lock, [&] { return !free_.empty() || !error_.ok(); });
     if (!error_.ok()) return error_;
@@ -194,29 +208,32 @@ class DiskUpload : public BlobUpload {
     return OkStatus();
   }
 
-  // Waits until the writer has written every handed-over stage.
+  // Waits until every handed-over stage is hashed and written.
   Status Drain() {
     std::unique_lock<std::mutex> lock(mu_);
-    cv_.wait(lock, [&] { return (jobs_.empty() && !busy_) || !error_.ok(); });
+    cv_.wait(lock, [&] {
+      return (hash_jobs_.empty() && write_jobs_.empty() && busy_ == 0) || !error_.ok();
+    });
     return error_;
   }
 
-  void WriterLoop() {
+  // The hasher's and the writer's loop: jobs from `queue` in order; a stage's buffer is free
+  // again when both are done with it.
+  template <typename Fn>
+  void WorkerLoop(std::deque<Job>* queue, Fn&& work) {
     std::unique_lock<std::mutex> lock(mu_);
     while (true) {
-      cv_.wait(lock, [&] { return stop_ || !jobs_.empty(); });
-      if (jobs_.empty()) return;  // stop_
-      const Job job = jobs_.front();
-      jobs_.pop_front();
-      busy_ = true;
+      cv_.wait(lock, [&] { return stop_ || !queue->empty(); });
+      if (queue->empty()) return;  // stop_
+      const Job job = queue->front();
+      queue->pop_front();
+      ++busy_;
       lock.unlock();
-      const char* b = buffers_[job.buffer].get();
-      hash_.Update(std::string_view(b + job.hash_from, kStageBytes - job.hash_from));
-      Status st = WriteStage(b, job.offset);
+      Status st = work(job);
       lock.lock();
-      busy_ = false;
+      --busy_;
       if (!st.ok() && error_.ok()) error_ = st;
-      free_.push_back(job.buffer);
+      if (--users_[job.buffer] == 0) free_.push_back(job.buffer);
       cv_.notify_all();
     }
   }
@@ -249,26 +266,28 @@ class DiskUpload : public BlobUpload {
   std::string path_;
   int fd_;
   int direct_fd_ = -1;
-  // Three stage buffers: one filling (owned by the stream), up to two with the writer.
-  std::array<std::unique_ptr<char, FreeDeleter>, 3> buffers_;
+  // Stage buffers: one filling (owned by the stream), the others with the hasher and the writer.
+  std::array<std::unique_ptr<char, FreeDeleter>, 5> buffers_;
+  std::array<int, 5> users_{};  // threads still to finish with each handed-over buffer
   size_t fill_ = 0;
-  int64_t fill_begin_;      // file offset of the fill stage, a multiple of kAlign
+  int64_t fill_begin_;  // file offset of the fill stage, a multiple of kAlign
   size_t fill_len_ = 0;
   size_t fill_hashed_ = 0;  // of the fill stage, bytes already hashed (resume)
-  digest::Sha256 hash_;     // in byte order: the writer's stages, then the fill stage at Finish
+  digest::Sha256 hash_;     // in byte order: the hasher's stages, then the fill stage at Finish
   std::mutex mu_;           // guards the fields below
   std::condition_variable cv_;
-  std::deque<Job> jobs_;
+  std::deque<Job> hash_jobs_, write_jobs_;
   std::deque<size_t> free_;
-  bool busy_ = false;
+  int busy_ = 0;  // jobs being worked on
   bool stop_ = false;
   Status error_;
-  std::thread writer_;
+  std::thread hasher_, writer_;
 };
 
 class DiskReader : public BlobReader {
  public:
-  DiskReader(int fd, int64_t size, std::string path) : fd_(fd), size_(size), path_(std::move(path)) {}
+  DiskReader(int fd, int64_t size, std::string path)
+      : fd_(fd), size_(size), path_(std::move(path)) {}
   ~DiskReader() override { ::close(fd_); }
   int64_t size() const override { return size_; }
   Status ReadAt(int64_t offset, int64_t max_bytes, std::string* out) override {
