@@ -127,7 +127,7 @@ int main(int argc, char** argv) {
     const double t_naive = bench::MedianSeconds(reps, [&] { naive.Query(q, &naive_d, &naive_f); });
     const double t_ours = bench::MedianSeconds(reps, [&] { index->QueryBatch(q, {}, &ours); });
     size_t mismatches = 0;
-    for (size_t i = 0; i < q.size(); ++i) mismatches += naive_d[i] != ours[i].distance;
+    for (size_t i = 0; i < q.size(); ++i) mismatches += naive_d[i] != ours[i].distance();
     // Ablations: each lever of the default switched off.
     std::vector<spatial::ClosestPoint> scratch;
     spatial::QuerySettings unsorted;

@@ -98,7 +98,7 @@ StatusOr<RegistrationResult> RegisterIcp(std::span<const Vec3> scan,
       const auto hits = mesh.QueryBatch(moved);
       tbb::parallel_for(size_t(0), src.size(), [&](size_t i) {
         target[i] = hits[i].point;
-        d2[i] = hits[i].distance * hits[i].distance;
+        d2[i] = hits[i].distance() * hits[i].distance();
       });
     }
     // Trim: keep the closest trim_fraction of the pairs (ties by index: deterministic).
@@ -134,7 +134,7 @@ StatusOr<RegistrationResult> RegisterIcp(std::span<const Vec3> scan,
   const auto hits = mesh.QueryBatch(final_points);
   size_t inliers = 0;
   const double cut = 3 * std::max(r.rms_mm, 1e-6);
-  for (const auto& h : hits) inliers += h.found() && h.distance <= cut;
+  for (const auto& h : hits) inliers += h.found() && h.distance() <= cut;
   r.inlier_fraction = static_cast<double>(inliers) / static_cast<double>(hits.size());
   return r;
 }

@@ -82,7 +82,7 @@ FitState Refine(std::span<const Vec3> pts, const spatial::ClosestPointIndex& mes
     st.distances.resize(pts.size());
     for (size_t i = 0; i < pts.size(); ++i) {
       res[i] = hits[i].found() ? (moved[i] - hits[i].point).dot(faces[hits[i].face]) : 1e30;
-      st.distances[i] = hits[i].distance;
+      st.distances[i] = hits[i].distance();
     }
     const double c = s.tukey_c * st.sigma;
     const Normal6 ne = tbb::parallel_deterministic_reduce(

@@ -367,14 +367,14 @@ struct ClosestPointIndex::Impl {
     out.face = orig[s.best_face];
     out.point = s.best.point;
     out.bary = s.best.bary;
-    out.distance = std::sqrt(s.best_d2);
+    const double distance = std::sqrt(s.best_d2);
     out.feature = s.best.feature;
     out.local_index = s.best.local_index;
     const Vec3* n = &normals.face[out.face];
     if (out.feature == Feature::kEdge)
       n = &normals.edge[topo.face_edges[out.face][out.local_index]];
     if (out.feature == Feature::kVertex) n = &normals.vertex[mesh.faces[out.face][out.local_index]];
-    out.signed_distance = (s.q - out.point).dot(*n) < 0 ? -out.distance : out.distance;
+    out.signed_distance = (s.q - out.point).dot(*n) < 0 ? -distance : distance;
     return out;
   }
 };

@@ -20,6 +20,7 @@
 // bit-identical for any thread count, any batching and the naive per-point query.
 #pragma once
 
+#include <cmath>
 #include <cstdint>
 #include <limits>
 #include <memory>
@@ -60,25 +61,27 @@ struct QuerySettings {
   size_t block_size = 256;
 };
 
-struct ClosestPoint {
-  Vec3 point = Vec3::Zero();        // closest point on the mesh
-  Vec3 bary = Vec3::Zero();         // barycentric weights of `point` in `face` (a, b, c)
-  double distance = std::numeric_limits<double>::infinity();  // |q - point|
+// 64 bytes, one cache line: batches scatter results to input order, one line per result.
+struct alignas(64) ClosestPoint {
+  Vec3 point = Vec3::Zero();  // closest point on the mesh
+  Vec3 bary = Vec3::Zero();   // barycentric weights of `point` in `face` (a, b, c)
   double signed_distance = std::numeric_limits<double>::infinity();  // > 0 outside
-  int32_t face = -1;                // -1: nothing within max_distance
+  int32_t face = -1;  // -1: nothing within max_distance
   Feature feature = Feature::kNone;
-  uint8_t local_index = 0;          // vertex or edge of `face` for kVertex / kEdge
+  uint8_t local_index = 0;  // vertex or edge of `face` for kVertex / kEdge
 
   bool found() const { return face >= 0; }
+  double distance() const { return std::abs(signed_distance); }  // |q - point|
 };
+static_assert(sizeof(ClosestPoint) == 64);
 
 struct IndexStats {
-  double build_seconds = 0;     // topology + pseudo-normals + BVH
-  double bvh_seconds = 0;       // Embree BVH commit alone
+  double build_seconds = 0;          // everything: topology, pseudo-normals, BVH, neighbourhoods
+  double bvh_seconds = 0;            // Embree BVH commit alone
   double neighbourhood_seconds = 0;  // per-face neighbourhood lists (0 when disabled)
-  uint64_t bvh_bytes = 0;       // bytes Embree allocated for the scene (memory monitor)
-  uint64_t index_bytes = 0;     // our own arrays (mesh copy, topology, pseudo-normals,
-                                // neighbourhoods)
+  uint64_t bvh_bytes = 0;            // bytes Embree allocated for the scene (memory monitor)
+  uint64_t index_bytes = 0;          // our own arrays (mesh copy, topology, pseudo-normals,
+                                     // neighbourhoods)
 };
 
 class ClosestPointIndex {

@@ -23,7 +23,7 @@ ClosestPoint BruteForce(const TriangleMesh& m, const Vec3& q, double max_distanc
       best_d2 = r.squared_distance;
       best.face = static_cast<int32_t>(f);
       best.point = r.point;
-      best.distance = std::sqrt(r.squared_distance);
+      best.signed_distance = std::sqrt(r.squared_distance);
     }
   }
   return best;
@@ -69,7 +69,7 @@ void ExpectMatchesBruteForce(const TriangleMesh& m, const std::vector<Vec3>& q,
     const ClosestPoint ref = BruteForce(m, q[i], max_distance);
     ASSERT_EQ(got[i].found(), ref.found()) << "query " << i;
     if (!ref.found()) continue;
-    EXPECT_EQ(got[i].distance, ref.distance) << "query " << i;
+    EXPECT_EQ(got[i].distance(), ref.distance()) << "query " << i;
     EXPECT_EQ(got[i].face, ref.face) << "query " << i;
     EXPECT_EQ(got[i].point, ref.point) << "query " << i;
   }
@@ -95,7 +95,7 @@ TEST(ClosestPointIndex, MatchesBruteForceOnClosedMeshesBothLayouts) {
     for (size_t i = 0; i < q.size(); i += 37) {
       const ClosestPoint one = index->Query(q[i]);
       EXPECT_EQ(one.face, batch[i].face);
-      EXPECT_EQ(one.distance, batch[i].distance);
+      EXPECT_EQ(one.distance(), batch[i].distance());
     }
   }
 }
@@ -154,7 +154,7 @@ TEST(ClosestPointIndex, SignedDistanceInsideOutsideOfASphere) {
   for (size_t i = 0; i < q.size(); ++i) {
     if (std::abs(rho[i] - R) < 0.05) continue;  // within the chord error of the tessellation
     EXPECT_EQ(res[i].signed_distance < 0, rho[i] < R) << "rho " << rho[i];
-    EXPECT_EQ(std::abs(res[i].signed_distance), res[i].distance);
+    EXPECT_EQ(std::abs(res[i].signed_distance), res[i].distance());
     ++checked;
   }
   EXPECT_GT(checked, 4500);
@@ -329,7 +329,7 @@ TEST(ClosestPointIndex, RejectsBadMeshesAndIgnoresNanQueries) {
   const std::vector<Vec3> q = {Vec3(std::nan(""), 0, 0), Vec3(2, 0.5, 0.5)};
   const auto r = index->QueryBatch(q);
   EXPECT_FALSE(r[0].found());
-  EXPECT_DOUBLE_EQ(r[1].distance, 1.0);
+  EXPECT_DOUBLE_EQ(r[1].distance(), 1.0);
   EXPECT_GT(index->stats().bvh_bytes, 0u);
 }
 

@@ -119,7 +119,7 @@ TEST(MeshSampling, AreaProportionalAndOnTheSurface) {
   EXPECT_NEAR(static_cast<double>(pts.size()), 4200, 12);
   auto index = std::move(spatial::ClosestPointIndex::Build(box)).value();
   size_t on_big = 0;
-  for (const auto& h : index->QueryBatch(pts)) EXPECT_LT(h.distance, 1e-9);
+  for (const auto& h : index->QueryBatch(pts)) EXPECT_LT(h.distance(), 1e-9);
   for (const Vec3& p : pts) on_big += p.y() < 1e-9 || p.y() > 1 - 1e-9;
   // Faces y=0 and y=1 hold 20 of the 42 mm^2.
   EXPECT_NEAR(static_cast<double>(on_big) / pts.size(), 20.0 / 42.0, 0.01);
