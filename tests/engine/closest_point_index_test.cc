@@ -297,19 +297,22 @@ TEST(ClosestPointIndex, NeighbourhoodSearchEqualsTheBvhSearch) {
   auto q = ScanLike(m, 100000, 0.02, rng);
   const auto far = Queries(m, 2000, rng);
   q.insert(q.end(), far.begin(), far.end());
-  auto with = Index(m, /*compact=*/false);
+  std::unique_ptr<ClosestPointIndex> with, with_one_thread;
+  testing::WithThreads(4, [&] { with = Index(m, /*compact=*/false); });
+  testing::WithThreads(1, [&] { with_one_thread = Index(m, /*compact=*/false); });
   spatial::IndexSettings no_hoods;
   no_hoods.neighbourhoods = false;
   auto without = std::move(ClosestPointIndex::Build(m, no_hoods)).value();
   EXPECT_GT(with->stats().neighbourhood_seconds, 0);
   EXPECT_EQ(without->stats().neighbourhood_seconds, 0);
   EXPECT_GT(with->stats().index_bytes, without->stats().index_bytes);
-  std::vector<ClosestPoint> local1, local4, bvh;
+  std::vector<ClosestPoint> local1, local4, built_by_one, bvh;
   testing::WithThreads(1, [&] { local1 = with->QueryBatch(q); });
   testing::WithThreads(4, [&] { local4 = with->QueryBatch(q); });
+  built_by_one = with_one_thread->QueryBatch(q);
   bvh = without->QueryBatch(q);
   for (size_t i = 0; i < q.size(); ++i) {
-    for (const auto* other : {&local4, &bvh}) {
+    for (const auto* other : {&local4, &built_by_one, &bvh}) {
       ASSERT_EQ(local1[i].face, (*other)[i].face) << i;
       ASSERT_EQ(local1[i].point, (*other)[i].point) << i;
       ASSERT_EQ(local1[i].signed_distance, (*other)[i].signed_distance) << i;
