@@ -1,9 +1,11 @@
 // Closest-point throughput: ClosestPointIndex (Morton-sorted queries and faces, radius seeding,
 // float pre-rejection) against the naive loop Open3D's RaycastingScene runs (naive_closest.h),
 // and against Open3D itself when python3-open3d is installed, with ablations of each lever.
-// Same mesh, same points, same run; JSON on stdout.
+// Same mesh, same points, same run; JSON on stdout. deltavol_vs_naive is the median over
+// interleaved pairs of runs.
 //
 //   closest_point_bench [--queries N] [--reps R] [--sizes 10000,100000,1000000] [--no-open3d]
+#include <algorithm>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
@@ -124,8 +126,19 @@ int main(int argc, char** argv) {
     std::vector<double> naive_d;
     std::vector<int32_t> naive_f;
     std::vector<spatial::ClosestPoint> ours;
-    const double t_naive = bench::MedianSeconds(reps, [&] { naive.Query(q, &naive_d, &naive_f); });
-    const double t_ours = bench::MedianSeconds(reps, [&] { index->QueryBatch(q, {}, &ours); });
+    // Interleaved repetitions (naive, ours, naive, ours, ...): a burst of load from another tenant
+    // of the machine then hits both sides of a pair; the ratio is the median of the pairs'.
+    std::vector<double> naive_s, ours_s, pair_ratio;
+    for (int r = 0; r < reps; ++r) {
+      naive_s.push_back(bench::MedianSeconds(1, [&] { naive.Query(q, &naive_d, &naive_f); }));
+      ours_s.push_back(bench::MedianSeconds(1, [&] { index->QueryBatch(q, {}, &ours); }));
+      pair_ratio.push_back(naive_s.back() / ours_s.back());
+    }
+    auto median = [](std::vector<double> v) {
+      std::sort(v.begin(), v.end());
+      return v[v.size() / 2];
+    };
+    const double t_naive = median(naive_s), t_ours = median(ours_s);
     size_t mismatches = 0;
     for (size_t i = 0; i < q.size(); ++i) mismatches += naive_d[i] != ours[i].distance();
     // Ablations: each lever of the default switched off.
@@ -168,7 +181,7 @@ int main(int argc, char** argv) {
     w.EndObject();
     w.Key("ratios");
     w.BeginObject();
-    w.Field("deltavol_vs_naive", t_naive / t_ours);
+    w.Field("deltavol_vs_naive", median(pair_ratio));
     if (o3d.ran) w.Field("deltavol_vs_open3d", o3d.query_s / t_ours);
     w.EndObject();
     w.Field("distance_mismatches_vs_naive", static_cast<uint64_t>(mismatches));
