@@ -565,8 +565,8 @@ ClosestPoint ClosestPointIndex::Query(const Vec3& q, double max_distance) const 
 
 // Batch queries: sorted along a Morton curve (gathered into a contiguous array, so that the
 // queries that follow each other are near each other in space and memory), split into fixed
-// blocks, one task each. Within a block each query is seeded with the face its predecessor found:
-// the exact distance to it bounds the answer, so the traversal starts with a small radius.
+// blocks, one task each. Within a block each query starts from the face its predecessor found
+// (LocalSearch: the neighbourhood certificate, else the BVH with the radius found so far).
 // Together with the Morton-ordered face data this keeps the working set of consecutive queries in
 // cache. Every answer is exact, with the same tie-break, so results do not depend on the order.
 std::vector<ClosestPoint> ClosestPointIndex::QueryBatch(std::span<const Vec3> points,
@@ -580,8 +580,9 @@ void ClosestPointIndex::QueryBatch(std::span<const Vec3> points, const QuerySett
                                    std::vector<ClosestPoint>* out) const {
   ResizeLarge(out, points.size());
   const size_t n = points.size();
-  // One scratch block (huge pages: first-touch faults of fresh 4 KiB pages would cost more than
-  // the sort): Morton keys, the radix sort's second buffer, and the queries in curve order.
+  // One scratch block, from the index's pool (huge pages when fresh: first-touch faults of 4 KiB
+  // pages would cost more than the sort): Morton keys, the radix sort's second buffer, and the
+  // queries in curve order.
   ByteBuffer scratch;
   std::span<const uint64_t> keys;
   std::span<const Vec3> queries = points;
