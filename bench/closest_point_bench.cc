@@ -5,14 +5,14 @@
 // interleaved pairs of runs.
 //
 //   closest_point_bench [--queries N] [--reps R] [--sizes 10000,100000,1000000] [--no-open3d]
+#include <tbb/info.h>
+
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <sstream>
 #include <string>
-
-#include <tbb/info.h>
 
 #include "bench_support.h"
 #include "common/json_writer.h"
@@ -56,8 +56,9 @@ Open3dResult RunOpen3d(const TriangleMesh& mesh, const std::vector<Vec3>& q, int
       f.write(reinterpret_cast<const char*>(v), sizeof(v));
     }
   }
-  const std::string cmd = std::string("/usr/bin/python3 ") + DELTAVOL_OPEN3D_SCRIPT + " " + mesh_path + " " +
-                          q_path + " " + std::to_string(reps) + " > " + out_path + " 2>/dev/null";
+  const std::string cmd = std::string("/usr/bin/python3 ") + DELTAVOL_OPEN3D_SCRIPT + " " +
+                          mesh_path + " " + q_path + " " + std::to_string(reps) + " > " + out_path +
+                          " 2>/dev/null";
   if (std::system(cmd.c_str()) != 0) {
     r.error = "open3d script failed";
     return r;
@@ -94,9 +95,12 @@ int main(int argc, char** argv) {
   std::vector<size_t> sizes = {10'000, 100'000, 1'000'000};
   for (int i = 1; i < argc; ++i) {
     const std::string a = argv[i];
-    if (a == "--queries" && i + 1 < argc) n_queries = std::stoul(argv[++i]);
-    else if (a == "--reps" && i + 1 < argc) reps = std::stoi(argv[++i]);
-    else if (a == "--no-open3d") open3d = false;
+    if (a == "--queries" && i + 1 < argc)
+      n_queries = std::stoul(argv[++i]);
+    else if (a == "--reps" && i + 1 < argc)
+      reps = std::stoi(argv[++i]);
+    else if (a == "--no-open3d")
+      open3d = false;
     else if (a == "--sizes" && i + 1 < argc) {
       sizes.clear();
       std::stringstream ss(argv[++i]);
@@ -112,8 +116,9 @@ int main(int argc, char** argv) {
   w.Field("benchmark", "closest_point");
   w.Field("threads", static_cast<int64_t>(tbb::info::default_concurrency()));
   w.Field("queries", static_cast<uint64_t>(n_queries));
-  w.Field("query_model", "shuffled scan-like points: on the surface + N(0, 0.05 mm) along the "
-                         "normal, 2 % uniform outliers in the bounding box");
+  w.Field("query_model",
+          "shuffled scan-like points: on the surface + N(0, 0.05 mm) along the "
+          "normal, 2 % uniform outliers in the bounding box");
   w.Field("reps", static_cast<int64_t>(reps));
   w.Key("cases");
   w.BeginArray();
@@ -126,6 +131,9 @@ int main(int argc, char** argv) {
     std::vector<double> naive_d;
     std::vector<int32_t> naive_f;
     std::vector<spatial::ClosestPoint> ours;
+    // The first batch builds the neighbourhood lists it needs (on demand): timed on its own.
+    const double first_batch_s = bench::MedianSeconds(1, [&] { index->QueryBatch(q, {}, &ours); });
+    const size_t built_first = index->neighbourhoods_built();
     // Interleaved repetitions (naive, ours, naive, ours, ...): a burst of load from another tenant
     // of the machine then hits both sides of a pair; the ratio is the median of the pairs'.
     std::vector<double> naive_s, ours_s, pair_ratio;
@@ -164,9 +172,11 @@ int main(int argc, char** argv) {
     w.Field("robust_bvh_s", index->stats().bvh_seconds);
     w.Field("compact_bvh_s", compact->stats().bvh_seconds);
     w.Field("index_total_s", index->stats().build_seconds);
-    w.Field("neighbourhoods_s", index->stats().neighbourhood_seconds);
+    w.Field("first_batch_s", first_batch_s);
+    w.Field("neighbourhoods_built_by_first_batch", static_cast<uint64_t>(built_first));
     w.Field("robust_bvh_bytes_per_triangle", double(index->stats().bvh_bytes) / mesh.faces.size());
-    w.Field("compact_bvh_bytes_per_triangle", double(compact->stats().bvh_bytes) / mesh.faces.size());
+    w.Field("compact_bvh_bytes_per_triangle",
+            double(compact->stats().bvh_bytes) / mesh.faces.size());
     w.Field("index_arrays_bytes_per_triangle",
             double(index->stats().index_bytes) / mesh.faces.size());
     w.EndObject();
@@ -174,6 +184,7 @@ int main(int argc, char** argv) {
     w.BeginObject();
     w.Field("naive_loop", n_queries / t_naive);
     w.Field("deltavol_default", n_queries / t_ours);
+    w.Field("deltavol_first_batch", n_queries / first_batch_s);
     w.Field("deltavol_unsorted", n_queries / t_unsorted);
     w.Field("deltavol_unseeded", n_queries / t_unseeded);
     w.Field("deltavol_compact_bvh", n_queries / t_compact);

@@ -121,12 +121,18 @@ struct ClosestPointIndex::Impl {
     double s;
     uint32_t count;
   };
-  std::vector<Hood> hoods;
+  // c at Build; s and count written once, by the thread that builds the face's list.
+  mutable std::vector<Hood> hoods;
   struct HoodFace {
     int32_t face;
     float delta;  // distance from the ball's centre, rounded down
   };
-  std::vector<HoodFace> hood_faces;
+  // Lists are built on demand, the first time a batch query needs one (BuildHood): 0 = not
+  // built, 1 = being built by some thread, 2 = ready (release/acquire on this flag publishes
+  // the list). Their storage is reserved whole but only touched where queries land.
+  std::unique_ptr<std::atomic<uint8_t>[]> hood_state;
+  std::unique_ptr<HoodFace[]> hood_faces;
+  std::vector<double> rho;  // circumradius of each internal face (distance centroid-corner)
   // Internal id of the face across edge k of each internal face (-1: boundary or non-manifold).
   std::vector<std::array<int32_t, 3>> across;
   IndexStats stats;
@@ -158,7 +164,6 @@ struct ClosestPointIndex::Impl {
     // Build time (BuildHoods): collect the faces near q instead of searching the closest one.
     std::vector<int32_t>* collect = nullptr;
     double collect_r = 0;
-    const std::vector<double>* rho = nullptr;  // circumradius per internal face
   };
 
   Search NewSearch(const Vec3& q, double max_distance) const {
@@ -213,7 +218,7 @@ struct ClosestPointIndex::Impl {
       // ball of radius collect_r around q.
       const Hood& h = impl->hoods[f];
       const double gx = h.c[0] - s->q.x(), gy = h.c[1] - s->q.y(), gz = h.c[2] - s->q.z();
-      const double reach = s->collect_r + (*s->rho)[f] + s->slack;
+      const double reach = s->collect_r + impl->rho[f] + s->slack;
       if (gx * gx + gy * gy + gz * gz <= reach * reach) s->collect->push_back(f);
       return false;
     }
@@ -251,6 +256,10 @@ struct ClosestPointIndex::Impl {
   // is sorted by that distance, so the scan stops at the first face beyond it, and if qc + d < s_b
   // every such face is in the list: the best one found is the answer.
   bool ScanHood(Search* s, int32_t b, bool* hopeless) const {
+    if (!HoodReady(b)) {
+      *hopeless = true;  // another thread is building it: the BVH answers this one
+      return false;
+    }
     const Hood& h = hoods[b];
     const double dx = s->q.x() - h.c[0], dy = s->q.y() - h.c[1], dz = s->q.z() - h.c[2];
     const double qc = std::sqrt(dx * dx + dy * dy + dz * dz);
@@ -259,7 +268,7 @@ struct ClosestPointIndex::Impl {
       *hopeless = true;
       return false;
     }
-    const HoodFace* items = hood_faces.data() + static_cast<size_t>(b) * kMaxHood;
+    const HoodFace* items = hood_faces.get() + static_cast<size_t>(b) * kMaxHood;
     // Float bounds of every face within reach first; then the exact tests, the face with the
     // smallest bound first (usually the answer, after which the radius rejects the rest).
     float bound[kMaxHood];
@@ -312,6 +321,10 @@ struct ClosestPointIndex::Impl {
       // q outside the seed's ball (the previous query was a face or more away): walk towards it
       // when it is a few balls away; a jump of the curve goes to the BVH at once.
       constexpr double kWalkReach = 6;
+      if (!HoodReady(b)) {
+        Traverse(s, seed);
+        return;
+      }
       const Hood& h = hoods[b];
       const double dx = s->q.x() - h.c[0], dy = s->q.y() - h.c[1], dz = s->q.z() - h.c[2];
       const double d2 = dx * dx + dy * dy + dz * dz;
@@ -333,7 +346,8 @@ struct ClosestPointIndex::Impl {
     EmbreeQuery(s, BestRadius(*s));
   }
 
-  void BuildHoods();
+  void PrepareHoods();
+  bool HoodReady(int32_t f) const;
 
   ByteBuffer TakeScratch(size_t bytes) const {
     {
@@ -379,75 +393,74 @@ struct ClosestPointIndex::Impl {
   }
 };
 
-// The neighbourhood of each face: one Embree query around its centroid c gathers the faces whose
-// bounding sphere reaches within s of c, and those whose float bound from c is below s stay,
-// nearest first; a face with more than kMaxHood of them gets the smaller ball that holds kMaxHood.
-void ClosestPointIndex::Impl::BuildHoods() {
+// What the neighbourhood lists need, for every face: the internal ids across its edges (the
+// walk), its centroid and circumradius (the balls), and the lists' storage and flags.
+void ClosestPointIndex::Impl::PrepareHoods() {
   const size_t nf = corners.size();
-  {
-    std::vector<int32_t> internal(nf);
-    for (size_t f = 0; f < nf; ++f) internal[orig[f]] = static_cast<int32_t>(f);
-    ResizeLarge(&across, nf);
-    tbb::parallel_for(size_t(0), nf, [&](size_t f) {
-      const int32_t mf = orig[f];
-      for (int k = 0; k < 3; ++k) {
-        const auto row = topo.edge_faces.row(topo.face_edges[mf][k]);
-        across[f][k] = -1;
-        if (row.size() == 2) across[f][k] = internal[row[0] == mf ? row[1] : row[0]];
-      }
-    });
-  }
+  std::vector<int32_t> internal(nf);
+  for (size_t f = 0; f < nf; ++f) internal[orig[f]] = static_cast<int32_t>(f);
+  ResizeLarge(&across, nf);
   ResizeLarge(&hoods, nf);
-  ResizeLarge(&hood_faces, nf * kMaxHood);
-  // Centroids and circumradii (distance from the centroid to the farthest corner) first: the
-  // queries read those of their neighbours.
-  std::vector<double> rho(nf);
+  ResizeLarge(&rho, nf);
+  hood_state.reset(new std::atomic<uint8_t>[nf]);
+  hood_faces.reset(new HoodFace[nf * kMaxHood]);  // not initialised: pages stay untouched
   tbb::parallel_for(size_t(0), nf, [&](size_t f) {
+    const int32_t mf = orig[f];
+    for (int k = 0; k < 3; ++k) {
+      const auto row = topo.edge_faces.row(topo.face_edges[mf][k]);
+      across[f][k] = -1;
+      if (row.size() == 2) across[f][k] = internal[row[0] == mf ? row[1] : row[0]];
+    }
     const auto& t = corners[f];
     const Vec3 c = (t[0] + t[1] + t[2]) / 3.0;
     rho[f] = std::max({(t[0] - c).norm(), (t[1] - c).norm(), (t[2] - c).norm()});
-    hoods[f].c[0] = c.x();
-    hoods[f].c[1] = c.y();
-    hoods[f].c[2] = c.z();
+    hoods[f] = Hood{{c.x(), c.y(), c.z()}, 0, 0};
+    hood_state[f].store(0, std::memory_order_relaxed);
   });
-  tbb::parallel_for(
-      tbb::blocked_range<size_t>(0, nf, 256), [&](const tbb::blocked_range<size_t>& r) {
-        std::vector<int32_t> near;
-        std::vector<std::pair<double, int32_t>> found;
-        for (size_t f = r.begin(); f != r.end(); ++f) {
-          Hood& h = hoods[f];
-          const Vec3 c(h.c[0], h.c[1], h.c[2]);
-          const double want = kHoodFactor * rho[f];
-          Search s = NewSearch(c, std::numeric_limits<double>::infinity());
-          near.clear();
-          s.collect = &near;
-          s.collect_r = want;
-          s.rho = &rho;
-          EmbreeQuery(&s, Radius(want, s.slack));
-          found.clear();
-          for (const int32_t g : near) {
-            const double lb =
-                std::sqrt(static_cast<double>(LowerBound2(prisms[g], s.qx, s.qy, s.qz))) - s.slack;
-            if (lb < want) found.emplace_back(std::max(0.0, lb), g);
-          }
-          double radius = want;
-          if (found.size() > kMaxHood) {
-            std::nth_element(found.begin(), found.begin() + kMaxHood, found.end());
-            radius = found[kMaxHood].first;
-            found.resize(kMaxHood);
-            found.erase(std::remove_if(found.begin(), found.end(),
-                                       [radius](const auto& e) { return e.first >= radius; }),
-                        found.end());
-          }
-          std::sort(found.begin(), found.end());
-          h.s = radius * (1 - 1e-9);
-          h.count = static_cast<uint32_t>(found.size());
-          HoodFace* items = hood_faces.data() + f * kMaxHood;
-          for (size_t k = 0; k < found.size(); ++k) {
-            items[k] = {found[k].second, std::nextafter(static_cast<float>(found[k].first), 0.0f)};
-          }
-        }
-      });
+}
+
+// True when face f's list is ready, building it first if no thread has: one Embree query around
+// its centroid c gathers the faces whose bounding sphere reaches within s of c, and those whose
+// float bound from c is below s stay, nearest first; a face with more than kMaxHood of them gets
+// the smaller ball that holds kMaxHood. False while another thread builds it.
+bool ClosestPointIndex::Impl::HoodReady(int32_t f) const {
+  uint8_t state = hood_state[f].load(std::memory_order_acquire);
+  if (state == 2) return true;
+  if (state == 1 || !hood_state[f].compare_exchange_strong(state, 1)) return false;
+  thread_local std::vector<int32_t> near;
+  thread_local std::vector<std::pair<double, int32_t>> found;
+  Hood& h = hoods[f];  // this thread owns the list until it publishes it
+  const Vec3 c(h.c[0], h.c[1], h.c[2]);
+  const double want = kHoodFactor * rho[f];
+  Search s = NewSearch(c, std::numeric_limits<double>::infinity());
+  near.clear();
+  s.collect = &near;
+  s.collect_r = want;
+  EmbreeQuery(&s, Radius(want, s.slack));
+  found.clear();
+  for (const int32_t g : near) {
+    const double lb =
+        std::sqrt(static_cast<double>(LowerBound2(prisms[g], s.qx, s.qy, s.qz))) - s.slack;
+    if (lb < want) found.emplace_back(std::max(0.0, lb), g);
+  }
+  double radius = want;
+  if (found.size() > kMaxHood) {
+    std::nth_element(found.begin(), found.begin() + kMaxHood, found.end());
+    radius = found[kMaxHood].first;
+    found.resize(kMaxHood);
+    found.erase(std::remove_if(found.begin(), found.end(),
+                               [radius](const auto& e) { return e.first >= radius; }),
+                found.end());
+  }
+  std::sort(found.begin(), found.end());
+  h.s = radius * (1 - 1e-9);
+  h.count = static_cast<uint32_t>(found.size());
+  HoodFace* items = hood_faces.get() + static_cast<size_t>(f) * kMaxHood;
+  for (size_t k = 0; k < found.size(); ++k) {
+    items[k] = {found[k].second, std::nextafter(static_cast<float>(found[k].first), 0.0f)};
+  }
+  hood_state[f].store(2, std::memory_order_release);
+  return true;
 }
 
 ClosestPointIndex::ClosestPointIndex(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
@@ -535,11 +548,7 @@ StatusOr<std::unique_ptr<ClosestPointIndex>> ClosestPointIndex::Build(
     if (!impl->errors.first.empty()) return InternalError(impl->errors.first);
   }
   impl->stats.bvh_bytes = static_cast<uint64_t>(std::max<int64_t>(0, impl->errors.bytes.load()));
-  if (settings.neighbourhoods) {
-    const auto t_hoods = Clock::now();
-    impl->BuildHoods();
-    impl->stats.neighbourhood_seconds = Seconds(t_hoods);
-  }
+  if (settings.neighbourhoods) impl->PrepareHoods();
   const auto& t = impl->topo;
   impl->stats.index_bytes =
       m.vertices.size() * sizeof(Vec3) + m.faces.size() * sizeof(Tri) +
@@ -550,7 +559,8 @@ StatusOr<std::unique_ptr<ClosestPointIndex>> ClosestPointIndex::Build(
       impl->prisms.size() * (sizeof(Prism) + 4 + 9 * sizeof(double)) +
       (impl->normals.face.size() + impl->normals.edge.size() + impl->normals.vertex.size()) *
           sizeof(Vec3) +
-      impl->hoods.size() * sizeof(Impl::Hood) + impl->hood_faces.size() * sizeof(Impl::HoodFace) +
+      impl->hoods.size() *
+          (sizeof(Impl::Hood) + 1 + sizeof(double) + kMaxHood * sizeof(Impl::HoodFace)) +
       impl->across.size() * sizeof(impl->across[0]);
   impl->stats.build_seconds = Seconds(t0);
   return std::unique_ptr<ClosestPointIndex>(new ClosestPointIndex(std::move(impl)));
@@ -638,5 +648,15 @@ const TriangleMesh& ClosestPointIndex::mesh() const { return impl_->mesh; }
 const mesh::MeshTopology& ClosestPointIndex::topology() const { return impl_->topo; }
 const mesh::PseudoNormals& ClosestPointIndex::pseudo_normals() const { return impl_->normals; }
 const IndexStats& ClosestPointIndex::stats() const { return impl_->stats; }
+
+size_t ClosestPointIndex::neighbourhoods_built() const {
+  size_t n = 0;
+  if (impl_->hood_state) {
+    for (size_t f = 0; f < impl_->hoods.size(); ++f) {
+      n += impl_->hood_state[f].load(std::memory_order_acquire) == 2;
+    }
+  }
+  return n;
+}
 
 }  // namespace deltavol::spatial

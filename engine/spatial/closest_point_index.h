@@ -42,8 +42,9 @@ struct IndexSettings {
   bool compact = false;
   // RTC_BUILD_QUALITY_HIGH (SAH with spatial splits off) instead of MEDIUM.
   bool high_quality = false;
-  // Precompute the per-face neighbourhoods of batch queries (about 1.2 us and 244 B per triangle
-  // on 2 cores; docs/benchmarks.md). Without them batches use the seeded BVH traversal alone.
+  // Per-face neighbourhoods for batch queries, each built the first time a batch needs it (about
+  // 2 us per face on first use; 244 B per triangle reserved, touched only where queries land;
+  // docs/benchmarks.md). Without them batches use the seeded BVH traversal alone.
   bool neighbourhoods = true;
 };
 
@@ -76,12 +77,11 @@ struct alignas(64) ClosestPoint {
 static_assert(sizeof(ClosestPoint) == 64);
 
 struct IndexStats {
-  double build_seconds = 0;          // everything: topology, pseudo-normals, BVH, neighbourhoods
-  double bvh_seconds = 0;            // Embree BVH commit alone
-  double neighbourhood_seconds = 0;  // per-face neighbourhood lists (0 when disabled)
-  uint64_t bvh_bytes = 0;            // bytes Embree allocated for the scene (memory monitor)
-  uint64_t index_bytes = 0;          // our own arrays (mesh copy, topology, pseudo-normals,
-                                     // neighbourhoods)
+  double build_seconds = 0;  // topology, pseudo-normals, per-face data, BVH
+  double bvh_seconds = 0;    // Embree BVH commit alone
+  uint64_t bvh_bytes = 0;    // bytes Embree allocated for the scene (memory monitor)
+  uint64_t index_bytes = 0;  // our own arrays (mesh copy, topology, pseudo-normals,
+                             // neighbourhoods)
 };
 
 class ClosestPointIndex {
@@ -109,6 +109,8 @@ class ClosestPointIndex {
   const mesh::MeshTopology& topology() const;
   const mesh::PseudoNormals& pseudo_normals() const;
   const IndexStats& stats() const;
+  // Faces whose neighbourhood list has been built so far (on demand, by batch queries).
+  size_t neighbourhoods_built() const;
 
  private:
   struct Impl;

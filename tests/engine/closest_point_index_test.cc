@@ -1,8 +1,9 @@
+#include "spatial/closest_point_index.h"
+
 #include <gtest/gtest.h>
 
 #include <random>
 
-#include "spatial/closest_point_index.h"
 #include "support/shapes.h"
 
 namespace deltavol {
@@ -17,8 +18,8 @@ ClosestPoint BruteForce(const TriangleMesh& m, const Vec3& q, double max_distanc
   double best_d2 = max_distance * max_distance;
   for (size_t f = 0; f < m.faces.size(); ++f) {
     const Tri& t = m.faces[f];
-    const auto r = spatial::ClosestPointOnTriangle(q, m.vertices[t[0]], m.vertices[t[1]],
-                                                   m.vertices[t[2]]);
+    const auto r =
+        spatial::ClosestPointOnTriangle(q, m.vertices[t[0]], m.vertices[t[1]], m.vertices[t[2]]);
     if (r.squared_distance < best_d2) {  // strict: the lowest face id wins ties
       best_d2 = r.squared_distance;
       best.face = static_cast<int32_t>(f);
@@ -164,8 +165,8 @@ TEST(ClosestPointIndex, SignNearBoxEdgesAndCorners) {
   // Points whose closest feature is an edge or a vertex of a cube: the pseudo-normal sign must
   // still say outside, where a face normal alone would be ambiguous.
   auto index = Index(testing::Box(Vec3(0, 0, 0), Vec3(1, 1, 1)));
-  const std::vector<Vec3> outside = {Vec3(1.1, 1.1, 0.5), Vec3(-0.1, 0.5, -0.1), Vec3(1.1, 1.2, 1.3),
-                                     Vec3(-0.01, -0.02, -0.03)};
+  const std::vector<Vec3> outside = {Vec3(1.1, 1.1, 0.5), Vec3(-0.1, 0.5, -0.1),
+                                     Vec3(1.1, 1.2, 1.3), Vec3(-0.01, -0.02, -0.03)};
   const std::vector<Vec3> inside = {Vec3(0.95, 0.95, 0.5), Vec3(0.02, 0.5, 0.01),
                                     Vec3(0.99, 0.98, 0.97), Vec3(0.5, 0.5, 0.5)};
   for (const Vec3& p : outside) EXPECT_GT(index->Query(p).signed_distance, 0) << p.transpose();
@@ -303,14 +304,15 @@ TEST(ClosestPointIndex, NeighbourhoodSearchEqualsTheBvhSearch) {
   spatial::IndexSettings no_hoods;
   no_hoods.neighbourhoods = false;
   auto without = std::move(ClosestPointIndex::Build(m, no_hoods)).value();
-  EXPECT_GT(with->stats().neighbourhood_seconds, 0);
-  EXPECT_EQ(without->stats().neighbourhood_seconds, 0);
+  EXPECT_EQ(with->neighbourhoods_built(), 0u);  // built on demand
   EXPECT_GT(with->stats().index_bytes, without->stats().index_bytes);
   std::vector<ClosestPoint> local1, local4, built_by_one, bvh;
   testing::WithThreads(1, [&] { local1 = with->QueryBatch(q); });
   testing::WithThreads(4, [&] { local4 = with->QueryBatch(q); });
   built_by_one = with_one_thread->QueryBatch(q);
   bvh = without->QueryBatch(q);
+  EXPECT_GT(with->neighbourhoods_built(), m.faces.size() / 2);
+  EXPECT_EQ(without->neighbourhoods_built(), 0u);
   for (size_t i = 0; i < q.size(); ++i) {
     for (const auto* other : {&local4, &built_by_one, &bvh}) {
       ASSERT_EQ(local1[i].face, (*other)[i].face) << i;
@@ -318,6 +320,20 @@ TEST(ClosestPointIndex, NeighbourhoodSearchEqualsTheBvhSearch) {
       ASSERT_EQ(local1[i].signed_distance, (*other)[i].signed_distance) << i;
     }
   }
+}
+
+TEST(ClosestPointIndex, SparseQueriesBuildFewNeighbourhoods) {
+  // 300 queries on a 60k-triangle mesh: only the lists the queries use are built (a sparse scan
+  // of a fine CAD mesh must not pay for every face), and the answers stay exact.
+  std::mt19937 rng(16);
+  const TriangleMesh m = testing::Torus(50, 12, 300, 100);
+  const auto q = ScanLike(m, 300, 0.02, rng);
+  auto index = Index(m, /*compact=*/false);
+  std::vector<ClosestPoint> got;
+  testing::WithThreads(4, [&] { got = index->QueryBatch(q); });
+  EXPECT_GT(index->neighbourhoods_built(), 0u);
+  EXPECT_LT(index->neighbourhoods_built(), 5 * q.size());
+  ExpectMatchesBruteForce(m, q, got, std::numeric_limits<double>::infinity());
 }
 
 TEST(ClosestPointIndex, RejectsBadMeshesAndIgnoresNanQueries) {
