@@ -161,7 +161,7 @@ struct ClosestPointIndex::Impl {
     double best_d2;
     int32_t best_face = -1;
     TrianglePoint best{Vec3::Zero(), Vec3::Zero(), 0, Feature::kNone, 0};
-    // Build time (BuildHoods): collect the faces near q instead of searching the closest one.
+    // Building a neighbourhood (HoodReady): collect the faces near q instead of the closest one.
     std::vector<int32_t>* collect = nullptr;
     double collect_r = 0;
   };
