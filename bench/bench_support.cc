@@ -67,20 +67,26 @@ std::vector<Vec3> ScanLikeQueries(const TriangleMesh& mesh, size_t n, double sig
   return q;
 }
 
+double Seconds(const std::function<void()>& fn) {
+  const auto t0 = std::chrono::steady_clock::now();
+  fn();
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+double Median(std::vector<double> v) {
+  std::sort(v.begin(), v.end());
+  return v[v.size() / 2];
+}
+
 double MedianSeconds(int reps, const std::function<void()>& fn) {
   std::vector<double> t;
-  for (int i = 0; i < reps; ++i) {
-    const auto t0 = std::chrono::steady_clock::now();
-    fn();
-    t.push_back(std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
-  }
-  std::sort(t.begin(), t.end());
-  return t[t.size() / 2];
+  for (int i = 0; i < reps; ++i) t.push_back(Seconds(fn));
+  return Median(std::move(t));
 }
 
 std::string ScratchDir() {
-  const auto dir = std::filesystem::temp_directory_path() /
-                   ("deltavol-bench-" + std::to_string(::getpid()));
+  const auto dir =
+      std::filesystem::temp_directory_path() / ("deltavol-bench-" + std::to_string(::getpid()));
   std::filesystem::create_directories(dir);
   return dir.string();
 }

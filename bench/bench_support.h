@@ -20,6 +20,12 @@ TriangleMesh RibbedTorus(size_t target_triangles);
 std::vector<Vec3> ScanLikeQueries(const TriangleMesh& mesh, size_t n, double sigma,
                                   double outlier_share, uint32_t seed);
 
+// Wall time of one run of fn (seconds).
+double Seconds(const std::function<void()>& fn);
+
+// Median of the values (the upper one of the middle two for an even count); v non-empty.
+double Median(std::vector<double> v);
+
 // Median wall time of `reps` runs of fn (seconds).
 double MedianSeconds(int reps, const std::function<void()>& fn);
 

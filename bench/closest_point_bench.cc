@@ -132,21 +132,17 @@ int main(int argc, char** argv) {
     std::vector<int32_t> naive_f;
     std::vector<spatial::ClosestPoint> ours;
     // The first batch builds the neighbourhood lists it needs (on demand): timed on its own.
-    const double first_batch_s = bench::MedianSeconds(1, [&] { index->QueryBatch(q, {}, &ours); });
+    const double first_batch_s = bench::Seconds([&] { index->QueryBatch(q, {}, &ours); });
     const size_t built_first = index->neighbourhoods_built();
     // Interleaved repetitions (naive, ours, naive, ours, ...): a burst of load from another tenant
     // of the machine then hits both sides of a pair; the ratio is the median of the pairs'.
     std::vector<double> naive_s, ours_s, pair_ratio;
     for (int r = 0; r < reps; ++r) {
-      naive_s.push_back(bench::MedianSeconds(1, [&] { naive.Query(q, &naive_d, &naive_f); }));
-      ours_s.push_back(bench::MedianSeconds(1, [&] { index->QueryBatch(q, {}, &ours); }));
+      naive_s.push_back(bench::Seconds([&] { naive.Query(q, &naive_d, &naive_f); }));
+      ours_s.push_back(bench::Seconds([&] { index->QueryBatch(q, {}, &ours); }));
       pair_ratio.push_back(naive_s.back() / ours_s.back());
     }
-    auto median = [](std::vector<double> v) {
-      std::sort(v.begin(), v.end());
-      return v[v.size() / 2];
-    };
-    const double t_naive = median(naive_s), t_ours = median(ours_s);
+    const double t_naive = bench::Median(naive_s), t_ours = bench::Median(ours_s);
     size_t mismatches = 0;
     for (size_t i = 0; i < q.size(); ++i) mismatches += naive_d[i] != ours[i].distance();
     // Ablations: each lever of the default switched off.
@@ -192,7 +188,7 @@ int main(int argc, char** argv) {
     w.EndObject();
     w.Key("ratios");
     w.BeginObject();
-    w.Field("deltavol_vs_naive", median(pair_ratio));
+    w.Field("deltavol_vs_naive", bench::Median(pair_ratio));
     if (o3d.ran) w.Field("deltavol_vs_open3d", o3d.query_s / t_ours);
     w.EndObject();
     w.Field("distance_mismatches_vs_naive", static_cast<uint64_t>(mismatches));

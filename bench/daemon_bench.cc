@@ -200,12 +200,8 @@ int main(int argc, char** argv) {
     hash_runs.push_back(blob.size() / 1e6 / Since(th));
     direct_runs.push_back(DirectWriteFsync(dir, blob));
   }
-  auto median = [](std::vector<double> v) {
-    std::sort(v.begin(), v.end());
-    return v[v.size() / 2];
-  };
-  const double upload_mbs = median(up_runs), stream_mbs = median(stream_runs),
-               floor_mbs = median(floor_runs);
+  const double upload_mbs = bench::Median(up_runs), stream_mbs = bench::Median(stream_runs),
+               floor_mbs = bench::Median(floor_runs);
 
   JsonWriter w;
   w.BeginObject();
@@ -216,10 +212,10 @@ int main(int argc, char** argv) {
   w.Field("stream_mb_per_s", stream_mbs);
   w.Field("local_hash_write_fsync_mb_per_s", floor_mbs);
   // The disk's durable speed (O_DIRECT + fsync, no hashing): the ceiling of the stream.
-  w.Field("local_direct_write_fsync_mb_per_s", median(direct_runs));
+  w.Field("local_direct_write_fsync_mb_per_s", bench::Median(direct_runs));
   // The client hashes the blob before its upload starts (the digest names it): with the stream
   // at S and hashing at H, no client can upload faster than 1 / (1/H + 1/S).
-  w.Field("client_sha256_mb_per_s", median(hash_runs));
+  w.Field("client_sha256_mb_per_s", bench::Median(hash_runs));
   w.Field("ratio_to_local_floor", upload_mbs / floor_mbs);
   w.Field("goal_mb_per_s", 500.0);
   w.EndObject();

@@ -117,7 +117,7 @@ struct ClosestPointIndex::Impl {
   // distance < s from the centroid c (mesh frame) is listed in hood_faces[f * kMaxHood, + count),
   // nearest first (by a lower bound of that distance). See ScanHood.
   struct Hood {
-    double c[3];
+    Vec3 c;
     double s;
     uint32_t count;
   };
@@ -217,9 +217,8 @@ struct ClosestPointIndex::Impl {
       // Build time: every face whose bounding sphere (centroid, circumradius) reaches into the
       // ball of radius collect_r around q.
       const Hood& h = impl->hoods[f];
-      const double gx = h.c[0] - s->q.x(), gy = h.c[1] - s->q.y(), gz = h.c[2] - s->q.z();
       const double reach = s->collect_r + impl->rho[f] + s->slack;
-      if (gx * gx + gy * gy + gz * gz <= reach * reach) s->collect->push_back(f);
+      if ((h.c - s->q).squaredNorm() <= reach * reach) s->collect->push_back(f);
       return false;
     }
     if (!impl->ConsiderBounded(s, f, args->query->radius)) return false;
@@ -261,8 +260,7 @@ struct ClosestPointIndex::Impl {
       return false;
     }
     const Hood& h = hoods[b];
-    const double dx = s->q.x() - h.c[0], dy = s->q.y() - h.c[1], dz = s->q.z() - h.c[2];
-    const double qc = std::sqrt(dx * dx + dy * dy + dz * dz);
+    const double qc = (s->q - h.c).norm();
     // q outside the ball: no certificate here, and the list is unlikely to lead closer.
     if (qc >= h.s) {
       *hopeless = true;
@@ -326,8 +324,7 @@ struct ClosestPointIndex::Impl {
         return;
       }
       const Hood& h = hoods[b];
-      const double dx = s->q.x() - h.c[0], dy = s->q.y() - h.c[1], dz = s->q.z() - h.c[2];
-      const double d2 = dx * dx + dy * dy + dz * dz;
+      const double d2 = (s->q - h.c).squaredNorm();
       if (d2 >= h.s * h.s) {
         if (d2 >= kWalkReach * kWalkReach * h.s * h.s) {
           Traverse(s, seed);
@@ -414,7 +411,7 @@ void ClosestPointIndex::Impl::PrepareHoods() {
     const auto& t = corners[f];
     const Vec3 c = (t[0] + t[1] + t[2]) / 3.0;
     rho[f] = std::max({(t[0] - c).norm(), (t[1] - c).norm(), (t[2] - c).norm()});
-    hoods[f] = Hood{{c.x(), c.y(), c.z()}, 0, 0};
+    hoods[f] = Hood{c, 0, 0};
     hood_state[f].store(0, std::memory_order_relaxed);
   });
 }
@@ -430,7 +427,7 @@ bool ClosestPointIndex::Impl::HoodReady(int32_t f) const {
   thread_local std::vector<int32_t> near;
   thread_local std::vector<std::pair<double, int32_t>> found;
   Hood& h = hoods[f];  // this thread owns the list until it publishes it
-  const Vec3 c(h.c[0], h.c[1], h.c[2]);
+  const Vec3& c = h.c;
   const double want = kHoodFactor * rho[f];
   Search s = NewSearch(c, std::numeric_limits<double>::infinity());
   near.clear();
