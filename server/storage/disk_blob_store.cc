@@ -5,6 +5,7 @@
 #include <unistd.h>
 
 #include <array>
+#include <atomic>
 #include <cerrno>
 #include <condition_variable>
 #include <cstdlib>
@@ -68,7 +69,8 @@ Status HashPrefix(int fd, int64_t size, digest::Sha256* h, const std::string& pa
 // ones at the disk's (docs/benchmarks.md). Each full stage goes to two threads at once, one
 // hashing (in byte order) and one writing, while the stream delivers the next (Append only
 // copies), so hashing, disk and network overlap; Append blocks when every spare stage is in
-// flight. The last partial stage goes through the
+// flight. A third thread flushes what was written every kFlushBytes (FlushLoop), so Finish's
+// fsync has little left. The last partial stage goes through the
 // page cache when the stream ends (Finish, or a broken stream: what was accepted is kept for a
 // resume). Without O_DIRECT (e.g. tmpfs) whole stages go through the page cache instead.
 class DiskUpload : public BlobUpload {
@@ -84,11 +86,12 @@ class DiskUpload : public BlobUpload {
     if (fd_ >= 0 && st.ok()) (void)WriteTail();
     {
       std::lock_guard<std::mutex> lock(mu_);
-      stop_ = true;
+      stop_ = stop_flusher_ = true;
     }
     cv_.notify_all();
     if (hasher_.joinable()) hasher_.join();
     if (writer_.joinable()) writer_.join();
+    if (flusher_.joinable()) flusher_.join();
     if (direct_fd_ >= 0) ::close(direct_fd_);
     if (fd_ >= 0) ::close(fd_);
     store_->Release(digest::ToString(digest_));
@@ -122,9 +125,12 @@ class DiskUpload : public BlobUpload {
     });
     writer_ = std::thread([this] {
       WorkerLoop(&write_jobs_, [this](const Job& job) {
-        return WriteStage(buffers_[job.buffer].get(), job.offset);
+        Status st = WriteStage(buffers_[job.buffer].get(), job.offset);
+        if (st.ok()) written_ += static_cast<int64_t>(kStageBytes);
+        return st;
       });
     });
+    flusher_ = std::thread([this] { FlushLoop(); });
     return OkStatus();
   }
 
@@ -158,6 +164,7 @@ class DiskUpload : public BlobUpload {
                                   std::to_string(committed) + " bytes");
     }
     DELTAVOL_RETURN_IF_ERROR(Drain());
+    DELTAVOL_RETURN_IF_ERROR(StopFlusher());
     hash_.Update(std::string_view(buffers_[fill_].get() + fill_hashed_, fill_len_ - fill_hashed_));
     fill_hashed_ = fill_len_;
     const std::string got = hash_.FinalHex();
@@ -180,6 +187,7 @@ class DiskUpload : public BlobUpload {
  private:
   static constexpr size_t kAlign = 4096;
   static constexpr size_t kStageBytes = 4 << 20;
+  static constexpr int64_t kFlushBytes = 32 << 20;
 
   struct FreeDeleter {
     void operator()(char* p) const { std::free(p); }
@@ -238,6 +246,40 @@ class DiskUpload : public BlobUpload {
     }
   }
 
+  // The flusher's loop: an fdatasync whenever kFlushBytes more have been written, while the
+  // stream goes on. Direct writes leave the data in the disk's volatile cache (on these VMs the
+  // host's page cache), and the flush that makes them durable costs about as much as the writes
+  // (~150 ms for 256 MiB, docs/benchmarks.md): flushed during the stream, it overlaps the
+  // network instead of following it, and Finish's fsync has at most kFlushBytes left. An error
+  // is kept for Finish (Linux reports a writeback error to one fsync only).
+  void FlushLoop() {
+    std::unique_lock<std::mutex> lock(mu_);
+    int64_t flushed = 0;
+    while (true) {
+      cv_.wait(lock, [&] { return stop_flusher_ || written_ - flushed >= kFlushBytes; });
+      if (stop_flusher_) return;
+      const int64_t upto = written_;
+      lock.unlock();
+      const int rc = ::fdatasync(fd_);
+      const int err = errno;
+      lock.lock();
+      if (rc != 0 && error_.ok()) error_ = WriteError(err, path_);
+      flushed = upto;
+    }
+  }
+
+  // Ends the flusher (waiting for a flush in progress) before fd_ is synced or closed.
+  Status StopFlusher() {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      stop_flusher_ = true;
+    }
+    cv_.notify_all();
+    if (flusher_.joinable()) flusher_.join();
+    std::lock_guard<std::mutex> lock(mu_);
+    return error_;
+  }
+
   // One full stage at `offset` (aligned), direct when possible.
   Status WriteStage(const char* b, int64_t offset) {
     const int err = PwriteAll(direct_fd_ >= 0 ? direct_fd_ : fd_, {b, kStageBytes}, offset);
@@ -280,8 +322,10 @@ class DiskUpload : public BlobUpload {
   std::deque<size_t> free_;
   int busy_ = 0;  // jobs being worked on
   bool stop_ = false;
+  bool stop_flusher_ = false;
   Status error_;
-  std::thread hasher_, writer_;
+  std::atomic<int64_t> written_{0};  // bytes of full stages written by this upload
+  std::thread hasher_, writer_, flusher_;
 };
 
 class DiskReader : public BlobReader {

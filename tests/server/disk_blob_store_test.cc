@@ -1,5 +1,6 @@
 // The embedded CAS's upload path: aligned stages written by a writer thread (O_DIRECT where the
-// file system has it), resumes at any offset, digest checks over many stages.
+// file system has it) and flushed by another during the stream, resumes at any offset, digest
+// checks over many stages.
 #include "storage/disk_blob_store.h"
 
 #include <gtest/gtest.h>
@@ -34,13 +35,14 @@ void AppendRange(BlobUpload* up, const std::string& data, size_t from, size_t to
   }
 }
 
-void ResumeAtAnUnalignedOffset(const std::string& base) {
+// `cut`: where the first stream breaks (not block aligned).
+void ResumeAtAnUnalignedOffset(const std::string& base, size_t size = (13 << 20) + 1234,
+                               size_t cut = (5 << 20) + 4097 + 3) {
   const std::string dir = FreshDir(base, "resume");
   auto store = DiskBlobStore::Open(dir);
   ASSERT_TRUE(store.ok()) << store.status().ToString();
-  const std::string data = RandomBytes((13 << 20) + 1234, 1);
+  const std::string data = RandomBytes(size, 1);
   const v1::Digest d = digest::DigestOf(data);
-  const size_t cut = (5 << 20) + 4097 + 3;  // inside the second stage, not block aligned
   {
     auto up = (*store)->BeginUpload(d);
     ASSERT_TRUE(up.ok());
@@ -71,17 +73,23 @@ TEST(DiskBlobStore, UploadResumesAtAnUnalignedOffsetAcrossStages) {
   ResumeAtAnUnalignedOffset(::testing::TempDir());
 }
 
+TEST(DiskBlobStore, UploadsFlushedDuringTheStreamResumeAndVerify) {
+  // Over 32 MiB the flusher thread fdatasyncs while stages are still being written: a stream
+  // broken after a flush, and the resumed one, which flushes again before Finish.
+  ResumeAtAnUnalignedOffset(::testing::TempDir(), (75 << 20) + 17, (41 << 20) + 4097 + 3);
+}
+
 TEST(DiskBlobStore, UploadWorksOnTmpfs) {
   // tmpfs may refuse O_DIRECT: stages then go through the page cache.
   if (!std::filesystem::is_directory("/dev/shm")) GTEST_SKIP() << "no /dev/shm";
   ResumeAtAnUnalignedOffset("/dev/shm");
 }
 
-TEST(DiskBlobStore, DigestMismatchOverManyStagesIsRejectedAndDiscarded) {
+void MismatchIsRejectedAndDiscarded(size_t size) {
   const std::string dir = FreshDir(::testing::TempDir(), "mismatch");
   auto store = DiskBlobStore::Open(dir);
   ASSERT_TRUE(store.ok());
-  const std::string data = RandomBytes(9 << 20, 2);
+  const std::string data = RandomBytes(size, 2);
   std::string other = data;
   other[(7 << 20) + 11] ^= 1;  // one bit in the third stage
   const v1::Digest d = digest::DigestOf(other);
@@ -96,6 +104,11 @@ TEST(DiskBlobStore, DigestMismatchOverManyStagesIsRejectedAndDiscarded) {
   EXPECT_FALSE(std::filesystem::exists((*store)->UploadPath(d)));
   EXPECT_EQ((*store)->QueryWriteStatus(d).committed_size, 0);
   std::filesystem::remove_all(dir);
+}
+
+TEST(DiskBlobStore, DigestMismatchOverManyStagesIsRejectedAndDiscarded) {
+  MismatchIsRejectedAndDiscarded(9 << 20);
+  MismatchIsRejectedAndDiscarded(40 << 20);  // the flusher has run
 }
 
 }  // namespace
