@@ -68,21 +68,29 @@ std::unique_ptr<server::Daemon> StartDaemon(const std::string& dir, uint64_t cac
   return std::move(*d);
 }
 
-std::unique_ptr<client::Client> ConnectTo(const server::Daemon& d) {
+// `digest_last_bytes`: ClientOptions' (-1: the default).
+std::unique_ptr<client::Client> ConnectTo(const server::Daemon& d, int64_t digest_last_bytes = -1) {
   client::ClientOptions o;
   o.server = "127.0.0.1:" + std::to_string(d.port());
+  if (digest_last_bytes >= 0) o.digest_last_bytes = digest_last_bytes;
   auto c = client::Client::Connect(o);
   if (!c.ok()) std::abort();
   return std::move(*c);
 }
 
-// Upload of `data` (MB/s) and the local floor: hash, write, fsync.
-// *stream_mbs: from the first chunk sent to the blob stored (without the client's own SHA-256).
-std::pair<double, double> UploadThroughput(const std::string& dir, const std::string& data,
-                                           double* stream_mbs) {
+// Upload of `data` (MB/s) by the default client (digest last: hashing while streaming) and by
+// one that hashes first (digest_last_bytes 0), each to a fresh daemon, and the local floor:
+// hash, write, fsync. *stream_mbs: the digest-first upload from its first chunk sent to the blob
+// stored (the stream without the client's own SHA-256).
+struct UploadRun {
+  double digest_last_mbs = 0, digest_first_mbs = 0, stream_mbs = 0, floor_mbs = 0;
+};
+
+double UploadOnce(const std::string& dir, const std::string& data, int64_t digest_last_bytes,
+                  double* stream_mbs) {
   std::filesystem::create_directories(dir);
-  auto d = StartDaemon(dir + "/upload", 0);
-  auto c = ConnectTo(*d);
+  auto d = StartDaemon(dir, 0);
+  auto c = ConnectTo(*d, digest_last_bytes);
   const auto t0 = Clock::now();
   Clock::time_point first_chunk;
   bool started = false;
@@ -94,6 +102,16 @@ std::pair<double, double> UploadThroughput(const std::string& dir, const std::st
   if (!up.ok()) std::abort();
   *stream_mbs =
       data.size() / 1e6 / std::chrono::duration<double>(Clock::now() - first_chunk).count();
+  d.reset();
+  std::filesystem::remove_all(dir);
+  return data.size() / 1e6 / upload_s;
+}
+
+UploadRun UploadThroughput(const std::string& dir, const std::string& data) {
+  UploadRun r;
+  double ignored = 0;
+  r.digest_last_mbs = UploadOnce(dir + "/last", data, -1, &ignored);
+  r.digest_first_mbs = UploadOnce(dir + "/first", data, 0, &r.stream_mbs);
   const std::string path = dir + "/floor.bin";
   const auto t1 = Clock::now();
   digest::Sha256 h;
@@ -106,9 +124,8 @@ std::pair<double, double> UploadThroughput(const std::string& dir, const std::st
   ::fsync(fd);
   ::close(fd);
   (void)h.FinalHex();
-  const double floor_s = Since(t1);
-  const double mb = data.size() / 1e6;
-  return {mb / upload_s, mb / floor_s};
+  r.floor_mbs = data.size() / 1e6 / Since(t1);
+  return r;
 }
 
 // The disk's durable write speed for the same bytes: 4 MiB O_DIRECT writes, then fsync (what the
@@ -182,7 +199,7 @@ int main(int argc, char** argv) {
   std::filesystem::create_directories(dir);
 
   // Upload: median of 3 runs, each a fresh 256 MiB blob against the local floor of the same bytes.
-  std::vector<double> up_runs, stream_runs, floor_runs, hash_runs, direct_runs;
+  std::vector<double> up_runs, first_runs, stream_runs, floor_runs, hash_runs, direct_runs;
   for (int rep = 0; rep < 3; ++rep) {
     std::string blob(256u << 20, '\0');
     std::mt19937_64 rng(1 + rep);
@@ -190,11 +207,11 @@ int main(int argc, char** argv) {
       const uint64_t v = rng();
       std::memcpy(&blob[i], &v, 8);
     }
-    double stream = 0;
-    const auto [up, fl] = UploadThroughput(dir + "/u" + std::to_string(rep), blob, &stream);
-    up_runs.push_back(up);
-    stream_runs.push_back(stream);
-    floor_runs.push_back(fl);
+    const UploadRun run = UploadThroughput(dir + "/u" + std::to_string(rep), blob);
+    up_runs.push_back(run.digest_last_mbs);
+    first_runs.push_back(run.digest_first_mbs);
+    stream_runs.push_back(run.stream_mbs);
+    floor_runs.push_back(run.floor_mbs);
     const auto th = Clock::now();
     (void)digest::Sha256Hex(blob);
     hash_runs.push_back(blob.size() / 1e6 / Since(th));
@@ -208,13 +225,17 @@ int main(int argc, char** argv) {
   w.Key("upload");
   w.BeginObject();
   w.Field("bytes", static_cast<uint64_t>(256u << 20));
+  // The default client: digest last (streams while it hashes), the whole upload timed.
   w.Field("mb_per_s", upload_mbs);
+  // Baseline in the same run: digest first (the client hashes, then streams).
+  w.Field("digest_first_mb_per_s", bench::Median(first_runs));
+  w.Field("digest_last_vs_first", upload_mbs / bench::Median(first_runs));
   w.Field("stream_mb_per_s", stream_mbs);
   w.Field("local_hash_write_fsync_mb_per_s", floor_mbs);
   // The disk's durable speed (O_DIRECT + fsync, no hashing): the ceiling of the stream.
   w.Field("local_direct_write_fsync_mb_per_s", bench::Median(direct_runs));
-  // The client hashes the blob before its upload starts (the digest names it): with the stream
-  // at S and hashing at H, no client can upload faster than 1 / (1/H + 1/S).
+  // Digest first, the client hashes the blob before the stream starts: with the stream at S and
+  // hashing at H, that upload cannot beat 1 / (1/H + 1/S); digest last overlaps the two.
   w.Field("client_sha256_mb_per_s", bench::Median(hash_runs));
   w.Field("ratio_to_local_floor", upload_mbs / floor_mbs);
   w.Field("goal_mb_per_s", 500.0);

@@ -4,7 +4,11 @@
 
 #include <algorithm>
 #include <chrono>
+#include <cstdio>
 #include <filesystem>
+#include <mutex>
+#include <optional>
+#include <random>
 #include <thread>
 
 #include "deltavol/v1/cas.grpc.pb.h"
@@ -62,7 +66,8 @@ Status WithRetry(const Client::Impl& impl, const std::string& what, double deadl
     impl.Prepare(&ctx, deadline_s);
     const grpc::Status st = call(&ctx);
     if (st.ok()) return OkStatus();
-    const double asked = st.error_code() == grpc::StatusCode::RESOURCE_EXHAUSTED ? RetryDelay(st) : -1;
+    const double asked =
+        st.error_code() == grpc::StatusCode::RESOURCE_EXHAUSTED ? RetryDelay(st) : -1;
     // ABORTED: a concurrency conflict (e.g. the server still closing a broken upload stream).
     const bool retry = st.error_code() == grpc::StatusCode::UNAVAILABLE ||
                        st.error_code() == grpc::StatusCode::ABORTED || asked >= 0;
@@ -74,6 +79,132 @@ Status WithRetry(const Client::Impl& impl, const std::string& what, double deadl
 
 double StreamDeadline(const ClientOptions& o, int64_t bytes) {
   return o.deadline_s + static_cast<double>(bytes) / 10e6;  // >= 10 MB/s
+}
+
+// 32 random hex characters: a digest-last upload's id.
+std::string RandomUploadId() {
+  std::random_device rd;
+  std::mt19937_64 gen((static_cast<uint64_t>(rd()) << 32) ^ rd());
+  char buf[33];
+  std::snprintf(buf, sizeof buf, "%016llx%016llx", static_cast<unsigned long long>(gen()),
+                static_cast<unsigned long long>(gen()));
+  return buf;
+}
+
+// The blob's digest, computed by a thread of its own while the upload streams.
+class BackgroundDigest {
+ public:
+  explicit BackgroundDigest(std::string_view data)
+      : thread_([this, data] {
+          v1::Digest d = digest::DigestOf(data);
+          std::lock_guard<std::mutex> lock(mu_);
+          digest_ = std::move(d);
+        }) {}
+  ~BackgroundDigest() { Wait(); }
+  // The digest if it is ready.
+  std::optional<v1::Digest> Peek() {
+    std::lock_guard<std::mutex> lock(mu_);
+    return digest_;
+  }
+  const v1::Digest& Wait() {
+    if (thread_.joinable()) thread_.join();
+    return *digest_;
+  }
+
+ private:
+  std::mutex mu_;
+  std::optional<v1::Digest> digest_;
+  std::thread thread_;
+};
+
+// Asks QueryWriteStatus how much the server holds of an upload (0 for a new one); INTERNAL if
+// the answer does not fit a `size`-byte blob.
+grpc::Status CommittedSize(const Client::Impl& impl, const v1::QueryWriteStatusRequest& req,
+                           int64_t size, v1::QueryWriteStatusResponse* resp) {
+  grpc::ClientContext ctx;
+  impl.Prepare(&ctx, impl.options.deadline_s);
+  grpc::Status st = impl.cas->QueryWriteStatus(&ctx, req, resp);
+  if (st.ok() && (resp->committed_size() < 0 || resp->committed_size() > size)) {
+    return grpc::Status(grpc::StatusCode::INTERNAL,
+                        "the server reports " + std::to_string(resp->committed_size()) +
+                            " bytes committed of a " + std::to_string(size) + "-byte blob");
+  }
+  return st;
+}
+
+// Streams data[offset, end) in chunks of chunk_bytes, one Write call. `name(first, last, req)`
+// sets each request's naming fields (digest, upload_id) before it is sent. One request is
+// reused for every chunk: its buffer is allocated (and paged in) once. A stream that ends
+// before the blob is complete is UNAVAILABLE, so that WithRetry resumes it.
+template <typename NameFn>
+grpc::Status StreamChunks(const Client::Impl& impl, grpc::ClientContext* ctx, std::string_view data,
+                          int64_t offset, const ByteProgress& progress, NameFn&& name,
+                          v1::WriteResponse* resp) {
+  const int64_t size = static_cast<int64_t>(data.size());
+  auto writer = impl.cas->Write(ctx, resp);
+  v1::WriteRequest req;
+  bool first = true;
+  do {
+    const int64_t n = std::min(impl.options.chunk_bytes, size - offset);
+    name(first, offset + n == size, &req);
+    first = false;
+    req.set_write_offset(offset);
+    req.mutable_data()->assign(data.data() + offset, static_cast<size_t>(n));
+    req.set_finish_write(offset + n == size);
+    if (!writer->Write(req)) break;  // the server ended the call (Finish tells why)
+    offset += n;
+    if (progress) progress(offset, size);
+  } while (offset < size);
+  writer->WritesDone();
+  grpc::Status done = writer->Finish();
+  if (done.ok() && resp->committed_size() != size) {
+    return grpc::Status(grpc::StatusCode::UNAVAILABLE,
+                        "upload stopped at " + std::to_string(resp->committed_size()) + " of " +
+                            std::to_string(size) + " bytes");
+  }
+  return done;
+}
+
+// Digest last (cas.proto): streams `data` under a random upload id while BackgroundDigest
+// hashes it; the first chunk sent after the hash is ready carries it (the last chunk waits for
+// it). A broken stream resumes from QueryWriteStatus(upload_id) within the retry budget.
+StatusOr<v1::Digest> UploadDigestLast(const Client::Impl& impl, std::string_view data,
+                                      const ByteProgress& progress, bool* uploaded) {
+  if (uploaded) *uploaded = false;
+  BackgroundDigest hashing(data);
+  const std::string id = RandomUploadId();
+  const int64_t size = static_cast<int64_t>(data.size());
+  bool stored = false;
+  DELTAVOL_RETURN_IF_ERROR(WithRetry(
+      impl, "upload " + id, StreamDeadline(impl.options, size), [&](grpc::ClientContext* ctx) {
+        v1::QueryWriteStatusRequest qreq;
+        qreq.mutable_digest()->set_size_bytes(size);
+        qreq.set_upload_id(id);
+        v1::QueryWriteStatusResponse qresp;
+        grpc::Status st = CommittedSize(impl, qreq, size, &qresp);
+        if (!st.ok()) return st;
+        bool hash_sent = false;
+        auto name = [&](bool first, bool last, v1::WriteRequest* req) {
+          req->clear_digest();
+          req->clear_upload_id();
+          if (first) {
+            req->set_upload_id(id);
+            req->mutable_digest()->set_size_bytes(size);
+          }
+          if (hash_sent) return;
+          std::optional<v1::Digest> d = last ? hashing.Wait() : hashing.Peek();
+          if (d) {
+            *req->mutable_digest() = *d;
+            hash_sent = true;
+          }
+        };
+        v1::WriteResponse resp;
+        st = StreamChunks(impl, ctx, data, qresp.committed_size(), progress, name, &resp);
+        stored = st.ok() && !resp.already_stored();
+        return st;
+      }));
+  if (uploaded) *uploaded = stored;
+  return hashing.Wait();
 }
 
 }  // namespace
@@ -122,63 +253,40 @@ StatusOr<std::vector<v1::Digest>> Client::FindMissing(const std::vector<v1::Dige
   v1::FindMissingRequest req;
   for (const auto& d : digests) *req.add_digests() = d;
   v1::FindMissingResponse resp;
-  DELTAVOL_RETURN_IF_ERROR(WithRetry(*impl_, "FindMissing", impl_->options.deadline_s,
-                                     [&](grpc::ClientContext* ctx) {
-                                       return impl_->cas->FindMissing(ctx, req, &resp);
-                                     }));
+  DELTAVOL_RETURN_IF_ERROR(WithRetry(
+      *impl_, "FindMissing", impl_->options.deadline_s,
+      [&](grpc::ClientContext* ctx) { return impl_->cas->FindMissing(ctx, req, &resp); }));
   return std::vector<v1::Digest>(resp.missing().begin(), resp.missing().end());
 }
 
 StatusOr<v1::Digest> Client::Upload(std::string_view data, const ByteProgress& progress,
                                     bool* uploaded) {
+  const int64_t threshold = impl_->options.digest_last_bytes;
+  if (threshold > 0 && static_cast<int64_t>(data.size()) >= threshold) {
+    return UploadDigestLast(*impl_, data, progress, uploaded);
+  }
   const v1::Digest d = digest::DigestOf(data);
   if (uploaded) *uploaded = false;
   DELTAVOL_ASSIGN_OR_RETURN(auto missing, FindMissing({d}));
   if (missing.empty()) return d;
   const std::string what = "upload of " + digest::ToString(d);
-  const int64_t size = d.size_bytes();
-  const int64_t chunk = impl_->options.chunk_bytes;
   DELTAVOL_RETURN_IF_ERROR(WithRetry(
-      *impl_, what, StreamDeadline(impl_->options, size), [&](grpc::ClientContext* ctx) {
+      *impl_, what, StreamDeadline(impl_->options, d.size_bytes()), [&](grpc::ClientContext* ctx) {
         // Resume from what the server holds (0 for a new upload).
-        grpc::ClientContext qctx;
-        impl_->Prepare(&qctx, impl_->options.deadline_s);
         v1::QueryWriteStatusRequest qreq;
         *qreq.mutable_digest() = d;
         v1::QueryWriteStatusResponse qresp;
-        grpc::Status st = impl_->cas->QueryWriteStatus(&qctx, qreq, &qresp);
-        if (!st.ok()) return st;
-        if (qresp.complete()) return grpc::Status::OK;
+        grpc::Status st = CommittedSize(*impl_, qreq, d.size_bytes(), &qresp);
+        if (!st.ok() || qresp.complete()) return st;
+        auto name = [&](bool first, bool, v1::WriteRequest* req) {
+          if (first) {
+            *req->mutable_digest() = d;
+          } else {
+            req->clear_digest();
+          }
+        };
         v1::WriteResponse resp;
-        auto writer = impl_->cas->Write(ctx, &resp);
-        int64_t offset = qresp.committed_size();
-        if (offset < 0 || offset > size) {
-          return grpc::Status(grpc::StatusCode::INTERNAL,
-                              "the server reports " + std::to_string(offset) +
-                                  " bytes committed of a " + std::to_string(size) + "-byte blob");
-        }
-        // One request reused for every chunk: its buffer is allocated (and paged in) once.
-        v1::WriteRequest req;
-        *req.mutable_digest() = d;
-        do {
-          if (offset > qresp.committed_size()) req.clear_digest();
-          const int64_t n = std::min(chunk, size - offset);
-          req.set_write_offset(offset);
-          req.mutable_data()->assign(data.data() + offset, static_cast<size_t>(n));
-          offset += n;
-          req.set_finish_write(offset == size);
-          if (!writer->Write(req)) break;
-          if (progress) progress(offset, size);
-        } while (offset < size);
-        writer->WritesDone();
-        grpc::Status done = writer->Finish();
-        if (done.ok() && resp.committed_size() != size) {
-          // The stream ended before the blob was complete: resume (retried as UNAVAILABLE).
-          return grpc::Status(grpc::StatusCode::UNAVAILABLE,
-                              "upload stopped at " + std::to_string(resp.committed_size()) +
-                                  " of " + std::to_string(size) + " bytes");
-        }
-        return done;
+        return StreamChunks(*impl_, ctx, data, qresp.committed_size(), progress, name, &resp);
       }));
   if (uploaded) *uploaded = true;
   return d;
@@ -187,33 +295,32 @@ StatusOr<v1::Digest> Client::Upload(std::string_view data, const ByteProgress& p
 StatusOr<std::string> Client::Read(const v1::Digest& d, const ByteProgress& progress) {
   std::string out;
   out.reserve(static_cast<size_t>(std::max<int64_t>(0, d.size_bytes())));
-  DELTAVOL_RETURN_IF_ERROR(WithRetry(
-      *impl_, "read of " + digest::ToString(d), StreamDeadline(impl_->options, d.size_bytes()),
-      [&](grpc::ClientContext* ctx) {
-        v1::ReadRequest req;
-        *req.mutable_digest() = d;
-        req.set_read_offset(static_cast<int64_t>(out.size()));  // resume after a break
-        auto reader = impl_->cas->Read(ctx, req);
-        v1::ReadResponse chunk;
-        while (reader->Read(&chunk)) {
-          out += chunk.data();
-          if (progress) progress(static_cast<int64_t>(out.size()), d.size_bytes());
-        }
-        return reader->Finish();
-      }));
+  DELTAVOL_RETURN_IF_ERROR(
+      WithRetry(*impl_, "read of " + digest::ToString(d),
+                StreamDeadline(impl_->options, d.size_bytes()), [&](grpc::ClientContext* ctx) {
+                  v1::ReadRequest req;
+                  *req.mutable_digest() = d;
+                  req.set_read_offset(static_cast<int64_t>(out.size()));  // resume after a break
+                  auto reader = impl_->cas->Read(ctx, req);
+                  v1::ReadResponse chunk;
+                  while (reader->Read(&chunk)) {
+                    out += chunk.data();
+                    if (progress) progress(static_cast<int64_t>(out.size()), d.size_bytes());
+                  }
+                  return reader->Finish();
+                }));
   if (digest::Sha256Hex(out) != d.hash() || static_cast<int64_t>(out.size()) != d.size_bytes()) {
-    return Status(StatusCode::kDataLoss, "blob " + digest::ToString(d) +
-                                             " arrived corrupted (digest mismatch)");
+    return Status(StatusCode::kDataLoss,
+                  "blob " + digest::ToString(d) + " arrived corrupted (digest mismatch)");
   }
   return out;
 }
 
 StatusOr<v1::Job> Client::Submit(const v1::SubmitRequest& request) {
   v1::Job job;
-  DELTAVOL_RETURN_IF_ERROR(WithRetry(*impl_, "Submit", impl_->options.deadline_s,
-                                     [&](grpc::ClientContext* ctx) {
-                                       return impl_->jobs->Submit(ctx, request, &job);
-                                     }));
+  DELTAVOL_RETURN_IF_ERROR(
+      WithRetry(*impl_, "Submit", impl_->options.deadline_s,
+                [&](grpc::ClientContext* ctx) { return impl_->jobs->Submit(ctx, request, &job); }));
   return job;
 }
 
@@ -221,10 +328,9 @@ StatusOr<v1::Job> Client::Get(const std::string& id) {
   v1::GetJobRequest req;
   req.set_id(id);
   v1::Job job;
-  DELTAVOL_RETURN_IF_ERROR(WithRetry(*impl_, "Get", impl_->options.deadline_s,
-                                     [&](grpc::ClientContext* ctx) {
-                                       return impl_->jobs->Get(ctx, req, &job);
-                                     }));
+  DELTAVOL_RETURN_IF_ERROR(
+      WithRetry(*impl_, "Get", impl_->options.deadline_s,
+                [&](grpc::ClientContext* ctx) { return impl_->jobs->Get(ctx, req, &job); }));
   return job;
 }
 
@@ -232,29 +338,26 @@ StatusOr<v1::Job> Client::Cancel(const std::string& id) {
   v1::CancelJobRequest req;
   req.set_id(id);
   v1::Job job;
-  DELTAVOL_RETURN_IF_ERROR(WithRetry(*impl_, "Cancel", impl_->options.deadline_s,
-                                     [&](grpc::ClientContext* ctx) {
-                                       return impl_->jobs->Cancel(ctx, req, &job);
-                                     }));
+  DELTAVOL_RETURN_IF_ERROR(
+      WithRetry(*impl_, "Cancel", impl_->options.deadline_s,
+                [&](grpc::ClientContext* ctx) { return impl_->jobs->Cancel(ctx, req, &job); }));
   return job;
 }
 
 StatusOr<v1::ListJobsResponse> Client::List(const v1::ListJobsRequest& request) {
   v1::ListJobsResponse resp;
-  DELTAVOL_RETURN_IF_ERROR(WithRetry(*impl_, "List", impl_->options.deadline_s,
-                                     [&](grpc::ClientContext* ctx) {
-                                       return impl_->jobs->List(ctx, request, &resp);
-                                     }));
+  DELTAVOL_RETURN_IF_ERROR(
+      WithRetry(*impl_, "List", impl_->options.deadline_s,
+                [&](grpc::ClientContext* ctx) { return impl_->jobs->List(ctx, request, &resp); }));
   return resp;
 }
 
 StatusOr<v1::ServerCapabilities> Client::Capabilities() {
   v1::ServerCapabilities caps;
-  DELTAVOL_RETURN_IF_ERROR(WithRetry(*impl_, "Capabilities", impl_->options.deadline_s,
-                                     [&](grpc::ClientContext* ctx) {
-                                       return impl_->jobs->Capabilities(
-                                           ctx, v1::CapabilitiesRequest(), &caps);
-                                     }));
+  DELTAVOL_RETURN_IF_ERROR(
+      WithRetry(*impl_, "Capabilities", impl_->options.deadline_s, [&](grpc::ClientContext* ctx) {
+        return impl_->jobs->Capabilities(ctx, v1::CapabilitiesRequest(), &caps);
+      }));
   return caps;
 }
 
@@ -263,8 +366,7 @@ StatusOr<std::string> Client::Health() {
   // No retries: the answer is about now.
   grpc::ClientContext ctx;
   impl_->Prepare(&ctx, impl_->options.deadline_s);
-  const grpc::Status st =
-      impl_->health->Check(&ctx, grpc::health::v1::HealthCheckRequest(), &resp);
+  const grpc::Status st = impl_->health->Check(&ctx, grpc::health::v1::HealthCheckRequest(), &resp);
   if (!st.ok()) return FromGrpc(st, "health check");
   return grpc::health::v1::HealthCheckResponse::ServingStatus_Name(resp.status());
 }
@@ -293,7 +395,8 @@ StatusOr<v1::Job> Client::Watch(const std::string& id,
   return last;
 }
 
-StatusOr<std::vector<std::string>> Client::FetchOutputs(const v1::Job& job, const std::string& dir) {
+StatusOr<std::vector<std::string>> Client::FetchOutputs(const v1::Job& job,
+                                                        const std::string& dir) {
   if (job.state() != v1::SUCCEEDED) {
     return FailedPreconditionError("job " + job.id() + " is " + StateName(job.state()) +
                                    ": it has no outputs");

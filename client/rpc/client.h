@@ -1,6 +1,7 @@
 // The deltavold client library: everything `deltavol submit/watch/get/fetch/cancel/list/health/
 // capabilities/batch` does over gRPC, through proto/ only. Uploads send only what the server
-// lacks (FindMissing) and resume interrupted uploads (QueryWriteStatus); calls are retried with
+// lacks (FindMissing; large blobs stream while they are hashed and stop once the server says it
+// has them) and resume interrupted uploads (QueryWriteStatus); calls are retried with
 // exponential backoff on UNAVAILABLE and on RESOURCE_EXHAUSTED with RetryInfo (a full queue).
 #pragma once
 
@@ -19,10 +20,15 @@ namespace deltavol::client {
 
 struct ClientOptions {
   std::string server = "127.0.0.1:50051";  // host:port, or any gRPC target ("dns:///...")
-  double deadline_s = 30;    // per unary call and per upload/download chunk stream
-  int max_retries = 6;       // attempts after the first on UNAVAILABLE / RESOURCE_EXHAUSTED
-  double backoff_s = 0.2;    // first retry delay, doubled each time (capped at 10 s)
+  double deadline_s = 30;                  // per unary call and per upload/download chunk stream
+  int max_retries = 6;     // attempts after the first on UNAVAILABLE / RESOURCE_EXHAUSTED
+  double backoff_s = 0.2;  // first retry delay, doubled each time (capped at 10 s)
   int64_t chunk_bytes = 1 << 20;
+  // Blobs at least this large are uploaded digest last: streamed while a second thread hashes
+  // them, the hash sent with a later chunk (the server drops the stream if it holds the blob
+  // already). Smaller ones are hashed first and sent only if FindMissing lists them. 0: always
+  // digest first.
+  int64_t digest_last_bytes = 16 << 20;
   // Transport security (for the hardening work): TLS with the system roots or ca_file, and a
   // bearer token sent as "authorization: Bearer <token>" (only over TLS).
   bool tls = false;
@@ -39,8 +45,9 @@ class Client {
   static StatusOr<std::unique_ptr<Client>> Connect(const ClientOptions& options);
   ~Client();
 
-  // Uploads `data` unless the server has it; returns its digest. *uploaded tells whether bytes
-  // were sent.
+  // Uploads `data` unless the server has it; returns its digest. *uploaded tells whether this
+  // call stored the blob (false if the server held it; a digest-last upload may have sent part
+  // of it before the hash was known).
   StatusOr<v1::Digest> Upload(std::string_view data, const ByteProgress& progress = nullptr,
                               bool* uploaded = nullptr);
   // Which of `digests` the server lacks.
@@ -57,7 +64,8 @@ class Client {
 
   // Streams the job's states to `on_update` until it is finished; re-attaches when the stream
   // breaks (UNAVAILABLE) within the retry budget. Returns the final job.
-  StatusOr<v1::Job> Watch(const std::string& id, const std::function<void(const v1::Job&)>& on_update);
+  StatusOr<v1::Job> Watch(const std::string& id,
+                          const std::function<void(const v1::Job&)>& on_update);
 
   // Downloads every output of a SUCCEEDED job into `dir` (created), each verified against its
   // digest and written atomically. Returns the paths written.

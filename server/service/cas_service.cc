@@ -1,5 +1,6 @@
 #include "service/cas_service.h"
 
+#include <algorithm>
 #include <set>
 
 #include "common/log.h"
@@ -9,6 +10,27 @@
 namespace deltavol::server {
 namespace {
 
+// A digest-last upload's id: 1-64 characters of [A-Za-z0-9_-] (it names a file).
+Status ValidateUploadId(const std::string& id) {
+  const bool ok = !id.empty() && id.size() <= 64 && std::all_of(id.begin(), id.end(), [](char c) {
+    return (c >= 'a' && c <= 'z') || (c >= 'A' && c <= 'Z') || (c >= '0' && c <= '9') || c == '_' ||
+           c == '-';
+  });
+  return ok ? OkStatus()
+            : InvalidArgumentError("upload_id must be 1-64 characters of [A-Za-z0-9_-]");
+}
+
+// The size of a digest-last upload (its hash may still be empty).
+Status ValidateSize(const v1::Digest& d, int64_t max_size) {
+  if (d.size_bytes() < 0) return InvalidArgumentError("digest size_bytes must be >= 0");
+  if (d.size_bytes() > max_size) {
+    return InvalidArgumentError("an upload of " + std::to_string(d.size_bytes()) +
+                                " bytes is larger than the server's limit of " +
+                                std::to_string(max_size) + " bytes (--max-blob-bytes)");
+  }
+  return OkStatus();
+}
+
 grpc::ServerUnaryReactor* Done(grpc::CallbackServerContext* ctx, const Status& st) {
   auto* reactor = ctx->DefaultReactor();
   reactor->Finish(ToGrpc(st));
@@ -16,7 +38,9 @@ grpc::ServerUnaryReactor* Done(grpc::CallbackServerContext* ctx, const Status& s
 }
 
 // Client-streaming upload: each chunk is appended to the blob's partial file; the last one
-// (finish_write) verifies the digest and publishes the blob.
+// (finish_write) verifies the digest and publishes the blob. Digest last (upload_id set): the
+// hash may come with any later message; once it names a blob the store holds, the stream ends
+// at once and the partial upload is dropped.
 class WriteReactor : public grpc::ServerReadReactor<v1::WriteRequest> {
  public:
   WriteReactor(BlobStore* blobs, int64_t max_blob_bytes, v1::WriteResponse* response)
@@ -51,22 +75,64 @@ class WriteReactor : public grpc::ServerReadReactor<v1::WriteRequest> {
       if (!request_.has_digest()) {
         return InvalidArgumentError("the first WriteRequest must carry the blob's digest");
       }
-      digest_ = request_.digest();
-      DELTAVOL_RETURN_IF_ERROR(digest::Validate(digest_, max_blob_bytes_));
-      if (blobs_->Contains(digest_)) {  // already stored: nothing to upload
-        response_->set_committed_size(digest_.size_bytes());
-        finished_ = true;
-        return OkStatus();
+      upload_id_ = request_.upload_id();
+      if (upload_id_.empty()) {
+        digest_ = request_.digest();
+        DELTAVOL_RETURN_IF_ERROR(digest::Validate(digest_, max_blob_bytes_));
+        if (blobs_->Contains(digest_)) {  // already stored: nothing to upload
+          response_->set_committed_size(digest_.size_bytes());
+          response_->set_already_stored(true);
+          finished_ = true;
+          return OkStatus();
+        }
+        DELTAVOL_ASSIGN_OR_RETURN(upload_, blobs_->BeginUpload(digest_));
+      } else {
+        DELTAVOL_RETURN_IF_ERROR(ValidateUploadId(upload_id_));
+        DELTAVOL_RETURN_IF_ERROR(ValidateSize(request_.digest(), max_blob_bytes_));
+        digest_.set_size_bytes(request_.digest().size_bytes());
+        DELTAVOL_ASSIGN_OR_RETURN(upload_,
+                                  blobs_->BeginDeferredUpload(upload_id_, digest_.size_bytes()));
+        // A resumed upload may name its hash at once (and the blob may be stored by now).
+        DELTAVOL_RETURN_IF_ERROR(TakeDigest(request_.digest()));
+        if (finished_) return OkStatus();
       }
-      DELTAVOL_ASSIGN_OR_RETURN(upload_, blobs_->BeginUpload(digest_));
-    } else if (request_.has_digest() && !(digest::operator==(request_.digest(), digest_))) {
-      return InvalidArgumentError("a Write stream carries one blob; got a second digest");
+    } else {
+      if (!request_.upload_id().empty() && request_.upload_id() != upload_id_) {
+        return InvalidArgumentError("a Write stream carries one upload; got a second upload_id");
+      }
+      if (request_.has_digest()) DELTAVOL_RETURN_IF_ERROR(TakeDigest(request_.digest()));
+      if (finished_) return OkStatus();
     }
     DELTAVOL_RETURN_IF_ERROR(upload_->Append(request_.write_offset(), request_.data()));
     if (request_.finish_write()) {
-      DELTAVOL_RETURN_IF_ERROR(upload_->Finish());
+      if (digest_.hash().empty()) {
+        return InvalidArgumentError("finish_write of upload " + upload_id_ +
+                                    " without the blob's hash (digest.hash)");
+      }
+      DELTAVOL_RETURN_IF_ERROR(upload_->Finish(digest_.hash()));
       Logger("cas")->info("stored blob {}", digest::ToString(digest_));
       response_->set_committed_size(digest_.size_bytes());
+      finished_ = true;
+    }
+    return OkStatus();
+  }
+
+  // A later message's digest: the same as the first, or for a digest-last upload the same size
+  // and (the first time) the hash. A hash naming a blob already stored ends the upload.
+  Status TakeDigest(const v1::Digest& d) {
+    if (digest::operator==(d, digest_)) return OkStatus();
+    if (upload_id_.empty() || !digest_.hash().empty() || d.size_bytes() != digest_.size_bytes()) {
+      return InvalidArgumentError("a Write stream carries one blob; got a second digest");
+    }
+    if (d.hash().empty()) return OkStatus();
+    DELTAVOL_RETURN_IF_ERROR(digest::Validate(d, max_blob_bytes_));
+    digest_ = d;
+    if (blobs_->Contains(digest_)) {
+      upload_->Discard();
+      Logger("cas")->info("upload {}: blob {} already stored, partial upload dropped", upload_id_,
+                          digest::ToString(digest_));
+      response_->set_committed_size(digest_.size_bytes());
+      response_->set_already_stored(true);
       finished_ = true;
     }
     return OkStatus();
@@ -77,6 +143,7 @@ class WriteReactor : public grpc::ServerReadReactor<v1::WriteRequest> {
   v1::WriteResponse* response_;
   v1::WriteRequest request_;
   v1::Digest digest_;
+  std::string upload_id_;
   std::unique_ptr<BlobUpload> upload_;
   bool finished_ = false;
 };
@@ -97,8 +164,8 @@ class ReadReactor : public grpc::ServerWriteReactor<v1::ReadResponse> {
  private:
   void Next() {
     if (offset_ >= end_ && sent_any_) return Finish(grpc::Status::OK);
-    const Status st = reader_->ReadAt(offset_, std::min(chunk_, end_ - offset_),
-                                      response_.mutable_data());
+    const Status st =
+        reader_->ReadAt(offset_, std::min(chunk_, end_ - offset_), response_.mutable_data());
     if (!st.ok()) return Finish(ToGrpc(st));
     offset_ += static_cast<int64_t>(response_.data().size());
     sent_any_ = true;
@@ -138,6 +205,16 @@ grpc::ServerReadReactor<v1::WriteRequest>* CasService::Write(grpc::CallbackServe
 grpc::ServerUnaryReactor* CasService::QueryWriteStatus(grpc::CallbackServerContext* ctx,
                                                        const v1::QueryWriteStatusRequest* request,
                                                        v1::QueryWriteStatusResponse* response) {
+  if (!request->upload_id().empty()) {
+    Status st = ValidateUploadId(request->upload_id());
+    if (st.ok()) st = ValidateSize(request->digest(), options_.max_blob_bytes);
+    if (!st.ok()) return Done(ctx, st);
+    const WriteStatus ws =
+        blobs_->QueryDeferredWriteStatus(request->upload_id(), request->digest().size_bytes());
+    response->set_committed_size(ws.committed_size);
+    response->set_complete(false);
+    return Done(ctx, OkStatus());
+  }
   const Status st = digest::Validate(request->digest(), options_.max_blob_bytes);
   if (!st.ok()) return Done(ctx, st);
   const WriteStatus ws = blobs_->QueryWriteStatus(request->digest());

@@ -75,9 +75,14 @@ Status HashPrefix(int fd, int64_t size, digest::Sha256* h, const std::string& pa
 // resume). Without O_DIRECT (e.g. tmpfs) whole stages go through the page cache instead.
 class DiskUpload : public BlobUpload {
  public:
-  DiskUpload(DiskBlobStore* store, v1::Digest digest, std::string path, int fd, int64_t size)
+  // `digest`: the blob's, or only its size for a digest-last upload; `key`: the store's name of
+  // the open upload ("<hash>/<size>", or "id-<upload_id>-<size>"), released on destruction.
+  DiskUpload(DiskBlobStore* store, v1::Digest digest, std::string key, std::string path, int fd,
+             int64_t size)
       : store_(store),
         digest_(std::move(digest)),
+        key_(std::move(key)),
+        name_(digest_.hash().empty() ? "upload " + key_ : "blob " + key_),
         path_(std::move(path)),
         fd_(fd),
         fill_begin_(size / kAlign * kAlign) {}
@@ -94,7 +99,7 @@ class DiskUpload : public BlobUpload {
     if (flusher_.joinable()) flusher_.join();
     if (direct_fd_ >= 0) ::close(direct_fd_);
     if (fd_ >= 0) ::close(fd_);
-    store_->Release(digest::ToString(digest_));
+    store_->Release(key_);
   }
 
   // Hashes what an earlier, interrupted upload left and stages its last partial block, so that
@@ -139,13 +144,12 @@ class DiskUpload : public BlobUpload {
   Status Append(int64_t offset, std::string_view data) override {
     const int64_t committed = committed_size();
     if (offset != committed) {
-      return InvalidArgumentError("write_offset " + std::to_string(offset) + " for blob " +
-                                  digest::ToString(digest_) + ": the server holds " +
-                                  std::to_string(committed) + " bytes; resume from there");
+      return InvalidArgumentError("write_offset " + std::to_string(offset) + " for " + name_ +
+                                  ": the server holds " + std::to_string(committed) +
+                                  " bytes; resume from there");
     }
     if (static_cast<int64_t>(data.size()) > digest_.size_bytes() - committed) {
-      return InvalidArgumentError("upload of blob " + digest::ToString(digest_) +
-                                  " is longer than its digest's size_bytes");
+      return InvalidArgumentError("the data of " + name_ + " is longer than its size_bytes");
     }
     while (!data.empty()) {
       const size_t n = std::min(data.size(), kStageBytes - fill_len_);
@@ -157,10 +161,14 @@ class DiskUpload : public BlobUpload {
     return OkStatus();
   }
 
-  Status Finish() override {
+  Status Finish(std::string_view hash) override {
+    if (!digest_.hash().empty() && hash != digest_.hash()) {
+      return InvalidArgumentError("finish of " + name_ +
+                                  " with another hash: " + std::string(hash));
+    }
     const int64_t committed = committed_size();
     if (committed != digest_.size_bytes()) {
-      return InvalidArgumentError("finish_write for blob " + digest::ToString(digest_) + " after " +
+      return InvalidArgumentError("finish_write for " + name_ + " after " +
                                   std::to_string(committed) + " bytes");
     }
     DELTAVOL_RETURN_IF_ERROR(Drain());
@@ -168,20 +176,23 @@ class DiskUpload : public BlobUpload {
     hash_.Update(std::string_view(buffers_[fill_].get() + fill_hashed_, fill_len_ - fill_hashed_));
     fill_hashed_ = fill_len_;
     const std::string got = hash_.FinalHex();
-    if (got != digest_.hash()) {
-      ::close(fd_);
-      fd_ = -1;
-      ::unlink(path_.c_str());
-      fill_begin_ = 0;
-      fill_len_ = 0;
+    if (got != hash) {
+      Unlink();
       return InvalidArgumentError("digest mismatch: the uploaded bytes hash to " + got + ", not " +
-                                  digest_.hash() + "; upload discarded");
+                                  std::string(hash) + "; upload discarded");
     }
     DELTAVOL_RETURN_IF_ERROR(WriteTail());
     if (::fsync(fd_) != 0) return Errno("fsync " + path_);
     ::close(fd_);
     fd_ = -1;
+    digest_.set_hash(got);
     return store_->Publish(path_, digest_);
+  }
+
+  void Discard() override {
+    (void)Drain();
+    (void)StopFlusher();
+    Unlink();
   }
 
  private:
@@ -268,6 +279,15 @@ class DiskUpload : public BlobUpload {
     }
   }
 
+  // Closes and deletes the partial file; nothing is left to resume.
+  void Unlink() {
+    if (fd_ >= 0) ::close(fd_);
+    fd_ = -1;
+    ::unlink(path_.c_str());
+    fill_begin_ = 0;
+    fill_len_ = 0;
+  }
+
   // Ends the flusher (waiting for a flush in progress) before fd_ is synced or closed.
   Status StopFlusher() {
     {
@@ -305,6 +325,7 @@ class DiskUpload : public BlobUpload {
 
   DiskBlobStore* store_;
   v1::Digest digest_;
+  std::string key_, name_;
   std::string path_;
   int fd_;
   int direct_fd_ = -1;
@@ -390,16 +411,40 @@ WriteStatus DiskBlobStore::QueryWriteStatus(const v1::Digest& d) {
   return {0, false};
 }
 
+std::string DiskBlobStore::DeferredUploadPath(const std::string& upload_id, int64_t size) const {
+  return dir_ + "/uploads/id-" + upload_id + "-" + std::to_string(size) + ".part";
+}
+
+WriteStatus DiskBlobStore::QueryDeferredWriteStatus(const std::string& upload_id, int64_t size) {
+  struct stat st;
+  if (::stat(DeferredUploadPath(upload_id, size).c_str(), &st) == 0) {
+    return {static_cast<int64_t>(st.st_size), false};
+  }
+  return {0, false};
+}
+
 StatusOr<std::unique_ptr<BlobUpload>> DiskBlobStore::BeginUpload(const v1::Digest& d) {
-  const std::string key = digest::ToString(d);
+  return Begin(d, digest::ToString(d), UploadPath(d));
+}
+
+StatusOr<std::unique_ptr<BlobUpload>> DiskBlobStore::BeginDeferredUpload(
+    const std::string& upload_id, int64_t size) {
+  v1::Digest d;
+  d.set_size_bytes(size);
+  return Begin(d, "id-" + upload_id + "-" + std::to_string(size),
+               DeferredUploadPath(upload_id, size));
+}
+
+StatusOr<std::unique_ptr<BlobUpload>> DiskBlobStore::Begin(const v1::Digest& d,
+                                                           const std::string& key,
+                                                           const std::string& path) {
   {
     std::lock_guard<std::mutex> lock(mu_);
     if (!open_uploads_.insert(key).second) {
       return Status(StatusCode::kAborted,
-                    "another upload of blob " + key + " is in progress; retry later");
+                    "another upload of " + key + " is in progress; retry later");
     }
   }
-  const std::string path = UploadPath(d);
   const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
   if (fd < 0) {
     Release(key);
@@ -416,7 +461,7 @@ StatusOr<std::unique_ptr<BlobUpload>> DiskBlobStore::BeginUpload(const v1::Diges
     }
     size = 0;
   }
-  auto up = std::make_unique<DiskUpload>(this, d, path, fd, size);
+  auto up = std::make_unique<DiskUpload>(this, d, key, path, fd, size);
   DELTAVOL_RETURN_IF_ERROR(up->Init(size));
   return std::unique_ptr<BlobUpload>(std::move(up));
 }

@@ -1,6 +1,7 @@
 // The embedded CAS: one file per blob under <dir>/blobs/<hash[0:2]>/<hash>-<size>, uploads under
-// <dir>/uploads/<hash>-<size>.part. Publishing is fsync + atomic rename + directory fsync, so a
-// crash never leaves a visible partial blob. Thread-safe.
+// <dir>/uploads/<hash>-<size>.part (digest-last ones: <dir>/uploads/id-<upload_id>-<size>.part).
+// Publishing is fsync + atomic rename + directory fsync, so a crash never leaves a visible partial
+// blob. Thread-safe.
 #pragma once
 
 #include <mutex>
@@ -19,12 +20,16 @@ class DiskBlobStore : public BlobStore {
   bool Contains(const v1::Digest& digest) override;
   WriteStatus QueryWriteStatus(const v1::Digest& digest) override;
   StatusOr<std::unique_ptr<BlobUpload>> BeginUpload(const v1::Digest& digest) override;
+  StatusOr<std::unique_ptr<BlobUpload>> BeginDeferredUpload(const std::string& upload_id,
+                                                            int64_t size) override;
+  WriteStatus QueryDeferredWriteStatus(const std::string& upload_id, int64_t size) override;
   StatusOr<std::unique_ptr<BlobReader>> OpenRead(const v1::Digest& digest) override;
   StatusOr<std::string> ReadAll(const v1::Digest& digest) override;
   StatusOr<v1::Digest> Put(std::string_view data) override;
 
   std::string BlobPath(const v1::Digest& digest) const;
   std::string UploadPath(const v1::Digest& digest) const;
+  std::string DeferredUploadPath(const std::string& upload_id, int64_t size) const;
   // Called by an upload when it closes.
   void Release(const std::string& key);
   // Publishes a verified file (fsync'ed) at `tmp_path` as the blob.
@@ -32,6 +37,8 @@ class DiskBlobStore : public BlobStore {
 
  private:
   explicit DiskBlobStore(std::string dir) : dir_(std::move(dir)) {}
+  StatusOr<std::unique_ptr<BlobUpload>> Begin(const v1::Digest& digest, const std::string& key,
+                                              const std::string& path);
   std::string dir_;
   std::mutex mu_;
   std::set<std::string> open_uploads_;

@@ -1,5 +1,5 @@
 // ContentStore RPCs against an in-process deltavold: FindMissing, Write (resumed, mismatched,
-// oversized), QueryWriteStatus, Read with offsets.
+// oversized; digest first and digest last), QueryWriteStatus, Read with offsets.
 #include <grpcpp/grpcpp.h>
 #include <gtest/gtest.h>
 
@@ -23,16 +23,18 @@ class CasRpcTest : public ::testing::Test {
     client_ = daemon_->Connect();
   }
 
-  // Writes data[begin, end) at offset begin; finish on request.
-  grpc::Status WriteRange(const v1::Digest& d, const std::string& data, size_t begin, size_t end,
-                          bool finish, int64_t* committed) {
+  // One Write stream of data[begin, end) in 512 KiB chunks, finish on request; `name(off, req)`
+  // sets the naming fields of the chunk at `off`.
+  template <typename NameFn>
+  grpc::Status WriteChunks(const std::string& data, size_t begin, size_t end, bool finish,
+                           int64_t* committed, NameFn&& name) {
     grpc::ClientContext ctx;
     v1::WriteResponse resp;
     auto w = stub_->Write(&ctx, &resp);
     size_t off = begin;
     do {
       v1::WriteRequest req;
-      if (off == begin) *req.mutable_digest() = d;
+      name(off, &req);
       const size_t n = std::min<size_t>(512 << 10, end - off);
       req.set_write_offset(static_cast<int64_t>(off));
       req.set_data(data.substr(off, n));
@@ -44,6 +46,44 @@ class CasRpcTest : public ::testing::Test {
     grpc::Status st = w->Finish();
     if (committed) *committed = resp.committed_size();
     return st;
+  }
+
+  // Digest first: the digest in the first chunk.
+  grpc::Status WriteRange(const v1::Digest& d, const std::string& data, size_t begin, size_t end,
+                          bool finish, int64_t* committed) {
+    return WriteChunks(data, begin, end, finish, committed, [&](size_t off, v1::WriteRequest* r) {
+      if (off == begin) *r->mutable_digest() = d;
+    });
+  }
+
+  // Digest last: upload `id`; the hash (when not empty) goes with the chunk that starts at or
+  // after `hash_at`.
+  grpc::Status WriteDigestLast(const std::string& id, const std::string& data, size_t begin,
+                               size_t end, const std::string& hash, size_t hash_at, bool finish,
+                               int64_t* committed) {
+    const int64_t size = static_cast<int64_t>(data.size());
+    return WriteChunks(data, begin, end, finish, committed, [&](size_t off, v1::WriteRequest* r) {
+      if (off == begin) {
+        r->set_upload_id(id);
+        r->mutable_digest()->set_size_bytes(size);
+      }
+      if (!hash.empty() && off >= hash_at && off < hash_at + (512 << 10)) {
+        r->mutable_digest()->set_hash(hash);
+        r->mutable_digest()->set_size_bytes(size);
+      }
+    });
+  }
+
+  int64_t QueryDigestLast(const std::string& id, int64_t size) {
+    grpc::ClientContext ctx;
+    v1::QueryWriteStatusRequest req;
+    req.set_upload_id(id);
+    req.mutable_digest()->set_size_bytes(size);
+    v1::QueryWriteStatusResponse resp;
+    const grpc::Status st = stub_->QueryWriteStatus(&ctx, req, &resp);
+    EXPECT_TRUE(st.ok()) << st.error_message();
+    EXPECT_FALSE(resp.complete());
+    return resp.committed_size();
   }
 
   v1::QueryWriteStatusResponse Query(const v1::Digest& d) {
@@ -182,6 +222,107 @@ TEST_F(CasRpcTest, BadDigestsAndSizesAreInvalidArguments) {
   // An empty blob is fine.
   EXPECT_TRUE(client_->Upload("").ok());
   EXPECT_EQ(*client_->Read(digest::DigestOf("")), "");
+}
+
+TEST_F(CasRpcTest, DigestLastUploadResumesAndIsVerifiedAtFinish) {
+  const std::string data = RandomBytes(3 << 20, 8);
+  const v1::Digest d = digest::DigestOf(data);
+  int64_t committed = -1;
+  // No hash yet: 1.25 MiB, then the stream breaks.
+  ASSERT_TRUE(WriteDigestLast("u1", data, 0, 1310720, "", 0, false, &committed).ok());
+  EXPECT_EQ(committed, 1310720);
+  EXPECT_EQ(QueryDigestLast("u1", static_cast<int64_t>(data.size())), 1310720);
+  EXPECT_EQ(client_->FindMissing({d})->size(), 1u);  // nothing visible yet
+  // Resumed; the hash comes mid-stream, the blob is verified and published under it.
+  ASSERT_TRUE(
+      WriteDigestLast("u1", data, 1310720, data.size(), d.hash(), 2 << 20, true, &committed).ok());
+  EXPECT_EQ(committed, static_cast<int64_t>(data.size()));
+  EXPECT_TRUE(Query(d).complete());
+  EXPECT_EQ(*client_->Read(d), data);
+  EXPECT_EQ(QueryDigestLast("u1", static_cast<int64_t>(data.size())), 0);  // partial gone
+}
+
+TEST_F(CasRpcTest, DigestLastUploadOfAStoredBlobEndsWhenTheHashArrives) {
+  const std::string data = RandomBytes(4 << 20, 9);
+  const v1::Digest d = digest::DigestOf(data);
+  ASSERT_TRUE(client_->Upload(data).ok());
+  int64_t committed = -1;
+  // The hash with the third chunk, then the client stops (no finish_write): the server answered
+  // at once with the whole size and dropped the partial upload.
+  ASSERT_TRUE(WriteDigestLast("u2", data, 0, 3 << 19, d.hash(), 1 << 20, false, &committed).ok());
+  EXPECT_EQ(committed, static_cast<int64_t>(data.size()));
+  EXPECT_EQ(QueryDigestLast("u2", static_cast<int64_t>(data.size())), 0);
+  // Without the hash the same stream leaves a resumable partial upload.
+  ASSERT_TRUE(WriteDigestLast("u3", data, 0, 3 << 19, "", 0, false, &committed).ok());
+  EXPECT_EQ(committed, 3 << 19);
+  EXPECT_EQ(QueryDigestLast("u3", static_cast<int64_t>(data.size())), 3 << 19);
+}
+
+TEST_F(CasRpcTest, DigestLastUploadErrors) {
+  const std::string data = RandomBytes(1 << 20, 10);
+  const v1::Digest d = digest::DigestOf(data);
+  // finish_write without the hash.
+  grpc::Status st = WriteDigestLast("u7", data, 0, data.size(), "", 0, true, nullptr);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(st.error_message().find("without the blob's hash"), std::string::npos);
+  // A hash the bytes do not have: mismatch at finish, the upload discarded.
+  const std::string other = digest::DigestOf(RandomBytes(1 << 20, 11)).hash();
+  st = WriteDigestLast("u4", data, 0, data.size(), other, 0, true, nullptr);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(st.error_message().find("digest mismatch"), std::string::npos);
+  EXPECT_EQ(QueryDigestLast("u4", static_cast<int64_t>(data.size())), 0);
+  // A second, different hash in the same stream.
+  {
+    grpc::ClientContext ctx;
+    v1::WriteResponse resp;
+    auto w = stub_->Write(&ctx, &resp);
+    v1::WriteRequest req;
+    req.set_upload_id("u5");
+    *req.mutable_digest() = d;
+    req.set_data(data.substr(0, 1000));
+    w->Write(req);
+    req.mutable_digest()->set_hash(other);
+    req.set_write_offset(1000);
+    w->Write(req);
+    w->WritesDone();
+    st = w->Finish();
+    EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+    EXPECT_NE(st.error_message().find("second digest"), std::string::npos) << st.error_message();
+  }
+  // Ids that could name another file, sizes over the limit.
+  for (const std::string& bad : std::vector<std::string>{"../x", std::string(65, 'a'), "a b"}) {
+    grpc::ClientContext ctx;
+    v1::QueryWriteStatusRequest req;
+    req.set_upload_id(bad);
+    v1::QueryWriteStatusResponse resp;
+    EXPECT_EQ(stub_->QueryWriteStatus(&ctx, req, &resp).error_code(),
+              grpc::StatusCode::INVALID_ARGUMENT);
+    EXPECT_EQ(WriteDigestLast(bad, data, 0, 1000, "", 0, false, nullptr).error_code(),
+              grpc::StatusCode::INVALID_ARGUMENT);
+  }
+  const std::string big(9 << 20, 'x');  // over this server's 8 MiB
+  st = WriteDigestLast("u6", big, 0, 1000, "", 0, false, nullptr);
+  EXPECT_EQ(st.error_code(), grpc::StatusCode::INVALID_ARGUMENT);
+  EXPECT_NE(st.error_message().find("limit"), std::string::npos);
+}
+
+TEST_F(CasRpcTest, ClientUploadsLargeBlobsDigestLast) {
+  auto c = daemon_->Connect(2, /*digest_last_bytes=*/1 << 20);
+  const std::string data = RandomBytes((5 << 20) + 3, 12);
+  bool uploaded = false;
+  auto d = c->Upload(data, nullptr, &uploaded);
+  ASSERT_TRUE(d.ok()) << d.status().ToString();
+  EXPECT_TRUE(uploaded);
+  EXPECT_EQ(digest::ToString(*d), digest::ToString(digest::DigestOf(data)));
+  EXPECT_EQ(*c->Read(*d), data);
+  // Again: the server holds it and ends the stream once the hash arrives.
+  d = c->Upload(data, nullptr, &uploaded);
+  ASSERT_TRUE(d.ok()) << d.status().ToString();
+  EXPECT_FALSE(uploaded);
+  // Below the threshold: digest first, as before.
+  const std::string small = RandomBytes(1000, 13);
+  ASSERT_TRUE(c->Upload(small, nullptr, &uploaded).ok());
+  EXPECT_TRUE(uploaded);
 }
 
 }  // namespace

@@ -59,7 +59,7 @@ void ResumeAtAnUnalignedOffset(const std::string& base, size_t size = (13 << 20)
     ASSERT_EQ((*up)->committed_size(), static_cast<int64_t>(cut));
     EXPECT_FALSE((*up)->Append(0, "x").ok());  // not at the committed size
     AppendRange(up->get(), data, cut, data.size());
-    ASSERT_TRUE((*up)->Finish().ok());
+    ASSERT_TRUE((*up)->Finish(d.hash()).ok());
   }
   EXPECT_TRUE((*store)->Contains(d));
   auto back = (*store)->ReadAll(d);
@@ -96,7 +96,7 @@ void MismatchIsRejectedAndDiscarded(size_t size) {
   auto up = (*store)->BeginUpload(d);
   ASSERT_TRUE(up.ok());
   AppendRange(up->get(), data, 0, data.size());
-  const Status st = (*up)->Finish();
+  const Status st = (*up)->Finish(d.hash());
   EXPECT_EQ(st.code(), StatusCode::kInvalidArgument);
   EXPECT_NE(st.message().find("digest mismatch"), std::string::npos);
   up->reset();

@@ -53,11 +53,12 @@ std::string TestDaemon::address() const {
   return "127.0.0.1:" + std::to_string(daemon_ ? daemon_->port() : 0);
 }
 
-std::unique_ptr<client::Client> TestDaemon::Connect(int retries) const {
+std::unique_ptr<client::Client> TestDaemon::Connect(int retries, int64_t digest_last_bytes) const {
   client::ClientOptions o;
   o.server = address();
   o.max_retries = retries;
   o.backoff_s = 0.05;
+  if (digest_last_bytes >= 0) o.digest_last_bytes = digest_last_bytes;
   auto c = client::Client::Connect(o);
   EXPECT_TRUE(c.ok());
   return std::move(*c);

@@ -28,7 +28,8 @@ class TestDaemon {
   server::Daemon& daemon() { return *daemon_; }
   const std::string& data_dir() const { return data_dir_; }
   std::string address() const;
-  std::unique_ptr<client::Client> Connect(int retries = 2) const;
+  // `digest_last_bytes`: ClientOptions' (-1: the default).
+  std::unique_ptr<client::Client> Connect(int retries = 2, int64_t digest_last_bytes = -1) const;
   void Stop();
 
  private:
