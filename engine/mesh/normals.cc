@@ -45,6 +45,29 @@ std::vector<Vec3> VertexNormals(const TriangleMesh& mesh, const MeshTopology& to
   return n;
 }
 
+std::vector<std::array<Vec3, 3>> CornerNormals(const TriangleMesh& mesh, const MeshTopology& topo,
+                                               double crease_deg) {
+  const std::vector<Vec3> fn = FaceNormals(mesh);
+  const double cos_crease = std::cos(crease_deg * M_PI / 180.0);
+  std::vector<std::array<Vec3, 3>> out(mesh.faces.size());
+  tbb::parallel_for(size_t(0), mesh.faces.size(), [&](size_t f) {
+    for (int k = 0; k < 3; ++k) {
+      const int32_t v = mesh.faces[f][k];
+      Vec3 s = Vec3::Zero();
+      for (int32_t g : topo.vertex_faces.row(v)) {
+        if (fn[g].dot(fn[f]) < cos_crease) continue;
+        const Tri& t = mesh.faces[g];
+        const int j = t[0] == v ? 0 : (t[1] == v ? 1 : 2);
+        const Vec3 a = mesh.vertices[t[(j + 1) % 3]] - mesh.vertices[v];
+        const Vec3 b = mesh.vertices[t[(j + 2) % 3]] - mesh.vertices[v];
+        s += std::atan2(a.cross(b).norm(), a.dot(b)) * fn[g];  // angle-weighted
+      }
+      out[f][k] = s.squaredNorm() > 0 ? Normalized(s) : fn[f];
+    }
+  });
+  return out;
+}
+
 PseudoNormals ComputePseudoNormals(const TriangleMesh& mesh, const MeshTopology& topo) {
   PseudoNormals pn;
   pn.face = FaceNormals(mesh);

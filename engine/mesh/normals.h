@@ -20,6 +20,15 @@ std::vector<Vec3> FaceNormals(const TriangleMesh& mesh);
 
 std::vector<Vec3> VertexNormals(const TriangleMesh& mesh, const MeshTopology& topo);
 
+// #F corner normals: for each corner of each face, the angle-weighted unit normal of the faces
+// around that vertex that turn from this face by at most crease_deg (its smooth fan; faces
+// across a sharper edge do not blend in). Interpolated over a face with barycentric weights,
+// they give the normals of the smooth surface a faceted CAD mesh stands for: continuous across
+// the mild edges between the strips of a tessellated cylinder, the face's own normal on a flat
+// face bounded by sharp edges.
+std::vector<std::array<Vec3, 3>> CornerNormals(const TriangleMesh& mesh, const MeshTopology& topo,
+                                               double crease_deg);
+
 struct PseudoNormals {
   std::vector<Vec3> face;    // #F
   std::vector<Vec3> edge;    // #E, sum of the adjacent faces' normals, normalised

@@ -12,6 +12,7 @@
 #include "mesh/submesh.h"
 #include "mesh/topology.h"
 #include "offset/least_squares_offset.h"
+#include "preprocess/outlier_removal.h"
 #include "spatial/closest_point_index.h"
 
 namespace deltavol::pipeline {
@@ -40,6 +41,49 @@ segmentation::DamageSettings SameThresholds(const segmentation::DamageSettings& 
   ds.threshold_mm = first.high_threshold_mm;
   ds.low_fraction = first.low_threshold_mm / first.high_threshold_mm;
   return ds;
+}
+
+double MedianFaceArea(const TriangleMesh& m) {
+  std::vector<double> a(m.faces.size());
+  for (size_t f = 0; f < a.size(); ++f) {
+    const Tri& t = m.faces[f];
+    a[f] = 0.5 * (m.vertices[t[1]] - m.vertices[t[0]]).cross(m.vertices[t[2]] - m.vertices[t[0]]).norm();
+  }
+  if (a.empty()) return 0;
+  std::nth_element(a.begin(), a.begin() + a.size() / 2, a.end());
+  return a[a.size() / 2];
+}
+
+// Refines `coarse` to edges of at most e, starting at e = h, so that the refined faces hold a
+// few points each: midpoint splits of long thin CAD triangles (the strips of a tessellated
+// cylinder) leave many faces far smaller than h^2, so while the median face is below h^2 / 8
+// (the smallest a split of an equilateral face of side h leaves), e grows by 1.5 (at most 8
+// times, and not past half the longest coarse edge).
+// An attempt that needs more than 4x the faces of the target size (total area / (h^2 / 8)) is
+// abandoned early (its median face cannot reach the target), so a whole CAD part is not refined
+// to millions of slivers only to be refined again.
+StatusOr<TriangleMesh> RefineToHoldPoints(const TriangleMesh& coarse, double h,
+                                          uint64_t max_triangles) {
+  const double target = h * h / 8;
+  const double longest = mesh::MaxEdgeLength(coarse);
+  double area = 0;
+  for (const Tri& t : coarse.faces) {
+    area += 0.5 * (coarse.vertices[t[1]] - coarse.vertices[t[0]])
+                      .cross(coarse.vertices[t[2]] - coarse.vertices[t[0]])
+                      .norm();
+  }
+  const uint64_t probe_faces = std::max<uint64_t>(4 * coarse.faces.size(), 4 * area / target);
+  double e = h;
+  for (int attempt = 0;; ++attempt) {
+    const bool last = attempt >= 8 || 1.5 * e >= longest / 2;
+    StatusOr<TriangleMesh> fine = mesh::RefineLongEdges(
+        coarse, e, last ? max_triangles : std::min<uint64_t>(max_triangles, probe_faces));
+    if (fine.ok() && (last || MedianFaceArea(*fine) >= target)) return fine;
+    if (!fine.ok() && (last || fine.status().code() != StatusCode::kResourceExhausted)) {
+      return fine.status();
+    }
+    e *= 1.5;
+  }
 }
 
 // `prebuilt` (may be null) is the mesh's index built beforehand (the daemon's BVH cache).
@@ -154,8 +198,14 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
   // Excess regions are the mirror image: reversed faces and normals turn material above the CAD
   // surface into material "below" it, so the same offset and shell apply (outward oriented).
   bool excess = false;
-  auto emit = [&](const mesh::Submesh& in_sub, const std::vector<Vec3>& in_normals,
-                  const std::vector<Vec3>& pts, uint64_t damaged) -> Status {
+  struct Fitted {
+    mesh::Submesh sub;
+    offset::OffsetResult off;
+    volume::DeltaVolume dv;
+    bool checked = false;  // dv.self_intersections counted
+  };
+  auto fit = [&](const mesh::Submesh& in_sub, const std::vector<Vec3>& in_normals,
+                 const std::vector<Vec3>& pts) -> StatusOr<Fitted> {
     // Interior edges between two boundary nodes would pinch the shell (fixed boundary): split.
     size_t pinches = 0;
     mesh::Submesh sub = mesh::SplitPinchEdges(in_sub, &pinches);
@@ -184,18 +234,29 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     volume::VolumeSettings vs = s.volume;
     vs.check_self_intersections = false;  // only for the regions kept, below
     volume::DeltaVolume dv = volume::BuildDeltaVolume(sub, off, vs);
+    return Fitted{std::move(sub), std::move(off), std::move(dv), false};
+  };
+  // The output check of a region that will be kept (self-intersections through the BVH).
+  auto check_shell = [&](Fitted* f) {
+    if (s.volume.check_self_intersections && !f->checked) {
+      f->dv.self_intersections = volume::CountSelfIntersections(f->dv.shell);
+    }
+    f->checked = true;
+  };
+  auto record = [&](Fitted fitted, uint64_t damaged, size_t n_points) -> Status {
+    const mesh::Submesh& sub = fitted.sub;
+    const offset::OffsetResult& off = fitted.off;
+    volume::DeltaVolume& dv = fitted.dv;
     if (dv.max_depth_mm < seg.high_threshold_mm) {
       // The fitted damaged surface never gets below the high threshold: noise, not damage.
       r.ignored_regions.push_back({sub.mesh.faces.size(), damaged, dv.max_depth_mm,
                                    "fitted surface shallower than the high threshold"});
       return OkStatus();
     }
-    if (s.volume.check_self_intersections) {
-      dv.self_intersections = volume::CountSelfIntersections(dv.shell);
-    }
+    check_shell(&fitted);
     RegionResult rr;
     rr.id = static_cast<int>(excess ? r.excess_regions.size() : r.regions.size());
-    rr.points = pts.size();
+    rr.points = n_points;
     rr.damaged_points = damaged;
     rr.triangles_segment = sub.mesh.faces.size();
     rr.offset_iterations = off.iterations;
@@ -226,8 +287,14 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     (excess ? r.excess_regions : r.regions).push_back(std::move(rr));
     return OkStatus();
   };
+  auto emit = [&](const mesh::Submesh& sub, const std::vector<Vec3>& normals_in,
+                  const std::vector<Vec3>& pts, uint64_t damaged) -> Status {
+    DELTAVOL_ASSIGN_OR_RETURN(Fitted f, fit(sub, normals_in, pts));
+    return record(std::move(f), damaged, pts.size());
+  };
   const std::vector<Vec3> normals = mesh::VertexNormals(mesh, index->topology());
   double spacing = r.median_spacing_mm;
+  std::vector<std::array<Vec3, 3>> corner_normals;  // of `mesh`, computed when first needed
   auto process = [&](const segmentation::SegmentationResult& found) -> Status {
   for (size_t k = 0; k < found.regions.size(); ++k) {
     DELTAVOL_RETURN_IF_ERROR(check());
@@ -236,46 +303,110 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     const mesh::Submesh sub = mesh::ExtractSubmesh(mesh, reg.faces);
     std::vector<Vec3> pts(reg.points.size());
     for (size_t i = 0; i < pts.size(); ++i) pts[i] = registered[reg.points[i]];
-    // Coarse CAD triangles (issue 5): when the segment leaves Algorithm 1 (almost) no internal
-    // node to move, or covers a whole closed component, refine it to edges of about h and
-    // segment again at that level with the same thresholds, so that the offset has nodes to
-    // move and the region is no larger than the damage.
+    std::vector<Vec3> sub_normals(sub.parent_vertex.size());
+    for (size_t v = 0; v < sub_normals.size(); ++v) sub_normals[v] = normals[sub.parent_vertex[v]];
+    // Coarse CAD triangles (issue 5), two cases (PipelineSettings::Refine):
+    //  - the segment leaves Algorithm 1 (almost) no internal node to move, or covers a whole
+    //    closed component: refine it to edges of h = edge_factor x the median point spacing and
+    //    segment again at that level, so that the offset has nodes to move and the region is no
+    //    larger than the damage;
+    //  - (long_edges) it has nodes, but edges longer than 2 h, with h from the spacing of its own
+    //    damaged points (a dent's points are often sparser than the scan's median, e.g. on a
+    //    steep groove wall): when its unrefined fit confirms damage, refine and segment again;
+    //    if a refined shell fails the output check, the unrefined fit is kept.
     bool coarse = false;
+    double h = 0;
     if (s.refine.enabled) {
       const mesh::MeshTopology st = mesh::BuildTopology(sub.mesh);
       uint64_t internal = 0, boundary = 0;
       for (uint8_t b : st.boundary_vertex) (b ? boundary : internal) += 1;
       coarse = boundary == 0 || internal < s.refine.min_internal_nodes;
-      if (coarse && spacing <= 0) spacing = preprocess::MedianSpacing(registered);
+      if ((coarse || s.refine.long_edges) && spacing <= 0) {
+        spacing = preprocess::MedianSpacing(registered);
+      }
+      h = s.refine.edge_factor * spacing;
+      if (!coarse && s.refine.long_edges) {
+        std::vector<Vec3> deep;
+        const double sign = excess ? -1.0 : 1.0;
+        for (size_t i = 0; i < reg.points.size(); ++i) {
+          if (sign * found.hits[reg.points[i]].signed_distance < -found.low_threshold_mm) {
+            deep.push_back(pts[i]);
+          }
+        }
+        h = s.refine.edge_factor * std::max(spacing, preprocess::MedianAreaSpacing(deep));
+      }
     }
-    const double h = s.refine.edge_factor * spacing;
-    if (coarse && h > 0 && mesh::MaxEdgeLength(sub.mesh) > 2 * h) {
-      DELTAVOL_ASSIGN_OR_RETURN(TriangleMesh fine,
-                                mesh::RefineLongEdges(sub.mesh, h, s.refine.max_triangles));
-      DELTAVOL_ASSIGN_OR_RETURN(auto fine_index, spatial::ClosestPointIndex::Build(std::move(fine)));
-      const segmentation::DamageSettings ds = SameThresholds(s.damage, seg);
-      DELTAVOL_ASSIGN_OR_RETURN(
-          auto fine_seg,
-          segmentation::Segment(*fine_index, pts, ds, cancel,
-                                excess ? segmentation::Side::kExcess : segmentation::Side::kMissing));
-      ++r.refined_regions;
-      const std::vector<Vec3> fine_normals =
-          mesh::VertexNormals(fine_index->mesh(), fine_index->topology());
-      for (const auto& ig : fine_seg.ignored) {
-        r.ignored_regions.push_back({ig.faces.size(), ig.damaged_points, 0.0, "too few damaged points"});
-      }
-      for (const auto& freg : fine_seg.regions) {
-        const mesh::Submesh fsub = mesh::ExtractSubmesh(fine_index->mesh(), freg.faces);
-        std::vector<Vec3> fn(fsub.parent_vertex.size()), fpts(freg.points.size());
-        for (size_t v = 0; v < fn.size(); ++v) fn[v] = fine_normals[fsub.parent_vertex[v]];
-        for (size_t i = 0; i < fpts.size(); ++i) fpts[i] = pts[freg.points[i]];
-        DELTAVOL_RETURN_IF_ERROR(emit(fsub, fn, fpts, freg.damaged_points));
-      }
+    const bool refine = (coarse || (s.refine.enabled && s.refine.long_edges)) && h > 0 &&
+                        mesh::MaxEdgeLength(sub.mesh) > 2 * h;
+    if (!refine) {
+      DELTAVOL_RETURN_IF_ERROR(emit(sub, sub_normals, pts, reg.damaged_points));
       continue;
     }
-    std::vector<Vec3> sub_normals(sub.parent_vertex.size());
-    for (size_t v = 0; v < sub_normals.size(); ++v) sub_normals[v] = normals[sub.parent_vertex[v]];
-    DELTAVOL_RETURN_IF_ERROR(emit(sub, sub_normals, pts, reg.damaged_points));
+    std::optional<Fitted> unrefined;
+    if (!coarse) {
+      DELTAVOL_ASSIGN_OR_RETURN(Fitted f, fit(sub, sub_normals, pts));
+      if (f.dv.max_depth_mm < seg.high_threshold_mm) {  // noise at this level: stays ignored
+        DELTAVOL_RETURN_IF_ERROR(record(std::move(f), reg.damaged_points, pts.size()));
+        continue;
+      }
+      unrefined = std::move(f);
+    }
+    DELTAVOL_ASSIGN_OR_RETURN(TriangleMesh fine,
+                              RefineToHoldPoints(sub.mesh, h, s.refine.max_triangles));
+    DELTAVOL_ASSIGN_OR_RETURN(auto fine_index, spatial::ClosestPointIndex::Build(std::move(fine)));
+    const segmentation::DamageSettings ds = SameThresholds(s.damage, seg);
+    DELTAVOL_ASSIGN_OR_RETURN(
+        auto fine_seg,
+        segmentation::Segment(*fine_index, pts, ds, cancel,
+                              excess ? segmentation::Side::kExcess : segmentation::Side::kMissing));
+    // Offset directions on the refined segment: the reference mesh's corner normals (smooth
+    // fans) interpolated at each new node. The refined faces' own vertex normals would turn
+    // abruptly at every mild CAD edge (the strips of a tessellated cylinder), and thin refined
+    // faces along such an edge fold when offset along them.
+    if (corner_normals.empty()) {
+      corner_normals = mesh::CornerNormals(mesh, index->topology(), s.offset.sharp_edge_deg);
+    }
+    const TriangleMesh& fm = fine_index->mesh();
+    const std::vector<spatial::ClosestPoint> at = index->QueryBatch(fm.vertices);
+    std::vector<Vec3> fine_normals = mesh::VertexNormals(fm, fine_index->topology());
+    for (size_t v = 0; v < fm.vertices.size(); ++v) {
+      if (!at[v].found()) continue;  // (cannot happen: every node lies on the mesh)
+      Vec3 n = Vec3::Zero();
+      for (int c = 0; c < 3; ++c) n += at[v].bary[c] * corner_normals[at[v].face][c];
+      if (n.squaredNorm() > 0) fine_normals[v] = n.normalized();
+    }
+    struct FineRegion {
+      Fitted fitted;
+      uint64_t damaged;
+      size_t points;
+    };
+    std::vector<FineRegion> fits;
+    bool all_valid = true;
+    for (const auto& freg : fine_seg.regions) {
+      const mesh::Submesh fsub = mesh::ExtractSubmesh(fine_index->mesh(), freg.faces);
+      std::vector<Vec3> fn(fsub.parent_vertex.size()), fpts(freg.points.size());
+      for (size_t v = 0; v < fn.size(); ++v) fn[v] = fine_normals[fsub.parent_vertex[v]];
+      for (size_t i = 0; i < fpts.size(); ++i) fpts[i] = pts[freg.points[i]];
+      DELTAVOL_ASSIGN_OR_RETURN(Fitted f, fit(fsub, fn, fpts));
+      if (unrefined && f.dv.max_depth_mm >= seg.high_threshold_mm) {
+        check_shell(&f);
+        all_valid = all_valid && f.dv.valid();
+      }
+      fits.push_back({std::move(f), freg.damaged_points, fpts.size()});
+    }
+    if (unrefined && !all_valid) {
+      r.warnings.push_back("a segment refined for its long CAD triangles gave a shell that fails "
+                           "the output check: its unrefined fit is reported instead");
+      DELTAVOL_RETURN_IF_ERROR(record(std::move(*unrefined), reg.damaged_points, pts.size()));
+      continue;
+    }
+    ++r.refined_regions;
+    for (const auto& ig : fine_seg.ignored) {
+      r.ignored_regions.push_back({ig.faces.size(), ig.damaged_points, 0.0, "too few damaged points"});
+    }
+    for (FineRegion& fr : fits) {
+      DELTAVOL_RETURN_IF_ERROR(record(std::move(fr.fitted), fr.damaged, fr.points));
+    }
   }
   return OkStatus();
   };

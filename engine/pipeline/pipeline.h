@@ -56,8 +56,14 @@ struct PipelineSettings {
   // faces (between h^2/8 and h^2/2) then hold about (factor / 2)^2 = 4 points on average, so the
   // hysteresis growth over edge-adjacent faces stays connected; at 3 (2.25 points) a chip across
   // a CAD box's edge fell apart into noise-sized pieces (docs/accuracy.md).
+  // long_edges: a segment with nodes enough but edges longer than 2 h, h = edge_factor x the
+  // spacing of its own damaged points (sqrt of the area per point, at least the median
+  // spacing), is refined too when its unrefined fit confirms damage (a dent inside long thin
+  // CAD triangles, e.g. at the edge of a bore); if a refined shell fails the output check the
+  // unrefined fit is reported, with a warning.
   struct Refine {
     bool enabled = true;
+    bool long_edges = true;
     uint64_t min_internal_nodes = 4;
     double edge_factor = 4.0;
     uint64_t max_triangles = 2'000'000;

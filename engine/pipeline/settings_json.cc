@@ -70,6 +70,7 @@ void Visit(PipelineSettings& s, V& v) {
     v.Field("min_internal_nodes", s.refine.min_internal_nodes);
     v.Field("edge_factor", s.refine.edge_factor);
     v.Field("max_triangles", s.refine.max_triangles);
+    v.Field("long_edges", s.refine.long_edges);
   });
   v.Section("offset", [&] {
     v.Field("method", s.offset.method);

@@ -26,6 +26,21 @@ double MedianSpacing(std::span<const Vec3> points, size_t samples) {
   return d[d.size() / 2];
 }
 
+double MedianAreaSpacing(std::span<const Vec3> points, size_t k, size_t samples) {
+  if (k == 0 || points.size() <= k) return 0;
+  const spatial::PointKdTree tree(points);
+  const size_t stride = std::max<size_t>(1, points.size() / std::max<size_t>(samples, 1));
+  std::vector<double> d((points.size() + stride - 1) / stride);
+  tbb::parallel_for(size_t(0), d.size(), [&](size_t j) {
+    std::vector<int32_t> idx(k + 1);
+    std::vector<double> d2(k + 1);
+    const size_t n = tree.Nearest(points[j * stride], k + 1, idx.data(), d2.data());
+    d[j] = n == k + 1 ? std::sqrt(M_PI * d2[k] / static_cast<double>(k)) : 0.0;
+  });
+  std::nth_element(d.begin(), d.begin() + d.size() / 2, d.end());
+  return d[d.size() / 2];
+}
+
 namespace {
 
 // Points bucketed in a uniform grid of cubic cells of side `cell` (sorted by cell key).

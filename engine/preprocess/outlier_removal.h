@@ -54,6 +54,12 @@ StatusOr<std::vector<Vec3>> VoxelDownsample(std::span<const Vec3> points, double
 // fixed stride (deterministic). 0 for fewer than two points.
 double MedianSpacing(std::span<const Vec3> points, size_t samples = 20000);
 
+// The side of the square of surface each point covers (mm): sqrt(pi r_k^2 / k), r_k the distance
+// to the k-th nearest neighbour, median over up to `samples` points at a fixed stride. Unlike the
+// nearest-neighbour distance it does not shrink on scan lines (points close along a line, far
+// across it). 0 for k or fewer points.
+double MedianAreaSpacing(std::span<const Vec3> points, size_t k = 6, size_t samples = 20000);
+
 // INVALID_ARGUMENT for a negative radius or min_neighbors < 1.
 StatusOr<RadiusOutlierResult> RemoveRadiusOutliers(std::span<const Vec3> points,
                                                    const RadiusOutlierSettings& settings);

@@ -92,6 +92,7 @@ StatusOr<pipeline::PipelineSettings> SettingsFromProto(const v1::PipelineSetting
   In(rf.has_min_internal_nodes(), rf.min_internal_nodes(), &s.refine.min_internal_nodes);
   In(rf.has_edge_factor(), rf.edge_factor(), &s.refine.edge_factor);
   In(rf.has_max_triangles(), rf.max_triangles(), &s.refine.max_triangles);
+  In(rf.has_long_edges(), rf.long_edges(), &s.refine.long_edges);
 
   const auto& off = p.offset();
   switch (off.method()) {
@@ -182,6 +183,7 @@ v1::PipelineSettings SettingsToProto(const pipeline::PipelineSettings& s) {
   rf->set_min_internal_nodes(s.refine.min_internal_nodes);
   rf->set_edge_factor(s.refine.edge_factor);
   rf->set_max_triangles(s.refine.max_triangles);
+  rf->set_long_edges(s.refine.long_edges);
 
   auto* off = p.mutable_offset();
   off->set_method(s.offset.method == EngineOffset::kPaper ? v1::PAPER : v1::LEAST_SQUARES);

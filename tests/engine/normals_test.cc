@@ -1,6 +1,9 @@
+#include "mesh/normals.h"
+
 #include <gtest/gtest.h>
 
-#include "mesh/normals.h"
+#include <cmath>
+
 #include "support/shapes.h"
 
 namespace deltavol {
@@ -37,6 +40,35 @@ TEST(Normals, BoxCornerPseudoNormalIsTheDiagonal) {
     EXPECT_GT(pn.edge[e].dot(out), 0);
     EXPECT_NEAR(pn.edge[e].norm(), 1.0, 1e-12);
   }
+}
+
+TEST(Normals, CornerNormalsBlendMildEdgesOnly) {
+  // A box: every edge is sharp (90 degrees), so each corner keeps its face's own normal.
+  const TriangleMesh box = testing::Box(Vec3(0, 0, 0), Vec3(1, 2, 3));
+  const auto fn = mesh::FaceNormals(box);
+  const auto cn = mesh::CornerNormals(box, mesh::BuildTopology(box), 30);
+  for (size_t f = 0; f < box.faces.size(); ++f) {
+    for (int k = 0; k < 3; ++k) EXPECT_NEAR(cn[f][k].dot(fn[f]), 1.0, 1e-12);
+  }
+  // A faceted cylinder (strips turning by 10 degrees): at a side vertex the corner normal is the
+  // radial direction (the strips' normals are off by 5 degrees), and the caps do not blend in.
+  const TriangleMesh cyl = testing::Cylinder(10, 20, 36, 1);
+  const auto cfn = mesh::FaceNormals(cyl);
+  const auto ccn = mesh::CornerNormals(cyl, mesh::BuildTopology(cyl), 30);
+  int side_corners = 0;
+  for (size_t f = 0; f < cyl.faces.size(); ++f) {
+    if (std::abs(cfn[f].z()) > 0.5) continue;  // a cap face
+    for (int k = 0; k < 3; ++k) {
+      const Vec3& p = cyl.vertices[cyl.faces[f][k]];
+      const Vec3 radial = Vec3(p.x(), p.y(), 0).normalized();
+      EXPECT_GT(ccn[f][k].dot(radial), std::cos(0.1 * M_PI / 180)) << "face " << f;
+      EXPECT_NEAR(ccn[f][k].z(), 0.0, 1e-12);
+      ++side_corners;
+    }
+    const Vec3& p0 = cyl.vertices[cyl.faces[f][0]];
+    EXPECT_LT(cfn[f].dot(Vec3(p0.x(), p0.y(), 0).normalized()), std::cos(4 * M_PI / 180));
+  }
+  EXPECT_GT(side_corners, 0);
 }
 
 }  // namespace

@@ -1,10 +1,13 @@
 // End-to-end: generated cases with known delta volumes through the whole pipeline.
+#include "pipeline/pipeline.h"
+
 #include <gtest/gtest.h>
+
+#include <cmath>
 
 #include "mesh/analysis.h"
 #include "mesh/topology.h"
 #include "mesh/weld.h"
-#include "pipeline/pipeline.h"
 #include "support/shapes.h"
 #include "synth/synth.h"
 
@@ -84,7 +87,8 @@ TEST_P(DentedPart, VolumeWithinOnePercent) {
     const auto& G = c.data.T_mesh_scan;
     for (const Vec3& p : c.data.scan.points) {
       err += ((T.topLeftCorner<3, 3>() * p + T.topRightCorner<3, 1>()) -
-              (G.topLeftCorner<3, 3>() * p + G.topRightCorner<3, 1>())).norm();
+              (G.topLeftCorner<3, 3>() * p + G.topRightCorner<3, 1>()))
+                 .norm();
     }
     EXPECT_LT(err / c.data.scan.points.size(), 0.02);
     const auto& d = c.data.dents[0];
@@ -191,6 +195,53 @@ TEST(Pipeline, AChipOnACoarseCadBoxStaysOneRegion) {
   ExpectShellsClosed(*r);
 }
 
+// A CAD-like cylinder (its side a ring of 52 mm strips, the caps fans): the segment is the whole
+// closed part, refined; the refined strips are thin along every edge between two strips, and
+// offset along the refined faces' own vertex normals they folded (every shell failed the check,
+// 0.2-1 % low). With the reference mesh's corner normals interpolated: valid, within 1 %.
+TEST(Pipeline, ACadCylinderDentIsValidAndAccurateWithOneAndManyThreads) {
+  synth::SynthSettings cyl;  // deltavol synth's defaults: CAD-like tessellation
+  cyl.part = synth::Part::kCylinder;
+  cyl.seed = 41;
+  const Case c = Generated(cyl);
+  double volume[2] = {0, 0};
+  for (int threads : {1, 2}) {
+    pipeline::PipelineSettings s;
+    s.threads = threads;
+    auto r = pipeline::Run(c.welded, c.data.scan, s);
+    ASSERT_TRUE(r.ok()) << r.status().ToString();
+    ASSERT_EQ(r->regions.size(), 1u);
+    EXPECT_GE(r->refined_regions, 1u);
+    EXPECT_NEAR(r->total_volume_mm3, TrueVolume(c), 0.01 * TrueVolume(c));
+    ExpectShellsClosed(*r);
+    volume[threads - 1] = r->total_volume_mm3;
+  }
+  EXPECT_EQ(volume[0], volume[1]);
+}
+
+// A dent inside long CAD triangles that still leave nodes to move (a CAD-like sphere's facets):
+// refine.long_edges refines the segment; without it the fit on the coarse facets is far worse.
+TEST(Pipeline, ADentInsideLongCadTrianglesIsRefined) {
+  synth::SynthSettings sph;
+  sph.part = synth::Part::kSphere;
+  sph.seed = 47;
+  const Case c = Generated(sph);
+  const double truth = TrueVolume(c);
+  auto r = pipeline::Run(c.welded, c.data.scan, {});
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  ASSERT_EQ(r->regions.size(), 1u);
+  EXPECT_GE(r->refined_regions, 1u);
+  ExpectShellsClosed(*r);
+  const double refined_error = std::abs(r->total_volume_mm3 - truth) / truth;
+  EXPECT_LT(refined_error, 0.005);
+  pipeline::PipelineSettings off;
+  off.refine.long_edges = false;
+  auto coarse = pipeline::Run(c.welded, c.data.scan, off);
+  ASSERT_TRUE(coarse.ok());
+  EXPECT_EQ(coarse->refined_regions, 0u);
+  EXPECT_GT(std::abs(coarse->total_volume_mm3 - truth) / truth, 2 * refined_error);
+}
+
 TEST(Pipeline, UndamagedPartYieldsNoRegion) {
   const Case c = Make(synth::Part::kCylinder, 0, 5);
   auto r = pipeline::Run(c.welded, c.data.scan, {});
@@ -222,17 +273,19 @@ TEST(Pipeline, TwoDentsTwoRegionsSameWithOneAndManyThreads) {
 
 TEST(Pipeline, BadInputsAndCancellation) {
   const Case c = Make(synth::Part::kBox, 1, 2);
-  EXPECT_EQ(pipeline::Run(c.welded, PointCloud(), {}).status().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(pipeline::Run(c.welded, PointCloud(), {}).status().code(),
+            StatusCode::kInvalidArgument);
   EXPECT_EQ(pipeline::Run(TriangleMesh(), c.data.scan, {}).status().code(),
             StatusCode::kInvalidArgument);
   pipeline::PipelineSettings bad;
   bad.damage.threshold_mm = -1;
-  EXPECT_EQ(pipeline::Run(c.welded, c.data.scan, bad).status().code(), StatusCode::kInvalidArgument);
+  EXPECT_EQ(pipeline::Run(c.welded, c.data.scan, bad).status().code(),
+            StatusCode::kInvalidArgument);
   CancelToken cancel;
   cancel.Cancel();
-  EXPECT_EQ(pipeline::Run(c.welded, c.data.scan, {}, std::nullopt, nullptr,
-                          &cancel).status().code(),
-            StatusCode::kCancelled);
+  EXPECT_EQ(
+      pipeline::Run(c.welded, c.data.scan, {}, std::nullopt, nullptr, &cancel).status().code(),
+      StatusCode::kCancelled);
   std::vector<std::string> stages;
   auto ok = pipeline::Run(c.welded, c.data.scan, {}, std::nullopt,
                           [&](std::string_view s, double) { stages.emplace_back(s); });
