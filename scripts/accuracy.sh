@@ -96,6 +96,8 @@ for seed in 13 14 15; do
 done
 synth "box, 2 triangles per face (CAD), chip across the top edge, seed 16" --part box \
   --dent-on-edge --seed 16
+synth "cylinder, CAD tessellation (side of 52 mm strips), seed 17" --part cylinder --seed 17
+synth "sphere, CAD tessellation, seed 18" --part sphere --seed 18
 for s in block flange rotor; do
   [ -f "$samples/$s/gt.json" ] || continue
   key=$(/usr/bin/python3 -c "import json,sys; g=json.load(open('$samples/$s/gt.json')); print('delta_volume_vs_ref_mm3' if 'delta_volume_vs_ref_mm3' in g else 'delta_volume_mm3')")
