@@ -47,7 +47,9 @@ double MedianFaceArea(const TriangleMesh& m) {
   std::vector<double> a(m.faces.size());
   for (size_t f = 0; f < a.size(); ++f) {
     const Tri& t = m.faces[f];
-    a[f] = 0.5 * (m.vertices[t[1]] - m.vertices[t[0]]).cross(m.vertices[t[2]] - m.vertices[t[0]]).norm();
+    a[f] = 0.5 * (m.vertices[t[1]] - m.vertices[t[0]])
+                     .cross(m.vertices[t[2]] - m.vertices[t[0]])
+                     .norm();
   }
   if (a.empty()) return 0;
   std::nth_element(a.begin(), a.begin() + a.size() / 2, a.end());
@@ -59,29 +61,14 @@ double MedianFaceArea(const TriangleMesh& m) {
 // cylinder) leave many faces far smaller than h^2, so while the median face is below h^2 / 8
 // (the smallest a split of an equilateral face of side h leaves), e grows by 1.5 (at most 8
 // times, and not past half the longest coarse edge).
-// An attempt that needs more than 4x the faces of the target size (total area / (h^2 / 8)) is
-// abandoned early (its median face cannot reach the target), so a whole CAD part is not refined
-// to millions of slivers only to be refined again.
 StatusOr<TriangleMesh> RefineToHoldPoints(const TriangleMesh& coarse, double h,
                                           uint64_t max_triangles) {
   const double target = h * h / 8;
   const double longest = mesh::MaxEdgeLength(coarse);
-  double area = 0;
-  for (const Tri& t : coarse.faces) {
-    area += 0.5 * (coarse.vertices[t[1]] - coarse.vertices[t[0]])
-                      .cross(coarse.vertices[t[2]] - coarse.vertices[t[0]])
-                      .norm();
-  }
-  const uint64_t probe_faces = std::max<uint64_t>(4 * coarse.faces.size(), 4 * area / target);
   double e = h;
   for (int attempt = 0;; ++attempt) {
-    const bool last = attempt >= 8 || 1.5 * e >= longest / 2;
-    StatusOr<TriangleMesh> fine = mesh::RefineLongEdges(
-        coarse, e, last ? max_triangles : std::min<uint64_t>(max_triangles, probe_faces));
-    if (fine.ok() && (last || MedianFaceArea(*fine) >= target)) return fine;
-    if (!fine.ok() && (last || fine.status().code() != StatusCode::kResourceExhausted)) {
-      return fine.status();
-    }
+    DELTAVOL_ASSIGN_OR_RETURN(TriangleMesh fine, mesh::RefineLongEdges(coarse, e, max_triangles));
+    if (MedianFaceArea(fine) >= target || attempt >= 8 || 1.5 * e >= longest / 2) return fine;
     e *= 1.5;
   }
 }
