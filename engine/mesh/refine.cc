@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "mesh/topology.h"
+#include "mesh/weld.h"
 
 namespace deltavol::mesh {
 
@@ -70,11 +71,116 @@ void SplitMarkedEdges(const MeshTopology& topo, const std::vector<uint8_t>& spli
   m->faces = std::move(faces);
 }
 
+// 2^k: the number of pieces midpoint splits cut an edge of length `len` into.
+int Halvings(double len, double max_edge) {
+  int n = 1;
+  while (len > max_edge && n < (1 << 20)) {
+    len /= 2;
+    n *= 2;
+  }
+  return n;
+}
+
+// Planar convex quads made of two triangles whose shared edge is the longest of both (the
+// strips of a CAD tessellation) become a grid of n x m cells, when opposite sides take the same
+// number of midpoint splits, each cell split along its shorter diagonal. Splitting the quad's
+// long diagonal instead leaves its midpoints near the strip's sides: slivers that no flip
+// removes. The grid's side points are the sides' midpoint splits, so neighbours refined by
+// splits meet them (as separate vertices at the same places: weld afterwards).
+// RESOURCE_EXHAUSTED before allocating if the grids alone would pass max_faces.
+StatusOr<TriangleMesh> GridStrips(const TriangleMesh& in, double max_edge, size_t max_faces) {
+  constexpr double kCoplanar = 1e-9;
+  const MeshTopology topo = BuildTopology(in);
+  TriangleMesh out;
+  out.vertices = in.vertices;
+  std::vector<uint8_t> used(in.faces.size(), 0);
+  size_t planned = 0;
+  auto longest = [&](int32_t f) {
+    int best = 0;
+    double bl = -1;
+    for (int k = 0; k < 3; ++k) {
+      const double l =
+          (in.vertices[in.faces[f][k]] - in.vertices[in.faces[f][(k + 1) % 3]]).squaredNorm();
+      if (l > bl) bl = l, best = k;
+    }
+    return topo.face_edges[f][best];
+  };
+  for (size_t e = 0; e < topo.edges.size(); ++e) {
+    const auto row = topo.edge_faces.row(static_cast<int32_t>(e));
+    if (row.size() != 2 || used[row[0]] || used[row[1]]) continue;
+    const int32_t f = row[0], g = row[1];
+    if (longest(f) != static_cast<int32_t>(e) || longest(g) != static_cast<int32_t>(e)) continue;
+    int k = 0;
+    while (k < 3 && !(topo.face_edges[f][k] == static_cast<int32_t>(e))) ++k;
+    const int32_t a = in.faces[f][k], b = in.faces[f][(k + 1) % 3], c = in.faces[f][(k + 2) % 3];
+    int32_t d = -1;
+    for (int j = 0; j < 3; ++j) {
+      if (in.faces[g][j] != a && in.faces[g][j] != b) d = in.faces[g][j];
+    }
+    if (d < 0) continue;
+    const Vec3 &A = in.vertices[a], &B = in.vertices[b], &C = in.vertices[c], &D = in.vertices[d];
+    const Vec3 nf = (B - A).cross(C - A), ng = (A - B).cross(D - B);
+    if (nf.norm() == 0 || ng.norm() == 0 ||
+        nf.normalized().dot(ng.normalized()) < 1 - kCoplanar) {
+      continue;
+    }
+    // Corners in the faces' winding: a, d, b, c.
+    const int32_t q[4] = {a, d, b, c};
+    const Vec3 P[4] = {A, D, B, C};
+    const int n = Halvings((P[1] - P[0]).norm(), max_edge);
+    const int m = Halvings((P[3] - P[0]).norm(), max_edge);
+    if (n != Halvings((P[2] - P[3]).norm(), max_edge) ||
+        m != Halvings((P[2] - P[1]).norm(), max_edge) || n * m == 1) {
+      continue;
+    }
+    planned += 2 * static_cast<size_t>(n) * static_cast<size_t>(m);
+    if (planned > max_faces) {
+      return ResourceExhaustedError("refine: more than " + std::to_string(max_faces) +
+                                    " triangles needed for edges of " + std::to_string(max_edge) +
+                                    " mm");
+    }
+    std::vector<int32_t> id((n + 1) * (m + 1));
+    for (int j = 0; j <= m; ++j) {
+      for (int i = 0; i <= n; ++i) {
+        const double u = static_cast<double>(i) / n, v = static_cast<double>(j) / m;
+        int32_t& x = id[j * (n + 1) + i];
+        if ((i == 0 || i == n) && (j == 0 || j == m)) {
+          x = q[i == 0 ? (j == 0 ? 0 : 3) : (j == 0 ? 1 : 2)];
+          continue;
+        }
+        x = static_cast<int32_t>(out.vertices.size());
+        out.vertices.push_back((1 - u) * (1 - v) * P[0] + u * (1 - v) * P[1] + u * v * P[2] +
+                               (1 - u) * v * P[3]);
+      }
+    }
+    for (int j = 0; j < m; ++j) {
+      for (int i = 0; i < n; ++i) {
+        const int32_t q00 = id[j * (n + 1) + i], q10 = id[j * (n + 1) + i + 1];
+        const int32_t q01 = id[(j + 1) * (n + 1) + i], q11 = id[(j + 1) * (n + 1) + i + 1];
+        const std::vector<Vec3>& V = out.vertices;
+        if ((V[q00] - V[q11]).norm() <= (V[q10] - V[q01]).norm()) {
+          out.faces.emplace_back(q00, q10, q11);
+          out.faces.emplace_back(q00, q11, q01);
+        } else {
+          out.faces.emplace_back(q00, q10, q01);
+          out.faces.emplace_back(q10, q11, q01);
+        }
+      }
+    }
+    used[f] = used[g] = 1;
+  }
+  for (size_t f = 0; f < in.faces.size(); ++f) {
+    if (!used[f]) out.faces.push_back(in.faces[f]);
+  }
+  return out;
+}
+
 }  // namespace
 
 StatusOr<TriangleMesh> RefineLongEdges(const TriangleMesh& in, double max_edge, size_t max_faces) {
   if (!(max_edge > 0)) return InvalidArgumentError("refine: max_edge must be > 0");
-  TriangleMesh m = in;
+  DELTAVOL_ASSIGN_OR_RETURN(TriangleMesh m, GridStrips(in, max_edge, max_faces));
+  const bool gridded = m.faces.size() != in.faces.size();
   for (int pass = 0; pass < 64; ++pass) {
     const MeshTopology topo = BuildTopology(m);
     std::vector<uint8_t> split(topo.edges.size(), 0);
@@ -85,7 +191,14 @@ StatusOr<TriangleMesh> RefineLongEdges(const TriangleMesh& in, double max_edge, 
       split[e] = (a - b).norm() > max_edge;
       splits += split[e];
     }
-    if (splits == 0) return m;
+    if (splits == 0) {
+      if (!gridded) return m;
+      // Grid points and split midpoints on the same sides: one vertex each.
+      WeldSettings ws;
+      ws.relative_tolerance = 1e-9;
+      DELTAVOL_ASSIGN_OR_RETURN(WeldResult w, WeldMesh(m, ws));
+      return std::move(w.mesh);
+    }
     SplitMarkedEdges(topo, split, &m);
     if (m.faces.size() > max_faces) {
       return ResourceExhaustedError("refine: more than " + std::to_string(max_faces) +

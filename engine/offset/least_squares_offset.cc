@@ -16,6 +16,8 @@ namespace {
 // Gauss-Newton steps of the one-sided fit (header); the active set settles in a few on the
 // generated cases, the cap bounds the time on pathological input.
 constexpr int kMaxOneSidedSteps = 30;
+// Rounds of projecting the points again onto the moved surface (LeastSquaresOffset).
+constexpr int kReprojections = 2;
 
 // Where a point sits over M_segmented: face (-1: nowhere), barycentrics, signed height (mm).
 struct Footprint {
@@ -96,7 +98,7 @@ std::vector<double> MembraneWeights(const TriangleMesh& m, const mesh::MeshTopol
 // The least-squares system: points (footprints, node weights) and the membrane.
 struct Fit {
   const TriangleMesh& m;
-  const std::vector<Footprint>& feet;
+  const std::vector<Footprint>& feet;  // (updated by the re-projections)
   const std::vector<std::array<double, 3>>& weights;
   const std::vector<int32_t>& unknown;  // #V -> unknown index, -1 for boundary nodes
   const mesh::MeshTopology& topo;
@@ -265,33 +267,76 @@ StatusOr<OffsetResult> LeastSquaresOffset(const mesh::Submesh& segment,
   std::vector<uint8_t> active(feet.size());
   for (size_t j = 0; j < feet.size(); ++j) active[j] = feet[j].face >= 0;
   DELTAVOL_ASSIGN_OR_RETURN(Eigen::VectorXd o, fit.Solve(active, &solver));
-  double objective = fit.OneSidedObjective(o);
   int steps = 0;
   bool settled = false;
-  for (; steps < kMaxOneSidedSteps && !settled; ++steps) {
-    size_t changed = 0;
-    for (size_t j = 0; j < feet.size(); ++j) {
-      if (feet[j].face < 0) continue;
-      const uint8_t below = fit.Height(o, j) < 0;
-      changed += below != active[j];
-      active[j] = below;
-    }
-    if (changed == 0) break;
-    DELTAVOL_ASSIGN_OR_RETURN(const Eigen::VectorXd target, fit.Solve(active, &solver));
-    settled = true;  // unless a step below lowers the objective noticeably
-    for (double step = 1; step >= 1.0 / 64; step /= 2) {
-      const Eigen::VectorXd trial = o + step * (target - o);
-      const double value = fit.OneSidedObjective(trial);
-      if (value < objective) {
-        settled = objective - value <= 1e-12 * objective;
-        o = trial;
-        objective = value;
-        break;
+  auto one_sided = [&]() -> Status {
+    double objective = fit.OneSidedObjective(o);
+    for (int k = 0; k < kMaxOneSidedSteps; ++k, ++steps) {
+      size_t changed = 0;
+      for (size_t j = 0; j < feet.size(); ++j) {
+        if (feet[j].face < 0) continue;
+        const uint8_t below = fit.Height(o, j) < 0;
+        changed += below != active[j];
+        active[j] = below;
       }
+      settled = changed == 0;
+      if (settled) return OkStatus();
+      DELTAVOL_ASSIGN_OR_RETURN(const Eigen::VectorXd target, fit.Solve(active, &solver));
+      settled = true;  // unless a step below lowers the objective noticeably
+      for (double step = 1; step >= 1.0 / 64; step /= 2) {
+        const Eigen::VectorXd trial = o + step * (target - o);
+        const double value = fit.OneSidedObjective(trial);
+        if (value < objective) {
+          settled = objective - value <= 1e-12 * objective;
+          o = trial;
+          objective = value;
+          break;
+        }
+      }
+      if (settled) return OkStatus();
     }
+    return OkStatus();
+  };
+  DELTAVOL_RETURN_IF_ERROR(one_sided());
+  // Along node normals, the model height is the first-order part of the moved surface's: the
+  // moved element (nodes at v + o n) is also shifted sideways by sum_k b_k o_k (n_k - (n_k .
+  // N_f) N_f), which on a curved part puts the surface micrometres off the model on a dent's
+  // steep wall, always deeper on a convex part (a 40 mm sphere: +0.2 % of a dent's volume).
+  // So the points are projected again onto the moved surface, their heights and weights taken
+  // there (point-to-plane, as in ICP), and the one-sided fit resumed from the offsets so far.
+  // Along a common direction the model is exact (a height field along it): no re-projection.
+  for (int round = 0; !common && round < kReprojections; ++round) {
+    TriangleMesh moved = m;
+    for (size_t v = 0; v < nv; ++v) {
+      if (unknown[v] >= 0) moved.vertices[v] += o[unknown[v]] * normals[v];
+    }
+    auto index = spatial::ClosestPointIndex::Build(moved);
+    if (!index.ok()) break;  // (a degenerate moved surface: the fit so far stands)
+    const std::vector<spatial::ClosestPoint> hits = (*index)->QueryBatch(points);
+    const std::vector<Vec3> moved_normals = mesh::FaceNormals(moved);
+    for (size_t j = 0; j < feet.size(); ++j) {
+      if (feet[j].face < 0 || !hits[j].found()) continue;
+      const int32_t f = hits[j].face;
+      feet[j].face = f;
+      feet[j].bary = hits[j].bary;
+      double h = 0;  // the moved surface's model height at the new footprint
+      for (int k = 0; k < 3; ++k) {
+        const int32_t v = m.faces[f][k];
+        weights[j][k] = hits[j].bary[k] * normals[v].dot(moved_normals[f]);
+        if (unknown[v] >= 0) h += weights[j][k] * o[unknown[v]];
+      }
+      feet[j].height = hits[j].signed_distance + h;  // above M_segmented, linearised here
+    }
+    DELTAVOL_RETURN_IF_ERROR(one_sided());
+  }
+  r.node_weight.assign(nv, 0.0);
+  for (size_t j = 0; j < feet.size(); ++j) {
+    if (feet[j].face < 0) continue;
+    const Tri& f = m.faces[feet[j].face];
+    for (int k = 0; k < 3; ++k) r.node_weight[f[k]] += feet[j].bary[k];
   }
   r.iterations = 1 + steps;
-  r.converged = steps < kMaxOneSidedSteps || settled;
+  r.converged = settled;
   for (size_t v = 0; v < nv; ++v) {
     if (unknown[v] < 0) continue;
     r.offsets[v] = o[unknown[v]];

@@ -25,6 +25,15 @@
 // objective decreases (so it cannot cycle), until that set stops changing (at most 30 steps;
 // OffsetResult::iterations counts the solves, converged is false if the cap was hit).
 //
+// Curved parts: offsets along the node normals n_k move an element sideways too (by
+// sum_k b_k o_k (n_k - (n_k . N_f) N_f)), so the height model above is the moved surface's
+// first-order part only; on a convex part the moved surface lies deeper than the model on a
+// dent's steep wall (+0.21 % of a dent in a 40 mm sphere with a nearly pure data fit). After
+// the fit, the points are projected again onto the moved surface (closest points through a
+// BVH), their heights and weights taken there, point-to-plane as in ICP (N_f then the moved
+// element's normal, d_j its signed distance plus the model height there), and the one-sided
+// fit resumes from the current offsets; two such rounds (-0.04 % on that dent).
+//
 // Across sharp edges (the paper's Fig. 21a limit) vertex normals fan out: on a 90-degree edge
 // the top face's nodes, moved down, and the front face's, moved in, sweep the same damaged
 // surface twice and the shell folds. Such a segment is offset along one common direction d

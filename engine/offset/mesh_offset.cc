@@ -158,4 +158,52 @@ size_t DropShallowPatches(const TriangleMesh& m, double min_depth_mm, OffsetResu
   return dropped;
 }
 
+size_t DropInsignificantNodes(const TriangleMesh& m, double sigma_mm, double sigmas,
+                              OffsetResult* off) {
+  const size_t nv = off->offsets.size();
+  if (!(sigma_mm > 0) || !(sigmas > 0) || off->node_weight.size() != nv ||
+      m.vertices.size() != nv || off->boundary.size() != nv) {
+    return 0;
+  }
+  std::vector<uint8_t> drop(nv, 0);
+  for (size_t v = 0; v < nv; ++v) {
+    const double noise = sigma_mm / std::sqrt(std::max(1.0, off->node_weight[v]));
+    drop[v] = off->offsets[v] < 0 && off->offsets[v] > -sigmas * noise;
+  }
+  // An interior edge whose two nodes end on the surface while both its elements keep a node
+  // below it would be shared by four faces of the shell (top and bottom meet along it): such
+  // an edge's dropped nodes keep their offsets, until no such edge is left.
+  const mesh::MeshTopology topo = mesh::BuildTopology(m);
+  auto below = [&](int32_t v) { return off->offsets[v] < 0 && !drop[v] && !off->boundary[v]; };
+  auto on_surface = [&](int32_t v) {
+    return drop[v] || off->boundary[v] || off->offsets[v] == 0;
+  };
+  for (bool again = true; again;) {
+    again = false;
+    for (size_t e = 0; e < topo.edges.size(); ++e) {
+      const auto [a, b] = topo.edges[e];
+      if ((!drop[a] && !drop[b]) || !on_surface(a) || !on_surface(b)) continue;
+      const auto faces = topo.edge_faces.row(static_cast<int32_t>(e));
+      if (faces.size() != 2) continue;
+      bool pinched = true;
+      for (int32_t f : faces) {
+        bool any = false;
+        for (int32_t v : m.faces[f]) any |= below(v);
+        pinched &= any;
+      }
+      if (!pinched) continue;
+      drop[a] = drop[b] = 0;
+      again = true;
+    }
+  }
+  size_t dropped = 0;
+  for (size_t v = 0; v < nv; ++v) {
+    if (!drop[v]) continue;
+    off->positions[v] = m.vertices[v];
+    off->offsets[v] = 0;
+    ++dropped;
+  }
+  return dropped;
+}
+
 }  // namespace deltavol::offset

@@ -35,6 +35,9 @@ struct OffsetSettings {
   // Least squares: a segment with a dihedral turn above this between adjacent faces is offset
   // along one common direction (least_squares_offset.h: CommonOffsetDirection); 0 = never.
   double sharp_edge_deg = 30;
+  // Least squares: nodes shallower than this many times their offset's noise go back on the
+  // CAD surface (DropInsignificantNodes); 0 = keep them.
+  double significance_sigmas = 2;
 };
 
 struct OffsetResult {
@@ -44,6 +47,9 @@ struct OffsetResult {
   int iterations = 0;
   double last_mean_move_mm = 0;
   bool converged = false;
+  // Least squares: #V the points' weight on each node (sum of their interpolation weights, ~
+  // the points in its elements shared by 3); empty for Algorithm 1.
+  std::vector<double> node_weight;
 };
 
 // Noise patches: puts back on the CAD surface every connected patch of nodes below it (offset
@@ -54,6 +60,19 @@ struct OffsetResult {
 // half. Patches are separated by nodes on or above the surface, so no patch that is kept
 // changes. Returns the number of nodes put back.
 size_t DropShallowPatches(const TriangleMesh& segment, double min_depth_mm, OffsetResult* offset);
+
+// Nodes indistinguishable from the CAD surface: puts back on it every node below it by less
+// than `sigmas` x its offset's noise, sigma_mm / sqrt(max(1, node_weight)) (sigma_mm: the
+// scan's noise). Inside a segment, the undamaged surface around a dent's rim is fitted with
+// offsets scattered around 0 and the cut at the surface keeps their negative half: a bias of
+// 0.4 x their noise over that band, which this removes but for a few percent (for 2 sigmas),
+// at the price of the last micrometres of depth at the rim (held-out generated parts: mean
+// error +0.074 % -> +0.060 %). Nodes whose edge to a node on the surface would be left with
+// both its elements below the surface keep their offsets: top and bottom of the shell would
+// meet along it (four faces on one edge). No-op without node weights (Algorithm 1). Returns
+// the number of nodes put back.
+size_t DropInsignificantNodes(const TriangleMesh& segment, double sigma_mm, double sigmas,
+                              OffsetResult* offset);
 
 // `normals`: #V unit offset directions (outward; e.g. the parent mesh's vertex normals).
 // `points`: the region's scan points in the mesh frame.

@@ -215,8 +215,11 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
       DELTAVOL_ASSIGN_OR_RETURN(off, offset::LeastSquaresOffset(sub, sub_normals, pts,
                                                                 {s.offset.smoothness}, along));
     }
-    // Patches of the fitted surface shallower than the high threshold are noise, as whole
-    // regions are below (the cut would keep their negative half).
+    // Nodes within their own noise of the CAD surface go back on it (the undamaged surface
+    // around a dent); then patches of the fitted surface shallower than the high threshold are
+    // noise, as whole regions are below (the cut would keep their negative half).
+    offset::DropInsignificantNodes(sub.mesh, seg.noise_sigma_mm, s.offset.significance_sigmas,
+                                   &off);
     offset::DropShallowPatches(sub.mesh, seg.high_threshold_mm, &off);
     volume::VolumeSettings vs = s.volume;
     vs.check_self_intersections = false;  // only for the regions kept, below

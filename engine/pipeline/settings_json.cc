@@ -78,6 +78,7 @@ void Visit(PipelineSettings& s, V& v) {
     v.Field("max_iterations", s.offset.max_iterations);
     v.Field("tolerance_mm", s.offset.tolerance_mm);
     v.Field("sharp_edge_deg", s.offset.sharp_edge_deg);
+    v.Field("significance_sigmas", s.offset.significance_sigmas);
   });
   v.Section("excess", [&] { v.Field("enabled", s.excess.enabled); });
   v.Section("volume", [&] {

@@ -84,6 +84,8 @@ Status ValidateSettings(const PipelineSettings& s) {
             "offset.max_iterations", "must be in [1, 100000]");
   c.NonNegative(s.offset.tolerance_mm, "offset.tolerance_mm");
   c.Between(s.offset.sharp_edge_deg, 0, 89, "offset.sharp_edge_deg", "must be in [0, 89]");
+  c.Between(s.offset.significance_sigmas, 0, 10, "offset.significance_sigmas",
+            "must be in [0, 10]");
   c.Require(s.threads >= 0 && s.threads <= 1024, "threads", "must be in [0, 1024] (0 = all cores)");
   return c.status();
 }

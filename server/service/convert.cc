@@ -105,6 +105,7 @@ StatusOr<pipeline::PipelineSettings> SettingsFromProto(const v1::PipelineSetting
   In(off.has_max_iterations(), off.max_iterations(), &s.offset.max_iterations);
   In(off.has_tolerance_mm(), off.tolerance_mm(), &s.offset.tolerance_mm);
   In(off.has_sharp_edge_deg(), off.sharp_edge_deg(), &s.offset.sharp_edge_deg);
+  In(off.has_significance_sigmas(), off.significance_sigmas(), &s.offset.significance_sigmas);
 
   In(p.excess().has_enabled(), p.excess().enabled(), &s.excess.enabled);
   In(p.volume().has_flatten_boundary(), p.volume().flatten_boundary(),
@@ -191,6 +192,7 @@ v1::PipelineSettings SettingsToProto(const pipeline::PipelineSettings& s) {
   off->set_max_iterations(s.offset.max_iterations);
   off->set_tolerance_mm(s.offset.tolerance_mm);
   off->set_sharp_edge_deg(s.offset.sharp_edge_deg);
+  off->set_significance_sigmas(s.offset.significance_sigmas);
 
   p.mutable_excess()->set_enabled(s.excess.enabled);
   p.mutable_volume()->set_flatten_boundary(s.volume.flatten_boundary);

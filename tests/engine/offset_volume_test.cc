@@ -9,6 +9,8 @@
 #include "mesh/topology.h"
 #include "offset/least_squares_offset.h"
 #include "offset/mesh_offset.h"
+#include "spatial/closest_point_index.h"
+#include "synth/synth.h"
 #include "support/shapes.h"
 #include "volume/delta_volume.h"
 
@@ -231,6 +233,95 @@ TEST(LeastSquaresOffset, SphericalCapDentMatchesItsClosedForm) {
   EXPECT_LT(dv.area_mm2, 1.1 * disc);
 }
 
+TEST(LeastSquaresOffset, ConicalDentsMatchTheirClosedForm) {
+  // Cones H = 1.5 mm deep (straight walls, a kink at the rim and at the apex) on 0.5 mm
+  // elements, noise-free points on a 0.1 mm grid: volume pi r0^2 H / 3. A wide one (r0 3 mm,
+  // slope 0.5) and a narrow pit (r0 1 mm, slope 1.5) that spans two elements: a membrane that
+  // let the nodes outside the rim float (acting only below the surface) lost 1.2 % of it.
+  for (const auto [r0, tolerance] : {std::pair{3.0, 5e-4}, std::pair{1.0, 3e-3}}) {
+    const double H = 1.5, side = 12;
+    const Vec3 apex(6.03, 5.98, -H);
+    const mesh::Submesh patch = FlatPatch(24, 0.5);
+    const std::vector<Vec3> normals(patch.mesh.vertices.size(), Vec3(0, 0, 1));
+    std::vector<Vec3> pts;
+    for (double y = 0.05; y < side; y += 0.1) {
+      for (double x = 0.05; x < side; x += 0.1) {
+        const double r = std::hypot(x - apex.x(), y - apex.y());
+        pts.emplace_back(x, y, -std::max(0.0, H * (1 - r / r0)));
+      }
+    }
+    const double truth = M_PI * r0 * r0 * H / 3;
+    const auto off = offset::LeastSquaresOffset(patch, normals, pts, {});
+    ASSERT_TRUE(off.ok()) << off.status().ToString();
+    EXPECT_TRUE(off->converged);
+    const auto dv = volume::BuildDeltaVolume(patch, *off, {});
+    EXPECT_TRUE(dv.valid());
+    EXPECT_NEAR(dv.volume_mm3, truth, tolerance * truth) << "r0 " << r0;
+    // No skirt: a node more than one element outside the rim stays on the surface.
+    for (size_t v = 0; v < patch.mesh.vertices.size(); ++v) {
+      const Vec3& p = patch.mesh.vertices[v];
+      if (std::hypot(p.x() - apex.x(), p.y() - apex.y()) > r0 + 0.5) {
+        EXPECT_GE(off->offsets[v], -1e-4) << p.transpose();
+      }
+    }
+  }
+}
+
+TEST(LeastSquaresOffset, DentInACurvedPartFitsTheMovedSurfaceNotItsLinearisation) {
+  // A ball (R 6 mm) pressed 1.5 mm into a 40 mm icosphere (edges ~0.7 mm), noise-free points on
+  // the damaged surface, a nearly pure data fit. Offsets along the diverging vertex normals also
+  // shift the moved elements sideways; fitted in the first-order model alone, the steep wall
+  // came out deeper than the points (+0.21 % here; -0.04 % with the points projected again onto
+  // the moved surface). Truth: the ball inside the mesh.
+  const double S = 20, R = 6, h = 1.5;
+  const TriangleMesh ref = testing::IcoSphere(Vec3::Zero(), S, 5);
+  const Vec3 n = Vec3(0.31, 0.17, 1).normalized();
+  const Vec3 centre = (S + R - h) * n;
+  const auto truth = synth::BallVolumeInMesh(ref, centre, R, n, 400);
+  ASSERT_TRUE(truth.ok());
+  std::vector<int32_t> faces;
+  for (size_t f = 0; f < ref.faces.size(); ++f) {
+    const Tri& t = ref.faces[f];
+    const Vec3 c = (ref.vertices[t[0]] + ref.vertices[t[1]] + ref.vertices[t[2]]) / 3;
+    if ((c - S * n).norm() < 5.5) faces.push_back(static_cast<int32_t>(f));
+  }
+  const mesh::Submesh patch = mesh::ExtractSubmesh(ref, faces);
+  const std::vector<Vec3> all_normals = mesh::VertexNormals(ref, mesh::BuildTopology(ref));
+  std::vector<Vec3> normals;
+  for (int32_t v : patch.parent_vertex) normals.push_back(all_normals[v]);
+  // Points: on the patch's faces outside the ball, and on the ball's surface inside the part.
+  std::vector<Vec3> pts;
+  for (const Tri& t : patch.mesh.faces) {
+    for (int i = 0; i < 8; ++i) {
+      for (int j = 0; i + j < 8; ++j) {
+        const double a = (i + 0.3) / 8.3, b = (j + 0.3) / 8.3;
+        const Vec3 p = (1 - a - b) * patch.mesh.vertices[t[0]] + a * patch.mesh.vertices[t[1]] +
+                       b * patch.mesh.vertices[t[2]];
+        if ((p - centre).norm() > R) pts.push_back(p);
+      }
+    }
+  }
+  auto index = spatial::ClosestPointIndex::Build(ref);
+  ASSERT_TRUE(index.ok());
+  const int kBall = 60000;  // Fibonacci points on the ball
+  for (int k = 0; k < kBall; ++k) {
+    const double z = 1 - (k + 0.5) * 2.0 / kBall, a = k * M_PI * (3 - std::sqrt(5.0));
+    const Vec3 p = centre + R * Vec3(std::sqrt(1 - z * z) * std::cos(a),
+                                     std::sqrt(1 - z * z) * std::sin(a), z);
+    if ((*index)->Query(p).signed_distance < 0) pts.push_back(p);
+  }
+  offset::LeastSquaresSettings ls;
+  ls.smoothness = 1e-4;  // the geometry, not the membrane, is under test
+  offset::OffsetResult a, b;
+  testing::WithThreads(1, [&] { a = *offset::LeastSquaresOffset(patch, normals, pts, ls); });
+  testing::WithThreads(4, [&] { b = *offset::LeastSquaresOffset(patch, normals, pts, ls); });
+  EXPECT_EQ(a.offsets, b.offsets);
+  EXPECT_TRUE(a.converged);
+  const auto dv = volume::BuildDeltaVolume(patch, a, {});
+  EXPECT_TRUE(dv.valid());
+  EXPECT_NEAR(dv.volume_mm3, *truth, 1e-3 * *truth);
+}
+
 TEST(DeltaVolume, FlatteningMovesBoundaryNodesWithinTheCadPlane) {
   const mesh::Submesh patch = FlatPatch(6, 0.5);
   const std::vector<Vec3> normals(patch.mesh.vertices.size(), Vec3(0, 0, 1));
@@ -353,6 +444,33 @@ TEST(RefineLongEdges, ConformingAndAreaPreserving) {
   EXPECT_NEAR(mesh::SurfaceArea(*r), mesh::SurfaceArea(box), 1e-9);
   EXPECT_FALSE(mesh::RefineLongEdges(box, 0).ok());
   EXPECT_EQ(mesh::RefineLongEdges(box, 0.01, 1000).status().code(), StatusCode::kResourceExhausted);
+}
+
+TEST(RefineLongEdges, CadStripsBecomeGridsWithoutSlivers) {
+  // A faceted cylinder as CAD exports it: the side of 52 mm x 1.7 mm strips (two triangles
+  // each, sharing their long diagonal), the caps fans. Strips become grids; the caps are split
+  // at midpoints; the two meet conformingly.
+  const TriangleMesh cyl = testing::Cylinder(10, 52, 36, 1);
+  auto r = mesh::RefineLongEdges(cyl, 1.86);
+  ASSERT_TRUE(r.ok());
+  EXPECT_LE(mesh::MaxEdgeLength(*r), 1.86);
+  EXPECT_TRUE(mesh::IsWatertight(mesh::BuildTopology(*r)));
+  EXPECT_NEAR(mesh::SignedVolume(*r), mesh::SignedVolume(cyl), 1e-8);
+  EXPECT_NEAR(mesh::SurfaceArea(*r), mesh::SurfaceArea(cyl), 1e-8);
+  const std::vector<Vec3> fn = mesh::FaceNormals(*r);
+  double side_min_edge = 1e9;
+  size_t side_faces = 0;
+  for (size_t f = 0; f < r->faces.size(); ++f) {
+    if (std::abs(fn[f].z()) > 0.5) continue;  // a cap face
+    ++side_faces;
+    for (int k = 0; k < 3; ++k) {
+      side_min_edge = std::min(
+          side_min_edge, (r->vertices[r->faces[f][k]] - r->vertices[r->faces[f][(k + 1) % 3]]).norm());
+    }
+  }
+  // 36 strips of 32 x 2 cells (halvings of 52 mm and of 1.74 mm), two triangles per cell.
+  EXPECT_EQ(side_faces, 36u * 32 * 2 * 2);
+  EXPECT_GT(side_min_edge, 0.8);  // split at midpoints instead: edges down to ~0.03 mm
 }
 
 }  // namespace
@@ -577,6 +695,53 @@ TEST(DropShallowPatches, OnlyPatchesShallowerThanTheFloorGoBackOnTheSurface) {
   EXPECT_EQ(off.offsets[2 * 9 + 3], -0.02);
   EXPECT_EQ(off.offsets[6 * 9 + 4], 0.02);  // above the surface: not a patch
   EXPECT_EQ(offset::DropShallowPatches(patch.mesh, 0, &off), 0u);  // disabled
+}
+
+TEST(DropInsignificantNodes, NoiseLevelNodesGoBackButNeverPinchTheShell) {
+  // 9 x 9 nodes (spacing 0.5, boundary ring fixed), internal nodes 0.5 mm deep except column
+  // i = 1 (next to the boundary) and two neighbours inside, (3, 4) and (4, 4), 1 um deep. Noise
+  // 0.02 mm, each node holding 4 points: 2 sigma of an offset = 0.02 mm.
+  const mesh::Submesh patch = FlatPatch(8, 0.5);
+  offset::OffsetResult off;
+  const mesh::MeshTopology topo = mesh::BuildTopology(patch.mesh);
+  off.boundary = topo.boundary_vertex;
+  off.positions = patch.mesh.vertices;
+  off.offsets.assign(81, 0.0);
+  off.node_weight.assign(81, 4.0);
+  auto set = [&](int i, int j, double o) {
+    off.offsets[j * 9 + i] = o;
+    off.positions[j * 9 + i].z() = o;
+  };
+  for (int j = 1; j < 8; ++j) {
+    for (int i = 1; i < 8; ++i) set(i, j, i == 1 ? -0.001 : -0.5);
+  }
+  set(3, 4, -0.001);
+  set(4, 4, -0.001);
+  // Both inner nodes on the surface would leave their edge to four faces of the shell.
+  offset::OffsetResult pinched = off;
+  pinched.offsets[4 * 9 + 3] = pinched.offsets[4 * 9 + 4] = 0;
+  EXPECT_FALSE(volume::BuildDeltaVolume(patch, pinched, {}).closed);
+
+  const double before = volume::BuildDeltaVolume(patch, off, {}).volume_mm3;
+  EXPECT_EQ(offset::DropInsignificantNodes(patch.mesh, 0.02, 2, &off), 7u);  // column 1
+  for (int j = 1; j < 8; ++j) {
+    EXPECT_EQ(off.offsets[j * 9 + 1], 0.0);
+    EXPECT_EQ(off.positions[j * 9 + 1], patch.mesh.vertices[j * 9 + 1]);
+  }
+  EXPECT_EQ(off.offsets[4 * 9 + 3], -0.001);
+  EXPECT_EQ(off.offsets[4 * 9 + 4], -0.001);
+  const auto dv = volume::BuildDeltaVolume(patch, off, {});
+  EXPECT_TRUE(dv.valid());
+  EXPECT_LT(dv.volume_mm3, before);
+  // More points per node: less noise, nothing is insignificant; no weights (Algorithm 1) or
+  // sigmas = 0: disabled.
+  offset::OffsetResult dense = pinched;
+  dense.offsets[4 * 9 + 3] = dense.offsets[4 * 9 + 4] = -0.001;
+  dense.node_weight.assign(81, 1e4);
+  EXPECT_EQ(offset::DropInsignificantNodes(patch.mesh, 0.02, 2, &dense), 0u);
+  dense.node_weight.clear();
+  EXPECT_EQ(offset::DropInsignificantNodes(patch.mesh, 0.02, 2, &dense), 0u);
+  EXPECT_EQ(offset::DropInsignificantNodes(patch.mesh, 0.02, 0, &off), 0u);
 }
 
 }  // namespace
