@@ -1,5 +1,5 @@
 cmake_minimum_required(VERSION 3.25)
-project(deltavol VERSION 0.2.0 LANGUAGES CXX)
+project(deltavol VERSION 0.3.0 LANGUAGES CXX)
 
 # Project-wide language level is set per target (cxx_std_20); no global flags here.
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)

@@ -31,8 +31,9 @@ namespace deltavol::pipeline {
 
 // In report.json and in the result cache's key: bumped whenever the same inputs and settings
 // give other results (0.2.0: one-sided offset fit, shells cut at the CAD surface, area-weighted
-// membrane, pinch edges split).
-inline constexpr const char* kPipelineVersion = "0.2.0";
+// membrane, pinch edges split; 0.3.0: segments with long CAD triangles refined, points projected
+// again onto the moved surface, noise-level nodes put back on the CAD surface).
+inline constexpr const char* kPipelineVersion = "0.3.0";
 
 // Every stage's settings; maps 1:1 to the settings JSON (settings_json.h) and to the proto.
 struct PipelineSettings {
