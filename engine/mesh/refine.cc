@@ -71,6 +71,12 @@ void SplitMarkedEdges(const MeshTopology& topo, const std::vector<uint8_t>& spli
   m->faces = std::move(faces);
 }
 
+Status TooManyFaces(size_t max_faces, double max_edge) {
+  return ResourceExhaustedError("refine: more than " + std::to_string(max_faces) +
+                                " triangles needed for edges of " + std::to_string(max_edge) +
+                                " mm");
+}
+
 // 2^k: the number of pieces midpoint splits cut an edge of length `len` into.
 int Halvings(double len, double max_edge) {
   int n = 1;
@@ -135,9 +141,7 @@ StatusOr<TriangleMesh> GridStrips(const TriangleMesh& in, double max_edge, size_
     }
     planned += 2 * static_cast<size_t>(n) * static_cast<size_t>(m);
     if (planned > max_faces) {
-      return ResourceExhaustedError("refine: more than " + std::to_string(max_faces) +
-                                    " triangles needed for edges of " + std::to_string(max_edge) +
-                                    " mm");
+      return TooManyFaces(max_faces, max_edge);
     }
     std::vector<int32_t> id((n + 1) * (m + 1));
     for (int j = 0; j <= m; ++j) {
@@ -201,9 +205,7 @@ StatusOr<TriangleMesh> RefineLongEdges(const TriangleMesh& in, double max_edge, 
     }
     SplitMarkedEdges(topo, split, &m);
     if (m.faces.size() > max_faces) {
-      return ResourceExhaustedError("refine: more than " + std::to_string(max_faces) +
-                                    " triangles needed for edges of " + std::to_string(max_edge) +
-                                    " mm");
+      return TooManyFaces(max_faces, max_edge);
     }
   }
   return m;
