@@ -28,12 +28,12 @@ deltavol_engine_library(mesh
 # Embree is a PRIVATE dependency: no public header includes it.
 deltavol_engine_library(spatial
   SOURCES spatial/point_triangle.cc spatial/morton.cc spatial/closest_point_index.cc spatial/deviation.cc
-          spatial/point_kdtree.cc spatial/ray_caster.cc
+          spatial/point_kdtree.cc spatial/ray_caster.cc spatial/point_grid.cc
   PUBLIC deltavol::mesh
   PRIVATE embree nanoflann::nanoflann)
 
 deltavol_engine_library(preprocess
-  SOURCES preprocess/outlier_removal.cc preprocess/mesh_sampling.cc
+  SOURCES preprocess/outlier_removal.cc preprocess/mesh_sampling.cc preprocess/point_normals.cc
   PUBLIC deltavol::spatial)
 
 deltavol_engine_library(registration
@@ -49,8 +49,8 @@ deltavol_engine_library(offset
   PUBLIC deltavol::spatial)
 
 deltavol_engine_library(volume
-  SOURCES volume/delta_volume.cc
-  PUBLIC deltavol::offset deltavol::spatial)
+  SOURCES volume/delta_volume.cc volume/scan_shell.cc
+  PUBLIC deltavol::offset deltavol::spatial deltavol::preprocess)
 
 deltavol_engine_library(pipeline
   SOURCES pipeline/pipeline.cc pipeline/settings_json.cc pipeline/report.cc pipeline/validate.cc

@@ -166,6 +166,24 @@ void ClipAtSurface(const TriangleMesh& m0, const std::vector<Vec3>& top, OffsetF
 
 }  // namespace
 
+Vec3 VolumeCentroid(const TriangleMesh& shell) {
+  if (shell.faces.empty()) return Vec3::Zero();
+  // Tetrahedra against a vertex of the shell.
+  const Vec3 o = shell.vertices[0];
+  double vol6 = 0;
+  Vec3 acc = Vec3::Zero();
+  for (const Tri& f : shell.faces) {
+    const Vec3 a = shell.vertices[f[0]] - o, b = shell.vertices[f[1]] - o,
+               c = shell.vertices[f[2]] - o;
+    const double v6 = a.dot(b.cross(c));
+    vol6 += v6;
+    acc += v6 * (a + b + c) / 4.0;
+  }
+  if (vol6 != 0) return o + acc / vol6;
+  const Aabb box = ComputeAabb(shell.vertices);
+  return 0.5 * (box.min + box.max);
+}
+
 DeltaVolume BuildDeltaVolume(const mesh::Submesh& segment, const offset::OffsetResult& off,
                              const VolumeSettings& settings) {
   const TriangleMesh& m0 = segment.mesh;
@@ -221,18 +239,7 @@ DeltaVolume BuildDeltaVolume(const mesh::Submesh& segment, const offset::OffsetR
   dv.mean_depth_mm = dv.area_mm2 > 0 ? dv.volume_mm3 / dv.area_mm2 : 0;
   if (dv.shell.faces.empty()) return dv;  // nothing below the CAD surface
   dv.bbox = ComputeAabb(dv.shell.vertices);
-  // Volume centroid: tetrahedra against a vertex of the shell.
-  const Vec3 o = dv.shell.vertices[0];
-  double vol6 = 0;
-  Vec3 acc = Vec3::Zero();
-  for (const Tri& f : dv.shell.faces) {
-    const Vec3 a = dv.shell.vertices[f[0]] - o, b = dv.shell.vertices[f[1]] - o,
-               c = dv.shell.vertices[f[2]] - o;
-    const double v6 = a.dot(b.cross(c));
-    vol6 += v6;
-    acc += v6 * (a + b + c) / 4.0;
-  }
-  dv.centroid = vol6 != 0 ? Vec3(o + acc / vol6) : Vec3(0.5 * (dv.bbox.min + dv.bbox.max));
+  dv.centroid = VolumeCentroid(dv.shell);
   dv.closed = mesh::IsWatertight(mesh::BuildTopology(dv.shell));
   if (settings.check_self_intersections) dv.self_intersections = CountSelfIntersections(dv.shell);
   return dv;

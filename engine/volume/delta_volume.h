@@ -52,6 +52,9 @@ struct DeltaVolume {
 // failing the edge check).
 uint64_t CountSelfIntersections(const TriangleMesh& shell);
 
+// Volume centroid of a closed, outward mesh (the box centre when its volume is zero).
+Vec3 VolumeCentroid(const TriangleMesh& shell);
+
 DeltaVolume BuildDeltaVolume(const mesh::Submesh& segment, const offset::OffsetResult& offset,
                              const VolumeSettings& settings);
 

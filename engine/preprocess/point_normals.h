@@ -1,0 +1,46 @@
+// Oriented normals of scan points: PCA over a fixed-radius neighbourhood, oriented by the CAD
+// and propagated over the neighbourhood graph (Hoppe et al. 1992: the orientation spreads along
+// the pairs whose normals agree best first, a maximum spanning tree grown with Prim's method).
+//
+// Seeds: points whose PCA normal lies within acos(seed_cos) of the CAD normal at the point's
+// closest point (`cad_normals`, unit, or zero where the CAD gives no hint), or of its opposite;
+// they take the CAD's side. A region's floor and rim are seeds; a vertical wall (normal at right
+// angles to the CAD face it projects onto) takes its orientation from them through the graph.
+//
+// Shapes: points, cad_normals: #P (mesh frame, mm). Deterministic for any thread count.
+#pragma once
+
+#include <cstdint>
+#include <span>
+#include <vector>
+
+#include "common/geometry.h"
+#include "common/status.h"
+
+namespace deltavol::preprocess {
+
+struct NormalSettings {
+  double radius_mm = 0.4;      // PCA neighbourhood; at least ~5-6 noise sigmas and 2 spacings
+  uint32_t min_neighbours = 6; // fewer (itself included): no normal
+  double seed_cos = 0.9;       // |n . n_cad| above this seeds the orientation
+  // A point whose neighbourhood is not flat (smallest over middle eigenvalue above this) has no
+  // reliable normal: an edge or corner of the scanned surface, or an outlier cluster.
+  double max_flatness = 0.5;
+};
+
+struct OrientedNormals {
+  std::vector<Vec3> normals;   // #P, unit; zero where valid[i] == 0
+  std::vector<uint8_t> valid;  // #P
+  uint64_t too_few_neighbours = 0;
+  uint64_t not_flat = 0;
+  uint64_t unreached = 0;      // with a normal, but in no graph component holding a seed
+  uint64_t seeds = 0;
+};
+
+// INVALID_ARGUMENT when the spans differ in size or the radius is not positive;
+// RESOURCE_EXHAUSTED when the radius is far below the points' extent (grid limit).
+StatusOr<OrientedNormals> EstimateOrientedNormals(std::span<const Vec3> points,
+                                                  std::span<const Vec3> cad_normals,
+                                                  const NormalSettings& settings);
+
+}  // namespace deltavol::preprocess

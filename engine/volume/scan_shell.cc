@@ -1,0 +1,583 @@
+#include "volume/scan_shell.h"
+
+#include <algorithm>
+#include <array>
+#include <cmath>
+#include <numeric>
+
+#include <tbb/parallel_for.h>
+
+#include "mesh/analysis.h"
+#include "mesh/topology.h"
+#include "preprocess/point_normals.h"
+#include "spatial/closest_point_index.h"
+#include "spatial/point_grid.h"
+#include "spatial/point_kdtree.h"
+
+namespace deltavol::volume {
+namespace {
+
+// Node states of the scan field.
+enum : uint8_t { kFar = 0, kBand = 1, kUnknown = 2 };
+
+// The seven positive offsets of the Freudenthal/Kuhn triangulation: every tetrahedron edge joins
+// a node v to v + e, e in {0,1}^3 \ {0}.
+constexpr int kKuhn[7][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}, {1, 1, 0},
+                             {1, 0, 1}, {0, 1, 1}, {1, 1, 1}};
+// The six tetrahedra of a cube: corner bits (x = 1, y = 2, z = 4) along the six axis orders.
+constexpr int kTets[6][4] = {{0, 1, 3, 7}, {0, 1, 5, 7}, {0, 2, 3, 7},
+                             {0, 2, 6, 7}, {0, 4, 5, 7}, {0, 4, 6, 7}};
+
+struct Grid {
+  Vec3 origin = Vec3::Zero();
+  double h = 1;
+  int n[3] = {0, 0, 0};
+  int64_t size() const { return int64_t{n[0]} * n[1] * n[2]; }
+  int64_t Index(int x, int y, int z) const { return (int64_t{z} * n[1] + y) * n[0] + x; }
+  Vec3 Node(int x, int y, int z) const { return origin + h * Vec3(x, y, z); }
+  Vec3 Node(int64_t i) const {
+    const int x = static_cast<int>(i % n[0]);
+    const int y = static_cast<int>((i / n[0]) % n[1]);
+    const int z = static_cast<int>(i / (int64_t{n[0]} * n[1]));
+    return Node(x, y, z);
+  }
+  bool OnFace(int x, int y, int z) const {
+    return x == 0 || y == 0 || z == 0 || x == n[0] - 1 || y == n[1] - 1 || z == n[2] - 1;
+  }
+};
+
+struct UnionFind {
+  std::vector<int64_t> parent;
+  int64_t Find(int64_t a) {
+    while (parent[a] != a) a = parent[a] = parent[parent[a]];
+    return a;
+  }
+  void Union(int64_t a, int64_t b) {
+    a = Find(a), b = Find(b);
+    if (a != b) parent[std::max(a, b)] = std::min(a, b);  // the smaller index is the root
+  }
+};
+
+// f_cad on every node: exact within a few voxels of the CAD surface, elsewhere a bound of the
+// right sign. Blocks of nodes whose centre lies farther from the surface than the block's
+// half-diagonal plus 2 sqrt(3) h have one sign (the signed distance is 1-Lipschitz); they get
+// +-(|d| - half-diagonal), at least 2 sqrt(3) h in magnitude, so no node next to the zero set of
+// g is approximated. Others split into octants down to single nodes.
+Status EvaluateCad(const spatial::ClosestPointIndex& cad, const Grid& g, std::vector<float>* f,
+                   const CancelToken* cancel) {
+  struct Block {
+    int lo[3];
+    int size;
+  };
+  std::vector<Block> level;
+  constexpr int kTop = 8;
+  for (int z = 0; z < g.n[2]; z += kTop) {
+    for (int y = 0; y < g.n[1]; y += kTop) {
+      for (int x = 0; x < g.n[0]; x += kTop) level.push_back({{x, y, z}, kTop});
+    }
+  }
+  const double margin = 2 * std::sqrt(3.0) * g.h;
+  std::vector<Vec3> centres;
+  std::vector<spatial::ClosestPoint> hits;
+  while (!level.empty()) {
+    if (cancel && cancel->cancelled()) return CancelledError("job cancelled");
+    centres.resize(level.size());
+    std::vector<double> half(level.size());
+    for (size_t b = 0; b < level.size(); ++b) {
+      Vec3 lo, hi;
+      for (int a = 0; a < 3; ++a) {
+        const int last = std::min(level[b].lo[a] + level[b].size, g.n[a]) - 1;
+        lo[a] = level[b].lo[a];
+        hi[a] = last;
+      }
+      centres[b] = g.origin + g.h * 0.5 * (lo + hi);
+      half[b] = 0.5 * g.h * (hi - lo).norm();
+    }
+    cad.QueryBatch(centres, {}, &hits);
+    std::vector<Block> next;
+    for (size_t b = 0; b < level.size(); ++b) {
+      const Block& bl = level[b];
+      const double d = hits[b].signed_distance;
+      const bool single = bl.size == 1;
+      if (single || std::abs(d) > half[b] + margin) {
+        const float v = single ? static_cast<float>(d)
+                               : static_cast<float>(std::copysign(std::abs(d) - half[b], d));
+        for (int z = bl.lo[2]; z < std::min(bl.lo[2] + bl.size, g.n[2]); ++z) {
+          for (int y = bl.lo[1]; y < std::min(bl.lo[1] + bl.size, g.n[1]); ++y) {
+            for (int x = bl.lo[0]; x < std::min(bl.lo[0] + bl.size, g.n[0]); ++x) {
+              (*f)[g.Index(x, y, z)] = v;
+            }
+          }
+        }
+        continue;
+      }
+      const int s = bl.size / 2;
+      for (int c = 0; c < 8; ++c) {
+        const int lo[3] = {bl.lo[0] + (c & 1 ? s : 0), bl.lo[1] + (c & 2 ? s : 0),
+                           bl.lo[2] + (c & 4 ? s : 0)};
+        if (lo[0] < g.n[0] && lo[1] < g.n[1] && lo[2] < g.n[2]) {
+          next.push_back({{lo[0], lo[1], lo[2]}, s});
+        }
+      }
+    }
+    level.swap(next);
+  }
+  return OkStatus();
+}
+
+// Scan band: nodes within 1.5 h of an oriented point (where f_cad < sqrt(3) h; elsewhere g is
+// f_cad and the scan is not needed).
+void MarkBand(const Grid& g, std::span<const Vec3> pts, const std::vector<float>& f_cad,
+              std::vector<uint8_t>* state) {
+  const double r = 1.5 * g.h, r2 = r * r;
+  const float need = static_cast<float>(std::sqrt(3.0) * g.h);
+  for (const Vec3& p : pts) {
+    const Vec3 q = (p - g.origin) / g.h;
+    int lo[3], hi[3];
+    for (int a = 0; a < 3; ++a) {
+      lo[a] = std::max(0, static_cast<int>(std::ceil(q[a] - 1.5)));
+      hi[a] = std::min(g.n[a] - 1, static_cast<int>(std::floor(q[a] + 1.5)));
+    }
+    for (int z = lo[2]; z <= hi[2]; ++z) {
+      for (int y = lo[1]; y <= hi[1]; ++y) {
+        for (int x = lo[0]; x <= hi[0]; ++x) {
+          const int64_t i = g.Index(x, y, z);
+          if (f_cad[i] < need && (g.Node(x, y, z) - p).squaredNorm() <= r2) (*state)[i] = kBand;
+        }
+      }
+    }
+  }
+}
+
+// IMLS value at x (Kolluri 2008) from the oriented points whose normal agrees with the nearest
+// one's; false when no point lies within the kernel radius.
+bool Imls(const spatial::PointGrid& grid, std::span<const Vec3> pts, std::span<const Vec3> nrm,
+          const Vec3& x, double radius, double* value) {
+  const double inv_r2 = 1.0 / (radius * radius);
+  int32_t nearest = -1;
+  double best = std::numeric_limits<double>::infinity();
+  grid.ForEachWithin(x, radius, [&](uint32_t i, double d2) {
+    if (d2 < best) best = d2, nearest = static_cast<int32_t>(i);
+  });
+  if (nearest < 0) return false;
+  const Vec3 ref = nrm[nearest];
+  double sw = 0, sf = 0;
+  grid.ForEachWithin(x, radius, [&](uint32_t i, double d2) {
+    if (nrm[i].dot(ref) < 0.5) return;
+    const double t = 1 - d2 * inv_r2;
+    const double w = t * t * t;
+    sw += w;
+    sf += w * nrm[i].dot(x - pts[i]);
+  });
+  if (!(sw > 1e-6)) return false;
+  *value = sf / sw;
+  return true;
+}
+
+// The scan within snap of the CAD surface is the CAD surface; blended to the scan by 2 snap.
+float Snap(float f_scan, float f_cad, double snap) {
+  const double e = static_cast<double>(f_scan) - f_cad;
+  const double t = snap > 0 ? std::clamp((std::abs(e) - snap) / snap, 0.0, 1.0) : 1.0;
+  const double s = t * t * (3 - 2 * t);
+  return static_cast<float>(f_cad + s * e);
+}
+
+// Signs of the unknown nodes (inside the CAD, off the band): per 6-connected component, the sign
+// its band neighbours agree on; a component whose neighbours disagree (more than 2 % the other
+// way) lies behind a hole in the scan: each of its nodes takes the side of its nearest oriented
+// point. Returns the number of such nodes.
+uint64_t FillUnknown(const Grid& g, std::vector<uint8_t>* state, std::vector<float>* f_scan,
+                     const spatial::PointKdTree& tree, std::span<const Vec3> pts,
+                     std::span<const Vec3> nrm) {
+  const int64_t N = g.size();
+  std::vector<int32_t> comp(N, -1);
+  std::vector<int64_t> stack, members;
+  uint64_t conflicted = 0;
+  const int64_t step[3] = {1, g.n[0], int64_t{g.n[0]} * g.n[1]};
+  const float far_value = static_cast<float>(1.5 * g.h);
+  int32_t next_id = 0;
+  for (int64_t seed = 0; seed < N; ++seed) {
+    if ((*state)[seed] != kUnknown || comp[seed] >= 0) continue;
+    const int32_t id = next_id++;
+    members.clear();
+    stack.assign(1, seed);
+    comp[seed] = id;
+    uint64_t pos = 0, neg = 0;
+    while (!stack.empty()) {
+      const int64_t i = stack.back();
+      stack.pop_back();
+      members.push_back(i);
+      const int c[3] = {static_cast<int>(i % g.n[0]), static_cast<int>((i / g.n[0]) % g.n[1]),
+                        static_cast<int>(i / step[2])};
+      for (int a = 0; a < 3; ++a) {
+        for (int dir = -1; dir <= 1; dir += 2) {
+          const int ca = c[a] + dir;
+          if (ca < 0 || ca >= g.n[a]) continue;
+          const int64_t j = i + dir * step[a];
+          if ((*state)[j] == kBand) {
+            ((*f_scan)[j] > 0 ? pos : neg) += 1;
+          } else if ((*state)[j] == kUnknown && comp[j] < 0) {
+            comp[j] = id;
+            stack.push_back(j);
+          }
+        }
+      }
+    }
+    const uint64_t minority = std::min(pos, neg), total = pos + neg;
+    if (total > 0 && minority * 50 <= total) {
+      const float v = pos >= neg ? far_value : -far_value;
+      for (int64_t i : members) (*f_scan)[i] = v;
+      continue;
+    }
+    // Behind a hole (or touching no band at all): the nearest oriented point decides.
+    conflicted += members.size();
+    std::vector<float> values(members.size());
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, members.size(), 1024), [&](const auto& r) {
+      for (size_t k = r.begin(); k < r.end(); ++k) {
+        const Vec3 x = g.Node(members[k]);
+        double d2 = 0;
+        const int32_t p = tree.Nearest(x, &d2);
+        values[k] = p >= 0 && nrm[p].dot(x - pts[p]) < 0 ? -far_value : far_value;
+      }
+    });
+    for (size_t k = 0; k < members.size(); ++k) (*f_scan)[members[k]] = values[k];
+  }
+  return conflicted;
+}
+
+struct Crossing {
+  uint64_t key;     // lo node * N + hi node
+  uint8_t on_cad;   // f_cad is the active side of g at the crossing
+};
+
+}  // namespace
+
+StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
+                                          std::span<const Vec3> scan_points,
+                                          const ScanShellInput& in, const ScanShellSettings& s,
+                                          const CancelToken* cancel) {
+  auto cancelled = [&] { return cancel && cancel->cancelled(); };
+  if (in.box.empty()) return InvalidArgumentError("scan construction: empty region box");
+  if (!(in.spacing_mm > 0) || !std::isfinite(in.spacing_mm)) {
+    return InvalidArgumentError("scan construction: the point spacing must be positive");
+  }
+  if (in.seeds.empty()) return FailedPreconditionError("scan construction: no damaged point");
+  ScanShellResult out;
+  const double sigma = std::max(in.noise_sigma_mm, 0.0);
+  const double spacing = in.spacing_mm;
+  const double kernel = std::max(s.kernel_factor * spacing, 4 * sigma);
+  const double normal_r = std::max(s.normal_factor * spacing, 6 * sigma);
+  double h = std::max(s.voxel_factor * spacing, s.min_voxel_mm);
+
+  // Grid box: the damage grown by the kernel and a few voxels, so its faces lie on undamaged
+  // surface (or in the air) where the delta is empty.
+  Grid g;
+  for (int attempt = 0;; ++attempt) {
+    const double margin = 2 * kernel + 4 * h;
+    const Vec3 lo = in.box.min - Vec3::Constant(margin), hi = in.box.max + Vec3::Constant(margin);
+    uint64_t nodes = 1;
+    for (int a = 0; a < 3; ++a) {
+      g.n[a] = static_cast<int>(std::ceil((hi[a] - lo[a]) / h)) + 1;
+      nodes *= static_cast<uint64_t>(g.n[a]);
+    }
+    g.origin = lo;
+    g.h = h;
+    if (nodes <= s.max_grid_nodes) break;
+    if (attempt >= 8) {
+      return ResourceExhaustedError("scan construction: the region needs more than " +
+                                    std::to_string(s.max_grid_nodes) + " grid nodes");
+    }
+    const double grow = std::cbrt(static_cast<double>(nodes) / s.max_grid_nodes) * 1.02;
+    out.notes.push_back("grid step grown from " + std::to_string(h) + " to " +
+                        std::to_string(h * grow) + " mm to stay within max_grid_nodes");
+    h *= grow;
+  }
+  out.voxel_mm = g.h;
+  out.grid_nodes = static_cast<uint64_t>(g.size());
+
+  // Points around the grid (the kernel and the normals need their neighbours).
+  const double reach = kernel + normal_r;
+  std::vector<Vec3> pts;
+  const Vec3 plo = g.origin - Vec3::Constant(reach);
+  const Vec3 phi = g.origin + g.h * Vec3(g.n[0] - 1, g.n[1] - 1, g.n[2] - 1) + Vec3::Constant(reach);
+  for (const Vec3& p : scan_points) {
+    if ((p.array() >= plo.array()).all() && (p.array() <= phi.array()).all()) pts.push_back(p);
+  }
+  out.points_in_box = pts.size();
+  std::vector<Vec3> cad_n(pts.size(), Vec3::Zero());
+  {
+    const std::vector<spatial::ClosestPoint> hits = cad.QueryBatch(pts);
+    const TriangleMesh& m = cad.mesh();
+    for (size_t i = 0; i < pts.size(); ++i) {
+      if (!hits[i].found()) continue;
+      const Tri& t = m.faces[hits[i].face];
+      cad_n[i] = (m.vertices[t[1]] - m.vertices[t[0]])
+                     .cross(m.vertices[t[2]] - m.vertices[t[0]])
+                     .normalized();
+    }
+  }
+  if (cancelled()) return CancelledError("job cancelled");
+  preprocess::NormalSettings ns;
+  ns.radius_mm = normal_r;
+  DELTAVOL_ASSIGN_OR_RETURN(auto normals, preprocess::EstimateOrientedNormals(pts, cad_n, ns));
+  std::vector<Vec3> opts, onrm;
+  for (size_t i = 0; i < pts.size(); ++i) {
+    if (normals.valid[i]) {
+      opts.push_back(pts[i]);
+      onrm.push_back(normals.normals[i]);
+    }
+  }
+  out.points_used = opts.size();
+  out.unoriented_points = pts.size() - opts.size();
+  if (opts.size() < s.min_points) {
+    return FailedPreconditionError(
+        "scan construction: " + std::to_string(opts.size()) + " oriented scan points around the "
+        "region (" + std::to_string(pts.size()) + " in its box), at least " +
+        std::to_string(s.min_points) + " needed to reconstruct its surface");
+  }
+  if (cancelled()) return CancelledError("job cancelled");
+
+  // f_cad everywhere (bounded far from the surface), f_scan on the band, signs filled off it.
+  const int64_t N = g.size();
+  std::vector<float> f_cad(N), f_scan(N, 0);
+  DELTAVOL_RETURN_IF_ERROR(EvaluateCad(cad, g, &f_cad, cancel));
+  std::vector<uint8_t> state(N, kFar);
+  MarkBand(g, opts, f_cad, &state);
+  DELTAVOL_ASSIGN_OR_RETURN(auto kgrid, spatial::PointGrid::Build(opts, kernel));
+  const float need = static_cast<float>(std::sqrt(3.0) * g.h);
+  const double snap = s.snap_sigmas * sigma;
+  tbb::parallel_for(tbb::blocked_range<int64_t>(0, N, 4096), [&](const auto& r) {
+    for (int64_t i = r.begin(); i < r.end(); ++i) {
+      if (state[i] == kBand) {
+        double v = 0;
+        if (Imls(kgrid, opts, onrm, g.Node(i), kernel, &v)) {
+          f_scan[i] = Snap(static_cast<float>(v), f_cad[i], snap);
+        } else {
+          state[i] = kUnknown;
+        }
+      } else if (f_cad[i] < need) {
+        state[i] = kUnknown;
+      }
+    }
+  });
+  if (cancelled()) return CancelledError("job cancelled");
+  {
+    spatial::PointKdTree tree(opts);
+    out.conflicted_nodes = FillUnknown(g, &state, &f_scan, tree, opts, onrm);
+  }
+  if (cancelled()) return CancelledError("job cancelled");
+
+  // g = max(f_cad, side) < 0 inside the delta, side = -f_scan (f_cad where the scan is not
+  // needed); the grid's faces are outside.
+  std::vector<float> gv(N), side(N);
+  tbb::parallel_for(tbb::blocked_range<int64_t>(0, N, 4096), [&](const auto& r) {
+    for (int64_t i = r.begin(); i < r.end(); ++i) {
+      side[i] = state[i] == kFar ? f_cad[i] : -f_scan[i];
+      float v = std::max(f_cad[i], side[i]);
+      const int x = static_cast<int>(i % g.n[0]), y = static_cast<int>((i / g.n[0]) % g.n[1]),
+                z = static_cast<int>(i / (int64_t{g.n[0]} * g.n[1]));
+      if (g.OnFace(x, y, z)) v = std::max(v, static_cast<float>(g.h));
+      gv[i] = v;
+    }
+  });
+  f_scan = {};
+
+  // Components of delta nodes over the tetrahedra's edges.
+  UnionFind uf;
+  uf.parent.resize(N);
+  std::iota(uf.parent.begin(), uf.parent.end(), 0);
+  for (int z = 0; z < g.n[2]; ++z) {
+    for (int y = 0; y < g.n[1]; ++y) {
+      for (int x = 0; x < g.n[0]; ++x) {
+        const int64_t i = g.Index(x, y, z);
+        if (!(gv[i] < 0)) continue;
+        for (const auto& o : kKuhn) {
+          const int xx = x + o[0], yy = y + o[1], zz = z + o[2];
+          if (xx >= g.n[0] || yy >= g.n[1] || zz >= g.n[2]) continue;
+          const int64_t j = g.Index(xx, yy, zz);
+          if (gv[j] < 0) uf.Union(i, j);
+        }
+      }
+    }
+  }
+  // Seeds per component: the delta nodes of the cell each seed lies in.
+  std::vector<uint32_t> seeds_of(N, 0);
+  for (const Vec3& p : in.seeds) {
+    const Vec3 q = (p - g.origin) / g.h;
+    int c[3];
+    bool inside = true;
+    for (int a = 0; a < 3; ++a) {
+      c[a] = static_cast<int>(std::floor(q[a]));
+      inside = inside && c[a] >= 0 && c[a] + 1 < g.n[a];
+    }
+    if (!inside) continue;
+    int64_t best = -1;
+    for (int k = 0; k < 8 && best < 0; ++k) {
+      const int64_t j = g.Index(c[0] + (k & 1), c[1] + (k >> 1 & 1), c[2] + (k >> 2 & 1));
+      if (gv[j] < 0) best = uf.Find(j);
+    }
+    if (best >= 0) ++seeds_of[best];
+  }
+  std::vector<int64_t> roots;
+  for (int64_t i = 0; i < N; ++i) {
+    if (gv[i] < 0 && uf.Find(i) == i && seeds_of[i] >= s.min_seed_points) roots.push_back(i);
+  }
+  // Component id per node (-1: not kept).
+  std::vector<int32_t> comp_of_root(N, -1);
+  for (size_t k = 0; k < roots.size(); ++k) comp_of_root[roots[k]] = static_cast<int32_t>(k);
+  {
+    uint64_t all_roots = 0;
+    for (int64_t i = 0; i < N; ++i) all_roots += gv[i] < 0 && uf.parent[i] == i;
+    out.dropped_components = all_roots - roots.size();
+  }
+
+  // Marching tetrahedra, slab by slab (z), each slab's triangles in cell order.
+  const int slabs = std::max(1, g.n[2] - 1);
+  std::vector<std::vector<std::array<Crossing, 3>>> tri_of(slabs);
+  std::vector<std::vector<int32_t>> comp_of_tri(slabs);
+  std::vector<std::vector<Vec3>> tri_dir(slabs);  // a point on the negative side (orientation)
+  tbb::parallel_for(0, slabs, [&](int z) {
+    if (z + 1 >= g.n[2]) return;
+    for (int y = 0; y + 1 < g.n[1]; ++y) {
+      for (int x = 0; x + 1 < g.n[0]; ++x) {
+        int64_t id[8];
+        float v[8];
+        int neg = 0;
+        for (int k = 0; k < 8; ++k) {
+          id[k] = g.Index(x + (k & 1), y + (k >> 1 & 1), z + (k >> 2 & 1));
+          v[k] = gv[id[k]];
+          neg += v[k] < 0;
+        }
+        if (neg == 0 || neg == 8) continue;
+        for (const auto& tet : kTets) {
+          int in_[4], out_[4], ni = 0, no = 0;
+          for (int k : tet) (v[k] < 0 ? in_[ni++] : out_[no++]) = k;
+          if (ni == 0 || ni == 4) continue;
+          const int32_t comp = comp_of_root[uf.Find(id[in_[0]])];
+          if (comp < 0) continue;
+          auto cross = [&](int a, int b) {  // a inside, b outside
+            const int64_t ia = id[a], ib = id[b];
+            const double t = v[a] / (v[a] - v[b]);
+            // The active side of g at the crossing: the CAD where f_cad >= -f_scan.
+            const double fc = f_cad[ia] + t * (f_cad[ib] - f_cad[ia]);
+            const double fs = side[ia] + t * (side[ib] - side[ia]);
+            return Crossing{static_cast<uint64_t>(std::min(ia, ib)) * static_cast<uint64_t>(N) +
+                                static_cast<uint64_t>(std::max(ia, ib)),
+                            static_cast<uint8_t>(fc >= fs)};
+          };
+          const Vec3 inside_pt = g.Node(x + (in_[0] & 1), y + (in_[0] >> 1 & 1), z + (in_[0] >> 2 & 1));
+          auto emit = [&](Crossing a, Crossing b, Crossing c) {
+            tri_of[z].push_back({a, b, c});
+            comp_of_tri[z].push_back(comp);
+            tri_dir[z].push_back(inside_pt);
+          };
+          if (ni == 1) {
+            emit(cross(in_[0], out_[0]), cross(in_[0], out_[1]), cross(in_[0], out_[2]));
+          } else if (ni == 3) {
+            emit(cross(in_[0], out_[0]), cross(in_[1], out_[0]), cross(in_[2], out_[0]));
+          } else {
+            const Crossing q0 = cross(in_[0], out_[0]), q1 = cross(in_[0], out_[1]),
+                           q2 = cross(in_[1], out_[1]), q3 = cross(in_[1], out_[0]);
+            emit(q0, q1, q2);
+            emit(q0, q2, q3);
+          }
+        }
+      }
+    }
+  });
+  if (cancelled()) return CancelledError("job cancelled");
+
+  // Per component: vertices from the unique crossings, triangles oriented away from the inside.
+  auto position = [&](uint64_t key) {
+    const int64_t lo = static_cast<int64_t>(key / static_cast<uint64_t>(N));
+    const int64_t hi = static_cast<int64_t>(key % static_cast<uint64_t>(N));
+    const int64_t in_id = gv[lo] < 0 ? lo : hi, out_id = gv[lo] < 0 ? hi : lo;
+    const double vi = gv[in_id], vo = gv[out_id];
+    const double t = std::clamp(vi / (vi - vo), 1e-3, 1 - 1e-3);
+    return Vec3(g.Node(in_id) + t * (g.Node(out_id) - g.Node(in_id)));
+  };
+  std::vector<std::vector<std::pair<int, size_t>>> per_comp(roots.size());
+  for (int z = 0; z < slabs; ++z) {
+    for (size_t k = 0; k < tri_of[z].size(); ++k) per_comp[comp_of_tri[z][k]].emplace_back(z, k);
+  }
+  std::vector<uint64_t> nodes_of(roots.size(), 0);
+  for (int64_t i = 0; i < N; ++i) {
+    if (gv[i] < 0) {
+      const int32_t c = comp_of_root[uf.Find(i)];
+      if (c >= 0) ++nodes_of[c];
+    }
+  }
+
+  const double unseen_r = s.unseen_factor * spacing;
+  DELTAVOL_ASSIGN_OR_RETURN(auto seen_grid, spatial::PointGrid::Build(pts, unseen_r));
+
+  for (size_t c = 0; c < roots.size(); ++c) {
+    ScanShell shell;
+    shell.seed_points = seeds_of[roots[c]];
+    std::vector<Crossing> keys;
+    keys.reserve(per_comp[c].size() * 3);
+    for (const auto& [z, k] : per_comp[c]) {
+      for (const Crossing& x : tri_of[z][k]) keys.push_back(x);
+    }
+    std::sort(keys.begin(), keys.end(),
+              [](const Crossing& a, const Crossing& b) { return a.key < b.key; });
+    keys.erase(std::unique(keys.begin(), keys.end(),
+                           [](const Crossing& a, const Crossing& b) { return a.key == b.key; }),
+               keys.end());
+    TriangleMesh& m = shell.volume.shell;
+    m.vertices.resize(keys.size());
+    for (size_t v = 0; v < keys.size(); ++v) m.vertices[v] = position(keys[v].key);
+    auto vid = [&](uint64_t key) {
+      return static_cast<int32_t>(
+          std::lower_bound(keys.begin(), keys.end(), key,
+                           [](const Crossing& a, uint64_t k) { return a.key < k; }) -
+          keys.begin());
+    };
+    std::vector<uint8_t> tri_on_cad;
+    for (const auto& [z, k] : per_comp[c]) {
+      const auto& t = tri_of[z][k];
+      Tri f(vid(t[0].key), vid(t[1].key), vid(t[2].key));
+      if (f[0] == f[1] || f[1] == f[2] || f[0] == f[2]) continue;
+      const Vec3 n = (m.vertices[f[1]] - m.vertices[f[0]]).cross(m.vertices[f[2]] - m.vertices[f[0]]);
+      if (n.dot(m.vertices[f[0]] - tri_dir[z][k]) < 0) std::swap(f[1], f[2]);
+      m.faces.push_back(f);
+      tri_on_cad.push_back(t[0].on_cad && t[1].on_cad && t[2].on_cad);
+    }
+    DeltaVolume& dv = shell.volume;
+    for (size_t f = 0; f < m.faces.size(); ++f) {
+      const Vec3 a = m.vertices[m.faces[f][0]], b = m.vertices[m.faces[f][1]],
+                 cc = m.vertices[m.faces[f][2]];
+      const double area = 0.5 * (b - a).cross(cc - a).norm();
+      if (tri_on_cad[f]) {
+        dv.area_mm2 += area;
+        continue;
+      }
+      shell.scan_area_mm2 += area;
+      const Vec3 centre = (a + b + cc) / 3;
+      bool seen = false;
+      seen_grid.ForEachWithin(centre, unseen_r, [&](uint32_t, double) { seen = true; });
+      if (!seen) shell.unseen_area_mm2 += area;
+    }
+    dv.volume_mm3 = mesh::SignedVolume(m);
+    dv.mean_depth_mm = dv.area_mm2 > 0 ? dv.volume_mm3 / dv.area_mm2 : 0;
+    dv.bbox = ComputeAabb(m.vertices);
+    dv.centroid = VolumeCentroid(m);
+    dv.closed = mesh::IsWatertight(mesh::BuildTopology(m));
+    const std::vector<spatial::ClosestPoint> at = cad.QueryBatch(m.vertices);
+    for (const auto& p : at) {
+      if (p.found()) dv.max_depth_mm = std::max(dv.max_depth_mm, -p.signed_distance);
+    }
+    shell.grid_nodes = nodes_of[c];
+    if (dv.max_depth_mm < in.min_depth_mm) {
+      ++out.dropped_components;
+      continue;
+    }
+    out.shells.push_back(std::move(shell));
+  }
+  std::stable_sort(out.shells.begin(), out.shells.end(), [](const ScanShell& a, const ScanShell& b) {
+    return a.volume.volume_mm3 > b.volume.volume_mm3;
+  });
+  return out;
+}
+
+}  // namespace deltavol::volume

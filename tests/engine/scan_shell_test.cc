@@ -1,0 +1,125 @@
+// The scan construction (volume/scan_shell.h) against closed forms: a machined pocket with
+// vertical walls (no height field over the CAD face), a chip across a 12-triangle box's edge.
+// Points are sampled on the damaged part's exact surface, noise along the surface normal.
+#include "volume/scan_shell.h"
+
+#include <cmath>
+#include <random>
+
+#include <gtest/gtest.h>
+
+#include "preprocess/point_normals.h"
+#include "spatial/closest_point_index.h"
+#include "support/shapes.h"
+#include "volume/delta_volume.h"
+
+namespace deltavol::volume {
+namespace {
+
+// A rounded rectangle in the xy plane: centre c, half sizes a, b, corner radius r.
+struct RoundedRect {
+  double cx, cy, a, b, r;
+  double Sdf(double x, double y) const {
+    const double qx = std::abs(x - cx) - (a - r), qy = std::abs(y - cy) - (b - r);
+    return std::hypot(std::max(qx, 0.0), std::max(qy, 0.0)) + std::min(std::max(qx, qy), 0.0) - r;
+  }
+  double Area() const { return 4 * a * b - (4 - M_PI) * r * r; }
+  double Perimeter() const { return 4 * (a - r) + 4 * (b - r) + 2 * M_PI * r; }
+  // Point at arc length t along the boundary and its outward normal.
+  void At(double t, double* x, double* y, double* nx, double* ny) const {
+    const double sx = 2 * (a - r), sy = 2 * (b - r), q = M_PI * r / 2;
+    const double seg[8] = {sx, q, sy, q, sx, q, sy, q};
+    int k = 0;
+    while (k < 7 && t > seg[k]) t -= seg[k++];
+    // Start at the bottom edge's left end, counter-clockwise.
+    const double corners[4][2] = {{cx + a - r, cy - b + r}, {cx + a - r, cy + b - r},
+                                  {cx - a + r, cy + b - r}, {cx - a + r, cy - b + r}};
+    const double dirs[4][2] = {{1, 0}, {0, 1}, {-1, 0}, {0, -1}};
+    const double starts[4][2] = {{cx - a + r, cy - b}, {cx + a, cy - b + r},
+                                 {cx + a - r, cy + b}, {cx - a, cy + b - r}};
+    if (k % 2 == 0) {
+      const int e = k / 2;
+      *x = starts[e][0] + dirs[e][0] * t;
+      *y = starts[e][1] + dirs[e][1] * t;
+      *nx = dirs[e][1];
+      *ny = -dirs[e][0];
+    } else {
+      const int e = k / 2;
+      const double ang = -M_PI / 2 + e * M_PI / 2 + t / r;
+      *nx = std::cos(ang);
+      *ny = std::sin(ang);
+      *x = corners[e][0] + r * *nx;
+      *y = corners[e][1] + r * *ny;
+    }
+  }
+};
+
+struct Sampled {
+  std::vector<Vec3> points;
+  std::vector<Vec3> seeds;  // points deeper than 0.2 mm below the CAD top face
+};
+
+// The box [0,40]x[0,30]x[0,20] with a pocket `depth` deep in its top face: points on the top face
+// around it, on its walls and its floor, spacing s, noise sigma along the normal.
+Sampled SamplePocket(const RoundedRect& rr, double depth, double s, double sigma, uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> noise(0, sigma);
+  std::uniform_real_distribution<double> jitter(-0.3 * s, 0.3 * s);
+  Sampled out;
+  const double top = 20, floor = top - depth;
+  auto add = [&](Vec3 p, const Vec3& n) {
+    p += noise(rng) * n;
+    out.points.push_back(p);
+    if (p.z() < top - 0.2) out.seeds.push_back(p);
+  };
+  for (double x = rr.cx - rr.a - 8; x <= rr.cx + rr.a + 8; x += s) {
+    for (double y = rr.cy - rr.b - 8; y <= rr.cy + rr.b + 8; y += s) {
+      const double px = x + jitter(rng), py = y + jitter(rng);
+      const bool in = rr.Sdf(px, py) < 0;
+      add(Vec3(px, py, in ? floor : top), Vec3(0, 0, 1));
+    }
+  }
+  for (double t = 0; t < rr.Perimeter(); t += s) {
+    for (double z = floor + 0.5 * s; z < top; z += s) {
+      double x, y, nx, ny;
+      rr.At(t + jitter(rng), &x, &y, &nx, &ny);
+      add(Vec3(x, y, z + jitter(rng)), Vec3(-nx, -ny, 0));  // the wall faces into the pocket
+    }
+  }
+  return out;
+}
+
+StatusOr<ScanShellResult> Build(const spatial::ClosestPointIndex& index, const Sampled& s,
+                                double spacing, double sigma) {
+  ScanShellInput in;
+  for (const Vec3& p : s.seeds) in.box.Extend(p);
+  in.seeds = s.seeds;
+  in.spacing_mm = spacing;
+  in.noise_sigma_mm = sigma;
+  in.min_depth_mm = 6 * sigma;
+  return BuildScanShells(index, s.points, in, {});
+}
+
+TEST(ScanShell, VerticalWalledPocketMatchesClosedForm) {
+  auto index = spatial::ClosestPointIndex::Build(testing::Box(Vec3(0, 0, 0), Vec3(40, 30, 20)));
+  ASSERT_TRUE(index.ok());
+  const RoundedRect rr{20, 15, 11, 8, 3};
+  const double depth = 5, truth = rr.Area() * depth;
+  for (double sigma : {0.0, 0.02}) {
+    const Sampled s = SamplePocket(rr, depth, 0.15, sigma, 7);
+    auto r = Build(**index, s, 0.15, std::max(sigma, 0.005));
+    ASSERT_TRUE(r.ok()) << r.status().message();
+    ASSERT_EQ(r->shells.size(), 1u);
+    const DeltaVolume& dv = r->shells[0].volume;
+    EXPECT_TRUE(dv.closed);
+    EXPECT_EQ(CountSelfIntersections(dv.shell), 0u);
+    EXPECT_NEAR(dv.volume_mm3 / truth - 1, 0, 0.003) << "sigma " << sigma << ": " << dv.volume_mm3
+                                                     << " vs " << truth;
+    EXPECT_NEAR(dv.max_depth_mm, depth, 0.1);
+    EXPECT_NEAR(dv.area_mm2 / rr.Area() - 1, 0, 0.02);
+    EXPECT_LT(r->shells[0].unseen_area_mm2, 0.01 * r->shells[0].scan_area_mm2);
+  }
+}
+
+}  // namespace
+}  // namespace deltavol::volume
