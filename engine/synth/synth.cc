@@ -162,6 +162,8 @@ double BallInMesh(const spatial::RayCaster& rc, const Vec3& c, double R, const V
   const Vec3 n = axis.normalized();
   const Vec3 e1 = n.unitOrthogonal(), e2 = n.cross(e1);
   const double h = 2 * R / N;
+  const Aabb box = ComputeAabb(rc.mesh().vertices);
+  const double reach = (c - 0.5 * (box.min + box.max)).norm() + box.diagonal();
   std::vector<double> rows(N, 0);
   tbb::parallel_for(0, N, [&](int i) {
     double acc = 0;
@@ -170,14 +172,13 @@ double BallInMesh(const spatial::RayCaster& rc, const Vec3& c, double R, const V
       const double w2 = R * R - u * u - v * v;
       if (w2 <= 0) continue;
       const double w = std::sqrt(w2);
-      // Ray from well outside the ball along +n through the column.
-      const double start = -R - 1.0;
+      // Ray along +n through the column from outside the part's bounding box, so the solid's
+      // intervals follow from the crossings' parity alone (a ray cast backwards from inside
+      // the part miscounted where it left through a CAD edge: +2.9 % on a chip across a box).
+      const double start = -R - 1.0 - reach;
       const Vec3 o = c + u * e1 + v * e2 + start * n;
-      const auto hits = rc.AllHits(o, n, 2 * R + 2.0);
-      // Inside-solid intervals from the crossing parity. Whether the ray's origin is inside the
-      // part is the parity of the crossings behind it (a second ray, backwards).
-      const auto back = rc.AllHits(o, -n);
-      bool inside = back.size() % 2 == 1;
+      const auto hits = rc.AllHits(o, n, 2 * (R + 1.0 + reach));
+      bool inside = false;
       double prev = 0;
       double len = 0;
       const double lo = -start - w, hi = -start + w;  // ball interval in ray parameter
@@ -190,7 +191,7 @@ double BallInMesh(const spatial::RayCaster& rc, const Vec3& c, double R, const V
         inside = !inside;
         prev = hit.t;
       }
-      if (inside) add(prev, 2 * R + 2.0);
+      if (inside) add(prev, 2 * (R + 1.0 + reach));
       acc += len;
     }
     rows[i] = acc;

@@ -28,6 +28,32 @@ TEST(Synth, BoxTruthNumericMatchesClosedForm) {
   EXPECT_NEAR(d.volume_vs_ref_mm3, d.volume_mm3, 5e-4 * d.volume_mm3);
 }
 
+// A deep chip across a box's edge (ball of 8 mm, 5 mm deep, centre 3 mm off the edge along its
+// bisector): in the plane across the edge the part is the wedge p >= 3 + |q| (p along the
+// bisector, q across it), so the volume is the 2-D integral of the ball's chord 2 sqrt(R^2 - p^2
+// - q^2) over the wedge. The column integration cast rays backwards from inside the part and was
+// 2.9 % high here.
+TEST(Synth, BallVolumeAcrossAnEdgeMatchesTheWedgeIntegral) {
+  const TriangleMesh box = testing::Box(Vec3(0, 0, 0), Vec3(40, 32, 24));
+  const double R = 8, a = 3 / std::sqrt(2.0);
+  const Vec3 centre(30, -a, 24 + a);
+  double wedge = 0;
+  const int n = 1500;
+  const double hp = 5.0 / n, hq = 10.0 / n;
+  for (int i = 0; i < n; ++i) {
+    const double p = 3 + (i + 0.5) * hp;
+    for (int j = 0; j < n; ++j) {
+      const double q = -5 + (j + 0.5) * hq, w2 = R * R - p * p - q * q;
+      if (p >= 3 + std::abs(q) && w2 > 0) wedge += 2 * std::sqrt(w2) * hp * hq;
+    }
+  }
+  for (const Vec3& axis : {Vec3(0, -1, 1), Vec3(0.1, -1, 1.2)}) {
+    auto v = synth::BallVolumeInMesh(box, centre, R, axis.normalized());
+    ASSERT_TRUE(v.ok());
+    EXPECT_NEAR(*v, wedge, 2e-4 * wedge);
+  }
+}
+
 TEST(Synth, CurvedTruthsAgreeWithEachOther) {
   for (synth::Part p : {synth::Part::kSphere, synth::Part::kCylinder}) {
     auto s = Small(p);
