@@ -45,6 +45,14 @@ StatusOr<v1::SubmitRequest> BuildRequest(const Args& args) {
     }
     s->mutable_registration()->set_method(*m == "robust" ? v1::ROBUST : v1::PAPER_ICP);
   }
+  if (auto c = args.Get("construction")) {
+    if (*c != "auto" && *c != "offset" && *c != "scan") {
+      return InvalidArgumentError("--construction must be auto, offset or scan");
+    }
+    s->mutable_construction()->set_mode(*c == "scan"     ? v1::ConstructionSettings::SCAN
+                                        : *c == "offset" ? v1::ConstructionSettings::OFFSET
+                                                         : v1::ConstructionSettings::AUTO);
+  }
   if (auto f = args.Get("output-frame")) {
     if (*f != "mesh" && *f != "scan") return InvalidArgumentError("--output-frame must be mesh or scan");
     s->set_output_frame(*f == "mesh" ? v1::MESH : v1::SCAN);
@@ -91,7 +99,8 @@ repair job and prints its id. With --wait, shows the job's progress until it fin
 Job options:
   --mesh FILE, --scan FILE   inputs (required); --mesh-format / --scan-format to force a format
   --config FILE              settings JSON, the same file as 'deltavol run --config'
-  --threshold-mm X, --offset M, --registration M, --output-frame F, --no-register,
+  --threshold-mm X, --offset M, --construction C, --registration M, --output-frame F,
+  --no-register,
   --initial-transform M, --threads N     as for 'deltavol run'
   --priority N               higher runs first, FIFO within a priority; [-100, 100] (default 0)
   --labels k=v[,k=v...]      e.g. part_id=P-1234,station=scan-2,order=4711
@@ -104,7 +113,8 @@ Job options:
   int exit;
   auto args = ParseRemote(argv, kHelp,
                           {"mesh", "scan", "mesh-format", "scan-format", "config", "threshold-mm",
-                           "offset", "registration", "output-frame", "initial-transform",
+                           "offset", "construction", "registration", "output-frame",
+                           "initial-transform",
                            "threads", "priority", "labels", "request-id", "timeout", "out"},
                           {"no-register", "skip-cache", "wait"}, &exit);
   if (!args.ok()) return Fail("submit", args.status());

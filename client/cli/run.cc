@@ -47,6 +47,10 @@ Options:
                            paper_icp (the paper's point-to-point ICP from the given pose)
   --offset M               least_squares (default: node offsets fitted to the points with a
                            smoothness term) or paper (Algorithm 1, iterative mean offset)
+  --construction C         auto (default): each region from its offset fit, or from its scan
+                           points where the offset cannot represent it (walls, notches, chips
+                           around edges); offset: always the offset fit (the paper's method);
+                           scan: always the scan (report.json says which and why)
   --output-frame F         mesh (default): outputs in the CAD frame; scan: in the scan's frame
                            (the DED cell's, where the part is fixtured)
   --threads N              worker threads (default: all cores)
@@ -85,7 +89,7 @@ StatusOr<registration::Transform> ParseMatrix4(const std::string& text) {
 int RunRun(const std::vector<std::string>& argv) {
   auto args = Args::Parse(argv, Union(kInputValueFlags,
                                 {"out", "threshold-mm", "config", "threads", "initial-transform",
-                                 "registration", "output-frame", "offset"}),
+                                 "registration", "output-frame", "offset", "construction"}),
                           Union(kInputBoolFlags, {"no-register", "json", "help"}));
   if (!args.ok()) return Fail("run", args.status());
   if (args->Has("help")) {
@@ -117,6 +121,11 @@ int RunRun(const std::vector<std::string>& argv) {
     } else {
       return Fail("run", InvalidArgumentError("--offset must be least_squares or paper"));
     }
+  }
+  if (auto c = args->Get("construction")) {
+    const auto mode = pipeline::ConstructionFromName(*c);
+    if (!mode) return Fail("run", InvalidArgumentError("--construction must be auto, offset or scan"));
+    settings.construction.mode = *mode;
   }
   if (auto f = args->Get("output-frame")) {
     if (*f == "mesh") {

@@ -73,6 +73,224 @@ StatusOr<TriangleMesh> RefineToHoldPoints(const TriangleMesh& coarse, double h,
   }
 }
 
+// One region's offset fit and its closed shell.
+struct Fitted {
+  mesh::Submesh sub;
+  offset::OffsetResult off;
+  volume::DeltaVolume dv;
+  bool checked = false;  // dv.self_intersections counted
+};
+
+// The output check of a shell that will be reported (self-intersections through the BVH).
+void CheckShell(const PipelineSettings& s, Fitted* f) {
+  if (s.volume.check_self_intersections && !f->checked) {
+    f->dv.self_intersections = volume::CountSelfIntersections(f->dv.shell);
+  }
+  f->checked = true;
+}
+
+// A region kept after its offset fit, before its construction is chosen.
+struct Candidate {
+  Fitted fitted;
+  bool excess = false;
+  uint64_t damaged = 0;
+  size_t points = 0;
+  Aabb box;                // its points below the low threshold (mesh frame)
+  std::vector<Vec3> deep;  // its points below the high threshold
+};
+
+// Share of `deep` farther than `tolerance` from `shell` (1 when the shell is empty).
+double Misfit(const TriangleMesh& shell, std::span<const Vec3> deep, double tolerance) {
+  if (deep.empty()) return 0;
+  auto idx = spatial::ClosestPointIndex::Build(shell);
+  if (!idx.ok()) return 1;
+  spatial::QuerySettings qs;
+  qs.max_distance = tolerance;
+  const std::vector<spatial::ClosestPoint> at = (*idx)->QueryBatch(deep, qs);
+  uint64_t far = 0;
+  for (const auto& p : at) far += !p.found();
+  return static_cast<double>(far) / deep.size();
+}
+
+// Adds a finished region to the result, with the warnings its shell calls for.
+void AddRegion(RegionResult rr, bool excess, bool whole_component, PipelineResult* r) {
+  auto& list = excess ? r->excess_regions : r->regions;
+  rr.id = static_cast<int>(list.size());
+  const std::string name = (excess ? "excess region " : "region ") + std::to_string(rr.id);
+  if (!rr.volume.closed) r->warnings.push_back(name + ": the shell is not closed (check failed)");
+  if (rr.volume.self_intersections > 0) {
+    r->warnings.push_back(name + ": the shell intersects itself (" +
+                          std::to_string(rr.volume.self_intersections) +
+                          " edge crossings; check failed)");
+  }
+  if (whole_component) {
+    r->warnings.push_back(name + " covers a whole closed component of the mesh (its triangles "
+                                 "are larger than the damage: coarse CAD tessellation?)");
+  }
+  if (rr.volume.volume_mm3 < 0) {
+    r->warnings.push_back(name + " has a negative volume: its fitted surface lies above the CAD "
+                                 "surface");
+  }
+  if (rr.construction == "offset" && !rr.offset_converged) {
+    r->warnings.push_back(name + ": mesh offset stopped after " +
+                          std::to_string(rr.offset_iterations) + " iterations (last mean move " +
+                          std::to_string(rr.offset_last_move_mm) + " mm)");
+  }
+  if (rr.construction == "scan" && rr.unseen_area_mm2 > 0.01 * rr.scan_area_mm2) {
+    r->warnings.push_back(
+        name + ": " + std::to_string(rr.unseen_area_mm2) + " mm^2 of its damaged surface (" +
+        std::to_string(100 * rr.unseen_area_mm2 / std::max(rr.scan_area_mm2, 1e-12)) +
+        " %) has no scan point near it (occluded?): the volume there is filled in, not measured");
+  }
+  (excess ? r->total_excess_volume_mm3 : r->total_volume_mm3) += rr.volume.volume_mm3;
+  r->scan_regions += rr.construction == "scan";
+  list.push_back(std::move(rr));
+}
+
+RegionResult FromOffset(const Candidate& c, std::string reason) {
+  RegionResult rr;
+  rr.points = c.points;
+  rr.damaged_points = c.damaged;
+  rr.triangles_segment = c.fitted.sub.mesh.faces.size();
+  rr.offset_iterations = c.fitted.off.iterations;
+  rr.offset_converged = c.fitted.off.converged;
+  rr.offset_last_move_mm = c.fitted.off.last_mean_move_mm;
+  rr.volume = c.fitted.dv;
+  rr.construction = "offset";
+  rr.construction_reason = std::move(reason);
+  return rr;
+}
+
+bool Overlap(const Aabb& a, const Aabb& b, double margin) {
+  return !a.empty() && !b.empty() && (a.min.array() - margin <= b.max.array()).all() &&
+         (b.min.array() - margin <= a.max.array()).all();
+}
+
+// Chooses each candidate's construction (PipelineSettings::Construction), builds the regions
+// taken from the scan (one grid per group of overlapping ones) and adds every region to `r` in
+// the order of the candidates.
+Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Vec3> registered,
+                     const segmentation::SegmentationResult& seg, double spacing,
+                     const PipelineSettings& s, std::vector<Candidate> cands, bool excess,
+                     const CancelToken* cancel, PipelineResult* r) {
+  using Mode = PipelineSettings::Construction::Mode;
+  const size_t n = cands.size();
+  std::vector<uint8_t> scan(n, 0);
+  std::vector<std::string> reason(n);
+  std::vector<double> misfit(n, 0);
+  for (size_t i = 0; i < n; ++i) {
+    Candidate& c = cands[i];
+    if (excess || s.construction.mode == Mode::kOffset) {
+      reason[i] = excess ? "excess regions use the offset construction" : "setting";
+      continue;
+    }
+    if (cancel && cancel->cancelled()) return CancelledError("job cancelled");
+    CheckShell(s, &c.fitted);
+    misfit[i] = Misfit(c.fitted.dv.shell, c.deep, s.construction.misfit_sigmas * seg.noise_sigma_mm);
+    if (s.construction.mode == Mode::kScan) {
+      scan[i] = 1, reason[i] = "setting";
+    } else if (!c.fitted.dv.valid()) {
+      scan[i] = 1, reason[i] = "offset shell invalid";
+    } else if (misfit[i] > s.construction.max_misfit_fraction) {
+      scan[i] = 1, reason[i] = "offset misfit";
+    } else {
+      reason[i] = "offset fit represents the region";
+    }
+  }
+  // Groups: a region whose grid would overlap a scan region's is built on the same grid.
+  const double sigma = seg.noise_sigma_mm;
+  const double margin = 2 * (2 * std::max(s.scan.kernel_factor * spacing, 4 * sigma) +
+                             4 * std::max(s.scan.voxel_factor * spacing, s.scan.min_voxel_mm));
+  std::vector<size_t> group(n);
+  for (size_t i = 0; i < n; ++i) group[i] = i;
+  auto find = [&](size_t a) {
+    while (group[a] != a) a = group[a] = group[group[a]];
+    return a;
+  };
+  for (bool changed = true; changed;) {
+    changed = false;
+    for (size_t i = 0; i < n; ++i) {
+      for (size_t j = i + 1; j < n; ++j) {
+        if (!(scan[i] || scan[j]) || !Overlap(cands[i].box, cands[j].box, margin)) continue;
+        const size_t a = find(i), b = find(j);
+        if (a != b) group[std::max(a, b)] = std::min(a, b);
+        for (size_t k : {i, j}) {
+          if (!scan[k]) scan[k] = 1, reason[k] = "grid shared with a scan region", changed = true;
+        }
+      }
+    }
+  }
+  for (size_t i = 0; i < n; ++i) {
+    if (!scan[i]) {
+      RegionResult rr = FromOffset(cands[i], reason[i]);
+      rr.misfit_fraction = misfit[i];
+      CheckShell(s, &cands[i].fitted);
+      rr.volume = cands[i].fitted.dv;
+      const auto& b = cands[i].fitted.off.boundary;
+      AddRegion(std::move(rr), excess, std::find(b.begin(), b.end(), uint8_t{1}) == b.end(), r);
+      continue;
+    }
+    if (find(i) != i) continue;  // built with its group's first member
+    volume::ScanShellInput in;
+    std::vector<Vec3> seeds;
+    std::vector<size_t> members;
+    for (size_t j = i; j < n; ++j) {
+      if (scan[j] && find(j) == i) {
+        members.push_back(j);
+        in.box.Extend(cands[j].box.min);
+        in.box.Extend(cands[j].box.max);
+        seeds.insert(seeds.end(), cands[j].deep.begin(), cands[j].deep.end());
+      }
+    }
+    in.seeds = seeds;
+    in.spacing_mm = spacing;
+    in.noise_sigma_mm = sigma;
+    in.min_depth_mm = seg.high_threshold_mm;
+    auto built = in.box.empty() || seeds.empty()
+                     ? StatusOr<volume::ScanShellResult>(
+                           FailedPreconditionError("scan construction: no damaged point"))
+                     : volume::BuildScanShells(index, registered, in, s.scan, cancel);
+    if (!built.ok() && (built.status().code() == StatusCode::kCancelled ||
+                        s.construction.mode == Mode::kScan)) {
+      return Status(built.status().code(), "region at " + std::to_string(r->regions.size()) +
+                                               ": " + built.status().message());
+    }
+    if (!built.ok() || built->shells.empty()) {
+      const std::string why = built.ok() ? "the scan construction found no delta volume"
+                                         : built.status().message();
+      r->warnings.push_back("a region the offset fit misfits (" + reason[members[0]] +
+                            ") is reported from its offset fit: " + why);
+      for (size_t j : members) {
+        CheckShell(s, &cands[j].fitted);
+        RegionResult rr = FromOffset(cands[j], reason[j] + "; scan construction failed: " + why);
+        rr.misfit_fraction = misfit[j];
+        rr.volume = cands[j].fitted.dv;
+        AddRegion(std::move(rr), excess, false, r);
+      }
+      continue;
+    }
+    for (const std::string& note : built->notes) r->warnings.push_back("scan construction: " + note);
+    for (volume::ScanShell& sh : built->shells) {
+      RegionResult rr;
+      rr.points = built->points_used;
+      rr.damaged_points = sh.seed_points;
+      rr.construction = "scan";
+      rr.construction_reason = reason[members[0]];
+      rr.misfit_fraction = misfit[members[0]];
+      rr.scan_area_mm2 = sh.scan_area_mm2;
+      rr.unseen_area_mm2 = sh.unseen_area_mm2;
+      rr.voxel_mm = built->voxel_mm;
+      rr.volume = std::move(sh.volume);
+      if (s.volume.check_self_intersections) {
+        rr.volume.self_intersections = volume::CountSelfIntersections(rr.volume.shell);
+      }
+      rr.offset_converged = true;
+      AddRegion(std::move(rr), excess, false, r);
+    }
+  }
+  return OkStatus();
+}
+
 // `prebuilt` (may be null) is the mesh's index built beforehand (the daemon's BVH cache).
 StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
                                    const spatial::ClosestPointIndex* prebuilt,
@@ -185,12 +403,6 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
   // Excess regions are the mirror image: reversed faces and normals turn material above the CAD
   // surface into material "below" it, so the same offset and shell apply (outward oriented).
   bool excess = false;
-  struct Fitted {
-    mesh::Submesh sub;
-    offset::OffsetResult off;
-    volume::DeltaVolume dv;
-    bool checked = false;  // dv.self_intersections counted
-  };
   auto fit = [&](const mesh::Submesh& in_sub, const std::vector<Vec3>& in_normals,
                  const std::vector<Vec3>& pts) -> StatusOr<Fitted> {
     // Interior edges between two boundary nodes would pinch the shell (fixed boundary): split.
@@ -226,61 +438,35 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     volume::DeltaVolume dv = volume::BuildDeltaVolume(sub, off, vs);
     return Fitted{std::move(sub), std::move(off), std::move(dv), false};
   };
-  // The output check of a region that will be kept (self-intersections through the BVH).
-  auto check_shell = [&](Fitted* f) {
-    if (s.volume.check_self_intersections && !f->checked) {
-      f->dv.self_intersections = volume::CountSelfIntersections(f->dv.shell);
-    }
-    f->checked = true;
-  };
-  auto record = [&](Fitted fitted, uint64_t damaged, size_t n_points) -> Status {
-    const mesh::Submesh& sub = fitted.sub;
-    const offset::OffsetResult& off = fitted.off;
-    volume::DeltaVolume& dv = fitted.dv;
-    if (dv.max_depth_mm < seg.high_threshold_mm) {
+  // Regions kept after their offset fit; the construction is chosen once all are known
+  // (FinishRegions), so that regions built from the scan can share a grid.
+  std::vector<Candidate> candidates;
+  auto record = [&](Fitted fitted, uint64_t damaged, const std::vector<Vec3>& pts) -> Status {
+    if (fitted.dv.max_depth_mm < seg.high_threshold_mm) {
       // The fitted damaged surface never gets below the high threshold: noise, not damage.
-      r.ignored_regions.push_back({sub.mesh.faces.size(), damaged, dv.max_depth_mm,
+      r.ignored_regions.push_back({fitted.sub.mesh.faces.size(), damaged, fitted.dv.max_depth_mm,
                                    "fitted surface shallower than the high threshold"});
       return OkStatus();
     }
-    check_shell(&fitted);
-    RegionResult rr;
-    rr.id = static_cast<int>(excess ? r.excess_regions.size() : r.regions.size());
-    rr.points = n_points;
-    rr.damaged_points = damaged;
-    rr.triangles_segment = sub.mesh.faces.size();
-    rr.offset_iterations = off.iterations;
-    rr.offset_converged = off.converged;
-    rr.offset_last_move_mm = off.last_mean_move_mm;
-    rr.volume = dv;
-    const std::string name = (excess ? "excess region " : "region ") + std::to_string(rr.id);
-    if (!rr.volume.closed) r.warnings.push_back(name + ": the shell is not closed (check failed)");
-    if (rr.volume.self_intersections > 0) {
-      r.warnings.push_back(name + ": the shell intersects itself (" +
-                           std::to_string(rr.volume.self_intersections) +
-                           " edge crossings; check failed)");
+    Candidate c;
+    c.excess = excess;
+    c.damaged = damaged;
+    c.points = pts.size();
+    if (!excess) {
+      const std::vector<spatial::ClosestPoint> at = index->QueryBatch(pts);
+      for (size_t i = 0; i < pts.size(); ++i) {
+        if (at[i].signed_distance < -seg.low_threshold_mm) c.box.Extend(pts[i]);
+        if (at[i].signed_distance < -seg.high_threshold_mm) c.deep.push_back(pts[i]);
+      }
     }
-    if (off.boundary.end() == std::find(off.boundary.begin(), off.boundary.end(), uint8_t{1})) {
-      r.warnings.push_back(name + " covers a whole closed component of the mesh (its triangles "
-                                  "are larger than the damage: coarse CAD tessellation?)");
-    }
-    if (rr.volume.volume_mm3 < 0) {
-      r.warnings.push_back(name + " has a negative volume: its fitted surface lies above the CAD "
-                                  "surface");
-    }
-    if (!off.converged) {
-      r.warnings.push_back(name + ": mesh offset stopped after " + std::to_string(off.iterations) +
-                           " iterations (last mean move " + std::to_string(off.last_mean_move_mm) +
-                           " mm)");
-    }
-    (excess ? r.total_excess_volume_mm3 : r.total_volume_mm3) += rr.volume.volume_mm3;
-    (excess ? r.excess_regions : r.regions).push_back(std::move(rr));
+    c.fitted = std::move(fitted);
+    candidates.push_back(std::move(c));
     return OkStatus();
   };
   auto emit = [&](const mesh::Submesh& sub, const std::vector<Vec3>& normals_in,
                   const std::vector<Vec3>& pts, uint64_t damaged) -> Status {
     DELTAVOL_ASSIGN_OR_RETURN(Fitted f, fit(sub, normals_in, pts));
-    return record(std::move(f), damaged, pts.size());
+    return record(std::move(f), damaged, pts);
   };
   const std::vector<Vec3> normals = mesh::VertexNormals(mesh, index->topology());
   double spacing = r.median_spacing_mm;
@@ -336,7 +522,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     if (!coarse) {
       DELTAVOL_ASSIGN_OR_RETURN(Fitted f, fit(sub, sub_normals, pts));
       if (f.dv.max_depth_mm < seg.high_threshold_mm) {  // noise at this level: stays ignored
-        DELTAVOL_RETURN_IF_ERROR(record(std::move(f), reg.damaged_points, pts.size()));
+        DELTAVOL_RETURN_IF_ERROR(record(std::move(f), reg.damaged_points, pts));
         continue;
       }
       unrefined = std::move(f);
@@ -368,7 +554,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     struct FineRegion {
       Fitted fitted;
       uint64_t damaged;
-      size_t points;
+      std::vector<Vec3> points;
     };
     std::vector<FineRegion> fits;
     bool all_valid = true;
@@ -379,15 +565,15 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
       for (size_t i = 0; i < fpts.size(); ++i) fpts[i] = pts[freg.points[i]];
       DELTAVOL_ASSIGN_OR_RETURN(Fitted f, fit(fsub, fn, fpts));
       if (unrefined && f.dv.max_depth_mm >= seg.high_threshold_mm) {
-        check_shell(&f);
+        CheckShell(s, &f);
         all_valid = all_valid && f.dv.valid();
       }
-      fits.push_back({std::move(f), freg.damaged_points, fpts.size()});
+      fits.push_back({std::move(f), freg.damaged_points, std::move(fpts)});
     }
     if (unrefined && !all_valid) {
       r.warnings.push_back("a segment refined for its long CAD triangles gave a shell that fails "
                            "the output check: its unrefined fit is reported instead");
-      DELTAVOL_RETURN_IF_ERROR(record(std::move(*unrefined), reg.damaged_points, pts.size()));
+      DELTAVOL_RETURN_IF_ERROR(record(std::move(*unrefined), reg.damaged_points, pts));
       continue;
     }
     ++r.refined_regions;
@@ -401,6 +587,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
   return OkStatus();
   };
   DELTAVOL_RETURN_IF_ERROR(process(seg));
+  const size_t missing_candidates = candidates.size();
   if (s.excess.enabled) {
     // Excess material (Sec. 4.2 mirrored): points above the surface, with the same thresholds.
     const segmentation::DamageSettings ds = SameThresholds(s.damage, seg);
@@ -414,6 +601,16 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     excess = true;
     DELTAVOL_RETURN_IF_ERROR(process(ex));
   }
+  timer.Done("offset_and_volume");
+  report("construction", 0.9);
+  if (spacing <= 0) spacing = preprocess::MedianSpacing(registered);
+  std::vector<Candidate> excess_candidates(std::make_move_iterator(candidates.begin() + missing_candidates),
+                                           std::make_move_iterator(candidates.end()));
+  candidates.resize(missing_candidates);
+  DELTAVOL_RETURN_IF_ERROR(FinishRegions(*index, registered, seg, spacing, s, std::move(candidates),
+                                         false, cancel, &r));
+  DELTAVOL_RETURN_IF_ERROR(FinishRegions(*index, registered, seg, spacing, s,
+                                         std::move(excess_candidates), true, cancel, &r));
   if (s.output_frame == PipelineSettings::OutputFrame::kScan) {
     // Shells, centroids and boxes into the scan frame: p_scan = T_mesh_scan^-1 p_mesh.
     const registration::Transform T = r.registration.T_mesh_scan.inverse();
@@ -434,7 +631,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     r.warnings.push_back(std::to_string(r.ignored_regions.size()) +
                          " candidate region(s) ignored as noise (see ignored_regions)");
   }
-  timer.Done("offset_and_volume");
+  timer.Done("construction");
   report("done", 1.0);
   return r;
 }

@@ -22,6 +22,7 @@
 #include "registration/robust_registration.h"
 #include "segmentation/segmentation.h"
 #include "volume/delta_volume.h"
+#include "volume/scan_shell.h"
 
 namespace deltavol::spatial {
 class ClosestPointIndex;
@@ -32,8 +33,9 @@ namespace deltavol::pipeline {
 // In report.json and in the result cache's key: bumped whenever the same inputs and settings
 // give other results (0.2.0: one-sided offset fit, shells cut at the CAD surface, area-weighted
 // membrane, pinch edges split; 0.3.0: segments with long CAD triangles refined, points projected
-// again onto the moved surface, noise-level nodes put back on the CAD surface).
-inline constexpr const char* kPipelineVersion = "0.3.0";
+// again onto the moved surface, noise-level nodes put back on the CAD surface; 0.4.0: the scan
+// construction, chosen automatically for regions the offset cannot represent).
+inline constexpr const char* kPipelineVersion = "0.4.0";
 
 // Every stage's settings; maps 1:1 to the settings JSON (settings_json.h) and to the proto.
 struct PipelineSettings {
@@ -76,6 +78,24 @@ struct PipelineSettings {
     bool enabled = true;
   } excess;
   volume::VolumeSettings volume;
+  // How each region's shell is built (issue 14):
+  //  kOffset: the CAD segment's nodes moved along their normals (Algorithm 1 or the least-squares
+  //           fit), a height field over the segment: excellent for wear and dents;
+  //  kScan:   the damaged surface reconstructed from the region's own scan points
+  //           (volume/scan_shell.h): walls, notches, chips around edges;
+  //  kAuto:   the offset fit first; the scan construction when the offset cannot represent the
+  //           region: more than max_misfit_fraction of its damaged points (deeper than the high
+  //           threshold) lie farther than misfit_sigmas x the noise from the fitted shell, or the
+  //           fitted shell fails the output check. Regions whose grids would overlap a region
+  //           built from the scan are built from the scan with it (one grid, no double count).
+  // Excess regions (bumps) always use the offset construction.
+  struct Construction {
+    enum class Mode { kAuto, kOffset, kScan };
+    Mode mode = Mode::kAuto;
+    double misfit_sigmas = 10;
+    double max_misfit_fraction = 0.05;
+  } construction;
+  volume::ScanShellSettings scan;
   // Frame of the output shells, centroids and boxes: the mesh (CAD) frame, or the scan's frame
   // (where a DED cell prints the part as it is fixtured for scanning).
   enum class OutputFrame { kMesh, kScan };
@@ -92,6 +112,15 @@ struct RegionResult {
   int offset_iterations = 0;
   bool offset_converged = false;
   double offset_last_move_mm = 0;
+  // "offset" or "scan" (PipelineSettings::Construction), and why: "setting", "offset fit
+  // represents the region", "offset misfit", "offset shell invalid", "grid shared with a scan
+  // region", or the reason the scan construction was not used.
+  std::string construction = "offset";
+  std::string construction_reason;
+  double misfit_fraction = 0;    // of the offset fit (share of deep points beyond misfit_sigmas)
+  double scan_area_mm2 = 0;      // scan construction: the shell's faces on the scanned surface
+  double unseen_area_mm2 = 0;    // of which no scan point lies near (occlusion): warned
+  double voxel_mm = 0;           // scan construction: the grid step
 };
 
 struct IgnoredRegion {
@@ -119,6 +148,7 @@ struct PipelineResult {
   uint64_t outside_alpha_boxes = 0;
   uint64_t filled_hole_faces = 0;
   uint64_t refined_regions = 0;  // coarse regions refined and segmented again
+  uint64_t scan_regions = 0;     // regions built by the scan construction
   double noise_sigma_mm = 0;
   double high_threshold_mm = 0, low_threshold_mm = 0;
   std::vector<RegionResult> regions;

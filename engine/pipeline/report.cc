@@ -48,6 +48,17 @@ void WriteRegions(JsonWriter& w, const char* key, const std::vector<RegionResult
     w.Field("self_intersections", v.self_intersections);
     w.Field("valid", v.valid());
     w.Field("flattened_boundary_nodes", v.flattened_nodes);
+    w.Field("construction", reg.construction);
+    w.Field("construction_reason", reg.construction_reason);
+    w.Field("offset_misfit_fraction", reg.misfit_fraction);
+    if (reg.construction == "scan") {
+      w.Key("scan");
+      w.BeginObject();
+      w.Field("voxel_mm", reg.voxel_mm);
+      w.Field("scan_area_mm2", reg.scan_area_mm2);
+      w.Field("unseen_area_mm2", reg.unseen_area_mm2);
+      w.EndObject();
+    }
     w.Key("offset");
     w.BeginObject();
     w.Field("iterations", static_cast<int64_t>(reg.offset_iterations));
@@ -119,6 +130,7 @@ std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
   w.Field("outside_alpha_boxes", r.outside_alpha_boxes);
   w.Field("filled_hole_triangles", r.filled_hole_faces);
   w.Field("refined_regions", r.refined_regions);
+  w.Field("scan_regions", r.scan_regions);
   w.EndObject();
   WriteRegions(w, "regions", r.regions, c.region_files);
   WriteRegions(w, "excess_regions", r.excess_regions, c.excess_files);

@@ -11,6 +11,7 @@ using Target = registration::IcpSettings::Target;
 using Method = PipelineSettings::Registration::Method;
 using Frame = PipelineSettings::OutputFrame;
 using OffsetMethod = offset::OffsetSettings::Method;
+using ConstructionMode = PipelineSettings::Construction::Mode;
 
 // Calls v.Section(name, body) for each stage and v.Field(name, ref) for each setting.
 template <typename V>
@@ -86,6 +87,22 @@ void Visit(PipelineSettings& s, V& v) {
     v.Field("clip_at_surface", s.volume.clip_at_surface);
     v.Field("check_self_intersections", s.volume.check_self_intersections);
   });
+  v.Section("construction", [&] {
+    v.Field("mode", s.construction.mode);
+    v.Field("misfit_sigmas", s.construction.misfit_sigmas);
+    v.Field("max_misfit_fraction", s.construction.max_misfit_fraction);
+  });
+  v.Section("scan", [&] {
+    v.Field("voxel_factor", s.scan.voxel_factor);
+    v.Field("min_voxel_mm", s.scan.min_voxel_mm);
+    v.Field("max_grid_nodes", s.scan.max_grid_nodes);
+    v.Field("kernel_factor", s.scan.kernel_factor);
+    v.Field("normal_factor", s.scan.normal_factor);
+    v.Field("snap_sigmas", s.scan.snap_sigmas);
+    v.Field("unseen_factor", s.scan.unseen_factor);
+    v.Field("min_points", s.scan.min_points);
+    v.Field("min_seed_points", s.scan.min_seed_points);
+  });
   v.Top("output_frame", s.output_frame);
   v.Top("threads", s.threads);
 }
@@ -114,6 +131,7 @@ struct Writer {
   void Field(const char* name, OffsetMethod& v) {
     w->Field(name, v == OffsetMethod::kPaper ? "paper" : "least_squares");
   }
+  void Field(const char* name, ConstructionMode& v) { w->Field(name, ConstructionName(v)); }
   template <typename T>
   void Top(const char* name, T& v) {
     Field(name, v);
@@ -203,6 +221,13 @@ struct Reader {
     else if (v->is_string() && v->as_string() == "least_squares") out = OffsetMethod::kLeastSquares;
     else Fail(name, "must be \"least_squares\" or \"paper\"");
   }
+  void Field(const char* name, ConstructionMode& out) {
+    const JsonValue* v = Get(name);
+    if (!v) return;
+    const auto m = v->is_string() ? ConstructionFromName(v->as_string()) : std::nullopt;
+    if (!m) return Fail(name, "must be \"auto\", \"offset\" or \"scan\"");
+    out = *m;
+  }
   void Field(const char* name, Frame& out) {
     const JsonValue* v = Get(name);
     if (!v) return;
@@ -221,6 +246,22 @@ struct Reader {
 };
 
 }  // namespace
+
+const char* ConstructionName(PipelineSettings::Construction::Mode m) {
+  switch (m) {
+    case ConstructionMode::kOffset: return "offset";
+    case ConstructionMode::kScan: return "scan";
+    case ConstructionMode::kAuto: break;
+  }
+  return "auto";
+}
+
+std::optional<PipelineSettings::Construction::Mode> ConstructionFromName(std::string_view name) {
+  if (name == "auto") return ConstructionMode::kAuto;
+  if (name == "offset") return ConstructionMode::kOffset;
+  if (name == "scan") return ConstructionMode::kScan;
+  return std::nullopt;
+}
 
 void WriteSettingsJson(const PipelineSettings& settings, JsonWriter* w) {
   PipelineSettings copy = settings;

@@ -4,7 +4,9 @@
 // type or range, is INVALID_ARGUMENT naming the key ("registration.trim_fraction: ...").
 #pragma once
 
+#include <optional>
 #include <string>
+#include <string_view>
 
 #include "common/json_value.h"
 #include "common/json_writer.h"
@@ -12,6 +14,10 @@
 #include "pipeline/pipeline.h"
 
 namespace deltavol::pipeline {
+
+// "auto", "offset", "scan" (the CLI's --construction, the settings JSON, report.json).
+const char* ConstructionName(PipelineSettings::Construction::Mode mode);
+std::optional<PipelineSettings::Construction::Mode> ConstructionFromName(std::string_view name);
 
 void WriteSettingsJson(const PipelineSettings& settings, JsonWriter* w);
 Status ReadSettingsJson(const JsonValue& json, PipelineSettings* settings);

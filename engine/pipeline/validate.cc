@@ -86,6 +86,23 @@ Status ValidateSettings(const PipelineSettings& s) {
   c.Between(s.offset.sharp_edge_deg, 0, 89, "offset.sharp_edge_deg", "must be in [0, 89]");
   c.Between(s.offset.significance_sigmas, 0, 10, "offset.significance_sigmas",
             "must be in [0, 10]");
+  c.Between(s.construction.misfit_sigmas, 1, 100, "construction.misfit_sigmas",
+            "must be in [1, 100]");
+  c.Between(s.construction.max_misfit_fraction, 0, 1, "construction.max_misfit_fraction",
+            "must be in [0, 1]");
+  const auto& sc = s.scan;
+  c.Between(sc.voxel_factor, 0.1, 10, "scan.voxel_factor", "must be in [0.1, 10]");
+  c.Between(sc.min_voxel_mm, 1e-4, 10, "scan.min_voxel_mm", "must be in [0.0001, 10]");
+  c.Require(sc.max_grid_nodes >= 1000 && sc.max_grid_nodes <= 200'000'000, "scan.max_grid_nodes",
+            "must be in [1000, 200000000] (about 14 bytes each)");
+  c.Between(sc.kernel_factor, 1, 20, "scan.kernel_factor", "must be in [1, 20]");
+  c.Between(sc.normal_factor, 1, 20, "scan.normal_factor", "must be in [1, 20]");
+  c.Between(sc.snap_sigmas, 0, 20, "scan.snap_sigmas", "must be in [0, 20]");
+  c.Between(sc.unseen_factor, 1, 100, "scan.unseen_factor", "must be in [1, 100]");
+  c.Require(sc.min_points >= 10 && sc.min_points <= 100'000'000, "scan.min_points",
+            "must be in [10, 100000000]");
+  c.Require(sc.min_seed_points >= 1 && sc.min_seed_points <= 1'000'000, "scan.min_seed_points",
+            "must be in [1, 1000000]");
   c.Require(s.threads >= 0 && s.threads <= 1024, "threads", "must be in [0, 1024] (0 = all cores)");
   return c.status();
 }

@@ -38,29 +38,46 @@ StatusOr<OrientedNormals> EstimateOrientedNormals(std::span<const Vec3> points,
   std::vector<uint8_t> reason(n, 0);  // 1 too few, 2 not flat
   tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 512), [&](const auto& range) {
     for (size_t i = range.begin(); i < range.end(); ++i) {
-      Vec3 sum = Vec3::Zero();
-      Eigen::Matrix3d outer = Eigen::Matrix3d::Zero();
+      // Robust PCA (iteratively reweighted): a neighbour's weight falls with its distance from
+      // the current plane, so a point near a crease (a pocket's rim, a dent's edge) takes the
+      // plane of its own sheet instead of a bevel between the two.
+      Vec3 centre = Vec3::Zero(), normal = Vec3::Zero();
+      Vec3 ev = Vec3::Zero();
       uint32_t count = 0;
-      grid.ForEachWithin(points[i], s.radius_mm, [&](uint32_t j, double) {
-        const Vec3 d = points[j] - points[i];  // relative: no cancellation far from the origin
-        sum += d;
-        outer += d * d.transpose();
-        ++count;
-      });
+      for (int pass = 0; pass < 1 + s.robust_passes; ++pass) {
+        double sw = 0;
+        Vec3 sum = Vec3::Zero();
+        Eigen::Matrix3d outer = Eigen::Matrix3d::Zero();
+        count = 0;
+        grid.ForEachWithin(points[i], s.radius_mm, [&](uint32_t j, double) {
+          const Vec3 d = points[j] - points[i];  // relative: no cancellation far from the origin
+          double w = 1;
+          if (pass > 0) {
+            const double off = normal.dot(d - centre) / s.robust_scale_mm;
+            w = std::exp(-off * off);
+          }
+          sw += w;
+          sum += w * d;
+          outer += w * d * d.transpose();
+          ++count;
+        });
+        if (count < s.min_neighbours || !(sw > 0)) break;
+        centre = sum / sw;
+        const Eigen::Matrix3d cov = outer / sw - centre * centre.transpose();
+        Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
+        eig.computeDirect(cov);
+        ev = eig.eigenvalues();  // ascending
+        normal = eig.eigenvectors().col(0).normalized();
+      }
       if (count < s.min_neighbours) {
         reason[i] = 1;
         continue;
       }
-      const Vec3 mean = sum / count;
-      const Eigen::Matrix3d cov = outer / count - mean * mean.transpose();
-      Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
-      eig.computeDirect(cov);
-      const Vec3 ev = eig.eigenvalues();  // ascending
       if (!(ev[1] > 0) || ev[0] > s.max_flatness * ev[1]) {
         reason[i] = 2;
         continue;
       }
-      out.normals[i] = eig.eigenvectors().col(0).normalized();
+      out.normals[i] = normal;
       out.valid[i] = 1;
     }
   });

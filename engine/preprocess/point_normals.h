@@ -1,4 +1,4 @@
-// Oriented normals of scan points: PCA over a fixed-radius neighbourhood, oriented by the CAD
+// Oriented normals of scan points: robust PCA over a fixed-radius neighbourhood, oriented by the CAD
 // and propagated over the neighbourhood graph (Hoppe et al. 1992: the orientation spreads along
 // the pairs whose normals agree best first, a maximum spanning tree grown with Prim's method).
 //
@@ -26,6 +26,10 @@ struct NormalSettings {
   // A point whose neighbourhood is not flat (smallest over middle eigenvalue above this) has no
   // reliable normal: an edge or corner of the scanned surface, or an outlier cluster.
   double max_flatness = 0.5;
+  // Robust passes: neighbours weighted by exp(-(distance from the plane / robust_scale_mm)^2)
+  // (set the scale to a few noise sigmas; 0 passes = plain PCA).
+  int robust_passes = 3;
+  double robust_scale_mm = 0.06;
 };
 
 struct OrientedNormals {

@@ -13,6 +13,7 @@
 #include "spatial/closest_point_index.h"
 #include "spatial/point_grid.h"
 #include "spatial/point_kdtree.h"
+#include "volume/max_zero_set.h"
 
 namespace deltavol::volume {
 namespace {
@@ -24,23 +25,7 @@ enum : uint8_t { kFar = 0, kBand = 1, kUnknown = 2 };
 // a node v to v + e, e in {0,1}^3 \ {0}.
 constexpr int kKuhn[7][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}, {1, 1, 0},
                              {1, 0, 1}, {0, 1, 1}, {1, 1, 1}};
-// The six tetrahedra of a cube: corner bits (x = 1, y = 2, z = 4) along the six axis orders.
-constexpr int kTets[6][4] = {{0, 1, 3, 7}, {0, 1, 5, 7}, {0, 2, 3, 7},
-                             {0, 2, 6, 7}, {0, 4, 5, 7}, {0, 4, 6, 7}};
-
-struct Grid {
-  Vec3 origin = Vec3::Zero();
-  double h = 1;
-  int n[3] = {0, 0, 0};
-  int64_t size() const { return int64_t{n[0]} * n[1] * n[2]; }
-  int64_t Index(int x, int y, int z) const { return (int64_t{z} * n[1] + y) * n[0] + x; }
-  Vec3 Node(int x, int y, int z) const { return origin + h * Vec3(x, y, z); }
-  Vec3 Node(int64_t i) const {
-    const int x = static_cast<int>(i % n[0]);
-    const int y = static_cast<int>((i / n[0]) % n[1]);
-    const int z = static_cast<int>(i / (int64_t{n[0]} * n[1]));
-    return Node(x, y, z);
-  }
+struct Grid : NodeGrid {
   bool OnFace(int x, int y, int z) const {
     return x == 0 || y == 0 || z == 0 || x == n[0] - 1 || y == n[1] - 1 || z == n[2] - 1;
   }
@@ -125,18 +110,20 @@ Status EvaluateCad(const spatial::ClosestPointIndex& cad, const Grid& g, std::ve
   return OkStatus();
 }
 
-// Scan band: nodes within 1.5 h of an oriented point (where f_cad < sqrt(3) h; elsewhere g is
-// f_cad and the scan is not needed).
-void MarkBand(const Grid& g, std::span<const Vec3> pts, const std::vector<float>& f_cad,
+// Scan band: nodes within r of an oriented point (where f_cad < sqrt(3) h; elsewhere g is f_cad
+// and the scan is not needed). Every node of a cell the surface crosses lies within sqrt(3) h of
+// it, and the surface within about one spacing of a point, so r = sqrt(3) h + spacing gives every
+// such node a value (a sign filled in next to the surface would move it by a fraction of h).
+void MarkBand(const Grid& g, std::span<const Vec3> pts, const std::vector<float>& f_cad, double r,
               std::vector<uint8_t>* state) {
-  const double r = 1.5 * g.h, r2 = r * r;
+  const double r2 = r * r, rg = r / g.h;
   const float need = static_cast<float>(std::sqrt(3.0) * g.h);
   for (const Vec3& p : pts) {
     const Vec3 q = (p - g.origin) / g.h;
     int lo[3], hi[3];
     for (int a = 0; a < 3; ++a) {
-      lo[a] = std::max(0, static_cast<int>(std::ceil(q[a] - 1.5)));
-      hi[a] = std::min(g.n[a] - 1, static_cast<int>(std::floor(q[a] + 1.5)));
+      lo[a] = std::max(0, static_cast<int>(std::ceil(q[a] - rg)));
+      hi[a] = std::min(g.n[a] - 1, static_cast<int>(std::floor(q[a] + rg)));
     }
     for (int z = lo[2]; z <= hi[2]; ++z) {
       for (int y = lo[1]; y <= hi[1]; ++y) {
@@ -149,10 +136,19 @@ void MarkBand(const Grid& g, std::span<const Vec3> pts, const std::vector<float>
   }
 }
 
-// IMLS value at x (Kolluri 2008) from the oriented points whose normal agrees with the nearest
-// one's; false when no point lies within the kernel radius.
-bool Imls(const spatial::PointGrid& grid, std::span<const Vec3> pts, std::span<const Vec3> nrm,
-          const Vec3& x, double radius, double* value) {
+// Points whose normal turns by more than ~26 degrees from the nearest point's belong to another
+// sheet of the surface (the other side of a crease: a pocket's floor and wall, a dent's rim), so
+// each side of a crease is fitted alone and the crease stays sharp; a sphere fitted across it
+// rounded a dent's rim (-0.5 % on a 39 mm^3 cap at 0.1 mm voxels).
+constexpr double kSameSheetCos = 0.9;
+
+// Signed distance at x to the algebraic sphere fitted to the oriented points around it (APSS,
+// Guennebaud & Gross 2007, the fit constrained by the normals: exact on planes and spheres, where
+// the tangent-plane mean of IMLS is off by about d^2 / 2R on a dent of radius R), from the points
+// whose normal agrees with the nearest one's; false when no point lies within the kernel radius.
+// Coordinates relative to x: s(y) = u0 + u . y + u4 |y|^2, so s(0) = u0.
+bool SphereFit(const spatial::PointGrid& grid, std::span<const Vec3> pts,
+               std::span<const Vec3> nrm, const Vec3& x, double radius, double* value) {
   const double inv_r2 = 1.0 / (radius * radius);
   int32_t nearest = -1;
   double best = std::numeric_limits<double>::infinity();
@@ -161,25 +157,49 @@ bool Imls(const spatial::PointGrid& grid, std::span<const Vec3> pts, std::span<c
   });
   if (nearest < 0) return false;
   const Vec3 ref = nrm[nearest];
-  double sw = 0, sf = 0;
+  double sw = 0, spn = 0, spp = 0;
+  Vec3 sp = Vec3::Zero(), sn = Vec3::Zero();
   grid.ForEachWithin(x, radius, [&](uint32_t i, double d2) {
-    if (nrm[i].dot(ref) < 0.5) return;
+    if (nrm[i].dot(ref) < kSameSheetCos) return;
     const double t = 1 - d2 * inv_r2;
     const double w = t * t * t;
+    const Vec3 p = pts[i] - x;
     sw += w;
-    sf += w * nrm[i].dot(x - pts[i]);
+    sp += w * p;
+    sn += w * nrm[i];
+    spn += w * p.dot(nrm[i]);
+    spp += w * p.squaredNorm();
   });
   if (!(sw > 1e-6)) return false;
-  *value = sf / sw;
+  sp /= sw, sn /= sw, spn /= sw, spp /= sw;
+  const double den = spp - sp.squaredNorm();
+  const double u4 = den > 1e-12 * (spp + 1e-12) ? 0.5 * (spn - sp.dot(sn)) / den : 0.0;
+  const Vec3 u = sn - 2 * u4 * sp;
+  const double u0 = -u.dot(sp) - u4 * spp;
+  // Geometric distance: to the plane, or to the sphere of centre c = -u / 2 u4, radius r
+  // (s = u4 (|y - c|^2 - r^2), positive on the normals' side).
+  const double un = u.norm();
+  if (std::abs(u4) * radius < 1e-6 * un) {
+    if (!(un > 0)) return false;
+    *value = u0 / un;
+    return true;
+  }
+  const Vec3 c = -u / (2 * u4);
+  const double r2 = c.squaredNorm() - u0 / u4;
+  if (!(r2 > 0)) return false;
+  *value = (u4 > 0 ? 1.0 : -1.0) * (c.norm() - std::sqrt(r2));
   return true;
 }
 
-// The scan within snap of the CAD surface is the CAD surface; blended to the scan by 2 snap.
-float Snap(float f_scan, float f_cad, double snap) {
+// The scan within snap of the CAD surface is the CAD surface, blended to the scan by 2 snap. A
+// snapped scan lies `gap` above the CAD surface, so the delta there is empty with room to spare:
+// with the two surfaces equal, {f_cad < 0, f_scan > 0} would be a sheet of zero thickness whose
+// rounding noise the exact extraction turns into slivers.
+float Snap(float f_scan, float f_cad, double snap, double gap) {
   const double e = static_cast<double>(f_scan) - f_cad;
   const double t = snap > 0 ? std::clamp((std::abs(e) - snap) / snap, 0.0, 1.0) : 1.0;
   const double s = t * t * (3 - 2 * t);
-  return static_cast<float>(f_cad + s * e);
+  return static_cast<float>(f_cad + s * e - (1 - s) * gap);
 }
 
 // Signs of the unknown nodes (inside the CAD, off the band): per 6-connected component, the sign
@@ -194,7 +214,7 @@ uint64_t FillUnknown(const Grid& g, std::vector<uint8_t>* state, std::vector<flo
   std::vector<int64_t> stack, members;
   uint64_t conflicted = 0;
   const int64_t step[3] = {1, g.n[0], int64_t{g.n[0]} * g.n[1]};
-  const float far_value = static_cast<float>(1.5 * g.h);
+  const float far_value = static_cast<float>(2 * g.h);
   int32_t next_id = 0;
   for (int64_t seed = 0; seed < N; ++seed) {
     if ((*state)[seed] != kUnknown || comp[seed] >= 0) continue;
@@ -245,10 +265,6 @@ uint64_t FillUnknown(const Grid& g, std::vector<uint8_t>* state, std::vector<flo
   return conflicted;
 }
 
-struct Crossing {
-  uint64_t key;     // lo node * N + hi node
-  uint8_t on_cad;   // f_cad is the active side of g at the crossing
-};
 
 }  // namespace
 
@@ -319,6 +335,7 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   if (cancelled()) return CancelledError("job cancelled");
   preprocess::NormalSettings ns;
   ns.radius_mm = normal_r;
+  ns.robust_scale_mm = std::max(3 * sigma, 0.1 * normal_r);
   DELTAVOL_ASSIGN_OR_RETURN(auto normals, preprocess::EstimateOrientedNormals(pts, cad_n, ns));
   std::vector<Vec3> opts, onrm;
   for (size_t i = 0; i < pts.size(); ++i) {
@@ -342,16 +359,18 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   std::vector<float> f_cad(N), f_scan(N, 0);
   DELTAVOL_RETURN_IF_ERROR(EvaluateCad(cad, g, &f_cad, cancel));
   std::vector<uint8_t> state(N, kFar);
-  MarkBand(g, opts, f_cad, &state);
+  const double band = std::min(std::sqrt(3.0) * g.h + spacing, kernel);
+  MarkBand(g, opts, f_cad, band, &state);
   DELTAVOL_ASSIGN_OR_RETURN(auto kgrid, spatial::PointGrid::Build(opts, kernel));
   const float need = static_cast<float>(std::sqrt(3.0) * g.h);
-  const double snap = s.snap_sigmas * sigma;
+  // At least a tenth of a voxel: near a crease the fitted surface bends by that much over a cell.
+  const double snap = std::max(s.snap_sigmas * sigma, 0.1 * g.h);
   tbb::parallel_for(tbb::blocked_range<int64_t>(0, N, 4096), [&](const auto& r) {
     for (int64_t i = r.begin(); i < r.end(); ++i) {
       if (state[i] == kBand) {
         double v = 0;
-        if (Imls(kgrid, opts, onrm, g.Node(i), kernel, &v)) {
-          f_scan[i] = Snap(static_cast<float>(v), f_cad[i], snap);
+        if (SphereFit(kgrid, opts, onrm, g.Node(i), kernel, &v)) {
+          f_scan[i] = Snap(static_cast<float>(v), f_cad[i], snap, 0.5 * snap);
         } else {
           state[i] = kUnknown;
         }
@@ -370,14 +389,18 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   // g = max(f_cad, side) < 0 inside the delta, side = -f_scan (f_cad where the scan is not
   // needed); the grid's faces are outside.
   std::vector<float> gv(N), side(N);
+  const float tiny = static_cast<float>(1e-4 * g.h);
   tbb::parallel_for(tbb::blocked_range<int64_t>(0, N, 4096), [&](const auto& r) {
     for (int64_t i = r.begin(); i < r.end(); ++i) {
       side[i] = state[i] == kFar ? f_cad[i] : -f_scan[i];
-      float v = std::max(f_cad[i], side[i]);
       const int x = static_cast<int>(i % g.n[0]), y = static_cast<int>((i / g.n[0]) % g.n[1]),
                 z = static_cast<int>(i / (int64_t{g.n[0]} * g.n[1]));
-      if (g.OnFace(x, y, z)) v = std::max(v, static_cast<float>(g.h));
-      gv[i] = v;
+      if (g.OnFace(x, y, z)) f_cad[i] = std::max(f_cad[i], static_cast<float>(g.h));
+      // No node value within tiny of zero: a surface through a node would give the extraction
+      // zero-area faces of no definite orientation (noise-free planes on grid planes).
+      if (std::abs(f_cad[i]) < tiny) f_cad[i] = tiny;
+      if (std::abs(side[i]) < tiny) side[i] = tiny;
+      gv[i] = std::max(f_cad[i], side[i]);
     }
   });
   f_scan = {};
@@ -431,118 +454,29 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
     out.dropped_components = all_roots - roots.size();
   }
 
-  // Marching tetrahedra, slab by slab (z), each slab's triangles in cell order.
-  const int slabs = std::max(1, g.n[2] - 1);
-  std::vector<std::vector<std::array<Crossing, 3>>> tri_of(slabs);
-  std::vector<std::vector<int32_t>> comp_of_tri(slabs);
-  std::vector<std::vector<Vec3>> tri_dir(slabs);  // a point on the negative side (orientation)
-  tbb::parallel_for(0, slabs, [&](int z) {
-    if (z + 1 >= g.n[2]) return;
-    for (int y = 0; y + 1 < g.n[1]; ++y) {
-      for (int x = 0; x + 1 < g.n[0]; ++x) {
-        int64_t id[8];
-        float v[8];
-        int neg = 0;
-        for (int k = 0; k < 8; ++k) {
-          id[k] = g.Index(x + (k & 1), y + (k >> 1 & 1), z + (k >> 2 & 1));
-          v[k] = gv[id[k]];
-          neg += v[k] < 0;
-        }
-        if (neg == 0 || neg == 8) continue;
-        for (const auto& tet : kTets) {
-          int in_[4], out_[4], ni = 0, no = 0;
-          for (int k : tet) (v[k] < 0 ? in_[ni++] : out_[no++]) = k;
-          if (ni == 0 || ni == 4) continue;
-          const int32_t comp = comp_of_root[uf.Find(id[in_[0]])];
-          if (comp < 0) continue;
-          auto cross = [&](int a, int b) {  // a inside, b outside
-            const int64_t ia = id[a], ib = id[b];
-            const double t = v[a] / (v[a] - v[b]);
-            // The active side of g at the crossing: the CAD where f_cad >= -f_scan.
-            const double fc = f_cad[ia] + t * (f_cad[ib] - f_cad[ia]);
-            const double fs = side[ia] + t * (side[ib] - side[ia]);
-            return Crossing{static_cast<uint64_t>(std::min(ia, ib)) * static_cast<uint64_t>(N) +
-                                static_cast<uint64_t>(std::max(ia, ib)),
-                            static_cast<uint8_t>(fc >= fs)};
-          };
-          const Vec3 inside_pt = g.Node(x + (in_[0] & 1), y + (in_[0] >> 1 & 1), z + (in_[0] >> 2 & 1));
-          auto emit = [&](Crossing a, Crossing b, Crossing c) {
-            tri_of[z].push_back({a, b, c});
-            comp_of_tri[z].push_back(comp);
-            tri_dir[z].push_back(inside_pt);
-          };
-          if (ni == 1) {
-            emit(cross(in_[0], out_[0]), cross(in_[0], out_[1]), cross(in_[0], out_[2]));
-          } else if (ni == 3) {
-            emit(cross(in_[0], out_[0]), cross(in_[1], out_[0]), cross(in_[2], out_[0]));
-          } else {
-            const Crossing q0 = cross(in_[0], out_[0]), q1 = cross(in_[0], out_[1]),
-                           q2 = cross(in_[1], out_[1]), q3 = cross(in_[1], out_[0]);
-            emit(q0, q1, q2);
-            emit(q0, q2, q3);
-          }
-        }
-      }
-    }
-  });
-  if (cancelled()) return CancelledError("job cancelled");
-
-  // Per component: vertices from the unique crossings, triangles oriented away from the inside.
-  auto position = [&](uint64_t key) {
-    const int64_t lo = static_cast<int64_t>(key / static_cast<uint64_t>(N));
-    const int64_t hi = static_cast<int64_t>(key % static_cast<uint64_t>(N));
-    const int64_t in_id = gv[lo] < 0 ? lo : hi, out_id = gv[lo] < 0 ? hi : lo;
-    const double vi = gv[in_id], vo = gv[out_id];
-    const double t = std::clamp(vi / (vi - vo), 1e-3, 1 - 1e-3);
-    return Vec3(g.Node(in_id) + t * (g.Node(out_id) - g.Node(in_id)));
-  };
-  std::vector<std::vector<std::pair<int, size_t>>> per_comp(roots.size());
-  for (int z = 0; z < slabs; ++z) {
-    for (size_t k = 0; k < tri_of[z].size(); ++k) per_comp[comp_of_tri[z][k]].emplace_back(z, k);
-  }
+  // The shells: the zero set of g, component by component (volume/max_zero_set.h).
+  std::vector<int32_t> component(N, -1);
   std::vector<uint64_t> nodes_of(roots.size(), 0);
   for (int64_t i = 0; i < N; ++i) {
     if (gv[i] < 0) {
-      const int32_t c = comp_of_root[uf.Find(i)];
-      if (c >= 0) ++nodes_of[c];
+      component[i] = comp_of_root[uf.Find(i)];
+      if (component[i] >= 0) ++nodes_of[component[i]];
     }
   }
+  comp_of_root = {};
+  gv = {};
+  std::vector<ZeroSetShell> zero_sets =
+      ExtractMaxZeroSet(g, f_cad, side, component, static_cast<int>(roots.size()));
+  if (cancelled()) return CancelledError("job cancelled");
 
   const double unseen_r = s.unseen_factor * spacing;
   DELTAVOL_ASSIGN_OR_RETURN(auto seen_grid, spatial::PointGrid::Build(pts, unseen_r));
-
   for (size_t c = 0; c < roots.size(); ++c) {
     ScanShell shell;
     shell.seed_points = seeds_of[roots[c]];
-    std::vector<Crossing> keys;
-    keys.reserve(per_comp[c].size() * 3);
-    for (const auto& [z, k] : per_comp[c]) {
-      for (const Crossing& x : tri_of[z][k]) keys.push_back(x);
-    }
-    std::sort(keys.begin(), keys.end(),
-              [](const Crossing& a, const Crossing& b) { return a.key < b.key; });
-    keys.erase(std::unique(keys.begin(), keys.end(),
-                           [](const Crossing& a, const Crossing& b) { return a.key == b.key; }),
-               keys.end());
-    TriangleMesh& m = shell.volume.shell;
-    m.vertices.resize(keys.size());
-    for (size_t v = 0; v < keys.size(); ++v) m.vertices[v] = position(keys[v].key);
-    auto vid = [&](uint64_t key) {
-      return static_cast<int32_t>(
-          std::lower_bound(keys.begin(), keys.end(), key,
-                           [](const Crossing& a, uint64_t k) { return a.key < k; }) -
-          keys.begin());
-    };
-    std::vector<uint8_t> tri_on_cad;
-    for (const auto& [z, k] : per_comp[c]) {
-      const auto& t = tri_of[z][k];
-      Tri f(vid(t[0].key), vid(t[1].key), vid(t[2].key));
-      if (f[0] == f[1] || f[1] == f[2] || f[0] == f[2]) continue;
-      const Vec3 n = (m.vertices[f[1]] - m.vertices[f[0]]).cross(m.vertices[f[2]] - m.vertices[f[0]]);
-      if (n.dot(m.vertices[f[0]] - tri_dir[z][k]) < 0) std::swap(f[1], f[2]);
-      m.faces.push_back(f);
-      tri_on_cad.push_back(t[0].on_cad && t[1].on_cad && t[2].on_cad);
-    }
+    shell.volume.shell = std::move(zero_sets[c].mesh);
+    const std::vector<uint8_t>& tri_on_cad = zero_sets[c].face_on_a;
+    const TriangleMesh& m = shell.volume.shell;
     DeltaVolume& dv = shell.volume;
     for (size_t f = 0; f < m.faces.size(); ++f) {
       const Vec3 a = m.vertices[m.faces[f][0]], b = m.vertices[m.faces[f][1]],

@@ -8,10 +8,12 @@
 //             pseudo-normals; > 0 outside), evaluated exactly within a few voxels of the CAD
 //             surface and bounded elsewhere (it is 1-Lipschitz, so a block whose centre is far
 //             enough from the surface has one sign);
-//   f_scan(x) an implicit surface of the oriented scan points (IMLS, Kolluri 2008: the weighted
-//             mean of the points' plane distances n_i . (x - p_i), compact kernel (1 - d^2/r^2)^3;
-//             only points whose normal agrees with the nearest point's, so two sheets of a thin
-//             wall do not mix), > 0 outside the scanned part, within 1.5 h of the points; farther
+//   f_scan(x) the distance to the oriented scan points' algebraic sphere around x (APSS,
+//             Guennebaud & Gross 2007: a moving least-squares fit constrained by the normals,
+//             compact kernel (1 - d^2/r^2)^3; exact on planes and spheres, where the IMLS mean of
+//             tangent-plane distances is off by ~d^2/2R; only points whose normal agrees with
+//             the nearest point's, so two sheets of a thin wall do not mix), > 0 outside the
+//             scanned part, within sqrt(3) h + the spacing of the points; farther
 //             away its sign is filled from the band (flood fill; where a component of such nodes
 //             touches both signs, the scan has a hole and each node takes the side of its nearest
 //             oriented point, Hoppe 1992, and the region reports unseen area);
@@ -50,9 +52,9 @@ struct ScanShellSettings {
   double voxel_factor = 1.0;       // grid step h = voxel_factor x the scan's median spacing
   double min_voxel_mm = 0.01;
   uint64_t max_grid_nodes = 16'000'000;  // ~14 B each; past it h grows (a note says so)
-  double kernel_factor = 3.0;      // IMLS kernel radius = max(kernel_factor x spacing, 4 sigma)
+  double kernel_factor = 3.0;      // sphere-fit kernel radius = max(kernel_factor x spacing, 4 sigma)
   double normal_factor = 2.5;      // PCA radius = max(normal_factor x spacing, 6 sigma)
-  double snap_sigmas = 2.0;        // scan within this x sigma of the CAD surface is the CAD
+  double snap_sigmas = 1.0;        // scan within this x sigma of the CAD surface is the CAD
   double unseen_factor = 3.0;      // scan-side shell farther than this x spacing from every
                                    // scan point is unseen (reported, warned)
   uint64_t min_points = 50;        // fewer oriented points in the box: FAILED_PRECONDITION

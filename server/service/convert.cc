@@ -10,6 +10,7 @@ namespace {
 using EngineMethod = pipeline::PipelineSettings::Registration::Method;
 using EngineTarget = registration::IcpSettings::Target;
 using EngineOffset = offset::OffsetSettings::Method;
+using EngineConstruction = pipeline::PipelineSettings::Construction::Mode;
 using EngineFrame = pipeline::PipelineSettings::OutputFrame;
 
 // Copies an optional proto field into the engine value when it is set.
@@ -114,6 +115,28 @@ StatusOr<pipeline::PipelineSettings> SettingsFromProto(const v1::PipelineSetting
      &s.volume.check_self_intersections);
   In(p.volume().has_clip_at_surface(), p.volume().clip_at_surface(), &s.volume.clip_at_surface);
 
+  const auto& con = p.construction();
+  switch (con.mode()) {
+    case v1::ConstructionSettings::MODE_UNSPECIFIED: break;
+    case v1::ConstructionSettings::AUTO: s.construction.mode = EngineConstruction::kAuto; break;
+    case v1::ConstructionSettings::OFFSET: s.construction.mode = EngineConstruction::kOffset; break;
+    case v1::ConstructionSettings::SCAN: s.construction.mode = EngineConstruction::kScan; break;
+    default: return BadEnum("construction.mode", con.mode());
+  }
+  In(con.has_misfit_sigmas(), con.misfit_sigmas(), &s.construction.misfit_sigmas);
+  In(con.has_max_misfit_fraction(), con.max_misfit_fraction(),
+     &s.construction.max_misfit_fraction);
+  const auto& sc = p.scan();
+  In(sc.has_voxel_factor(), sc.voxel_factor(), &s.scan.voxel_factor);
+  In(sc.has_min_voxel_mm(), sc.min_voxel_mm(), &s.scan.min_voxel_mm);
+  In(sc.has_max_grid_nodes(), sc.max_grid_nodes(), &s.scan.max_grid_nodes);
+  In(sc.has_kernel_factor(), sc.kernel_factor(), &s.scan.kernel_factor);
+  In(sc.has_normal_factor(), sc.normal_factor(), &s.scan.normal_factor);
+  In(sc.has_snap_sigmas(), sc.snap_sigmas(), &s.scan.snap_sigmas);
+  In(sc.has_unseen_factor(), sc.unseen_factor(), &s.scan.unseen_factor);
+  In(sc.has_min_points(), sc.min_points(), &s.scan.min_points);
+  In(sc.has_min_seed_points(), sc.min_seed_points(), &s.scan.min_seed_points);
+
   switch (p.output_frame()) {
     case v1::OUTPUT_FRAME_UNSPECIFIED: break;
     case v1::MESH: s.output_frame = EngineFrame::kMesh; break;
@@ -198,6 +221,22 @@ v1::PipelineSettings SettingsToProto(const pipeline::PipelineSettings& s) {
   p.mutable_volume()->set_flatten_boundary(s.volume.flatten_boundary);
   p.mutable_volume()->set_check_self_intersections(s.volume.check_self_intersections);
   p.mutable_volume()->set_clip_at_surface(s.volume.clip_at_surface);
+  auto* con = p.mutable_construction();
+  con->set_mode(s.construction.mode == EngineConstruction::kScan     ? v1::ConstructionSettings::SCAN
+                : s.construction.mode == EngineConstruction::kOffset ? v1::ConstructionSettings::OFFSET
+                                                                     : v1::ConstructionSettings::AUTO);
+  con->set_misfit_sigmas(s.construction.misfit_sigmas);
+  con->set_max_misfit_fraction(s.construction.max_misfit_fraction);
+  auto* sc = p.mutable_scan();
+  sc->set_voxel_factor(s.scan.voxel_factor);
+  sc->set_min_voxel_mm(s.scan.min_voxel_mm);
+  sc->set_max_grid_nodes(s.scan.max_grid_nodes);
+  sc->set_kernel_factor(s.scan.kernel_factor);
+  sc->set_normal_factor(s.scan.normal_factor);
+  sc->set_snap_sigmas(s.scan.snap_sigmas);
+  sc->set_unseen_factor(s.scan.unseen_factor);
+  sc->set_min_points(s.scan.min_points);
+  sc->set_min_seed_points(s.scan.min_seed_points);
   p.set_output_frame(s.output_frame == EngineFrame::kScan ? v1::SCAN : v1::MESH);
   p.set_threads(s.threads);
   return p;

@@ -166,6 +166,7 @@ TEST(Pipeline, AChipAcrossASharpEdgeIsValidAndAccurate) {
 
     pipeline::PipelineSettings paper;
     paper.offset.method = offset::OffsetSettings::Method::kPaper;
+    paper.construction.mode = pipeline::PipelineSettings::Construction::Mode::kOffset;
     auto p = pipeline::Run(c.welded, c.data.scan, paper);
     ASSERT_TRUE(p.ok());
     ASSERT_EQ(p->regions.size(), 1u);
@@ -174,6 +175,15 @@ TEST(Pipeline, AChipAcrossASharpEdgeIsValidAndAccurate) {
     bool warned = false;
     for (const auto& w : p->warnings) warned |= w.find("check failed") != std::string::npos;
     EXPECT_TRUE(warned);
+    // With the automatic construction the folded offset shell is replaced by the scan's.
+    paper.construction.mode = pipeline::PipelineSettings::Construction::Mode::kAuto;
+    auto a = pipeline::Run(c.welded, c.data.scan, paper);
+    ASSERT_TRUE(a.ok());
+    ASSERT_EQ(a->regions.size(), 1u);
+    EXPECT_EQ(a->regions[0].construction, "scan");
+    EXPECT_EQ(a->regions[0].construction_reason, "offset shell invalid");
+    EXPECT_TRUE(a->regions[0].volume.valid());
+    EXPECT_NEAR(a->total_volume_mm3, TrueVolume(c), 0.01 * TrueVolume(c));
   }
 }
 
@@ -310,7 +320,7 @@ TEST(Pipeline, BadInputsAndCancellation) {
   ASSERT_TRUE(ok.ok());
   EXPECT_EQ(stages.front(), "preprocess");
   EXPECT_EQ(stages.back(), "done");
-  EXPECT_EQ(ok->timings_s.size(), 5u);
+  EXPECT_EQ(ok->timings_s.size(), 6u);
 }
 
 }  // namespace

@@ -90,14 +90,14 @@ Sampled SamplePocket(const RoundedRect& rr, double depth, double s, double sigma
 }
 
 StatusOr<ScanShellResult> Build(const spatial::ClosestPointIndex& index, const Sampled& s,
-                                double spacing, double sigma) {
+                                double spacing, double sigma, const ScanShellSettings& settings = {}) {
   ScanShellInput in;
   for (const Vec3& p : s.seeds) in.box.Extend(p);
   in.seeds = s.seeds;
   in.spacing_mm = spacing;
   in.noise_sigma_mm = sigma;
   in.min_depth_mm = 6 * sigma;
-  return BuildScanShells(index, s.points, in, {});
+  return BuildScanShells(index, s.points, in, settings);
 }
 
 TEST(ScanShell, VerticalWalledPocketMatchesClosedForm) {
@@ -113,12 +113,131 @@ TEST(ScanShell, VerticalWalledPocketMatchesClosedForm) {
     const DeltaVolume& dv = r->shells[0].volume;
     EXPECT_TRUE(dv.closed);
     EXPECT_EQ(CountSelfIntersections(dv.shell), 0u);
-    EXPECT_NEAR(dv.volume_mm3 / truth - 1, 0, 0.003) << "sigma " << sigma << ": " << dv.volume_mm3
-                                                     << " vs " << truth;
-    EXPECT_NEAR(dv.max_depth_mm, depth, 0.1);
-    EXPECT_NEAR(dv.area_mm2 / rr.Area() - 1, 0, 0.02);
+    EXPECT_NEAR(dv.volume_mm3 / truth - 1, 0, 0.0015) << "sigma " << sigma << ": " << dv.volume_mm3
+                                                      << " vs " << truth;
+    EXPECT_NEAR(dv.max_depth_mm, depth, 0.15);
+    EXPECT_NEAR(dv.area_mm2 / rr.Area() - 1, 0, 0.05);  // slivers along the rim: +2-3 %
     EXPECT_LT(r->shells[0].unseen_area_mm2, 0.01 * r->shells[0].scan_area_mm2);
   }
+}
+
+}  // namespace
+}  // namespace deltavol::volume
+
+namespace deltavol::volume {
+namespace {
+
+// Points on the box [0,40]x[0,30]x[0,20] with a spherical dent (ball centre c, radius R) in its
+// top face: a grid of spacing s over the top face around it, the dent's points on the ball.
+Sampled SampleCap(const Vec3& c, double R, double s, double sigma, uint32_t seed) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> noise(0, sigma);
+  std::uniform_real_distribution<double> jitter(-0.3 * s, 0.3 * s);
+  Sampled out;
+  const double top = 20;
+  for (double x = c.x() - R - 6; x <= c.x() + R + 6; x += s) {
+    for (double y = c.y() - R - 6; y <= c.y() + R + 6; y += s) {
+      const double px = x + jitter(rng), py = y + jitter(rng);
+      const double r2 = (px - c.x()) * (px - c.x()) + (py - c.y()) * (py - c.y());
+      const double zb = c.z() - std::sqrt(std::max(0.0, R * R - r2));
+      Vec3 p(px, py, top), n(0, 0, 1);
+      if (r2 < R * R && zb < top) {
+        p.z() = zb;
+        n = (c - p).normalized();
+      }
+      p += noise(rng) * n;
+      out.points.push_back(p);
+      if (p.z() < top - 0.2) out.seeds.push_back(p);
+    }
+  }
+  return out;
+}
+
+// The spherical cap pi h^2 (3R - h) / 3 of a dent in a box face: the dent's rim is a crease at
+// 41 degrees where the CAD and the scan surfaces meet; at 0.1-0.2 mm spacing and voxels.
+TEST(ScanShell, SphericalCapMatchesClosedForm) {
+  auto index = spatial::ClosestPointIndex::Build(testing::Box(Vec3(0, 0, 0), Vec3(40, 30, 20)));
+  ASSERT_TRUE(index.ok());
+  const double R = 6, depth = 1.5;
+  const Vec3 c(20, 15, 20 + R - depth);
+  const double truth = M_PI * depth * depth * (3 * R - depth) / 3;
+  for (double s : {0.1, 0.2}) {
+    for (double sigma : {0.0, 0.02}) {
+      const Sampled pts = SampleCap(c, R, s, sigma, 3);
+      auto r = Build(**index, pts, s, std::max(sigma, 0.005));
+      ASSERT_TRUE(r.ok()) << r.status().message();
+      ASSERT_EQ(r->shells.size(), 1u);
+      const DeltaVolume& dv = r->shells[0].volume;
+      EXPECT_TRUE(dv.closed);
+      EXPECT_NEAR(dv.volume_mm3 / truth - 1, 0, 0.003) << "spacing " << s << " sigma " << sigma;
+      EXPECT_NEAR(dv.max_depth_mm, depth, 0.05);
+    }
+  }
+}
+
+// The same with 1 thread and with 4: bit-identical shells.
+TEST(ScanShell, ThreadCountDoesNotChangeTheShell) {
+  auto index = spatial::ClosestPointIndex::Build(testing::Box(Vec3(0, 0, 0), Vec3(40, 30, 20)));
+  ASSERT_TRUE(index.ok());
+  const Sampled pts = SampleCap(Vec3(20, 15, 24.5), 6, 0.2, 0.02, 5);
+  StatusOr<ScanShellResult> one = InternalError("not run"), four = InternalError("not run");
+  testing::WithThreads(1, [&] { one = Build(**index, pts, 0.2, 0.02); });
+  testing::WithThreads(4, [&] { four = Build(**index, pts, 0.2, 0.02); });
+  ASSERT_TRUE(one.ok() && four.ok());
+  ASSERT_EQ(one->shells.size(), four->shells.size());
+  EXPECT_EQ(one->shells[0].volume.shell.vertices, four->shells[0].volume.shell.vertices);
+  EXPECT_EQ(one->shells[0].volume.shell.faces, four->shells[0].volume.shell.faces);
+  EXPECT_EQ(one->shells[0].volume.volume_mm3, four->shells[0].volume.volume_mm3);
+}
+
+// A wall the scanner did not see: the pocket's +y wall has no points. The volume there is filled
+// in, not measured: the shell reports it as unseen area.
+TEST(ScanShell, AnUnseenWallIsReported) {
+  auto index = spatial::ClosestPointIndex::Build(testing::Box(Vec3(0, 0, 0), Vec3(40, 30, 20)));
+  ASSERT_TRUE(index.ok());
+  const RoundedRect rr{20, 15, 11, 8, 3};
+  Sampled s = SamplePocket(rr, 5, 0.15, 0.02, 9);
+  const Sampled all = s;
+  std::vector<Vec3> kept;
+  for (const Vec3& p : s.points) {
+    const bool wall = p.z() < 19.95 && p.z() > 15.05 && p.y() > 22.9 && p.y() < 23.1;
+    if (!wall) kept.push_back(p);
+  }
+  ASSERT_LT(kept.size(), s.points.size());
+  s.points = kept;
+  auto seen = Build(**index, all, 0.15, 0.02);
+  auto r = Build(**index, s, 0.15, 0.02);
+  ASSERT_TRUE(r.ok() && seen.ok());
+  ASSERT_EQ(r->shells.size(), 1u);
+  const double wall = 2 * (rr.a - rr.r) * 5;  // the straight part of the +y wall, mm^2
+  EXPECT_LT(seen->shells[0].unseen_area_mm2, 0.01 * wall);
+  EXPECT_GT(r->shells[0].unseen_area_mm2, 0.5 * wall);
+  EXPECT_TRUE(r->shells[0].volume.closed);
+}
+
+// Too few points around the region, or none damaged: a clear refusal, not a shell.
+TEST(ScanShell, TooFewPointsIsAFailedPrecondition) {
+  auto index = spatial::ClosestPointIndex::Build(testing::Box(Vec3(0, 0, 0), Vec3(40, 30, 20)));
+  ASSERT_TRUE(index.ok());
+  Sampled few;
+  for (int k = 0; k < 20; ++k) few.points.push_back(Vec3(20 + 0.1 * k, 15, 19));
+  few.seeds = few.points;
+  auto r = Build(**index, few, 0.15, 0.02);
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_NE(r.status().message().find("at least"), std::string::npos);
+  Sampled none = SamplePocket(RoundedRect{20, 15, 11, 8, 3}, 5, 0.3, 0.02, 1);
+  none.seeds.clear();
+  ScanShellInput in;
+  in.box.Extend(Vec3(10, 8, 15));
+  in.box.Extend(Vec3(30, 22, 20));
+  in.spacing_mm = 0.3;
+  EXPECT_EQ(BuildScanShells(**index, none.points, in, {}).status().code(),
+            StatusCode::kFailedPrecondition);
+  in.spacing_mm = 0;
+  in.seeds = none.points;
+  EXPECT_EQ(BuildScanShells(**index, none.points, in, {}).status().code(),
+            StatusCode::kInvalidArgument);
 }
 
 }  // namespace
