@@ -60,5 +60,5 @@ deltavol_engine_library(pipeline
 
 # Synthetic cases with ground truth (deltavol synth, tests, benchmarks).
 deltavol_engine_library(synth
-  SOURCES synth/synth.cc
+  SOURCES synth/synth.cc synth/tools.cc
   PUBLIC deltavol::spatial deltavol::mesh)

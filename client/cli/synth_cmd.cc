@@ -14,7 +14,7 @@
 namespace deltavol::cli {
 namespace {
 
-constexpr const char* kHelp = R"(Usage: deltavol synth --part sphere|cylinder|box --out DIR [options]
+constexpr const char* kHelp = R"(Usage: deltavol synth --part sphere|cylinder|box|tube|plate --out DIR [options]
 
 Writes a test case whose answer is known: DIR/ref.stl (the CAD-like reference mesh),
 DIR/scan.ply (the damaged part ray-cast from several scanner stations, with noise along the ray,
@@ -23,17 +23,30 @@ DIR/gt.json (true delta volume, analytic and against the tessellated mesh, and t
 transform). How the truth is computed: docs/synth.md.
 
 Options (defaults in brackets):
-  --part NAME                sphere | cylinder | box (required)
+  --part NAME                sphere | cylinder | box | tube | plate (required)
   --out DIR                  output directory (required)
   --seed N                   random seed [1]
-  --size-mm S                sphere / cylinder diameter (cylinder height 1.25 S), box x
-                             (y 0.8 S, z 0.6 S) [40]
+  --size-mm S                sphere / cylinder / tube diameter (cylinder height 1.25 S, tube
+                             0.5 S), box x (y 0.8 S, z 0.6 S), plate x (y 0.6 S) [40]
+  --wall-mm W                tube: wall thickness (the bore's radius is S/2 - W) [3]
+  --thickness-mm T           plate: thickness [2]
   --chord-mm C               chord tolerance of curved surfaces [0.01]
   --max-edge-mm E            subdivide so that no edge is longer than E; 0 = CAD-like [0]
-  --dents N                  number of dents [1]
+  --damage KIND              ball (dents, chips: a ball removed) | pocket (machined: a
+                             rounded rectangle or round, 'depth' deep) | notch (tube: a
+                             slot milled down through the rim, 'depth' deep) [ball]
+  --dents N                  number of dents, pockets or notches [1]
   --dent-on-edge             box: centre the dents on the top front edge (a chip across it)
   --dent-radius-mm R         radius of the ball that makes each dent [6]
-  --dent-depth-mm H          depth of each dent [1.5]
+  --dent-depth-mm H          depth of each dent, pocket or notch [1.5]
+  --pocket-length-mm L       pocket: length (round: diameter) [22]
+  --pocket-width-mm W        pocket: width [16]
+  --corner-radius-mm R       pocket: corner radius [3]
+  --pocket-round             pocket: round (a drilled or plunge-milled cavity)
+  --draft-deg A              pocket: walls opening outwards by A degrees [0]
+  --floor-radius-mm R        pocket: ball-end floor, fillet R between walls and floor [0]
+  --near-bore                tube: the pocket on the end face, 0.5 mm from the bore
+  --notch-width-mm W         notch: width [6]
   --bumps N                  number of bumps: excess material [0]
   --bump-radius-mm R         radius of the ball that makes each bump [6]
   --bump-height-mm H         height of each bump above the surface [1]
@@ -56,8 +69,10 @@ int RunSynth(const std::vector<std::string>& argv) {
       argv,
       {"part", "out", "seed", "size-mm", "chord-mm", "max-edge-mm", "dents", "dent-radius-mm",
        "dent-depth-mm", "bumps", "bump-radius-mm", "bump-height-mm", "noise-mm", "outliers", "stations", "spacing-mm", "max-incidence-deg",
-       "missing", "max-angle-deg", "max-translation-mm"},
-      {"help", "dent-on-edge"});
+       "missing", "max-angle-deg", "max-translation-mm", "damage", "pocket-length-mm",
+       "pocket-width-mm", "corner-radius-mm", "draft-deg", "floor-radius-mm", "notch-width-mm",
+       "wall-mm", "thickness-mm"},
+      {"help", "dent-on-edge", "pocket-round", "near-bore"});
   if (!args.ok()) return Fail("synth", args.status());
   if (args->Has("help")) {
     std::fputs(kHelp, stdout);
@@ -85,7 +100,15 @@ int RunSynth(const std::vector<std::string>& argv) {
                  {"spacing-mm", &s.spacing_mm},
                  {"max-incidence-deg", &s.max_incidence_deg},
                  {"max-angle-deg", &s.max_angle_deg},
-                 {"max-translation-mm", &s.max_translation_mm}};
+                 {"max-translation-mm", &s.max_translation_mm},
+                 {"pocket-length-mm", &s.pocket_length_mm},
+                 {"pocket-width-mm", &s.pocket_width_mm},
+                 {"corner-radius-mm", &s.corner_radius_mm},
+                 {"draft-deg", &s.draft_deg},
+                 {"floor-radius-mm", &s.floor_radius_mm},
+                 {"notch-width-mm", &s.notch_width_mm},
+                 {"wall-mm", &s.wall_mm},
+                 {"thickness-mm", &s.thickness_mm}};
   for (const auto& d : doubles) {
     auto v = args->GetDouble(d.flag, *d.value);
     if (!v.ok()) return Fail("synth", v.status());
@@ -106,6 +129,14 @@ int RunSynth(const std::vector<std::string>& argv) {
   if (!seed.ok()) return Fail("synth", seed.status());
   s.seed = static_cast<uint32_t>(*seed);
   s.dent_on_edge = args->Has("dent-on-edge");
+  s.pocket_round = args->Has("pocket-round");
+  s.near_bore = args->Has("near-bore");
+  if (auto d = args->Get("damage")) {
+    if (*d == "ball") s.damage = synth::Damage::kBall;
+    else if (*d == "pocket") s.damage = synth::Damage::kPocket;
+    else if (*d == "notch") s.damage = synth::Damage::kNotch;
+    else return Fail("synth", InvalidArgumentError("--damage must be ball, pocket or notch"));
+  }
 
   auto c = synth::Generate(s);
   if (!c.ok()) return Fail("synth", c.status());
@@ -122,8 +153,10 @@ int RunSynth(const std::vector<std::string>& argv) {
   if (auto logger = spdlog::get("cli")) {
     double total = 0;
     for (const auto& d : c->dents) total += d.volume_vs_ref_mm3;
-    logger->info("{}: {} triangles, {} scan points, {} dent(s), delta volume vs ref {:.4f} mm^3",
-                 dir.string(), c->ref.faces.size(), c->scan.points.size(), c->dents.size(), total);
+    for (const auto& p : c->pockets) total += p.volume_vs_ref_mm3;
+    logger->info("{}: {} triangles, {} scan points, {} damage site(s), delta volume vs ref {:.4f} "
+                 "mm^3", dir.string(), c->ref.faces.size(), c->scan.points.size(),
+                 c->dents.size() + c->pockets.size(), total);
   }
   return kExitOk;
 }

@@ -4,10 +4,12 @@
 //
 // Seeds: points whose PCA normal lies within acos(seed_cos) of the CAD normal at the point's
 // closest point (`cad_normals`, unit, or zero where the CAD gives no hint), or of its opposite;
-// they take the CAD's side. A region's floor and rim are seeds; a vertical wall (normal at right
+// they take the CAD's side, the shallow ones first (a deep point's closest CAD face can be the
+// far side of a thin wall). A region's floor and rim are seeds; a vertical wall (normal at right
 // angles to the CAD face it projects onto) takes its orientation from them through the graph.
 //
-// Shapes: points, cad_normals: #P (mesh frame, mm). Deterministic for any thread count.
+// Shapes: points, cad_normals, cad_distance (signed distance to the CAD): #P (mesh frame, mm).
+// Deterministic for any thread count.
 #pragma once
 
 #include <cstdint>
@@ -21,8 +23,12 @@ namespace deltavol::preprocess {
 
 struct NormalSettings {
   double radius_mm = 0.4;      // PCA neighbourhood; at least ~5-6 noise sigmas and 2 spacings
-  uint32_t min_neighbours = 6; // fewer (itself included): no normal
+  // Fewer points than this within the radius (a sparsely sampled wall seen at a grazing angle):
+  // the knn nearest points instead, their farthest setting the point's support radius.
+  uint32_t min_neighbours = 8;
+  uint32_t knn = 16;
   double seed_cos = 0.9;       // |n . n_cad| above this seeds the orientation
+  double seed_depth_mm = 1.0;  // a seed's confidence: |n . n_cad| exp(-depth / this)
   // A point whose neighbourhood is not flat (smallest over middle eigenvalue above this) has no
   // reliable normal: an edge or corner of the scanned surface, or an outlier cluster.
   double max_flatness = 0.5;
@@ -30,11 +36,15 @@ struct NormalSettings {
   // (set the scale to a few noise sigmas; 0 passes = plain PCA).
   int robust_passes = 3;
   double robust_scale_mm = 0.06;
+  // The orientation propagates over plain PCA normals of this many nearest points (wider than
+  // the normal's own neighbourhood, so they turn gradually over creases and bridge gaps).
+  uint32_t guide_knn = 48;
 };
 
 struct OrientedNormals {
   std::vector<Vec3> normals;   // #P, unit; zero where valid[i] == 0
   std::vector<uint8_t> valid;  // #P
+  std::vector<float> support_mm;  // #P: the neighbourhood radius used (radius_mm or the knn's)
   uint64_t too_few_neighbours = 0;
   uint64_t not_flat = 0;
   uint64_t unreached = 0;      // with a normal, but in no graph component holding a seed
@@ -45,6 +55,7 @@ struct OrientedNormals {
 // RESOURCE_EXHAUSTED when the radius is far below the points' extent (grid limit).
 StatusOr<OrientedNormals> EstimateOrientedNormals(std::span<const Vec3> points,
                                                   std::span<const Vec3> cad_normals,
+                                                  std::span<const float> cad_distance,
                                                   const NormalSettings& settings);
 
 }  // namespace deltavol::preprocess

@@ -2,6 +2,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <functional>
+#include <memory>
 #include <random>
 
 #include <Eigen/Geometry>
@@ -126,6 +128,41 @@ TriangleMesh MakeCylinder(double r, double h, double chord, double max_edge) {
   return m;
 }
 
+// Tube from z = 0 to h: outer radius ro, bore ri; side walls and end annuli as separate grids of
+// long triangles (CAD-like; welded later by the reader).
+TriangleMesh MakeTube(double ro, double ri, double h, double chord, double max_edge) {
+  const int n = SegmentsForChord(ro, chord, max_edge > 0 ? int(std::ceil(2 * M_PI * ro / max_edge)) : 0);
+  const int nz = Divisions(h, max_edge), nr = Divisions(ro - ri, max_edge);
+  TriangleMesh m;
+  auto point = [&](double rad, int j, double z) {
+    const double a = 2 * M_PI * j / n;
+    return Vec3(rad * std::cos(a), rad * std::sin(a), z);
+  };
+  // A band of quads (j around, k across) between f(j, k); flip: reverse the winding.
+  auto band = [&](int across, const std::function<Vec3(int, int)>& f, bool flip) {
+    const int base = static_cast<int>(m.vertices.size());
+    for (int k = 0; k <= across; ++k) {
+      for (int j = 0; j < n; ++j) m.vertices.push_back(f(j, k));
+    }
+    auto id = [&](int j, int k) { return base + k * n + (j % n); };
+    for (int k = 0; k < across; ++k) {
+      for (int j = 0; j < n; ++j) {
+        const int a = id(j, k), b = id(j + 1, k), c = id(j + 1, k + 1), d = id(j, k + 1);
+        if (flip) {
+          m.faces.emplace_back(a, c, b), m.faces.emplace_back(a, d, c);
+        } else {
+          m.faces.emplace_back(a, b, c), m.faces.emplace_back(a, c, d);
+        }
+      }
+    }
+  };
+  band(nz, [&](int j, int k) { return point(ro, j, h * k / nz); }, false);  // outer, outwards
+  band(nz, [&](int j, int k) { return point(ri, j, h * k / nz); }, true);   // bore, inwards
+  band(nr, [&](int j, int k) { return point(ri + (ro - ri) * k / nr, j, h); }, true);    // +z
+  band(nr, [&](int j, int k) { return point(ri + (ro - ri) * k / nr, j, 0.0); }, false);  // -z
+  return m;
+}
+
 // Area of the intersection of two disks of radii a, b whose centres are d apart.
 double DiskIntersection(double a, double b, double d) {
   if (a <= 0 || b <= 0 || d >= a + b) return 0;
@@ -206,57 +243,54 @@ struct Ball {
   double r;
 };
 
-// First surface point of solid(ref) minus the balls along the ray, with its outward normal.
-// `balls`: dents (removed) then bumps (added) from index `first_bump` on.
-bool FirstHit(const spatial::RayCaster& rc, const std::vector<Ball>& balls, size_t first_bump,
-              const Vec3& o, const Vec3& d, Vec3* p, Vec3* normal) {
+// First surface point of solid(ref) minus the removed tools plus the added ones along the ray,
+// with its outward normal. `tools`: removed (dents, pockets) then added (bumps) from index
+// `first_bump` on.
+bool FirstHit(const spatial::RayCaster& rc, const std::vector<const Tool*>& tools,
+              size_t first_bump, const Vec3& o, const Vec3& d, Vec3* p, Vec3* normal) {
   const auto hits = rc.AllHits(o, d);
   if (hits.empty()) return false;
   struct Event {
     double t;
-    int kind;  // -1 mesh crossing, k >= 0 ball k boundary
+    int kind;  // -1 mesh crossing, k >= 0 tool k boundary
     int face;
   };
   std::vector<Event> ev;
   for (const auto& h : hits) ev.push_back({h.t, -1, h.face});
-  for (size_t k = 0; k < balls.size(); ++k) {
-    const Vec3 oc = o - balls[k].c;
-    const double b = oc.dot(d), cc = oc.squaredNorm() - balls[k].r * balls[k].r;
-    const double disc = b * b - cc;
-    if (disc <= 0) continue;
-    const double s = std::sqrt(disc);
-    if (-b + s > 0) {
-      if (-b - s > 0) ev.push_back({-b - s, int(k), -1});
-      ev.push_back({-b + s, int(k), -1});
-    }
+  const double t_max = hits.back().t + 1;
+  std::vector<uint8_t> in_tool(tools.size(), 0);
+  for (size_t k = 0; k < tools.size(); ++k) {
+    double t0, t1;
+    if (!tools[k]->Interval(o, d, t_max, &t0, &t1)) continue;
+    if (t0 > 0) ev.push_back({t0, int(k), -1});
+    else in_tool[k] = 1;
+    ev.push_back({t1, int(k), -1});
   }
   std::sort(ev.begin(), ev.end(), [](const Event& a, const Event& b) { return a.t < b.t; });
   bool in_ref = false;
-  std::vector<uint8_t> in_ball(balls.size(), 0);
-  for (size_t k = 0; k < balls.size(); ++k) in_ball[k] = (o - balls[k].c).norm() < balls[k].r;
   auto solid = [&] {
-    for (size_t k = first_bump; k < balls.size(); ++k) {
-      if (in_ball[k]) return true;
+    for (size_t k = first_bump; k < tools.size(); ++k) {
+      if (in_tool[k]) return true;
     }
     if (!in_ref) return false;
     for (size_t k = 0; k < first_bump; ++k) {
-      if (in_ball[k]) return false;
+      if (in_tool[k]) return false;
     }
     return true;
   };
   const TriangleMesh& m = rc.mesh();
   for (const Event& e : ev) {
     if (e.kind < 0) in_ref = !in_ref;
-    else in_ball[e.kind] = !in_ball[e.kind];
+    else in_tool[e.kind] = !in_tool[e.kind];
     if (!solid()) continue;
     *p = o + e.t * d;
     if (e.kind < 0) {
       const Tri& t = m.faces[e.face];
       *normal = (m.vertices[t[1]] - m.vertices[t[0]]).cross(m.vertices[t[2]] - m.vertices[t[0]]).normalized();
     } else if (static_cast<size_t>(e.kind) < first_bump) {
-      *normal = (balls[e.kind].c - *p).normalized();  // dent wall: towards the removed ball
+      *normal = -tools[e.kind]->Normal(*p);  // the removed tool's wall faces into it
     } else {
-      *normal = (*p - balls[e.kind].c).normalized();  // bump: out of the added ball
+      *normal = tools[e.kind]->Normal(*p);
     }
     return true;
   }
@@ -298,7 +332,10 @@ StatusOr<Part> PartFromName(const std::string& name) {
   if (name == "sphere") return Part::kSphere;
   if (name == "cylinder") return Part::kCylinder;
   if (name == "box") return Part::kBox;
-  return InvalidArgumentError("unknown part '" + name + "' (expected sphere, cylinder or box)");
+  if (name == "tube") return Part::kTube;
+  if (name == "plate") return Part::kPlate;
+  return InvalidArgumentError("unknown part '" + name +
+                              "' (expected sphere, cylinder, box, tube or plate)");
 }
 
 const char* PartName(Part p) {
@@ -306,23 +343,50 @@ const char* PartName(Part p) {
     case Part::kSphere: return "sphere";
     case Part::kCylinder: return "cylinder";
     case Part::kBox: return "box";
+    case Part::kTube: return "tube";
+    case Part::kPlate: return "plate";
   }
   return "?";
 }
 
 StatusOr<SynthCase> Generate(const SynthSettings& s) {
+  const bool ball = s.damage == Damage::kBall;
   if (!(s.size_mm > 0) || !(s.chord_mm > 0) || !(s.max_edge_mm >= 0) || s.dents < 0 ||
-      !(s.dent_radius_mm > 0) || !(s.dent_depth_mm > 0) || s.dent_depth_mm >= s.dent_radius_mm ||
+      !(s.dent_radius_mm > 0) || !(s.dent_depth_mm > 0) ||
+      (ball && s.dent_depth_mm >= s.dent_radius_mm) ||
       !(s.noise_mm >= 0) || !(s.outlier_share >= 0 && s.outlier_share < 1) || s.stations < 1 ||
       !(s.spacing_mm > 0) || s.missing_patches < 0) {
     return InvalidArgumentError("synth: invalid settings (sizes > 0, 0 < depth < radius, ...)");
+  }
+  // The pocket (or notch) in its own frame, from the settings.
+  PocketShape shape;
+  shape.depth = s.dent_depth_mm;
+  shape.draft_deg = s.draft_deg;
+  shape.rf = s.floor_radius_mm;
+  if (s.damage == Damage::kNotch) {
+    shape.a = s.notch_width_mm / 2, shape.b = s.wall_mm / 2 + 3, shape.r = 0;
+    if (s.part != Part::kTube) return InvalidArgumentError("synth: a notch needs --part tube");
+  } else if (s.pocket_round) {
+    shape.a = shape.b = shape.r = s.pocket_length_mm / 2;
+  } else {
+    shape.a = s.pocket_length_mm / 2, shape.b = s.pocket_width_mm / 2;
+    shape.r = std::min({s.corner_radius_mm, shape.a, shape.b});
+  }
+  if (!ball && (!(shape.a > shape.rf && shape.b > shape.rf) || !(shape.r >= 0) ||
+                !(s.draft_deg >= 0 && s.draft_deg < 30) || !(s.floor_radius_mm >= 0) ||
+                !(s.floor_radius_mm < shape.depth))) {
+    return InvalidArgumentError("synth: a pocket needs sizes above its floor radius, a floor "
+                                "radius below its depth and a draft in [0, 30) degrees");
   }
   SynthCase out;
   std::mt19937 rng(s.seed);
   std::uniform_real_distribution<double> u(0, 1);
   const double S = s.size_mm;
-  const double foot = std::sqrt(s.dent_radius_mm * s.dent_radius_mm -
-                                (s.dent_radius_mm - s.dent_depth_mm) * (s.dent_radius_mm - s.dent_depth_mm));
+  // Half the damage's extent on the surface (its footprint stays on one face).
+  const double foot =
+      ball ? std::sqrt(s.dent_radius_mm * s.dent_radius_mm -
+                       (s.dent_radius_mm - s.dent_depth_mm) * (s.dent_radius_mm - s.dent_depth_mm))
+           : std::max(shape.a, shape.b) + shape.depth * std::tan(s.draft_deg * M_PI / 180);
   // Part, and a sampler of dent sites (point, outward normal) where the cap stays on one face.
   std::function<std::pair<Vec3, Vec3>()> site;
   switch (s.part) {
@@ -349,6 +413,38 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
       };
       break;
     }
+    case Part::kTube: {
+      const double ro = S / 2, ri = S / 2 - s.wall_mm, h = 0.5 * S;
+      if (!(ri > 1)) return InvalidArgumentError("synth: the tube's wall is thicker than its radius");
+      out.ref = MakeTube(ro, ri, h, s.chord_mm, s.max_edge_mm);
+      out.true_volume_mm3 = M_PI * (ro * ro - ri * ri) * h;
+      site = [&, ro, ri, h] {
+        const double a = 2 * M_PI * u(rng);
+        const Vec3 radial(std::cos(a), std::sin(a), 0);
+        if (ball) {  // on the outer side
+          const double z = foot + 1 + u(rng) * std::max(0.0, h - 2 * foot - 2);
+          return std::make_pair(Vec3(ro * radial.x(), ro * radial.y(), z), radial);
+        }
+        // On the end face: through the wall (notch), beside the bore, or mid-wall.
+        const double rho = s.damage == Damage::kNotch ? 0.5 * (ro + ri)
+                           : s.near_bore               ? ri + 0.5 + shape.b
+                                                       : 0.5 * (ro + ri);
+        return std::make_pair(Vec3(rho * radial.x(), rho * radial.y(), h), Vec3(0, 0, 1));
+      };
+      break;
+    }
+    case Part::kPlate: {
+      const Vec3 size(S, 0.6 * S, s.thickness_mm);
+      if (2 * foot + 2 >= size.y()) return InvalidArgumentError("synth: damage larger than the plate");
+      out.ref = MakeBox(size, s.max_edge_mm);
+      out.true_volume_mm3 = size.prod();
+      site = [&, size] {
+        const double x = foot + 1 + u(rng) * (size.x() - 2 * foot - 2);
+        const double y = foot + 1 + u(rng) * (size.y() - 2 * foot - 2);
+        return std::make_pair(Vec3(x, y, size.z()), Vec3(0, 0, 1));
+      };
+      break;
+    }
     case Part::kBox: {
       const Vec3 size(S, 0.8 * S, 0.6 * S);
       if (2 * foot + 2 >= size.y()) return InvalidArgumentError("synth: dent larger than the box face");
@@ -367,9 +463,49 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
   }
   DELTAVOL_ASSIGN_OR_RETURN(auto caster, spatial::RayCaster::Build(out.ref));
 
+  // Pockets and notches, separated so that their footprints do not touch.
+  Aabb part_box = ComputeAabb(out.ref.vertices);
+  part_box.min -= Vec3::Constant(1);
+  part_box.max += Vec3::Constant(1);
+  std::vector<std::unique_ptr<Tool>> tools;
+  for (int k = 0, tries = 0; !ball && k < s.dents; ++tries) {
+    if (tries > 10000) return InvalidArgumentError("synth: cannot place that many separate pockets");
+    const auto [p, n] = site();
+    bool far = true;
+    for (const Pocket& q : out.pockets) far &= (q.shape.o - p).norm() > 2 * foot + 1;
+    if (!far) continue;
+    Pocket pk;
+    pk.kind = s.damage == Damage::kNotch ? "notch" : "pocket";
+    pk.shape = shape;
+    pk.shape.o = p;
+    pk.shape.w = n;
+    // The pocket's length along the part's axis (or x on a face looking up), or across the rim
+    // for a tube's end face (its width then runs tangentially).
+    if (s.part == Part::kTube && !ball) {
+      pk.shape.v = Vec3(p.x(), p.y(), 0).normalized();
+      pk.shape.u = n.cross(pk.shape.v);
+    } else {
+      const Vec3 pref = std::abs(n.z()) < 0.9 ? Vec3(0, 0, 1) : Vec3(1, 0, 0);
+      pk.shape.u = (pref - pref.dot(n) * n).normalized();
+      pk.shape.v = n.cross(pk.shape.u);
+    }
+    auto tool = std::make_unique<PocketTool>(pk.shape, part_box);
+    // Columns oblique to every wall (a wall parallel to them makes the midpoint rule first order).
+    const Vec3 axis = (n + 0.31 * pk.shape.u + 0.17 * pk.shape.v).normalized();
+    pk.volume_vs_ref_mm3 = ToolVolumeInMesh(*caster, *tool, axis, 800);
+    pk.volume_mm3 = pk.volume_vs_ref_mm3;  // the reference is exact on flat faces
+    if ((s.part == Part::kBox || s.part == Part::kPlate) && s.draft_deg == 0 &&
+        s.floor_radius_mm == 0) {
+      pk.volume_mm3 = (4 * shape.a * shape.b - (4 - M_PI) * shape.r * shape.r) * shape.depth;
+    }
+    out.pockets.push_back(pk);
+    tools.push_back(std::move(tool));
+    ++k;
+  }
+
   // Dents, separated so that their footprints do not touch.
   std::vector<Ball> balls;
-  for (int k = 0, tries = 0; k < s.dents; ++tries) {
+  for (int k = 0, tries = 0; ball && k < s.dents; ++tries) {
     if (tries > 10000) return InvalidArgumentError("synth: cannot place that many separate dents");
     const auto [p, n] = site();
     bool far = true;
@@ -390,6 +526,10 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
         d.volume_mm3 = s.dent_on_edge ? d.volume_vs_ref_mm3
                                       : M_PI * d.depth * d.depth * (3 * d.radius - d.depth) / 3;
         break;
+      case Part::kTube:   // curved: the reference's tessellation is the truth used
+      case Part::kPlate:  // flat faces, exact mesh (a pit may reach the other face)
+        d.volume_mm3 = d.volume_vs_ref_mm3;
+        break;
     }
     out.dents.push_back(d);
     balls.push_back({d.center, d.radius});
@@ -409,21 +549,27 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
     const auto [p, n] = site();
     bool far = true;
     for (const Ball& b : balls) far &= (b.c - p).norm() > b.r + bump_foot + 1;
+    for (const Pocket& q : out.pockets) far &= (q.shape.o - p).norm() > foot + bump_foot + 1;
     if (!far) continue;
     Dent d;
     d.radius = s.bump_radius_mm;
     d.depth = s.bump_height_mm;
     d.normal = n;
     d.center = p - n * (d.radius - d.depth);
-    const double ball = 4.0 / 3.0 * M_PI * d.radius * d.radius * d.radius;
+    const double whole = 4.0 / 3.0 * M_PI * d.radius * d.radius * d.radius;
     switch (s.part) {
-      case Part::kSphere: d.volume_mm3 = ball - BallInSphere(d.radius, S / 2, d.center.norm()); break;
-      case Part::kCylinder: d.volume_mm3 = ball - BallInCylinder(d.center, d.radius, S / 2); break;
+      case Part::kSphere: d.volume_mm3 = whole - BallInSphere(d.radius, S / 2, d.center.norm()); break;
+      case Part::kCylinder: d.volume_mm3 = whole - BallInCylinder(d.center, d.radius, S / 2); break;
       case Part::kBox:
         d.volume_mm3 = M_PI * d.depth * d.depth * (3 * d.radius - d.depth) / 3;
         break;
+      case Part::kTube:
+      case Part::kPlate:
+        d.volume_mm3 = -1;  // set below, from the reference
+        break;
     }
-    d.volume_vs_ref_mm3 = ball - BallInMesh(*caster, d.center, d.radius, n, 500);
+    d.volume_vs_ref_mm3 = whole - BallInMesh(*caster, d.center, d.radius, n, 500);
+    if (d.volume_mm3 < 0) d.volume_mm3 = d.volume_vs_ref_mm3;
     out.bumps.push_back(d);
     balls.push_back({d.center, d.radius});
     ++k;
@@ -435,10 +581,19 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
     const auto [p, n] = site();
     bool far = true;
     for (const Ball& b : balls) far &= (b.c - p).norm() > b.r + 0.15 * S + 1;
+    for (const Pocket& q : out.pockets) far &= (q.shape.o - p).norm() > foot + 0.15 * S + 1;
     if (!far) continue;
     holes.push_back({p, 0.1 * S});
     ++k;
   }
+
+  // Every tool of the scan: pockets and dents (removed), then bumps (added).
+  for (size_t k = 0; k < balls.size(); ++k) {
+    tools.push_back(std::make_unique<BallTool>(balls[k].c, balls[k].r));
+  }
+  std::vector<const Tool*> scan_tools;
+  for (const auto& t : tools) scan_tools.push_back(t.get());
+  const size_t first_added = out.pockets.size() + first_bump;
 
   // Scanner stations on a sphere around the part (Fibonacci directions), rays on a grid.
   const Aabb box = ComputeAabb(out.ref.vertices);
@@ -462,7 +617,7 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
                             e2 * (-reach + (j + 0.5) * s.spacing_mm);
         const Vec3 d = (target - eye).normalized();
         Vec3 p, n;
-        if (!FirstHit(*caster, balls, first_bump, eye, d, &p, &n)) continue;
+        if (!FirstHit(*caster, scan_tools, first_added, eye, d, &p, &n)) continue;
         if (std::abs(n.dot(d)) < max_cos) continue;  // grazing: lost
         bool hidden = false;
         for (const Ball& h : holes) hidden |= (p - h.c).norm() < h.r;
@@ -513,9 +668,30 @@ std::string GroundTruthJson(const SynthSettings& s, const SynthCase& c) {
   w.Field("true_volume_mm3", c.true_volume_mm3);
   w.Field("scan_points", static_cast<uint64_t>(c.scan.points.size()));
   w.Field("outliers_added", c.outliers_added);
-  w.Field("regions", static_cast<int64_t>(c.dents.size()));
+  w.Field("regions", static_cast<int64_t>(c.dents.size() + c.pockets.size()));
   double total = 0, total_ref = 0, excess = 0, excess_ref = 0;
   WriteBalls(w, "dents", "depth_mm", c.dents, &total, &total_ref);
+  w.Key("pockets");
+  w.BeginArray();
+  for (const Pocket& p : c.pockets) {
+    w.BeginObject();
+    w.Field("kind", p.kind);
+    w.DoubleArray("surface_point", p.shape.o.data(), 3);
+    w.DoubleArray("surface_normal", p.shape.w.data(), 3);
+    w.DoubleArray("length_direction", p.shape.u.data(), 3);
+    w.Field("half_length_mm", p.shape.a);
+    w.Field("half_width_mm", p.shape.b);
+    w.Field("corner_radius_mm", p.shape.r);
+    w.Field("depth_mm", p.shape.depth);
+    w.Field("draft_deg", p.shape.draft_deg);
+    w.Field("floor_radius_mm", p.shape.rf);
+    w.Field("volume_mm3", p.volume_mm3);
+    w.Field("volume_vs_ref_mm3", p.volume_vs_ref_mm3);
+    w.EndObject();
+    total += p.volume_mm3;
+    total_ref += p.volume_vs_ref_mm3;
+  }
+  w.EndArray();
   w.Field("delta_volume_mm3", total);
   w.Field("delta_volume_vs_ref_mm3", total_ref);
   WriteBalls(w, "bumps", "height_mm", c.bumps, &excess, &excess_ref);

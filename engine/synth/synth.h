@@ -19,10 +19,16 @@
 
 #include "common/geometry.h"
 #include "common/status.h"
+#include "synth/tools.h"
 
 namespace deltavol::synth {
 
-enum class Part { kSphere, kCylinder, kBox };
+// kTube: a cylinder with a coaxial bore (a rim); kPlate: size x 0.6 size x thickness (a blade).
+enum class Part { kSphere, kCylinder, kBox, kTube, kPlate };
+// kBall: dents (or chips across an edge) made by a ball; kPocket: machined pockets (rounded
+// rectangles or round, vertical or drafted walls, flat or ball-end floors); kNotch: a slot
+// milled down through a tube's rim.
+enum class Damage { kBall, kPocket, kNotch };
 
 struct SynthSettings {
   Part part = Part::kSphere;
@@ -32,7 +38,18 @@ struct SynthSettings {
   int dents = 1;
   bool dent_on_edge = false;  // box: dents centred on the top front edge (a chip across it)
   double dent_radius_mm = 6;  // radius of the ball that makes the dent
-  double dent_depth_mm = 1.5; // depth of the dent at its centre
+  double dent_depth_mm = 1.5; // depth of the dent at its centre (pockets, notches: their depth)
+  Damage damage = Damage::kBall;
+  double pocket_length_mm = 22;   // rounded rectangle (round: the diameter)
+  double pocket_width_mm = 16;
+  double corner_radius_mm = 3;
+  bool pocket_round = false;
+  double draft_deg = 0;           // walls open outwards by this angle
+  double floor_radius_mm = 0;     // ball-end mill: fillet between the walls and the floor
+  bool near_bore = false;         // tube: the pocket on the end face, 0.5 mm from the bore
+  double notch_width_mm = 6;
+  double wall_mm = 3;             // tube: wall thickness
+  double thickness_mm = 2;        // plate
   int bumps = 0;              // excess material: balls protruding from the surface
   double bump_radius_mm = 6;
   double bump_height_mm = 1.0;
@@ -56,10 +73,18 @@ struct Dent {
   double volume_vs_ref_mm3 = 0;
 };
 
+struct Pocket {
+  PocketShape shape;
+  const char* kind = "pocket";  // "pocket" or "notch"
+  double volume_mm3 = 0;        // vs the true part: closed form on flat faces, else as below
+  double volume_vs_ref_mm3 = 0; // pocket ∩ reference mesh (ToolVolumeInMesh)
+};
+
 struct SynthCase {
   TriangleMesh ref;
   PointCloud scan;             // scan frame
   std::vector<Dent> dents;
+  std::vector<Pocket> pockets;
   std::vector<Dent> bumps;     // depth = height; volumes are of the ball outside the part
   Eigen::Matrix4d T_mesh_scan = Eigen::Matrix4d::Identity();
   double true_volume_mm3 = 0;  // analytic volume of the undamaged part

@@ -110,15 +110,16 @@ Status EvaluateCad(const spatial::ClosestPointIndex& cad, const Grid& g, std::ve
   return OkStatus();
 }
 
-// Scan band: nodes within r of an oriented point (where f_cad < sqrt(3) h; elsewhere g is f_cad
+// Scan band: nodes within r = sqrt(3) h + its local spacing of an oriented point (where f_cad < sqrt(3) h; elsewhere g is f_cad
 // and the scan is not needed). Every node of a cell the surface crosses lies within sqrt(3) h of
-// it, and the surface within about one spacing of a point, so r = sqrt(3) h + spacing gives every
+// it, and the surface within about one spacing of a point, so that radius gives every
 // such node a value (a sign filled in next to the surface would move it by a fraction of h).
-void MarkBand(const Grid& g, std::span<const Vec3> pts, const std::vector<float>& f_cad, double r,
-              std::vector<uint8_t>* state) {
-  const double r2 = r * r, rg = r / g.h;
+void MarkBand(const Grid& g, std::span<const Vec3> pts, std::span<const float> spacing,
+              const std::vector<float>& f_cad, std::vector<uint8_t>* state) {
   const float need = static_cast<float>(std::sqrt(3.0) * g.h);
-  for (const Vec3& p : pts) {
+  for (size_t k = 0; k < pts.size(); ++k) {
+    const Vec3& p = pts[k];
+    const double r = std::sqrt(3.0) * g.h + spacing[k], r2 = r * r, rg = r / g.h;
     const Vec3 q = (p - g.origin) / g.h;
     int lo[3], hi[3];
     for (int a = 0; a < 3; ++a) {
@@ -145,23 +146,43 @@ constexpr double kSameSheetCos = 0.9;
 // Signed distance at x to the algebraic sphere fitted to the oriented points around it (APSS,
 // Guennebaud & Gross 2007, the fit constrained by the normals: exact on planes and spheres, where
 // the tangent-plane mean of IMLS is off by about d^2 / 2R on a dent of radius R), from the points
-// whose normal agrees with the nearest one's; false when no point lies within the kernel radius.
+// whose normal agrees with the nearest one's; false when too few points lie near x.
 // Coordinates relative to x: s(y) = u0 + u . y + u4 |y|^2, so s(0) = u0.
-bool SphereFit(const spatial::PointGrid& grid, std::span<const Vec3> pts,
-               std::span<const Vec3> nrm, const Vec3& x, double radius, double* value) {
-  const double inv_r2 = 1.0 / (radius * radius);
-  int32_t nearest = -1;
-  double best = std::numeric_limits<double>::infinity();
+bool SphereFit(const spatial::PointGrid& grid, const spatial::PointKdTree& tree,
+               std::span<const Vec3> pts, std::span<const Vec3> nrm, const Vec3& x,
+               double radius, double* value) {
+  // The points within the kernel radius, or where the scan is sparser than the kernel expects
+  // (a wall seen at a grazing angle), the kMinFit nearest ones within a radius that holds them.
+  constexpr uint32_t kMinFit = 12, kKnn = 24;
+  thread_local std::vector<int32_t> ids;
+  thread_local std::vector<double> d2s;
+  ids.clear();
+  d2s.clear();
   grid.ForEachWithin(x, radius, [&](uint32_t i, double d2) {
-    if (d2 < best) best = d2, nearest = static_cast<int32_t>(i);
+    ids.push_back(static_cast<int32_t>(i));
+    d2s.push_back(d2);
   });
-  if (nearest < 0) return false;
-  const Vec3 ref = nrm[nearest];
+  if (ids.size() < kMinFit) {
+    ids.resize(kKnn);
+    d2s.resize(kKnn);
+    const size_t k = tree.Nearest(x, kKnn, ids.data(), d2s.data());
+    ids.resize(k);
+    d2s.resize(k);
+    if (k < kMinFit) return false;
+    radius = std::max(radius, 1.01 * std::sqrt(d2s.back()));
+  }
+  const double inv_r2 = 1.0 / (radius * radius);
+  size_t nearest = 0;
+  for (size_t k = 1; k < ids.size(); ++k) {
+    if (d2s[k] < d2s[nearest]) nearest = k;
+  }
+  const Vec3 ref = nrm[ids[nearest]];
   double sw = 0, spn = 0, spp = 0;
   Vec3 sp = Vec3::Zero(), sn = Vec3::Zero();
-  grid.ForEachWithin(x, radius, [&](uint32_t i, double d2) {
-    if (nrm[i].dot(ref) < kSameSheetCos) return;
-    const double t = 1 - d2 * inv_r2;
+  for (size_t k = 0; k < ids.size(); ++k) {
+    const int32_t i = ids[k];
+    if (nrm[i].dot(ref) < kSameSheetCos) continue;
+    const double t = 1 - d2s[k] * inv_r2;
     const double w = t * t * t;
     const Vec3 p = pts[i] - x;
     sw += w;
@@ -169,7 +190,7 @@ bool SphereFit(const spatial::PointGrid& grid, std::span<const Vec3> pts,
     sn += w * nrm[i];
     spn += w * p.dot(nrm[i]);
     spp += w * p.squaredNorm();
-  });
+  }
   if (!(sw > 1e-6)) return false;
   sp /= sw, sn /= sw, spn /= sw, spp /= sw;
   const double den = spp - sp.squaredNorm();
@@ -321,11 +342,13 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   }
   out.points_in_box = pts.size();
   std::vector<Vec3> cad_n(pts.size(), Vec3::Zero());
+  std::vector<float> cad_d(pts.size(), 0);
   {
     const std::vector<spatial::ClosestPoint> hits = cad.QueryBatch(pts);
     const TriangleMesh& m = cad.mesh();
     for (size_t i = 0; i < pts.size(); ++i) {
       if (!hits[i].found()) continue;
+      cad_d[i] = static_cast<float>(hits[i].signed_distance);
       const Tri& t = m.faces[hits[i].face];
       cad_n[i] = (m.vertices[t[1]] - m.vertices[t[0]])
                      .cross(m.vertices[t[2]] - m.vertices[t[0]])
@@ -336,12 +359,15 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   preprocess::NormalSettings ns;
   ns.radius_mm = normal_r;
   ns.robust_scale_mm = std::max(3 * sigma, 0.1 * normal_r);
-  DELTAVOL_ASSIGN_OR_RETURN(auto normals, preprocess::EstimateOrientedNormals(pts, cad_n, ns));
+  DELTAVOL_ASSIGN_OR_RETURN(auto normals, preprocess::EstimateOrientedNormals(pts, cad_n, cad_d, ns));
   std::vector<Vec3> opts, onrm;
+  std::vector<float> ospacing;
   for (size_t i = 0; i < pts.size(); ++i) {
     if (normals.valid[i]) {
       opts.push_back(pts[i]);
       onrm.push_back(normals.normals[i]);
+      // Local spacing: the knn support of a sparse point (16 neighbours ~ 2.3 spacings away).
+      ospacing.push_back(std::max(static_cast<float>(spacing), normals.support_mm[i] / 2.3f));
     }
   }
   out.points_used = opts.size();
@@ -359,8 +385,8 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   std::vector<float> f_cad(N), f_scan(N, 0);
   DELTAVOL_RETURN_IF_ERROR(EvaluateCad(cad, g, &f_cad, cancel));
   std::vector<uint8_t> state(N, kFar);
-  const double band = std::min(std::sqrt(3.0) * g.h + spacing, kernel);
-  MarkBand(g, opts, f_cad, band, &state);
+  MarkBand(g, opts, ospacing, f_cad, &state);
+  const spatial::PointKdTree tree(opts);
   DELTAVOL_ASSIGN_OR_RETURN(auto kgrid, spatial::PointGrid::Build(opts, kernel));
   const float need = static_cast<float>(std::sqrt(3.0) * g.h);
   // At least a tenth of a voxel: near a crease the fitted surface bends by that much over a cell.
@@ -369,7 +395,7 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
     for (int64_t i = r.begin(); i < r.end(); ++i) {
       if (state[i] == kBand) {
         double v = 0;
-        if (SphereFit(kgrid, opts, onrm, g.Node(i), kernel, &v)) {
+        if (SphereFit(kgrid, tree, opts, onrm, g.Node(i), kernel, &v)) {
           f_scan[i] = Snap(static_cast<float>(v), f_cad[i], snap, 0.5 * snap);
         } else {
           state[i] = kUnknown;
@@ -381,7 +407,6 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   });
   if (cancelled()) return CancelledError("job cancelled");
   {
-    spatial::PointKdTree tree(opts);
     out.conflicted_nodes = FillUnknown(g, &state, &f_scan, tree, opts, onrm);
   }
   if (cancelled()) return CancelledError("job cancelled");

@@ -1,0 +1,71 @@
+// Damage tools of `deltavol synth`: convex solids removed from the part (a ball dent or chip, a
+// machined pocket, a notch), with exact ray intervals for the simulated scan and the volume of
+// their intersection with the reference mesh for the ground truth. CAD frame, mm.
+#pragma once
+
+#include <memory>
+
+#include "common/geometry.h"
+#include "spatial/ray_caster.h"
+
+namespace deltavol::synth {
+
+class Tool {
+ public:
+  virtual ~Tool() = default;
+  // The part of the ray o + t d (|d| = 1, 0 <= t <= t_max) inside the tool: [t0, t1]; false when
+  // the ray misses it. The tool is convex, so the part is one interval.
+  virtual bool Interval(const Vec3& o, const Vec3& d, double t_max, double* t0,
+                        double* t1) const = 0;
+  // Unit normal of the tool's surface at p (on it), pointing out of the tool.
+  virtual Vec3 Normal(const Vec3& p) const = 0;
+  // A box holding the tool's part inside `clip`.
+  virtual Aabb Bounds(const Aabb& clip) const = 0;
+};
+
+class BallTool : public Tool {
+ public:
+  BallTool(const Vec3& centre, double radius) : c_(centre), r_(radius) {}
+  bool Interval(const Vec3& o, const Vec3& d, double t_max, double* t0, double* t1) const override;
+  Vec3 Normal(const Vec3& p) const override { return (p - c_).normalized(); }
+  Aabb Bounds(const Aabb& clip) const override;
+
+ private:
+  Vec3 c_;
+  double r_;
+};
+
+// A machined pocket: in the frame (u, v, w) at the surface point o (w the outward normal), the
+// rounded rectangle |x| <= a, |y| <= b with corner radius r, from the floor at w = -depth upwards
+// without end (the tool leaves the part through its surface). Walls drafted outwards by
+// `draft_deg` (the cross-section grows by (w + depth) tan(draft)); a ball-end floor fillet of
+// radius rf (the pocket is the set within rf of a smaller pocket). a = b = r: a round pocket.
+// A notch through a wall is a pocket with b far larger than the wall.
+struct PocketShape {
+  Vec3 o, u, v, w;
+  double a = 11, b = 8, r = 3, depth = 5, draft_deg = 0, rf = 0;
+};
+
+class PocketTool : public Tool {
+ public:
+  // `limit`: where the tool can matter (the part's box); the open top is cut there.
+  PocketTool(const PocketShape& s, const Aabb& limit);
+  bool Interval(const Vec3& o, const Vec3& d, double t_max, double* t0, double* t1) const override;
+  Vec3 Normal(const Vec3& p) const override;
+  Aabb Bounds(const Aabb& clip) const override;
+  // Signed distance-like field: < 0 inside the tool, 0 on its surface.
+  double Phi(const Vec3& p) const;
+
+ private:
+  PocketShape s_;
+  double tan_, cos_;
+  Aabb box_;  // the tool within `limit`
+};
+
+// Volume (mm^3) of tool ∩ solid(mesh) by columns along `axis` (n x n midpoint rule over the
+// tool's shadow), each column's solid intervals from ray crossings cast from outside the mesh's
+// box. An axis oblique to every wall keeps the column lengths continuous (a wall parallel to the
+// columns would make the midpoint rule first order).
+double ToolVolumeInMesh(const spatial::RayCaster& rc, const Tool& tool, const Vec3& axis, int n);
+
+}  // namespace deltavol::synth
