@@ -25,3 +25,7 @@ target_compile_definitions(registration_bench PRIVATE
 add_executable(daemon_bench daemon_bench.cc)
 target_link_libraries(daemon_bench PRIVATE deltavol_bench_support deltavol::server
                                            deltavol::client_rpc deltavol::synth deltavol::io)
+
+add_executable(scan_bench scan_bench.cc)
+target_link_libraries(scan_bench PRIVATE deltavol_bench_support deltavol::volume
+                                         deltavol::registration deltavol::synth)

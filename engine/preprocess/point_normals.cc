@@ -40,6 +40,7 @@ StatusOr<OrientedNormals> EstimateOrientedNormals(std::span<const Vec3> points,
   out.support_mm.assign(n, 0);
   std::vector<Vec3> guide(n, Vec3::Zero());  // plain PCA normals, for the orientation
   const spatial::PointKdTree tree(points);
+  DELTAVOL_ASSIGN_OR_RETURN(auto guide_grid, spatial::PointGrid::Build(points, 2 * s.radius_mm));
   std::vector<uint8_t> reason(n, 0);  // 1 too few, 2 not flat
   tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 512), [&](const auto& range) {
     for (size_t i = range.begin(); i < range.end(); ++i) {
@@ -98,15 +99,22 @@ StatusOr<OrientedNormals> EstimateOrientedNormals(std::span<const Vec3> points,
       }
       out.normals[i] = normal;
       out.valid[i] = 1;
-      // The orientation guide: plain PCA over the guide_knn nearest points, wide enough to turn
+      // The orientation guide: plain PCA over twice the radius (or the guide_knn nearest points
+      // where that holds fewer than half as many), wide enough to turn
       // gradually over a crease and to bridge a gap in the scan along it (a pocket's wall meets
       // its floor where neither station saw the corner).
       {
         thread_local std::vector<int32_t> gi;
         thread_local std::vector<double> gd;
-        gi.resize(s.guide_knn);
-        gd.resize(s.guide_knn);
-        gi.resize(tree.Nearest(points[i], s.guide_knn, gi.data(), gd.data()));
+        gi.clear();
+        guide_grid.ForEachWithin(points[i], 2 * s.radius_mm, [&](uint32_t j, double) {
+          gi.push_back(static_cast<int32_t>(j));
+        });
+        if (gi.size() < s.guide_knn / 2) {
+          gi.resize(s.guide_knn);
+          gd.resize(s.guide_knn);
+          gi.resize(tree.Nearest(points[i], s.guide_knn, gi.data(), gd.data()));
+        }
         Vec3 sum = Vec3::Zero();
         Eigen::Matrix3d outer = Eigen::Matrix3d::Zero();
         for (int32_t j : gi) {

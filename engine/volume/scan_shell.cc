@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <array>
+#include <chrono>
 #include <cmath>
 #include <numeric>
 
@@ -294,12 +295,18 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
                                           const ScanShellInput& in, const ScanShellSettings& s,
                                           const CancelToken* cancel) {
   auto cancelled = [&] { return cancel && cancel->cancelled(); };
+  auto t0 = std::chrono::steady_clock::now();
+  ScanShellResult out;
+  auto lap = [&](const char* stage) {
+    const auto now = std::chrono::steady_clock::now();
+    out.timings_s.emplace_back(stage, std::chrono::duration<double>(now - t0).count());
+    t0 = now;
+  };
   if (in.box.empty()) return InvalidArgumentError("scan construction: empty region box");
   if (!(in.spacing_mm > 0) || !std::isfinite(in.spacing_mm)) {
     return InvalidArgumentError("scan construction: the point spacing must be positive");
   }
   if (in.seeds.empty()) return FailedPreconditionError("scan construction: no damaged point");
-  ScanShellResult out;
   const double sigma = std::max(in.noise_sigma_mm, 0.0);
   const double spacing = in.spacing_mm;
   const double kernel = std::max(s.kernel_factor * spacing, 4 * sigma);
@@ -355,6 +362,7 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
                      .normalized();
     }
   }
+  lap("gather");
   if (cancelled()) return CancelledError("job cancelled");
   preprocess::NormalSettings ns;
   ns.radius_mm = normal_r;
@@ -370,6 +378,7 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
       ospacing.push_back(std::max(static_cast<float>(spacing), normals.support_mm[i] / 2.3f));
     }
   }
+  lap("normals");
   out.points_used = opts.size();
   out.unoriented_points = pts.size() - opts.size();
   if (opts.size() < s.min_points) {
@@ -384,6 +393,7 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   const int64_t N = g.size();
   std::vector<float> f_cad(N), f_scan(N, 0);
   DELTAVOL_RETURN_IF_ERROR(EvaluateCad(cad, g, &f_cad, cancel));
+  lap("cad_field");
   std::vector<uint8_t> state(N, kFar);
   MarkBand(g, opts, ospacing, f_cad, &state);
   const spatial::PointKdTree tree(opts);
@@ -406,6 +416,7 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
     }
   });
   if (cancelled()) return CancelledError("job cancelled");
+  lap("scan_field");
   {
     out.conflicted_nodes = FillUnknown(g, &state, &f_scan, tree, opts, onrm);
   }
@@ -479,6 +490,7 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
     out.dropped_components = all_roots - roots.size();
   }
 
+  lap("fill_and_components");
   // The shells: the zero set of g, component by component (volume/max_zero_set.h).
   std::vector<int32_t> component(N, -1);
   std::vector<uint64_t> nodes_of(roots.size(), 0);
@@ -492,6 +504,7 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   gv = {};
   std::vector<ZeroSetShell> zero_sets =
       ExtractMaxZeroSet(g, f_cad, side, component, static_cast<int>(roots.size()));
+  lap("extract");
   if (cancelled()) return CancelledError("job cancelled");
 
   const double unseen_r = s.unseen_factor * spacing;
@@ -533,6 +546,7 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
     }
     out.shells.push_back(std::move(shell));
   }
+  lap("measure");
   std::stable_sort(out.shells.begin(), out.shells.end(), [](const ScanShell& a, const ScanShell& b) {
     return a.volume.volume_mm3 > b.volume.volume_mm3;
   });

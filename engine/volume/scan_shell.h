@@ -35,6 +35,7 @@
 #include <cstdint>
 #include <span>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "common/cancel.h"
@@ -50,7 +51,7 @@ namespace deltavol::volume {
 
 struct ScanShellSettings {
   double voxel_factor = 1.0;       // grid step h = voxel_factor x the scan's median spacing
-  double min_voxel_mm = 0.01;
+  double min_voxel_mm = 0.08;     // overlapping stations make the median spacing small
   uint64_t max_grid_nodes = 16'000'000;  // ~14 B each; past it h grows (a note says so)
   double kernel_factor = 3.0;      // sphere-fit kernel radius = max(kernel_factor x spacing, 4 sigma)
   double normal_factor = 2.5;      // PCA radius = max(normal_factor x spacing, 6 sigma)
@@ -88,6 +89,7 @@ struct ScanShellResult {
   uint64_t conflicted_nodes = 0;  // sign from the nearest oriented point (scan holes)
   uint64_t dropped_components = 0;
   std::vector<std::string> notes;
+  std::vector<std::pair<std::string, double>> timings_s;  // sub-stage, seconds, in order
 };
 
 // FAILED_PRECONDITION when the box holds fewer than min_points oriented points (too few to
