@@ -151,7 +151,7 @@ constexpr double kSameSheetCos = 0.9;
 // Coordinates relative to x: s(y) = u0 + u . y + u4 |y|^2, so s(0) = u0.
 bool SphereFit(const spatial::PointGrid& grid, const spatial::PointKdTree& tree,
                std::span<const Vec3> pts, std::span<const Vec3> nrm, const Vec3& x,
-               double radius, double* value) {
+               double radius, double* value, double same_sheet = kSameSheetCos) {
   // The points within the kernel radius, or where the scan is sparser than the kernel expects
   // (a wall seen at a grazing angle), the kMinFit nearest ones within a radius that holds them.
   constexpr uint32_t kMinFit = 12, kKnn = 24;
@@ -182,7 +182,7 @@ bool SphereFit(const spatial::PointGrid& grid, const spatial::PointKdTree& tree,
   Vec3 sp = Vec3::Zero(), sn = Vec3::Zero();
   for (size_t k = 0; k < ids.size(); ++k) {
     const int32_t i = ids[k];
-    if (nrm[i].dot(ref) < kSameSheetCos) continue;
+    if (nrm[i].dot(ref) < same_sheet) continue;
     const double t = 1 - d2s[k] * inv_r2;
     const double w = t * t * t;
     const Vec3 p = pts[i] - x;
@@ -227,10 +227,10 @@ float Snap(float f_scan, float f_cad, double snap, double gap) {
 // Signs of the unknown nodes (inside the CAD, off the band): per 6-connected component, the sign
 // its band neighbours agree on; a component whose neighbours disagree (more than 2 % the other
 // way) lies behind a hole in the scan: each of its nodes takes the side of its nearest oriented
-// point. Returns the number of such nodes.
+// points (one sphere fitted over all sheets near it). Returns the number of such nodes.
 uint64_t FillUnknown(const Grid& g, std::vector<uint8_t>* state, std::vector<float>* f_scan,
-                     const spatial::PointKdTree& tree, std::span<const Vec3> pts,
-                     std::span<const Vec3> nrm) {
+                     const spatial::PointGrid& grid, const spatial::PointKdTree& tree,
+                     std::span<const Vec3> pts, std::span<const Vec3> nrm) {
   const int64_t N = g.size();
   std::vector<int32_t> comp(N, -1);
   std::vector<int64_t> stack, members;
@@ -276,7 +276,15 @@ uint64_t FillUnknown(const Grid& g, std::vector<uint8_t>* state, std::vector<flo
     std::vector<float> values(members.size());
     tbb::parallel_for(tbb::blocked_range<size_t>(0, members.size(), 1024), [&](const auto& r) {
       for (size_t k = r.begin(); k < r.end(); ++k) {
+        // One sphere fitted over every sheet nearby (a crease's fillet): next to a corner the
+        // scan did not see (a pocket's wall meeting its floor), the nearest point's plane would
+        // carry the floor on through the wall.
         const Vec3 x = g.Node(members[k]);
+        double v = 0;
+        if (SphereFit(grid, tree, pts, nrm, x, 0, &v, -2.0)) {
+          values[k] = v < 0 ? -far_value : far_value;
+          continue;
+        }
         double d2 = 0;
         const int32_t p = tree.Nearest(x, &d2);
         values[k] = p >= 0 && nrm[p].dot(x - pts[p]) < 0 ? -far_value : far_value;
@@ -418,7 +426,7 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   if (cancelled()) return CancelledError("job cancelled");
   lap("scan_field");
   {
-    out.conflicted_nodes = FillUnknown(g, &state, &f_scan, tree, opts, onrm);
+    out.conflicted_nodes = FillUnknown(g, &state, &f_scan, kgrid, tree, opts, onrm);
   }
   if (cancelled()) return CancelledError("job cancelled");
 

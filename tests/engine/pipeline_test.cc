@@ -51,6 +51,7 @@ Case Make(synth::Part part, int dents, uint32_t seed, double max_edge = 0.5) {
 double TrueVolume(const Case& c) {
   double v = 0;
   for (const auto& d : c.data.dents) v += d.volume_vs_ref_mm3;
+  for (const auto& p : c.data.pockets) v += p.volume_vs_ref_mm3;
   return v;
 }
 
@@ -268,6 +269,42 @@ TEST(Pipeline, ADentInsideLongCadTrianglesIsRefined) {
     coarse_error += std::abs(coarse->total_volume_mm3 - t) / t / 3;
   }
   EXPECT_GT(coarse_error, 2 * refined_error);
+}
+
+// A machined pocket (vertical walls) is no height field over the CAD face: the offset fit misses
+// its walls, the automatic construction builds it from the scan, one valid region. Ten stations
+// do not see the pocket's floor corners (unseen area reported and warned, filled in): +2.1 %
+// here (the construction on fully seen pockets: 0.005-0.02 %, scan_shell_test, scan_bench);
+// forced offset is far off. 1 thread and 2 give the same shell.
+TEST(Pipeline, APocketIsBuiltFromTheScan) {
+  synth::SynthSettings p;
+  p.part = synth::Part::kBox;
+  p.damage = synth::Damage::kPocket;
+  p.pocket_length_mm = 12, p.pocket_width_mm = 9, p.corner_radius_mm = 2, p.dent_depth_mm = 3;
+  p.stations = 10;
+  p.seed = 21;
+  const Case c = Generated(p);
+  const double truth = TrueVolume(c);
+  pipeline::PipelineSettings one, two;
+  one.threads = 1, two.threads = 2;
+  auto r = pipeline::Run(c.welded, c.data.scan, one);
+  auto n = pipeline::Run(c.welded, c.data.scan, two);
+  ASSERT_TRUE(r.ok() && n.ok()) << r.status().ToString();
+  ASSERT_EQ(r->regions.size(), 1u);
+  EXPECT_EQ(r->regions[0].construction, "scan");
+  EXPECT_EQ(r->regions[0].construction_reason, "offset misfit");
+  EXPECT_TRUE(r->regions[0].volume.valid());
+  EXPECT_NEAR(r->total_volume_mm3, truth, 0.04 * truth);
+  EXPECT_GT(r->regions[0].unseen_area_mm2, 0);
+  bool warned = false;
+  for (const auto& w : r->warnings) warned |= w.find("filled in, not measured") != std::string::npos;
+  EXPECT_EQ(warned, r->regions[0].unseen_area_mm2 > 0.01 * r->regions[0].scan_area_mm2);
+  EXPECT_EQ(r->regions[0].volume.shell.vertices, n->regions[0].volume.shell.vertices);
+  pipeline::PipelineSettings offset_only;
+  offset_only.construction.mode = pipeline::PipelineSettings::Construction::Mode::kOffset;
+  auto o = pipeline::Run(c.welded, c.data.scan, offset_only);
+  ASSERT_TRUE(o.ok());
+  EXPECT_GT(std::abs(o->total_volume_mm3 - truth), 0.03 * truth);
 }
 
 TEST(Pipeline, UndamagedPartYieldsNoRegion) {

@@ -4,7 +4,9 @@
 #include "mesh/topology.h"
 #include "mesh/weld.h"
 #include "support/shapes.h"
+#include "spatial/ray_caster.h"
 #include "synth/synth.h"
+#include "synth/tools.h"
 
 namespace deltavol {
 namespace {
@@ -52,6 +54,54 @@ TEST(Synth, BallVolumeAcrossAnEdgeMatchesTheWedgeIntegral) {
     ASSERT_TRUE(v.ok());
     EXPECT_NEAR(*v, wedge, 2e-4 * wedge);
   }
+}
+
+// Pockets: the oblique column integration against closed forms. Vertical walls and a flat floor:
+// area x depth; walls drafted by theta: the integral of the growing rounded rectangle's area.
+TEST(Synth, PocketTruthMatchesClosedForms) {
+  const TriangleMesh box = testing::Box(Vec3(0, 0, 0), Vec3(40, 32, 24));
+  auto rc = spatial::RayCaster::Build(box);
+  ASSERT_TRUE(rc.ok());
+  Aabb limit = ComputeAabb(box.vertices);
+  limit.min -= Vec3::Constant(1);
+  limit.max += Vec3::Constant(1);
+  for (double draft : {0.0, 10.0}) {
+    synth::PocketShape s;
+    s.o = Vec3(20, 16, 24), s.u = Vec3(1, 0, 0), s.v = Vec3(0, 1, 0), s.w = Vec3(0, 0, 1);
+    s.a = 11, s.b = 8, s.r = 3, s.depth = 5, s.draft_deg = draft;
+    const synth::PocketTool tool(s, limit);
+    const double k = std::tan(draft * M_PI / 180), D = s.depth;
+    const double exact = 4 * s.a * s.b * D + 2 * (s.a + s.b) * k * D * D + 4 * k * k * D * D * D / 3 -
+                         (4 - M_PI) * (s.r * s.r * D + s.r * k * D * D + k * k * D * D * D / 3);
+    const Vec3 axis = (s.w + 0.31 * s.u + 0.17 * s.v).normalized();
+    EXPECT_NEAR(synth::ToolVolumeInMesh(**rc, tool, axis, 800), exact, 2e-5 * exact) << draft;
+  }
+}
+
+// Every damage kind generates, with its truth, and the scan sees into it.
+TEST(Synth, PocketsAndNotchesGenerate) {
+  synth::SynthSettings p = Small(synth::Part::kBox);
+  p.damage = synth::Damage::kPocket;
+  p.dent_depth_mm = 3;
+  p.pocket_length_mm = 10, p.pocket_width_mm = 8;
+  auto c = synth::Generate(p);
+  ASSERT_TRUE(c.ok()) << c.status().ToString();
+  ASSERT_EQ(c->pockets.size(), 1u);
+  EXPECT_NEAR(c->pockets[0].volume_vs_ref_mm3, c->pockets[0].volume_mm3,
+              2e-4 * c->pockets[0].volume_mm3);
+  synth::SynthSettings n = Small(synth::Part::kTube);
+  n.damage = synth::Damage::kNotch;
+  n.dent_depth_mm = 4;
+  auto t = synth::Generate(n);
+  ASSERT_TRUE(t.ok()) << t.status().ToString();
+  ASSERT_EQ(t->pockets.size(), 1u);
+  // A 6 mm slot 4 mm deep through a 3 mm wall: about 6 x 4 x 3 mm^3.
+  EXPECT_NEAR(t->pockets[0].volume_vs_ref_mm3, 72, 4);
+  auto w = mesh::WeldMesh(t->ref);
+  ASSERT_TRUE(w.ok());
+  EXPECT_TRUE(mesh::IsWatertight(mesh::BuildTopology(w->mesh)));
+  n.part = synth::Part::kBox;
+  EXPECT_FALSE(synth::Generate(n).ok());  // a notch needs a tube
 }
 
 TEST(Synth, CurvedTruthsAgreeWithEachOther) {
