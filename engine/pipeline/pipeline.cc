@@ -252,8 +252,8 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
                      : volume::BuildScanShells(index, registered, in, s.scan, cancel);
     if (!built.ok() && (built.status().code() == StatusCode::kCancelled ||
                         s.construction.mode == Mode::kScan)) {
-      return Status(built.status().code(), "region at " + std::to_string(r->regions.size()) +
-                                               ": " + built.status().message());
+      return Status(built.status().code(), "region " + std::to_string(r->regions.size()) +
+                                               " (construction scan): " + built.status().message());
     }
     if (!built.ok() || built->shells.empty()) {
       const std::string why = built.ok() ? "the scan construction found no delta volume"
