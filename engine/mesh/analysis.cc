@@ -6,6 +6,8 @@
 #include <tbb/parallel_reduce.h>
 #include <tbb/partitioner.h>
 
+#include "common/union_find.h"
+
 namespace deltavol::mesh {
 namespace {
 
@@ -22,34 +24,20 @@ double DeterministicFaceSum(const TriangleMesh& mesh, Term term) {
       [](double a, double b) { return a + b; }, tbb::simple_partitioner());
 }
 
-int32_t Find(std::vector<int32_t>& parent, int32_t x) {
-  while (parent[x] != x) {
-    parent[x] = parent[parent[x]];
-    x = parent[x];
-  }
-  return x;
-}
-
 }  // namespace
 
 Components FaceComponents(const TriangleMesh& mesh, const MeshTopology& topo) {
   const size_t nf = mesh.faces.size();
-  std::vector<int32_t> parent(nf);
-  std::iota(parent.begin(), parent.end(), 0);
+  UnionFind<int32_t> sets(nf);  // the root is always the lowest face id
   for (size_t e = 0; e < topo.edges.size(); ++e) {
     const auto row = topo.edge_faces.row(e);
-    for (size_t k = 1; k < row.size(); ++k) {
-      int32_t a = Find(parent, row[0]), b = Find(parent, row[k]);
-      if (a == b) continue;
-      if (a > b) std::swap(a, b);
-      parent[b] = a;  // the root is always the lowest face id
-    }
+    for (size_t k = 1; k < row.size(); ++k) sets.Union(row[0], row[k]);
   }
   Components c;
   c.face_label.assign(nf, -1);
   std::vector<int32_t> label_of_root(nf, -1);
   for (size_t f = 0; f < nf; ++f) {
-    const int32_t r = Find(parent, static_cast<int32_t>(f));
+    const int32_t r = sets.Find(static_cast<int32_t>(f));
     if (label_of_root[r] < 0) label_of_root[r] = c.count++;
     c.face_label[f] = label_of_root[r];
   }

@@ -7,6 +7,7 @@
 
 #include <tbb/task_arena.h>
 
+#include "common/union_find.h"
 #include "mesh/normals.h"
 #include "mesh/refine.h"
 #include "mesh/submesh.h"
@@ -92,7 +93,6 @@ void CheckShell(const PipelineSettings& s, Fitted* f) {
 // A region kept after its offset fit, before its construction is chosen.
 struct Candidate {
   Fitted fitted;
-  bool excess = false;
   uint64_t damaged = 0;
   size_t points = 0;
   Aabb box;                // its points below the low threshold (mesh frame)
@@ -147,18 +147,28 @@ void AddRegion(RegionResult rr, bool excess, bool whole_component, PipelineResul
   list.push_back(std::move(rr));
 }
 
-RegionResult FromOffset(const Candidate& c, std::string reason) {
+// The region as its offset fit built it, its shell checked.
+RegionResult FromOffset(const PipelineSettings& s, Candidate* c, std::string reason,
+                        double misfit) {
+  CheckShell(s, &c->fitted);
   RegionResult rr;
-  rr.points = c.points;
-  rr.damaged_points = c.damaged;
-  rr.triangles_segment = c.fitted.sub.mesh.faces.size();
-  rr.offset_iterations = c.fitted.off.iterations;
-  rr.offset_converged = c.fitted.off.converged;
-  rr.offset_last_move_mm = c.fitted.off.last_mean_move_mm;
-  rr.volume = c.fitted.dv;
+  rr.points = c->points;
+  rr.damaged_points = c->damaged;
+  rr.triangles_segment = c->fitted.sub.mesh.faces.size();
+  rr.offset_iterations = c->fitted.off.iterations;
+  rr.offset_converged = c->fitted.off.converged;
+  rr.offset_last_move_mm = c->fitted.off.last_mean_move_mm;
+  rr.volume = c->fitted.dv;
   rr.construction = "offset";
   rr.construction_reason = std::move(reason);
+  rr.misfit_fraction = misfit;
   return rr;
+}
+
+// The segment has no boundary node: it is a whole closed component of the mesh.
+bool CoversWholeComponent(const Candidate& c) {
+  const auto& b = c.fitted.off.boundary;
+  return std::find(b.begin(), b.end(), uint8_t{1}) == b.end();
 }
 
 bool Overlap(const Aabb& a, const Aabb& b, double margin) {
@@ -201,19 +211,13 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
   const double sigma = seg.noise_sigma_mm;
   const double margin = 2 * (2 * std::max(s.scan.kernel_factor * spacing, 4 * sigma) +
                              4 * std::max(s.scan.voxel_factor * spacing, s.scan.min_voxel_mm));
-  std::vector<size_t> group(n);
-  for (size_t i = 0; i < n; ++i) group[i] = i;
-  auto find = [&](size_t a) {
-    while (group[a] != a) a = group[a] = group[group[a]];
-    return a;
-  };
+  UnionFind<size_t> groups(n);  // a group's root is its first member
   for (bool changed = true; changed;) {
     changed = false;
     for (size_t i = 0; i < n; ++i) {
       for (size_t j = i + 1; j < n; ++j) {
         if (!(scan[i] || scan[j]) || !Overlap(cands[i].box, cands[j].box, margin)) continue;
-        const size_t a = find(i), b = find(j);
-        if (a != b) group[std::max(a, b)] = std::min(a, b);
+        groups.Union(i, j);
         for (size_t k : {i, j}) {
           if (!scan[k]) scan[k] = 1, reason[k] = "grid shared with a scan region", changed = true;
         }
@@ -222,20 +226,16 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
   }
   for (size_t i = 0; i < n; ++i) {
     if (!scan[i]) {
-      RegionResult rr = FromOffset(cands[i], reason[i]);
-      rr.misfit_fraction = misfit[i];
-      CheckShell(s, &cands[i].fitted);
-      rr.volume = cands[i].fitted.dv;
-      const auto& b = cands[i].fitted.off.boundary;
-      AddRegion(std::move(rr), excess, std::find(b.begin(), b.end(), uint8_t{1}) == b.end(), r);
+      AddRegion(FromOffset(s, &cands[i], reason[i], misfit[i]), excess,
+                CoversWholeComponent(cands[i]), r);
       continue;
     }
-    if (find(i) != i) continue;  // built with its group's first member
+    if (groups.Find(i) != i) continue;  // built with its group's first member
     volume::ScanShellInput in;
     std::vector<Vec3> seeds;
     std::vector<size_t> members;
     for (size_t j = i; j < n; ++j) {
-      if (scan[j] && find(j) == i) {
+      if (scan[j] && groups.Find(j) == i) {
         members.push_back(j);
         in.box.Extend(cands[j].box.min);
         in.box.Extend(cands[j].box.max);
@@ -261,11 +261,9 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
       r->warnings.push_back("a region the offset fit misfits (" + reason[members[0]] +
                             ") is reported from its offset fit: " + why);
       for (size_t j : members) {
-        CheckShell(s, &cands[j].fitted);
-        RegionResult rr = FromOffset(cands[j], reason[j] + "; scan construction failed: " + why);
-        rr.misfit_fraction = misfit[j];
-        rr.volume = cands[j].fitted.dv;
-        AddRegion(std::move(rr), excess, false, r);
+        AddRegion(FromOffset(s, &cands[j], reason[j] + "; scan construction failed: " + why,
+                             misfit[j]),
+                  excess, CoversWholeComponent(cands[j]), r);
       }
       continue;
     }
@@ -440,7 +438,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
   };
   // Regions kept after their offset fit; the construction is chosen once all are known
   // (FinishRegions), so that regions built from the scan can share a grid.
-  std::vector<Candidate> candidates;
+  std::vector<Candidate> candidates, excess_candidates;
   auto record = [&](Fitted fitted, uint64_t damaged, const std::vector<Vec3>& pts) -> Status {
     if (fitted.dv.max_depth_mm < seg.high_threshold_mm) {
       // The fitted damaged surface never gets below the high threshold: noise, not damage.
@@ -449,7 +447,6 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
       return OkStatus();
     }
     Candidate c;
-    c.excess = excess;
     c.damaged = damaged;
     c.points = pts.size();
     if (!excess) {
@@ -460,7 +457,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
       }
     }
     c.fitted = std::move(fitted);
-    candidates.push_back(std::move(c));
+    (excess ? excess_candidates : candidates).push_back(std::move(c));
     return OkStatus();
   };
   auto emit = [&](const mesh::Submesh& sub, const std::vector<Vec3>& normals_in,
@@ -587,7 +584,6 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
   return OkStatus();
   };
   DELTAVOL_RETURN_IF_ERROR(process(seg));
-  const size_t missing_candidates = candidates.size();
   if (s.excess.enabled) {
     // Excess material (Sec. 4.2 mirrored): points above the surface, with the same thresholds.
     const segmentation::DamageSettings ds = SameThresholds(s.damage, seg);
@@ -604,9 +600,6 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
   timer.Done("offset_and_volume");
   report("construction", 0.9);
   if (spacing <= 0) spacing = preprocess::MedianSpacing(registered);
-  std::vector<Candidate> excess_candidates(std::make_move_iterator(candidates.begin() + missing_candidates),
-                                           std::make_move_iterator(candidates.end()));
-  candidates.resize(missing_candidates);
   DELTAVOL_RETURN_IF_ERROR(FinishRegions(*index, registered, seg, spacing, s, std::move(candidates),
                                          false, cancel, &r));
   DELTAVOL_RETURN_IF_ERROR(FinishRegions(*index, registered, seg, spacing, s,

@@ -6,6 +6,8 @@
 #include <Eigen/Dense>
 #include <tbb/parallel_for.h>
 
+#include "common/union_find.h"
+
 namespace deltavol::volume {
 namespace {
 
@@ -106,11 +108,6 @@ class TetMarcher {
   uint64_t n_;
 };
 
-int64_t Find(std::vector<int64_t>& parent, int64_t x) {
-  while (parent[x] != x) x = parent[x] = parent[parent[x]];
-  return x;
-}
-
 }  // namespace
 
 std::vector<ZeroSetShell> ExtractMaxZeroSet(const NodeGrid& g, std::span<const float> a,
@@ -171,8 +168,7 @@ std::vector<ZeroSetShell> ExtractMaxZeroSet(const NodeGrid& g, std::span<const f
         keys.begin());
   };
   const int64_t nv = static_cast<int64_t>(keys.size());
-  std::vector<int64_t> parent(nv);
-  for (int64_t v = 0; v < nv; ++v) parent[v] = v;
+  UnionFind<int64_t> sets(static_cast<size_t>(nv));
   std::vector<std::array<int64_t, 3>> tri;
   std::vector<const Face*> src;
   tri.reserve(total);
@@ -181,10 +177,8 @@ std::vector<ZeroSetShell> ExtractMaxZeroSet(const NodeGrid& g, std::span<const f
     for (const Face& f : slab) {
       const std::array<int64_t, 3> t = {vid(f.v[0].key), vid(f.v[1].key), vid(f.v[2].key)};
       if (t[0] == t[1] || t[1] == t[2] || t[0] == t[2]) continue;
-      for (int k = 1; k < 3; ++k) {
-        const int64_t x = Find(parent, t[0]), y = Find(parent, t[k]);
-        if (x != y) parent[std::max(x, y)] = std::min(x, y);
-      }
+      sets.Union(t[0], t[1]);
+      sets.Union(t[0], t[2]);
       tri.push_back(t);
       src.push_back(&f);
     }
@@ -193,13 +187,13 @@ std::vector<ZeroSetShell> ExtractMaxZeroSet(const NodeGrid& g, std::span<const f
   for (size_t k = 0; k < tri.size(); ++k) {
     const int32_t c = src[k]->comp;
     if (c < 0) continue;
-    int32_t& slot = comp_of_root[Find(parent, tri[k][0])];
+    int32_t& slot = comp_of_root[sets.Find(tri[k][0])];
     slot = slot < 0 ? c : std::min(slot, c);
   }
   std::vector<ZeroSetShell> out(components);
   std::vector<int64_t> local(nv, -1);
   for (size_t k = 0; k < tri.size(); ++k) {
-    const int32_t c = comp_of_root[Find(parent, tri[k][0])];
+    const int32_t c = comp_of_root[sets.Find(tri[k][0])];
     if (c < 0) continue;
     ZeroSetShell& s = out[c];
     Tri f;

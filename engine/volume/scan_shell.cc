@@ -4,10 +4,10 @@
 #include <array>
 #include <chrono>
 #include <cmath>
-#include <numeric>
 
 #include <tbb/parallel_for.h>
 
+#include "common/union_find.h"
 #include "mesh/analysis.h"
 #include "mesh/topology.h"
 #include "preprocess/point_normals.h"
@@ -29,18 +29,6 @@ constexpr int kKuhn[7][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}, {1, 1, 0},
 struct Grid : NodeGrid {
   bool OnFace(int x, int y, int z) const {
     return x == 0 || y == 0 || z == 0 || x == n[0] - 1 || y == n[1] - 1 || z == n[2] - 1;
-  }
-};
-
-struct UnionFind {
-  std::vector<int64_t> parent;
-  int64_t Find(int64_t a) {
-    while (parent[a] != a) a = parent[a] = parent[parent[a]];
-    return a;
-  }
-  void Union(int64_t a, int64_t b) {
-    a = Find(a), b = Find(b);
-    if (a != b) parent[std::max(a, b)] = std::min(a, b);  // the smaller index is the root
   }
 };
 
@@ -296,6 +284,35 @@ uint64_t FillUnknown(const Grid& g, std::vector<uint8_t>* state, std::vector<flo
 }
 
 
+// The shell's measures: volume, the opening (faces on the CAD surface), the scanned and unseen
+// areas (no scan point within unseen_r of a face's centre), depth, box, centroid, closedness.
+void Measure(const spatial::ClosestPointIndex& cad, const spatial::PointGrid& seen,
+             double unseen_r, std::span<const uint8_t> on_cad, ScanShell* shell) {
+  const TriangleMesh& m = shell->volume.shell;
+  DeltaVolume& dv = shell->volume;
+  for (size_t f = 0; f < m.faces.size(); ++f) {
+    const Vec3 a = m.vertices[m.faces[f][0]], b = m.vertices[m.faces[f][1]],
+               c = m.vertices[m.faces[f][2]];
+    const double area = 0.5 * (b - a).cross(c - a).norm();
+    if (on_cad[f]) {
+      dv.area_mm2 += area;
+      continue;
+    }
+    shell->scan_area_mm2 += area;
+    bool near = false;
+    seen.ForEachWithin((a + b + c) / 3, unseen_r, [&](uint32_t, double) { near = true; });
+    if (!near) shell->unseen_area_mm2 += area;
+  }
+  dv.volume_mm3 = mesh::SignedVolume(m);
+  dv.mean_depth_mm = dv.area_mm2 > 0 ? dv.volume_mm3 / dv.area_mm2 : 0;
+  dv.bbox = ComputeAabb(m.vertices);
+  dv.centroid = VolumeCentroid(m);
+  dv.closed = mesh::IsWatertight(mesh::BuildTopology(m));
+  for (const auto& p : cad.QueryBatch(m.vertices)) {
+    if (p.found()) dv.max_depth_mm = std::max(dv.max_depth_mm, -p.signed_distance);
+  }
+}
+
 }  // namespace
 
 StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
@@ -450,9 +467,7 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   f_scan = {};
 
   // Components of delta nodes over the tetrahedra's edges.
-  UnionFind uf;
-  uf.parent.resize(N);
-  std::iota(uf.parent.begin(), uf.parent.end(), 0);
+  UnionFind<int64_t> uf(static_cast<size_t>(N));
   for (int z = 0; z < g.n[2]; ++z) {
     for (int y = 0; y < g.n[1]; ++y) {
       for (int x = 0; x < g.n[0]; ++x) {
@@ -494,7 +509,7 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   for (size_t k = 0; k < roots.size(); ++k) comp_of_root[roots[k]] = static_cast<int32_t>(k);
   {
     uint64_t all_roots = 0;
-    for (int64_t i = 0; i < N; ++i) all_roots += gv[i] < 0 && uf.parent[i] == i;
+    for (int64_t i = 0; i < N; ++i) all_roots += gv[i] < 0 && uf.IsRoot(i);
     out.dropped_components = all_roots - roots.size();
   }
 
@@ -521,34 +536,9 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
     ScanShell shell;
     shell.seed_points = seeds_of[roots[c]];
     shell.volume.shell = std::move(zero_sets[c].mesh);
-    const std::vector<uint8_t>& tri_on_cad = zero_sets[c].face_on_a;
-    const TriangleMesh& m = shell.volume.shell;
-    DeltaVolume& dv = shell.volume;
-    for (size_t f = 0; f < m.faces.size(); ++f) {
-      const Vec3 a = m.vertices[m.faces[f][0]], b = m.vertices[m.faces[f][1]],
-                 cc = m.vertices[m.faces[f][2]];
-      const double area = 0.5 * (b - a).cross(cc - a).norm();
-      if (tri_on_cad[f]) {
-        dv.area_mm2 += area;
-        continue;
-      }
-      shell.scan_area_mm2 += area;
-      const Vec3 centre = (a + b + cc) / 3;
-      bool seen = false;
-      seen_grid.ForEachWithin(centre, unseen_r, [&](uint32_t, double) { seen = true; });
-      if (!seen) shell.unseen_area_mm2 += area;
-    }
-    dv.volume_mm3 = mesh::SignedVolume(m);
-    dv.mean_depth_mm = dv.area_mm2 > 0 ? dv.volume_mm3 / dv.area_mm2 : 0;
-    dv.bbox = ComputeAabb(m.vertices);
-    dv.centroid = VolumeCentroid(m);
-    dv.closed = mesh::IsWatertight(mesh::BuildTopology(m));
-    const std::vector<spatial::ClosestPoint> at = cad.QueryBatch(m.vertices);
-    for (const auto& p : at) {
-      if (p.found()) dv.max_depth_mm = std::max(dv.max_depth_mm, -p.signed_distance);
-    }
+    Measure(cad, seen_grid, unseen_r, zero_sets[c].face_on_a, &shell);
     shell.grid_nodes = nodes_of[c];
-    if (dv.max_depth_mm < in.min_depth_mm) {
+    if (shell.volume.max_depth_mm < in.min_depth_mm) {
       ++out.dropped_components;
       continue;
     }
