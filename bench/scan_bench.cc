@@ -11,6 +11,7 @@
 
 #include "bench_support.h"
 #include "common/json_writer.h"
+#include "preprocess/outlier_removal.h"
 #include "registration/icp.h"
 #include "spatial/closest_point_index.h"
 #include "synth/synth.h"
@@ -49,7 +50,8 @@ int main(int argc, char** argv) {
       }
     }
     in.seeds = seeds;
-    in.spacing_mm = 0.15;
+    // As the pipeline does (pipeline.cc FinishRegions): the damaged points' median area spacing.
+    in.spacing_mm = std::max(preprocess::MedianSpacing(pts), preprocess::MedianAreaSpacing(seeds));
     in.noise_sigma_mm = 0.02;
     in.min_depth_mm = 0.12;
     std::vector<double> base, cons;

@@ -176,6 +176,19 @@ bool Overlap(const Aabb& a, const Aabb& b, double margin) {
          (b.min.array() - margin <= a.max.array()).all();
 }
 
+// The median area spacing (preprocess::MedianAreaSpacing) of the scan points within 1 mm of a
+// region's box: where stations overlap, the nearest neighbour lies much closer than the points'
+// density says (the scan-wide median nearest-neighbour distance is a fraction of it). 0 for fewer
+// than 50 points.
+double LocalSpacing(std::span<const Vec3> points, const Aabb& box) {
+  std::vector<Vec3> near;
+  const Vec3 lo = box.min - Vec3::Constant(1.0), hi = box.max + Vec3::Constant(1.0);
+  for (const Vec3& p : points) {
+    if ((p.array() >= lo.array()).all() && (p.array() <= hi.array()).all()) near.push_back(p);
+  }
+  return near.size() < 50 ? 0.0 : preprocess::MedianAreaSpacing(near);
+}
+
 // Chooses each candidate's construction (PipelineSettings::Construction), builds the regions
 // taken from the scan (one grid per group of overlapping ones) and adds every region to `r` in
 // the order of the candidates.
@@ -207,16 +220,29 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
       reason[i] = "offset fit represents the region";
     }
   }
+  // The scan construction's spacing, per candidate: the median area each scan point around it
+  // covers (LocalSpacing), at least the scan-wide spacing.
+  std::vector<double> station(n, spacing);
+  if (!excess && s.construction.mode != Mode::kOffset) {
+    for (size_t i = 0; i < n; ++i) {
+      station[i] = std::max(spacing, LocalSpacing(registered, cands[i].box));
+    }
+  }
   // Groups: a region whose grid would overlap a scan region's is built on the same grid.
   const double sigma = seg.noise_sigma_mm;
-  const double margin = 2 * (2 * std::max(s.scan.kernel_factor * spacing, 4 * sigma) +
-                             4 * std::max(s.scan.voxel_factor * spacing, s.scan.min_voxel_mm));
+  auto margin = [&](double h) {  // twice a grid's margin around its damage (scan_shell.cc)
+    return 2 * (2 * std::max(s.scan.kernel_factor * h, 4 * sigma) +
+                4 * std::max(s.scan.voxel_factor * h, s.scan.min_voxel_mm));
+  };
   UnionFind<size_t> groups(n);  // a group's root is its first member
   for (bool changed = true; changed;) {
     changed = false;
     for (size_t i = 0; i < n; ++i) {
       for (size_t j = i + 1; j < n; ++j) {
-        if (!(scan[i] || scan[j]) || !Overlap(cands[i].box, cands[j].box, margin)) continue;
+        if (!(scan[i] || scan[j]) ||
+            !Overlap(cands[i].box, cands[j].box, margin(std::max(station[i], station[j])))) {
+          continue;
+        }
         groups.Union(i, j);
         for (size_t k : {i, j}) {
           if (!scan[k]) scan[k] = 1, reason[k] = "grid shared with a scan region", changed = true;
@@ -234,16 +260,18 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
     volume::ScanShellInput in;
     std::vector<Vec3> seeds;
     std::vector<size_t> members;
+    double group_spacing = 0;
     for (size_t j = i; j < n; ++j) {
       if (scan[j] && groups.Find(j) == i) {
         members.push_back(j);
+        group_spacing = std::max(group_spacing, station[j]);
         in.box.Extend(cands[j].box.min);
         in.box.Extend(cands[j].box.max);
         seeds.insert(seeds.end(), cands[j].deep.begin(), cands[j].deep.end());
       }
     }
     in.seeds = seeds;
-    in.spacing_mm = spacing;
+    in.spacing_mm = group_spacing;
     in.noise_sigma_mm = sigma;
     in.min_depth_mm = seg.high_threshold_mm;
     auto built = in.box.empty() || seeds.empty()
@@ -258,9 +286,23 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
     if (!built.ok() || built->shells.empty()) {
       const std::string why = built.ok() ? "the scan construction found no delta volume"
                                          : built.status().message();
-      r->warnings.push_back("a region the offset fit misfits (" + reason[members[0]] +
-                            ") is reported from its offset fit: " + why);
+      bool warned = false;
       for (size_t j : members) {
+        // The scan shows nothing deeper than the threshold, and the offset fit barely reaches
+        // below it (an outlier cluster the offset surface bent to): noise, not damage.
+        const bool chosen = reason[j] == "offset misfit" || reason[j] == "offset shell invalid";
+        if (built.ok() && chosen && cands[j].fitted.dv.max_depth_mm < 2 * seg.high_threshold_mm) {
+          r->ignored_regions.push_back({cands[j].fitted.sub.mesh.faces.size(), cands[j].damaged,
+                                        cands[j].fitted.dv.max_depth_mm,
+                                        "the scan shows no delta volume deeper than the threshold (" +
+                                            reason[j] + ")"});
+          continue;
+        }
+        if (!warned) {
+          r->warnings.push_back("a region the offset fit misfits (" + reason[members[0]] +
+                                ") is reported from its offset fit: " + why);
+          warned = true;
+        }
         AddRegion(FromOffset(s, &cands[j], reason[j] + "; scan construction failed: " + why,
                              misfit[j]),
                   excess, CoversWholeComponent(cands[j]), r);

@@ -22,6 +22,7 @@ void Visit(PipelineSettings& s, V& v) {
     v.Field("radius_mm", s.outliers.radius_mm);
     v.Field("spacing_factor", s.outliers.spacing_factor);
     v.Field("min_neighbors", s.outliers.min_neighbors);
+    v.Field("keep_scan_lines", s.outliers.keep_scan_lines);
   });
   v.Section("statistical_outliers", [&] {
     v.Field("enabled", s.statistical_outliers.enabled);

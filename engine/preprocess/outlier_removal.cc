@@ -27,7 +27,12 @@ double MedianSpacing(std::span<const Vec3> points, size_t samples) {
 }
 
 double MedianAreaSpacing(std::span<const Vec3> points, size_t k, size_t samples) {
-  if (k == 0 || points.size() <= k) return 0;
+  return AreaSpacingQuantile(points, 0.5, k, samples);
+}
+
+double AreaSpacingQuantile(std::span<const Vec3> points, double quantile, size_t k,
+                           size_t samples) {
+  if (k == 0 || points.size() <= k || !(quantile >= 0 && quantile <= 1)) return 0;
   const spatial::PointKdTree tree(points);
   const size_t stride = std::max<size_t>(1, points.size() / std::max<size_t>(samples, 1));
   std::vector<double> d((points.size() + stride - 1) / stride);
@@ -37,8 +42,9 @@ double MedianAreaSpacing(std::span<const Vec3> points, size_t k, size_t samples)
     const size_t n = tree.Nearest(points[j * stride], k + 1, idx.data(), d2.data());
     d[j] = n == k + 1 ? std::sqrt(M_PI * d2[k] / static_cast<double>(k)) : 0.0;
   });
-  std::nth_element(d.begin(), d.begin() + d.size() / 2, d.end());
-  return d[d.size() / 2];
+  const size_t q = std::min(d.size() - 1, static_cast<size_t>(quantile * d.size()));
+  std::nth_element(d.begin(), d.begin() + q, d.end());
+  return d[q];
 }
 
 namespace {
@@ -65,6 +71,52 @@ struct CellGrid {
     return {static_cast<size_t>(lo - entries.begin()), static_cast<size_t>(hi - entries.begin())};
   }
 };
+
+}  // namespace
+
+namespace {
+
+}  // namespace
+
+namespace {
+
+// Whether point i lies inside a scan line: of its neighbours within sqrt(line_r2) (twice the
+// outlier radius: a station's spacing along a line can exceed the radius where stations overlap)
+// two lie on each side of it, in line with it within ~18 degrees (three or four outliers in a
+// row within that distance are rare; two happened; an outlier hovering over a surface sees it
+// at more than 18 degrees below in every direction unless it lies within the radius, where the
+// count keeps it anyway); the first kMax neighbours found are looked at. Cells of the grid are half that distance, so the neighbours lie in
+// the 5 x 5 x 5 cells around the point's (cx, cy, cz).
+bool InAScanLine(const CellGrid& grid, std::span<const Vec3> points, uint32_t i, int64_t cx,
+                 int64_t cy, int64_t cz, double line_r2) {
+  constexpr size_t kMax = 64;
+  Vec3 d[kMax];
+  size_t n = 0;
+  for (int dx = -2; dx <= 2 && n < kMax; ++dx) {
+    for (int dy = -2; dy <= 2 && n < kMax; ++dy) {
+      for (int dz = -2; dz <= 2 && n < kMax; ++dz) {
+        if (cx + dx < 0 || cy + dy < 0 || cz + dz < 0) continue;
+        const auto range = grid.Range(CellGrid::Pack(cx + dx, cy + dy, cz + dz));
+        for (size_t f = range.first; f < range.second && n < kMax; ++f) {
+          const uint32_t j = grid.entries[f].index;
+          const Vec3 q = points[j] - points[i];
+          if (j != i && q.squaredNorm() < line_r2) d[n++] = q;
+        }
+      }
+    }
+  }
+  for (size_t a = 0; a < n; ++a) {
+    const Vec3 u = d[a].normalized();
+    int ahead = 0, behind = 0;
+    for (size_t b = 0; b < n; ++b) {
+      const double c = u.dot(d[b]) / d[b].norm();
+      ahead += c > 0.95;
+      behind += c < -0.95;
+    }
+    if (ahead >= 2 && behind >= 2) return true;
+  }
+  return false;
+}
 
 }  // namespace
 
@@ -131,7 +183,8 @@ StatusOr<RadiusOutlierResult> RemoveRadiusOutliers(std::span<const Vec3> points,
           found += j != i && (points[j] - points[i]).squaredNorm() < r2;
         }
       }
-      r.keep[i] = found >= need ? 1 : 0;
+      r.keep[i] = found >= need ||
+                  (settings.keep_scan_lines && InAScanLine(grid, points, i, cx, cy, cz, 4 * r2));
     }
   });
   for (uint8_t k : r.keep) r.removed += k == 0;

@@ -1,5 +1,6 @@
 // Radius outlier removal (paper Sec. 4.1, PCL's RadiusOutlierRemoval): a point with fewer than
-// `min_neighbors` other points within `radius_mm` is removed. Parallel (TBB), deterministic.
+// `min_neighbors` other points within `radius_mm` is removed, unless it lies inside a scan line
+// (keep_scan_lines). Parallel (TBB), deterministic.
 #pragma once
 
 #include <cstdint>
@@ -19,6 +20,12 @@ struct RadiusOutlierSettings {
   double spacing_factor = 4.0;
   // Minimum number of other points within the radius for a point to be kept.
   int min_neighbors = 4;
+  // Also keep a point with fewer when four points within twice the radius lie on a line through
+  // it, two on each side: a wall seen at a grazing angle is sampled along scan lines only, about one
+  // station's spacing apart along each (up to ~3 x the median spacing where stations overlap)
+  // and far apart across them, so its points had 0-3 neighbours within the radius and a pocket's
+  // lower walls were removed as outliers. An isolated outlier has none, or none in line.
+  bool keep_scan_lines = true;
 };
 
 struct RadiusOutlierResult {
@@ -59,6 +66,10 @@ double MedianSpacing(std::span<const Vec3> points, size_t samples = 20000);
 // nearest-neighbour distance it does not shrink on scan lines (points close along a line, far
 // across it). 0 for k or fewer points.
 double MedianAreaSpacing(std::span<const Vec3> points, size_t k = 6, size_t samples = 20000);
+// The same at a quantile in [0, 1] (0 for a quantile outside it). A high quantile is the spacing
+// of one scanner station: where stations overlap the points lie closer, and the median shrinks.
+double AreaSpacingQuantile(std::span<const Vec3> points, double quantile, size_t k = 6,
+                           size_t samples = 20000);
 
 // INVALID_ARGUMENT for a negative radius or min_neighbors < 1.
 StatusOr<RadiusOutlierResult> RemoveRadiusOutliers(std::span<const Vec3> points,

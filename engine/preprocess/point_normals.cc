@@ -1,7 +1,7 @@
 #include "preprocess/point_normals.h"
 
+#include <algorithm>
 #include <cmath>
-#include <queue>
 
 #include <Eigen/Eigenvalues>
 #include <tbb/parallel_for.h>
@@ -12,14 +12,154 @@
 namespace deltavol::preprocess {
 namespace {
 
-struct Candidate {
-  double agreement;  // |n_from . n_to|
-  uint32_t from, to;
-  bool operator<(const Candidate& o) const {  // max-heap on agreement, ties by index
-    if (agreement != o.agreement) return agreement < o.agreement;
-    if (to != o.to) return to > o.to;
-    return from > o.from;
+// A point's neighbourhoods, gathered once: `near` within the PCA radius (or its knn where that
+// holds too few), `wide` for the orientation guide.
+struct Neighbourhood {
+  std::vector<uint32_t> near, wide;
+};
+
+// Robust PCA (iteratively reweighted): a neighbour's weight falls with its distance from the
+// current plane, so a point near a crease (a pocket's rim, a dent's edge) takes the plane of its
+// own sheet instead of a bevel between the two. Offsets d are relative to the point (no
+// cancellation far from the origin). Returns false with fewer than min_count neighbours.
+// Weighted second moments of offsets: sum w, sum w q, sum w q q^T (upper triangle).
+struct Moments {
+  double w = 0, x = 0, y = 0, z = 0, xx = 0, xy = 0, xz = 0, yy = 0, yz = 0, zz = 0;
+  void Add(const Vec3& q, double wt) {
+    w += wt;
+    x += wt * q.x(), y += wt * q.y(), z += wt * q.z();
+    xx += wt * q.x() * q.x(), xy += wt * q.x() * q.y(), xz += wt * q.x() * q.z();
+    yy += wt * q.y() * q.y(), yz += wt * q.y() * q.z(), zz += wt * q.z() * q.z();
   }
+  // Adds moments taken about a point `shift` away from this one's centre (q -> q + shift).
+  void AddShifted(const Moments& m, const Vec3& t) {
+    const double sx = m.x, sy = m.y, sz = m.z;
+    w += m.w;
+    x += sx + m.w * t.x(), y += sy + m.w * t.y(), z += sz + m.w * t.z();
+    xx += m.xx + 2 * sx * t.x() + m.w * t.x() * t.x();
+    yy += m.yy + 2 * sy * t.y() + m.w * t.y() * t.y();
+    zz += m.zz + 2 * sz * t.z() + m.w * t.z() * t.z();
+    xy += m.xy + sx * t.y() + sy * t.x() + m.w * t.x() * t.y();
+    xz += m.xz + sx * t.z() + sz * t.x() + m.w * t.x() * t.z();
+    yz += m.yz + sy * t.z() + sz * t.y() + m.w * t.y() * t.z();
+  }
+  // The covariance's eigen decomposition; false when the weights vanish.
+  bool Plane(Vec3* centre, Vec3* normal, Vec3* eigenvalues) const {
+    if (!(w > 0)) return false;
+    const Vec3 c(x / w, y / w, z / w);
+    Eigen::Matrix3d cov;
+    cov << xx / w - c.x() * c.x(), xy / w - c.x() * c.y(), xz / w - c.x() * c.z(),
+        0, yy / w - c.y() * c.y(), yz / w - c.y() * c.z(),
+        0, 0, zz / w - c.z() * c.z();
+    cov(1, 0) = cov(0, 1), cov(2, 0) = cov(0, 2), cov(2, 1) = cov(1, 2);
+    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
+    eig.computeDirect(cov);
+    *centre = c;
+    *eigenvalues = eig.eigenvalues();  // ascending
+    *normal = eig.eigenvectors().col(0).normalized();
+    return true;
+  }
+};
+
+bool RobustPlane(std::span<const Vec3> d, int passes, double scale, uint32_t min_count,
+                 Vec3* normal, Vec3* eigenvalues) {
+  if (d.size() < min_count) return false;
+  Vec3 centre = Vec3::Zero();
+  // Tukey's biweight (1 - (off / 2 scale)^2)^2: close to exp(-(off / scale)^2) for small
+  // offsets, zero beyond 2 scales (where that is below 2 %), and no exp per neighbour.
+  const double inv_c = 0.5 / scale;
+  for (int pass = 0; pass < 1 + passes; ++pass) {
+    Moments m;
+    for (const Vec3& q : d) {
+      double w = 1;
+      if (pass > 0) {
+        const double u = normal->dot(q - centre) * inv_c;
+        const double t = std::max(0.0, 1 - u * u);
+        w = t * t;
+      }
+      if (w > 0) m.Add(q, w);
+    }
+    if (!m.Plane(&centre, normal, eigenvalues)) return pass > 0;
+  }
+  return true;
+}
+
+Vec3 PlainNormal(std::span<const Vec3> d) {
+  Moments m;
+  for (const Vec3& q : d) m.Add(q, 1);
+  Vec3 centre = Vec3::Zero(), normal = Vec3::Zero(), ev = Vec3::Zero();
+  m.Plane(&centre, &normal, &ev);
+  return normal;
+}
+
+// A binary max-heap of vertices keyed by (agreement, from) with decrease-key: Prim's method
+// touches every edge once and the heap holds each vertex at most once. Order: higher agreement
+// first, then the lower vertex, then (within a vertex) the lower `from`, so the tree does not
+// depend on the thread count or on the order edges are seen in.
+class VertexHeap {
+ public:
+  explicit VertexHeap(size_t n) : key_(n, -1), from_(n, 0), pos_(n, -1) {}
+  bool empty() const { return heap_.empty(); }
+  // Offers `from` as v's parent with `agreement`; keeps the better of it and v's current offer.
+  void Offer(uint32_t v, double agreement, uint32_t from) {
+    if (pos_[v] >= 0 && !(agreement > key_[v] || (agreement == key_[v] && from < from_[v]))) {
+      return;
+    }
+    key_[v] = agreement;
+    from_[v] = from;
+    if (pos_[v] < 0) {
+      pos_[v] = static_cast<int64_t>(heap_.size());
+      heap_.push_back(v);
+    }
+    Up(static_cast<size_t>(pos_[v]));
+  }
+  // The best vertex and its parent (from == v: a seed).
+  uint32_t Pop(uint32_t* from) {
+    const uint32_t v = heap_[0];
+    *from = from_[v];
+    pos_[v] = -2;  // done: never offered again
+    heap_[0] = heap_.back();
+    heap_.pop_back();
+    if (!heap_.empty()) {
+      pos_[heap_[0]] = 0;
+      Down(0);
+    }
+    return v;
+  }
+  bool Done(uint32_t v) const { return pos_[v] == -2; }
+
+ private:
+  bool Better(uint32_t a, uint32_t b) const {
+    return key_[a] != key_[b] ? key_[a] > key_[b] : a < b;
+  }
+  void Up(size_t i) {
+    while (i > 0) {
+      const size_t p = (i - 1) / 2;
+      if (!Better(heap_[i], heap_[p])) break;
+      Swap(i, p);
+      i = p;
+    }
+  }
+  void Down(size_t i) {
+    for (;;) {
+      size_t best = i;
+      for (size_t c = 2 * i + 1; c <= 2 * i + 2 && c < heap_.size(); ++c) {
+        if (Better(heap_[c], heap_[best])) best = c;
+      }
+      if (best == i) return;
+      Swap(i, best);
+      i = best;
+    }
+  }
+  void Swap(size_t i, size_t j) {
+    std::swap(heap_[i], heap_[j]);
+    pos_[heap_[i]] = static_cast<int64_t>(i);
+    pos_[heap_[j]] = static_cast<int64_t>(j);
+  }
+  std::vector<double> key_;
+  std::vector<uint32_t> from_;
+  std::vector<int64_t> pos_;  // -1 never offered, -2 popped
+  std::vector<uint32_t> heap_;
 };
 
 }  // namespace
@@ -32,165 +172,212 @@ StatusOr<OrientedNormals> EstimateOrientedNormals(std::span<const Vec3> points,
     return InvalidArgumentError("normals: points and CAD normals differ in number");
   }
   if (!(s.radius_mm > 0)) return InvalidArgumentError("normals: radius must be positive");
+  // A grid of cell = radius: a point's radius neighbours lie in the 27 cells around its own.
   DELTAVOL_ASSIGN_OR_RETURN(auto grid, spatial::PointGrid::Build(points, s.radius_mm));
   const size_t n = points.size();
   OrientedNormals out;
   out.normals.assign(n, Vec3::Zero());
   out.valid.assign(n, 0);
-  out.support_mm.assign(n, 0);
+  out.support_mm.assign(n, static_cast<float>(s.radius_mm));
   std::vector<Vec3> guide(n, Vec3::Zero());  // plain PCA normals, for the orientation
   const spatial::PointKdTree tree(points);
-  DELTAVOL_ASSIGN_OR_RETURN(auto guide_grid, spatial::PointGrid::Build(points, 2 * s.radius_mm));
   std::vector<uint8_t> reason(n, 0);  // 1 too few, 2 not flat
-  tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 512), [&](const auto& range) {
-    for (size_t i = range.begin(); i < range.end(); ++i) {
-      // Robust PCA (iteratively reweighted): a neighbour's weight falls with its distance from
-      // the current plane, so a point near a crease (a pocket's rim, a dent's edge) takes the
-      // plane of its own sheet instead of a bevel between the two.
-      Vec3 centre = Vec3::Zero(), normal = Vec3::Zero();
-      Vec3 ev = Vec3::Zero();
-      uint32_t count = 0;
-      // The neighbourhood: within the radius, or the knn nearest where that holds too few.
-      thread_local std::vector<int32_t> ids;
-      thread_local std::vector<double> d2;
-      ids.clear();
-      grid.ForEachWithin(points[i], s.radius_mm, [&](uint32_t j, double) {
-        ids.push_back(static_cast<int32_t>(j));
-      });
-      out.support_mm[i] = static_cast<float>(s.radius_mm);
-      if (ids.size() < s.min_neighbours && s.knn > ids.size()) {
-        ids.resize(s.knn);
-        d2.resize(s.knn);
-        ids.resize(tree.Nearest(points[i], s.knn, ids.data(), d2.data()));
-        if (!ids.empty()) out.support_mm[i] = static_cast<float>(std::sqrt(d2[ids.size() - 1]));
-      }
-      for (int pass = 0; pass < 1 + s.robust_passes; ++pass) {
-        double sw = 0;
-        Vec3 sum = Vec3::Zero();
-        Eigen::Matrix3d outer = Eigen::Matrix3d::Zero();
-        count = 0;
-        for (int32_t j : ids) {
-          const Vec3 d = points[j] - points[i];  // relative: no cancellation far from the origin
-          double w = 1;
-          if (pass > 0) {
-            const double off = normal.dot(d - centre) / s.robust_scale_mm;
-            w = std::exp(-off * off);
-          }
-          sw += w;
-          sum += w * d;
-          outer += w * d * d.transpose();
-          ++count;
-        }
-        if (count < std::min<uint32_t>(s.min_neighbours, 6) || !(sw > 0)) break;
-        centre = sum / sw;
-        const Eigen::Matrix3d cov = outer / sw - centre * centre.transpose();
-        Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
-        eig.computeDirect(cov);
-        ev = eig.eigenvalues();  // ascending
-        normal = eig.eigenvectors().col(0).normalized();
-      }
-      if (count < std::min<uint32_t>(s.min_neighbours, 6)) {
-        reason[i] = 1;
-        continue;
-      }
-      if (!(ev[1] > 0) || ev[0] > s.max_flatness * ev[1]) {
-        reason[i] = 2;
-        continue;
-      }
-      out.normals[i] = normal;
-      out.valid[i] = 1;
-      // The orientation guide: plain PCA over twice the radius (or the guide_knn nearest points
-      // where that holds fewer than half as many), wide enough to turn
-      // gradually over a crease and to bridge a gap in the scan along it (a pocket's wall meets
-      // its floor where neither station saw the corner).
-      {
-        thread_local std::vector<int32_t> gi;
-        thread_local std::vector<double> gd;
-        gi.clear();
-        guide_grid.ForEachWithin(points[i], 2 * s.radius_mm, [&](uint32_t j, double) {
-          gi.push_back(static_cast<int32_t>(j));
-        });
-        if (gi.size() < s.guide_knn / 2) {
-          gi.resize(s.guide_knn);
-          gd.resize(s.guide_knn);
-          gi.resize(tree.Nearest(points[i], s.guide_knn, gi.data(), gd.data()));
-        }
-        Vec3 sum = Vec3::Zero();
-        Eigen::Matrix3d outer = Eigen::Matrix3d::Zero();
-        for (int32_t j : gi) {
-          const Vec3 d = points[j] - points[i];
-          sum += d;
-          outer += d * d.transpose();
-        }
-        const Vec3 mean = sum / std::max<size_t>(gi.size(), 1);
-        Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
-        eig.computeDirect(outer / std::max<size_t>(gi.size(), 1) - mean * mean.transpose());
-        guide[i] = eig.eigenvectors().col(0).normalized();
+  // The orientation graph: each point's PCA neighbours (radius, or knn where sparse).
+  std::vector<std::vector<uint32_t>> adjacency(n);
+  const uint32_t min_count = std::min<uint32_t>(s.min_neighbours, 6);
+  const double r = s.radius_mm, r2 = r * r;
+  const int* dims = grid.dims();
+  const int64_t cells = int64_t{dims[0]} * dims[1] * dims[2];
+  auto coords = [&](int64_t c, int* x) {
+    x[0] = static_cast<int>(c % dims[0]);
+    x[1] = static_cast<int>(c / dims[0] % dims[1]);
+    x[2] = static_cast<int>(c / (int64_t{dims[0]} * dims[1]));
+  };
+  // Each cell's moments about its centre: the guides of a cell's points come from the 3 x 3 x 3
+  // cells around it (a cube of 3 radii, about the 2-radius ball's volume).
+  std::vector<Moments> cell_moments(static_cast<size_t>(cells));
+  const Vec3 origin = grid.origin();
+  auto centre_of = [&](const int* x) -> Vec3 {
+    return origin + r * (Vec3(x[0], x[1], x[2]) + Vec3::Constant(0.5));
+  };
+  tbb::parallel_for(tbb::blocked_range<int64_t>(0, cells, 256), [&](const auto& range) {
+    for (int64_t c = range.begin(); c < range.end(); ++c) {
+      int x[3];
+      coords(c, x);
+      const Vec3 centre = centre_of(x);
+      for (const uint32_t i : grid.CellPoints(x[0], x[1], x[2])) {
+        cell_moments[c].Add(points[i] - centre, 1);
       }
     }
   });
-  // Orientation: seeds from the CAD, then Prim's maximum spanning tree over |n_i . n_j|.
-  std::vector<uint8_t> oriented(n, 0);
-  std::priority_queue<Candidate> heap;
-  // Neighbours for the orientation graph: the PCA's (radius, or knn where sparse).
-  auto for_neighbours = [&](uint32_t i, const auto& fn) {
-    if (out.support_mm[i] > s.radius_mm) {
-      int32_t ids[64];
-      double d2[64];
-      const size_t k = tree.Nearest(points[i], std::min<uint32_t>(s.knn, 64), ids, d2);
-      for (size_t q = 0; q < k; ++q) fn(static_cast<uint32_t>(ids[q]));
-    } else {
-      grid.ForEachWithin(points[i], s.radius_mm, [&](uint32_t j, double) { fn(j); });
-    }
-  };
-  auto push_neighbours = [&](uint32_t i) {
-    for_neighbours(i, [&](uint32_t j) {
-      if (j != i && out.valid[j] && !oriented[j]) {
-        heap.push({std::abs(guide[i].dot(guide[j])), i, j});
+  tbb::parallel_for(tbb::blocked_range<int64_t>(0, cells, 64), [&](const auto& range) {
+    thread_local std::vector<uint32_t> cand_ids, near_ids;
+    thread_local std::vector<double> near_d2;
+    thread_local std::vector<std::pair<double, uint32_t>> order;
+    thread_local std::vector<Vec3> cand, near_d, wide_d;
+    thread_local std::vector<int32_t> knn_ids;
+    thread_local std::vector<double> knn_d2;
+    for (int64_t c = range.begin(); c < range.end(); ++c) {
+      int x[3];
+      coords(c, x);
+      const std::span<const uint32_t> members = grid.CellPoints(x[0], x[1], x[2]);
+      if (members.empty()) continue;
+      cand_ids.clear();
+      cand.clear();
+      grid.ForEachInBlock(x[0], x[1], x[2], 1, [&](uint32_t j) {
+        cand_ids.push_back(j);
+        cand.push_back(points[j]);
+      });
+      // The cell's guide: plain PCA over its block (the moments shifted to its centre).
+      Moments block;
+      for (int dz = -1; dz <= 1; ++dz) {
+        for (int dy = -1; dy <= 1; ++dy) {
+          for (int dx = -1; dx <= 1; ++dx) {
+            const int y[3] = {x[0] + dx, x[1] + dy, x[2] + dz};
+            if (y[0] < 0 || y[1] < 0 || y[2] < 0 || y[0] >= dims[0] || y[1] >= dims[1] ||
+                y[2] >= dims[2]) {
+              continue;
+            }
+            block.AddShifted(cell_moments[(int64_t{y[2]} * dims[1] + y[1]) * dims[0] + y[0]],
+                             r * Vec3(dx, dy, dz));
+          }
+        }
       }
-    });
-  };
+      Vec3 cell_guide = Vec3::Zero(), unused_c = Vec3::Zero(), unused_ev = Vec3::Zero();
+      const bool block_guide = block.w >= s.guide_knn / 2;
+      if (block_guide) block.Plane(&unused_c, &cell_guide, &unused_ev);
+      for (const uint32_t i : members) {
+        const Vec3& p = points[i];
+        std::vector<uint32_t>& near = near_ids;
+        near.clear();
+        near_d.clear();
+        near_d2.clear();
+        for (size_t k = 0; k < cand.size(); ++k) {
+          const Vec3 d = cand[k] - p;
+          const double d2 = d.squaredNorm();
+          if (d2 > r2) continue;
+          near.push_back(cand_ids[k]);
+          near_d.push_back(d);
+          near_d2.push_back(d2);
+        }
+        // Where the radius holds too few points (a wall seen at a grazing angle), the knn
+        // nearest.
+        if (near.size() < s.min_neighbours && s.knn > near.size()) {
+          knn_ids.resize(s.knn);
+          knn_d2.resize(s.knn);
+          const size_t k = tree.Nearest(p, s.knn, knn_ids.data(), knn_d2.data());
+          near.clear();
+          near_d.clear();
+          near_d2.clear();
+          for (size_t q = 0; q < k; ++q) {
+            near.push_back(static_cast<uint32_t>(knn_ids[q]));
+            near_d.push_back(points[knn_ids[q]] - p);
+            near_d2.push_back(knn_d2[q]);
+          }
+          if (k > 0) out.support_mm[i] = static_cast<float>(std::sqrt(knn_d2[k - 1]));
+        }
+        // The orientation graph keeps the graph_neighbours nearest (memory: 4 B each per point).
+        order.clear();
+        for (size_t q = 0; q < near.size(); ++q) order.emplace_back(near_d2[q], near[q]);
+        if (order.size() > s.graph_neighbours) {
+          std::nth_element(order.begin(), order.begin() + s.graph_neighbours, order.end());
+          order.resize(s.graph_neighbours);
+        }
+        adjacency[i].reserve(order.size());
+        for (const auto& [d2, j] : order) adjacency[i].push_back(j);
+        Vec3 normal = Vec3::Zero(), ev = Vec3::Zero();
+        if (!RobustPlane(near_d, s.robust_passes, s.robust_scale_mm, min_count, &normal, &ev)) {
+          reason[i] = 1;
+          continue;
+        }
+        if (!(ev[1] > 0) || ev[0] > s.max_flatness * ev[1]) {
+          reason[i] = 2;
+          continue;
+        }
+        out.normals[i] = normal;
+        out.valid[i] = 1;
+        // The orientation guide: the block's plain PCA (or that of the guide_knn nearest points
+        // where the block holds fewer than half as many), wide enough to turn gradually over a
+        // crease and to bridge a gap in the scan along it (a pocket's wall meets its floor where
+        // neither station saw the corner).
+        if (block_guide) {
+          guide[i] = cell_guide;
+          continue;
+        }
+        knn_ids.resize(s.guide_knn);
+        knn_d2.resize(s.guide_knn);
+        const size_t k = tree.Nearest(p, s.guide_knn, knn_ids.data(), knn_d2.data());
+        wide_d.clear();
+        for (size_t q = 0; q < k; ++q) wide_d.push_back(points[knn_ids[q]] - p);
+        guide[i] = PlainNormal(wide_d);
+      }
+    }
+  });
+  // A sparse point lists dense neighbours that do not list it (knn against a radius): the graph
+  // gets both directions of its edges.
+  for (size_t i = 0; i < n; ++i) {
+    if (!(out.support_mm[i] > s.radius_mm)) continue;
+    for (uint32_t j : adjacency[i]) {
+      if (out.support_mm[j] <= s.radius_mm) adjacency[j].push_back(static_cast<uint32_t>(i));
+    }
+  }
+  // Orientation: seeds from the CAD, then Prim's maximum spanning tree over |n_i . n_j|, in
+  // two rounds. First only the points on the CAD surface (within shallow_mm of it: the undamaged
+  // surface, whose closest CAD face is the face they lie on) seed, and the orientation spreads
+  // from them over everything they connect to. Then, for what that did not reach, deeper points
+  // seed too, the shallow ones first (confidence |n . n_cad| exp(-depth / seed_depth_mm)): deep
+  // down the closest CAD face may be the far side of a thin wall (a pocket's wall 0.5 mm from a
+  // bore faces away from it), so a deep seed must never override the propagation.
+  VertexHeap heap(n);
+  std::vector<uint32_t> deep_seeds;
   for (size_t i = 0; i < n; ++i) {
     if (!out.valid[i]) {
       (reason[i] == 1 ? out.too_few_neighbours : out.not_flat) += 1;
       continue;
     }
-    // A seed's confidence falls with its depth below the CAD surface: deep down, the closest
-    // CAD face may lie on the far side of a thin wall (a pocket's end wall 1 mm from the part's
-    // side face faces away from it), so seeds near the surface orient first and deep ones only
-    // what the propagation has not reached.
     const double c = guide[i].dot(cad_normals[i]);
-    if (std::abs(c) >= s.seed_cos) {
-      if (c < 0) guide[i] = -guide[i];
-      const double confidence = std::abs(c) * std::exp(-std::abs(cad_distance[i]) / s.seed_depth_mm);
-      heap.push({confidence, static_cast<uint32_t>(i), static_cast<uint32_t>(i)});
-      ++out.seeds;
+    if (std::abs(c) < s.seed_cos) continue;
+    if (c < 0) guide[i] = -guide[i];
+    ++out.seeds;
+    if (std::abs(cad_distance[i]) <= s.shallow_mm) {
+      heap.Offer(static_cast<uint32_t>(i), std::abs(c), static_cast<uint32_t>(i));
+    } else {
+      deep_seeds.push_back(static_cast<uint32_t>(i));
     }
   }
-  for (bool grew = true; grew;) {
-    grew = false;
+  // An edge carries the orientation only if it runs along both points' surfaces (within 30
+  // degrees of both guide planes, or closer to them than the robust scale): across a wall
+  // thinner than a neighbourhood (or a k-nearest list reaching the far side of a thin wall) the
+  // two sheets' guides are parallel, and the propagation would give them the same side.
+  const double plane_tol = 2 * s.robust_scale_mm;
+  auto tangential = [&](uint32_t a, uint32_t b) {
+    const Vec3 d = points[b] - points[a];
+    const double len = d.norm();
+    const double off = std::max(std::abs(guide[a].dot(d)), std::abs(guide[b].dot(d)));
+    return off <= plane_tol || off <= 0.5 * len;
+  };
+  std::vector<uint8_t> oriented(n, 0);
+  auto grow = [&] {
     while (!heap.empty()) {
-      const Candidate c = heap.top();
-      heap.pop();
-      if (oriented[c.to]) continue;
-      // from == to: a seed, already turned to the CAD's side.
-      if (c.from != c.to && guide[c.from].dot(guide[c.to]) < 0) guide[c.to] = -guide[c.to];
-      oriented[c.to] = 1;
-      grew = true;
-      push_neighbours(c.to);
-    }
-    // A sparse point lists dense neighbours that do not list it (knn against a radius): it
-    // joins from its own list.
-    for (size_t i = 0; i < n; ++i) {
-      if (!out.valid[i] || oriented[i] || !(out.support_mm[i] > s.radius_mm)) continue;
-      for_neighbours(static_cast<uint32_t>(i), [&](uint32_t j) {
-        if (j != i && oriented[j]) {
-          heap.push({std::abs(guide[i].dot(guide[j])), j, static_cast<uint32_t>(i)});
+      uint32_t from = 0;
+      const uint32_t v = heap.Pop(&from);
+      // from == v: a seed, already turned to the CAD's side.
+      if (from != v && guide[from].dot(guide[v]) < 0) guide[v] = -guide[v];
+      oriented[v] = 1;
+      for (uint32_t j : adjacency[v]) {
+        if (j != v && out.valid[j] && !heap.Done(j) && tangential(v, j)) {
+          heap.Offer(j, std::abs(guide[v].dot(guide[j])), v);
         }
-      });
+      }
     }
-    grew = grew || !heap.empty();
+  };
+  grow();
+  for (const uint32_t i : deep_seeds) {
+    if (heap.Done(i)) continue;
+    const double c = std::abs(guide[i].dot(cad_normals[i]));
+    heap.Offer(i, c * std::exp(-std::abs(cad_distance[i]) / s.seed_depth_mm), i);
   }
+  grow();
   for (size_t i = 0; i < n; ++i) {
     // The robust normal takes the side of the plain PCA normal, which turns gradually over a
     // crease (so the propagation above can follow it) where the robust one jumps by 90 degrees.

@@ -4,8 +4,9 @@
 //
 // Seeds: points whose PCA normal lies within acos(seed_cos) of the CAD normal at the point's
 // closest point (`cad_normals`, unit, or zero where the CAD gives no hint), or of its opposite;
-// they take the CAD's side, the shallow ones first (a deep point's closest CAD face can be the
-// far side of a thin wall). A region's floor and rim are seeds; a vertical wall (normal at right
+// they take the CAD's side. Points on the CAD surface seed first and their orientation spreads
+// over all they connect to; deeper seeds orient only what that leaves (a deep point's closest
+// CAD face can be the far side of a thin wall). A region's floor and rim are seeds; a vertical wall (normal at right
 // angles to the CAD face it projects onto) takes its orientation from them through the graph.
 //
 // Shapes: points, cad_normals, cad_distance (signed distance to the CAD): #P (mesh frame, mm).
@@ -28,7 +29,11 @@ struct NormalSettings {
   uint32_t min_neighbours = 8;
   uint32_t knn = 16;
   double seed_cos = 0.9;       // |n . n_cad| above this seeds the orientation
-  double seed_depth_mm = 1.0;  // a seed's confidence: |n . n_cad| exp(-depth / this)
+  // Points within this of the CAD surface (the undamaged surface: set it to the damage
+  // threshold) seed first; deeper ones only orient what those do not reach, with the confidence
+  // |n . n_cad| exp(-depth / seed_depth_mm).
+  double shallow_mm = 0.1;
+  double seed_depth_mm = 1.0;
   // A point whose neighbourhood is not flat (smallest over middle eigenvalue above this) has no
   // reliable normal: an edge or corner of the scanned surface, or an outlier cluster.
   double max_flatness = 0.5;
@@ -39,6 +44,9 @@ struct NormalSettings {
   // The orientation propagates over plain PCA normals of this many nearest points (wider than
   // the normal's own neighbourhood, so they turn gradually over creases and bridge gaps).
   uint32_t guide_knn = 48;
+  // The orientation graph joins each point to at most this many of its nearest neighbours
+  // (bounds its memory at 4 B per edge, whatever the radius holds).
+  uint32_t graph_neighbours = 32;
 };
 
 struct OrientedNormals {

@@ -21,17 +21,13 @@ class PointGrid {
   static StatusOr<PointGrid> Build(std::span<const Vec3> points, double cell,
                                    uint64_t max_cells = 64'000'000);
 
-  // Calls fn(index, squared_distance) for every point within `radius` (<= cell) of q, cell by
-  // cell in a fixed order.
+  // Calls fn(index, squared_distance) for every point within `radius` of q, cell by cell in a
+  // fixed order (a radius above the cell visits more cells).
   template <typename Fn>
   void ForEachWithin(const Vec3& q, double radius, Fn&& fn) const {
     const double r2 = radius * radius;
     int lo[3], hi[3];
-    for (int a = 0; a < 3; ++a) {
-      lo[a] = std::max(0, static_cast<int>(std::floor((q[a] - radius - origin_[a]) / cell_)));
-      hi[a] = std::min(dims_[a] - 1, static_cast<int>(std::floor((q[a] + radius - origin_[a]) / cell_)));
-      if (lo[a] > hi[a]) return;
-    }
+    if (!CellsAround(q, radius, lo, hi)) return;
     for (int z = lo[2]; z <= hi[2]; ++z) {
       for (int y = lo[1]; y <= hi[1]; ++y) {
         const int64_t row = (static_cast<int64_t>(z) * dims_[1] + y) * dims_[0];
@@ -44,10 +40,58 @@ class PointGrid {
     }
   }
 
+  // Whether any point lies within `radius` of q (stops at the first).
+  bool AnyWithin(const Vec3& q, double radius) const {
+    const double r2 = radius * radius;
+    int lo[3], hi[3];
+    if (!CellsAround(q, radius, lo, hi)) return false;
+    for (int z = lo[2]; z <= hi[2]; ++z) {
+      for (int y = lo[1]; y <= hi[1]; ++y) {
+        const int64_t row = (static_cast<int64_t>(z) * dims_[1] + y) * dims_[0];
+        for (uint32_t k = start_[row + lo[0]]; k < start_[row + hi[0] + 1]; ++k) {
+          if ((points_[ids_[k]] - q).squaredNorm() <= r2) return true;
+        }
+      }
+    }
+    return false;
+  }
+
   double cell() const { return cell_; }
   size_t size() const { return points_.size(); }
+  // Cells, x fastest: dims, and the ids of the points in cell (x, y, z), ascending.
+  const int* dims() const { return dims_; }
+  const Vec3& origin() const { return origin_; }  // cell (x, y, z) starts at origin + cell (x, y, z)
+  std::span<const uint32_t> CellPoints(int x, int y, int z) const {
+    const int64_t c = (static_cast<int64_t>(z) * dims_[1] + y) * dims_[0] + x;
+    return {ids_.data() + start_[c], ids_.data() + start_[c + 1]};
+  }
+  // Calls fn(index) for the points of every cell within `reach` cells of cell (x, y, z) on each
+  // axis, in the same fixed order as ForEachWithin.
+  template <typename Fn>
+  void ForEachInBlock(int x, int y, int z, int reach, Fn&& fn) const {
+    const int lo[3] = {std::max(0, x - reach), std::max(0, y - reach), std::max(0, z - reach)};
+    const int hi[3] = {std::min(dims_[0] - 1, x + reach), std::min(dims_[1] - 1, y + reach),
+                       std::min(dims_[2] - 1, z + reach)};
+    for (int zz = lo[2]; zz <= hi[2]; ++zz) {
+      for (int yy = lo[1]; yy <= hi[1]; ++yy) {
+        const int64_t row = (static_cast<int64_t>(zz) * dims_[1] + yy) * dims_[0];
+        for (uint32_t k = start_[row + lo[0]]; k < start_[row + hi[0] + 1]; ++k) fn(ids_[k]);
+      }
+    }
+  }
 
  private:
+  // The cells [lo, hi] that a ball around q touches; false when it misses the grid.
+  bool CellsAround(const Vec3& q, double radius, int* lo, int* hi) const {
+    for (int a = 0; a < 3; ++a) {
+      lo[a] = std::max(0, static_cast<int>(std::floor((q[a] - radius - origin_[a]) / cell_)));
+      hi[a] = std::min(dims_[a] - 1,
+                       static_cast<int>(std::floor((q[a] + radius - origin_[a]) / cell_)));
+      if (lo[a] > hi[a]) return false;
+    }
+    return true;
+  }
+
   std::span<const Vec3> points_;
   Vec3 origin_ = Vec3::Zero();
   double cell_ = 1;

@@ -5,6 +5,7 @@
 
 #include <Eigen/Dense>
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_sort.h>
 
 #include "common/union_find.h"
 
@@ -144,45 +145,55 @@ std::vector<ZeroSetShell> ExtractMaxZeroSet(const NodeGrid& g, std::span<const f
       }
     }
   });
-  // One vertex per key; pieces joined by shared vertices take the component of their inside
-  // nodes (pieces with none, thinner than a cell everywhere, are dropped; two components joined
-  // by such a piece become one, under the lower id).
-  std::vector<std::pair<Key, Vec3>> keys;
-  size_t total = 0;
-  for (const auto& slab : faces) total += slab.size();
-  keys.reserve(3 * total);
+  // One vertex per key (the first corner that names it gives its position, so the result does
+  // not depend on the thread count); pieces joined by shared vertices take the component of their
+  // inside nodes (pieces with none, thinner than a cell everywhere, are dropped; two components
+  // joined by such a piece become one, under the lower id).
+  std::vector<const Face*> face_ptr;
   for (const auto& slab : faces) {
-    for (const Face& f : slab) {
-      for (const Vertex& v : f.v) keys.emplace_back(v.key, v.p);
-    }
+    for (const Face& f : slab) face_ptr.push_back(&f);
   }
-  std::stable_sort(keys.begin(), keys.end(),
-                   [](const auto& x, const auto& y) { return x.first < y.first; });
-  keys.erase(std::unique(keys.begin(), keys.end(),
-                         [](const auto& x, const auto& y) { return x.first == y.first; }),
-             keys.end());
-  auto vid = [&](const Key& k) {
-    return static_cast<int64_t>(
-        std::lower_bound(keys.begin(), keys.end(), k,
-                         [](const auto& x, const Key& y) { return x.first < y; }) -
-        keys.begin());
+  const size_t total = face_ptr.size();
+  struct Corner {
+    Key key;
+    uint64_t slot;  // face * 3 + corner
   };
-  const int64_t nv = static_cast<int64_t>(keys.size());
+  std::vector<Corner> corners(3 * total);
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, total, 4096), [&](const auto& r) {
+    for (size_t f = r.begin(); f < r.end(); ++f) {
+      for (int j = 0; j < 3; ++j) corners[3 * f + j] = {face_ptr[f]->v[j].key, 3 * f + j};
+    }
+  });
+  tbb::parallel_sort(corners.begin(), corners.end(), [](const Corner& x, const Corner& y) {
+    return x.key == y.key ? x.slot < y.slot : x.key < y.key;
+  });
+  std::vector<int64_t> vid_of_slot(3 * total);
+  std::vector<uint64_t> first_slot;  // per vertex
+  first_slot.reserve(total);
+  for (size_t k = 0; k < corners.size(); ++k) {
+    if (k == 0 || !(corners[k].key == corners[k - 1].key)) first_slot.push_back(corners[k].slot);
+    vid_of_slot[corners[k].slot] = static_cast<int64_t>(first_slot.size()) - 1;
+  }
+  corners = {};
+  const int64_t nv = static_cast<int64_t>(first_slot.size());
+  auto position = [&](int64_t v) -> const Vec3& {
+    return face_ptr[first_slot[v] / 3]->v[first_slot[v] % 3].p;
+  };
   UnionFind<int64_t> sets(static_cast<size_t>(nv));
   std::vector<std::array<int64_t, 3>> tri;
   std::vector<const Face*> src;
   tri.reserve(total);
   src.reserve(total);
-  for (const auto& slab : faces) {
-    for (const Face& f : slab) {
-      const std::array<int64_t, 3> t = {vid(f.v[0].key), vid(f.v[1].key), vid(f.v[2].key)};
-      if (t[0] == t[1] || t[1] == t[2] || t[0] == t[2]) continue;
-      sets.Union(t[0], t[1]);
-      sets.Union(t[0], t[2]);
-      tri.push_back(t);
-      src.push_back(&f);
-    }
+  for (size_t f = 0; f < total; ++f) {
+    const std::array<int64_t, 3> t = {vid_of_slot[3 * f], vid_of_slot[3 * f + 1],
+                                      vid_of_slot[3 * f + 2]};
+    if (t[0] == t[1] || t[1] == t[2] || t[0] == t[2]) continue;
+    sets.Union(t[0], t[1]);
+    sets.Union(t[0], t[2]);
+    tri.push_back(t);
+    src.push_back(face_ptr[f]);
   }
+  vid_of_slot = {};
   std::vector<int32_t> comp_of_root(nv, -1);
   for (size_t k = 0; k < tri.size(); ++k) {
     const int32_t c = src[k]->comp;
@@ -201,7 +212,7 @@ std::vector<ZeroSetShell> ExtractMaxZeroSet(const NodeGrid& g, std::span<const f
       int64_t& l = local[tri[k][j]];
       if (l < 0) {
         l = static_cast<int64_t>(s.mesh.vertices.size());
-        s.mesh.vertices.push_back(keys[tri[k][j]].second);
+        s.mesh.vertices.push_back(position(tri[k][j]));
       }
       f[j] = static_cast<int32_t>(l);
     }

@@ -14,6 +14,8 @@
 #include "spatial/closest_point_index.h"
 #include "spatial/point_grid.h"
 #include "spatial/point_kdtree.h"
+#include "volume/apss.h"
+#include "volume/hole_fill.h"
 #include "volume/max_zero_set.h"
 
 namespace deltavol::volume {
@@ -136,7 +138,6 @@ constexpr double kSameSheetCos = 0.9;
 // Guennebaud & Gross 2007, the fit constrained by the normals: exact on planes and spheres, where
 // the tangent-plane mean of IMLS is off by about d^2 / 2R on a dent of radius R), from the points
 // whose normal agrees with the nearest one's; false when too few points lie near x.
-// Coordinates relative to x: s(y) = u0 + u . y + u4 |y|^2, so s(0) = u0.
 bool SphereFit(const spatial::PointGrid& grid, const spatial::PointKdTree& tree,
                std::span<const Vec3> pts, std::span<const Vec3> nrm, const Vec3& x,
                double radius, double* value, double same_sheet = kSameSheetCos) {
@@ -166,39 +167,14 @@ bool SphereFit(const spatial::PointGrid& grid, const spatial::PointKdTree& tree,
     if (d2s[k] < d2s[nearest]) nearest = k;
   }
   const Vec3 ref = nrm[ids[nearest]];
-  double sw = 0, spn = 0, spp = 0;
-  Vec3 sp = Vec3::Zero(), sn = Vec3::Zero();
+  SphereSums sums;
   for (size_t k = 0; k < ids.size(); ++k) {
     const int32_t i = ids[k];
     if (nrm[i].dot(ref) < same_sheet) continue;
     const double t = 1 - d2s[k] * inv_r2;
-    const double w = t * t * t;
-    const Vec3 p = pts[i] - x;
-    sw += w;
-    sp += w * p;
-    sn += w * nrm[i];
-    spn += w * p.dot(nrm[i]);
-    spp += w * p.squaredNorm();
+    sums.Add(pts[i] - x, nrm[i], t * t * t);
   }
-  if (!(sw > 1e-6)) return false;
-  sp /= sw, sn /= sw, spn /= sw, spp /= sw;
-  const double den = spp - sp.squaredNorm();
-  const double u4 = den > 1e-12 * (spp + 1e-12) ? 0.5 * (spn - sp.dot(sn)) / den : 0.0;
-  const Vec3 u = sn - 2 * u4 * sp;
-  const double u0 = -u.dot(sp) - u4 * spp;
-  // Geometric distance: to the plane, or to the sphere of centre c = -u / 2 u4, radius r
-  // (s = u4 (|y - c|^2 - r^2), positive on the normals' side).
-  const double un = u.norm();
-  if (std::abs(u4) * radius < 1e-6 * un) {
-    if (!(un > 0)) return false;
-    *value = u0 / un;
-    return true;
-  }
-  const Vec3 c = -u / (2 * u4);
-  const double r2 = c.squaredNorm() - u0 / u4;
-  if (!(r2 > 0)) return false;
-  *value = (u4 > 0 ? 1.0 : -1.0) * (c.norm() - std::sqrt(r2));
-  return true;
+  return sums.Value(radius, value);
 }
 
 // The scan within snap of the CAD surface is the CAD surface, blended to the scan by 2 snap. A
@@ -214,11 +190,10 @@ float Snap(float f_scan, float f_cad, double snap, double gap) {
 
 // Signs of the unknown nodes (inside the CAD, off the band): per 6-connected component, the sign
 // its band neighbours agree on; a component whose neighbours disagree (more than 2 % the other
-// way) lies behind a hole in the scan: each of its nodes takes the side of its nearest oriented
-// points (one sphere fitted over all sheets near it). Returns the number of such nodes.
+// way) lies behind a hole in the scan: each of its nodes takes the side of the sheets around the
+// hole, extended across it (volume/hole_fill.h). Returns the number of such nodes.
 uint64_t FillUnknown(const Grid& g, std::vector<uint8_t>* state, std::vector<float>* f_scan,
-                     const spatial::PointGrid& grid, const spatial::PointKdTree& tree,
-                     std::span<const Vec3> pts, std::span<const Vec3> nrm) {
+                     const HoleSides& holes) {
   const int64_t N = g.size();
   std::vector<int32_t> comp(N, -1);
   std::vector<int64_t> stack, members;
@@ -259,23 +234,14 @@ uint64_t FillUnknown(const Grid& g, std::vector<uint8_t>* state, std::vector<flo
       for (int64_t i : members) (*f_scan)[i] = v;
       continue;
     }
-    // Behind a hole (or touching no band at all): the nearest oriented point decides.
+    // Behind a hole (or touching no band at all): the sheets around it decide.
     conflicted += members.size();
     std::vector<float> values(members.size());
     tbb::parallel_for(tbb::blocked_range<size_t>(0, members.size(), 1024), [&](const auto& r) {
       for (size_t k = r.begin(); k < r.end(); ++k) {
-        // One sphere fitted over every sheet nearby (a crease's fillet): next to a corner the
-        // scan did not see (a pocket's wall meeting its floor), the nearest point's plane would
-        // carry the floor on through the wall.
-        const Vec3 x = g.Node(members[k]);
         double v = 0;
-        if (SphereFit(grid, tree, pts, nrm, x, 0, &v, -2.0)) {
-          values[k] = v < 0 ? -far_value : far_value;
-          continue;
-        }
-        double d2 = 0;
-        const int32_t p = tree.Nearest(x, &d2);
-        values[k] = p >= 0 && nrm[p].dot(x - pts[p]) < 0 ? -far_value : far_value;
+        const bool ok = holes.Value(g.Node(members[k]), &v);
+        values[k] = ok && v < 0 ? -far_value : far_value;
       }
     });
     for (size_t k = 0; k < members.size(); ++k) (*f_scan)[members[k]] = values[k];
@@ -290,25 +256,39 @@ void Measure(const spatial::ClosestPointIndex& cad, const spatial::PointGrid& se
              double unseen_r, std::span<const uint8_t> on_cad, ScanShell* shell) {
   const TriangleMesh& m = shell->volume.shell;
   DeltaVolume& dv = shell->volume;
+  // Per face (in parallel): its area and, for a scanned face, whether it is unseen; summed in face
+  // order, so the sums do not depend on the thread count.
+  std::vector<double> area(m.faces.size());
+  std::vector<uint8_t> unseen(m.faces.size(), 0);
+  std::vector<uint8_t> deep(m.vertices.size(), 0);  // vertices of scanned faces
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, m.faces.size(), 2048), [&](const auto& r) {
+    for (size_t f = r.begin(); f < r.end(); ++f) {
+      const Vec3 a = m.vertices[m.faces[f][0]], b = m.vertices[m.faces[f][1]],
+                 c = m.vertices[m.faces[f][2]];
+      area[f] = 0.5 * (b - a).cross(c - a).norm();
+      if (!on_cad[f]) unseen[f] = !seen.AnyWithin((a + b + c) / 3, unseen_r);
+    }
+  });
   for (size_t f = 0; f < m.faces.size(); ++f) {
-    const Vec3 a = m.vertices[m.faces[f][0]], b = m.vertices[m.faces[f][1]],
-               c = m.vertices[m.faces[f][2]];
-    const double area = 0.5 * (b - a).cross(c - a).norm();
     if (on_cad[f]) {
-      dv.area_mm2 += area;
+      dv.area_mm2 += area[f];
       continue;
     }
-    shell->scan_area_mm2 += area;
-    bool near = false;
-    seen.ForEachWithin((a + b + c) / 3, unseen_r, [&](uint32_t, double) { near = true; });
-    if (!near) shell->unseen_area_mm2 += area;
+    shell->scan_area_mm2 += area[f];
+    if (unseen[f]) shell->unseen_area_mm2 += area[f];
+    for (int j = 0; j < 3; ++j) deep[m.faces[f][j]] = 1;
   }
   dv.volume_mm3 = mesh::SignedVolume(m);
   dv.mean_depth_mm = dv.area_mm2 > 0 ? dv.volume_mm3 / dv.area_mm2 : 0;
   dv.bbox = ComputeAabb(m.vertices);
   dv.centroid = VolumeCentroid(m);
   dv.closed = mesh::IsWatertight(mesh::BuildTopology(m));
-  for (const auto& p : cad.QueryBatch(m.vertices)) {
+  // The depth: of the scanned faces' vertices (those on the CAD lie at depth 0).
+  std::vector<Vec3> deep_vertices;
+  for (size_t v = 0; v < m.vertices.size(); ++v) {
+    if (deep[v]) deep_vertices.push_back(m.vertices[v]);
+  }
+  for (const auto& p : cad.QueryBatch(deep_vertices)) {
     if (p.found()) dv.max_depth_mm = std::max(dv.max_depth_mm, -p.signed_distance);
   }
 }
@@ -392,6 +372,8 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   preprocess::NormalSettings ns;
   ns.radius_mm = normal_r;
   ns.robust_scale_mm = std::max(3 * sigma, 0.1 * normal_r);
+  // On the CAD surface: shallower than the damage threshold (and than 3 sigma of noise).
+  ns.shallow_mm = std::max({in.min_depth_mm, 3 * sigma, 1e-3});
   DELTAVOL_ASSIGN_OR_RETURN(auto normals, preprocess::EstimateOrientedNormals(pts, cad_n, cad_d, ns));
   std::vector<Vec3> opts, onrm;
   std::vector<float> ospacing;
@@ -443,7 +425,8 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   if (cancelled()) return CancelledError("job cancelled");
   lap("scan_field");
   {
-    out.conflicted_nodes = FillUnknown(g, &state, &f_scan, kgrid, tree, opts, onrm);
+    DELTAVOL_ASSIGN_OR_RETURN(auto holes, HoleSides::Build(opts, onrm, kernel, kSameSheetCos));
+    out.conflicted_nodes = FillUnknown(g, &state, &f_scan, *holes);
   }
   if (cancelled()) return CancelledError("job cancelled");
 

@@ -35,6 +35,7 @@ StatusOr<pipeline::PipelineSettings> SettingsFromProto(const v1::PipelineSetting
   In(o.has_radius_mm(), o.radius_mm(), &s.outliers.radius_mm);
   In(o.has_spacing_factor(), o.spacing_factor(), &s.outliers.spacing_factor);
   In(o.has_min_neighbors(), o.min_neighbors(), &s.outliers.min_neighbors);
+  In(o.has_keep_scan_lines(), o.keep_scan_lines(), &s.outliers.keep_scan_lines);
 
   const auto& so = p.statistical_outliers();
   In(so.has_enabled(), so.enabled(), &s.statistical_outliers.enabled);
@@ -157,6 +158,7 @@ v1::PipelineSettings SettingsToProto(const pipeline::PipelineSettings& s) {
   o->set_radius_mm(s.outliers.radius_mm);
   o->set_spacing_factor(s.outliers.spacing_factor);
   o->set_min_neighbors(s.outliers.min_neighbors);
+  o->set_keep_scan_lines(s.outliers.keep_scan_lines);
 
   auto* so = p.mutable_statistical_outliers();
   so->set_enabled(s.statistical_outliers.enabled);

@@ -272,10 +272,9 @@ TEST(Pipeline, ADentInsideLongCadTrianglesIsRefined) {
 }
 
 // A machined pocket (vertical walls) is no height field over the CAD face: the offset fit misses
-// its walls, the automatic construction builds it from the scan, one valid region. Ten stations
-// do not see the pocket's floor corners (unseen area reported and warned, filled in): +2.1 %
-// here (the construction on fully seen pockets: 0.005-0.02 %, scan_shell_test, scan_bench);
-// forced offset is far off. 1 thread and 2 give the same shell.
+// its walls (more than 5 % of the deep points beyond 10 sigma of it), the automatic construction
+// builds it from the scan, one valid region: -0.13 % (forced offset: -0.34 %; it was -3 % while
+// the walls seen at grazing angles were removed as outliers). 1 thread and 2 give the same shell.
 TEST(Pipeline, APocketIsBuiltFromTheScan) {
   synth::SynthSettings p;
   p.part = synth::Part::kBox;
@@ -294,8 +293,7 @@ TEST(Pipeline, APocketIsBuiltFromTheScan) {
   EXPECT_EQ(r->regions[0].construction, "scan");
   EXPECT_EQ(r->regions[0].construction_reason, "offset misfit");
   EXPECT_TRUE(r->regions[0].volume.valid());
-  EXPECT_NEAR(r->total_volume_mm3, truth, 0.04 * truth);
-  EXPECT_GT(r->regions[0].unseen_area_mm2, 0);
+  EXPECT_NEAR(r->total_volume_mm3, truth, 0.005 * truth) << "scan construction";
   bool warned = false;
   for (const auto& w : r->warnings) warned |= w.find("filled in, not measured") != std::string::npos;
   EXPECT_EQ(warned, r->regions[0].unseen_area_mm2 > 0.01 * r->regions[0].scan_area_mm2);
@@ -304,7 +302,7 @@ TEST(Pipeline, APocketIsBuiltFromTheScan) {
   offset_only.construction.mode = pipeline::PipelineSettings::Construction::Mode::kOffset;
   auto o = pipeline::Run(c.welded, c.data.scan, offset_only);
   ASSERT_TRUE(o.ok());
-  EXPECT_GT(std::abs(o->total_volume_mm3 - truth), 0.03 * truth);
+  EXPECT_GT(std::abs(o->total_volume_mm3 - truth), std::abs(r->total_volume_mm3 - truth));
 }
 
 TEST(Pipeline, UndamagedPartYieldsNoRegion) {

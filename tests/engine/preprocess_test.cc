@@ -27,6 +27,7 @@ TEST(RadiusOutliers, MatchesBruteForceWithOneAndManyThreads) {
   preprocess::RadiusOutlierSettings s;
   s.radius_mm = 0.8;
   s.min_neighbors = 4;
+  s.keep_scan_lines = false;  // the paper's rule (the scan-line rule: KeepsAWallSeenAtAGrazingAngle)
   preprocess::RadiusOutlierResult one, many;
   testing::WithThreads(1, [&] { one = *preprocess::RemoveRadiusOutliers(pts, s); });
   testing::WithThreads(4, [&] { many = *preprocess::RemoveRadiusOutliers(pts, s); });
@@ -60,6 +61,77 @@ TEST(RadiusOutliers, AutomaticRadiusFromSpacing) {
   EXPECT_EQ(r->keep.back(), 0);
   s.min_neighbors = 0;
   EXPECT_FALSE(preprocess::RemoveRadiusOutliers(grid, s).ok());
+}
+
+// Three stations overlapping on a floor (points ~0.05 mm apart) and a wall seen at a grazing
+// angle by one of them: its points lie on scan lines 0.15 mm apart along the line and 0.9 mm
+// across. The automatic radius keeps the wall and still removes isolated outliers.
+TEST(RadiusOutliers, KeepsAWallSeenAtAGrazingAngle) {
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> jitter(-0.02, 0.02), far(-20, 30);
+  std::vector<Vec3> p;
+  for (int station = 0; station < 3; ++station) {
+    const double shift = 0.05 * station;
+    for (double x = 0; x < 10; x += 0.15) {
+      for (double y = 0; y < 10; y += 0.15) p.emplace_back(x + shift + jitter(rng), y + jitter(rng), 0);
+    }
+  }
+  const size_t wall_begin = p.size();
+  for (double y = 0; y < 10; y += 0.9) {
+    for (double z = 0.15; z < 5; z += 0.15) p.emplace_back(10, y + jitter(rng), z + jitter(rng));
+  }
+  const size_t wall_end = p.size();
+  for (double x = 10.15; x < 14; x += 0.15) {  // the face above the wall (a pocket's rim)
+    for (double y = 0; y < 10; y += 0.15) p.emplace_back(x + jitter(rng), y + jitter(rng), 5);
+  }
+  const size_t outliers_begin = p.size();
+  for (int i = 0; i < 40; ++i) p.emplace_back(far(rng), far(rng), far(rng) + 10);
+  StatusOr<preprocess::RadiusOutlierResult> r = InternalError("not run"), r4 = r;
+  testing::WithThreads(1, [&] { r = preprocess::RemoveRadiusOutliers(p, {}); });
+  testing::WithThreads(4, [&] { r4 = preprocess::RemoveRadiusOutliers(p, {}); });
+  ASSERT_TRUE(r.ok() && r4.ok());
+  EXPECT_EQ(r->keep, r4->keep);
+  EXPECT_LT(r->median_spacing_mm, 0.07);  // the overlap, not one station's 0.15
+  size_t wall_kept = 0, outliers_kept = 0;
+  for (size_t i = wall_begin; i < wall_end; ++i) wall_kept += r->keep[i];
+  for (size_t i = outliers_begin; i < p.size(); ++i) outliers_kept += r->keep[i];
+  // All but the ends of each of the 12 lines: the top two at the rim's edge and the bottom one at
+  // the floor (their neighbours there lie on the face beside them, not in line).
+  EXPECT_GE(wall_kept, wall_end - wall_begin - 36);
+  EXPECT_EQ(outliers_kept, 0u);
+  // Without the scan-line rule the wall goes: its points have 2 neighbours within 4 x 0.05 mm.
+  preprocess::RadiusOutlierSettings plain;
+  plain.keep_scan_lines = false;
+  auto q = preprocess::RemoveRadiusOutliers(p, plain);
+  ASSERT_TRUE(q.ok());
+  size_t plain_kept = 0;
+  for (size_t i = wall_begin; i < wall_end; ++i) plain_kept += q->keep[i];
+  EXPECT_LT(plain_kept, (wall_end - wall_begin) / 10);
+}
+
+// The area spacing's quantiles against brute force: sqrt(pi r_k^2 / k), r_k the distance to the
+// k-th nearest other point.
+TEST(AreaSpacing, QuantilesMatchBruteForce) {
+  std::mt19937 rng(8);
+  std::uniform_real_distribution<double> u(0, 1);
+  std::vector<Vec3> p;
+  for (int i = 0; i < 1500; ++i) p.emplace_back(10 * u(rng), 5 * u(rng) * u(rng), 0);  // graded
+  std::vector<double> brute;
+  for (size_t i = 0; i < p.size(); ++i) {
+    std::vector<double> d;
+    for (size_t j = 0; j < p.size(); ++j) {
+      if (j != i) d.push_back((p[i] - p[j]).norm());
+    }
+    std::nth_element(d.begin(), d.begin() + 5, d.end());
+    brute.push_back(std::sqrt(M_PI * d[5] * d[5] / 6));
+  }
+  std::sort(brute.begin(), brute.end());
+  for (double q : {0.1, 0.5, 0.9}) {
+    EXPECT_DOUBLE_EQ(preprocess::AreaSpacingQuantile(p, q, 6), brute[static_cast<size_t>(q * p.size())]) << q;
+  }
+  EXPECT_DOUBLE_EQ(preprocess::MedianAreaSpacing(p, 6), brute[p.size() / 2]);
+  EXPECT_EQ(preprocess::AreaSpacingQuantile(p, 1.5, 6), 0.0);
+  EXPECT_EQ(preprocess::AreaSpacingQuantile(std::vector<Vec3>(3, Vec3::Zero()), 0.5, 6), 0.0);
 }
 
 TEST(StatisticalOutliers, MatchesBruteForceWithOneAndManyThreads) {
