@@ -34,8 +34,10 @@ namespace deltavol::pipeline {
 // give other results (0.2.0: one-sided offset fit, shells cut at the CAD surface, area-weighted
 // membrane, pinch edges split; 0.3.0: segments with long CAD triangles refined, points projected
 // again onto the moved surface, noise-level nodes put back on the CAD surface; 0.4.0: the scan
-// construction, chosen automatically for regions the offset cannot represent).
-inline constexpr const char* kPipelineVersion = "0.4.0";
+// construction, chosen automatically for regions the offset cannot represent; 0.5.0: scan-line
+// points kept by the outlier removal, the scan construction's spacing from the points' density,
+// a coarser grid, holes extended along their sheets, misfit threshold 1 %).
+inline constexpr const char* kPipelineVersion = "0.5.0";
 
 // Every stage's settings; maps 1:1 to the settings JSON (settings_json.h) and to the proto.
 struct PipelineSettings {
@@ -93,7 +95,10 @@ struct PipelineSettings {
     enum class Mode { kAuto, kOffset, kScan };
     Mode mode = Mode::kAuto;
     double misfit_sigmas = 10;
-    double max_misfit_fraction = 0.05;
+    // 1 %: a fit that follows the damage leaves no deep point 10 sigma off it (measured: dents,
+    // chips and pits 0.000-0.001 with the grazing walls kept); a pocket's walls leave 1.3-4.3 %
+    // (at 0.05 two such pockets kept the offset construction: -0.13 % and -1.6 %).
+    double max_misfit_fraction = 0.01;
   } construction;
   volume::ScanShellSettings scan;
   // Frame of the output shells, centroids and boxes: the mesh (CAD) frame, or the scan's frame

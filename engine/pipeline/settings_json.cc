@@ -96,6 +96,7 @@ void Visit(PipelineSettings& s, V& v) {
   v.Section("scan", [&] {
     v.Field("voxel_factor", s.scan.voxel_factor);
     v.Field("min_voxel_mm", s.scan.min_voxel_mm);
+    v.Field("depth_steps", s.scan.depth_steps);
     v.Field("max_grid_nodes", s.scan.max_grid_nodes);
     v.Field("kernel_factor", s.scan.kernel_factor);
     v.Field("normal_factor", s.scan.normal_factor);

@@ -93,6 +93,7 @@ Status ValidateSettings(const PipelineSettings& s) {
   const auto& sc = s.scan;
   c.Between(sc.voxel_factor, 0.1, 10, "scan.voxel_factor", "must be in [0.1, 10]");
   c.Between(sc.min_voxel_mm, 1e-4, 10, "scan.min_voxel_mm", "must be in [0.0001, 10]");
+  c.Between(sc.depth_steps, 0, 1000, "scan.depth_steps", "must be in [0, 1000]");
   c.Require(sc.max_grid_nodes >= 1000 && sc.max_grid_nodes <= 200'000'000, "scan.max_grid_nodes",
             "must be in [1000, 200000000] (about 14 bytes each)");
   c.Between(sc.kernel_factor, 1, 20, "scan.kernel_factor", "must be in [1, 20]");

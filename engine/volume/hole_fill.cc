@@ -10,7 +10,9 @@
 namespace deltavol::volume {
 namespace {
 
-constexpr size_t kNearest = 32;   // representatives per query (~2 mm around it at 0.45 mm cells)
+// Representatives per query: ~2 mm around it at 0.45 mm cells, then wider while only one sheet
+// shows (an unseen wall 4-5 mm tall: its seen part lies beyond the first ring).
+constexpr size_t kNearest[] = {32, 128, 512};
 constexpr size_t kMinSheet = 3;   // representatives for a sheet to count
 
 struct Sheet {
@@ -77,18 +79,27 @@ StatusOr<std::unique_ptr<HoleSides>> HoleSides::Build(std::span<const Vec3> poin
 
 bool HoleSides::Value(const Vec3& x, double* value) const {
   const Impl& im = *impl_;
-  int32_t ids[kNearest];
-  double d2[kNearest];
-  const size_t k = im.tree->Nearest(x, kNearest, ids, d2);
-  if (k == 0) return false;
-  // Sheets in order of their nearest member.
+  thread_local std::vector<int32_t> ids;
+  thread_local std::vector<double> d2;
   std::vector<Sheet> sheets;
-  for (size_t q = 0; q < k; ++q) {
-    const Vec3& nq = im.n[ids[q]];
-    size_t s = 0;
-    while (s < sheets.size() && sheets[s].normal.dot(nq) < im.same_sheet) ++s;
-    if (s == sheets.size()) sheets.push_back({nq, Vec3::Zero(), Vec3::Zero(), {}});
-    sheets[s].members.push_back(q);
+  size_t k = 0;
+  for (const size_t want : kNearest) {
+    ids.resize(want);
+    d2.resize(want);
+    k = im.tree->Nearest(x, want, ids.data(), d2.data());
+    if (k == 0) return false;
+    // Sheets in order of their nearest member.
+    sheets.clear();
+    for (size_t q = 0; q < k; ++q) {
+      const Vec3& nq = im.n[ids[q]];
+      size_t s = 0;
+      while (s < sheets.size() && sheets[s].normal.dot(nq) < im.same_sheet) ++s;
+      if (s == sheets.size()) sheets.push_back({nq, Vec3::Zero(), Vec3::Zero(), {}});
+      sheets[s].members.push_back(q);
+    }
+    size_t full = 0;
+    for (const Sheet& s : sheets) full += s.members.size() >= kMinSheet;
+    if (full >= 2 || k < want) break;
   }
   // A sheet's value at x: the sphere fitted to its members (weights falling to 0 at 1.01 x the
   // farthest query member), or its nearest member's plane where the fit degenerates.

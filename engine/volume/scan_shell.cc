@@ -316,7 +316,24 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   const double spacing = in.spacing_mm;
   const double kernel = std::max(s.kernel_factor * spacing, 4 * sigma);
   const double normal_r = std::max(s.normal_factor * spacing, 6 * sigma);
-  double h = std::max(s.voxel_factor * spacing, s.min_voxel_mm);
+  // The grid step: voxel_factor spacings, but at least depth_steps steps over the damage's depth
+  // (the 95th percentile of its seeds'): a flat triangle across a curved surface of radius R
+  // cuts h^2 / 8R from it, which over a region of depth d is ~h^2 / 4Rd of its volume.
+  double depth = 0;
+  {
+    std::vector<double> below;
+    for (const auto& hit : cad.QueryBatch(in.seeds)) {
+      if (hit.found()) below.push_back(std::max(0.0, -hit.signed_distance));
+    }
+    if (!below.empty()) {
+      const size_t q = below.size() * 95 / 100;
+      std::nth_element(below.begin(), below.begin() + q, below.end());
+      depth = below[q];
+    }
+  }
+  double h = s.voxel_factor * spacing;
+  if (s.depth_steps > 0 && depth > 0) h = std::min(h, depth / s.depth_steps);
+  h = std::max(h, s.min_voxel_mm);
 
   // Grid box: the damage grown by the kernel and a few voxels, so its faces lie on undamaged
   // surface (or in the air) where the delta is empty.

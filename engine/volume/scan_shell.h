@@ -50,8 +50,12 @@ class ClosestPointIndex;
 namespace deltavol::volume {
 
 struct ScanShellSettings {
-  double voxel_factor = 1.0;       // grid step h = voxel_factor x the scan's median spacing
-  double min_voxel_mm = 0.08;     // overlapping stations make the median spacing small
+  // Grid step h = voxel_factor x the spacing (ScanShellInput::spacing_mm). 2: the fitted field
+  // is smooth at the kernel's scale (3 spacings) and the extraction keeps creases exactly; on
+  // the accuracy classes 2 moved volumes by at most 0.07 % from 1 and built 2-6 x faster.
+  double voxel_factor = 2.0;
+  double min_voxel_mm = 0.08;     // the smallest grid step
+  double depth_steps = 8;         // and at most 1/8 of the damage's depth (0: no such bound)
   uint64_t max_grid_nodes = 16'000'000;  // ~14 B each; past it h grows (a note says so)
   double kernel_factor = 3.0;      // sphere-fit kernel radius = max(kernel_factor x spacing, 4 sigma)
   double normal_factor = 2.5;      // PCA radius = max(normal_factor x spacing, 6 sigma)
@@ -66,7 +70,8 @@ struct ScanShellSettings {
 struct ScanShellInput {
   Aabb box;                     // the damage to enclose (e.g. its damaged points), mesh frame
   std::span<const Vec3> seeds;  // damaged points (mesh frame) that select the components
-  double spacing_mm = 0;        // median scan spacing (> 0)
+  double spacing_mm = 0;        // the points' spacing around the region (> 0): the pipeline passes
+                                // their median area spacing (preprocess::MedianAreaSpacing)
   double noise_sigma_mm = 0;    // scan noise (>= 0)
   double min_depth_mm = 0;      // components shallower than this are dropped (noise)
 };

@@ -130,6 +130,7 @@ StatusOr<pipeline::PipelineSettings> SettingsFromProto(const v1::PipelineSetting
   const auto& sc = p.scan();
   In(sc.has_voxel_factor(), sc.voxel_factor(), &s.scan.voxel_factor);
   In(sc.has_min_voxel_mm(), sc.min_voxel_mm(), &s.scan.min_voxel_mm);
+  In(sc.has_depth_steps(), sc.depth_steps(), &s.scan.depth_steps);
   In(sc.has_max_grid_nodes(), sc.max_grid_nodes(), &s.scan.max_grid_nodes);
   In(sc.has_kernel_factor(), sc.kernel_factor(), &s.scan.kernel_factor);
   In(sc.has_normal_factor(), sc.normal_factor(), &s.scan.normal_factor);
@@ -232,6 +233,7 @@ v1::PipelineSettings SettingsToProto(const pipeline::PipelineSettings& s) {
   auto* sc = p.mutable_scan();
   sc->set_voxel_factor(s.scan.voxel_factor);
   sc->set_min_voxel_mm(s.scan.min_voxel_mm);
+  sc->set_depth_steps(s.scan.depth_steps);
   sc->set_max_grid_nodes(s.scan.max_grid_nodes);
   sc->set_kernel_factor(s.scan.kernel_factor);
   sc->set_normal_factor(s.scan.normal_factor);
