@@ -12,16 +12,6 @@
 namespace deltavol::preprocess {
 namespace {
 
-// A point's neighbourhoods, gathered once: `near` within the PCA radius (or its knn where that
-// holds too few), `wide` for the orientation guide.
-struct Neighbourhood {
-  std::vector<uint32_t> near, wide;
-};
-
-// Robust PCA (iteratively reweighted): a neighbour's weight falls with its distance from the
-// current plane, so a point near a crease (a pocket's rim, a dent's edge) takes the plane of its
-// own sheet instead of a bevel between the two. Offsets d are relative to the point (no
-// cancellation far from the origin). Returns false with fewer than min_count neighbours.
 // Weighted second moments of offsets: sum w, sum w q, sum w q q^T (upper triangle).
 struct Moments {
   double w = 0, x = 0, y = 0, z = 0, xx = 0, xy = 0, xz = 0, yy = 0, yz = 0, zz = 0;
@@ -61,6 +51,10 @@ struct Moments {
   }
 };
 
+// Robust PCA (iteratively reweighted): a neighbour's weight falls with its distance from the
+// current plane, so a point near a crease (a pocket's rim, a dent's edge) takes the plane of its
+// own sheet instead of a bevel between the two. Offsets d are relative to the point (no
+// cancellation far from the origin). Returns false with fewer than min_count neighbours.
 bool RobustPlane(std::span<const Vec3> d, int passes, double scale, uint32_t min_count,
                  Vec3* normal, Vec3* eigenvalues) {
   if (d.size() < min_count) return false;

@@ -6,8 +6,12 @@
 // closest point (`cad_normals`, unit, or zero where the CAD gives no hint), or of its opposite;
 // they take the CAD's side. Points on the CAD surface seed first and their orientation spreads
 // over all they connect to; deeper seeds orient only what that leaves (a deep point's closest
-// CAD face can be the far side of a thin wall). A region's floor and rim are seeds; a vertical wall (normal at right
-// angles to the CAD face it projects onto) takes its orientation from them through the graph.
+// CAD face can be the far side of a thin wall). A region's floor and rim are seeds; a vertical
+// wall (normal at right angles to the CAD face it projects onto) takes its orientation from them
+// through the graph. The graph joins each point to its nearest neighbours (at most
+// graph_neighbours), and an edge carries the orientation only where it runs along both points'
+// surfaces (not across a wall thinner than the radius). The orientation guides are plain PCA
+// normals of the 3 x 3 x 3 cells (of the radius) around each point's cell.
 //
 // Shapes: points, cad_normals, cad_distance (signed distance to the CAD): #P (mesh frame, mm).
 // Deterministic for any thread count.
@@ -37,12 +41,14 @@ struct NormalSettings {
   // A point whose neighbourhood is not flat (smallest over middle eigenvalue above this) has no
   // reliable normal: an edge or corner of the scanned surface, or an outlier cluster.
   double max_flatness = 0.5;
-  // Robust passes: neighbours weighted by exp(-(distance from the plane / robust_scale_mm)^2)
+  // Robust passes: neighbours weighted by Tukey's biweight (1 - (off / 2 robust_scale_mm)^2)^2 of
+  // their distance from the plane (~exp(-(off / robust_scale_mm)^2), 0 beyond 2 scales)
   // (set the scale to a few noise sigmas; 0 passes = plain PCA).
   int robust_passes = 3;
   double robust_scale_mm = 0.06;
-  // The orientation propagates over plain PCA normals of this many nearest points (wider than
-  // the normal's own neighbourhood, so they turn gradually over creases and bridge gaps).
+  // The orientation propagates over plain PCA normals of the 3 x 3 x 3 cells around a point's
+  // (wider than its own neighbourhood, so they turn gradually over creases and bridge gaps), or
+  // of this many nearest points where those cells hold fewer than half as many.
   uint32_t guide_knn = 48;
   // The orientation graph joins each point to at most this many of its nearest neighbours
   // (bounds its memory at 4 B per edge, whatever the radius holds).
