@@ -199,6 +199,7 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
   using Mode = PipelineSettings::Construction::Mode;
   const size_t n = cands.size();
   std::vector<uint8_t> scan(n, 0);
+  std::vector<uint8_t> offset_failed(n, 0);  // auto chose the scan: the offset fit misfits or fails
   std::vector<std::string> reason(n);
   std::vector<double> misfit(n, 0);
   for (size_t i = 0; i < n; ++i) {
@@ -213,9 +214,9 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
     if (s.construction.mode == Mode::kScan) {
       scan[i] = 1, reason[i] = "setting";
     } else if (!c.fitted.dv.valid()) {
-      scan[i] = 1, reason[i] = "offset shell invalid";
+      scan[i] = 1, offset_failed[i] = 1, reason[i] = "offset shell invalid";
     } else if (misfit[i] > s.construction.max_misfit_fraction) {
-      scan[i] = 1, reason[i] = "offset misfit";
+      scan[i] = 1, offset_failed[i] = 1, reason[i] = "offset misfit";
     } else {
       reason[i] = "offset fit represents the region";
     }
@@ -223,7 +224,7 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
   // The scan construction's spacing, per candidate: the median area each scan point around it
   // covers (LocalSpacing), at least the scan-wide spacing.
   std::vector<double> station(n, spacing);
-  if (!excess && s.construction.mode != Mode::kOffset) {
+  if (std::find(scan.begin(), scan.end(), uint8_t{1}) != scan.end()) {  // else no grid is built
     for (size_t i = 0; i < n; ++i) {
       station[i] = std::max(spacing, LocalSpacing(registered, cands[i].box));
     }
@@ -290,8 +291,8 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
       for (size_t j : members) {
         // The scan shows nothing deeper than the threshold, and the offset fit barely reaches
         // below it (an outlier cluster the offset surface bent to): noise, not damage.
-        const bool chosen = reason[j] == "offset misfit" || reason[j] == "offset shell invalid";
-        if (built.ok() && chosen && cands[j].fitted.dv.max_depth_mm < 2 * seg.high_threshold_mm) {
+        if (built.ok() && offset_failed[j] &&
+            cands[j].fitted.dv.max_depth_mm < 2 * seg.high_threshold_mm) {
           r->ignored_regions.push_back({cands[j].fitted.sub.mesh.faces.size(), cands[j].damaged,
                                         cands[j].fitted.dv.max_depth_mm,
                                         "the scan shows no delta volume deeper than the threshold (" +

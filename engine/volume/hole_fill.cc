@@ -15,6 +15,15 @@ namespace {
 constexpr size_t kNearest[] = {32, 128, 512};
 constexpr size_t kMinSheet = 3;   // representatives for a sheet to count
 
+// The sheet a normal belongs to: the first whose first normal agrees with it better than
+// same_sheet_cos; `sheets` (a new one, for the caller to append) when none does.
+template <typename FirstNormal>
+size_t SheetOf(size_t sheets, const FirstNormal& first, const Vec3& n, double same_sheet_cos) {
+  size_t s = 0;
+  while (s < sheets && first(s).dot(n) < same_sheet_cos) ++s;
+  return s;
+}
+
 struct Sheet {
   Vec3 normal = Vec3::Zero();  // its first (nearest) member's
   Vec3 mean_normal = Vec3::Zero();
@@ -53,8 +62,8 @@ StatusOr<std::unique_ptr<HoleSides>> HoleSides::Build(std::span<const Vec3> poin
         // One representative per sheet in the cell, in the order the sheets first appear.
         first.clear(), sum_p.clear(), sum_n.clear(), count.clear();
         for (const uint32_t i : grid.CellPoints(x, y, z)) {
-          size_t s = 0;
-          while (s < first.size() && first[s].dot(normals[i]) < same_sheet_cos) ++s;
+          const size_t s = SheetOf(first.size(), [&](size_t k) -> const Vec3& { return first[k]; },
+                                   normals[i], same_sheet_cos);
           if (s == first.size()) {
             first.push_back(normals[i]);
             sum_p.push_back(Vec3::Zero());
@@ -92,8 +101,9 @@ bool HoleSides::Value(const Vec3& x, double* value) const {
     sheets.clear();
     for (size_t q = 0; q < k; ++q) {
       const Vec3& nq = im.n[ids[q]];
-      size_t s = 0;
-      while (s < sheets.size() && sheets[s].normal.dot(nq) < im.same_sheet) ++s;
+      const size_t s = SheetOf(
+          sheets.size(), [&](size_t j) -> const Vec3& { return sheets[j].normal; }, nq,
+          im.same_sheet);
       if (s == sheets.size()) sheets.push_back({nq, Vec3::Zero(), Vec3::Zero(), {}});
       sheets[s].members.push_back(q);
     }
