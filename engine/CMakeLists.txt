@@ -50,6 +50,7 @@ deltavol_engine_library(offset
 
 deltavol_engine_library(volume
   SOURCES volume/delta_volume.cc volume/scan_shell.cc volume/max_zero_set.cc volume/hole_fill.cc
+          volume/enclosed.cc
   PUBLIC deltavol::offset deltavol::spatial deltavol::preprocess)
 
 deltavol_engine_library(pipeline

@@ -14,7 +14,8 @@
 namespace deltavol::cli {
 namespace {
 
-constexpr const char* kHelp = R"(Usage: deltavol synth --part sphere|cylinder|box|tube|plate --out DIR [options]
+constexpr const char* kHelp =
+    R"(Usage: deltavol synth --part sphere|cylinder|box|tube|plate|fillet|mesh --out DIR [options]
 
 Writes a test case whose answer is known: DIR/ref.stl (the CAD-like reference mesh),
 DIR/scan.ply (the damaged part ray-cast from several scanner stations, with noise along the ray,
@@ -23,11 +24,17 @@ DIR/gt.json (true delta volume, analytic and against the tessellated mesh, and t
 transform). How the truth is computed: docs/synth.md.
 
 Options (defaults in brackets):
-  --part NAME                sphere | cylinder | box | tube | plate (required)
+  --part NAME                sphere | cylinder | box | tube | plate | fillet (the box with its
+                             top front edge rounded; damage centred on the fillet) | mesh (a
+                             closed mesh from --mesh; damage at random surface points) (required)
   --out DIR                  output directory (required)
+  --mesh FILE                mesh part: STL, OBJ or PLY, closed; scaled so that its largest box
+                             extent is --size-mm
+  --fillet-mm F              fillet: radius of the rounded edge [4]
   --seed N                   random seed [1]
   --size-mm S                sphere / cylinder / tube diameter (cylinder height 1.25 S, tube
-                             0.5 S), box x (y 0.8 S, z 0.6 S), plate x (y 0.6 S) [40]
+                             0.5 S), box and fillet x (y 0.8 S, z 0.6 S), plate x (y 0.6 S),
+                             mesh: the largest extent [40]
   --wall-mm W                tube: wall thickness (the bore's radius is S/2 - W) [3]
   --thickness-mm T           plate: thickness [2]
   --chord-mm C               chord tolerance of curved surfaces [0.01]
@@ -65,14 +72,39 @@ Exit codes: 0 success, 1 internal error, 2 bad arguments.
 }  // namespace
 
 int RunSynth(const std::vector<std::string>& argv) {
-  auto args = Args::Parse(
-      argv,
-      {"part", "out", "seed", "size-mm", "chord-mm", "max-edge-mm", "dents", "dent-radius-mm",
-       "dent-depth-mm", "bumps", "bump-radius-mm", "bump-height-mm", "noise-mm", "outliers", "stations", "spacing-mm", "max-incidence-deg",
-       "missing", "max-angle-deg", "max-translation-mm", "damage", "pocket-length-mm",
-       "pocket-width-mm", "corner-radius-mm", "draft-deg", "floor-radius-mm", "notch-width-mm",
-       "wall-mm", "thickness-mm"},
-      {"help", "dent-on-edge", "pocket-round", "near-bore"});
+  auto args = Args::Parse(argv,
+                          {"part",
+                           "out",
+                           "seed",
+                           "size-mm",
+                           "chord-mm",
+                           "max-edge-mm",
+                           "dents",
+                           "dent-radius-mm",
+                           "dent-depth-mm",
+                           "bumps",
+                           "bump-radius-mm",
+                           "bump-height-mm",
+                           "noise-mm",
+                           "outliers",
+                           "stations",
+                           "spacing-mm",
+                           "max-incidence-deg",
+                           "missing",
+                           "max-angle-deg",
+                           "max-translation-mm",
+                           "damage",
+                           "pocket-length-mm",
+                           "pocket-width-mm",
+                           "corner-radius-mm",
+                           "draft-deg",
+                           "floor-radius-mm",
+                           "notch-width-mm",
+                           "wall-mm",
+                           "thickness-mm",
+                           "fillet-mm",
+                           "mesh"},
+                          {"help", "dent-on-edge", "pocket-round", "near-bore"});
   if (!args.ok()) return Fail("synth", args.status());
   if (args->Has("help")) {
     std::fputs(kHelp, stdout);
@@ -108,7 +140,8 @@ int RunSynth(const std::vector<std::string>& argv) {
                  {"floor-radius-mm", &s.floor_radius_mm},
                  {"notch-width-mm", &s.notch_width_mm},
                  {"wall-mm", &s.wall_mm},
-                 {"thickness-mm", &s.thickness_mm}};
+                 {"thickness-mm", &s.thickness_mm},
+                 {"fillet-mm", &s.fillet_mm}};
   for (const auto& d : doubles) {
     auto v = args->GetDouble(d.flag, *d.value);
     if (!v.ok()) return Fail("synth", v.status());
@@ -136,6 +169,17 @@ int RunSynth(const std::vector<std::string>& argv) {
     else if (*d == "pocket") s.damage = synth::Damage::kPocket;
     else if (*d == "notch") s.damage = synth::Damage::kNotch;
     else return Fail("synth", InvalidArgumentError("--damage must be ball, pocket or notch"));
+  }
+  if (s.part == synth::Part::kMesh) {
+    if (!args->Get("mesh"))
+      return Fail("synth", InvalidArgumentError("--part mesh needs --mesh FILE"));
+    auto rs = ReadSettingsFromArgs(*args);
+    if (!rs.ok()) return Fail("synth", rs.status());
+    auto m = LoadMesh(*args, *rs);
+    if (!m.ok()) return Fail("synth", m.status());
+    s.mesh = std::move(m->weld.mesh);
+  } else if (args->Get("mesh")) {
+    return Fail("synth", InvalidArgumentError("--mesh is only for --part mesh"));
   }
 
   auto c = synth::Generate(s);

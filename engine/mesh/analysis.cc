@@ -1,9 +1,13 @@
 #include "mesh/analysis.h"
 
+#include <algorithm>
+#include <atomic>
 #include <numeric>
 
 #include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
 #include <tbb/parallel_reduce.h>
+#include <tbb/parallel_sort.h>
 #include <tbb/partitioner.h>
 
 #include "common/union_find.h"
@@ -47,6 +51,36 @@ Components FaceComponents(const TriangleMesh& mesh, const MeshTopology& topo) {
 bool IsWatertight(const MeshTopology& topo) {
   return !topo.edges.empty() && topo.boundary_edges.empty() && topo.non_manifold_edges.empty() &&
          topo.inconsistent_edges.empty();
+}
+
+bool IsWatertight(const TriangleMesh& mesh) {
+  if (mesh.faces.empty()) return false;
+  // Each half-edge as its undirected edge (lo, hi) and its direction bit, sorted: a closed,
+  // consistently oriented mesh lists every edge exactly twice, once each way.
+  std::vector<uint64_t> half(3 * mesh.faces.size());
+  std::atomic<bool> ok{true};
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, mesh.faces.size(), 4096), [&](const auto& r) {
+    for (size_t f = r.begin(); f < r.end(); ++f) {
+      for (int k = 0; k < 3; ++k) {
+        const auto a = static_cast<uint64_t>(static_cast<uint32_t>(mesh.faces[f][k]));
+        const auto b = static_cast<uint64_t>(static_cast<uint32_t>(mesh.faces[f][(k + 1) % 3]));
+        if (a == b) ok.store(false, std::memory_order_relaxed);
+        half[3 * f + k] = (std::min(a, b) << 32 | std::max(a, b)) << 1 | (a > b ? 1 : 0);
+      }
+    }
+  });
+  if (!ok || half.size() % 2 != 0) return false;
+  tbb::parallel_sort(half.begin(), half.end());
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, half.size() / 2, 8192), [&](const auto& r) {
+    for (size_t p = r.begin(); p < r.end(); ++p) {
+      const size_t i = 2 * p;
+      const bool pair =
+          (half[i] >> 1) == (half[i + 1] >> 1) && (half[i] & 1) == 0 && (half[i + 1] & 1) == 1;
+      const bool alone = i + 2 >= half.size() || (half[i + 2] >> 1) != (half[i] >> 1);
+      if (!pair || !alone) ok.store(false, std::memory_order_relaxed);
+    }
+  });
+  return ok;
 }
 
 double SignedVolume(const TriangleMesh& mesh) {

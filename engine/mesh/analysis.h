@@ -20,6 +20,10 @@ Components FaceComponents(const TriangleMesh& mesh, const MeshTopology& topo);
 
 // Every edge shared by exactly two faces that traverse it in opposite directions.
 bool IsWatertight(const MeshTopology& topo);
+// The same answer from the mesh alone, without building its topology (a sort of the 3F
+// half-edges: every directed edge occurs once and so does its reverse; a face with a repeated
+// vertex fails). For output checks of large shells.
+bool IsWatertight(const TriangleMesh& mesh);
 
 // Signed volume by the divergence theorem, sum over faces of v0 . (v1 x v2) / 6 (mm^3). Positive
 // for a closed mesh with outward (counter-clockwise seen from outside) faces. Deterministic:

@@ -1,7 +1,9 @@
 #include "pipeline/pipeline.h"
 
-#include <chrono>
 #include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
 #include <exception>
 #include <new>
 
@@ -112,6 +114,30 @@ double Misfit(const TriangleMesh& shell, std::span<const Vec3> deep, double tole
   return static_cast<double>(far) / deep.size();
 }
 
+// Share of the offset fit's damaged surface (fitted faces whose nodes average deeper than
+// `min_depth`, by fitted area) whose normal turns more than `wall_deg` from its CAD face's: the
+// walls of a height field over the segment. A node offset along the CAD normal places a wall of
+// slope theta only to within the node spacing x tan(theta), so steep walls are built from the
+// scan.
+double SteepShare(const Fitted& f, double wall_deg, double min_depth) {
+  const TriangleMesh& cad = f.sub.mesh;
+  const std::vector<Vec3>& fit = f.off.positions;
+  if (fit.size() != cad.vertices.size()) return 0;
+  const double cos_wall = std::cos(wall_deg * M_PI / 180);
+  double steep = 0, all = 0;
+  for (const Tri& t : cad.faces) {
+    if (f.off.offsets[t[0]] + f.off.offsets[t[1]] + f.off.offsets[t[2]] > -3 * min_depth) continue;
+    const Vec3 nc =
+        (cad.vertices[t[1]] - cad.vertices[t[0]]).cross(cad.vertices[t[2]] - cad.vertices[t[0]]);
+    const Vec3 nf = (fit[t[1]] - fit[t[0]]).cross(fit[t[2]] - fit[t[0]]);
+    const double a = nf.norm();
+    if (!(a > 0) || !(nc.norm() > 0)) continue;
+    all += a;
+    if (nc.dot(nf) < cos_wall * nc.norm() * a) steep += a;
+  }
+  return all > 0 ? steep / all : 0;
+}
+
 // Adds a finished region to the result, with the warnings its shell calls for.
 void AddRegion(RegionResult rr, bool excess, bool whole_component, PipelineResult* r) {
   auto& list = excess ? r->excess_regions : r->regions;
@@ -148,8 +174,8 @@ void AddRegion(RegionResult rr, bool excess, bool whole_component, PipelineResul
 }
 
 // The region as its offset fit built it, its shell checked.
-RegionResult FromOffset(const PipelineSettings& s, Candidate* c, std::string reason,
-                        double misfit) {
+RegionResult FromOffset(const PipelineSettings& s, Candidate* c, std::string reason, double misfit,
+                        double steep) {
   CheckShell(s, &c->fitted);
   RegionResult rr;
   rr.points = c->points;
@@ -162,6 +188,7 @@ RegionResult FromOffset(const PipelineSettings& s, Candidate* c, std::string rea
   rr.construction = "offset";
   rr.construction_reason = std::move(reason);
   rr.misfit_fraction = misfit;
+  rr.wall_share = steep;
   return rr;
 }
 
@@ -201,7 +228,7 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
   std::vector<uint8_t> scan(n, 0);
   std::vector<uint8_t> offset_failed(n, 0);  // auto chose the scan: the offset fit misfits or fails
   std::vector<std::string> reason(n);
-  std::vector<double> misfit(n, 0);
+  std::vector<double> misfit(n, 0), steep(n, 0);
   for (size_t i = 0; i < n; ++i) {
     Candidate& c = cands[i];
     if (excess || s.construction.mode == Mode::kOffset) {
@@ -211,12 +238,18 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
     if (cancel && cancel->cancelled()) return CancelledError("job cancelled");
     CheckShell(s, &c.fitted);
     misfit[i] = Misfit(c.fitted.dv.shell, c.deep, s.construction.misfit_sigmas * seg.noise_sigma_mm);
+    steep[i] = SteepShare(c.fitted, s.construction.wall_deg, seg.high_threshold_mm);
     if (s.construction.mode == Mode::kScan) {
       scan[i] = 1, reason[i] = "setting";
     } else if (!c.fitted.dv.valid()) {
       scan[i] = 1, offset_failed[i] = 1, reason[i] = "offset shell invalid";
     } else if (misfit[i] > s.construction.max_misfit_fraction) {
       scan[i] = 1, offset_failed[i] = 1, reason[i] = "offset misfit";
+    } else if (steep[i] > s.construction.max_wall_share) {
+      char why[96];
+      std::snprintf(why, sizeof why, "offset walls steeper than %g degrees (%.0f %% of its area)",
+                    s.construction.wall_deg, 100 * steep[i]);
+      scan[i] = 1, reason[i] = why;
     } else {
       reason[i] = "offset fit represents the region";
     }
@@ -253,7 +286,7 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
   }
   for (size_t i = 0; i < n; ++i) {
     if (!scan[i]) {
-      AddRegion(FromOffset(s, &cands[i], reason[i], misfit[i]), excess,
+      AddRegion(FromOffset(s, &cands[i], reason[i], misfit[i], steep[i]), excess,
                 CoversWholeComponent(cands[i]), r);
       continue;
     }
@@ -305,7 +338,7 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
           warned = true;
         }
         AddRegion(FromOffset(s, &cands[j], reason[j] + "; scan construction failed: " + why,
-                             misfit[j]),
+                             misfit[j], steep[j]),
                   excess, CoversWholeComponent(cands[j]), r);
       }
       continue;
@@ -318,6 +351,7 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
       rr.construction = "scan";
       rr.construction_reason = reason[members[0]];
       rr.misfit_fraction = misfit[members[0]];
+      rr.wall_share = steep[members[0]];
       rr.scan_area_mm2 = sh.scan_area_mm2;
       rr.unseen_area_mm2 = sh.unseen_area_mm2;
       rr.voxel_mm = built->voxel_mm;

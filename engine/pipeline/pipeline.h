@@ -36,8 +36,10 @@ namespace deltavol::pipeline {
 // again onto the moved surface, noise-level nodes put back on the CAD surface; 0.4.0: the scan
 // construction, chosen automatically for regions the offset cannot represent; 0.5.0: scan-line
 // points kept by the outlier removal, the scan construction's spacing from the points' density,
-// a coarser grid, holes extended along their sheets, misfit threshold 1 %).
-inline constexpr const char* kPipelineVersion = "0.5.0";
+// a coarser grid, holes extended along their sheets, misfit threshold 1 %; 0.6.0: steep offset
+// walls choose the scan construction, material floating inside a scan delta filled, voids and
+// noise-deep scan shells dropped, the points in Morton order).
+inline constexpr const char* kPipelineVersion = "0.6.0";
 
 // Every stage's settings; maps 1:1 to the settings JSON (settings_json.h) and to the proto.
 struct PipelineSettings {
@@ -88,8 +90,9 @@ struct PipelineSettings {
   //  kAuto:   the offset fit first; the scan construction when the offset cannot represent the
   //           region: more than max_misfit_fraction of its damaged points (deeper than the high
   //           threshold) lie farther than misfit_sigmas x the noise from the fitted shell, or the
-  //           fitted shell fails the output check. Regions whose grids would overlap a region
-  //           built from the scan are built from the scan with it (one grid, no double count).
+  //           fitted shell fails the output check, or its walls are steep (below). Regions
+  //           whose grids would overlap a region built from the scan are built from the scan
+  //           with it (one grid, no double count).
   // Excess regions (bumps) always use the offset construction.
   struct Construction {
     enum class Mode { kAuto, kOffset, kScan };
@@ -99,6 +102,15 @@ struct PipelineSettings {
     // chips and pits 0.000-0.001 with the grazing walls kept); a pocket's walls leave 1.3-4.3 %
     // (at 0.05 two such pockets kept the offset construction: -0.13 % and -1.6 %).
     double max_misfit_fraction = 0.01;
+    // ... or the offset fit's walls are steep: more than max_wall_share of its damaged surface
+    // (by area) turns more than wall_deg from the CAD surface under it. A height field over the
+    // segment places a wall of slope theta only to within the node spacing x tan(theta)
+    // (tan 75 = 3.7). Measured (docs/accuracy.md): pockets with walls drafted by 8-15 degrees
+    // 0.44-0.83 (an 8-degree draft kept the offset fit at -0.83 %, from the scan +0.08 %); chips
+    // across an edge 0.02-0.33 (their ball reaches 70-75 degrees from each face at the rim, and
+    // the offset follows it: -0.06 to +0.05 %, from the scan -0.10 to -0.15 %); dents 0.
+    double wall_deg = 75;
+    double max_wall_share = 0.4;
   } construction;
   volume::ScanShellSettings scan;
   // Frame of the output shells, centroids and boxes: the mesh (CAD) frame, or the scan's frame
@@ -123,6 +135,7 @@ struct RegionResult {
   std::string construction = "offset";
   std::string construction_reason;
   double misfit_fraction = 0;    // of the offset fit (share of deep points beyond misfit_sigmas)
+  double wall_share = 0;  // of the offset fit: share of its damaged area steeper than wall_deg
   double scan_area_mm2 = 0;      // scan construction: the shell's faces on the scanned surface
   double unseen_area_mm2 = 0;    // of which no scan point lies near (occlusion): warned
   double voxel_mm = 0;           // scan construction: the grid step

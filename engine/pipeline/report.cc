@@ -51,6 +51,7 @@ void WriteRegions(JsonWriter& w, const char* key, const std::vector<RegionResult
     w.Field("construction", reg.construction);
     w.Field("construction_reason", reg.construction_reason);
     w.Field("offset_misfit_fraction", reg.misfit_fraction);
+    w.Field("offset_wall_share", reg.wall_share);
     if (reg.construction == "scan") {
       w.Key("scan");
       w.BeginObject();

@@ -92,6 +92,8 @@ void Visit(PipelineSettings& s, V& v) {
     v.Field("mode", s.construction.mode);
     v.Field("misfit_sigmas", s.construction.misfit_sigmas);
     v.Field("max_misfit_fraction", s.construction.max_misfit_fraction);
+    v.Field("wall_deg", s.construction.wall_deg);
+    v.Field("max_wall_share", s.construction.max_wall_share);
   });
   v.Section("scan", [&] {
     v.Field("voxel_factor", s.scan.voxel_factor);

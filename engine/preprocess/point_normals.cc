@@ -7,7 +7,6 @@
 #include <tbb/parallel_for.h>
 
 #include "spatial/point_grid.h"
-#include "spatial/point_kdtree.h"
 
 namespace deltavol::preprocess {
 namespace {
@@ -61,6 +60,7 @@ bool RobustPlane(std::span<const Vec3> d, int passes, double scale, uint32_t min
   Vec3 centre = Vec3::Zero();
   // Tukey's biweight (1 - (off / 2 scale)^2)^2: close to exp(-(off / scale)^2) for small
   // offsets, zero beyond 2 scales (where that is below 2 %), and no exp per neighbour.
+  // The passes stop once the plane no longer moves (a flat neighbourhood after one reweighting).
   const double inv_c = 0.5 / scale;
   for (int pass = 0; pass < 1 + passes; ++pass) {
     Moments m;
@@ -73,7 +73,12 @@ bool RobustPlane(std::span<const Vec3> d, int passes, double scale, uint32_t min
       }
       if (w > 0) m.Add(q, w);
     }
+    const Vec3 before = *normal, before_c = centre;
     if (!m.Plane(&centre, normal, eigenvalues)) return pass > 0;
+    if (pass > 0 && std::abs(normal->dot(before)) > 1 - 1e-8 &&
+        std::abs(normal->dot(centre - before_c)) < 1e-4 * scale) {
+      break;
+    }
   }
   return true;
 }
@@ -121,6 +126,8 @@ class VertexHeap {
     return v;
   }
   bool Done(uint32_t v) const { return pos_[v] == -2; }
+  // Marks a vertex done without passing through the heap (a fixed seed).
+  void Settle(uint32_t v) { pos_[v] = -2; }
 
  private:
   bool Better(uint32_t a, uint32_t b) const {
@@ -174,10 +181,15 @@ StatusOr<OrientedNormals> EstimateOrientedNormals(std::span<const Vec3> points,
   out.valid.assign(n, 0);
   out.support_mm.assign(n, static_cast<float>(s.radius_mm));
   std::vector<Vec3> guide(n, Vec3::Zero());  // plain PCA normals, for the orientation
-  const spatial::PointKdTree tree(points);
+  // The k nearest (sparse points, guides) within kKnnReach radii: the grid's shells of cells.
+  constexpr double kKnnReach = 8;
+  const double knn_reach = kKnnReach * s.radius_mm;
   std::vector<uint8_t> reason(n, 0);  // 1 too few, 2 not flat
   // The orientation graph: each point's PCA neighbours (radius, or knn where sparse).
-  std::vector<std::vector<uint32_t>> adjacency(n);
+  // Row i: adj[i * cap, i * cap + deg[i]) (flat: no allocation per point).
+  const size_t cap = std::max<uint32_t>(s.graph_neighbours, 1);
+  std::vector<uint32_t> adj(n * cap);
+  std::vector<uint32_t> deg(n, 0);
   const uint32_t min_count = std::min<uint32_t>(s.min_neighbours, 6);
   const double r = s.radius_mm, r2 = r * r;
   const int* dims = grid.dims();
@@ -259,7 +271,7 @@ StatusOr<OrientedNormals> EstimateOrientedNormals(std::span<const Vec3> points,
         if (near.size() < s.min_neighbours && s.knn > near.size()) {
           knn_ids.resize(s.knn);
           knn_d2.resize(s.knn);
-          const size_t k = tree.Nearest(p, s.knn, knn_ids.data(), knn_d2.data());
+          const size_t k = grid.Nearest(p, s.knn, knn_reach, knn_ids.data(), knn_d2.data());
           near.clear();
           near_d.clear();
           near_d2.clear();
@@ -277,8 +289,7 @@ StatusOr<OrientedNormals> EstimateOrientedNormals(std::span<const Vec3> points,
           std::nth_element(order.begin(), order.begin() + s.graph_neighbours, order.end());
           order.resize(s.graph_neighbours);
         }
-        adjacency[i].reserve(order.size());
-        for (const auto& [d2, j] : order) adjacency[i].push_back(j);
+        for (const auto& [d2, j] : order) adj[i * cap + deg[i]++] = j;
         Vec3 normal = Vec3::Zero(), ev = Vec3::Zero();
         if (!RobustPlane(near_d, s.robust_passes, s.robust_scale_mm, min_count, &normal, &ev)) {
           reason[i] = 1;
@@ -300,7 +311,7 @@ StatusOr<OrientedNormals> EstimateOrientedNormals(std::span<const Vec3> points,
         }
         knn_ids.resize(s.guide_knn);
         knn_d2.resize(s.guide_knn);
-        const size_t k = tree.Nearest(p, s.guide_knn, knn_ids.data(), knn_d2.data());
+        const size_t k = grid.Nearest(p, s.guide_knn, knn_reach, knn_ids.data(), knn_d2.data());
         wide_d.clear();
         for (size_t q = 0; q < k; ++q) wide_d.push_back(points[knn_ids[q]] - p);
         guide[i] = PlainNormal(wide_d);
@@ -309,11 +320,22 @@ StatusOr<OrientedNormals> EstimateOrientedNormals(std::span<const Vec3> points,
   });
   // A sparse point lists dense neighbours that do not list it (knn against a radius): the graph
   // gets both directions of its edges.
-  for (size_t i = 0; i < n; ++i) {
-    if (!(out.support_mm[i] > s.radius_mm)) continue;
-    for (uint32_t j : adjacency[i]) {
-      if (out.support_mm[j] <= s.radius_mm) adjacency[j].push_back(static_cast<uint32_t>(i));
+  // Those reverse edges as a second CSR graph (rows by the dense point).
+  std::vector<uint32_t> extra_start(n + 1, 0), extra;
+  {
+    std::vector<std::pair<uint32_t, uint32_t>> rev;  // (dense j, sparse i)
+    for (size_t i = 0; i < n; ++i) {
+      if (!(out.support_mm[i] > s.radius_mm)) continue;
+      for (size_t q = 0; q < deg[i]; ++q) {
+        const uint32_t j = adj[i * cap + q];
+        if (out.support_mm[j] <= s.radius_mm) rev.emplace_back(j, static_cast<uint32_t>(i));
+      }
     }
+    for (const auto& e : rev) ++extra_start[e.first + 1];
+    for (size_t i = 0; i < n; ++i) extra_start[i + 1] += extra_start[i];
+    extra.resize(rev.size());
+    std::vector<uint32_t> fill(extra_start.begin(), extra_start.end() - 1);
+    for (const auto& e : rev) extra[fill[e.first]++] = e.second;
   }
   // Orientation: seeds from the CAD, then Prim's maximum spanning tree over |n_i . n_j|, in
   // two rounds. First only the points on the CAD surface (within shallow_mm of it: the undamaged
@@ -323,7 +345,7 @@ StatusOr<OrientedNormals> EstimateOrientedNormals(std::span<const Vec3> points,
   // down the closest CAD face may be the far side of a thin wall (a pocket's wall 0.5 mm from a
   // bore faces away from it), so a deep seed must never override the propagation.
   VertexHeap heap(n);
-  std::vector<uint32_t> deep_seeds;
+  std::vector<uint32_t> deep_seeds, settled;
   for (size_t i = 0; i < n; ++i) {
     if (!out.valid[i]) {
       (reason[i] == 1 ? out.too_few_neighbours : out.not_flat) += 1;
@@ -334,7 +356,7 @@ StatusOr<OrientedNormals> EstimateOrientedNormals(std::span<const Vec3> points,
     if (c < 0) guide[i] = -guide[i];
     ++out.seeds;
     if (std::abs(cad_distance[i]) <= s.shallow_mm) {
-      heap.Offer(static_cast<uint32_t>(i), std::abs(c), static_cast<uint32_t>(i));
+      settled.push_back(static_cast<uint32_t>(i));
     } else {
       deep_seeds.push_back(static_cast<uint32_t>(i));
     }
@@ -351,6 +373,15 @@ StatusOr<OrientedNormals> EstimateOrientedNormals(std::span<const Vec3> points,
     return off <= plane_tol || off <= 0.5 * len;
   };
   std::vector<uint8_t> oriented(n, 0);
+  auto relax = [&](uint32_t v) {
+    auto edge = [&](uint32_t j) {
+      if (j != v && out.valid[j] && !heap.Done(j) && tangential(v, j)) {
+        heap.Offer(j, std::abs(guide[v].dot(guide[j])), v);
+      }
+    };
+    for (size_t q = 0; q < deg[v]; ++q) edge(adj[v * cap + q]);
+    for (uint32_t q = extra_start[v]; q < extra_start[v + 1]; ++q) edge(extra[q]);
+  };
   auto grow = [&] {
     while (!heap.empty()) {
       uint32_t from = 0;
@@ -358,13 +389,13 @@ StatusOr<OrientedNormals> EstimateOrientedNormals(std::span<const Vec3> points,
       // from == v: a seed, already turned to the CAD's side.
       if (from != v && guide[from].dot(guide[v]) < 0) guide[v] = -guide[v];
       oriented[v] = 1;
-      for (uint32_t j : adjacency[v]) {
-        if (j != v && out.valid[j] && !heap.Done(j) && tangential(v, j)) {
-          heap.Offer(j, std::abs(guide[v].dot(guide[j])), v);
-        }
-      }
+      relax(v);
     }
   };
+  // The on-surface seeds are fixed (one root of the tree, never re-oriented by a neighbour):
+  // only the points they do not cover pass through the heap.
+  for (const uint32_t i : settled) heap.Settle(i), oriented[i] = 1;
+  for (const uint32_t i : settled) relax(i);
   grow();
   for (const uint32_t i : deep_seeds) {
     if (heap.Done(i)) continue;

@@ -1,17 +1,20 @@
-// Oriented normals of scan points: robust PCA over a fixed-radius neighbourhood, oriented by the CAD
-// and propagated over the neighbourhood graph (Hoppe et al. 1992: the orientation spreads along
+// Oriented normals of scan points: robust PCA over a fixed-radius neighbourhood, oriented by the
+// CAD and propagated over the neighbourhood graph (Hoppe et al. 1992: the orientation spreads along
 // the pairs whose normals agree best first, a maximum spanning tree grown with Prim's method).
 //
 // Seeds: points whose PCA normal lies within acos(seed_cos) of the CAD normal at the point's
 // closest point (`cad_normals`, unit, or zero where the CAD gives no hint), or of its opposite;
 // they take the CAD's side. Points on the CAD surface seed first and their orientation spreads
 // over all they connect to; deeper seeds orient only what that leaves (a deep point's closest
-// CAD face can be the far side of a thin wall). A region's floor and rim are seeds; a vertical
-// wall (normal at right angles to the CAD face it projects onto) takes its orientation from them
-// through the graph. The graph joins each point to its nearest neighbours (at most
-// graph_neighbours), and an edge carries the orientation only where it runs along both points'
-// surfaces (not across a wall thinner than the radius). The orientation guides are plain PCA
-// normals of the 3 x 3 x 3 cells (of the radius) around each point's cell.
+// CAD face can be the far side of a thin wall); the on-surface seeds are fixed (the tree's
+// root), so only the other points pass through Prim's heap. A region's floor and rim are seeds;
+// a vertical wall (normal at right angles to the CAD face it projects onto) takes its
+// orientation from them through the graph. The graph joins each point to its nearest neighbours
+// (at most graph_neighbours), and an edge carries the orientation only where it runs along both
+// points' surfaces (not across a wall thinner than the radius). The orientation guides are plain
+// PCA normals of the 3 x 3 x 3 cells (of the radius) around each point's cell. The robust PCA's
+// reweighting stops once the plane no longer moves; sparse points' k nearest come from the
+// grid's shells of cells (PointGrid::Nearest, within 8 radii).
 //
 // Shapes: points, cad_normals, cad_distance (signed distance to the CAD): #P (mesh frame, mm).
 // Deterministic for any thread count.

@@ -45,4 +45,101 @@ StatusOr<PointGrid> PointGrid::Build(std::span<const Vec3> points, double cell,
   return g;
 }
 
+bool PointGrid::Shells(const Vec3& q, size_t k, double max_radius, double radius, size_t min_within,
+                       std::vector<std::pair<double, uint32_t>>* out) const {
+  std::vector<std::pair<double, uint32_t>>& cand = *out;
+  cand.clear();
+  if (points_.empty() || !(max_radius > 0)) return false;
+  int c[3];
+  double edge = cell_;  // q's distance to the nearest face of its cell
+  for (int a = 0; a < 3; ++a) {
+    const double u = (q[a] - origin_[a]) / cell_, f = std::floor(u);
+    c[a] = static_cast<int>(std::clamp(f, -1e9, 1e9));
+    edge = std::min({edge, (u - f) * cell_, (1 - (u - f)) * cell_});
+  }
+  const double max_r2 = std::max(max_radius, radius) * std::max(max_radius, radius);
+  auto row = [&](int y, int z, int x0, int x1) {  // cells x0..x1 of row (y, z), clipped
+    if (y < 0 || z < 0 || y >= dims_[1] || z >= dims_[2]) return;
+    x0 = std::max(x0, 0), x1 = std::min(x1, dims_[0] - 1);
+    if (x0 > x1) return;
+    const int64_t base = (static_cast<int64_t>(z) * dims_[1] + y) * dims_[0];
+    for (uint32_t j = start_[base + x0]; j < start_[base + x1 + 1]; ++j) {
+      const uint32_t i = ids_[j];
+      const double d2 = (points_[i] - q).squaredNorm();
+      if (d2 <= max_r2) cand.emplace_back(d2, i);
+    }
+  };
+  // The ball must reach the grid's box; no shell beyond the grid's far side is needed.
+  int lo[3], hi[3];
+  if (!CellsAround(q, std::max(max_radius, radius), lo, hi)) return false;
+  int max_ring = 0;
+  for (int a = 0; a < 3; ++a) max_ring = std::max({max_ring, c[a] - lo[a], hi[a] - c[a]});
+  // After this shell every cell the radius ball touches has been visited.
+  const int within_ring = radius > 0 ? static_cast<int>(std::ceil(radius / cell_)) : -1;
+  for (int r = 0; r <= max_ring; ++r) {
+    // The shell of cells at Chebyshev distance r from q's cell.
+    for (int dz = -r; dz <= r; ++dz) {
+      for (int dy = -r; dy <= r; ++dy) {
+        if (std::abs(dz) == r || std::abs(dy) == r) {
+          row(c[1] + dy, c[2] + dz, c[0] - r, c[0] + r);
+        } else {
+          row(c[1] + dy, c[2] + dz, c[0] - r, c[0] - r);
+          row(c[1] + dy, c[2] + dz, c[0] + r, c[0] + r);
+        }
+      }
+    }
+    if (r == within_ring || (r == max_ring && within_ring > max_ring)) {
+      size_t within = 0;
+      for (const auto& e : cand) within += e.first <= radius * radius;
+      if (within >= min_within) {
+        const double r2 = radius * radius;
+        cand.erase(
+            std::remove_if(cand.begin(), cand.end(), [r2](const auto& e) { return e.first > r2; }),
+            cand.end());
+        return true;
+      }
+    }
+    // Every point of the next shell lies farther from q than the faces of the shells visited:
+    // done once k candidates lie within that (and the radius ball has been visited).
+    const double next = r * cell_ + edge, next2 = next * next;
+    if (cand.size() >= k && r >= within_ring) {
+      size_t inside = 0;
+      for (const auto& e : cand) inside += e.first <= next2;
+      if (inside >= k) break;
+    }
+    if (next > max_radius && r >= within_ring) break;
+  }
+  // The k nearest within max_radius, nearest first.
+  cand.erase(std::remove_if(cand.begin(), cand.end(),
+                            [&](const auto& e) { return e.first > max_radius * max_radius; }),
+             cand.end());
+  const size_t n = std::min(k, cand.size());
+  std::partial_sort(cand.begin(), cand.begin() + n, cand.end());
+  cand.resize(n);
+  return false;
+}
+
+size_t PointGrid::Nearest(const Vec3& q, size_t k, double max_radius, int32_t* indices,
+                          double* squared_distances) const {
+  if (k == 0) return 0;
+  std::vector<std::pair<double, uint32_t>>& cand = scratch_();
+  Shells(q, k, max_radius, 0, 0, &cand);
+  for (size_t j = 0; j < cand.size(); ++j) {
+    indices[j] = static_cast<int32_t>(cand[j].second);
+    squared_distances[j] = cand[j].first;
+  }
+  return cand.size();
+}
+
+bool PointGrid::WithinOrNearest(const Vec3& q, double radius, size_t min_within, size_t k,
+                                double max_radius,
+                                std::vector<std::pair<double, uint32_t>>* out) const {
+  return Shells(q, k, max_radius, radius, min_within, out);
+}
+
+std::vector<std::pair<double, uint32_t>>& PointGrid::scratch_() {
+  thread_local std::vector<std::pair<double, uint32_t>> v;
+  return v;
+}
+
 }  // namespace deltavol::spatial

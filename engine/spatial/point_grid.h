@@ -7,6 +7,7 @@
 #include <cmath>
 #include <cstdint>
 #include <span>
+#include <utility>
 #include <vector>
 
 #include "common/geometry.h"
@@ -39,6 +40,20 @@ class PointGrid {
       }
     }
   }
+
+  // Up to k nearest points to q within max_radius, nearest first (ties: the lower index); returns
+  // how many. Exact: the cells are visited in growing shells around q's cell until the k-th
+  // distance lies inside the next shell (where the points are sparse, a few shells of cells
+  // stand in for a k-d tree).
+  size_t Nearest(const Vec3& q, size_t k, double max_radius, int32_t* indices,
+                 double* squared_distances) const;
+
+  // The points within `radius` of q as (squared distance, index), in the grid's visiting order,
+  // if at least min_within lie there (returns true); else the k nearest within max_radius,
+  // nearest first (returns false). One pass over the shells of cells: the radius ball's cells
+  // are not visited twice when the fallback is needed.
+  bool WithinOrNearest(const Vec3& q, double radius, size_t min_within, size_t k, double max_radius,
+                       std::vector<std::pair<double, uint32_t>>* out) const;
 
   // Whether any point lies within `radius` of q (stops at the first).
   bool AnyWithin(const Vec3& q, double radius) const {
@@ -81,6 +96,10 @@ class PointGrid {
   }
 
  private:
+  static std::vector<std::pair<double, uint32_t>>& scratch_();  // per thread, for Nearest
+  // Nearest and WithinOrNearest (radius 0: the k nearest only); *out as they describe.
+  bool Shells(const Vec3& q, size_t k, double max_radius, double radius, size_t min_within,
+              std::vector<std::pair<double, uint32_t>>* out) const;
   // The cells [lo, hi] that a ball around q touches; false when it misses the grid.
   bool CellsAround(const Vec3& q, double radius, int* lo, int* hi) const {
     for (int a = 0; a < 3; ++a) {

@@ -11,6 +11,8 @@
 
 #include "common/json_writer.h"
 #include "mesh/analysis.h"
+#include "mesh/refine.h"
+#include "mesh/topology.h"
 #include "spatial/ray_caster.h"
 
 namespace deltavol::synth {
@@ -163,6 +165,56 @@ TriangleMesh MakeTube(double ro, double ri, double h, double chord, double max_e
   return m;
 }
 
+// Box [0,x]x[0,y]x[0,z] whose top front edge (y = 0, z = z) is a fillet of radius f (axis
+// along x, centre (y, z) = (f, z - f)): the profile in (y, z), convex, extruded along x; the end
+// caps are fans from the profile's centre (long triangles, as CAD exports them). Indexed; long
+// edges are refined by the caller when max_edge > 0.
+TriangleMesh MakeFilletBox(const Vec3& s, double f, double chord, double max_edge) {
+  std::vector<Eigen::Vector2d> prof;  // counter-clockwise seen from +x
+  auto line = [&](const Eigen::Vector2d& a, const Eigen::Vector2d& b) {
+    const int n = Divisions((b - a).norm(), max_edge);
+    for (int i = 0; i < n; ++i) prof.push_back(a + (b - a) * (double(i) / n));
+  };
+  const double Y = s.y(), Z = s.z();
+  line({0, 0}, {Y, 0});
+  line({Y, 0}, {Y, Z});
+  line({Y, Z}, {f, Z});
+  const int arc = std::max(
+      2,
+      SegmentsForChord(f, chord, max_edge > 0 ? int(std::ceil(0.5 * M_PI * f / max_edge)) * 4 : 0) /
+          4);
+  for (int i = 0; i < arc; ++i) {  // from (f, Z) at 90 degrees to (0, Z - f) at 180
+    const double a = M_PI / 2 * (1 + double(i) / arc);
+    prof.emplace_back(f + f * std::cos(a), Z - f + f * std::sin(a));
+  }
+  line({0, Z - f}, {0, 0});
+  const int np = static_cast<int>(prof.size()), nx = Divisions(s.x(), max_edge);
+  TriangleMesh m;
+  for (int k = 0; k <= nx; ++k) {
+    for (const auto& q : prof) m.vertices.emplace_back(s.x() * k / nx, q.x(), q.y());
+  }
+  auto id = [&](int k, int j) { return k * np + (j % np); };
+  for (int k = 0; k < nx; ++k) {
+    for (int j = 0; j < np; ++j) {  // outward: the profile runs counter-clockwise in (y, z)
+      m.faces.emplace_back(id(k, j), id(k + 1, j + 1), id(k + 1, j));
+      m.faces.emplace_back(id(k, j), id(k, j + 1), id(k + 1, j + 1));
+    }
+  }
+  Eigen::Vector2d c(0, 0);
+  for (const auto& q : prof) c += q / np;
+  for (int cap = 0; cap < 2; ++cap) {
+    const int centre = static_cast<int>(m.vertices.size());
+    m.vertices.emplace_back(cap == 0 ? 0.0 : s.x(), c.x(), c.y());
+    for (int j = 0; j < np; ++j) {
+      if (cap == 0)
+        m.faces.emplace_back(centre, id(0, j + 1), id(0, j));  // faces -x
+      else
+        m.faces.emplace_back(centre, id(nx, j), id(nx, j + 1));
+    }
+  }
+  return m;
+}
+
 // Area of the intersection of two disks of radii a, b whose centres are d apart.
 double DiskIntersection(double a, double b, double d) {
   if (a <= 0 || b <= 0 || d >= a + b) return 0;
@@ -242,6 +294,33 @@ struct Ball {
   Vec3 c;
   double r;
 };
+
+// The caller's part, checked closed, scaled so that its largest box extent is `size` and moved
+// so that its box starts at the origin.
+StatusOr<TriangleMesh> ScaledPart(const TriangleMesh& m, double size) {
+  if (m.faces.empty()) return InvalidArgumentError("synth: --part mesh needs a mesh (--mesh FILE)");
+  for (const Vec3& v : m.vertices) {
+    if (!v.allFinite())
+      return InvalidArgumentError("synth: the part mesh has non-finite coordinates");
+  }
+  const mesh::MeshTopology topo = mesh::BuildTopology(m);
+  if (!mesh::IsWatertight(topo)) {
+    return InvalidArgumentError("synth: the part mesh is not closed and consistently oriented (" +
+                                std::to_string(topo.boundary_edges.size()) + " boundary, " +
+                                std::to_string(topo.non_manifold_edges.size()) + " non-manifold, " +
+                                std::to_string(topo.inconsistent_edges.size()) +
+                                " inconsistent edges): the truth needs an inside");
+  }
+  const Aabb box = ComputeAabb(m.vertices);
+  const double ext = box.extent().maxCoeff();
+  if (!(ext > 0)) return InvalidArgumentError("synth: the part mesh is flat");
+  TriangleMesh out = m;
+  for (Vec3& v : out.vertices) v = (v - box.min) * (size / ext);
+  if (mesh::SignedVolume(out) < 0) {  // inside out: outward faces for the scan's normals
+    for (Tri& t : out.faces) std::swap(t[1], t[2]);
+  }
+  return out;
+}
 
 // First surface point of solid(ref) minus the removed tools plus the added ones along the ray,
 // with its outward normal. `tools`: removed (dents, pockets) then added (bumps) from index
@@ -334,8 +413,10 @@ StatusOr<Part> PartFromName(const std::string& name) {
   if (name == "box") return Part::kBox;
   if (name == "tube") return Part::kTube;
   if (name == "plate") return Part::kPlate;
+  if (name == "fillet") return Part::kFillet;
+  if (name == "mesh") return Part::kMesh;
   return InvalidArgumentError("unknown part '" + name +
-                              "' (expected sphere, cylinder, box, tube or plate)");
+                              "' (expected sphere, cylinder, box, tube, plate, fillet or mesh)");
 }
 
 const char* PartName(Part p) {
@@ -345,6 +426,10 @@ const char* PartName(Part p) {
     case Part::kBox: return "box";
     case Part::kTube: return "tube";
     case Part::kPlate: return "plate";
+    case Part::kFillet:
+      return "fillet";
+    case Part::kMesh:
+      return "mesh";
   }
   return "?";
 }
@@ -445,6 +530,51 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
       };
       break;
     }
+    case Part::kFillet: {
+      const Vec3 size(S, 0.8 * S, 0.6 * S);
+      const double f = s.fillet_mm;
+      if (!(f > 0 && f < size.z() && f < size.y())) {
+        return InvalidArgumentError(
+            "synth: the fillet radius must be > 0 and below the box's sides");
+      }
+      if (2 * foot + 2 >= size.x()) return InvalidArgumentError("synth: dent larger than the box");
+      out.ref = MakeFilletBox(size, f, s.chord_mm, s.max_edge_mm);
+      if (s.max_edge_mm > 0) {
+        DELTAVOL_ASSIGN_OR_RETURN(out.ref, mesh::RefineLongEdges(out.ref, s.max_edge_mm));
+      }
+      out.true_volume_mm3 = size.x() * (size.y() * size.z() - (1 - M_PI / 4) * f * f);
+      site = [&, size, f] {  // on the fillet, 10-80 degrees from the top face
+        const double x = foot + 1 + u(rng) * (size.x() - 2 * foot - 2);
+        const double a = M_PI / 2 + (10 + 70 * u(rng)) * M_PI / 180;
+        const Vec3 n(0, std::cos(a), std::sin(a));
+        return std::make_pair(Vec3(Vec3(x, f, size.z() - f) + f * n), n);
+      };
+      break;
+    }
+    case Part::kMesh: {
+      DELTAVOL_ASSIGN_OR_RETURN(out.ref, ScaledPart(s.mesh, S));
+      out.true_volume_mm3 = mesh::SignedVolume(out.ref);
+      std::vector<double> cum;  // face areas, cumulative
+      double acc = 0;
+      for (const Tri& t : out.ref.faces) {
+        const Vec3 &a = out.ref.vertices[t[0]], &b = out.ref.vertices[t[1]],
+                   &c = out.ref.vertices[t[2]];
+        cum.push_back(acc += 0.5 * (b - a).cross(c - a).norm());
+      }
+      site = [&, cum = std::move(cum)] {  // uniform on the surface, the face's normal
+        const size_t f = std::min<size_t>(
+            std::upper_bound(cum.begin(), cum.end(), u(rng) * cum.back()) - cum.begin(),
+            cum.size() - 1);
+        const Tri& t = out.ref.faces[f];
+        const Vec3 &a = out.ref.vertices[t[0]], &b = out.ref.vertices[t[1]],
+                   &c = out.ref.vertices[t[2]];
+        double x = u(rng), y = u(rng);
+        if (x + y > 1) x = 1 - x, y = 1 - y;
+        return std::make_pair(Vec3(a + x * (b - a) + y * (c - a)),
+                              Vec3((b - a).cross(c - a).normalized()));
+      };
+      break;
+    }
     case Part::kBox: {
       const Vec3 size(S, 0.8 * S, 0.6 * S);
       if (2 * foot + 2 >= size.y()) return InvalidArgumentError("synth: dent larger than the box face");
@@ -526,8 +656,10 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
         d.volume_mm3 = s.dent_on_edge ? d.volume_vs_ref_mm3
                                       : M_PI * d.depth * d.depth * (3 * d.radius - d.depth) / 3;
         break;
-      case Part::kTube:   // curved: the reference's tessellation is the truth used
-      case Part::kPlate:  // flat faces, exact mesh (a pit may reach the other face)
+      case Part::kTube:    // curved: the reference's tessellation is the truth used
+      case Part::kFillet:  // the same
+      case Part::kMesh:    // the mesh is the part
+      case Part::kPlate:   // flat faces, exact mesh (a pit may reach the other face)
         d.volume_mm3 = d.volume_vs_ref_mm3;
         break;
     }
@@ -564,6 +696,8 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
         d.volume_mm3 = M_PI * d.depth * d.depth * (3 * d.radius - d.depth) / 3;
         break;
       case Part::kTube:
+      case Part::kFillet:
+      case Part::kMesh:
       case Part::kPlate:
         d.volume_mm3 = -1;  // set below, from the reference
         break;

@@ -23,8 +23,11 @@
 
 namespace deltavol::synth {
 
-// kTube: a cylinder with a coaxial bore (a rim); kPlate: size x 0.6 size x thickness (a blade).
-enum class Part { kSphere, kCylinder, kBox, kTube, kPlate };
+// kTube: a cylinder with a coaxial bore (a rim); kPlate: size x 0.6 size x thickness (a blade);
+// kFillet: the box with its top front edge rounded (damage centred on the fillet reaches the
+// faces beside it); kMesh: a closed mesh given by the caller (a real CAD part), damage at random
+// surface points.
+enum class Part { kSphere, kCylinder, kBox, kTube, kPlate, kFillet, kMesh };
 // kBall: dents (or chips across an edge) made by a ball; kPocket: machined pockets (rounded
 // rectangles or round, vertical or drafted walls, flat or ball-end floors); kNotch: a slot
 // milled down through a tube's rim.
@@ -50,6 +53,10 @@ struct SynthSettings {
   double notch_width_mm = 6;
   double wall_mm = 3;             // tube: wall thickness
   double thickness_mm = 2;        // plate
+  double fillet_mm = 4;           // fillet: radius of the rounded edge
+  // kMesh: the part, indexed and closed (any frame and unit: it is scaled so that its largest
+  // box extent is size_mm and moved to the positive octant).
+  TriangleMesh mesh;
   int bumps = 0;              // excess material: balls protruding from the surface
   double bump_radius_mm = 6;
   double bump_height_mm = 1.0;

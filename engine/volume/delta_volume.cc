@@ -240,7 +240,7 @@ DeltaVolume BuildDeltaVolume(const mesh::Submesh& segment, const offset::OffsetR
   if (dv.shell.faces.empty()) return dv;  // nothing below the CAD surface
   dv.bbox = ComputeAabb(dv.shell.vertices);
   dv.centroid = VolumeCentroid(dv.shell);
-  dv.closed = mesh::IsWatertight(mesh::BuildTopology(dv.shell));
+  dv.closed = mesh::IsWatertight(dv.shell);
   if (settings.check_self_intersections) dv.self_intersections = CountSelfIntersections(dv.shell);
   return dv;
 }

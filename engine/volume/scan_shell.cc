@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <array>
+#include <atomic>
 #include <chrono>
 #include <cmath>
 
@@ -12,9 +13,10 @@
 #include "mesh/topology.h"
 #include "preprocess/point_normals.h"
 #include "spatial/closest_point_index.h"
+#include "spatial/morton.h"
 #include "spatial/point_grid.h"
-#include "spatial/point_kdtree.h"
 #include "volume/apss.h"
+#include "volume/enclosed.h"
 #include "volume/hole_fill.h"
 #include "volume/max_zero_set.h"
 
@@ -108,24 +110,38 @@ Status EvaluateCad(const spatial::ClosestPointIndex& cad, const Grid& g, std::ve
 void MarkBand(const Grid& g, std::span<const Vec3> pts, std::span<const float> spacing,
               const std::vector<float>& f_cad, std::vector<uint8_t>* state) {
   const float need = static_cast<float>(std::sqrt(3.0) * g.h);
-  for (size_t k = 0; k < pts.size(); ++k) {
-    const Vec3& p = pts[k];
-    const double r = std::sqrt(3.0) * g.h + spacing[k], r2 = r * r, rg = r / g.h;
-    const Vec3 q = (p - g.origin) / g.h;
-    int lo[3], hi[3];
-    for (int a = 0; a < 3; ++a) {
-      lo[a] = std::max(0, static_cast<int>(std::ceil(q[a] - rg)));
-      hi[a] = std::min(g.n[a] - 1, static_cast<int>(std::floor(q[a] + rg)));
-    }
-    for (int z = lo[2]; z <= hi[2]; ++z) {
-      for (int y = lo[1]; y <= hi[1]; ++y) {
-        for (int x = lo[0]; x <= hi[0]; ++x) {
-          const int64_t i = g.Index(x, y, z);
-          if (f_cad[i] < need && (g.Node(x, y, z) - p).squaredNorm() <= r2) (*state)[i] = kBand;
+  // In parallel over the points: balls overlap, and every write stores the same value.
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, pts.size(), 512), [&](const auto& range) {
+    for (size_t k = range.begin(); k < range.end(); ++k) {
+      const Vec3& p = pts[k];
+      const double r = std::sqrt(3.0) * g.h + spacing[k], r2 = r * r, rg = r / g.h;
+      const Vec3 q = (p - g.origin) / g.h;
+      int lo[3], hi[3];
+      for (int a = 0; a < 3; ++a) {
+        lo[a] = std::max(0, static_cast<int>(std::ceil(q[a] - rg)));
+        hi[a] = std::min(g.n[a] - 1, static_cast<int>(std::floor(q[a] + rg)));
+      }
+      for (int z = lo[2]; z <= hi[2]; ++z) {
+        const double dz = g.origin.z() + g.h * z - p.z();
+        for (int y = lo[1]; y <= hi[1]; ++y) {
+          const double dy = g.origin.y() + g.h * y - p.y(), rest = r2 - dy * dy - dz * dz;
+          if (rest < 0) continue;
+          // The row's nodes within the ball (one more each side for rounding; tested below).
+          const double half = std::sqrt(rest) / g.h;
+          const int x0 = std::max(lo[0], static_cast<int>(std::ceil(q.x() - half)) - 1);
+          const int x1 = std::min(hi[0], static_cast<int>(std::floor(q.x() + half)) + 1);
+          for (int x = x0; x <= x1; ++x) {
+            const int64_t i = g.Index(x, y, z);
+            if (f_cad[i] < need && (g.Node(x, y, z) - p).squaredNorm() <= r2) {
+              std::atomic_ref<uint8_t> at((*state)[i]);
+              if (at.load(std::memory_order_relaxed) != kBand)
+                at.store(kBand, std::memory_order_relaxed);
+            }
+          }
         }
       }
     }
-  }
+  });
 }
 
 // Points whose normal turns by more than ~26 degrees from the nearest point's belong to another
@@ -138,40 +154,27 @@ constexpr double kSameSheetCos = 0.9;
 // Guennebaud & Gross 2007, the fit constrained by the normals: exact on planes and spheres, where
 // the tangent-plane mean of IMLS is off by about d^2 / 2R on a dent of radius R), from the points
 // whose normal agrees with the nearest one's; false when too few points lie near x.
-bool SphereFit(const spatial::PointGrid& grid, const spatial::PointKdTree& tree,
-               std::span<const Vec3> pts, std::span<const Vec3> nrm, const Vec3& x,
-               double radius, double* value, double same_sheet = kSameSheetCos) {
+bool SphereFit(const spatial::PointGrid& grid, std::span<const Vec3> pts, std::span<const Vec3> nrm,
+               const Vec3& x, double radius, double* value, double same_sheet = kSameSheetCos) {
   // The points within the kernel radius, or where the scan is sparser than the kernel expects
-  // (a wall seen at a grazing angle), the kMinFit nearest ones within a radius that holds them.
+  // (a wall seen at a grazing angle), the kKnn nearest ones (within 8 radii) within a radius
+  // that holds them.
   constexpr uint32_t kMinFit = 12, kKnn = 24;
-  thread_local std::vector<int32_t> ids;
-  thread_local std::vector<double> d2s;
-  ids.clear();
-  d2s.clear();
-  grid.ForEachWithin(x, radius, [&](uint32_t i, double d2) {
-    ids.push_back(static_cast<int32_t>(i));
-    d2s.push_back(d2);
-  });
-  if (ids.size() < kMinFit) {
-    ids.resize(kKnn);
-    d2s.resize(kKnn);
-    const size_t k = tree.Nearest(x, kKnn, ids.data(), d2s.data());
-    ids.resize(k);
-    d2s.resize(k);
-    if (k < kMinFit) return false;
-    radius = std::max(radius, 1.01 * std::sqrt(d2s.back()));
+  thread_local std::vector<std::pair<double, uint32_t>> near;
+  if (!grid.WithinOrNearest(x, radius, kMinFit, kKnn, 8 * radius, &near)) {
+    if (near.size() < kMinFit) return false;
+    radius = std::max(radius, 1.01 * std::sqrt(near.back().first));
   }
   const double inv_r2 = 1.0 / (radius * radius);
   size_t nearest = 0;
-  for (size_t k = 1; k < ids.size(); ++k) {
-    if (d2s[k] < d2s[nearest]) nearest = k;
+  for (size_t k = 1; k < near.size(); ++k) {
+    if (near[k] < near[nearest]) nearest = k;
   }
-  const Vec3 ref = nrm[ids[nearest]];
+  const Vec3 ref = nrm[near[nearest].second];
   SphereSums sums;
-  for (size_t k = 0; k < ids.size(); ++k) {
-    const int32_t i = ids[k];
+  for (const auto& [d2, i] : near) {
     if (nrm[i].dot(ref) < same_sheet) continue;
-    const double t = 1 - d2s[k] * inv_r2;
+    const double t = 1 - d2 * inv_r2;
     sums.Add(pts[i] - x, nrm[i], t * t * t);
   }
   return sums.Value(radius, value);
@@ -249,6 +252,32 @@ uint64_t FillUnknown(const Grid& g, std::vector<uint8_t>* state, std::vector<flo
   return conflicted;
 }
 
+// The points inside the box [lo, hi], in their order (in parallel, by blocks).
+std::vector<Vec3> PointsInBox(std::span<const Vec3> points, const Vec3& lo, const Vec3& hi) {
+  constexpr size_t kBlock = 1 << 14;
+  std::vector<std::vector<Vec3>> blocks((points.size() + kBlock - 1) / kBlock);
+  tbb::parallel_for(size_t{0}, blocks.size(), [&](size_t b) {
+    for (size_t i = b * kBlock; i < std::min(points.size(), (b + 1) * kBlock); ++i) {
+      const Vec3& p = points[i];
+      if ((p.array() >= lo.array()).all() && (p.array() <= hi.array()).all())
+        blocks[b].push_back(p);
+    }
+  });
+  std::vector<Vec3> out;
+  for (const auto& b : blocks) out.insert(out.end(), b.begin(), b.end());
+  return out;
+}
+
+// The points along a Morton curve: neighbours in space are neighbours in memory for every
+// stage after this one (a scan's order interleaves stations: the band marking and the fits
+// waited on memory).
+std::vector<Vec3> MortonOrdered(std::vector<Vec3> pts) {
+  std::vector<uint64_t> keys(pts.size()), scratch(pts.size());
+  spatial::MortonSort(pts, keys, scratch);
+  std::vector<Vec3> out(pts.size());
+  tbb::parallel_for(size_t{0}, pts.size(), [&](size_t k) { out[k] = pts[keys[k] & 0xffffffffu]; });
+  return out;
+}
 
 // The shell's measures: volume, the opening (faces on the CAD surface), the scanned and unseen
 // areas (no scan point within unseen_r of a face's centre), depth, box, centroid, closedness.
@@ -282,7 +311,7 @@ void Measure(const spatial::ClosestPointIndex& cad, const spatial::PointGrid& se
   dv.mean_depth_mm = dv.area_mm2 > 0 ? dv.volume_mm3 / dv.area_mm2 : 0;
   dv.bbox = ComputeAabb(m.vertices);
   dv.centroid = VolumeCentroid(m);
-  dv.closed = mesh::IsWatertight(mesh::BuildTopology(m));
+  dv.closed = mesh::IsWatertight(m);
   // The depth: of the scanned faces' vertices (those on the CAD lie at depth 0).
   std::vector<Vec3> deep_vertices;
   for (size_t v = 0; v < m.vertices.size(); ++v) {
@@ -363,12 +392,9 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
 
   // Points around the grid (the kernel and the normals need their neighbours).
   const double reach = kernel + normal_r;
-  std::vector<Vec3> pts;
   const Vec3 plo = g.origin - Vec3::Constant(reach);
   const Vec3 phi = g.origin + g.h * Vec3(g.n[0] - 1, g.n[1] - 1, g.n[2] - 1) + Vec3::Constant(reach);
-  for (const Vec3& p : scan_points) {
-    if ((p.array() >= plo.array()).all() && (p.array() <= phi.array()).all()) pts.push_back(p);
-  }
+  const std::vector<Vec3> pts = MortonOrdered(PointsInBox(scan_points, plo, phi));
   out.points_in_box = pts.size();
   std::vector<Vec3> cad_n(pts.size(), Vec3::Zero());
   std::vector<float> cad_d(pts.size(), 0);
@@ -391,7 +417,8 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   ns.robust_scale_mm = std::max(3 * sigma, 0.1 * normal_r);
   // On the CAD surface: shallower than the damage threshold (and than 3 sigma of noise).
   ns.shallow_mm = std::max({in.min_depth_mm, 3 * sigma, 1e-3});
-  DELTAVOL_ASSIGN_OR_RETURN(auto normals, preprocess::EstimateOrientedNormals(pts, cad_n, cad_d, ns));
+  DELTAVOL_ASSIGN_OR_RETURN(auto normals,
+                            preprocess::EstimateOrientedNormals(pts, cad_n, cad_d, ns));
   std::vector<Vec3> opts, onrm;
   std::vector<float> ospacing;
   for (size_t i = 0; i < pts.size(); ++i) {
@@ -420,7 +447,7 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   lap("cad_field");
   std::vector<uint8_t> state(N, kFar);
   MarkBand(g, opts, ospacing, f_cad, &state);
-  const spatial::PointKdTree tree(opts);
+  lap("band");
   DELTAVOL_ASSIGN_OR_RETURN(auto kgrid, spatial::PointGrid::Build(opts, kernel));
   const float need = static_cast<float>(std::sqrt(3.0) * g.h);
   // At least a tenth of a voxel: near a crease the fitted surface bends by that much over a cell.
@@ -429,7 +456,7 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
     for (int64_t i = r.begin(); i < r.end(); ++i) {
       if (state[i] == kBand) {
         double v = 0;
-        if (SphereFit(kgrid, tree, opts, onrm, g.Node(i), kernel, &v)) {
+        if (SphereFit(kgrid, opts, onrm, g.Node(i), kernel, &v)) {
           f_scan[i] = Snap(static_cast<float>(v), f_cad[i], snap, 0.5 * snap);
         } else {
           state[i] = kUnknown;
@@ -465,6 +492,7 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
     }
   });
   f_scan = {};
+  out.enclosed_nodes = FillEnclosed(g, f_cad, side, gv);
 
   // Components of delta nodes over the tetrahedra's edges.
   UnionFind<int64_t> uf(static_cast<size_t>(N));
@@ -538,7 +566,12 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
     shell.volume.shell = std::move(zero_sets[c].mesh);
     Measure(cad, seen_grid, unseen_r, zero_sets[c].face_on_a, &shell);
     shell.grid_nodes = nodes_of[c];
-    if (shell.volume.max_depth_mm < in.min_depth_mm) {
+    // Noise: shallower than the threshold; a void inside the material with no opening on the CAD
+    // surface (less than a grid cell of it: stray points, a reflection or a cluster of outliers,
+    // enclose such bubbles; damage opens onto the surface, and a scanner cannot see a void); or
+    // a mean depth over the opening below 3 sigma (a few noisy points just past the threshold).
+    if (shell.volume.max_depth_mm < in.min_depth_mm || shell.volume.area_mm2 < g.h * g.h ||
+        shell.volume.volume_mm3 < 3 * sigma * shell.volume.area_mm2) {
       ++out.dropped_components;
       continue;
     }

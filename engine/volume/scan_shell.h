@@ -22,11 +22,14 @@
 //             CAD surface (f_scan := f_cad, blended to the scan by 2 x that), so the noise of the
 //             undamaged rim adds no slivers and no one-sided bias;
 //   delta     { f_cad < 0 and f_scan > 0 } = { g < 0 }, g = max(f_cad, -f_scan).
+//   enclosed  material the sign fill leaves floating inside the delta (unreached from the grid's
+//             faces) is delta (volume/enclosed.h): a scanned part is one solid.
 // The shell is g's zero set by marching tetrahedra (Freudenthal/Kuhn split of every cube, six
 // tetrahedra sharing its main diagonal: neighbouring cubes agree on every face, so the surface is
 // closed, and it is embedded), one shell per connected component of delta nodes that holds seed
-// points (the region's damaged points). Grid nodes on the box's faces count as outside, so every
-// shell is closed even where the damage leaves the box.
+// points (the region's damaged points) and is no noise (ScanShellInput::min_depth_mm). Grid nodes
+// on the box's faces count as outside, so every shell is closed even where the damage leaves the
+// box. The points are taken in Morton order (the stages' memory access follows space).
 //
 // Memory: about 14 B per grid node (max_grid_nodes bounds it: h grows, with a note, before the
 // grid does). Parallel over grid blocks with TBB in the caller's arena; results do not depend on
@@ -74,7 +77,9 @@ struct ScanShellInput {
   double spacing_mm = 0;        // the points' spacing around the region (> 0): the pipeline passes
                                 // their median area spacing (preprocess::MedianAreaSpacing)
   double noise_sigma_mm = 0;    // scan noise (>= 0)
-  double min_depth_mm = 0;      // components shallower than this are dropped (noise)
+  double min_depth_mm = 0;      // components shallower than this are dropped (noise), as are
+                                // those with no opening on the CAD surface (a void) and those
+                                // whose mean depth over their opening is below 3 noise sigma
 };
 
 struct ScanShell {
@@ -93,7 +98,9 @@ struct ScanShellResult {
   uint64_t points_in_box = 0;
   uint64_t unoriented_points = 0; // no normal (too few neighbours, not flat, not reached)
   uint64_t conflicted_nodes = 0;  // sign from the nearest oriented point (scan holes)
-  uint64_t dropped_components = 0;
+  uint64_t dropped_components = 0;  // delta components without seeds, or noise (above)
+  uint64_t enclosed_nodes = 0;      // material floating inside the delta, made delta
+                                    // (volume/enclosed.h)
   std::vector<std::string> notes;
   std::vector<std::pair<std::string, double>> timings_s;  // sub-stage, seconds, in order
 };

@@ -127,6 +127,8 @@ StatusOr<pipeline::PipelineSettings> SettingsFromProto(const v1::PipelineSetting
   In(con.has_misfit_sigmas(), con.misfit_sigmas(), &s.construction.misfit_sigmas);
   In(con.has_max_misfit_fraction(), con.max_misfit_fraction(),
      &s.construction.max_misfit_fraction);
+  In(con.has_wall_deg(), con.wall_deg(), &s.construction.wall_deg);
+  In(con.has_max_wall_share(), con.max_wall_share(), &s.construction.max_wall_share);
   const auto& sc = p.scan();
   In(sc.has_voxel_factor(), sc.voxel_factor(), &s.scan.voxel_factor);
   In(sc.has_min_voxel_mm(), sc.min_voxel_mm(), &s.scan.min_voxel_mm);
@@ -230,6 +232,8 @@ v1::PipelineSettings SettingsToProto(const pipeline::PipelineSettings& s) {
                                                                      : v1::ConstructionSettings::AUTO);
   con->set_misfit_sigmas(s.construction.misfit_sigmas);
   con->set_max_misfit_fraction(s.construction.max_misfit_fraction);
+  con->set_wall_deg(s.construction.wall_deg);
+  con->set_max_wall_share(s.construction.max_wall_share);
   auto* sc = p.mutable_scan();
   sc->set_voxel_factor(s.scan.voxel_factor);
   sc->set_min_voxel_mm(s.scan.min_voxel_mm);

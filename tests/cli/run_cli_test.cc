@@ -76,6 +76,40 @@ TEST(RunCli, NoDamageIsSuccessWithAnEmptyDeltaAndConfigOverrides) {
   EXPECT_EQ(delta->view().size(), 84u);  // a valid binary STL with zero triangles
 }
 
+// A real part from a file (--part mesh): scaled to --size-mm, its truth from the mesh; an open
+// mesh, a missing --mesh and --mesh with another part are refused with exit 2.
+TEST(RunCli, SynthDamagesAMeshFromAFile) {
+  const std::string closed = testing::TempPath("part-box.stl");
+  ASSERT_TRUE(io::WriteStlBinary(closed, testing::Box(Vec3(0, 0, 0), Vec3(10, 8, 6))).ok());
+  const std::string dir = testing::TempPath("case-mesh");
+  auto r = Deltavol("synth --part mesh --mesh " + closed +
+                    " --size-mm 30 --dent-radius-mm 3 "
+                    "--dent-depth-mm 1 --spacing-mm 0.5 --stations 3 --seed 2 --out " +
+                    dir);
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  const JsonValue gt = ReadJson(dir + "/gt.json");
+  EXPECT_EQ(gt.Find("part")->as_string(), "mesh");
+  EXPECT_NEAR(gt.Find("ref_volume_mm3")->as_number(), 30 * 24 * 18, 1e-3);
+  EXPECT_GT(gt.Find("delta_volume_vs_ref_mm3")->as_number(), 0);
+  EXPECT_EQ(gt.Find("regions")->as_number(), 1);
+  TriangleMesh open = testing::Box(Vec3(0, 0, 0), Vec3(10, 8, 6));
+  open.faces.pop_back();
+  const std::string open_path = testing::TempPath("part-open.stl");
+  ASSERT_TRUE(io::WriteStlBinary(open_path, open).ok());
+  r = Deltavol("synth --part mesh --mesh " + open_path + " --out " + testing::TempPath("o1"));
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr("not closed"));
+  r = Deltavol("synth --part mesh --out " + testing::TempPath("o2"));
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr("--part mesh needs --mesh FILE"));
+  r = Deltavol("synth --part box --mesh " + closed + " --out " + testing::TempPath("o3"));
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr("only for --part mesh"));
+  r = Deltavol("synth --part fillet --fillet-mm 3 --spacing-mm 0.5 --stations 3 --out " +
+               testing::TempPath("o4"));
+  EXPECT_EQ(r.exit_code, 0) << r.out;
+}
+
 TEST(RunCli, BadArgumentsAndInputsExitWithTwo) {
   const std::string mesh = testing::TempPath("run-box.stl");
   ASSERT_TRUE(io::WriteStlBinary(mesh, testing::Box(Vec3(0, 0, 0), Vec3(10, 10, 10))).ok());

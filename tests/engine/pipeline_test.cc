@@ -275,14 +275,21 @@ TEST(Pipeline, ADentInsideLongCadTrianglesIsRefined) {
 // its walls (more than 5 % of the deep points beyond 10 sigma of it), the automatic construction
 // builds it from the scan, one valid region: -0.13 % (forced offset: -0.34 %; it was -3 % while
 // the walls seen at grazing angles were removed as outliers). 1 thread and 2 give the same shell.
-TEST(Pipeline, APocketIsBuiltFromTheScan) {
+// A 12 x 9 mm pocket (corner radius 2) in a box's top face, ray-cast from 10 stations.
+synth::SynthSettings BoxPocket(double depth_mm, double draft_deg) {
   synth::SynthSettings p;
   p.part = synth::Part::kBox;
   p.damage = synth::Damage::kPocket;
-  p.pocket_length_mm = 12, p.pocket_width_mm = 9, p.corner_radius_mm = 2, p.dent_depth_mm = 3;
+  p.pocket_length_mm = 12, p.pocket_width_mm = 9, p.corner_radius_mm = 2;
+  p.dent_depth_mm = depth_mm;
+  p.draft_deg = draft_deg;
   p.stations = 10;
   p.seed = 21;
-  const Case c = Generated(p);
+  return p;
+}
+
+TEST(Pipeline, APocketIsBuiltFromTheScan) {
+  const Case c = Generated(BoxPocket(3, 0));
   const double truth = TrueVolume(c);
   pipeline::PipelineSettings one, two;
   one.threads = 1, two.threads = 2;
@@ -303,6 +310,32 @@ TEST(Pipeline, APocketIsBuiltFromTheScan) {
   auto o = pipeline::Run(c.welded, c.data.scan, offset_only);
   ASSERT_TRUE(o.ok());
   EXPECT_GT(std::abs(o->total_volume_mm3 - truth), std::abs(r->total_volume_mm3 - truth));
+}
+
+// Walls drafted by 8 degrees: a height field over the top face can follow them (the offset fit
+// leaves 0.2 % of the deep points off it, under the misfit threshold), but only to within the
+// node spacing x tan(82 degrees): the steep-wall rule (more than 40 % of the fitted damage
+// steeper than 75 degrees) builds the region from the scan.
+TEST(Pipeline, SteepDraftedWallsAreBuiltFromTheScan) {
+  const Case c = Generated(BoxPocket(4, 8));
+  const double truth = TrueVolume(c);
+  auto r = pipeline::Run(c.welded, c.data.scan, {});
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  ASSERT_EQ(r->regions.size(), 1u);
+  const auto& reg = r->regions[0];
+  EXPECT_EQ(reg.construction, "scan");
+  EXPECT_EQ(reg.construction_reason.rfind("offset walls steeper than 75 degrees", 0), 0u)
+      << reg.construction_reason;
+  EXPECT_LT(reg.misfit_fraction, 0.01);
+  EXPECT_GT(reg.wall_share, 0.4);
+  pipeline::PipelineSettings no_wall_rule;
+  no_wall_rule.construction.max_wall_share = 1;
+  auto o = pipeline::Run(c.welded, c.data.scan, no_wall_rule);
+  ASSERT_TRUE(o.ok());
+  ASSERT_EQ(o->regions.size(), 1u);
+  EXPECT_EQ(o->regions[0].construction, "offset");
+  EXPECT_NEAR(r->total_volume_mm3, truth, 0.005 * truth);
+  EXPECT_GT(std::abs(o->total_volume_mm3 - truth), 2 * std::abs(r->total_volume_mm3 - truth));
 }
 
 TEST(Pipeline, UndamagedPartYieldsNoRegion) {

@@ -242,3 +242,35 @@ TEST(ScanShell, TooFewPointsIsAFailedPrecondition) {
 
 }  // namespace
 }  // namespace deltavol::volume
+
+namespace deltavol::volume {
+namespace {
+
+// Stray points inside the material (a reflection, a cluster of outliers the outlier removal
+// kept): a small sheet 1 mm under the top face beside a pocket. It encloses a void of 0.9 mm^3
+// with no opening on the CAD surface, which must not become a second shell; the pocket's shell
+// must not change.
+TEST(ScanShell, AStrayClusterInsideTheMaterialIsNoShell) {
+  auto index = spatial::ClosestPointIndex::Build(testing::Box(Vec3(0, 0, 0), Vec3(40, 30, 20)));
+  ASSERT_TRUE(index.ok());
+  const RoundedRect rr{20, 15, 6, 4, 1.5};
+  const Sampled clean = SamplePocket(rr, 3, 0.15, 0.02, 11);
+  Sampled stray = clean;
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-1, 1);
+  for (int k = 0; k < 40; ++k) {  // a disc of 0.3 mm radius, 0.01 mm thick, at z = 19
+    const Vec3 p(30 + 0.3 * u(rng), 15 + 0.3 * u(rng), 19 + 0.01 * u(rng));
+    stray.points.push_back(p);
+    stray.seeds.push_back(p);
+  }
+  auto a = Build(**index, clean, 0.15, 0.02);
+  auto b = Build(**index, stray, 0.15, 0.02);
+  ASSERT_TRUE(a.ok() && b.ok()) << b.status().message();
+  ASSERT_EQ(a->shells.size(), 1u);
+  ASSERT_EQ(b->shells.size(), 1u);
+  EXPECT_NEAR(b->shells[0].volume.volume_mm3, a->shells[0].volume.volume_mm3,
+              1e-3 * a->shells[0].volume.volume_mm3);
+}
+
+}  // namespace
+}  // namespace deltavol::volume

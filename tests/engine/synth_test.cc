@@ -158,3 +158,96 @@ TEST(Synth, BallVolumeInMeshMatchesClosedForms) {
 
 }  // namespace
 }  // namespace deltavol
+
+namespace deltavol {
+namespace {
+
+// Area of the intersection of two disks of radii a, b whose centres are d apart.
+double Lens2d(double a, double b, double d) {
+  if (d >= a + b) return 0;
+  if (d <= std::abs(a - b)) return M_PI * std::min(a, b) * std::min(a, b);
+  const double x = (d * d + a * a - b * b) / (2 * d * a), y = (d * d + b * b - a * a) / (2 * d * b);
+  return a * a * std::acos(x) + b * b * std::acos(y) -
+         0.5 * std::sqrt((-d + a + b) * (d + a - b) * (d - a + b) * (d + a + b));
+}
+
+// The fillet box: closed, the analytic volume, and a ball wholly over the fillet removes what it
+// removes from the fillet's cylinder (axis along x through (y, z) = (f, z - f)): slices across
+// the axis, each the exact area of two disks' intersection.
+TEST(Synth, FilletBoxIsClosedAndItsFilletIsACylinder) {
+  auto s = Small(synth::Part::kFillet);
+  s.fillet_mm = 5;
+  s.chord_mm = 0.0001;  // the chords cut 2/3 x 0.0001 mm under the cap: 2e-4 of its volume
+  s.dents = 0;
+  auto c = synth::Generate(s);
+  ASSERT_TRUE(c.ok()) << c.status().ToString();
+  const auto w = mesh::WeldMesh(c->ref);
+  ASSERT_TRUE(w.ok());
+  EXPECT_TRUE(mesh::IsWatertight(mesh::BuildTopology(w->mesh)));
+  EXPECT_NEAR(mesh::SignedVolume(w->mesh), c->true_volume_mm3, 1e-4 * c->true_volume_mm3);
+  EXPECT_LT(mesh::SignedVolume(w->mesh), c->true_volume_mm3);  // chords cut inside the arc
+  const double f = 5, z = 0.6 * 30, R = 2, depth = 0.6;
+  const Vec3 axis_point(0, f, z - f), n = Vec3(0, -1, 1).normalized();
+  const Vec3 centre = Vec3(15, 0, 0) + axis_point + (f + R - depth) * n;
+  double lens = 0;
+  const int slices = 20000;
+  for (int i = 0; i < slices; ++i) {
+    const double x = -R + (i + 0.5) * 2 * R / slices;
+    lens += Lens2d(std::sqrt(R * R - x * x), f, f + R - depth) * 2 * R / slices;
+  }
+  auto v = synth::BallVolumeInMesh(w->mesh, centre, R, n);
+  ASSERT_TRUE(v.ok());
+  EXPECT_NEAR(*v, lens, 1e-3 * lens);
+  // Refined for --max-edge-mm: still closed, no edge longer.
+  s.max_edge_mm = 1.5;
+  s.chord_mm = 0.01;
+  auto fine = synth::Generate(s);
+  ASSERT_TRUE(fine.ok());
+  const auto wf = mesh::WeldMesh(fine->ref);
+  ASSERT_TRUE(wf.ok());
+  EXPECT_TRUE(mesh::IsWatertight(mesh::BuildTopology(wf->mesh)));
+  EXPECT_NEAR(mesh::SignedVolume(wf->mesh), fine->true_volume_mm3, 1e-3 * fine->true_volume_mm3);
+  s.fillet_mm = 20;  // above the box's height
+  EXPECT_EQ(synth::Generate(s).status().code(), StatusCode::kInvalidArgument);
+}
+
+// A caller's mesh: scaled to its largest extent, turned outward, checked closed; small dents on
+// its faces are spherical caps.
+TEST(Synth, MeshPartIsScaledCheckedAndItsDentsAreCaps) {
+  auto s = Small(synth::Part::kMesh);
+  s.mesh = testing::Box(Vec3(-5, 1, 2), Vec3(5, 9, 8));  // 10 x 8 x 6
+  for (Tri& t : s.mesh.faces) std::swap(t[1], t[2]);     // inside out
+  s.dents = 6;
+  s.dent_radius_mm = 1;
+  s.dent_depth_mm = 0.3;
+  auto c = synth::Generate(s);
+  ASSERT_TRUE(c.ok()) << c.status().ToString();
+  EXPECT_NEAR(c->true_volume_mm3, 30 * 24 * 18, 1e-6);
+  EXPECT_NEAR(ComputeAabb(c->ref.vertices).max.x(), 30, 1e-9);
+  const double cap = M_PI * 0.3 * 0.3 * (3 * 1 - 0.3) / 3, foot = std::sqrt(1 - 0.7 * 0.7);
+  int checked = 0;
+  for (const auto& d : c->dents) {
+    const Vec3 p = d.center - d.normal * (d.radius - d.depth);
+    double clear = 1e9;  // distance to the nearest edge of the face the dent is on
+    for (int k = 0; k < 3; ++k) {
+      if (std::abs(d.normal[k]) > 0.5) continue;
+      const double hi = Vec3(30, 24, 18)[k];
+      clear = std::min({clear, p[k], hi - p[k]});
+    }
+    if (clear < foot + 0.05) continue;
+    ++checked;
+    EXPECT_NEAR(d.volume_vs_ref_mm3, cap, 2e-3 * cap);
+  }
+  EXPECT_GE(checked, 3);
+  TriangleMesh open = testing::Box(Vec3(0, 0, 0), Vec3(1, 1, 1));
+  open.faces.pop_back();
+  s.mesh = open;
+  const auto bad = synth::Generate(s);
+  ASSERT_EQ(bad.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(bad.status().message().find("not closed"), std::string::npos);
+  s.mesh = {};
+  EXPECT_EQ(synth::Generate(s).status().code(), StatusCode::kInvalidArgument);
+}
+
+}  // namespace
+}  // namespace deltavol

@@ -121,3 +121,49 @@ TEST(Summary, UnitsGuess) {
 
 }  // namespace
 }  // namespace deltavol
+
+namespace deltavol {
+namespace {
+
+// The mesh-only check (a sort of the half-edges) agrees with the topology's on closed, open,
+// flipped, non-manifold, duplicated and degenerate meshes, and on a large sphere with 1 and 2
+// threads.
+TEST(Topology, WatertightFromTheMeshAloneAgreesWithTheTopology) {
+  std::vector<TriangleMesh> cases;
+  cases.push_back(testing::Box(Vec3(0, 0, 0), Vec3(1, 2, 3)));
+  TriangleMesh open = cases[0];
+  open.faces.pop_back();
+  cases.push_back(open);
+  TriangleMesh flipped = cases[0];
+  std::swap(flipped.faces[3][0], flipped.faces[3][1]);
+  cases.push_back(flipped);
+  TriangleMesh doubled = cases[0];
+  doubled.faces.push_back(doubled.faces[0]);  // edges shared by three faces
+  cases.push_back(doubled);
+  TriangleMesh degenerate = cases[0];
+  degenerate.faces.push_back(Tri(0, 0, 1));
+  cases.push_back(degenerate);
+  cases.push_back(testing::Merge(testing::Box(Vec3(0, 0, 0), Vec3(1, 1, 1)),
+                                 testing::Box(Vec3(3, 0, 0), Vec3(4, 1, 1))));
+  cases.push_back(TriangleMesh{});
+  const std::vector<bool> expected = {true, false, false, false, false, true, false};
+  for (size_t k = 0; k < cases.size(); ++k) {
+    EXPECT_EQ(mesh::IsWatertight(cases[k]), expected[k]) << "case " << k;
+    if (!cases[k].faces.empty()) {
+      EXPECT_EQ(mesh::IsWatertight(cases[k]), mesh::IsWatertight(mesh::BuildTopology(cases[k])))
+          << "case " << k;
+    }
+  }
+  const TriangleMesh sphere = testing::IcoSphere(Vec3(0, 0, 0), 5, 6);  // 81920 faces
+  TriangleMesh holed = sphere;
+  holed.faces.erase(holed.faces.begin() + 40000);
+  for (int threads : {1, 2}) {
+    testing::WithThreads(threads, [&] {
+      EXPECT_TRUE(mesh::IsWatertight(sphere));
+      EXPECT_FALSE(mesh::IsWatertight(holed));
+    });
+  }
+}
+
+}  // namespace
+}  // namespace deltavol

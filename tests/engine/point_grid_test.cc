@@ -1,0 +1,107 @@
+// PointGrid (spatial/point_grid.h): radius queries and the k nearest against brute force.
+#include "spatial/point_grid.h"
+
+#include <gtest/gtest.h>
+#include <tbb/parallel_for.h>
+
+#include <algorithm>
+#include <random>
+
+#include "support/shapes.h"
+
+namespace deltavol::spatial {
+namespace {
+
+// (squared distance, index) of every point within r of q, nearest first.
+std::vector<std::pair<double, uint32_t>> Brute(const std::vector<Vec3>& pts, const Vec3& q,
+                                               double r) {
+  std::vector<std::pair<double, uint32_t>> out;
+  for (size_t i = 0; i < pts.size(); ++i) {
+    const double d2 = (pts[i] - q).squaredNorm();
+    if (d2 <= r * r) out.emplace_back(d2, static_cast<uint32_t>(i));
+  }
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+// Points on a sheet (dense) plus a sparse cloud around it, queries inside, beside and far
+// outside the grid, k from 1 to more than the radius holds.
+TEST(PointGrid, NearestMatchesBruteForce) {
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> u(0, 1);
+  std::vector<Vec3> pts;
+  for (int i = 0; i < 4000; ++i) pts.emplace_back(10 * u(rng), 10 * u(rng), 0.05 * u(rng));
+  for (int i = 0; i < 300; ++i) pts.emplace_back(10 * u(rng), 10 * u(rng), 6 * u(rng) - 3);
+  auto grid = PointGrid::Build(pts, 0.4);
+  ASSERT_TRUE(grid.ok());
+  std::vector<Vec3> queries;
+  for (int i = 0; i < 200; ++i)
+    queries.emplace_back(12 * u(rng) - 1, 12 * u(rng) - 1, 8 * u(rng) - 4);
+  queries.emplace_back(40, 40, 40);  // far outside: nothing within reach
+  queries.emplace_back(5, 5, 0.02);
+  int found_some = 0;
+  for (const Vec3& q : queries) {
+    for (size_t k : {1u, 16u, 48u, 500u}) {
+      for (double reach : {0.3, 1.5, 6.0}) {
+        const auto truth = Brute(pts, q, reach);
+        std::vector<int32_t> ids(k);
+        std::vector<double> d2(k);
+        const size_t n = grid->Nearest(q, k, reach, ids.data(), d2.data());
+        ASSERT_EQ(n, std::min(k, truth.size())) << q.transpose() << " k " << k << " r " << reach;
+        for (size_t j = 0; j < n; ++j) {
+          EXPECT_EQ(static_cast<uint32_t>(ids[j]), truth[j].second);
+          EXPECT_EQ(d2[j], truth[j].first);
+        }
+        found_some += n > 0;
+      }
+    }
+  }
+  EXPECT_GT(found_some, 1000);
+  // The same from several threads at once (thread-local scratch).
+  std::vector<size_t> counts(queries.size());
+  testing::WithThreads(4, [&] {
+    tbb::parallel_for(size_t{0}, queries.size(), [&](size_t i) {
+      std::vector<int32_t> ids(16);
+      std::vector<double> d2(16);
+      counts[i] = grid->Nearest(queries[i], 16, 1.5, ids.data(), d2.data());
+    });
+  });
+  for (size_t i = 0; i < queries.size(); ++i) {
+    EXPECT_EQ(counts[i], std::min<size_t>(16, Brute(pts, queries[i], 1.5).size()));
+  }
+}
+
+// Within the radius when it holds enough points (as a set), else the k nearest.
+TEST(PointGrid, WithinOrNearestMatchesBruteForce) {
+  std::mt19937 rng(8);
+  std::uniform_real_distribution<double> u(0, 1);
+  std::vector<Vec3> pts;
+  for (int i = 0; i < 3000; ++i) pts.emplace_back(8 * u(rng), 8 * u(rng), 0.1 * u(rng));
+  auto grid = PointGrid::Build(pts, 0.35);
+  ASSERT_TRUE(grid.ok());
+  int within_cases = 0, nearest_cases = 0;
+  std::vector<std::pair<double, uint32_t>> got;
+  for (int t = 0; t < 400; ++t) {
+    const Vec3 q(9 * u(rng) - 0.5, 9 * u(rng) - 0.5, 1.6 * u(rng) - 0.8);
+    for (double radius : {0.35, 0.6}) {
+      const auto in = Brute(pts, q, radius);
+      const bool within = grid->WithinOrNearest(q, radius, 12, 24, 8 * radius, &got);
+      ASSERT_EQ(within, in.size() >= 12);
+      if (within) {
+        ++within_cases;
+        std::sort(got.begin(), got.end());
+        EXPECT_EQ(got, in);
+      } else {
+        ++nearest_cases;
+        auto near = Brute(pts, q, 8 * radius);
+        near.resize(std::min<size_t>(24, near.size()));
+        EXPECT_EQ(got, near);
+      }
+    }
+  }
+  EXPECT_GT(within_cases, 100);
+  EXPECT_GT(nearest_cases, 100);
+}
+
+}  // namespace
+}  // namespace deltavol::spatial
