@@ -122,7 +122,7 @@ double Misfit(const TriangleMesh& shell, std::span<const Vec3> deep, double tole
 double SteepShare(const Fitted& f, double wall_deg, double min_depth) {
   const TriangleMesh& cad = f.sub.mesh;
   const std::vector<Vec3>& fit = f.off.positions;
-  if (fit.size() != cad.vertices.size()) return 0;
+  if (fit.size() != cad.vertices.size() || f.off.offsets.size() != cad.vertices.size()) return 0;
   const double cos_wall = std::cos(wall_deg * M_PI / 180);
   double steep = 0, all = 0;
   for (const Tri& t : cad.faces) {
