@@ -17,6 +17,7 @@
 #include "offset/least_squares_offset.h"
 #include "preprocess/outlier_removal.h"
 #include "spatial/closest_point_index.h"
+#include "spatial/crop.h"
 
 namespace deltavol::pipeline {
 namespace {
@@ -208,11 +209,8 @@ bool Overlap(const Aabb& a, const Aabb& b, double margin) {
 // density says (the scan-wide median nearest-neighbour distance is a fraction of it). 0 for fewer
 // than 50 points.
 double LocalSpacing(std::span<const Vec3> points, const Aabb& box) {
-  std::vector<Vec3> near;
-  const Vec3 lo = box.min - Vec3::Constant(1.0), hi = box.max + Vec3::Constant(1.0);
-  for (const Vec3& p : points) {
-    if ((p.array() >= lo.array()).all() && (p.array() <= hi.array()).all()) near.push_back(p);
-  }
+  const std::vector<Vec3> near = spatial::PointsInBox(points, box.min - Vec3::Constant(1.0),
+                                                       box.max + Vec3::Constant(1.0));
   return near.size() < 50 ? 0.0 : preprocess::MedianAreaSpacing(near);
 }
 

@@ -7,10 +7,6 @@
 namespace deltavol::volume {
 namespace {
 
-// The Kuhn triangulation's edges from a node: +-e for e in {0,1}^3 \ {0}.
-constexpr int kEdges[7][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}, {1, 1, 0},
-                              {1, 0, 1}, {0, 1, 1}, {1, 1, 1}};
-
 // Whether max(a, b), both linear along an edge, stays >= 0 between two ends where it is: its
 // minimum lies where a and b cross.
 bool StaysOutside(float a0, float b0, float a1, float b1) {
@@ -61,7 +57,7 @@ uint64_t FillEnclosed(const NodeGrid& grid, std::span<float> a, std::span<float>
     const auto [x, y, z] = stack.back();
     stack.pop_back();
     const int64_t i = grid.Index(x, y, z);
-    for (const auto& o : kEdges) {
+    for (const auto& o : kKuhnEdges) {
       for (const int sgn : {1, -1}) {
         const int xx = x + sgn * o[0], yy = y + sgn * o[1], zz = z + sgn * o[2];
         if (xx < lo[0] || yy < lo[1] || zz < lo[2] || xx > hi[0] || yy > hi[1] || zz > hi[2]) {

@@ -37,6 +37,11 @@ struct NodeGrid {
   }
 };
 
+// The seven positive offsets of the Freudenthal/Kuhn triangulation: every tetrahedron edge joins
+// a node v to v + e, e in {0,1}^3 \ {0}.
+inline constexpr int kKuhnEdges[7][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}, {1, 1, 0},
+                                         {1, 0, 1}, {0, 1, 1}, {1, 1, 1}};
+
 struct ZeroSetShell {
   TriangleMesh mesh;              // closed, outward (towards g > 0), mesh frame
   std::vector<uint8_t> face_on_a; // #F: the face lies on a's zero set (else on b's)

@@ -13,6 +13,7 @@
 #include "mesh/topology.h"
 #include "preprocess/point_normals.h"
 #include "spatial/closest_point_index.h"
+#include "spatial/crop.h"
 #include "spatial/morton.h"
 #include "spatial/point_grid.h"
 #include "volume/apss.h"
@@ -26,10 +27,6 @@ namespace {
 // Node states of the scan field.
 enum : uint8_t { kFar = 0, kBand = 1, kUnknown = 2 };
 
-// The seven positive offsets of the Freudenthal/Kuhn triangulation: every tetrahedron edge joins
-// a node v to v + e, e in {0,1}^3 \ {0}.
-constexpr int kKuhn[7][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}, {1, 1, 0},
-                             {1, 0, 1}, {0, 1, 1}, {1, 1, 1}};
 struct Grid : NodeGrid {
   bool OnFace(int x, int y, int z) const {
     return x == 0 || y == 0 || z == 0 || x == n[0] - 1 || y == n[1] - 1 || z == n[2] - 1;
@@ -252,22 +249,6 @@ uint64_t FillUnknown(const Grid& g, std::vector<uint8_t>* state, std::vector<flo
   return conflicted;
 }
 
-// The points inside the box [lo, hi], in their order (in parallel, by blocks).
-std::vector<Vec3> PointsInBox(std::span<const Vec3> points, const Vec3& lo, const Vec3& hi) {
-  constexpr size_t kBlock = 1 << 14;
-  std::vector<std::vector<Vec3>> blocks((points.size() + kBlock - 1) / kBlock);
-  tbb::parallel_for(size_t{0}, blocks.size(), [&](size_t b) {
-    for (size_t i = b * kBlock; i < std::min(points.size(), (b + 1) * kBlock); ++i) {
-      const Vec3& p = points[i];
-      if ((p.array() >= lo.array()).all() && (p.array() <= hi.array()).all())
-        blocks[b].push_back(p);
-    }
-  });
-  std::vector<Vec3> out;
-  for (const auto& b : blocks) out.insert(out.end(), b.begin(), b.end());
-  return out;
-}
-
 // The points along a Morton curve: neighbours in space are neighbours in memory for every
 // stage after this one (a scan's order interleaves stations: the band marking and the fits
 // waited on memory).
@@ -394,7 +375,7 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   const double reach = kernel + normal_r;
   const Vec3 plo = g.origin - Vec3::Constant(reach);
   const Vec3 phi = g.origin + g.h * Vec3(g.n[0] - 1, g.n[1] - 1, g.n[2] - 1) + Vec3::Constant(reach);
-  const std::vector<Vec3> pts = MortonOrdered(PointsInBox(scan_points, plo, phi));
+  const std::vector<Vec3> pts = MortonOrdered(spatial::PointsInBox(scan_points, plo, phi));
   out.points_in_box = pts.size();
   std::vector<Vec3> cad_n(pts.size(), Vec3::Zero());
   std::vector<float> cad_d(pts.size(), 0);
@@ -501,7 +482,7 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
       for (int x = 0; x < g.n[0]; ++x) {
         const int64_t i = g.Index(x, y, z);
         if (!(gv[i] < 0)) continue;
-        for (const auto& o : kKuhn) {
+        for (const auto& o : kKuhnEdges) {
           const int xx = x + o[0], yy = y + o[1], zz = z + o[2];
           if (xx >= g.n[0] || yy >= g.n[1] || zz >= g.n[2]) continue;
           const int64_t j = g.Index(xx, yy, zz);
@@ -571,7 +552,7 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
     // enclose such bubbles; damage opens onto the surface, and a scanner cannot see a void); or
     // a mean depth over the opening below 3 sigma (a few noisy points just past the threshold).
     if (shell.volume.max_depth_mm < in.min_depth_mm || shell.volume.area_mm2 < g.h * g.h ||
-        shell.volume.volume_mm3 < 3 * sigma * shell.volume.area_mm2) {
+        shell.volume.mean_depth_mm < 3 * sigma) {
       ++out.dropped_components;
       continue;
     }

@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <random>
 
+#include "spatial/crop.h"
 #include "support/shapes.h"
 
 namespace deltavol::spatial {
@@ -101,6 +102,24 @@ TEST(PointGrid, WithinOrNearestMatchesBruteForce) {
   }
   EXPECT_GT(within_cases, 100);
   EXPECT_GT(nearest_cases, 100);
+}
+
+// The points inside a box, inclusive, in their order, for 1 and 4 threads (blocks of 16384).
+TEST(PointsInBox, KeepsTheOrderAndTheBoundsWithAnyThreadCount) {
+  std::mt19937 rng(4);
+  std::uniform_real_distribution<double> u(-1, 1);
+  std::vector<Vec3> pts;
+  for (int i = 0; i < 50000; ++i) pts.emplace_back(u(rng), u(rng), u(rng));
+  pts.emplace_back(0.5, 0.5, 0.5);  // on the box's corner: kept
+  const Vec3 lo(-0.5, -0.2, -1), hi(0.5, 0.5, 0.5);
+  std::vector<Vec3> truth;
+  for (const Vec3& p : pts) {
+    if ((p.array() >= lo.array()).all() && (p.array() <= hi.array()).all()) truth.push_back(p);
+  }
+  for (int threads : {1, 4}) {
+    testing::WithThreads(threads, [&] { EXPECT_EQ(PointsInBox(pts, lo, hi), truth); });
+  }
+  EXPECT_EQ(truth.back(), Vec3(0.5, 0.5, 0.5));
 }
 
 }  // namespace
