@@ -436,6 +436,8 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     r.translation_stddev_mm = robust.translation_stddev_mm;
     r.rotation_stddev_deg = robust.rotation_stddev_deg;
     r.free_dofs = robust.free_dofs;
+    r.turn_searched = robust.turn_searched;
+    r.turn_deg = robust.turn_deg;
     if (robust.free_dofs > 0) {
       r.warnings.push_back("registration: " + std::to_string(robust.free_dofs) +
                            " pose direction(s) are not constrained by the surface (a symmetric "

@@ -161,6 +161,8 @@ struct PipelineResult {
   double translation_stddev_mm = 0;   // sensitivity of the fit (robust method)
   double rotation_stddev_deg = 0;
   int free_dofs = 0;
+  bool turn_searched = false;         // the free turn about an axis was searched (robust)
+  double turn_deg = 0;                // and turned by this much
   uint64_t damaged_points = 0;
   uint64_t excess_points = 0;
   uint64_t outside_alpha_boxes = 0;

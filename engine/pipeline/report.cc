@@ -120,6 +120,8 @@ std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
   w.Field("rotation_stddev_deg", r.rotation_stddev_deg);
   w.Field("free_dofs", static_cast<int64_t>(r.free_dofs));
   w.EndObject();
+  w.Field("turn_searched", r.turn_searched);
+  w.Field("turn_deg", r.turn_deg);
   w.EndObject();
   w.Key("segmentation");
   w.BeginObject();

@@ -55,6 +55,8 @@ void Visit(PipelineSettings& s, V& v) {
     v.Field("min_sigma_mm", r.min_sigma_mm);
     v.Field("inlier_distance_mm", r.inlier_distance_mm);
     v.Field("min_inlier_fraction", r.min_inlier_fraction);
+    v.Field("turn_step_deg", r.turn_step_deg);
+    v.Field("turn_points", r.turn_points);
   });
   v.Section("damage", [&] {
     v.Field("threshold_mm", s.damage.threshold_mm);

@@ -66,6 +66,9 @@ Status ValidateSettings(const PipelineSettings& s) {
   c.NonNegative(r.inlier_distance_mm, "robust_registration.inlier_distance_mm");
   c.Between(r.min_inlier_fraction, 0, 1, "robust_registration.min_inlier_fraction",
             "must be in [0, 1]");
+  c.Between(r.turn_step_deg, 0, 30, "robust_registration.turn_step_deg", "must be in [0, 30]");
+  c.Require(r.turn_points >= 6 && r.turn_points <= 10'000'000, "robust_registration.turn_points",
+            "must be in [6, 10000000]");
   const auto& d = s.damage;
   c.NonNegative(d.threshold_mm, "damage.threshold_mm");
   c.Require(d.low_fraction > 0 && d.low_fraction <= 1, "damage.low_fraction", "must be in (0, 1]");

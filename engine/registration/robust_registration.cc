@@ -7,6 +7,7 @@
 #include <Eigen/Eigenvalues>
 #include <Eigen/Geometry>
 #include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
 #include <tbb/parallel_reduce.h>
 #include <tbb/partitioner.h>
 
@@ -144,6 +145,111 @@ double InlierFraction(std::span<const Vec3> pts, const spatial::ClosestPointInde
   return pts.empty() ? 0 : static_cast<double>(n) / pts.size();
 }
 
+// The pose's eigen-directions in a space where rotations are scaled by the part's radius, so
+// both blocks are in mm: eigenvalues ascending, eigenvectors as columns (scaled coordinates).
+struct Directions {
+  Vec6 scale;  // rad, rad, rad, 1, 1, 1
+  Eigen::SelfAdjointEigenSolver<Mat6> es;
+  double top;
+};
+
+Directions ScaledDirections(const Mat6& H, double radius) {
+  Directions d;
+  const double rad = std::max(radius, 1e-9);
+  d.scale << rad, rad, rad, 1, 1, 1;
+  d.es.compute(d.scale.asDiagonal().inverse() * H * d.scale.asDiagonal().inverse());
+  d.top = std::max(d.es.eigenvalues().maxCoeff(), 1e-300);
+  return d;
+}
+
+// Directions weaker than 1/500 of the best-constrained one: the surface leaves them free.
+constexpr double kFreeRatio = 2e-3;
+
+// A part of revolution leaves the turn about its axis free to Gauss-Newton, but coarse facets
+// (flanges of CAD exports) still fix it: off by a fraction of a facet their points miss the mesh
+// by a few sigmas, the Tukey weights drop them as damage, and the fit stops in the wrong place.
+// When exactly one direction is free and it is a turn, try turns about that axis every
+// `step_deg` over the full circle and keep the one of least Tukey cost (ties keep the smallest
+// turn, so a truly symmetric part is left where it is).
+struct TurnSearch {
+  bool searched = false;
+  double turn_deg = 0;  // the turn chosen, in (-180, 180]
+  Transform T;
+};
+
+TurnSearch SearchFreeTurn(std::span<const Vec3> pts, const spatial::ClosestPointIndex& mesh,
+                          const Mat6& H, double radius, const Transform& T, double cutoff,
+                          double step_deg, size_t keep) {
+  const Directions d = ScaledDirections(H, radius);
+  int free = 0, k_free = 0;
+  for (int k = 0; k < 6; ++k) {
+    if (d.es.eigenvalues()[k] < kFreeRatio * d.top) ++free, k_free = k;
+  }
+  if (free != 1 || !(step_deg > 0)) return {false, 0, T};
+  const Vec6 x = d.scale.asDiagonal().inverse() * d.es.eigenvectors().col(k_free);
+  // A turn about some line moves the part's points by |w| x radius; a slide (an extrusion)
+  // moves them along w without turning. Only a turn has a circle to search.
+  const double slide = std::abs(x.head<3>().dot(x.tail<3>())) / std::max(x.head<3>().norm(), 1e-300);
+  if (!(x.head<3>().norm() * radius > slide)) return {false, 0, T};
+  const Vec3 w = x.head<3>().normalized();
+  // The twist (w, v) turns about the line through c = w x v / |w|^2 (its pitch is dropped).
+  const Vec3 c = x.head<3>().cross(x.tail<3>()) / x.head<3>().squaredNorm();
+  const int n = static_cast<int>(std::lround(180 / step_deg));
+  spatial::QuerySettings q;
+  q.max_distance = cutoff;
+  // Only points whose residual the turn changes can tell turns apart (a smooth body of
+  // revolution and faces across the axis cost the same at every turn): keep the `keep` most
+  // sensitive, |J v| at the current pose, in their original order.
+  std::vector<Vec3> probe;
+  {
+    const std::vector<Vec3> moved = TransformPoints(T, pts);
+    const auto hits = mesh.QueryBatch(moved, q);
+    const auto& normals = mesh.pseudo_normals().face;
+    std::vector<std::pair<double, size_t>> sens;
+    for (size_t i = 0; i < pts.size(); ++i) {
+      if (!hits[i].found()) continue;
+      const Vec3& nrm = normals[hits[i].face];
+      sens.emplace_back(-std::abs(moved[i].cross(nrm).dot(x.head<3>()) + nrm.dot(x.tail<3>())), i);
+    }
+    const size_t m = std::min(keep, sens.size());
+    std::nth_element(sens.begin(), sens.begin() + m, sens.end());
+    sens.resize(m);
+    std::sort(sens.begin(), sens.end(), [](const auto& a, const auto& b) { return a.second < b.second; });
+    for (const auto& [neg, i] : sens) probe.push_back(pts[i]);
+  }
+  auto score = [&](int k) {
+    Transform turn = Transform::Identity();
+    const Eigen::Matrix3d R = Eigen::AngleAxisd(k * step_deg * M_PI / 180, w).toRotationMatrix();
+    turn.topLeftCorner<3, 3>() = R;
+    turn.topRightCorner<3, 1>() = c - R * c;
+    const Transform candidate = turn * T;
+    // The fit's own objective, the Tukey cost sum rho(d) with the cut-off c: the best turn is
+    // the objective's minimum along the axis. Points beyond c (damage, outliers) cost c^2 / 6
+    // at every turn.
+    const auto hits = mesh.QueryBatch(TransformPoints(candidate, probe), q);
+    double cost = 0;
+    for (const auto& h : hits) {
+      const double u = h.found() ? std::min(h.distance() / cutoff, 1.0) : 1.0;
+      const double v = 1 - u * u;
+      cost += 1 - v * v * v;
+    }
+    return std::pair(cost, candidate);
+  };
+  // Turns 0, +1, -1, +2, ... steps (180 degrees once), scored in parallel, the first least wins.
+  std::vector<int> turns{0};
+  for (int k = 1; k <= n; ++k) {
+    turns.push_back(k);
+    if (k < n) turns.push_back(-k);
+  }
+  std::vector<std::pair<double, Transform>> scored(turns.size());
+  tbb::parallel_for(size_t{0}, turns.size(), [&](size_t i) { scored[i] = score(turns[i]); });
+  size_t best = 0;
+  for (size_t i = 1; i < scored.size(); ++i) {
+    if (scored[i].first < scored[best].first) best = i;
+  }
+  return {true, turns[best] * step_deg, scored[best].second};
+}
+
 struct Principal {
   Vec3 centroid;
   Eigen::Matrix3d axes;  // columns, descending variance, right-handed
@@ -221,6 +327,9 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
       !(s.min_sigma_mm > 0) || !(s.voxel_mm >= 0)) {
     return InvalidArgumentError("registration: iterations, tukey_c and min_sigma_mm must be > 0");
   }
+  if (!(s.turn_step_deg >= 0 && s.turn_step_deg <= 30)) {
+    return InvalidArgumentError("registration: turn_step_deg must be in [0, 30]");
+  }
   RobustResult out;
   const double diag = ComputeAabb(mesh.mesh().vertices).diagonal();
   const double start_sigma = std::max(0.02 * diag, s.min_sigma_mm);
@@ -267,6 +376,17 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
   FitState f = Refine(subset, mesh, s, T, has_initial || !s.global ? start_sigma : start_sigma * 0.25,
                       s.max_iterations, diag / 2, cancel);
   if (cancel && cancel->cancelled()) return CancelledError("registration cancelled");
+  // A free turn about an axis: search it over the full circle, then settle again.
+  const TurnSearch turn = SearchFreeTurn(subset, mesh, f.H, diag / 2, f.T, s.tukey_c * f.sigma,
+                                         s.turn_step_deg, s.turn_points);
+  out.turn_searched = turn.searched;
+  out.turn_deg = turn.turn_deg;
+  if (turn.turn_deg != 0) {
+    const int before = f.iterations;
+    f = Refine(subset, mesh, s, turn.T, f.sigma, s.max_iterations, diag / 2, cancel);
+    f.iterations += before;
+    if (cancel && cancel->cancelled()) return CancelledError("registration cancelled");
+  }
   const FitState last = Refine(scan, mesh, s, f.T, f.sigma, s.final_iterations, diag / 2, cancel);
   out.fit.T_mesh_scan = last.T;
   out.fit.iterations = f.iterations + last.iterations;
@@ -294,20 +414,16 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
   }
   // Sensitivity: rotation rows scaled by the part radius so both blocks are in mm.
   {
-    const double rad = std::max(diag / 2, 1e-9);
-    Vec6 scale;
-    scale << rad, rad, rad, 1, 1, 1;
-    const Mat6 Hs = scale.asDiagonal().inverse() * last.H * scale.asDiagonal().inverse();
-    Eigen::SelfAdjointEigenSolver<Mat6> es(Hs);
-    const double top = std::max(es.eigenvalues().maxCoeff(), 1e-300);
+    const Directions d = ScaledDirections(last.H, diag / 2);
+    const Vec6& scale = d.scale;
     Mat6 cov = Mat6::Zero();
     for (int k = 0; k < 6; ++k) {
-      const double ev = es.eigenvalues()[k];
-      if (ev < 2e-3 * top) {  // weaker than 1/500 of the best-constrained direction
+      const double ev = d.es.eigenvalues()[k];
+      if (ev < kFreeRatio * d.top) {  // weaker than 1/500 of the best-constrained direction
         ++out.free_dofs;
         continue;
       }
-      cov += (last.sigma * last.sigma / ev) * es.eigenvectors().col(k) * es.eigenvectors().col(k).transpose();
+      cov += (last.sigma * last.sigma / ev) * d.es.eigenvectors().col(k) * d.es.eigenvectors().col(k).transpose();
     }
     cov = scale.asDiagonal().inverse() * cov * scale.asDiagonal().inverse();
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> et(cov.bottomRightCorner<3, 3>());

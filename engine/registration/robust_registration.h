@@ -8,6 +8,9 @@
 //      the damaged area and remaining outliers do not pull the fit. The 6x6 normal equations are
 //      accumulated with tbb::parallel_deterministic_reduce. A strided subset of the scan is used
 //      until convergence, then all points for the last iterations;
+//   2b. a part of revolution whose turn about its axis is the one free direction: turns over the
+//      full circle every `turn_step_deg`, scored by the points within the Tukey cut-off, settled
+//      again from the best (coarse facets fix the turn, but too weakly for Gauss-Newton);
 //   3. a check: if fewer than `min_inlier_fraction` of the points lie within the inlier distance
 //      of the mesh, the scan does not show this part: FAILED_PRECONDITION, never a delta volume.
 // Frames: T_mesh_scan maps scan points into the mesh frame (mm).
@@ -35,6 +38,8 @@ struct RobustSettings {
   double min_sigma_mm = 0.005;   // floor of the robust scale
   double inlier_distance_mm = 0; // 0 = max(3 x robust sigma, 0.05 mm)
   double min_inlier_fraction = 0.6;
+  double turn_step_deg = 0.5;    // step of the free-turn search (2b), 0 = off; [0, 30]
+  size_t turn_points = 1000;     // the points most sensitive to the turn that score it
 };
 
 struct RobustResult {
@@ -51,6 +56,8 @@ struct RobustResult {
   double translation_stddev_mm = 0;
   double rotation_stddev_deg = 0;
   int free_dofs = 0;
+  bool turn_searched = false;  // step 2b ran (one free direction, a turn)
+  double turn_deg = 0;         // the turn it applied about the free axis, (-180, 180]
 };
 
 // `has_initial`: use `initial` and skip the global search.

@@ -77,6 +77,8 @@ StatusOr<pipeline::PipelineSettings> SettingsFromProto(const v1::PipelineSetting
   In(r.has_min_sigma_mm(), r.min_sigma_mm(), &er.min_sigma_mm);
   In(r.has_inlier_distance_mm(), r.inlier_distance_mm(), &er.inlier_distance_mm);
   In(r.has_min_inlier_fraction(), r.min_inlier_fraction(), &er.min_inlier_fraction);
+  In(r.has_turn_step_deg(), r.turn_step_deg(), &er.turn_step_deg);
+  In(r.has_turn_points(), r.turn_points(), &er.turn_points);
 
   const auto& d = p.damage();
   In(d.has_threshold_mm(), d.threshold_mm(), &s.damage.threshold_mm);
@@ -195,6 +197,8 @@ v1::PipelineSettings SettingsToProto(const pipeline::PipelineSettings& s) {
   r->set_min_sigma_mm(er.min_sigma_mm);
   r->set_inlier_distance_mm(er.inlier_distance_mm);
   r->set_min_inlier_fraction(er.min_inlier_fraction);
+  r->set_turn_step_deg(er.turn_step_deg);
+  r->set_turn_points(er.turn_points);
 
   auto* d = p.mutable_damage();
   d->set_threshold_mm(s.damage.threshold_mm);

@@ -156,6 +156,52 @@ TEST(RobustRegistration, SensitivityCountsTheDirectionsASymmetricPartLeavesFree)
   }
 }
 
+// A part of revolution whose flange is coarsely and irregularly faceted (as CAD exports turn
+// out): only the flange's facets fix the rotation about the axis, their mismatch is a few noise
+// sigmas, and a robust fit that starts a few degrees off treats the flange as damage and stops
+// there. The pose must come out right, from a given pose and from the global search.
+TEST(RobustRegistration, FacetsOfAFlangeFixTheTurnAboutTheAxis) {
+  TriangleMesh flange = testing::Cylinder(18, 3, 36, 1);
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> jitter(-0.3, 0.3);
+  for (int s = 0; s < 36; ++s) {
+    const double a = 2 * M_PI * (s + jitter(rng)) / 36;
+    for (int ring = 0; ring < 2; ++ring) {
+      Vec3& v = flange.vertices[ring * 36 + s];
+      v = Vec3(18 * std::cos(a), 18 * std::sin(a), v.z());
+    }
+  }
+  for (Vec3& v : flange.vertices) v.z() += 30;
+  const TriangleMesh part = testing::Merge(testing::Cylinder(10, 30, 256, 8), flange);
+  auto index = std::move(spatial::ClosestPointIndex::Build(part)).value();
+  std::normal_distribution<double> noise(0, 0.02);
+  std::vector<Vec3> cad = preprocess::SampleSurface(part, 40000, 6);
+  for (Vec3& p : cad) p += Vec3(noise(rng), noise(rng), noise(rng));
+  for (double turn_deg : {4.0, 10.0, -17.0}) {
+    Transform scan_from_cad = Transform::Identity();
+    scan_from_cad.topLeftCorner<3, 3>() =
+        Eigen::AngleAxisd(turn_deg * M_PI / 180, Vec3(0, 0, 1)).toRotationMatrix();
+    scan_from_cad.topRightCorner<3, 1>() = Vec3(0.3, -0.2, 0.1);
+    const auto scan = registration::TransformPoints(scan_from_cad, cad);
+    for (bool given : {true, false}) {
+      auto r = registration::RegisterRobust(scan, *index, {}, given);
+      ASSERT_TRUE(r.ok()) << r.status().ToString();
+      EXPECT_TRUE(r->turn_searched);
+      // The flange's rim moves by 18 mm x the turn error: within 0.03 mm is 0.1 degrees (the
+      // wrong facet is 10 degrees off).
+      EXPECT_LT(MeanDisplacement(r->fit.T_mesh_scan * scan_from_cad, Transform::Identity(),
+                                 flange.vertices), 0.03)
+          << "turn " << turn_deg << (given ? " from the given pose" : " from the global search");
+      if (turn_deg < 0) {  // the turns are scored in parallel: the same pose with 1 thread
+        registration::RobustResult one;
+        testing::WithThreads(1, [&] { one = *registration::RegisterRobust(scan, *index, {}, given); });
+        EXPECT_EQ(one.fit.T_mesh_scan, r->fit.T_mesh_scan);
+        EXPECT_EQ(one.turn_deg, r->turn_deg);
+      }
+    }
+  }
+}
+
 INSTANTIATE_TEST_SUITE_P(Parts, AnyPose,
                          ::testing::Values(synth::Part::kSphere, synth::Part::kBox),
                          [](const auto& info) { return std::string(synth::PartName(info.param)); });
