@@ -1,9 +1,15 @@
 #include "offset/least_squares_offset.h"
 
+#include <algorithm>
 #include <array>
+#include <functional>
 
 #include <Eigen/Sparse>
 #include <Eigen/SparseCholesky>
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_reduce.h>
+#include <tbb/partitioner.h>
 
 #include "mesh/normals.h"
 #include "mesh/topology.h"
@@ -95,6 +101,46 @@ std::vector<double> MembraneWeights(const TriangleMesh& m, const mesh::MeshTopol
   return w;
 }
 
+// The normal matrix's pattern (the edge graph's over the unknowns, whichever points take part)
+// and where each element's and each edge's terms go in its values, so that a solve adds every
+// point's 3 x 3 block in place (per element first, in parallel) instead of sorting 9 triplets
+// per point: the matrix costs O(points + elements), not a sort of 9 x points.
+struct NormalPattern {
+  Eigen::SparseMatrix<double> A;                 // compressed, values zero
+  std::vector<std::array<int64_t, 9>> face_slot;  // (i, k) -> value index, -1: a boundary node
+  std::vector<std::array<int64_t, 4>> edge_slot;  // (u,u) (v,v) (u,v) (v,u), -1 where boundary
+
+  NormalPattern(const TriangleMesh& m, const mesh::MeshTopology& topo,
+                const std::vector<int32_t>& unknown, int32_t n) {
+    std::vector<Eigen::Triplet<double>> t;
+    for (int32_t u = 0; u < n; ++u) t.emplace_back(u, u, 0.0);
+    for (const auto& e : topo.edges) {
+      const int32_t u = unknown[e[0]], v = unknown[e[1]];
+      if (u >= 0 && v >= 0) t.emplace_back(u, v, 0.0), t.emplace_back(v, u, 0.0);
+    }
+    A.resize(n, n);
+    A.setFromTriplets(t.begin(), t.end());
+    A.makeCompressed();
+    auto slot = [&](int32_t r, int32_t c) -> int64_t {
+      if (r < 0 || c < 0) return -1;
+      const int* begin = A.innerIndexPtr() + A.outerIndexPtr()[c];
+      const int* end = A.innerIndexPtr() + A.outerIndexPtr()[c + 1];
+      return std::lower_bound(begin, end, r) - A.innerIndexPtr();
+    };
+    face_slot.resize(m.faces.size());
+    for (size_t f = 0; f < m.faces.size(); ++f) {
+      for (int i = 0; i < 3; ++i) {
+        for (int k = 0; k < 3; ++k) face_slot[f][3 * i + k] = slot(unknown[m.faces[f][i]], unknown[m.faces[f][k]]);
+      }
+    }
+    edge_slot.resize(topo.edges.size());
+    for (size_t e = 0; e < topo.edges.size(); ++e) {
+      const int32_t u = unknown[topo.edges[e][0]], v = unknown[topo.edges[e][1]];
+      edge_slot[e] = {slot(u, u), slot(v, v), slot(u, v), slot(v, u)};
+    }
+  }
+};
+
 // The least-squares system: points (footprints, node weights) and the membrane.
 struct Fit {
   const TriangleMesh& m;
@@ -105,6 +151,7 @@ struct Fit {
   int32_t n;                               // unknowns
   double lambda;                           // membrane weight
   const std::vector<double>& edge_weight;  // per topo edge (MembraneWeights)
+  const NormalPattern& pattern;
 
   // The model height of point j above M_segmented: sum_k a_k o_k (boundary offsets 0).
   double Height(const Eigen::VectorXd& o, size_t j) const {
@@ -118,12 +165,17 @@ struct Fit {
 
   // sum_j (min(0, height_j) - d_j)^2 + lambda sum_edges (o_u - o_v)^2.
   double OneSidedObjective(const Eigen::VectorXd& o) const {
-    double e = 0;
-    for (size_t j = 0; j < feet.size(); ++j) {
-      if (feet[j].face < 0) continue;
-      const double r = std::min(0.0, Height(o, j)) - feet[j].height;
-      e += r * r;
-    }
+    double e = tbb::parallel_deterministic_reduce(
+        tbb::blocked_range<size_t>(0, feet.size(), 4096), 0.0,
+        [&](const tbb::blocked_range<size_t>& r, double acc) {
+          for (size_t j = r.begin(); j < r.end(); ++j) {
+            if (feet[j].face < 0) continue;
+            const double d = std::min(0.0, Height(o, j)) - feet[j].height;
+            acc += d * d;
+          }
+          return acc;
+        },
+        std::plus<double>(), tbb::simple_partitioner());
     for (size_t k = 0; k < topo.edges.size(); ++k) {
       const int32_t u = unknown[topo.edges[k][0]], v = unknown[topo.edges[k][1]];
       const double d = (u >= 0 ? o[u] : 0.0) - (v >= 0 ? o[v] : 0.0);
@@ -132,40 +184,9 @@ struct Fit {
     return e;
   }
 
-  // Normal matrix of the points with active[j] plus the membrane; its pattern is the edge
-  // graph's whichever points take part, so one symbolic analysis serves every solve.
+  // Normal matrix of the points with active[j] plus the membrane (NormalSystem).
   Eigen::SparseMatrix<double> NormalMatrix(const std::vector<uint8_t>& active,
-                                           Eigen::VectorXd* rhs = nullptr) const {
-    std::vector<Eigen::Triplet<double>> t;
-    if (rhs) *rhs = Eigen::VectorXd::Zero(n);
-    for (size_t j = 0; j < feet.size(); ++j) {
-      if (!active[j]) continue;
-      const Tri& f = m.faces[feet[j].face];
-      for (int i = 0; i < 3; ++i) {
-        const int32_t ui = unknown[f[i]];
-        if (ui < 0) continue;
-        if (rhs) (*rhs)[ui] += weights[j][i] * feet[j].height;
-        for (int k = 0; k < 3; ++k) {
-          const int32_t uk = unknown[f[k]];
-          if (uk >= 0) t.emplace_back(ui, uk, weights[j][i] * weights[j][k]);
-        }
-      }
-    }
-    for (size_t k = 0; k < topo.edges.size(); ++k) {
-      const int32_t u = unknown[topo.edges[k][0]], v = unknown[topo.edges[k][1]];
-      const double w = lambda * edge_weight[k];
-      // w (o_u - o_v)^2 with o = 0 on the boundary.
-      if (u >= 0) t.emplace_back(u, u, w);
-      if (v >= 0) t.emplace_back(v, v, w);
-      if (u >= 0 && v >= 0) {
-        t.emplace_back(u, v, -w);
-        t.emplace_back(v, u, -w);
-      }
-    }
-    Eigen::SparseMatrix<double> A(n, n);
-    A.setFromTriplets(t.begin(), t.end());
-    return A;
-  }
+                                           Eigen::VectorXd* rhs = nullptr) const;
 
   // Least-squares offsets over the active points (Eigen sparse Cholesky, pattern analysed).
   StatusOr<Eigen::VectorXd> Solve(
@@ -184,6 +205,64 @@ struct Fit {
   }
 };
 
+
+Eigen::SparseMatrix<double> Fit::NormalMatrix(const std::vector<uint8_t>& active,
+                                              Eigen::VectorXd* rhs) const {
+  // Per element: the sum over its active points of a a^T and of a d (points in index order
+  // within an element, elements in parallel: the same sums on any thread count).
+  const size_t nf = m.faces.size();
+  std::vector<uint32_t> first(nf + 1, 0), order;
+  for (size_t j = 0; j < feet.size(); ++j) {
+    if (active[j]) ++first[feet[j].face + 1];
+  }
+  for (size_t f = 0; f < nf; ++f) first[f + 1] += first[f];
+  order.resize(first[nf]);
+  {
+    std::vector<uint32_t> fill(first.begin(), first.end() - 1);
+    for (size_t j = 0; j < feet.size(); ++j) {
+      if (active[j]) order[fill[feet[j].face]++] = static_cast<uint32_t>(j);
+    }
+  }
+  std::vector<std::array<double, 12>> block(nf);  // 9 of a a^T, 3 of a d
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, nf, 256), [&](const auto& r) {
+    for (size_t f = r.begin(); f < r.end(); ++f) {
+      std::array<double, 12> b{};
+      for (uint32_t q = first[f]; q < first[f + 1]; ++q) {
+        const uint32_t j = order[q];
+        const auto& a = weights[j];
+        for (int i = 0; i < 3; ++i) {
+          for (int k = 0; k < 3; ++k) b[3 * i + k] += a[i] * a[k];
+          b[9 + i] += a[i] * feet[j].height;
+        }
+      }
+      block[f] = b;
+    }
+  });
+  Eigen::SparseMatrix<double> A = pattern.A;
+  double* value = A.valuePtr();
+  if (rhs) *rhs = Eigen::VectorXd::Zero(n);
+  for (size_t f = 0; f < nf; ++f) {
+    if (first[f] == first[f + 1]) continue;
+    for (int q = 0; q < 9; ++q) {
+      if (pattern.face_slot[f][q] >= 0) value[pattern.face_slot[f][q]] += block[f][q];
+    }
+    if (rhs) {
+      for (int i = 0; i < 3; ++i) {
+        const int32_t ui = unknown[m.faces[f][i]];
+        if (ui >= 0) (*rhs)[ui] += block[f][9 + i];
+      }
+    }
+  }
+  // The membrane: w (o_u - o_v)^2 with o = 0 on the boundary.
+  for (size_t k = 0; k < topo.edges.size(); ++k) {
+    const double w = lambda * edge_weight[k];
+    const auto& sl = pattern.edge_slot[k];
+    if (sl[0] >= 0) value[sl[0]] += w;
+    if (sl[1] >= 0) value[sl[1]] += w;
+    if (sl[2] >= 0) value[sl[2]] -= w, value[sl[3]] -= w;
+  }
+  return A;
+}
 }  // namespace
 
 std::optional<Vec3> CommonOffsetDirection(const TriangleMesh& m, double sharp_edge_deg) {
@@ -258,7 +337,8 @@ StatusOr<OffsetResult> LeastSquaresOffset(const mesh::Submesh& segment,
   }
   const double lambda = s.smoothness * std::max(1.0, static_cast<double>(used) / n);
   const std::vector<double> edge_weight = MembraneWeights(m, topo);
-  const Fit fit{m, feet, weights, unknown, topo, n, lambda, edge_weight};
+  const NormalPattern pattern(m, topo, unknown, n);
+  const Fit fit{m, feet, weights, unknown, topo, n, lambda, edge_weight, pattern};
   Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>> solver;
   solver.analyzePattern(fit.NormalMatrix(std::vector<uint8_t>(feet.size(), 0)));
 
@@ -272,13 +352,18 @@ StatusOr<OffsetResult> LeastSquaresOffset(const mesh::Submesh& segment,
   auto one_sided = [&]() -> Status {
     double objective = fit.OneSidedObjective(o);
     for (int k = 0; k < kMaxOneSidedSteps; ++k, ++steps) {
-      size_t changed = 0;
-      for (size_t j = 0; j < feet.size(); ++j) {
-        if (feet[j].face < 0) continue;
-        const uint8_t below = fit.Height(o, j) < 0;
-        changed += below != active[j];
-        active[j] = below;
-      }
+      const size_t changed = tbb::parallel_reduce(
+          tbb::blocked_range<size_t>(0, feet.size(), 4096), size_t{0},
+          [&](const tbb::blocked_range<size_t>& r, size_t acc) {
+            for (size_t j = r.begin(); j < r.end(); ++j) {
+              if (feet[j].face < 0) continue;
+              const uint8_t below = fit.Height(o, j) < 0;
+              acc += below != active[j];
+              active[j] = below;
+            }
+            return acc;
+          },
+          std::plus<size_t>());
       settled = changed == 0;
       if (settled) return OkStatus();
       DELTAVOL_ASSIGN_OR_RETURN(const Eigen::VectorXd target, fit.Solve(active, &solver));

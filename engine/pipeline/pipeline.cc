@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <exception>
 #include <new>
+#include <optional>
 
 #include <tbb/task_arena.h>
 
@@ -18,6 +19,7 @@
 #include "preprocess/outlier_removal.h"
 #include "spatial/closest_point_index.h"
 #include "spatial/crop.h"
+#include "spatial/point_grid.h"
 
 namespace deltavol::pipeline {
 namespace {
@@ -35,6 +37,33 @@ class StageTimer {
 
  private:
   PipelineResult* r_;
+  Clock::time_point t0_;
+};
+
+// Adds `seconds` to the sub-stage `name` (PipelineResult::substage_timings_s).
+void AddSubstage(PipelineResult* r, const std::string& name, double seconds) {
+  for (auto& [n, t] : r->substage_timings_s) {
+    if (n == name) {
+      t += seconds;
+      return;
+    }
+  }
+  r->substage_timings_s.emplace_back(name, seconds);
+}
+
+// The seconds from construction to destruction, added to a sub-stage.
+class SubstageTimer {
+ public:
+  SubstageTimer(PipelineResult* r, const char* name) : r_(r), name_(name), t0_(Clock::now()) {}
+  ~SubstageTimer() {
+    AddSubstage(r_, name_, std::chrono::duration<double>(Clock::now() - t0_).count());
+  }
+  SubstageTimer(const SubstageTimer&) = delete;
+  SubstageTimer& operator=(const SubstageTimer&) = delete;
+
+ private:
+  PipelineResult* r_;
+  const char* name_;
   Clock::time_point t0_;
 };
 
@@ -86,8 +115,9 @@ struct Fitted {
 };
 
 // The output check of a shell that will be reported (self-intersections through the BVH).
-void CheckShell(const PipelineSettings& s, Fitted* f) {
+void CheckShell(const PipelineSettings& s, Fitted* f, PipelineResult* r) {
   if (s.volume.check_self_intersections && !f->checked) {
+    SubstageTimer t(r, "shell_check");
     f->dv.self_intersections = volume::CountSelfIntersections(f->dv.shell);
   }
   f->checked = true;
@@ -176,8 +206,8 @@ void AddRegion(RegionResult rr, bool excess, bool whole_component, PipelineResul
 
 // The region as its offset fit built it, its shell checked.
 RegionResult FromOffset(const PipelineSettings& s, Candidate* c, std::string reason, double misfit,
-                        double steep) {
-  CheckShell(s, &c->fitted);
+                        double steep, PipelineResult* r) {
+  CheckShell(s, &c->fitted, r);
   RegionResult rr;
   rr.points = c->points;
   rr.damaged_points = c->damaged;
@@ -214,6 +244,46 @@ double LocalSpacing(std::span<const Vec3> points, const Aabb& box) {
   return near.size() < 50 ? 0.0 : preprocess::MedianAreaSpacing(near);
 }
 
+// The box of a region's damage: the clusters of its points below the low threshold (points at
+// most `link` apart) that hold at least `min_deep` points below the high one (hysteresis on the
+// points, with the segmentation's minimum region size). Noise dips below the thresholds a point
+// at a time, far apart, so over a segment of long CAD triangles it no longer stretches the box
+// to the whole segment (and the scan construction's grid with it). `deep[i]`: low[i] is below
+// the high threshold. All low points when no cluster qualifies.
+// The link of DamageBox in median nearest-neighbour spacings: wide enough for the sparse points
+// of a steep wall seen at a grazing angle, far below the ~40 spacings between noise dips (one
+// point in ~400 below 3 sigma).
+constexpr double kDamageLink = 10;
+
+StatusOr<Aabb> DamageBox(std::span<const Vec3> low, std::span<const uint8_t> deep, double link,
+                         uint64_t min_deep) {
+  Aabb box, all;
+  for (const Vec3& p : low) all.Extend(p);
+  if (low.empty() || !(link > 0)) return all;
+  DELTAVOL_ASSIGN_OR_RETURN(auto grid, spatial::PointGrid::Build(low, link));
+  std::vector<uint8_t> reached(low.size(), 0);
+  std::vector<uint32_t> stack, cluster;
+  for (size_t seed = 0; seed < low.size(); ++seed) {
+    if (reached[seed] || !deep[seed]) continue;
+    reached[seed] = 1;
+    stack.assign(1, static_cast<uint32_t>(seed));
+    cluster.clear();
+    uint64_t deep_points = 0;
+    while (!stack.empty()) {
+      const uint32_t i = stack.back();
+      stack.pop_back();
+      cluster.push_back(i);
+      deep_points += deep[i];
+      grid.ForEachWithin(low[i], link, [&](uint32_t j, double) {
+        if (!reached[j]) reached[j] = 1, stack.push_back(j);
+      });
+    }
+    if (deep_points < min_deep) continue;
+    for (uint32_t i : cluster) box.Extend(low[i]);
+  }
+  return box.empty() ? all : box;
+}
+
 // Chooses each candidate's construction (PipelineSettings::Construction), builds the regions
 // taken from the scan (one grid per group of overlapping ones) and adds every region to `r` in
 // the order of the candidates.
@@ -234,7 +304,7 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
       continue;
     }
     if (cancel && cancel->cancelled()) return CancelledError("job cancelled");
-    CheckShell(s, &c.fitted);
+    CheckShell(s, &c.fitted, r);
     misfit[i] = Misfit(c.fitted.dv.shell, c.deep, s.construction.misfit_sigmas * seg.noise_sigma_mm);
     steep[i] = SteepShare(c.fitted, s.construction.wall_deg, seg.high_threshold_mm);
     if (s.construction.mode == Mode::kScan) {
@@ -284,7 +354,7 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
   }
   for (size_t i = 0; i < n; ++i) {
     if (!scan[i]) {
-      AddRegion(FromOffset(s, &cands[i], reason[i], misfit[i], steep[i]), excess,
+      AddRegion(FromOffset(s, &cands[i], reason[i], misfit[i], steep[i], r), excess,
                 CoversWholeComponent(cands[i]), r);
       continue;
     }
@@ -309,7 +379,15 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
     auto built = in.box.empty() || seeds.empty()
                      ? StatusOr<volume::ScanShellResult>(
                            FailedPreconditionError("scan construction: no damaged point"))
-                     : volume::BuildScanShells(index, registered, in, s.scan, cancel);
+                     : [&] {
+                         SubstageTimer t(r, "scan_shell");
+                         return volume::BuildScanShells(index, registered, in, s.scan, cancel);
+                       }();
+    if (built.ok()) {
+      for (const auto& [part, seconds] : built->timings_s) {
+        AddSubstage(r, "scan_shell." + part, seconds);
+      }
+    }
     if (!built.ok() && (built.status().code() == StatusCode::kCancelled ||
                         s.construction.mode == Mode::kScan)) {
       return Status(built.status().code(), "region " + std::to_string(r->regions.size()) +
@@ -336,7 +414,7 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
           warned = true;
         }
         AddRegion(FromOffset(s, &cands[j], reason[j] + "; scan construction failed: " + why,
-                             misfit[j], steep[j]),
+                             misfit[j], steep[j], r),
                   excess, CoversWholeComponent(cands[j]), r);
       }
       continue;
@@ -436,6 +514,9 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     r.translation_stddev_mm = robust.translation_stddev_mm;
     r.rotation_stddev_deg = robust.rotation_stddev_deg;
     r.free_dofs = robust.free_dofs;
+    for (const auto& [part, seconds] : robust.timings_s) {
+      AddSubstage(&r, "registration." + part, seconds);
+    }
     r.turn_searched = robust.turn_searched;
     r.turn_deg = robust.turn_deg;
     if (robust.free_dofs > 0) {
@@ -492,6 +573,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
       for (Tri& f : sub.mesh.faces) std::swap(f[1], f[2]);
       for (Vec3& n : sub_normals) n = -n;
     }
+    std::optional<SubstageTimer> timer_fit(std::in_place, &r, "offset.fit");
     offset::OffsetResult off;
     if (s.offset.method == offset::OffsetSettings::Method::kPaper) {
       DELTAVOL_ASSIGN_OR_RETURN(off, offset::OffsetSegment(sub, sub_normals, pts, s.offset, cancel));
@@ -508,6 +590,8 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     offset::DropInsignificantNodes(sub.mesh, seg.noise_sigma_mm, s.offset.significance_sigmas,
                                    &off);
     offset::DropShallowPatches(sub.mesh, seg.high_threshold_mm, &off);
+    timer_fit.reset();
+    SubstageTimer timer_shell(&r, "offset.shell");
     volume::VolumeSettings vs = s.volume;
     vs.check_self_intersections = false;  // only for the regions kept, below
     volume::DeltaVolume dv = volume::BuildDeltaVolume(sub, off, vs);
@@ -516,6 +600,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
   // Regions kept after their offset fit; the construction is chosen once all are known
   // (FinishRegions), so that regions built from the scan can share a grid.
   std::vector<Candidate> candidates, excess_candidates;
+  double spacing = r.median_spacing_mm;  // (0 until needed when outlier removal gave none)
   auto record = [&](Fitted fitted, uint64_t damaged, const std::vector<Vec3>& pts) -> Status {
     if (fitted.dv.max_depth_mm < seg.high_threshold_mm) {
       // The fitted damaged surface never gets below the high threshold: noise, not damage.
@@ -528,10 +613,17 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     c.points = pts.size();
     if (!excess) {
       const std::vector<spatial::ClosestPoint> at = index->QueryBatch(pts);
+      std::vector<Vec3> low;
+      std::vector<uint8_t> deep;
       for (size_t i = 0; i < pts.size(); ++i) {
-        if (at[i].signed_distance < -seg.low_threshold_mm) c.box.Extend(pts[i]);
-        if (at[i].signed_distance < -seg.high_threshold_mm) c.deep.push_back(pts[i]);
+        if (!(at[i].signed_distance < -seg.low_threshold_mm)) continue;
+        low.push_back(pts[i]);
+        deep.push_back(at[i].signed_distance < -seg.high_threshold_mm);
+        if (deep.back()) c.deep.push_back(pts[i]);
       }
+      if (spacing <= 0) spacing = preprocess::MedianSpacing(registered);
+      DELTAVOL_ASSIGN_OR_RETURN(
+          c.box, DamageBox(low, deep, kDamageLink * spacing, std::max<uint64_t>(1, s.damage.min_region_points)));
     }
     c.fitted = std::move(fitted);
     (excess ? excess_candidates : candidates).push_back(std::move(c));
@@ -543,7 +635,6 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     return record(std::move(f), damaged, pts);
   };
   const std::vector<Vec3> normals = mesh::VertexNormals(mesh, index->topology());
-  double spacing = r.median_spacing_mm;
   std::vector<std::array<Vec3, 3>> corner_normals;  // of `mesh`, computed when first needed
   auto process = [&](const segmentation::SegmentationResult& found) -> Status {
   for (size_t k = 0; k < found.regions.size(); ++k) {
@@ -601,6 +692,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
       }
       unrefined = std::move(f);
     }
+    std::optional<SubstageTimer> timer_refine(std::in_place, &r, "offset.refine");
     DELTAVOL_ASSIGN_OR_RETURN(TriangleMesh fine,
                               RefineToHoldPoints(sub.mesh, h, s.refine.max_triangles));
     DELTAVOL_ASSIGN_OR_RETURN(auto fine_index, spatial::ClosestPointIndex::Build(std::move(fine)));
@@ -625,6 +717,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
       for (int c = 0; c < 3; ++c) n += at[v].bary[c] * corner_normals[at[v].face][c];
       if (n.squaredNorm() > 0) fine_normals[v] = n.normalized();
     }
+    timer_refine.reset();
     struct FineRegion {
       Fitted fitted;
       uint64_t damaged;
@@ -639,7 +732,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
       for (size_t i = 0; i < fpts.size(); ++i) fpts[i] = pts[freg.points[i]];
       DELTAVOL_ASSIGN_OR_RETURN(Fitted f, fit(fsub, fn, fpts));
       if (unrefined && f.dv.max_depth_mm >= seg.high_threshold_mm) {
-        CheckShell(s, &f);
+        CheckShell(s, &f, &r);
         all_valid = all_valid && f.dv.valid();
       }
       fits.push_back({std::move(f), freg.damaged_points, std::move(fpts)});

@@ -177,6 +177,11 @@ struct PipelineResult {
   std::vector<RegionResult> excess_regions;
   double total_excess_volume_mm3 = 0;
   std::vector<std::pair<std::string, double>> timings_s;  // stage name, seconds, in order
+  // Parts of the stages, summed over regions, in first-seen order: registration.global /
+  // .turn_search / .fine / .final, offset.refine (refining coarse segments and segmenting again),
+  // offset.fit, offset.shell (closing the fitted surface), shell_check (self-intersections),
+  // scan_shell and its parts scan_shell.<part> (volume/scan_shell.h).
+  std::vector<std::pair<std::string, double>> substage_timings_s;
   std::vector<std::string> warnings;
 };
 

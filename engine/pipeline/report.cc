@@ -159,6 +159,10 @@ std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
   }
   w.Field("total", total);
   w.EndObject();
+  w.Key("substages_s");
+  w.BeginObject();
+  for (const auto& [part, t] : r.substage_timings_s) w.Field(part, t);
+  w.EndObject();
   w.Key("warnings");
   w.BeginArray();
   for (const std::string& m : c.input_warnings) w.String(m);

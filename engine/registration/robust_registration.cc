@@ -1,6 +1,7 @@
 #include "registration/robust_registration.h"
 
 #include <algorithm>
+#include <chrono>
 #include <cmath>
 
 #include <Eigen/Cholesky>
@@ -331,6 +332,12 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
     return InvalidArgumentError("registration: turn_step_deg must be in [0, 30]");
   }
   RobustResult out;
+  auto t0 = std::chrono::steady_clock::now();
+  auto lap = [&](const char* part) {
+    const auto now = std::chrono::steady_clock::now();
+    out.timings_s.emplace_back(part, std::chrono::duration<double>(now - t0).count());
+    t0 = now;
+  };
   const double diag = ComputeAabb(mesh.mesh().vertices).diagonal();
   const double start_sigma = std::max(0.02 * diag, s.min_sigma_mm);
   Transform T = initial;
@@ -363,6 +370,7 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
     out.hypothesis = best;
     out.hypothesis_score = scored[best].first;
     T = scored[best].second;
+    lap("global");
   }
 
   // Fine: a subset (voxel centroids or a strided sample) until converged, then every point.
@@ -376,6 +384,7 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
   FitState f = Refine(subset, mesh, s, T, has_initial || !s.global ? start_sigma : start_sigma * 0.25,
                       s.max_iterations, diag / 2, cancel);
   if (cancel && cancel->cancelled()) return CancelledError("registration cancelled");
+  lap("fine");
   // A free turn about an axis: search it over the full circle, then settle again.
   const TurnSearch turn = SearchFreeTurn(subset, mesh, f.H, diag / 2, f.T, s.tukey_c * f.sigma,
                                          s.turn_step_deg, s.turn_points);
@@ -387,6 +396,7 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
     f.iterations += before;
     if (cancel && cancel->cancelled()) return CancelledError("registration cancelled");
   }
+  if (turn.searched) lap("turn_search");
   const FitState last = Refine(scan, mesh, s, f.T, f.sigma, s.final_iterations, diag / 2, cancel);
   out.fit.T_mesh_scan = last.T;
   out.fit.iterations = f.iterations + last.iterations;
@@ -431,6 +441,7 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
     out.translation_stddev_mm = std::sqrt(std::max(0.0, et.eigenvalues().maxCoeff()));
     out.rotation_stddev_deg = std::sqrt(std::max(0.0, er.eigenvalues().maxCoeff())) * 180 / M_PI;
   }
+  lap("final");
   return out;
 }
 

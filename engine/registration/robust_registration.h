@@ -17,6 +17,9 @@
 #pragma once
 
 #include <span>
+#include <string>
+#include <utility>
+#include <vector>
 
 #include "common/cancel.h"
 #include "common/status.h"
@@ -58,6 +61,9 @@ struct RobustResult {
   int free_dofs = 0;
   bool turn_searched = false;  // step 2b ran (one free direction, a turn)
   double turn_deg = 0;         // the turn it applied about the free axis, (-180, 180]
+  // Seconds per part, in order: global (the hypotheses), fine (the subset), turn_search (2b,
+  // with the fit settled again), final (every point, the inlier check and the sensitivity).
+  std::vector<std::pair<std::string, double>> timings_s;
 };
 
 // `has_initial`: use `initial` and skip the global search.

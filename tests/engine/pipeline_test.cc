@@ -4,6 +4,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <random>
 
 #include "mesh/analysis.h"
 #include "mesh/topology.h"
@@ -310,6 +311,51 @@ TEST(Pipeline, APocketIsBuiltFromTheScan) {
   auto o = pipeline::Run(c.welded, c.data.scan, offset_only);
   ASSERT_TRUE(o.ok());
   EXPECT_GT(std::abs(o->total_volume_mm3 - truth), std::abs(r->total_volume_mm3 - truth));
+}
+
+// Noise dips below the thresholds, one point at a time, far from the damage on the same long CAD
+// triangles (40 put 0.2 mm deep, and the scan's own): the region's segment spans the whole face,
+// but its damage box (and the scan construction's grid) is the pocket's, and so is the volume.
+TEST(Pipeline, IsolatedNoiseDipsDoNotStretchTheScanConstruction) {
+  const Case c = Generated(BoxPocket(3, 0));
+  const auto& pocket = c.data.pockets.at(0).shape;
+  const Vec3 n = pocket.w.normalized();  // outward, at the surface point o
+  const Aabb box = ComputeAabb(c.data.ref.vertices);
+  std::mt19937 rng(4);
+  std::uniform_real_distribution<double> u(0, 1);
+  PointCloud dipped = c.data.scan;
+  const Eigen::Matrix4d scan_from_mesh = c.data.T_mesh_scan.inverse();
+  int added = 0;
+  while (added < 40) {
+    Vec3 p(box.min.x() + u(rng) * (box.max.x() - box.min.x()),
+           box.min.y() + u(rng) * (box.max.y() - box.min.y()),
+           box.min.z() + u(rng) * (box.max.z() - box.min.z()));
+    p -= n * n.dot(p - pocket.o);  // onto the pocket's face plane
+    const Vec3 lo = box.min + Vec3::Constant(1), hi = box.max - Vec3::Constant(1);
+    bool inside = true;
+    for (int a = 0; a < 3; ++a) {
+      if (std::abs(n[a]) < 0.5) inside = inside && p[a] > lo[a] && p[a] < hi[a];
+    }
+    if (!inside || (p - pocket.o).norm() < 12) continue;
+    p -= 0.2 * n;  // 0.2 mm into the material: 10 noise sigmas
+    dipped.points.push_back(scan_from_mesh.topLeftCorner<3, 3>() * p +
+                            scan_from_mesh.topRightCorner<3, 1>());
+    ++added;
+  }
+  // Unrefined, so that the region is the face's two triangles and holds every dip.
+  pipeline::PipelineSettings coarse;
+  coarse.refine.enabled = false;
+  auto clean = pipeline::Run(c.welded, c.data.scan, coarse);
+  auto r = pipeline::Run(c.welded, dipped, coarse);
+  ASSERT_TRUE(clean.ok() && r.ok()) << r.status().ToString();
+  ASSERT_EQ(r->regions.size(), 1u);
+  ASSERT_EQ(clean->regions.size(), 1u);
+  EXPECT_EQ(r->regions[0].construction, "scan");
+  // The grid's points: the pocket's neighbourhood (about 5 %), not the whole part (without the
+  // rule: every point, stretched by the dips and by the scan's own noise).
+  EXPECT_LT(r->regions[0].points, 0.1 * dipped.points.size());
+  EXPECT_NEAR(r->total_volume_mm3, clean->total_volume_mm3, 0.001 * clean->total_volume_mm3);
+  EXPECT_NEAR(r->total_volume_mm3, TrueVolume(c), 0.005 * TrueVolume(c));
 }
 
 // Walls drafted by 8 degrees: a height field over the top face can follow them (the offset fit
