@@ -245,16 +245,11 @@ double LocalSpacing(std::span<const Vec3> points, const Aabb& box) {
 }
 
 // The box of a region's damage: the clusters of its points below the low threshold (points at
-// most `link` apart) that hold at least `min_deep` points below the high one (hysteresis on the
-// points, with the segmentation's minimum region size). Noise dips below the thresholds a point
+// most `link` apart: DamageSettings::cluster_spacings) that hold at least `min_deep` points below
+// the high one (the segmentation's hysteresis on the points, on the region's own points). Noise dips below the thresholds a point
 // at a time, far apart, so over a segment of long CAD triangles it no longer stretches the box
 // to the whole segment (and the scan construction's grid with it). `deep[i]`: low[i] is below
 // the high threshold. All low points when no cluster qualifies.
-// The link of DamageBox in median nearest-neighbour spacings: wide enough for the sparse points
-// of a steep wall seen at a grazing angle, far below the ~40 spacings between noise dips (one
-// point in ~400 below 3 sigma).
-constexpr double kDamageLink = 10;
-
 StatusOr<Aabb> DamageBox(std::span<const Vec3> low, std::span<const uint8_t> deep, double link,
                          uint64_t min_deep) {
   Aabb box, all;
@@ -541,11 +536,18 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
 
   // 3-4. Damaged points (Sec. 4.2) and mesh segments (Sec. 4.3).
   report("segmentation", 0.4);
-  DELTAVOL_ASSIGN_OR_RETURN(auto seg, segmentation::Segment(*index, registered, s.damage, cancel));
+  // The point clusters' spacing (DamageSettings::cluster_spacings): outlier removal's median.
+  const double cluster_spacing =
+      r.median_spacing_mm > 0 ? r.median_spacing_mm : preprocess::MedianSpacing(registered);
+  DELTAVOL_ASSIGN_OR_RETURN(auto seg,
+                            segmentation::Segment(*index, registered, s.damage, cancel,
+                                                  segmentation::Side::kMissing, nullptr,
+                                                  cluster_spacing));
   r.damaged_points = seg.damaged_points;
   r.excess_points = seg.excess_points;
   r.outside_alpha_boxes = seg.outside_alpha_boxes;
   r.filled_hole_faces = seg.filled_hole_faces;
+  r.noise_points = seg.noise_points;
   r.noise_sigma_mm = seg.noise_sigma_mm;
   r.high_threshold_mm = seg.high_threshold_mm;
   r.low_threshold_mm = seg.low_threshold_mm;
@@ -623,7 +625,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
       }
       if (spacing <= 0) spacing = preprocess::MedianSpacing(registered);
       DELTAVOL_ASSIGN_OR_RETURN(
-          c.box, DamageBox(low, deep, kDamageLink * spacing, std::max<uint64_t>(1, s.damage.min_region_points)));
+          c.box, DamageBox(low, deep, s.damage.cluster_spacings * spacing, std::max<uint64_t>(1, s.damage.min_region_points)));
     }
     c.fitted = std::move(fitted);
     (excess ? excess_candidates : candidates).push_back(std::move(c));
@@ -700,7 +702,8 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     DELTAVOL_ASSIGN_OR_RETURN(
         auto fine_seg,
         segmentation::Segment(*fine_index, pts, ds, cancel,
-                              excess ? segmentation::Side::kExcess : segmentation::Side::kMissing));
+                              excess ? segmentation::Side::kExcess : segmentation::Side::kMissing,
+                              nullptr, cluster_spacing));
     // Offset directions on the refined segment: the reference mesh's corner normals (smooth
     // fans) interpolated at each new node. The refined faces' own vertex normals would turn
     // abruptly at every mild CAD edge (the strips of a tessellated cylinder), and thin refined
@@ -759,7 +762,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     const segmentation::DamageSettings ds = SameThresholds(s.damage, seg);
     DELTAVOL_ASSIGN_OR_RETURN(auto ex, segmentation::Segment(*index, registered, ds, cancel,
                                                              segmentation::Side::kExcess,
-                                                             &seg.hits));
+                                                             &seg.hits, cluster_spacing));
     for (const auto& ig : ex.ignored) {
       r.ignored_regions.push_back({ig.faces.size(), ig.damaged_points, 0.0,
                                    "excess: too few points above the surface"});

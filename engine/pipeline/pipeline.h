@@ -167,6 +167,7 @@ struct PipelineResult {
   uint64_t excess_points = 0;
   uint64_t outside_alpha_boxes = 0;
   uint64_t filled_hole_faces = 0;
+  uint64_t noise_points = 0;     // below the low threshold in too small point clusters
   uint64_t refined_regions = 0;  // coarse regions refined and segmented again
   uint64_t scan_regions = 0;     // regions built by the scan construction
   double noise_sigma_mm = 0;

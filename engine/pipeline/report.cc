@@ -132,6 +132,7 @@ std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
   w.Field("excess_points", r.excess_points);
   w.Field("outside_alpha_boxes", r.outside_alpha_boxes);
   w.Field("filled_hole_triangles", r.filled_hole_faces);
+  w.Field("noise_points", r.noise_points);
   w.Field("refined_regions", r.refined_regions);
   w.Field("scan_regions", r.scan_regions);
   w.EndObject();

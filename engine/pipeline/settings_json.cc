@@ -68,6 +68,7 @@ void Visit(PipelineSettings& s, V& v) {
     v.Field("min_region_points", s.damage.min_region_points);
     v.Field("fill_holes", s.damage.fill_holes);
     v.Field("dilate", s.damage.dilate);
+    v.Field("cluster_spacings", s.damage.cluster_spacings);
   });
   v.Section("refine", [&] {
     v.Field("enabled", s.refine.enabled);

@@ -3,6 +3,8 @@
 #include <algorithm>
 #include <queue>
 
+#include "spatial/point_grid.h"
+
 namespace deltavol::segmentation {
 namespace {
 
@@ -85,12 +87,60 @@ bool MarkPinchNodes(const TriangleMesh& m, const mesh::MeshTopology& topo,
   return any;
 }
 
+// No noise dip reaches this many high thresholds (12 robust sigmas, about 8 sigmas of noise met
+// head-on): a point that deep is damage however sparse its neighbours (a steep wall seen at a
+// grazing angle), or an outlier, which a region of too few damaged points reports as ignored.
+constexpr double kNoNoiseDip = 2;
+
+// Point-level hysteresis (DamageSettings::cluster_spacings): clears `low[i]` for the points of
+// every cluster of low points (at most `link` apart) that holds fewer than `min_deep` points
+// deeper than `high` and none deeper than kNoNoiseDip x high. Returns how many it cleared.
+template <typename Depth>
+StatusOr<uint64_t> DropSmallClusters(std::span<const Vec3> points,
+                                     const std::vector<spatial::ClosestPoint>& hits, Depth depth,
+                                     double high, double link, uint64_t min_deep,
+                                     std::vector<uint8_t>* low) {
+  std::vector<Vec3> pts;
+  std::vector<uint32_t> id;
+  for (size_t i = 0; i < points.size(); ++i) {
+    if ((*low)[i]) pts.push_back(points[i]), id.push_back(static_cast<uint32_t>(i));
+  }
+  if (pts.empty()) return uint64_t{0};
+  DELTAVOL_ASSIGN_OR_RETURN(auto grid, spatial::PointGrid::Build(pts, link));
+  std::vector<uint8_t> reached(pts.size(), 0);
+  std::vector<uint32_t> stack, cluster;
+  uint64_t cleared = 0;
+  for (size_t seed = 0; seed < pts.size(); ++seed) {
+    if (reached[seed]) continue;
+    reached[seed] = 1;
+    stack.assign(1, static_cast<uint32_t>(seed));
+    cluster.clear();
+    uint64_t deep = 0;
+    double deepest = 0;
+    while (!stack.empty()) {
+      const uint32_t k = stack.back();
+      stack.pop_back();
+      cluster.push_back(k);
+      deep += depth(hits[id[k]]) < -high;
+      deepest = std::min(deepest, depth(hits[id[k]]));
+      grid.ForEachWithin(pts[k], link, [&](uint32_t j, double) {
+        if (!reached[j]) reached[j] = 1, stack.push_back(j);
+      });
+    }
+    if (deep >= min_deep || deepest < -kNoNoiseDip * high) continue;
+    for (uint32_t k : cluster) (*low)[id[k]] = 0;
+    cleared += cluster.size();
+  }
+  return cleared;
+}
+
 }  // namespace
 
 StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
                                      std::span<const Vec3> points, const DamageSettings& s,
                                      const CancelToken* cancel, Side side,
-                                     const std::vector<spatial::ClosestPoint>* hits) {
+                                     const std::vector<spatial::ClosestPoint>* hits,
+                                     double spacing_mm) {
   // Signed depth below the surface on the side that is segmented.
   const double sign = side == Side::kExcess ? -1.0 : 1.0;
   auto depth = [sign](const spatial::ClosestPoint& h) { return sign * h.signed_distance; };
@@ -101,6 +151,7 @@ StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
                                 "min_threshold_mm > 0");
   }
   if (!(s.alpha >= 0)) return InvalidArgumentError("alpha must be >= 0");
+  if (!(s.cluster_spacings >= 0)) return InvalidArgumentError("cluster_spacings must be >= 0");
   const TriangleMesh& m = index.mesh();
   const mesh::MeshTopology& topo = index.topology();
   SegmentationResult r;
@@ -148,8 +199,17 @@ StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
       continue;
     }
     deep[i] = 1;
-    weak[h.face] = 1;
-    if (depth(h) < -high) seed[h.face] = 1;
+  }
+  if (s.cluster_spacings > 0 && spacing_mm > 0) {
+    DELTAVOL_ASSIGN_OR_RETURN(r.noise_points,
+                              DropSmallClusters(points, r.hits, depth, high,
+                                                s.cluster_spacings * spacing_mm,
+                                                std::max<uint64_t>(1, s.min_region_points), &deep));
+  }
+  for (size_t i = 0; i < points.size(); ++i) {
+    if (!deep[i]) continue;
+    weak[r.hits[i].face] = 1;
+    if (depth(r.hits[i]) < -high) seed[r.hits[i].face] = 1;
   }
   // Hysteresis: grow from the seeds over edge-adjacent weak faces (Sec. 4.3's M_segmented).
   std::vector<uint8_t> segmented = seed, pinch;

@@ -44,6 +44,19 @@ struct DamageSettings {
   uint64_t min_region_points = 10;
   bool fill_holes = true;
   bool dilate = true;
+  // Hysteresis on the points before the faces': the points below the low threshold form
+  // clusters (points at most cluster_spacings x the scan's spacing apart, Segment's spacing_mm),
+  // and only a cluster holding at least min_region_points points below the high threshold, or
+  // one point below twice the high threshold, is damage. A scanner's noise runs along its rays, so where it meets the surface head-on it dips
+  // below the thresholds one point in a few hundred (low) to tens of thousands (high), far apart:
+  // without this, such dips seed regions and, on a fine mesh, join nearly every face into one.
+  // A cluster with a point deeper than 2 x high is damage too (no noise dip gets that deep): the
+  // sparse points of a steep wall seen at a grazing angle. 10 spacings bridge such walls (at 3,
+  // without the depth rule, a drafted pocket's walls fell apart), and noise dips stay apart (on a
+  // fine 1.5 mm box mesh the dropped count was the same from 3 to 10). The pipeline uses the
+  // same clusters for the box of a region's damage. 0 = off (the face-level hysteresis only, as
+  // the paper).
+  double cluster_spacings = 10;
 };
 
 struct Region {
@@ -60,6 +73,7 @@ struct SegmentationResult {
   uint64_t excess_points = 0;               // more than threshold above the surface
   uint64_t outside_alpha_boxes = 0;         // damaged by distance but rejected by the alpha test
   uint64_t filled_hole_faces = 0;
+  uint64_t noise_points = 0;                // below the low threshold in clusters too small
   double noise_sigma_mm = 0;                // robust scale of the signed distances
   double high_threshold_mm = 0, low_threshold_mm = 0;  // used
 };
@@ -74,7 +88,10 @@ StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
                                      const DamageSettings& settings,
                                      const CancelToken* cancel = nullptr,
                                      Side side = Side::kMissing,
-                                     const std::vector<spatial::ClosestPoint>* hits = nullptr);
+                                     const std::vector<spatial::ClosestPoint>* hits = nullptr,
+                                     double spacing_mm = 0);
 // `hits`: the points' projections when already known (a previous Segment's result.hits).
+// `spacing_mm`: the scan's median nearest-neighbour spacing, for the point clusters
+// (DamageSettings::cluster_spacings); 0 leaves them off. RESOURCE_EXHAUSTED from their grid.
 
 }  // namespace deltavol::segmentation

@@ -90,6 +90,7 @@ StatusOr<pipeline::PipelineSettings> SettingsFromProto(const v1::PipelineSetting
   In(d.has_min_region_points(), d.min_region_points(), &s.damage.min_region_points);
   In(d.has_fill_holes(), d.fill_holes(), &s.damage.fill_holes);
   In(d.has_dilate(), d.dilate(), &s.damage.dilate);
+  In(d.has_cluster_spacings(), d.cluster_spacings(), &s.damage.cluster_spacings);
 
   const auto& rf = p.refine();
   In(rf.has_enabled(), rf.enabled(), &s.refine.enabled);
@@ -210,6 +211,7 @@ v1::PipelineSettings SettingsToProto(const pipeline::PipelineSettings& s) {
   d->set_min_region_points(s.damage.min_region_points);
   d->set_fill_holes(s.damage.fill_holes);
   d->set_dilate(s.damage.dilate);
+  d->set_cluster_spacings(s.damage.cluster_spacings);
 
   auto* rf = p.mutable_refine();
   rf->set_enabled(s.refine.enabled);

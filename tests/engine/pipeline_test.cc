@@ -236,8 +236,8 @@ TEST(Pipeline, ACadCylinderDentIsValidAndAccurateWithOneAndManyThreads) {
 TEST(Pipeline, ADentInsideLongCadTrianglesIsRefined) {
   // A CAD-tessellated sphere (long triangles): the usual dent is refined, valid and accurate;
   // small dents (3 mm ball, 0.5 mm deep) inside triangles of their own size are where the
-  // refinement counts: without it their mean error is more than twice as large (measured
-  // 2.6 / 3.1 / 4.2 % against 0.8 / 1.1 / 1.3 %).
+  // refinement counts: without it the offset fit's mean error is more than twice as large
+  // (measured 2.2 / 3.1 / 2.6 % against 0.8 / 1.1 / 1.3 %).
   synth::SynthSettings sph;
   sph.part = synth::Part::kSphere;
   sph.seed = 47;
@@ -249,7 +249,10 @@ TEST(Pipeline, ADentInsideLongCadTrianglesIsRefined) {
   EXPECT_GE(r->refined_regions, 1u);
   ExpectShellsClosed(*r);
   EXPECT_LT(std::abs(r->total_volume_mm3 - truth) / truth, 0.005);
-  pipeline::PipelineSettings off;
+  // The offset construction in both, so the comparison is the refinement's (auto may build an
+  // unrefined region from the scan).
+  pipeline::PipelineSettings on, off;
+  on.construction.mode = off.construction.mode = pipeline::PipelineSettings::Construction::Mode::kOffset;
   off.refine.long_edges = false;
   double refined_error = 0, coarse_error = 0;
   for (uint32_t seed : {41u, 45u, 48u}) {
@@ -259,7 +262,7 @@ TEST(Pipeline, ADentInsideLongCadTrianglesIsRefined) {
     small.dent_depth_mm = 0.5;
     const Case d = Generated(small);
     const double t = TrueVolume(d);
-    auto refined = pipeline::Run(d.welded, d.data.scan, {});
+    auto refined = pipeline::Run(d.welded, d.data.scan, on);
     auto coarse = pipeline::Run(d.welded, d.data.scan, off);
     ASSERT_TRUE(refined.ok() && coarse.ok());
     EXPECT_GE(refined->refined_regions, 1u);
