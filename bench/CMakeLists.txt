@@ -29,3 +29,10 @@ target_link_libraries(daemon_bench PRIVATE deltavol_bench_support deltavol::serv
 add_executable(scan_bench scan_bench.cc)
 target_link_libraries(scan_bench PRIVATE deltavol_bench_support deltavol::volume
                                          deltavol::registration deltavol::synth)
+
+# The whole job through the deltavol binary, against Open3D's bare steps on the same files.
+add_executable(job_bench job_bench.cc)
+target_link_libraries(job_bench PRIVATE deltavol_bench_support deltavol::common TBB::tbb)
+target_compile_definitions(job_bench PRIVATE DELTAVOL_BIN="$<TARGET_FILE:deltavol>"
+  DELTAVOL_OPEN3D_JOB_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/open3d_job.py")
+add_dependencies(job_bench deltavol)

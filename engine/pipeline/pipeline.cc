@@ -279,6 +279,9 @@ StatusOr<Aabb> DamageBox(std::span<const Vec3> low, std::span<const uint8_t> dee
   return box.empty() ? all : box;
 }
 
+// Enlargements of a scan construction's box when a shell reaches its grid's edge.
+constexpr int kMaxBoxGrowth = 3;
+
 // Chooses each candidate's construction (PipelineSettings::Construction), builds the regions
 // taken from the scan (one grid per group of overlapping ones) and adds every region to `r` in
 // the order of the candidates.
@@ -371,13 +374,32 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
     in.spacing_mm = group_spacing;
     in.noise_sigma_mm = sigma;
     in.min_depth_mm = seg.high_threshold_mm;
+    auto build = [&] {
+      SubstageTimer t(r, "scan_shell");
+      return volume::BuildScanShells(index, registered, in, s.scan, cancel);
+    };
     auto built = in.box.empty() || seeds.empty()
                      ? StatusOr<volume::ScanShellResult>(
                            FailedPreconditionError("scan construction: no damaged point"))
-                     : [&] {
-                         SubstageTimer t(r, "scan_shell");
-                         return volume::BuildScanShells(index, registered, in, s.scan, cancel);
-                       }();
+                     : build();
+    // A shell cut by the grid's faces: the damage reaches past its box (its shallow edge, or
+    // points the box left out); grow the box by half its size on every side and build again.
+    for (int grow = 0; built.ok() && grow < kMaxBoxGrowth; ++grow) {
+      const bool cut = std::any_of(built->shells.begin(), built->shells.end(),
+                                   [](const volume::ScanShell& sh) { return sh.reaches_grid_edge; });
+      if (!cut) break;
+      const Vec3 half = 0.5 * (in.box.max - in.box.min) + Vec3::Constant(group_spacing);
+      in.box.min -= half;
+      in.box.max += half;
+      AddSubstage(r, "scan_shell.regrown", 0);
+      built = build();
+    }
+    if (built.ok() && std::any_of(built->shells.begin(), built->shells.end(),
+                                  [](const volume::ScanShell& sh) { return sh.reaches_grid_edge; })) {
+      r->warnings.push_back("scan construction: a shell still reaches the edge of its grid after " +
+                            std::to_string(kMaxBoxGrowth) +
+                            " enlargements: its volume may be cut there");
+    }
     if (built.ok()) {
       for (const auto& [part, seconds] : built->timings_s) {
         AddSubstage(r, "scan_shell." + part, seconds);

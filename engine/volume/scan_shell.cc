@@ -534,6 +534,17 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   }
   comp_of_root = {};
   gv = {};
+  // A component next to the grid's faces (which count as outside) is cut there: the damage
+  // leaves the box. The caller grows the box and builds again (ScanShell::reaches_grid_edge).
+  std::vector<uint8_t> at_edge(roots.size(), 0);
+  for (int64_t i = 0; i < N; ++i) {
+    if (component[i] < 0 || at_edge[component[i]]) continue;
+    const int c[3] = {static_cast<int>(i % g.n[0]), static_cast<int>((i / g.n[0]) % g.n[1]),
+                      static_cast<int>(i / (int64_t{g.n[0]} * g.n[1]))};
+    for (int a = 0; a < 3; ++a) {
+      if (c[a] <= 1 || c[a] >= g.n[a] - 2) at_edge[component[i]] = 1;
+    }
+  }
   std::vector<ZeroSetShell> zero_sets =
       ExtractMaxZeroSet(g, f_cad, side, component, static_cast<int>(roots.size()));
   lap("extract");
@@ -547,6 +558,7 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
     shell.volume.shell = std::move(zero_sets[c].mesh);
     Measure(cad, seen_grid, unseen_r, zero_sets[c].face_on_a, &shell);
     shell.grid_nodes = nodes_of[c];
+    shell.reaches_grid_edge = at_edge[c];
     // Noise: shallower than the threshold; a void inside the material with no opening on the CAD
     // surface (less than a grid cell of it: stray points, a reflection or a cluster of outliers,
     // enclose such bubbles; damage opens onto the surface, and a scanner cannot see a void); or

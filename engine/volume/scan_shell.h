@@ -88,6 +88,8 @@ struct ScanShell {
   double unseen_area_mm2 = 0;   // of which no scan point lies within unseen_factor x spacing
   uint64_t seed_points = 0;
   uint64_t grid_nodes = 0;      // negative (delta) nodes of the component
+  bool reaches_grid_edge = false;  // next to the grid's faces: the damage leaves the box there
+                                   // and the shell is cut (ScanShellInput::box too small)
 };
 
 struct ScanShellResult {

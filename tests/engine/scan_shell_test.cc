@@ -121,6 +121,31 @@ TEST(ScanShell, VerticalWalledPocketMatchesClosedForm) {
   }
 }
 
+// A box that holds only part of the damage: the shell is cut by the grid's faces, and says so
+// (the pipeline then grows the box and builds again); the whole damage's box does not.
+TEST(ScanShell, AShellCutByItsGridSaysSo) {
+  auto index = spatial::ClosestPointIndex::Build(testing::Box(Vec3(0, 0, 0), Vec3(40, 30, 20)));
+  ASSERT_TRUE(index.ok());
+  const RoundedRect rr{20, 15, 11, 8, 3};
+  const Sampled s = SamplePocket(rr, 5, 0.2, 0.01, 7);
+  auto whole = Build(**index, s, 0.2, 0.01);
+  ScanShellInput in;
+  for (const Vec3& p : s.seeds) {
+    if (p.x() < 14) in.box.Extend(p);  // the pocket's left third
+  }
+  in.seeds = s.seeds;
+  in.spacing_mm = 0.2;
+  in.noise_sigma_mm = 0.01;
+  in.min_depth_mm = 0.06;
+  auto part = BuildScanShells(**index, s.points, in, {});
+  ASSERT_TRUE(whole.ok() && part.ok());
+  ASSERT_EQ(whole->shells.size(), 1u);
+  ASSERT_EQ(part->shells.size(), 1u);
+  EXPECT_FALSE(whole->shells[0].reaches_grid_edge);
+  EXPECT_TRUE(part->shells[0].reaches_grid_edge);
+  EXPECT_LT(part->shells[0].volume.volume_mm3, 0.8 * whole->shells[0].volume.volume_mm3);
+}
+
 }  // namespace
 }  // namespace deltavol::volume
 
