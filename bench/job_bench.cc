@@ -126,12 +126,13 @@ int main(int argc, char** argv) {
       open3d && std::system("/usr/bin/python3 -c 'import open3d' >/dev/null 2>&1") == 0;
   const std::string bin = DELTAVOL_BIN;
   std::vector<Case> cases;
-  // The size series: the issue's 80 mm cylinder (2 mm edges, two dents); 3.7M points at a
-  // 0.12 mm spacing, so spacing = 0.12 sqrt(3.7 / M).
+  // The size series: the issue's 80 mm cylinder (2 mm edges, two dents) at spacings of
+  // 0.12 sqrt(3.7 / M) mm (the issue measured 3.7M points at 0.12 mm; this generator gives about
+  // 1.6 x M points: the names carry the spacing, the JSON the points).
   for (double m : sizes) {
     char spacing[32], name[64];
     std::snprintf(spacing, sizeof spacing, "%.4f", 0.12 * std::sqrt(3.7 / m));
-    std::snprintf(name, sizeof name, "cylinder-%gM", m);
+    std::snprintf(name, sizeof name, "cylinder-%smm", spacing);
     cases.push_back({name,
                      {"--part", "cylinder", "--size-mm", "80", "--max-edge-mm", "2", "--dents", "2",
                       "--seed", "7", "--spacing-mm", spacing},
@@ -139,7 +140,7 @@ int main(int argc, char** argv) {
   }
   if (kinds) {
     cases.push_back({"plate-cavity",
-                     {"--part", "plate", "--thickness-mm", "8", "--damage", "pocket",
+                     {"--part", "plate", "--size-mm", "60", "--thickness-mm", "8", "--damage", "pocket",
                       "--pocket-length-mm", "22", "--pocket-width-mm", "16", "--corner-radius-mm",
                       "3", "--dent-depth-mm", "5", "--spacing-mm", "0.15", "--seed", "3"}});
     cases.push_back({"cylinder-two-dents",
@@ -148,8 +149,8 @@ int main(int argc, char** argv) {
                      {"--part", "box", "--dent-on-edge", "--dent-radius-mm", "6", "--dent-depth-mm",
                       "3", "--spacing-mm", "0.12", "--seed", "4"}});
     cases.push_back({"sphere-1M-triangles",
-                     {"--part", "sphere", "--size-mm", "80", "--max-edge-mm", "0.13", "--spacing-mm",
-                      "0.08", "--seed", "6"}});
+                     {"--part", "sphere", "--size-mm", "80", "--max-edge-mm", "0.25", "--spacing-mm",
+                      "0.13", "--seed", "6"}});
   }
 
   const std::string dir = bench::ScratchDir() + "/job_bench";

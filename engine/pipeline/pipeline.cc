@@ -255,7 +255,7 @@ StatusOr<Aabb> DamageBox(std::span<const Vec3> low, std::span<const uint8_t> dee
   Aabb box, all;
   for (const Vec3& p : low) all.Extend(p);
   if (low.empty() || !(link > 0)) return all;
-  DELTAVOL_ASSIGN_OR_RETURN(auto grid, spatial::PointGrid::Build(low, link));
+  DELTAVOL_ASSIGN_OR_RETURN(auto grid, spatial::PointGrid::BuildForRadius(low, link));
   std::vector<uint8_t> reached(low.size(), 0);
   std::vector<uint32_t> stack, cluster;
   for (size_t seed = 0; seed < low.size(); ++seed) {
@@ -278,9 +278,6 @@ StatusOr<Aabb> DamageBox(std::span<const Vec3> low, std::span<const uint8_t> dee
   }
   return box.empty() ? all : box;
 }
-
-// Enlargements of a scan construction's box when a shell reaches its grid's edge.
-constexpr int kMaxBoxGrowth = 3;
 
 // Chooses each candidate's construction (PipelineSettings::Construction), builds the regions
 // taken from the scan (one grid per group of overlapping ones) and adds every region to `r` in
@@ -374,31 +371,21 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
     in.spacing_mm = group_spacing;
     in.noise_sigma_mm = sigma;
     in.min_depth_mm = seg.high_threshold_mm;
-    auto build = [&] {
-      SubstageTimer t(r, "scan_shell");
-      return volume::BuildScanShells(index, registered, in, s.scan, cancel);
-    };
     auto built = in.box.empty() || seeds.empty()
                      ? StatusOr<volume::ScanShellResult>(
                            FailedPreconditionError("scan construction: no damaged point"))
-                     : build();
-    // A shell cut by the grid's faces: the damage reaches past its box (its shallow edge, or
-    // points the box left out); grow the box by half its size on every side and build again.
-    for (int grow = 0; built.ok() && grow < kMaxBoxGrowth; ++grow) {
-      const bool cut = std::any_of(built->shells.begin(), built->shells.end(),
-                                   [](const volume::ScanShell& sh) { return sh.reaches_grid_edge; });
-      if (!cut) break;
-      const Vec3 half = 0.5 * (in.box.max - in.box.min) + Vec3::Constant(group_spacing);
-      in.box.min -= half;
-      in.box.max += half;
-      AddSubstage(r, "scan_shell.regrown", 0);
-      built = build();
-    }
+                     : [&] {
+                         SubstageTimer t(r, "scan_shell");
+                         return volume::BuildScanShells(index, registered, in, s.scan, cancel);
+                       }();
+    // A shell next to the grid's faces is cut there: the damage reaches past its box. Growing
+    // the box and building again was tried: it fired only on pockets beside a bore whose unseen
+    // walls the hole fill had carried to the edge (+0.61 -> +0.15, +2.07 -> +1.87, +6 -> +17 %).
     if (built.ok() && std::any_of(built->shells.begin(), built->shells.end(),
                                   [](const volume::ScanShell& sh) { return sh.reaches_grid_edge; })) {
-      r->warnings.push_back("scan construction: a shell still reaches the edge of its grid after " +
-                            std::to_string(kMaxBoxGrowth) +
-                            " enlargements: its volume may be cut there");
+      r->warnings.push_back("scan construction: a shell reaches the edge of its grid (the damage, "
+                            "or the fill of an unseen wall, goes on past it): its volume may be "
+                            "cut there");
     }
     if (built.ok()) {
       for (const auto& [part, seconds] : built->timings_s) {

@@ -39,7 +39,11 @@ namespace deltavol::pipeline {
 // a coarser grid, holes extended along their sheets, misfit threshold 1 %; 0.6.0: steep offset
 // walls choose the scan construction, material floating inside a scan delta filled, voids and
 // noise-deep scan shells dropped, the points in Morton order).
-inline constexpr const char* kPipelineVersion = "0.6.0";
+// 0.7.0: a part of revolution's free turn searched over the full circle; hysteresis on the
+// points (noise dips neither seed nor join a region); the scan construction's box from the
+// damage's point clusters, grown while a shell reaches the grid's edge; the least-squares
+// normal matrix summed in place.
+inline constexpr const char* kPipelineVersion = "0.7.0";
 
 // Every stage's settings; maps 1:1 to the settings JSON (settings_json.h) and to the proto.
 struct PipelineSettings {

@@ -193,8 +193,8 @@ TurnSearch SearchFreeTurn(std::span<const Vec3> pts, const spatial::ClosestPoint
   const double slide = std::abs(x.head<3>().dot(x.tail<3>())) / std::max(x.head<3>().norm(), 1e-300);
   if (!(x.head<3>().norm() * radius > slide)) return {false, 0, T};
   const Vec3 w = x.head<3>().normalized();
-  // The twist (w, v) turns about the line through c = w x v / |w|^2 (its pitch is dropped).
-  const Vec3 c = x.head<3>().cross(x.tail<3>()) / x.head<3>().squaredNorm();
+  // The twist (w, v) turns about the line through w x v / |w|^2 (its pitch is dropped).
+  const Vec3 pivot = x.head<3>().cross(x.tail<3>()) / x.head<3>().squaredNorm();
   const int n = static_cast<int>(std::lround(180 / step_deg));
   spatial::QuerySettings q;
   q.max_distance = cutoff;
@@ -222,10 +222,10 @@ TurnSearch SearchFreeTurn(std::span<const Vec3> pts, const spatial::ClosestPoint
     Transform turn = Transform::Identity();
     const Eigen::Matrix3d R = Eigen::AngleAxisd(k * step_deg * M_PI / 180, w).toRotationMatrix();
     turn.topLeftCorner<3, 3>() = R;
-    turn.topRightCorner<3, 1>() = c - R * c;
+    turn.topRightCorner<3, 1>() = pivot - R * pivot;
     const Transform candidate = turn * T;
-    // The fit's own objective, the Tukey cost sum rho(d) with the cut-off c: the best turn is
-    // the objective's minimum along the axis. Points beyond c (damage, outliers) cost c^2 / 6
+    // The fit's own objective, the Tukey cost sum rho(d) / rho(cutoff): the best turn is the
+    // objective's minimum along the axis. Points beyond the cut-off (damage, outliers) cost 1
     // at every turn.
     const auto hits = mesh.QueryBatch(TransformPoints(candidate, probe), q);
     double cost = 0;

@@ -106,7 +106,7 @@ StatusOr<uint64_t> DropSmallClusters(std::span<const Vec3> points,
     if ((*low)[i]) pts.push_back(points[i]), id.push_back(static_cast<uint32_t>(i));
   }
   if (pts.empty()) return uint64_t{0};
-  DELTAVOL_ASSIGN_OR_RETURN(auto grid, spatial::PointGrid::Build(pts, link));
+  DELTAVOL_ASSIGN_OR_RETURN(auto grid, spatial::PointGrid::BuildForRadius(pts, link));
   std::vector<uint8_t> reached(pts.size(), 0);
   std::vector<uint32_t> stack, cluster;
   uint64_t cleared = 0;

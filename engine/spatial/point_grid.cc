@@ -5,6 +5,22 @@
 
 namespace deltavol::spatial {
 
+StatusOr<PointGrid> PointGrid::BuildForRadius(std::span<const Vec3> points, double radius) {
+  if (!(radius > 0) || !std::isfinite(radius)) {
+    return InvalidArgumentError("point grid: the radius must be positive");
+  }
+  const uint64_t budget = std::max<uint64_t>(1024, 2 * static_cast<uint64_t>(points.size()));
+  const Aabb box = ComputeAabb(points);
+  double cell = radius;
+  for (int attempt = 0; attempt < 64 && !box.empty(); ++attempt) {
+    double cells = 1;
+    for (int a = 0; a < 3; ++a) cells *= std::floor((box.max[a] - box.min[a]) / cell) + 1;
+    if (cells <= static_cast<double>(budget)) break;
+    cell *= std::max(1.01, std::cbrt(cells / static_cast<double>(budget)));
+  }
+  return Build(points, cell, budget);
+}
+
 StatusOr<PointGrid> PointGrid::Build(std::span<const Vec3> points, double cell,
                                      uint64_t max_cells) {
   if (!(cell > 0) || !std::isfinite(cell)) {

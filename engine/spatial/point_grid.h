@@ -21,6 +21,11 @@ class PointGrid {
   // than the points' extent); INVALID_ARGUMENT for cell <= 0. `points` must outlive the grid.
   static StatusOr<PointGrid> Build(std::span<const Vec3> points, double cell,
                                    uint64_t max_cells = 64'000'000);
+  // For ForEachWithin(q, radius) over points that may be sparse in a large box (noise dips over
+  // a whole part): cell = radius, grown until the grid has at most 2 cells per point (so its
+  // memory follows the points, not the box); a larger cell only makes queries scan more points.
+  // INVALID_ARGUMENT for radius <= 0.
+  static StatusOr<PointGrid> BuildForRadius(std::span<const Vec3> points, double radius);
 
   // Calls fn(index, squared_distance) for every point within `radius` of q, cell by cell in a
   // fixed order (a radius above the cell visits more cells).

@@ -535,7 +535,7 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   comp_of_root = {};
   gv = {};
   // A component next to the grid's faces (which count as outside) is cut there: the damage
-  // leaves the box. The caller grows the box and builds again (ScanShell::reaches_grid_edge).
+  // leaves the box (ScanShell::reaches_grid_edge; the pipeline warns).
   std::vector<uint8_t> at_edge(roots.size(), 0);
   for (int64_t i = 0; i < N; ++i) {
     if (component[i] < 0 || at_edge[component[i]]) continue;

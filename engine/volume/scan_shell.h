@@ -89,7 +89,7 @@ struct ScanShell {
   uint64_t seed_points = 0;
   uint64_t grid_nodes = 0;      // negative (delta) nodes of the component
   bool reaches_grid_edge = false;  // next to the grid's faces: the damage leaves the box there
-                                   // and the shell is cut (ScanShellInput::box too small)
+                                   // and the shell is cut (the pipeline warns)
 };
 
 struct ScanShellResult {

@@ -105,6 +105,29 @@ TEST(PointGrid, WithinOrNearestMatchesBruteForce) {
 }
 
 // The points inside a box, inclusive, in their order, for 1 and 4 threads (blocks of 16384).
+// Sparse points over a large box (noise dips over a 2 m part, 0.6 mm apart clusters): the grid
+// grows its cells to stay within 2 per point, and radius queries stay exact.
+TEST(PointGrid, BuildForRadiusBoundsTheCellsAndStaysExact) {
+  std::mt19937 rng(3);
+  std::uniform_real_distribution<double> u(0, 2000);
+  std::vector<Vec3> pts;
+  for (int i = 0; i < 2000; ++i) {
+    const Vec3 c(u(rng), u(rng), u(rng));
+    pts.push_back(c);
+    pts.push_back(c + Vec3(0.3, 0.2, 0));  // a close pair
+  }
+  EXPECT_FALSE(PointGrid::Build(pts, 0.6).ok());  // 3e10 cells
+  auto g = PointGrid::BuildForRadius(pts, 0.6);
+  ASSERT_TRUE(g.ok()) << g.status().ToString();
+  for (size_t i = 0; i < pts.size(); i += 7) {
+    std::vector<std::pair<double, uint32_t>> got;
+    g->ForEachWithin(pts[i], 0.6, [&](uint32_t j, double d2) { got.emplace_back(d2, j); });
+    std::sort(got.begin(), got.end());
+    EXPECT_EQ(got, Brute(pts, pts[i], 0.6)) << i;
+  }
+  EXPECT_FALSE(PointGrid::BuildForRadius(pts, 0).ok());
+}
+
 TEST(PointsInBox, KeepsTheOrderAndTheBoundsWithAnyThreadCount) {
   std::mt19937 rng(4);
   std::uniform_real_distribution<double> u(-1, 1);

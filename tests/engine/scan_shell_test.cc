@@ -122,7 +122,7 @@ TEST(ScanShell, VerticalWalledPocketMatchesClosedForm) {
 }
 
 // A box that holds only part of the damage: the shell is cut by the grid's faces, and says so
-// (the pipeline then grows the box and builds again); the whole damage's box does not.
+// (the pipeline warns); the whole damage's box does not.
 TEST(ScanShell, AShellCutByItsGridSaysSo) {
   auto index = spatial::ClosestPointIndex::Build(testing::Box(Vec3(0, 0, 0), Vec3(40, 30, 20)));
   ASSERT_TRUE(index.ok());
