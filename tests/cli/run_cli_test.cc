@@ -50,6 +50,15 @@ TEST(RunCli, SynthThenRunWritesShellsAndReport) {
   for (const char* stage : {"preprocess", "registration", "segmentation", "offset_and_volume"}) {
     EXPECT_NE(report.Path({"timings_s", stage}), nullptr) << stage;
   }
+  // Sub-stages: the registration's parts always, and each a time within its stage's.
+  const double registration = report.Path({"timings_s", "registration"})->as_number();
+  for (const char* part : {"registration.global", "registration.fine", "registration.final"}) {
+    const JsonValue* t = report.Path({"substages_s", part});
+    ASSERT_NE(t, nullptr) << part;
+    EXPECT_GE(t->as_number(), 0) << part;
+    EXPECT_LE(t->as_number(), registration) << part;
+  }
+  EXPECT_NE(report.Path({"segmentation", "noise_points"}), nullptr);
   // The region file is a closed mesh with the reported volume.
   auto shell = io::ReadMesh(out + "/region-0.stl");
   ASSERT_TRUE(shell.ok());
