@@ -255,26 +255,11 @@ StatusOr<Aabb> DamageBox(std::span<const Vec3> low, std::span<const uint8_t> dee
   Aabb box, all;
   for (const Vec3& p : low) all.Extend(p);
   if (low.empty() || !(link > 0)) return all;
-  DELTAVOL_ASSIGN_OR_RETURN(auto grid, spatial::PointGrid::BuildForRadius(low, link));
-  std::vector<uint8_t> reached(low.size(), 0);
-  std::vector<uint32_t> stack, cluster;
-  for (size_t seed = 0; seed < low.size(); ++seed) {
-    if (reached[seed] || !deep[seed]) continue;
-    reached[seed] = 1;
-    stack.assign(1, static_cast<uint32_t>(seed));
-    cluster.clear();
-    uint64_t deep_points = 0;
-    while (!stack.empty()) {
-      const uint32_t i = stack.back();
-      stack.pop_back();
-      cluster.push_back(i);
-      deep_points += deep[i];
-      grid.ForEachWithin(low[i], link, [&](uint32_t j, double) {
-        if (!reached[j]) reached[j] = 1, stack.push_back(j);
-      });
-    }
-    if (deep_points < min_deep) continue;
-    for (uint32_t i : cluster) box.Extend(low[i]);
+  DELTAVOL_ASSIGN_OR_RETURN(const std::vector<uint32_t> cluster, spatial::PointClusters(low, link));
+  std::vector<uint64_t> deep_points(*std::max_element(cluster.begin(), cluster.end()) + 1, 0);
+  for (size_t i = 0; i < low.size(); ++i) deep_points[cluster[i]] += deep[i];
+  for (size_t i = 0; i < low.size(); ++i) {
+    if (deep_points[cluster[i]] >= min_deep) box.Extend(low[i]);
   }
   return box.empty() ? all : box;
 }

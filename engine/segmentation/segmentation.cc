@@ -106,30 +106,21 @@ StatusOr<uint64_t> DropSmallClusters(std::span<const Vec3> points,
     if ((*low)[i]) pts.push_back(points[i]), id.push_back(static_cast<uint32_t>(i));
   }
   if (pts.empty()) return uint64_t{0};
-  DELTAVOL_ASSIGN_OR_RETURN(auto grid, spatial::PointGrid::BuildForRadius(pts, link));
-  std::vector<uint8_t> reached(pts.size(), 0);
-  std::vector<uint32_t> stack, cluster;
+  DELTAVOL_ASSIGN_OR_RETURN(const std::vector<uint32_t> cluster, spatial::PointClusters(pts, link));
+  const size_t n = *std::max_element(cluster.begin(), cluster.end()) + 1;
+  std::vector<uint64_t> deep(n, 0);
+  std::vector<double> deepest(n, 0);
+  for (size_t k = 0; k < pts.size(); ++k) {
+    const double d = depth(hits[id[k]]);
+    deep[cluster[k]] += d < -high;
+    deepest[cluster[k]] = std::min(deepest[cluster[k]], d);
+  }
   uint64_t cleared = 0;
-  for (size_t seed = 0; seed < pts.size(); ++seed) {
-    if (reached[seed]) continue;
-    reached[seed] = 1;
-    stack.assign(1, static_cast<uint32_t>(seed));
-    cluster.clear();
-    uint64_t deep = 0;
-    double deepest = 0;
-    while (!stack.empty()) {
-      const uint32_t k = stack.back();
-      stack.pop_back();
-      cluster.push_back(k);
-      deep += depth(hits[id[k]]) < -high;
-      deepest = std::min(deepest, depth(hits[id[k]]));
-      grid.ForEachWithin(pts[k], link, [&](uint32_t j, double) {
-        if (!reached[j]) reached[j] = 1, stack.push_back(j);
-      });
-    }
-    if (deep >= min_deep || deepest < -kNoNoiseDip * high) continue;
-    for (uint32_t k : cluster) (*low)[id[k]] = 0;
-    cleared += cluster.size();
+  for (size_t k = 0; k < pts.size(); ++k) {
+    const uint32_t c = cluster[k];
+    if (deep[c] >= min_deep || deepest[c] < -kNoNoiseDip * high) continue;
+    (*low)[id[k]] = 0;
+    ++cleared;
   }
   return cleared;
 }

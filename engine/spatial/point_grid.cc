@@ -158,4 +158,25 @@ std::vector<std::pair<double, uint32_t>>& PointGrid::scratch_() {
   return v;
 }
 
+StatusOr<std::vector<uint32_t>> PointClusters(std::span<const Vec3> points, double link) {
+  DELTAVOL_ASSIGN_OR_RETURN(auto grid, PointGrid::BuildForRadius(points, link));
+  constexpr uint32_t kNone = UINT32_MAX;
+  std::vector<uint32_t> id(points.size(), kNone), stack;
+  uint32_t next = 0;
+  for (size_t seed = 0; seed < points.size(); ++seed) {
+    if (id[seed] != kNone) continue;
+    id[seed] = next;
+    stack.assign(1, static_cast<uint32_t>(seed));
+    while (!stack.empty()) {
+      const uint32_t i = stack.back();
+      stack.pop_back();
+      grid.ForEachWithin(points[i], link, [&](uint32_t j, double) {
+        if (id[j] == kNone) id[j] = next, stack.push_back(j);
+      });
+    }
+    ++next;
+  }
+  return id;
+}
+
 }  // namespace deltavol::spatial

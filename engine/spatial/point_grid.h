@@ -124,4 +124,9 @@ class PointGrid {
   std::vector<uint32_t> ids_;    // #points
 };
 
+// Connected components of `points` with edges between points at most `link` apart: a cluster id
+// per point, numbered in the order of each cluster's first point. RESOURCE_EXHAUSTED / INVALID_
+// ARGUMENT from the grid (PointGrid::BuildForRadius).
+StatusOr<std::vector<uint32_t>> PointClusters(std::span<const Vec3> points, double link);
+
 }  // namespace deltavol::spatial

@@ -128,6 +128,36 @@ TEST(PointGrid, BuildForRadiusBoundsTheCellsAndStaysExact) {
   EXPECT_FALSE(PointGrid::BuildForRadius(pts, 0).ok());
 }
 
+// Clusters at a link distance against a brute-force union of every close pair.
+TEST(PointClusters, MatchBruteForceComponents) {
+  std::mt19937 rng(8);
+  std::uniform_real_distribution<double> u(0, 10);
+  std::vector<Vec3> pts;
+  for (int i = 0; i < 600; ++i) pts.emplace_back(u(rng), u(rng), 0.2 * u(rng));
+  const double link = 0.5;
+  std::vector<uint32_t> parent(pts.size());
+  for (size_t i = 0; i < pts.size(); ++i) parent[i] = static_cast<uint32_t>(i);
+  auto find = [&](uint32_t i) {
+    while (parent[i] != i) i = parent[i] = parent[parent[i]];
+    return i;
+  };
+  for (size_t i = 0; i < pts.size(); ++i) {
+    for (size_t j = i + 1; j < pts.size(); ++j) {
+      if ((pts[i] - pts[j]).norm() <= link) parent[find(static_cast<uint32_t>(i))] = find(static_cast<uint32_t>(j));
+    }
+  }
+  auto c = PointClusters(pts, link);
+  ASSERT_TRUE(c.ok());
+  uint32_t first_new = 0;
+  for (size_t i = 0; i < pts.size(); ++i) {
+    for (size_t j = 0; j < i; ++j) {
+      EXPECT_EQ((*c)[i] == (*c)[j], find(static_cast<uint32_t>(i)) == find(static_cast<uint32_t>(j)));
+    }
+    if ((*c)[i] == first_new) ++first_new;  // ids numbered by first point
+    EXPECT_LT((*c)[i], first_new);
+  }
+}
+
 TEST(PointsInBox, KeepsTheOrderAndTheBoundsWithAnyThreadCount) {
   std::mt19937 rng(4);
   std::uniform_real_distribution<double> u(-1, 1);
