@@ -28,7 +28,7 @@ deltavol_engine_library(mesh
 # Embree is a PRIVATE dependency: no public header includes it.
 deltavol_engine_library(spatial
   SOURCES spatial/point_triangle.cc spatial/morton.cc spatial/closest_point_index.cc spatial/deviation.cc
-          spatial/point_kdtree.cc spatial/ray_caster.cc spatial/point_grid.cc spatial/crop.cc
+          spatial/point_kdtree.cc spatial/ray_caster.cc spatial/point_grid.cc spatial/sparse_grid.cc spatial/crop.cc
   PUBLIC deltavol::mesh
   PRIVATE embree nanoflann::nanoflann)
 

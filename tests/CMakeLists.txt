@@ -17,7 +17,8 @@ deltavol_test(io_mesh_test engine/io_stl_test.cc engine/io_obj_test.cc engine/io
 deltavol_test(io_cloud_test engine/io_cloud_test.cc engine/io_writers_test.cc)
 deltavol_test(mesh_test engine/weld_test.cc engine/topology_test.cc engine/normals_test.cc)
 deltavol_test(spatial_test engine/point_triangle_test.cc engine/closest_point_index_test.cc
-                           engine/deviation_test.cc engine/point_grid_test.cc)
+                           engine/deviation_test.cc engine/point_grid_test.cc
+                           engine/sparse_grid_test.cc)
 deltavol_test(stages_test engine/preprocess_test.cc engine/registration_test.cc
                           engine/offset_volume_test.cc engine/settings_json_test.cc
                           engine/robust_registration_test.cc)

@@ -57,6 +57,7 @@ void Visit(PipelineSettings& s, V& v) {
     v.Field("min_inlier_fraction", r.min_inlier_fraction);
     v.Field("turn_step_deg", r.turn_step_deg);
     v.Field("turn_points", r.turn_points);
+    v.Field("final_points", r.final_points);
   });
   v.Section("damage", [&] {
     v.Field("threshold_mm", s.damage.threshold_mm);

@@ -69,6 +69,8 @@ Status ValidateSettings(const PipelineSettings& s) {
   c.Between(r.turn_step_deg, 0, 30, "robust_registration.turn_step_deg", "must be in [0, 30]");
   c.Require(r.turn_points >= 6 && r.turn_points <= 10'000'000, "robust_registration.turn_points",
             "must be in [6, 10000000]");
+  c.Require(r.final_points == 0 || (r.final_points >= 1000 && r.final_points <= 1'000'000'000),
+            "robust_registration.final_points", "must be 0 (every point) or in [1000, 1e9]");
   const auto& d = s.damage;
   c.NonNegative(d.threshold_mm, "damage.threshold_mm");
   c.Require(d.low_fraction > 0 && d.low_fraction <= 1, "damage.low_fraction", "must be in (0, 1]");

@@ -3,27 +3,20 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
+#include <limits>
+#include <optional>
 
+#include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
-#include <tbb/parallel_sort.h>
 
 #include "spatial/point_kdtree.h"
+#include "spatial/sparse_grid.h"
 
 namespace deltavol::preprocess {
 
 double MedianSpacing(std::span<const Vec3> points, size_t samples) {
   if (points.size() < 2) return 0;
-  const spatial::PointKdTree tree(points);
-  const size_t stride = std::max<size_t>(1, points.size() / std::max<size_t>(samples, 1));
-  std::vector<double> d((points.size() + stride - 1) / stride);
-  tbb::parallel_for(size_t(0), d.size(), [&](size_t k) {
-    int32_t idx[2];
-    double d2[2];
-    const size_t n = tree.Nearest(points[k * stride], 2, idx, d2);
-    d[k] = n == 2 ? std::sqrt(d2[1]) : 0.0;  // [0] is the point itself
-  });
-  std::nth_element(d.begin(), d.begin() + d.size() / 2, d.end());
-  return d[d.size() / 2];
+  return std::sqrt(spatial::NeighbourSquaredDistanceQuantile(points, 1, 0.5, samples));
 }
 
 double MedianAreaSpacing(std::span<const Vec3> points, size_t k, size_t samples) {
@@ -33,76 +26,30 @@ double MedianAreaSpacing(std::span<const Vec3> points, size_t k, size_t samples)
 double AreaSpacingQuantile(std::span<const Vec3> points, double quantile, size_t k,
                            size_t samples) {
   if (k == 0 || points.size() <= k || !(quantile >= 0 && quantile <= 1)) return 0;
-  const spatial::PointKdTree tree(points);
-  const size_t stride = std::max<size_t>(1, points.size() / std::max<size_t>(samples, 1));
-  std::vector<double> d((points.size() + stride - 1) / stride);
-  tbb::parallel_for(size_t(0), d.size(), [&](size_t j) {
-    std::vector<int32_t> idx(k + 1);
-    std::vector<double> d2(k + 1);
-    const size_t n = tree.Nearest(points[j * stride], k + 1, idx.data(), d2.data());
-    d[j] = n == k + 1 ? std::sqrt(M_PI * d2[k] / static_cast<double>(k)) : 0.0;
-  });
-  const size_t q = std::min(d.size() - 1, static_cast<size_t>(quantile * d.size()));
-  std::nth_element(d.begin(), d.begin() + q, d.end());
-  return d[q];
+  const double d2 = spatial::NeighbourSquaredDistanceQuantile(points, k, quantile, samples);
+  return std::sqrt(M_PI * d2 / static_cast<double>(k));
 }
 
 namespace {
 
-// Points bucketed in a uniform grid of cubic cells of side `cell` (sorted by cell key).
-struct CellGrid {
-  struct Entry {
-    uint64_t key;
-    uint32_t index;
-    bool operator<(const Entry& o) const { return key != o.key ? key < o.key : index < o.index; }
-  };
-  std::vector<Entry> entries;
-  Vec3 origin;
-  double cell = 1;
-
-  static uint64_t Pack(int64_t x, int64_t y, int64_t z) {
-    return (static_cast<uint64_t>(x) << 42) | (static_cast<uint64_t>(y) << 21) | static_cast<uint64_t>(z);
-  }
-  // [begin, end) of the cell, or an empty range.
-  std::pair<size_t, size_t> Range(uint64_t key) const {
-    auto lo = std::lower_bound(entries.begin(), entries.end(), Entry{key, 0});
-    auto hi = lo;
-    while (hi != entries.end() && hi->key == key) ++hi;
-    return {static_cast<size_t>(lo - entries.begin()), static_cast<size_t>(hi - entries.begin())};
-  }
-};
-
-}  // namespace
-
-namespace {
-
-}  // namespace
-
-namespace {
-
-// Whether point i lies inside a scan line: of its neighbours within sqrt(line_r2) (twice the
-// outlier radius: a station's spacing along a line can exceed the radius where stations overlap)
-// two lie on each side of it, in line with it within ~18 degrees (three or four outliers in a
-// row within that distance are rare; two happened; an outlier hovering over a surface sees it
-// at more than 18 degrees below in every direction unless it lies within the radius, where the
-// count keeps it anyway); the first kMax neighbours found are looked at. Cells of the grid are half that distance, so the neighbours lie in
-// the 5 x 5 x 5 cells around the point's (cx, cy, cz).
-bool InAScanLine(const CellGrid& grid, std::span<const Vec3> points, uint32_t i, int64_t cx,
-                 int64_t cy, int64_t cz, double line_r2) {
+// Whether the point in `slot` lies inside a scan line: of its neighbours within sqrt(line_r2)
+// (twice the outlier radius: a station's spacing along a line can exceed the radius where
+// stations overlap) two lie on each side of it, in line with it within ~18 degrees (three or four
+// outliers in a row within that distance are rare; two happened; an outlier hovering over a
+// surface sees it at more than 18 degrees below in every direction unless it lies within the
+// radius, where the count keeps it anyway); the first kMax neighbours found are looked at. Cells
+// of the grid are half that distance, so the neighbours lie in the 5 x 5 x 5 cells around the
+// point's cell: `columns` (SparseGrid::Columns with reach 2).
+bool InAScanLine(const spatial::SparseGrid& grid, size_t slot,
+                 std::span<const std::pair<uint32_t, uint32_t>> columns, double line_r2) {
   constexpr size_t kMax = 64;
   Vec3 d[kMax];
   size_t n = 0;
-  for (int dx = -2; dx <= 2 && n < kMax; ++dx) {
-    for (int dy = -2; dy <= 2 && n < kMax; ++dy) {
-      for (int dz = -2; dz <= 2 && n < kMax; ++dz) {
-        if (cx + dx < 0 || cy + dy < 0 || cz + dz < 0) continue;
-        const auto range = grid.Range(CellGrid::Pack(cx + dx, cy + dy, cz + dz));
-        for (size_t f = range.first; f < range.second && n < kMax; ++f) {
-          const uint32_t j = grid.entries[f].index;
-          const Vec3 q = points[j] - points[i];
-          if (j != i && q.squaredNorm() < line_r2) d[n++] = q;
-        }
-      }
+  const Vec3& p = grid.point(slot);
+  for (const auto& [begin, end] : columns) {
+    for (size_t s = begin; s < end && n < kMax; ++s) {
+      const Vec3 q = grid.point(s) - p;
+      if (s != slot && q.squaredNorm() < line_r2) d[n++] = q;
     }
   }
   for (size_t a = 0; a < n; ++a) {
@@ -130,61 +77,62 @@ StatusOr<RadiusOutlierResult> RemoveRadiusOutliers(std::span<const Vec3> points,
   RadiusOutlierResult r;
   r.keep.assign(points.size(), 1);
   if (!settings.enabled || points.empty()) return r;
+  std::optional<spatial::SparseGrid> grid;
   if (settings.radius_mm > 0) {
     r.radius_mm = settings.radius_mm;
   } else {
-    r.median_spacing_mm = MedianSpacing(points);
+    // One grid for both steps where it can: its cell is a guess of the radius (spacing_factor x
+    // twice the surface spacing guess), the median spacing (MedianSpacing's samples) is found in
+    // it, and the counts below use it when the radius comes out between half the cell and the
+    // cell. Otherwise MedianSpacing and a grid of the radius: the same values.
+    constexpr size_t kSamples = 20000;
+    const double guess =
+        settings.spacing_factor * 2 * spatial::SurfaceSpacingGuess(points, kSamples);
+    double d2 = std::numeric_limits<double>::infinity();
+    if (guess > 0 && std::isfinite(guess)) {
+      DELTAVOL_ASSIGN_OR_RETURN(grid, spatial::SparseGrid::Build(points, guess));
+      d2 = spatial::NeighbourSquaredDistanceQuantile(*grid, points, 1, 0.5, kSamples);
+    }
+    r.median_spacing_mm = std::isfinite(d2) ? std::sqrt(d2) : MedianSpacing(points, kSamples);
     r.radius_mm = settings.spacing_factor * r.median_spacing_mm;
   }
   if (!(r.radius_mm > 0)) return r;  // all points coincide: nothing is isolated
-  // Uniform grid with cells of the radius: neighbours lie in the 27 cells around a point's.
-  // Cell coordinates need 21 bits per axis; a coarser grid (larger cells) stays exact.
-  const Aabb box = ComputeAabb(points);
-  CellGrid grid;
-  grid.origin = box.min;
-  grid.cell = std::max(r.radius_mm, box.extent().maxCoeff() / double((1 << 21) - 3));
-  grid.entries.resize(points.size());
-  tbb::parallel_for(size_t(0), points.size(), [&](size_t i) {
-    const Vec3 q = (points[i] - grid.origin) / grid.cell;
-    grid.entries[i] = {CellGrid::Pack(int64_t(q.x()) + 1, int64_t(q.y()) + 1, int64_t(q.z()) + 1),
-                       static_cast<uint32_t>(i)};
-  });
-  tbb::parallel_sort(grid.entries.begin(), grid.entries.end());
-  // Cell starts, then one task per block of cells: 27 range look-ups per cell, shared by its points.
-  std::vector<size_t> starts;
-  for (size_t i = 0; i < grid.entries.size(); ++i) {
-    if (i == 0 || grid.entries[i].key != grid.entries[i - 1].key) starts.push_back(i);
+  // Cells of at least the radius (at most twice): a point's neighbours lie in the 27 cells
+  // around its own.
+  if (!grid || grid->cell() < r.radius_mm || grid->cell() > 2 * r.radius_mm) {
+    DELTAVOL_ASSIGN_OR_RETURN(grid, spatial::SparseGrid::Build(points, r.radius_mm));
   }
-  starts.push_back(grid.entries.size());
   const double r2 = r.radius_mm * r.radius_mm;
   const size_t need = static_cast<size_t>(settings.min_neighbors);
-  const uint64_t mask = (1u << 21) - 1;
-  tbb::parallel_for(size_t(0), starts.size() - 1, [&](size_t c) {
-    const uint64_t key = grid.entries[starts[c]].key;
-    const int64_t cx = key >> 42, cy = (key >> 21) & mask, cz = key & mask;
-    // The point's own cell first: most neighbours are there, so the count stops early.
-    std::pair<size_t, size_t> ranges[27] = {{starts[c], starts[c + 1]}};
-    int nr = 1;
-    for (int dx = -1; dx <= 1; ++dx) {
-      for (int dy = -1; dy <= 1; ++dy) {
-        for (int dz = -1; dz <= 1; ++dz) {
-          if (dx == 0 && dy == 0 && dz == 0) continue;
-          const auto range = grid.Range(CellGrid::Pack(cx + dx, cy + dy, cz + dz));
-          if (range.first < range.second) ranges[nr++] = range;
+  // One task per block of cells; a cell's columns of neighbour cells are found once, when the
+  // first of its points needs them, by walkers that move forward with the cells.
+  const spatial::SparseGrid& g = *grid;
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, g.cells(), 256),
+                    [&](const tbb::blocked_range<size_t>& cells) {
+    spatial::SparseGrid::ColumnWalker near_walker(g, 1), line_walker(g, 2);
+    for (size_t c = cells.begin(); c < cells.end(); ++c) {
+      std::pair<uint32_t, uint32_t> near[9], line[25];
+      int n_near = -1, n_line = -1;
+      const size_t begin = g.CellBegin(c), end = g.CellEnd(c);
+      for (size_t e = begin; e < end; ++e) {
+        // The point's own cell first: most neighbours are there, so the count stops early.
+        size_t found = 0;
+        for (size_t f = begin; f < end && found < need; ++f) {
+          found += f != e && (g.point(f) - g.point(e)).squaredNorm() < r2;
         }
-      }
-    }
-    for (size_t e = starts[c]; e < starts[c + 1]; ++e) {
-      const uint32_t i = grid.entries[e].index;
-      size_t found = 0;
-      for (int k = 0; k < nr && found < need; ++k) {
-        for (size_t f = ranges[k].first; f < ranges[k].second && found < need; ++f) {
-          const uint32_t j = grid.entries[f].index;
-          found += j != i && (points[j] - points[i]).squaredNorm() < r2;
+        if (found < need && n_near < 0) n_near = near_walker.Columns(c, near);
+        for (int k = 0; k < n_near && found < need; ++k) {
+          for (size_t f = near[k].first; f < near[k].second && found < need; ++f) {
+            found += (f < begin || f >= end) && (g.point(f) - g.point(e)).squaredNorm() < r2;
+          }
         }
+        bool keep = found >= need;
+        if (!keep && settings.keep_scan_lines) {
+          if (n_line < 0) n_line = line_walker.Columns(c, line);
+          keep = InAScanLine(g, e, {line, static_cast<size_t>(n_line)}, 4 * r2);
+        }
+        r.keep[g.index(e)] = keep;
       }
-      r.keep[i] = found >= need ||
-                  (settings.keep_scan_lines && InAScanLine(grid, points, i, cx, cy, cz, 4 * r2));
     }
   });
   for (uint8_t k : r.keep) r.removed += k == 0;

@@ -397,14 +397,20 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
     if (cancel && cancel->cancelled()) return CancelledError("registration cancelled");
   }
   if (turn.searched) lap("turn_search");
-  const FitState last = Refine(scan, mesh, s, f.T, f.sigma, s.final_iterations, diag / 2, cancel);
+  // The last pass: on every point, or on a strided `final_points` of a larger scan. Its pose
+  // error (the stddevs below, sigma / sqrt(n) along the constrained directions) stays far below
+  // the noise, and the cost stops growing with the scan.
+  std::vector<Vec3> final_subset;
+  if (s.final_points > 0 && scan.size() > s.final_points) final_subset = Strided(scan, s.final_points);
+  const std::span<const Vec3> last_pts = final_subset.empty() ? scan : final_subset;
+  const FitState last = Refine(last_pts, mesh, s, f.T, f.sigma, s.final_iterations, diag / 2, cancel);
   out.fit.T_mesh_scan = last.T;
   out.fit.iterations = f.iterations + last.iterations;
   out.fit.converged = f.converged;
   out.sigma_mm = last.sigma;
-  out.fit.points_used = scan.size();
-  // Inliers and their RMS from the last pass over every point (its step moved points by less
-  // than the tolerance, so there is no need for another pass).
+  out.fit.points_used = last_pts.size();
+  // Inliers and their RMS from the last pass (its step moved points by less than the tolerance,
+  // so there is no need for another pass).
   const double d_in = s.inlier_distance_mm > 0 ? s.inlier_distance_mm : std::max(3 * last.sigma, 0.05);
   size_t n = 0;
   double sum = 0;
@@ -413,7 +419,7 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
     ++n;
     sum += d * d;
   }
-  out.fit.inlier_fraction = static_cast<double>(n) / scan.size();
+  out.fit.inlier_fraction = static_cast<double>(n) / last_pts.size();
   out.fit.rms_mm = n ? std::sqrt(sum / n) : 0;
   if (out.fit.inlier_fraction < s.min_inlier_fraction) {
     return FailedPreconditionError(

@@ -30,12 +30,15 @@ namespace deltavol::registration {
 
 struct RobustSettings {
   bool global = true;            // coarse alignment from any pose when no initial pose is given
-  double voxel_mm = 0;           // > 0: register voxel centroids (the last iterations use all points)
+  double voxel_mm = 0;           // > 0: register voxel centroids (the last iterations: final_points)
   size_t coarse_points = 2000;   // points per hypothesis
   int coarse_iterations = 15;
   size_t max_points = 20000;     // subset for the fine iterations before the last ones
   int max_iterations = 60;
-  int final_iterations = 1;      // with every point (>= 1)
+  int final_iterations = 1;      // with every point, or final_points of them (>= 1)
+  // The last iterations' points: a strided subset of a larger scan (its pose error, reported
+  // as translation / rotation stddev, stays far below the noise); 0 = every point.
+  size_t final_points = 200000;
   double tolerance_mm = 1e-4;    // stop when an iteration moves points (RMS, along normals) less
   double tukey_c = 4.685;        // Tukey constant, in robust sigmas
   double min_sigma_mm = 0.005;   // floor of the robust scale

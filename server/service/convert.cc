@@ -79,6 +79,7 @@ StatusOr<pipeline::PipelineSettings> SettingsFromProto(const v1::PipelineSetting
   In(r.has_min_inlier_fraction(), r.min_inlier_fraction(), &er.min_inlier_fraction);
   In(r.has_turn_step_deg(), r.turn_step_deg(), &er.turn_step_deg);
   In(r.has_turn_points(), r.turn_points(), &er.turn_points);
+  In(r.has_final_points(), r.final_points(), &er.final_points);
 
   const auto& d = p.damage();
   In(d.has_threshold_mm(), d.threshold_mm(), &s.damage.threshold_mm);
@@ -200,6 +201,7 @@ v1::PipelineSettings SettingsToProto(const pipeline::PipelineSettings& s) {
   r->set_min_inlier_fraction(er.min_inlier_fraction);
   r->set_turn_step_deg(er.turn_step_deg);
   r->set_turn_points(er.turn_points);
+  r->set_final_points(er.final_points);
 
   auto* d = p.mutable_damage();
   d->set_threshold_mm(s.damage.threshold_mm);

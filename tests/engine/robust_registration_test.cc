@@ -84,6 +84,32 @@ TEST(RobustRegistration, SameResultWithOneAndManyThreads) {
   EXPECT_EQ(a.hypothesis, b.hypothesis);
 }
 
+// The last pass on a strided subset (final_points) lands where the pass over every point does,
+// far closer than the noise, and says how many points it used.
+TEST(RobustRegistration, TheLastPassOnASubsetAgreesWithEveryPoint) {
+  auto index = std::move(spatial::ClosestPointIndex::Build(LPart())).value();
+  std::mt19937 rng(9);
+  std::normal_distribution<double> noise(0, 0.02);
+  std::vector<Vec3> cad = preprocess::SampleSurface(LPart(), 100000, 4);
+  for (Vec3& p : cad) p += Vec3(noise(rng), noise(rng), noise(rng));
+  const Transform scan_from_cad = RandomPose(rng, 60, 50);
+  const auto scan = registration::TransformPoints(scan_from_cad, cad);
+  registration::RobustSettings every, subset;
+  every.final_points = 0;
+  subset.final_points = 10000;
+  auto a = registration::RegisterRobust(scan, *index, every, false);
+  auto b = registration::RegisterRobust(scan, *index, subset, false);
+  ASSERT_TRUE(a.ok() && b.ok());
+  EXPECT_EQ(a->fit.points_used, scan.size());
+  EXPECT_EQ(b->fit.points_used, 10000u);
+  EXPECT_LT(MeanDisplacement(a->fit.T_mesh_scan, b->fit.T_mesh_scan, scan), 1e-3);  // noise / 20
+  EXPECT_LT(MeanDisplacement(b->fit.T_mesh_scan, scan_from_cad.inverse(), scan), 2e-3);
+  // The subset's reported pose error is the larger (fewer points) and still far below the noise.
+  EXPECT_GT(b->translation_stddev_mm, a->translation_stddev_mm);
+  EXPECT_LT(b->translation_stddev_mm, 2e-3);  // noise / 10
+  EXPECT_NEAR(b->fit.inlier_fraction, a->fit.inlier_fraction, 0.01);
+}
+
 // Dented parts from a random pose of 90-180 degrees and up to 1 m: the delta volume, and its
 // place in the scan frame, are right whichever of the part's equivalent poses registration picks.
 class AnyPose : public ::testing::TestWithParam<synth::Part> {};
