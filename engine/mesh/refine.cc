@@ -18,6 +18,47 @@ double MaxEdgeLength(const TriangleMesh& m) {
 
 namespace {
 
+bool Meets(const Aabb& a, const Aabb& b) {
+  return (a.min.array() <= b.max.array()).all() && (b.min.array() <= a.max.array()).all();
+}
+
+// Whether the box of these corners meets one of `keep` (always, when keep is empty).
+bool Kept(std::span<const Aabb> keep, std::initializer_list<Vec3> corners) {
+  if (keep.empty()) return true;
+  Aabb box;
+  for (const Vec3& c : corners) box.Extend(c);
+  for (const Aabb& k : keep) {
+    if (Meets(box, k)) return true;
+  }
+  return false;
+}
+
+// Drops the faces that meet no box of `keep` (vertices stay until the end).
+void DropOutside(std::span<const Aabb> keep, TriangleMesh* m) {
+  if (keep.empty()) return;
+  size_t w = 0;
+  for (const Tri& f : m->faces) {
+    if (Kept(keep, {m->vertices[f[0]], m->vertices[f[1]], m->vertices[f[2]]})) m->faces[w++] = f;
+  }
+  m->faces.resize(w);
+}
+
+// Removes the vertices no face uses (order kept).
+void DropUnusedVertices(TriangleMesh* m) {
+  std::vector<int32_t> id(m->vertices.size(), -1);
+  for (const Tri& f : m->faces) {
+    for (int k = 0; k < 3; ++k) id[f[k]] = 0;
+  }
+  int32_t n = 0;
+  for (size_t v = 0; v < id.size(); ++v) {
+    if (id[v] == 0) id[v] = n, m->vertices[n++] = m->vertices[v];
+  }
+  m->vertices.resize(n);
+  for (Tri& f : m->faces) {
+    for (int k = 0; k < 3; ++k) f[k] = id[f[k]];
+  }
+}
+
 // One pass: every edge with split[e] gets its midpoint (appended after the existing vertices)
 // and each face is re-triangulated by the number of its split edges (1: two triangles, 2:
 // three, 3: four), so neighbours stay conforming and orientation is kept.
@@ -93,8 +134,11 @@ int Halvings(double len, double max_edge) {
 // long diagonal instead leaves its midpoints near the strip's sides: slivers that no flip
 // removes. The grid's side points are the sides' midpoint splits, so neighbours refined by
 // splits meet them (as separate vertices at the same places: weld afterwards).
-// RESOURCE_EXHAUSTED before allocating if the grids alone would pass max_faces.
-StatusOr<TriangleMesh> GridStrips(const TriangleMesh& in, double max_edge, size_t max_faces) {
+// RESOURCE_EXHAUSTED before allocating if the grids alone would pass max_faces. With `keep`,
+// only the cells that meet a box are made (rows that miss every box are skipped whole), and
+// their points are created on first use.
+StatusOr<TriangleMesh> GridStrips(const TriangleMesh& in, double max_edge, size_t max_faces,
+                                  std::span<const Aabb> keep) {
   constexpr double kCoplanar = 1e-9;
   const MeshTopology topo = BuildTopology(in);
   TriangleMesh out;
@@ -139,28 +183,35 @@ StatusOr<TriangleMesh> GridStrips(const TriangleMesh& in, double max_edge, size_
         m != Halvings((P[2] - P[1]).norm(), max_edge) || n * m == 1) {
       continue;
     }
-    planned += 2 * static_cast<size_t>(n) * static_cast<size_t>(m);
-    if (planned > max_faces) {
-      return TooManyFaces(max_faces, max_edge);
-    }
-    std::vector<int32_t> id((n + 1) * (m + 1));
-    for (int j = 0; j <= m; ++j) {
-      for (int i = 0; i <= n; ++i) {
-        const double u = static_cast<double>(i) / n, v = static_cast<double>(j) / m;
-        int32_t& x = id[j * (n + 1) + i];
-        if ((i == 0 || i == n) && (j == 0 || j == m)) {
-          x = q[i == 0 ? (j == 0 ? 0 : 3) : (j == 0 ? 1 : 2)];
-          continue;
-        }
+    // Without a crop every cell is made: refuse before allocating. With one, cells are counted
+    // as they are made (and the cells looked at are bounded too).
+    const size_t cells = static_cast<size_t>(n) * static_cast<size_t>(m);
+    if (keep.empty() && (planned += 2 * cells) > max_faces) return TooManyFaces(max_faces, max_edge);
+    if (!keep.empty() && cells > 64 * max_faces) return TooManyFaces(max_faces, max_edge);
+    auto at = [&](int i, int j) -> Vec3 {
+      const double u = static_cast<double>(i) / n, v = static_cast<double>(j) / m;
+      return (1 - u) * (1 - v) * P[0] + u * (1 - v) * P[1] + u * v * P[2] + (1 - u) * v * P[3];
+    };
+    std::vector<int32_t> id(static_cast<size_t>(n + 1) * (m + 1), -1);
+    auto point = [&](int i, int j) {  // the grid point's vertex, made on first use
+      int32_t& x = id[static_cast<size_t>(j) * (n + 1) + i];
+      if (x >= 0) return x;
+      if ((i == 0 || i == n) && (j == 0 || j == m)) {
+        x = q[i == 0 ? (j == 0 ? 0 : 3) : (j == 0 ? 1 : 2)];
+      } else {
         x = static_cast<int32_t>(out.vertices.size());
-        out.vertices.push_back((1 - u) * (1 - v) * P[0] + u * (1 - v) * P[1] + u * v * P[2] +
-                               (1 - u) * v * P[3]);
+        out.vertices.push_back(at(i, j));
       }
-    }
+      return x;
+    };
     for (int j = 0; j < m; ++j) {
+      // A row's cells lie in the box of its four corners (a planar convex quad's row is one).
+      if (!Kept(keep, {at(0, j), at(n, j), at(0, j + 1), at(n, j + 1)})) continue;
       for (int i = 0; i < n; ++i) {
-        const int32_t q00 = id[j * (n + 1) + i], q10 = id[j * (n + 1) + i + 1];
-        const int32_t q01 = id[(j + 1) * (n + 1) + i], q11 = id[(j + 1) * (n + 1) + i + 1];
+        if (!Kept(keep, {at(i, j), at(i + 1, j), at(i, j + 1), at(i + 1, j + 1)})) continue;
+        if (!keep.empty() && (planned += 2) > max_faces) return TooManyFaces(max_faces, max_edge);
+        const int32_t q00 = point(i, j), q10 = point(i + 1, j);
+        const int32_t q01 = point(i, j + 1), q11 = point(i + 1, j + 1);
         const std::vector<Vec3>& V = out.vertices;
         if ((V[q00] - V[q11]).norm() <= (V[q10] - V[q01]).norm()) {
           out.faces.emplace_back(q00, q10, q11);
@@ -176,15 +227,17 @@ StatusOr<TriangleMesh> GridStrips(const TriangleMesh& in, double max_edge, size_
   for (size_t f = 0; f < in.faces.size(); ++f) {
     if (!used[f]) out.faces.push_back(in.faces[f]);
   }
+  DropOutside(keep, &out);
   return out;
 }
 
 }  // namespace
 
-StatusOr<TriangleMesh> RefineLongEdges(const TriangleMesh& in, double max_edge, size_t max_faces) {
+StatusOr<TriangleMesh> RefineLongEdges(const TriangleMesh& in, double max_edge, size_t max_faces,
+                                       std::span<const Aabb> keep) {
   if (!(max_edge > 0)) return InvalidArgumentError("refine: max_edge must be > 0");
-  DELTAVOL_ASSIGN_OR_RETURN(TriangleMesh m, GridStrips(in, max_edge, max_faces));
-  const bool gridded = m.faces.size() != in.faces.size();
+  DELTAVOL_ASSIGN_OR_RETURN(TriangleMesh m, GridStrips(in, max_edge, max_faces, keep));
+  const bool gridded = m.vertices.size() != in.vertices.size();
   for (int pass = 0; pass < 64; ++pass) {
     const MeshTopology topo = BuildTopology(m);
     std::vector<uint8_t> split(topo.edges.size(), 0);
@@ -196,6 +249,7 @@ StatusOr<TriangleMesh> RefineLongEdges(const TriangleMesh& in, double max_edge, 
       splits += split[e];
     }
     if (splits == 0) {
+      if (!keep.empty()) DropUnusedVertices(&m);
       if (!gridded) return m;
       // Grid points and split midpoints on the same sides: one vertex each.
       WeldSettings ws;
@@ -204,10 +258,12 @@ StatusOr<TriangleMesh> RefineLongEdges(const TriangleMesh& in, double max_edge, 
       return std::move(w.mesh);
     }
     SplitMarkedEdges(topo, split, &m);
+    DropOutside(keep, &m);
     if (m.faces.size() > max_faces) {
       return TooManyFaces(max_faces, max_edge);
     }
   }
+  if (!keep.empty()) DropUnusedVertices(&m);
   return m;
 }
 

@@ -10,6 +10,8 @@
 // orientation is kept.
 #pragma once
 
+#include <span>
+
 #include "common/geometry.h"
 #include "common/status.h"
 #include "mesh/submesh.h"
@@ -17,8 +19,14 @@
 namespace deltavol::mesh {
 
 // INVALID_ARGUMENT for max_edge <= 0; RESOURCE_EXHAUSTED if the result would exceed max_faces.
+// `keep` (optional): only the faces whose bounding box meets one of these boxes are made; the
+// others are dropped as soon as they appear (a strip's grid cells, a split's pieces), and unused
+// vertices at the end. Each kept face is exactly the face the whole refinement makes there
+// (every split depends on one edge's length, every pattern on one face's own edges), so
+// refining around a dent costs what the dent's neighbourhood holds, not the whole CAD face.
 StatusOr<TriangleMesh> RefineLongEdges(const TriangleMesh& mesh, double max_edge,
-                                       size_t max_faces = 5'000'000);
+                                       size_t max_faces = 5'000'000,
+                                       std::span<const Aabb> keep = {});
 
 double MaxEdgeLength(const TriangleMesh& mesh);
 

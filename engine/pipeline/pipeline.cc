@@ -1,6 +1,9 @@
 #include "pipeline/pipeline.h"
 
 #include <algorithm>
+#include <functional>
+
+#include <tbb/parallel_for.h>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
@@ -93,14 +96,17 @@ double MedianFaceArea(const TriangleMesh& m) {
 // few points each: midpoint splits of long thin CAD triangles (the strips of a tessellated
 // cylinder) leave many faces far smaller than h^2, so while the median face is below h^2 / 8
 // (the smallest a split of an equilateral face of side h leaves), e grows by 1.5 (at most 8
-// times, and not past half the longest coarse edge).
+// times, and not past half the longest coarse edge). `crop(e)`: the boxes the refinement to
+// edges of e is kept to (mesh::RefineLongEdges' keep; empty: all of `coarse`).
 StatusOr<TriangleMesh> RefineToHoldPoints(const TriangleMesh& coarse, double h,
-                                          uint64_t max_triangles) {
+                                          uint64_t max_triangles,
+                                          const std::function<std::vector<Aabb>(double)>& crop) {
   const double target = h * h / 8;
   const double longest = mesh::MaxEdgeLength(coarse);
   double e = h;
   for (int attempt = 0;; ++attempt) {
-    DELTAVOL_ASSIGN_OR_RETURN(TriangleMesh fine, mesh::RefineLongEdges(coarse, e, max_triangles));
+    DELTAVOL_ASSIGN_OR_RETURN(TriangleMesh fine,
+                              mesh::RefineLongEdges(coarse, e, max_triangles, crop(e)));
     if (MedianFaceArea(fine) >= target || attempt >= 8 || 1.5 * e >= longest / 2) return fine;
     e *= 1.5;
   }
@@ -244,23 +250,51 @@ double LocalSpacing(std::span<const Vec3> points, const Aabb& box) {
   return near.size() < 50 ? 0.0 : preprocess::MedianAreaSpacing(near);
 }
 
-// The box of a region's damage: the clusters of its points below the low threshold (points at
-// most `link` apart: DamageSettings::cluster_spacings) that hold at least `min_deep` points below
-// the high one (the segmentation's hysteresis on the points, on the region's own points). Noise dips below the thresholds a point
-// at a time, far apart, so over a segment of long CAD triangles it no longer stretches the box
-// to the whole segment (and the scan construction's grid with it). `deep[i]`: low[i] is below
-// the high threshold. All low points when no cluster qualifies.
-StatusOr<Aabb> DamageBox(std::span<const Vec3> low, std::span<const uint8_t> deep, double link,
-                         uint64_t min_deep) {
+// The clusters of a region's points below the low threshold (`low`, at signed depth `depth`
+// < 0 below the surface; points at most `link` apart: DamageSettings::cluster_spacings) that
+// hold at least `min_deep` points below the high threshold `high` (the segmentation's
+// hysteresis on the points, on the region's own points), or, with `dip_rule`, one below
+// segmentation::kNoNoiseDip x high, as the segmentation keeps them: each one's box and deepest
+// point (mm, > 0). Noise dips below the thresholds a point at a time, far apart, so over a
+// segment of long CAD triangles they no longer stretch the box to the whole segment (the scan
+// construction's grid, the refinement). None when link <= 0.
+struct DamageCluster {
+  Aabb box;
+  double depth = 0;
+};
+
+StatusOr<std::vector<DamageCluster>> DamageClusters(std::span<const Vec3> low,
+                                                    std::span<const double> depth, double high,
+                                                    double link, uint64_t min_deep,
+                                                    bool dip_rule) {
+  if (low.empty() || !(link > 0)) return std::vector<DamageCluster>{};
+  DELTAVOL_ASSIGN_OR_RETURN(const std::vector<uint32_t> cluster, spatial::PointClusters(low, link));
+  const size_t n = *std::max_element(cluster.begin(), cluster.end()) + 1;
+  std::vector<uint64_t> deep(n, 0);
+  std::vector<DamageCluster> all(n);
+  for (size_t i = 0; i < low.size(); ++i) {
+    deep[cluster[i]] += depth[i] < -high;
+    all[cluster[i]].box.Extend(low[i]);
+    all[cluster[i]].depth = std::max(all[cluster[i]].depth, -depth[i]);
+  }
+  std::vector<DamageCluster> out;
+  for (size_t c = 0; c < n; ++c) {
+    if (deep[c] >= min_deep || (dip_rule && all[c].depth > segmentation::kNoNoiseDip * high)) {
+      out.push_back(all[c]);
+    }
+  }
+  return out;
+}
+
+// The box of a region's damage: the clusters above without the dip rule (DamageClusters); all
+// low points when no cluster qualifies.
+StatusOr<Aabb> DamageBox(std::span<const Vec3> low, std::span<const double> depth, double high,
+                         double link, uint64_t min_deep) {
   Aabb box, all;
   for (const Vec3& p : low) all.Extend(p);
-  if (low.empty() || !(link > 0)) return all;
-  DELTAVOL_ASSIGN_OR_RETURN(const std::vector<uint32_t> cluster, spatial::PointClusters(low, link));
-  std::vector<uint64_t> deep_points(*std::max_element(cluster.begin(), cluster.end()) + 1, 0);
-  for (size_t i = 0; i < low.size(); ++i) deep_points[cluster[i]] += deep[i];
-  for (size_t i = 0; i < low.size(); ++i) {
-    if (deep_points[cluster[i]] >= min_deep) box.Extend(low[i]);
-  }
+  DELTAVOL_ASSIGN_OR_RETURN(const auto clusters,
+                            DamageClusters(low, depth, high, link, min_deep, false));
+  for (const DamageCluster& c : clusters) box.Extend(c.box.min), box.Extend(c.box.max);
   return box.empty() ? all : box;
 }
 
@@ -610,16 +644,17 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     if (!excess) {
       const std::vector<spatial::ClosestPoint> at = index->QueryBatch(pts);
       std::vector<Vec3> low;
-      std::vector<uint8_t> deep;
+      std::vector<double> depth;
       for (size_t i = 0; i < pts.size(); ++i) {
         if (!(at[i].signed_distance < -seg.low_threshold_mm)) continue;
         low.push_back(pts[i]);
-        deep.push_back(at[i].signed_distance < -seg.high_threshold_mm);
-        if (deep.back()) c.deep.push_back(pts[i]);
+        depth.push_back(at[i].signed_distance);
+        if (depth.back() < -seg.high_threshold_mm) c.deep.push_back(pts[i]);
       }
       if (spacing <= 0) spacing = preprocess::MedianSpacing(registered);
       DELTAVOL_ASSIGN_OR_RETURN(
-          c.box, DamageBox(low, deep, s.damage.cluster_spacings * spacing, std::max<uint64_t>(1, s.damage.min_region_points)));
+          c.box, DamageBox(low, depth, seg.high_threshold_mm, s.damage.cluster_spacings * spacing,
+                           std::max<uint64_t>(1, s.damage.min_region_points)));
     }
     c.fitted = std::move(fitted);
     (excess ? excess_candidates : candidates).push_back(std::move(c));
@@ -689,15 +724,85 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
       unrefined = std::move(f);
     }
     std::optional<SubstageTimer> timer_refine(std::in_place, &r, "offset.refine");
+    // Only around the damage (issue 19): the segmentation at the refined level keeps the point
+    // clusters of DamageClusters (same distances: the refined faces lie on the coarse ones), so
+    // its regions take the faces that receive their points' projections (within the clusters'
+    // depth of them), a ring around those and the faces inside: all within depth + 4 e of the
+    // clusters' boxes. The refinement is kept to those grown boxes, and the points whose
+    // projection it keeps exactly (the same distance as to the whole coarse segment) are
+    // segmented again; the others project outside, onto faces no region there takes.
+    std::vector<DamageCluster> clusters;
+    {
+      std::vector<Vec3> low;
+      std::vector<double> depth;
+      const double sign = excess ? -1.0 : 1.0;
+      for (size_t i = 0; i < reg.points.size(); ++i) {
+        const double d = sign * found.hits[reg.points[i]].signed_distance;
+        if (d < -found.low_threshold_mm) low.push_back(pts[i]), depth.push_back(d);
+      }
+      DELTAVOL_ASSIGN_OR_RETURN(
+          clusters, DamageClusters(low, depth, found.high_threshold_mm,
+                                   s.damage.cluster_spacings * cluster_spacing,
+                                   std::max<uint64_t>(1, s.damage.min_region_points), true));
+    }
+    auto crop = [&](double e) {
+      std::vector<Aabb> boxes;
+      for (const DamageCluster& c : clusters) {
+        const Vec3 grow = Vec3::Constant(c.depth + 4 * e);
+        boxes.push_back({c.box.min - grow, c.box.max + grow});
+      }
+      return boxes;
+    };
     DELTAVOL_ASSIGN_OR_RETURN(TriangleMesh fine,
-                              RefineToHoldPoints(sub.mesh, h, s.refine.max_triangles));
+                              RefineToHoldPoints(sub.mesh, h, s.refine.max_triangles, crop));
+    const bool cropped = !clusters.empty();
     DELTAVOL_ASSIGN_OR_RETURN(auto fine_index, spatial::ClosestPointIndex::Build(std::move(fine)));
+    std::vector<uint32_t> kept;  // of pts, for the segmentation at the refined level
+    std::vector<spatial::ClosestPoint> kept_hits;
+    if (cropped) {
+      // Candidates: the points within the clusters' depth of a kept face (faces meet a box
+      // grown by depth + 4 e and are at most e across), then the exact test.
+      const double e = mesh::MaxEdgeLength(fine_index->mesh());
+      std::vector<Aabb> reach;
+      for (const DamageCluster& c : clusters) {
+        const Vec3 grow = Vec3::Constant(2 * c.depth + 5 * e);
+        reach.push_back({c.box.min - grow, c.box.max + grow});
+      }
+      std::vector<uint8_t> in(pts.size(), 0);
+      tbb::parallel_for(size_t(0), pts.size(), [&](size_t i) {
+        for (const Aabb& b : reach) {
+          if ((pts[i].array() >= b.min.array()).all() && (pts[i].array() <= b.max.array()).all()) {
+            in[i] = 1;
+            return;
+          }
+        }
+      });
+      std::vector<Vec3> near;
+      for (size_t i = 0; i < pts.size(); ++i) {
+        if (in[i]) near.push_back(pts[i]), kept.push_back(static_cast<uint32_t>(i));
+      }
+      DELTAVOL_ASSIGN_OR_RETURN(auto whole, spatial::ClosestPointIndex::Build(sub.mesh));
+      const auto on_crop = fine_index->QueryBatch(near);
+      const auto on_whole = whole->QueryBatch(near);
+      size_t w = 0;
+      for (size_t j = 0; j < near.size(); ++j) {
+        if (!(std::abs(on_crop[j].distance() - on_whole[j].distance()) <= 1e-7)) continue;
+        kept[w++] = kept[j];
+        kept_hits.push_back(on_crop[j]);
+      }
+      kept.resize(w);
+    } else {
+      kept.resize(pts.size());
+      for (size_t i = 0; i < pts.size(); ++i) kept[i] = static_cast<uint32_t>(i);
+    }
+    std::vector<Vec3> kept_pts(kept.size());
+    for (size_t j = 0; j < kept.size(); ++j) kept_pts[j] = pts[kept[j]];
     const segmentation::DamageSettings ds = SameThresholds(s.damage, seg);
     DELTAVOL_ASSIGN_OR_RETURN(
         auto fine_seg,
-        segmentation::Segment(*fine_index, pts, ds, cancel,
+        segmentation::Segment(*fine_index, kept_pts, ds, cancel,
                               excess ? segmentation::Side::kExcess : segmentation::Side::kMissing,
-                              nullptr, cluster_spacing));
+                              cropped ? &kept_hits : nullptr, cluster_spacing));
     // Offset directions on the refined segment: the reference mesh's corner normals (smooth
     // fans) interpolated at each new node. The refined faces' own vertex normals would turn
     // abruptly at every mild CAD edge (the strips of a tessellated cylinder), and thin refined
@@ -726,7 +831,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
       const mesh::Submesh fsub = mesh::ExtractSubmesh(fine_index->mesh(), freg.faces);
       std::vector<Vec3> fn(fsub.parent_vertex.size()), fpts(freg.points.size());
       for (size_t v = 0; v < fn.size(); ++v) fn[v] = fine_normals[fsub.parent_vertex[v]];
-      for (size_t i = 0; i < fpts.size(); ++i) fpts[i] = pts[freg.points[i]];
+      for (size_t i = 0; i < fpts.size(); ++i) fpts[i] = kept_pts[freg.points[i]];
       DELTAVOL_ASSIGN_OR_RETURN(Fitted f, fit(fsub, fn, fpts));
       if (unrefined && f.dv.max_depth_mm >= seg.high_threshold_mm) {
         CheckShell(s, &f, &r);

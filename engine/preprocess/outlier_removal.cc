@@ -5,6 +5,7 @@
 #include <cmath>
 #include <limits>
 #include <optional>
+#include <tuple>
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
@@ -37,21 +38,35 @@ namespace {
 // stations overlap) two lie on each side of it, in line with it within ~18 degrees (three or four
 // outliers in a row within that distance are rare; two happened; an outlier hovering over a
 // surface sees it at more than 18 degrees below in every direction unless it lies within the
-// radius, where the count keeps it anyway); the first kMax neighbours found are looked at. Cells
-// of the grid are half that distance, so the neighbours lie in the 5 x 5 x 5 cells around the
-// point's cell: `columns` (SparseGrid::Columns with reach 2).
+// radius, where the count keeps it anyway); the kMax nearest neighbours are looked at (so the
+// answer does not depend on the grid). Cells of the grid are at least half that distance, so
+// the neighbours lie in the 5 x 5 x 5 cells around the point's cell: `columns`
+// (SparseGrid::Columns with reach 2).
 bool InAScanLine(const spatial::SparseGrid& grid, size_t slot,
                  std::span<const std::pair<uint32_t, uint32_t>> columns, double line_r2) {
   constexpr size_t kMax = 64;
-  Vec3 d[kMax];
-  size_t n = 0;
+  // (squared distance, input index, offset): the kMax nearest are looked at, whatever the grid.
+  std::vector<std::tuple<double, uint32_t, Vec3>> near;
   const Vec3& p = grid.point(slot);
   for (const auto& [begin, end] : columns) {
-    for (size_t s = begin; s < end && n < kMax; ++s) {
+    for (size_t s = begin; s < end; ++s) {
       const Vec3 q = grid.point(s) - p;
-      if (s != slot && q.squaredNorm() < line_r2) d[n++] = q;
+      const double d2 = q.squaredNorm();
+      if (s != slot && d2 < line_r2) near.emplace_back(d2, grid.index(s), q);
     }
   }
+  auto closer = [](const auto& a, const auto& b) {
+    return std::get<0>(a) != std::get<0>(b) ? std::get<0>(a) < std::get<0>(b)
+                                             : std::get<1>(a) < std::get<1>(b);
+  };
+  if (near.size() > kMax) {
+    std::nth_element(near.begin(), near.begin() + kMax, near.end(), closer);
+    near.resize(kMax);
+  }
+  std::sort(near.begin(), near.end(), closer);
+  const size_t n = near.size();
+  Vec3 d[kMax];
+  for (size_t k = 0; k < n; ++k) d[k] = std::get<2>(near[k]);
   for (size_t a = 0; a < n; ++a) {
     const Vec3 u = d[a].normalized();
     int ahead = 0, behind = 0;

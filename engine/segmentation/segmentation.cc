@@ -87,11 +87,6 @@ bool MarkPinchNodes(const TriangleMesh& m, const mesh::MeshTopology& topo,
   return any;
 }
 
-// No noise dip reaches this many high thresholds (12 robust sigmas, about 8 sigmas of noise met
-// head-on): a point that deep is damage however sparse its neighbours (a steep wall seen at a
-// grazing angle), or an outlier, which a region of too few damaged points reports as ignored.
-constexpr double kNoNoiseDip = 2;
-
 // Point-level hysteresis (DamageSettings::cluster_spacings): clears `low[i]` for the points of
 // every cluster of low points (at most `link` apart) that holds fewer than `min_deep` points
 // deeper than `high` and none deeper than kNoNoiseDip x high. Returns how many it cleared.

@@ -59,6 +59,11 @@ struct DamageSettings {
   double cluster_spacings = 10;
 };
 
+// No noise dip reaches this many high thresholds (12 robust sigmas, about 8 sigmas of noise met
+// head-on): a point that deep is damage however sparse its neighbours (a steep wall seen at a
+// grazing angle), or an outlier, which a region of too few damaged points reports as ignored.
+inline constexpr double kNoNoiseDip = 2;
+
 struct Region {
   std::vector<int32_t> faces;         // mesh face ids (ascending)
   std::vector<uint32_t> points;       // scan points projecting onto the region (offset input)

@@ -446,6 +446,76 @@ TEST(RefineLongEdges, ConformingAndAreaPreserving) {
   EXPECT_EQ(mesh::RefineLongEdges(box, 0.01, 1000).status().code(), StatusCode::kResourceExhausted);
 }
 
+// Each face as its three corners (rounded to 1e-7 mm), rotated so the smallest comes first
+// (orientation kept), sorted: two meshes with the same faces give the same list.
+std::vector<std::array<std::array<int64_t, 3>, 3>> FaceSet(const TriangleMesh& m) {
+  std::vector<std::array<std::array<int64_t, 3>, 3>> out;
+  for (const Tri& f : m.faces) {
+    std::array<std::array<int64_t, 3>, 3> c;
+    for (int k = 0; k < 3; ++k) {
+      for (int a = 0; a < 3; ++a) c[k][a] = std::llround(m.vertices[f[k]][a] * 1e7);
+    }
+    std::rotate(c.begin(), std::min_element(c.begin(), c.end()), c.end());
+    out.push_back(c);
+  }
+  std::sort(out.begin(), out.end());
+  return out;
+}
+
+// Refining inside boxes makes exactly the whole refinement's faces that meet a box, on strips
+// (grids), fans and an irregular sphere, with one box and with two far apart.
+TEST(RefineLongEdges, InsideBoxesTheFacesOfTheWholeRefinement) {
+  const std::vector<std::pair<TriangleMesh, double>> meshes = {
+      {testing::Box(Vec3(0, 0, 0), Vec3(40, 30, 8)), 0.7},
+      {testing::Cylinder(10, 52, 36, 1), 1.1},
+      {testing::IcoSphere(Vec3(1, 2, 3), 12, 1), 0.9}};
+  for (const auto& [coarse, edge] : meshes) {
+    const Aabb all = ComputeAabb(coarse.vertices);
+    const Vec3 size = all.max - all.min;
+    Aabb a, b;  // one box near a corner, one in the middle of a face
+    a.Extend(all.min - 0.05 * size), a.Extend(all.min + 0.3 * size);
+    b.Extend(all.min + Vec3(0.5, 0.6, 0.9).cwiseProduct(size));
+    b.Extend(all.min + Vec3(0.7, 0.75, 1.1).cwiseProduct(size));
+    auto whole = mesh::RefineLongEdges(coarse, edge);
+    ASSERT_TRUE(whole.ok());
+    for (const std::vector<Aabb>& keep : {std::vector<Aabb>{a}, std::vector<Aabb>{a, b}}) {
+      auto cropped = mesh::RefineLongEdges(coarse, edge, 5'000'000, keep);
+      ASSERT_TRUE(cropped.ok());
+      TriangleMesh expect = *whole;
+      expect.faces.clear();
+      for (const Tri& f : whole->faces) {
+        Aabb fb;
+        for (int k = 0; k < 3; ++k) fb.Extend(whole->vertices[f[k]]);
+        bool meets = false;
+        for (const Aabb& k : keep) {
+          meets = meets || ((fb.min.array() <= k.max.array()).all() &&
+                            (k.min.array() <= fb.max.array()).all());
+        }
+        if (meets) expect.faces.push_back(f);
+      }
+      ASSERT_GT(expect.faces.size(), 10u);
+      EXPECT_LT(expect.faces.size(), whole->faces.size() / 2);
+      EXPECT_EQ(FaceSet(*cropped), FaceSet(expect)) << coarse.faces.size() << " faces";
+      // Only the vertices its faces use, welded (no two at one place).
+      std::vector<int> used(cropped->vertices.size(), 0);
+      for (const Tri& f : cropped->faces) used[f[0]] = used[f[1]] = used[f[2]] = 1;
+      EXPECT_EQ(std::count(used.begin(), used.end(), 1), static_cast<long>(used.size()));
+      const mesh::MeshTopology topo = mesh::BuildTopology(*cropped);
+      EXPECT_TRUE(topo.non_manifold_edges.empty() && topo.inconsistent_edges.empty());
+    }
+  }
+  // The crop bounds what is made, not what the whole would need.
+  const TriangleMesh plate = testing::Box(Vec3(0, 0, 0), Vec3(400, 400, 8));
+  Aabb small;
+  small.Extend(Vec3(100, 100, 7)), small.Extend(Vec3(103, 104, 9));
+  EXPECT_EQ(mesh::RefineLongEdges(plate, 0.1, 300000).status().code(),
+            StatusCode::kResourceExhausted);
+  auto few = mesh::RefineLongEdges(plate, 0.1, 300000, std::vector<Aabb>{small});
+  ASSERT_TRUE(few.ok()) << few.status().ToString();
+  EXPECT_GT(few->faces.size(), 1000u);
+  EXPECT_LT(few->faces.size(), 10000u);
+}
+
 TEST(RefineLongEdges, CadStripsBecomeGridsWithoutSlivers) {
   // A faceted cylinder as CAD exports it: the side of 52 mm x 1.7 mm strips (two triangles
   // each, sharing their long diagonal), the caps fans. Strips become grids; the caps are split

@@ -91,6 +91,11 @@ TEST(RadiusOutliers, KeepsAWallSeenAtAGrazingAngle) {
   testing::WithThreads(4, [&] { r4 = preprocess::RemoveRadiusOutliers(p, {}); });
   ASSERT_TRUE(r.ok() && r4.ok());
   EXPECT_EQ(r->keep, r4->keep);
+  // The same radius given explicitly (a grid of cells of the radius, not the shared one): the
+  // same points kept.
+  preprocess::RadiusOutlierSettings fixed;
+  fixed.radius_mm = r->radius_mm;
+  EXPECT_EQ(preprocess::RemoveRadiusOutliers(p, fixed)->keep, r->keep);
   EXPECT_LT(r->median_spacing_mm, 0.07);  // the overlap, not one station's 0.15
   size_t wall_kept = 0, outliers_kept = 0;
   for (size_t i = wall_begin; i < wall_end; ++i) wall_kept += r->keep[i];
