@@ -7,8 +7,9 @@
 // report.json, peak RSS, the ratio to Open3D, and the growth exponent of time against points
 // over the size series (least squares on log-log).
 //
-// usage: job_bench [--sizes 0.1,0.3,1,3] [--kinds] [--no-open3d] [--keep]
+// usage: job_bench [--sizes 0.1,0.3,1,3] [--triangles 10,100,1000] [--kinds] [--no-open3d] [--keep]
 //   --sizes: million points of the size series (a dented 80 mm cylinder, 25k triangles)
+//   --triangles: thousand triangles of the triangle series (the same cylinder, ~1M points)
 //   --kinds: also the kinds of case the issue measured (cavity in a plate, two dents on a
 //            cylinder, a chip off a coarse box's corner, a dented 1M-triangle sphere)
 #include <fcntl.h>
@@ -110,15 +111,18 @@ std::vector<double> ParseList(const char* s) {
 }  // namespace
 
 int main(int argc, char** argv) {
-  std::vector<double> sizes = {0.1, 0.3, 1, 3};
+  std::vector<double> sizes = {0.1, 0.3, 1, 3}, triangles;
   bool kinds = false, open3d = true, keep = false;
   for (int i = 1; i < argc; ++i) {
     if (!std::strcmp(argv[i], "--sizes") && i + 1 < argc) sizes = ParseList(argv[++i]);
+    else if (!std::strcmp(argv[i], "--triangles") && i + 1 < argc) triangles = ParseList(argv[++i]);
     else if (!std::strcmp(argv[i], "--kinds")) kinds = true;
     else if (!std::strcmp(argv[i], "--no-open3d")) open3d = false;
     else if (!std::strcmp(argv[i], "--keep")) keep = true;
     else {
-      std::fprintf(stderr, "usage: job_bench [--sizes 0.1,0.3,1,3] [--kinds] [--no-open3d] [--keep]\n");
+      std::fprintf(stderr,
+                   "usage: job_bench [--sizes 0.1,0.3,1,3] [--triangles 10,100,1000] [--kinds] "
+                   "[--no-open3d] [--keep]\n");
       return 2;
     }
   }
@@ -126,17 +130,30 @@ int main(int argc, char** argv) {
       open3d && std::system("/usr/bin/python3 -c 'import open3d' >/dev/null 2>&1") == 0;
   const std::string bin = DELTAVOL_BIN;
   std::vector<Case> cases;
-  // The size series: the issue's 80 mm cylinder (2 mm edges, two dents) at spacings of
-  // 0.12 sqrt(3.7 / M) mm (the issue measured 3.7M points at 0.12 mm; this generator gives about
-  // 1.6 x M points: the names carry the spacing, the JSON the points).
+  // The size series: the issue's 80 mm cylinder (2 mm edges, 25k triangles, two dents 64 mm
+  // apart) with about M million points: spacing 0.1333 sqrt(4.87 / M) mm (10 stations of this
+  // generator gave 4.87M points at 0.1333 mm; the JSON has the points made).
+  auto spacing_for = [](double m) { return 0.1333 * std::sqrt(4.87 / m); };
   for (double m : sizes) {
     char spacing[32], name[64];
-    std::snprintf(spacing, sizeof spacing, "%.4f", 0.12 * std::sqrt(3.7 / m));
-    std::snprintf(name, sizeof name, "cylinder-%smm", spacing);
+    std::snprintf(spacing, sizeof spacing, "%.4f", spacing_for(m));
+    std::snprintf(name, sizeof name, "cylinder-%.2gM-points", m);
     cases.push_back({name,
                      {"--part", "cylinder", "--size-mm", "80", "--max-edge-mm", "2", "--dents", "2",
                       "--seed", "7", "--spacing-mm", spacing},
                      true});
+  }
+  // The triangle series: the same cylinder at about 1M points with about T thousand triangles
+  // (edges of 2 sqrt(25 / T) mm).
+  for (double t : triangles) {
+    char edge[32], spacing[32], name[64];
+    std::snprintf(edge, sizeof edge, "%.4f", 2 * std::sqrt(25.1 / t));
+    std::snprintf(spacing, sizeof spacing, "%.4f", spacing_for(1));
+    std::snprintf(name, sizeof name, "cylinder-%gk-triangles", t);
+    cases.push_back({name,
+                     {"--part", "cylinder", "--size-mm", "80", "--max-edge-mm", edge, "--dents", "2",
+                      "--seed", "7", "--spacing-mm", spacing},
+                     false});
   }
   if (kinds) {
     cases.push_back({"plate-cavity",

@@ -112,6 +112,13 @@ StatusOr<TriangleMesh> RefineToHoldPoints(const TriangleMesh& coarse, double h,
   }
 }
 
+// A point keeps its projection in a cropped refinement (see the refinement in RunStages) when
+// its distance to the crop is its distance to the whole coarse segment within this (mm): the
+// refinement moves the surface by up to ~1e-4 mm (grids of quads planar to 1e-9 in the cosine of
+// their normals), and a point that projects outside the crop is farther by its distance to the
+// crop's edge, which lies 4 edges beyond the damage.
+constexpr double kSameProjection = 1e-3;
+
 // One region's offset fit and its closed shell.
 struct Fitted {
   mesh::Submesh sub;
@@ -786,7 +793,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
       const auto on_whole = whole->QueryBatch(near);
       size_t w = 0;
       for (size_t j = 0; j < near.size(); ++j) {
-        if (!(std::abs(on_crop[j].distance() - on_whole[j].distance()) <= 1e-7)) continue;
+        if (!(std::abs(on_crop[j].distance() - on_whole[j].distance()) <= kSameProjection)) continue;
         kept[w++] = kept[j];
         kept_hits.push_back(on_crop[j]);
       }
