@@ -1,6 +1,7 @@
 #include "mesh/weld.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <numeric>
 #include <unordered_map>
@@ -25,22 +26,29 @@ struct CellHash {
   }
 };
 
-// canonical[i]: smallest index with bit-identical position to vertex i (parallel sort).
+// canonical[i]: smallest index with bit-identical position to vertex i (parallel sort of the
+// positions themselves, with their index: a sort through an index array reads them at random).
 std::vector<int32_t> ExactDuplicates(const std::vector<Vec3>& v) {
-  std::vector<int32_t> order(v.size());
-  std::iota(order.begin(), order.end(), 0);
-  tbb::parallel_sort(order.begin(), order.end(), [&](int32_t a, int32_t b) {
-    const Vec3& p = v[a];
-    const Vec3& q = v[b];
-    if (p.x() != q.x()) return p.x() < q.x();
-    if (p.y() != q.y()) return p.y() < q.y();
-    if (p.z() != q.z()) return p.z() < q.z();
-    return a < b;
+  struct Entry {
+    double x, y, z;
+    int32_t i;
+    bool operator<(const Entry& o) const {
+      if (x != o.x) return x < o.x;
+      if (y != o.y) return y < o.y;
+      if (z != o.z) return z < o.z;
+      return i < o.i;
+    }
+    bool SamePlace(const Entry& o) const { return x == o.x && y == o.y && z == o.z; }
+  };
+  std::vector<Entry> e(v.size());
+  tbb::parallel_for(size_t(0), v.size(), [&](size_t i) {
+    e[i] = {v[i].x(), v[i].y(), v[i].z(), static_cast<int32_t>(i)};
   });
+  tbb::parallel_sort(e.begin(), e.end());
   std::vector<int32_t> canonical(v.size());
-  for (size_t i = 0; i < order.size();) {
+  for (size_t i = 0; i < e.size();) {
     size_t j = i;
-    while (j < order.size() && v[order[j]] == v[order[i]]) canonical[order[j++]] = order[i];
+    while (j < e.size() && e[j].SamePlace(e[i])) canonical[e[j++].i] = e[i].i;
     i = j;
   }
   return canonical;
@@ -115,21 +123,19 @@ StatusOr<WeldResult> WeldMesh(const TriangleMesh& input, const WeldSettings& set
     }
     faces.push_back(g);
   }
-  std::vector<int32_t> order(faces.size());
-  std::iota(order.begin(), order.end(), 0);
-  auto sorted_key = [&](int32_t f) {
+  // Duplicates: faces with the same sorted corners (sorted once, with the face id).
+  std::vector<std::array<int32_t, 4>> keyed(faces.size());
+  tbb::parallel_for(size_t(0), faces.size(), [&](size_t f) {
     std::array<int32_t, 3> k = {faces[f][0], faces[f][1], faces[f][2]};
     std::sort(k.begin(), k.end());
-    return k;
-  };
-  tbb::parallel_sort(order.begin(), order.end(), [&](int32_t a, int32_t b) {
-    const auto ka = sorted_key(a), kb = sorted_key(b);
-    return ka != kb ? ka < kb : a < b;
+    keyed[f] = {k[0], k[1], k[2], static_cast<int32_t>(f)};
   });
+  tbb::parallel_sort(keyed.begin(), keyed.end());
   std::vector<uint8_t> keep(faces.size(), 1);
-  for (size_t i = 1; i < order.size(); ++i) {
-    if (sorted_key(order[i]) == sorted_key(order[i - 1])) {
-      keep[order[i]] = 0;
+  for (size_t i = 1; i < keyed.size(); ++i) {
+    if (keyed[i][0] == keyed[i - 1][0] && keyed[i][1] == keyed[i - 1][1] &&
+        keyed[i][2] == keyed[i - 1][2]) {
+      keep[keyed[i][3]] = 0;
       ++out.duplicate_faces_removed;
     }
   }

@@ -41,9 +41,12 @@ namespace deltavol::pipeline {
 // noise-deep scan shells dropped, the points in Morton order).
 // 0.7.0: a part of revolution's free turn searched over the full circle; hysteresis on the
 // points (noise dips neither seed nor join a region); the scan construction's box from the
-// damage's point clusters, grown while a shell reaches the grid's edge; the least-squares
+// damage's point clusters (a shell that reaches the grid's edge is warned); the least-squares
 // normal matrix summed in place.
-inline constexpr const char* kPipelineVersion = "0.7.0";
+// 0.8.0: outlier removal's scan-line rule on the 64 nearest neighbours; the registration's last
+// pass on a subset of a larger scan (final_points) and its hypotheses by successive halving;
+// coarse CAD refined only around the damage.
+inline constexpr const char* kPipelineVersion = "0.8.0";
 
 // Every stage's settings; maps 1:1 to the settings JSON (settings_json.h) and to the proto.
 struct PipelineSettings {

@@ -143,8 +143,6 @@ FitState Refine(std::span<const Vec3> pts, const spatial::ClosestPointIndex& mes
 // The hypotheses' closest points: within twice the Tukey cut-off (Refine's reach). A point
 // beyond the cut-off weighs nothing unless its closest point lies on an edge seen obliquely.
 constexpr double kHypothesisReach = 2;
-// Pose hypotheses (besides the first two) that survive the first third of the coarse iterations.
-constexpr size_t kHypothesesKept = 8;
 
 // Fraction of points within `d` of the mesh under T.
 double InlierFraction(std::span<const Vec3> pts, const spatial::ClosestPointIndex& mesh,
@@ -359,31 +357,13 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
     if (samples.size() < 6) return InvalidArgumentError("the mesh is too small to register to");
     const std::vector<Transform> hyps =
         Hypotheses(PrincipalAxes(scan), PrincipalAxes(samples));
-    // Successive halving: every hypothesis gets a third of the iterations, then the given pose
-    // and the centroid shift (the first two: of equally good poses, a symmetric part keeps the
-    // one that turns it least) and the kHypothesesKept others with the most Tukey weight (points
-    // fitting within the cut-off) go on to the rest; the survivors are scored by their inlier
-    // fraction.
-    const int first = std::max(1, s.coarse_iterations / 3);
-    std::vector<FitState> partial;
-    for (const Transform& H : hyps) {
-      partial.push_back(
-          Refine(few, mesh, s, H, start_sigma, first, diag / 2, cancel, kHypothesisReach));
-    }
-    std::vector<size_t> order;
-    for (size_t k = 2; k < hyps.size(); ++k) order.push_back(k);
-    std::stable_sort(order.begin(), order.end(),
-                     [&](size_t a, size_t b) { return partial[a].wsum > partial[b].wsum; });
-    order.resize(std::min(order.size(), kHypothesesKept));
-    for (size_t k = 0; k < std::min<size_t>(2, hyps.size()); ++k) order.push_back(k);
-    std::sort(order.begin(), order.end());  // in hypothesis order (ties keep the first)
+    // Every hypothesis runs its coarse iterations. (Successive halving, the 8 with most Tukey
+    // weight after a third of them going on, was tried: on a turbine, whose blades repeat,
+    // the survivors settled on a turn a few degrees off and gave 4 regions and +26 %.)
     std::vector<std::pair<double, Transform>> scored;
-    for (size_t k : order) {
-      FitState f = partial[k];
-      if (!f.converged && s.coarse_iterations > first) {
-        f = Refine(few, mesh, s, f.T, f.sigma, s.coarse_iterations - first, diag / 2, cancel,
-                   kHypothesisReach);
-      }
+    for (const Transform& H : hyps) {
+      const FitState f = Refine(few, mesh, s, H, start_sigma, s.coarse_iterations, diag / 2,
+                                cancel, kHypothesisReach);
       scored.emplace_back(InlierFraction(few, mesh, f.T, std::max(0.005 * diag, 0.1)), f.T);
     }
     if (cancel && cancel->cancelled()) return CancelledError("registration cancelled");
@@ -400,7 +380,7 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
       for (size_t i = 0; i < a.size(); ++i) d += (a[i] - b[i]).norm();
       if (d / probe.size() > 0.01 * diag) out.runner_up_score = std::max(out.runner_up_score, scored[k].first);
     }
-    out.hypothesis = static_cast<int>(order[best]);
+    out.hypothesis = best;
     out.hypothesis_score = scored[best].first;
     T = scored[best].second;
     lap("global");

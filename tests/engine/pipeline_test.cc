@@ -416,6 +416,38 @@ TEST(Pipeline, TwoDentsTwoRegionsSameWithOneAndManyThreads) {
   ExpectShellsClosed(*a);
 }
 
+// Issue 19's cylinder (80 mm, 2 mm edges, two dents 64 mm apart, 10 stations, an unknown pose)
+// at 0.3 mm rays, about 1M points (the issue's 3.7M points at 0.12 mm are job_bench's): one
+// region per dent, each holding its own dent, and the volume. Session 9's pipeline joined them
+// into one region (noise dips along the rays seeded faces all over the fine mesh).
+TEST(Pipeline, TheIssuesCylinderGivesItsTwoDentsAsTwoRegions) {
+  synth::SynthSettings s = Usual(synth::Part::kCylinder, 7, /*max_edge=*/2);
+  s.size_mm = 80, s.dents = 2, s.stations = 10, s.spacing_mm = 0.3;
+  const Case c = Generated(s);
+  ASSERT_GT(c.data.scan.points.size(), 700000u);
+  auto r = pipeline::Run(c.welded, c.data.scan, {});
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  ASSERT_EQ(r->regions.size(), 2u);
+  // The part of revolution leaves its turn about the axis (z) to the registration (equivalent
+  // poses: docs/report.md), so each dent is matched by its height, and the dents' turn apart.
+  for (const auto& d : c.data.dents) {
+    int holders = 0;
+    for (const auto& reg : r->regions) {
+      holders += std::abs(reg.volume.centroid.z() - d.center.z()) < 1;
+    }
+    EXPECT_EQ(holders, 1) << "dent at " << d.center.transpose();
+  }
+  auto turn_between = [](const Vec3& a, const Vec3& b) {  // degrees about z
+    return std::abs(std::remainder(std::atan2(a.y(), a.x()) - std::atan2(b.y(), b.x()), 2 * M_PI)) *
+           180 / M_PI;
+  };
+  EXPECT_NEAR(turn_between(r->regions[0].volume.centroid, r->regions[1].volume.centroid),
+              turn_between(c.data.dents[0].center, c.data.dents[1].center), 1.0);
+  const double truth = TrueVolume(c);
+  EXPECT_NEAR(r->total_volume_mm3, truth, 0.007 * truth);  // series within +0.22 %
+  ExpectShellsClosed(*r);
+}
+
 TEST(Pipeline, BadInputsAndCancellation) {
   const Case c = Make(synth::Part::kBox, 1, 2);
   EXPECT_EQ(pipeline::Run(c.welded, PointCloud(), {}).status().code(),
