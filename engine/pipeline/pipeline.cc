@@ -119,6 +119,9 @@ StatusOr<TriangleMesh> RefineToHoldPoints(const TriangleMesh& coarse, double h,
 // crop's edge, which lies 4 edges beyond the damage.
 constexpr double kSameProjection = 1e-3;
 
+// Points of the unrefined fit that confirms a long-edge segment's damage (RunStages).
+constexpr size_t kConfirmPoints = 100000;
+
 // One region's offset fit and its closed shell.
 struct Fitted {
   mesh::Submesh sub;
@@ -721,9 +724,17 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
       DELTAVOL_RETURN_IF_ERROR(emit(sub, sub_normals, pts, reg.damaged_points));
       continue;
     }
+    // The unrefined fit confirms the damage before the refinement (issue 19: on at most
+    // kConfirmPoints of the segment's points, strided: a long CAD strip holds a million, and the
+    // fit's cost follows them); it is fitted again on all of them only if it is reported.
     std::optional<Fitted> unrefined;
+    bool confirmed_on_all = true;
     if (!coarse) {
-      DELTAVOL_ASSIGN_OR_RETURN(Fitted f, fit(sub, sub_normals, pts));
+      std::vector<Vec3> few;
+      const size_t stride = (pts.size() + kConfirmPoints - 1) / kConfirmPoints;
+      for (size_t i = 0; stride > 1 && i < pts.size(); i += stride) few.push_back(pts[i]);
+      confirmed_on_all = few.empty();
+      DELTAVOL_ASSIGN_OR_RETURN(Fitted f, fit(sub, sub_normals, confirmed_on_all ? pts : few));
       if (f.dv.max_depth_mm < seg.high_threshold_mm) {  // noise at this level: stays ignored
         DELTAVOL_RETURN_IF_ERROR(record(std::move(f), reg.damaged_points, pts));
         continue;
@@ -849,6 +860,9 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     if (unrefined && !all_valid) {
       r.warnings.push_back("a segment refined for its long CAD triangles gave a shell that fails "
                            "the output check: its unrefined fit is reported instead");
+      if (!confirmed_on_all) {
+        DELTAVOL_ASSIGN_OR_RETURN(unrefined, fit(sub, sub_normals, pts));
+      }
       DELTAVOL_RETURN_IF_ERROR(record(std::move(*unrefined), reg.damaged_points, pts));
       continue;
     }

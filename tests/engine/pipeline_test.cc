@@ -448,6 +448,24 @@ TEST(Pipeline, TheIssuesCylinderGivesItsTwoDentsAsTwoRegions) {
   ExpectShellsClosed(*r);
 }
 
+// Two dents on a CAD-like cylinder (400 long triangles): their segment of long strips holds
+// about half a million points, so the unrefined fit that confirms it runs on a strided 100 000
+// of them (kConfirmPoints) and the refined fits on the points near each dent.
+TEST(Pipeline, DentsOnLongCadStripsAreConfirmedOnASubset) {
+  synth::SynthSettings s = Usual(synth::Part::kCylinder, 5, /*max_edge=*/0);
+  s.size_mm = 40, s.dents = 2, s.stations = 10, s.spacing_mm = 0.2;
+  const Case c = Generated(s);
+  ASSERT_EQ(c.welded.faces.size(), 400u);
+  auto r = pipeline::Run(c.welded, c.data.scan, {});
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  ASSERT_EQ(r->regions.size(), 2u);
+  EXPECT_GE(r->refined_regions, 1u);  // one segment holds both dents
+  for (const auto& w : r->warnings) EXPECT_EQ(w.find("unrefined fit is reported"), std::string::npos);
+  const double truth = TrueVolume(c);
+  EXPECT_NEAR(r->total_volume_mm3, truth, 0.003 * truth);  // job_bench: +0.02 %
+  ExpectShellsClosed(*r);
+}
+
 TEST(Pipeline, BadInputsAndCancellation) {
   const Case c = Make(synth::Part::kBox, 1, 2);
   EXPECT_EQ(pipeline::Run(c.welded, PointCloud(), {}).status().code(),
