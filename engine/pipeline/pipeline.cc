@@ -1,16 +1,15 @@
 #include "pipeline/pipeline.h"
 
 #include <algorithm>
-#include <functional>
-
-#include <tbb/parallel_for.h>
 #include <chrono>
 #include <cmath>
 #include <cstdio>
 #include <exception>
+#include <functional>
 #include <new>
 #include <optional>
 
+#include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
 
 #include "common/union_find.h"
@@ -293,6 +292,56 @@ StatusOr<std::vector<DamageCluster>> DamageClusters(std::span<const Vec3> low,
       out.push_back(all[c]);
     }
   }
+  return out;
+}
+
+// The points of `pts` whose projection a cropped refinement (`crop`, kept to the boxes of
+// `clusters`) keeps: among those within 2 x depth + 5 e of a cluster's box (a kept face meets
+// the box grown by depth + 4 e and is at most e across), the ones whose distance to the crop is
+// their distance to the whole coarse segment (kSameProjection), with their projections onto the
+// crop. Without clusters (no crop): every point, and no projections.
+struct OnCrop {
+  std::vector<uint32_t> kept;              // ids into pts, ascending
+  std::vector<spatial::ClosestPoint> hits; // #kept (cropped only)
+};
+
+StatusOr<OnCrop> PointsOnCrop(std::span<const Vec3> pts, std::span<const DamageCluster> clusters,
+                              const spatial::ClosestPointIndex& crop, const TriangleMesh& whole) {
+  OnCrop out;
+  if (clusters.empty()) {
+    out.kept.resize(pts.size());
+    for (size_t i = 0; i < pts.size(); ++i) out.kept[i] = static_cast<uint32_t>(i);
+    return out;
+  }
+  const double e = mesh::MaxEdgeLength(crop.mesh());
+  std::vector<Aabb> reach;
+  for (const DamageCluster& c : clusters) {
+    const Vec3 grow = Vec3::Constant(2 * c.depth + 5 * e);
+    reach.push_back({c.box.min - grow, c.box.max + grow});
+  }
+  std::vector<uint8_t> in(pts.size(), 0);
+  tbb::parallel_for(size_t(0), pts.size(), [&](size_t i) {
+    for (const Aabb& b : reach) {
+      if ((pts[i].array() >= b.min.array()).all() && (pts[i].array() <= b.max.array()).all()) {
+        in[i] = 1;
+        return;
+      }
+    }
+  });
+  std::vector<Vec3> near;
+  for (size_t i = 0; i < pts.size(); ++i) {
+    if (in[i]) near.push_back(pts[i]), out.kept.push_back(static_cast<uint32_t>(i));
+  }
+  DELTAVOL_ASSIGN_OR_RETURN(auto whole_index, spatial::ClosestPointIndex::Build(whole));
+  const auto on_crop = crop.QueryBatch(near);
+  const auto on_whole = whole_index->QueryBatch(near);
+  size_t w = 0;
+  for (size_t j = 0; j < near.size(); ++j) {
+    if (!(std::abs(on_crop[j].distance() - on_whole[j].distance()) <= kSameProjection)) continue;
+    out.kept[w++] = out.kept[j];
+    out.hits.push_back(on_crop[j]);
+  }
+  out.kept.resize(w);
   return out;
 }
 
@@ -747,8 +796,8 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     // its regions take the faces that receive their points' projections (within the clusters'
     // depth of them), a ring around those and the faces inside: all within depth + 4 e of the
     // clusters' boxes. The refinement is kept to those grown boxes, and the points whose
-    // projection it keeps exactly (the same distance as to the whole coarse segment) are
-    // segmented again; the others project outside, onto faces no region there takes.
+    // projection it keeps (PointsOnCrop) are segmented again; the others project outside, onto
+    // faces no region there takes.
     std::vector<DamageCluster> clusters;
     {
       std::vector<Vec3> low;
@@ -773,46 +822,10 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     };
     DELTAVOL_ASSIGN_OR_RETURN(TriangleMesh fine,
                               RefineToHoldPoints(sub.mesh, h, s.refine.max_triangles, crop));
-    const bool cropped = !clusters.empty();
+    const bool cropped = !clusters.empty();  // (the points' projections then come with them)
     DELTAVOL_ASSIGN_OR_RETURN(auto fine_index, spatial::ClosestPointIndex::Build(std::move(fine)));
-    std::vector<uint32_t> kept;  // of pts, for the segmentation at the refined level
-    std::vector<spatial::ClosestPoint> kept_hits;
-    if (cropped) {
-      // Candidates: the points within the clusters' depth of a kept face (faces meet a box
-      // grown by depth + 4 e and are at most e across), then the exact test.
-      const double e = mesh::MaxEdgeLength(fine_index->mesh());
-      std::vector<Aabb> reach;
-      for (const DamageCluster& c : clusters) {
-        const Vec3 grow = Vec3::Constant(2 * c.depth + 5 * e);
-        reach.push_back({c.box.min - grow, c.box.max + grow});
-      }
-      std::vector<uint8_t> in(pts.size(), 0);
-      tbb::parallel_for(size_t(0), pts.size(), [&](size_t i) {
-        for (const Aabb& b : reach) {
-          if ((pts[i].array() >= b.min.array()).all() && (pts[i].array() <= b.max.array()).all()) {
-            in[i] = 1;
-            return;
-          }
-        }
-      });
-      std::vector<Vec3> near;
-      for (size_t i = 0; i < pts.size(); ++i) {
-        if (in[i]) near.push_back(pts[i]), kept.push_back(static_cast<uint32_t>(i));
-      }
-      DELTAVOL_ASSIGN_OR_RETURN(auto whole, spatial::ClosestPointIndex::Build(sub.mesh));
-      const auto on_crop = fine_index->QueryBatch(near);
-      const auto on_whole = whole->QueryBatch(near);
-      size_t w = 0;
-      for (size_t j = 0; j < near.size(); ++j) {
-        if (!(std::abs(on_crop[j].distance() - on_whole[j].distance()) <= kSameProjection)) continue;
-        kept[w++] = kept[j];
-        kept_hits.push_back(on_crop[j]);
-      }
-      kept.resize(w);
-    } else {
-      kept.resize(pts.size());
-      for (size_t i = 0; i < pts.size(); ++i) kept[i] = static_cast<uint32_t>(i);
-    }
+    DELTAVOL_ASSIGN_OR_RETURN(const OnCrop on, PointsOnCrop(pts, clusters, *fine_index, sub.mesh));
+    const std::vector<uint32_t>& kept = on.kept;
     std::vector<Vec3> kept_pts(kept.size());
     for (size_t j = 0; j < kept.size(); ++j) kept_pts[j] = pts[kept[j]];
     const segmentation::DamageSettings ds = SameThresholds(s.damage, seg);
@@ -820,7 +833,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
         auto fine_seg,
         segmentation::Segment(*fine_index, kept_pts, ds, cancel,
                               excess ? segmentation::Side::kExcess : segmentation::Side::kMissing,
-                              cropped ? &kept_hits : nullptr, cluster_spacing));
+                              cropped ? &on.hits : nullptr, cluster_spacing));
     // Offset directions on the refined segment: the reference mesh's corner normals (smooth
     // fans) interpolated at each new node. The refined faces' own vertex normals would turn
     // abruptly at every mild CAD edge (the strips of a tessellated cylinder), and thin refined
