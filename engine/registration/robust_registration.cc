@@ -71,9 +71,9 @@ struct FitState {
 
 // Point-to-plane Gauss-Newton with Tukey weights on `pts` starting at `T`.
 // `radius`: the part's half-diagonal, to turn the rotation step into a point move.
-// `reach` > 0: closest points only within reach x the Tukey cut-off (the pose hypotheses: a
+// `reach` > 0 (the pose hypotheses): closest points only within reach x the Tukey cut-off (a
 // hypothesis far from its pose has most points far from the mesh, whose unbounded closest-point
-// queries cost most and weigh nothing); 0: unbounded.
+// queries cost most and weigh nothing), by BVH traversal alone; 0: unbounded.
 FitState Refine(std::span<const Vec3> pts, const spatial::ClosestPointIndex& mesh,
                 const RobustSettings& s, Transform T, double sigma, int iterations, double radius,
                 const CancelToken* cancel, double reach = 0) {
@@ -84,7 +84,13 @@ FitState Refine(std::span<const Vec3> pts, const spatial::ClosestPointIndex& mes
     if (cancel && cancel->cancelled()) break;
     const std::vector<Vec3> moved = TransformPoints(st.T, pts);
     spatial::QuerySettings within;
-    if (reach > 0) within.max_distance = reach * s.tukey_c * st.sigma;
+    if (reach > 0) {
+      within.max_distance = reach * s.tukey_c * st.sigma;
+      // Without the per-face neighbourhoods: they are built on first use, and the hypotheses'
+      // points land all over the part, on faces no later query needs (a 1M-triangle sphere:
+      // 2.5 s -> 1.6 s; exact either way).
+      within.local_search = false;
+    }
     const auto hits = mesh.QueryBatch(moved, within);
     st.distances.resize(pts.size());
     for (size_t i = 0; i < pts.size(); ++i) {
