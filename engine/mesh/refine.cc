@@ -187,14 +187,17 @@ StatusOr<TriangleMesh> GridStrips(const TriangleMesh& in, double max_edge, size_
     // as they are made (and the cells looked at are bounded too).
     const size_t cells = static_cast<size_t>(n) * static_cast<size_t>(m);
     if (keep.empty() && (planned += 2 * cells) > max_faces) return TooManyFaces(max_faces, max_edge);
-    if (!keep.empty() && cells > 64 * max_faces) return TooManyFaces(max_faces, max_edge);
+    if (!keep.empty() && cells > 64 * max_faces) return TooManyFaces(max_faces, max_edge);  // time
     auto at = [&](int i, int j) -> Vec3 {
       const double u = static_cast<double>(i) / n, v = static_cast<double>(j) / m;
       return (1 - u) * (1 - v) * P[0] + u * (1 - v) * P[1] + u * v * P[2] + (1 - u) * v * P[3];
     };
-    std::vector<int32_t> id(static_cast<size_t>(n + 1) * (m + 1), -1);
-    auto point = [&](int i, int j) {  // the grid point's vertex, made on first use
-      int32_t& x = id[static_cast<size_t>(j) * (n + 1) + i];
+    // The vertices of grid rows `lower_row` and lower_row + 1, made on first use (two rows at
+    // a time, so memory follows a row, not the grid).
+    std::vector<int32_t> lower(n + 1, -1), upper(n + 1, -1);
+    int lower_row = -2;
+    auto point = [&](int i, int j) {
+      int32_t& x = (j == lower_row ? lower : upper)[i];
       if (x >= 0) return x;
       if ((i == 0 || i == n) && (j == 0 || j == m)) {
         x = q[i == 0 ? (j == 0 ? 0 : 3) : (j == 0 ? 1 : 2)];
@@ -207,6 +210,13 @@ StatusOr<TriangleMesh> GridStrips(const TriangleMesh& in, double max_edge, size_
     for (int j = 0; j < m; ++j) {
       // A row's cells lie in the box of its four corners (a planar convex quad's row is one).
       if (!Kept(keep, {at(0, j), at(n, j), at(0, j + 1), at(n, j + 1)})) continue;
+      if (lower_row == j - 1) {
+        lower.swap(upper);
+      } else {
+        std::fill(lower.begin(), lower.end(), -1);
+      }
+      std::fill(upper.begin(), upper.end(), -1);
+      lower_row = j;
       for (int i = 0; i < n; ++i) {
         if (!Kept(keep, {at(i, j), at(i + 1, j), at(i, j + 1), at(i + 1, j + 1)})) continue;
         if (!keep.empty() && (planned += 2) > max_faces) return TooManyFaces(max_faces, max_edge);

@@ -179,9 +179,12 @@ double SurfaceSpacingGuess(std::span<const Vec3> points, size_t samples) {
   const Samples at = SampleAt(points.size(), 0.5, samples);
   double extent = 0;
   for (int a = 0; a < 3; ++a) {
-    std::vector<double> v(at.n);
-    for (size_t j = 0; j < at.n; ++j) v[j] = points[j * at.stride][a];
-    const size_t lo = at.n / 50, hi = at.n - 1 - at.n / 50;
+    std::vector<double> v;  // (non-finite coordinates left out: no order for nth_element)
+    for (size_t j = 0; j < at.n; ++j) {
+      if (std::isfinite(points[j * at.stride][a])) v.push_back(points[j * at.stride][a]);
+    }
+    if (v.size() < 2) continue;
+    const size_t lo = v.size() / 50, hi = v.size() - 1 - v.size() / 50;
     std::nth_element(v.begin(), v.begin() + lo, v.end());
     const double vlo = v[lo];
     std::nth_element(v.begin(), v.begin() + hi, v.end());

@@ -183,6 +183,11 @@ TEST(SparseGrid, AutomaticOutlierRadiusMatchesBruteForce) {
     EXPECT_EQ(one.removed, removed);
     EXPECT_GT(removed, 4u);
   }
+  auto bad = sheet;
+  bad[100].x() = std::nan("");
+  auto r = preprocess::RemoveRadiusOutliers(bad, {});
+  EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(r.status().message().find("not finite"), std::string::npos);
 }
 
 }  // namespace
