@@ -13,6 +13,7 @@
 #include "common/log.h"
 #include "daemon.h"
 #include "pipeline/pipeline.h"
+#include "queue/scheduler.h"
 
 namespace {
 
@@ -100,7 +101,7 @@ int main(int argc, char** argv) {
       {"max-blob-bytes", Int(&o.max_blob_bytes, 1, INT64_MAX)},
       {"max-message-bytes", Int(&o.max_message_bytes, 65536, 1 << 30)},
       {"max-attempts", Int(&o.max_attempts, 1, 100)},
-      {"job-timeout", Int(&o.job_timeout_s, 1, 100'000'000)},
+      {"job-timeout", Int(&o.job_timeout_s, 1, deltavol::server::kMaxTimeoutSeconds)},
       {"drain-timeout", Int(&o.drain_timeout_s, 0, 100'000)},
       {"mesh-cache-mb", Int(&mesh_cache_mb, 0, 1 << 30)},
       {"max-points", Int(&o.read.max_points, 1, INT64_MAX)},

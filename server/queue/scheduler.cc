@@ -3,6 +3,7 @@
 #include <google/protobuf/util/time_util.h>
 #include <spdlog/spdlog.h>
 
+#include <algorithm>
 #include <exception>
 
 #include "common/log.h"
@@ -140,8 +141,9 @@ void Scheduler::WorkerLoop() {
     v1::Job job = std::move(**claimed);
     Running& r = running_[job.id()];
     r.token = std::make_shared<CancelToken>();
-    r.timeout_s = job.request().timeout_seconds() > 0 ? job.request().timeout_seconds()
-                                                      : options_.default_timeout_s;
+    r.timeout_s = std::min(kMaxTimeoutSeconds, job.request().timeout_seconds() > 0
+                                                   ? job.request().timeout_seconds()
+                                                   : options_.default_timeout_s);
     r.deadline = Clock::now() + std::chrono::seconds(r.timeout_s);
     r.stage = job.stage();
     auto token = r.token;

@@ -30,6 +30,10 @@ class logger;
 
 namespace deltavol::server {
 
+// The longest job time limit (s), requested or default (--job-timeout): about 3 years; a
+// deadline much past it would overflow the steady clock's nanoseconds.
+inline constexpr int64_t kMaxTimeoutSeconds = 100'000'000;
+
 struct SchedulerOptions {
   int workers = 1;                    // jobs running at once
   int64_t max_queued = 1000;          // Enqueue fails RESOURCE_EXHAUSTED beyond this

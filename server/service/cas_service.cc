@@ -241,8 +241,10 @@ grpc::ServerWriteReactor<v1::ReadResponse>* CasService::Read(grpc::CallbackServe
       } else if (request->read_limit() < 0) {
         st = InvalidArgumentError("read_limit must be >= 0");
       } else {
-        end = request->read_limit() > 0
-                  ? std::min(size, request->read_offset() + request->read_limit())
+        // (offset <= size here: size - offset cannot overflow, offset + limit could.)
+        const int64_t rest = size - request->read_offset();
+        end = request->read_limit() > 0 && request->read_limit() < rest
+                  ? request->read_offset() + request->read_limit()
                   : size;
       }
     }

@@ -170,7 +170,11 @@ grpc::Status JobsService::DoSubmit(const v1::SubmitRequest& req, v1::Job* respon
     return ToGrpc(InvalidArgumentError("priority must be in [-100, 100]"));
   }
   if (req.request_id().size() > 128) return ToGrpc(InvalidArgumentError("request_id longer than 128"));
-  if (req.timeout_seconds() < 0) return ToGrpc(InvalidArgumentError("timeout_seconds must be >= 0"));
+  // The same bound as --job-timeout: a deadline past it would overflow the clock.
+  if (req.timeout_seconds() < 0 || req.timeout_seconds() > kMaxTimeoutSeconds) {
+    return ToGrpc(InvalidArgumentError("timeout_seconds must be in [0, " +
+                                       std::to_string(kMaxTimeoutSeconds) + "] (0 = the default)"));
+  }
   if (req.mesh_name().size() > 1024 || req.scan_name().size() > 1024) {
     return ToGrpc(InvalidArgumentError("mesh_name / scan_name longer than 1024"));
   }

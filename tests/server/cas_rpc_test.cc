@@ -3,6 +3,7 @@
 #include <grpcpp/grpcpp.h>
 #include <gtest/gtest.h>
 
+#include <limits>
 #include <random>
 
 #include "deltavol/v1/cas.grpc.pb.h"
@@ -139,6 +140,19 @@ TEST_F(CasRpcTest, FindMissingUploadAndReadWithOffsets) {
     ASSERT_TRUE(r->Finish().ok());
     EXPECT_EQ(got, a.substr(1000, 1500000));
     EXPECT_EQ(chunks, 2);
+  }
+  {  // a limit past the end (offset + limit would overflow): the rest of the blob
+    grpc::ClientContext ctx;
+    v1::ReadRequest req;
+    *req.mutable_digest() = da;
+    req.set_read_offset(1);
+    req.set_read_limit(std::numeric_limits<int64_t>::max());
+    auto r = stub_->Read(&ctx, req);
+    std::string got;
+    v1::ReadResponse chunk;
+    while (r->Read(&chunk)) got += chunk.data();
+    ASSERT_TRUE(r->Finish().ok());
+    EXPECT_EQ(got, a.substr(1));
   }
   {  // past the end
     grpc::ClientContext ctx;

@@ -274,6 +274,12 @@ TEST_F(JobsRpcTest, BadRequestsAreInvalidArguments) {
   r = good;
   r.mutable_mesh()->set_hash("abc");
   expect_invalid(r, "64 lowercase hex");
+  r = good;
+  r.set_timeout_seconds(10'000'000'000);  // past the clock's range as a deadline
+  expect_invalid(r, "timeout_seconds");
+  r = good;
+  r.set_timeout_seconds(-1);
+  expect_invalid(r, "timeout_seconds");
 }
 
 TEST_F(JobsRpcTest, CancelQueuedAndRunningJobs) {
