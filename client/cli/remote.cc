@@ -204,7 +204,8 @@ int RunGet(const std::vector<std::string>& argv) {
 int RunFetch(const std::vector<std::string>& argv) {
   int exit;
   auto args = ParseRemote(argv, "Usage: deltavol fetch JOB_ID --out DIR\n\nDownloads the outputs "
-                          "of a succeeded job (each verified against its digest).\n",
+                          "of a succeeded job (each verified against its digest). Another job: "
+                          "the exit code of its final state, 2 while it runs.\n",
                           {"out"}, {}, &exit);
   if (!args.ok()) return Fail("fetch", args.status());
   if (exit >= 0) return exit;
@@ -216,6 +217,16 @@ int RunFetch(const std::vector<std::string>& argv) {
   if (!c.ok()) return Fail("fetch", c.status());
   auto job = (*c)->Get(*id);
   if (!job.ok()) return FailRemote("fetch", job.status());
+  if (job->state() != v1::SUCCEEDED) {
+    // No outputs: the code of the job's final state (4 cancelled, 3 / 2 / 5 / 1 as it failed),
+    // 2 when it has not finished.
+    const bool finished = job->state() == v1::CANCELLED || job->state() == v1::FAILED;
+    std::fprintf(stderr, "deltavol fetch: job %s is %s: it has no outputs%s%s\n", job->id().c_str(),
+                 client::StateName(job->state()).c_str(),
+                 finished ? "" : " yet (deltavol watch follows it)",
+                 job->state() == v1::FAILED ? (": " + job->error().message()).c_str() : "");
+    return finished ? JobExit(*job) : kExitBadInput;
+  }
   auto files = (*c)->FetchOutputs(*job, *out);
   if (!files.ok()) return FailRemote("fetch", files.status());
   if (args->Has("json")) {

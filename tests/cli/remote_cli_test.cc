@@ -154,6 +154,10 @@ TEST_F(RemoteCliTest, CancelAQueuedJob) {
   const auto watch = Deltavol("watch " + id + *server_ + " --json");
   EXPECT_EQ(watch.exit_code, 4) << watch.out;  // cancelled
   EXPECT_EQ(Json(watch).Find("state")->as_string(), "CANCELLED");
+  // Its outputs: none, with the code of a cancelled job (not 3, "scan does not match").
+  const auto fetch = Deltavol("fetch " + id + *server_ + " --out " + c + "/fetched");
+  EXPECT_EQ(fetch.exit_code, 4) << fetch.out;
+  EXPECT_NE(fetch.out.find("CANCELLED: it has no outputs"), std::string::npos) << fetch.out;
   EXPECT_EQ(Deltavol("watch " + Json(first).Find("id")->as_string() + *server_).exit_code, 0);
   EXPECT_EQ(Deltavol("watch " + Json(second).Find("id")->as_string() + *server_).exit_code, 0);
 }
