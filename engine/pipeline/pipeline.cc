@@ -278,21 +278,29 @@ StatusOr<std::vector<DamageCluster>> DamageClusters(std::span<const Vec3> low,
                                                     bool dip_rule) {
   if (low.empty() || !(link > 0)) return std::vector<DamageCluster>{};
   DELTAVOL_ASSIGN_OR_RETURN(const std::vector<uint32_t> cluster, spatial::PointClusters(low, link));
-  const size_t n = *std::max_element(cluster.begin(), cluster.end()) + 1;
-  std::vector<uint64_t> deep(n, 0);
-  std::vector<DamageCluster> all(n);
+  const std::vector<uint8_t> damage =
+      segmentation::DamageClusterFlags(cluster, depth, high, min_deep, dip_rule);
+  std::vector<DamageCluster> all(damage.size());
   for (size_t i = 0; i < low.size(); ++i) {
-    deep[cluster[i]] += depth[i] < -high;
     all[cluster[i]].box.Extend(low[i]);
     all[cluster[i]].depth = std::max(all[cluster[i]].depth, -depth[i]);
   }
   std::vector<DamageCluster> out;
-  for (size_t c = 0; c < n; ++c) {
-    if (deep[c] >= min_deep || (dip_rule && all[c].depth > segmentation::kNoNoiseDip * high)) {
-      out.push_back(all[c]);
-    }
+  for (size_t c = 0; c < all.size(); ++c) {
+    if (damage[c]) out.push_back(all[c]);
   }
   return out;
+}
+
+// Each cluster's box grown by depth_factor x its depth + margin on every side.
+std::vector<Aabb> GrownBoxes(std::span<const DamageCluster> clusters, double depth_factor,
+                             double margin) {
+  std::vector<Aabb> boxes;
+  for (const DamageCluster& c : clusters) {
+    const Vec3 grow = Vec3::Constant(depth_factor * c.depth + margin);
+    boxes.push_back({c.box.min - grow, c.box.max + grow});
+  }
+  return boxes;
 }
 
 // The points of `pts` whose projection a cropped refinement (`crop`, kept to the boxes of
@@ -313,12 +321,7 @@ StatusOr<OnCrop> PointsOnCrop(std::span<const Vec3> pts, std::span<const DamageC
     for (size_t i = 0; i < pts.size(); ++i) out.kept[i] = static_cast<uint32_t>(i);
     return out;
   }
-  const double e = mesh::MaxEdgeLength(crop.mesh());
-  std::vector<Aabb> reach;
-  for (const DamageCluster& c : clusters) {
-    const Vec3 grow = Vec3::Constant(2 * c.depth + 5 * e);
-    reach.push_back({c.box.min - grow, c.box.max + grow});
-  }
+  const std::vector<Aabb> reach = GrownBoxes(clusters, 2, 5 * mesh::MaxEdgeLength(crop.mesh()));
   std::vector<uint8_t> in(pts.size(), 0);
   tbb::parallel_for(size_t(0), pts.size(), [&](size_t i) {
     for (const Aabb& b : reach) {
@@ -812,14 +815,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
                                    s.damage.cluster_spacings * cluster_spacing,
                                    std::max<uint64_t>(1, s.damage.min_region_points), true));
     }
-    auto crop = [&](double e) {
-      std::vector<Aabb> boxes;
-      for (const DamageCluster& c : clusters) {
-        const Vec3 grow = Vec3::Constant(c.depth + 4 * e);
-        boxes.push_back({c.box.min - grow, c.box.max + grow});
-      }
-      return boxes;
-    };
+    auto crop = [&](double e) { return GrownBoxes(clusters, 1, 4 * e); };
     DELTAVOL_ASSIGN_OR_RETURN(TriangleMesh fine,
                               RefineToHoldPoints(sub.mesh, h, s.refine.max_triangles, crop));
     const bool cropped = !clusters.empty();  // (the points' projections then come with them)

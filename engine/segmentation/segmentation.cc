@@ -102,18 +102,12 @@ StatusOr<uint64_t> DropSmallClusters(std::span<const Vec3> points,
   }
   if (pts.empty()) return uint64_t{0};
   DELTAVOL_ASSIGN_OR_RETURN(const std::vector<uint32_t> cluster, spatial::PointClusters(pts, link));
-  const size_t n = *std::max_element(cluster.begin(), cluster.end()) + 1;
-  std::vector<uint64_t> deep(n, 0);
-  std::vector<double> deepest(n, 0);
-  for (size_t k = 0; k < pts.size(); ++k) {
-    const double d = depth(hits[id[k]]);
-    deep[cluster[k]] += d < -high;
-    deepest[cluster[k]] = std::min(deepest[cluster[k]], d);
-  }
+  std::vector<double> d(pts.size());
+  for (size_t k = 0; k < pts.size(); ++k) d[k] = depth(hits[id[k]]);
+  const std::vector<uint8_t> damage = DamageClusterFlags(cluster, d, high, min_deep);
   uint64_t cleared = 0;
   for (size_t k = 0; k < pts.size(); ++k) {
-    const uint32_t c = cluster[k];
-    if (deep[c] >= min_deep || deepest[c] < -kNoNoiseDip * high) continue;
+    if (damage[cluster[k]]) continue;
     (*low)[id[k]] = 0;
     ++cleared;
   }
@@ -121,6 +115,23 @@ StatusOr<uint64_t> DropSmallClusters(std::span<const Vec3> points,
 }
 
 }  // namespace
+
+std::vector<uint8_t> DamageClusterFlags(std::span<const uint32_t> cluster,
+                                        std::span<const double> depth, double high,
+                                        uint64_t min_deep, bool dip_rule) {
+  const size_t n = cluster.empty() ? 0 : *std::max_element(cluster.begin(), cluster.end()) + 1;
+  std::vector<uint64_t> deep(n, 0);
+  std::vector<double> deepest(n, 0);
+  for (size_t k = 0; k < cluster.size(); ++k) {
+    deep[cluster[k]] += depth[k] < -high;
+    deepest[cluster[k]] = std::min(deepest[cluster[k]], depth[k]);
+  }
+  std::vector<uint8_t> out(n);
+  for (size_t c = 0; c < n; ++c) {
+    out[c] = deep[c] >= min_deep || (dip_rule && deepest[c] < -kNoNoiseDip * high);
+  }
+  return out;
+}
 
 StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
                                      std::span<const Vec3> points, const DamageSettings& s,

@@ -64,6 +64,14 @@ struct DamageSettings {
 // grazing angle), or an outlier, which a region of too few damaged points reports as ignored.
 inline constexpr double kNoNoiseDip = 2;
 
+// Which point clusters are damage (DamageSettings::cluster_spacings): cluster[i] is point i's
+// cluster (spatial::PointClusters, ids from 0), depth[i] its signed depth (< 0 below the
+// surface). A cluster is damage with at least min_deep points below -high, or (with
+// `dip_rule`) one below -kNoNoiseDip x high. Returns a flag per cluster.
+std::vector<uint8_t> DamageClusterFlags(std::span<const uint32_t> cluster,
+                                        std::span<const double> depth, double high,
+                                        uint64_t min_deep, bool dip_rule = true);
+
 struct Region {
   std::vector<int32_t> faces;         // mesh face ids (ascending)
   std::vector<uint32_t> points;       // scan points projecting onto the region (offset input)

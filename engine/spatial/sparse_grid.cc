@@ -92,54 +92,42 @@ void SparseGrid::CoordsOf(const Vec3& q, int64_t xyz[3]) const {
   }
 }
 
-int SparseGrid::Columns(const int64_t xyz[3], int reach,
-                        std::pair<uint32_t, uint32_t>* out) const {
-  int n = 0;
+int SparseGrid::ColumnsFrom(const int64_t xyz[3], int reach, size_t* cursor,
+                            std::pair<uint32_t, uint32_t>* out) const {
   const int64_t z0 = std::max<int64_t>(0, xyz[2] - reach), z1 = std::min(kMask, xyz[2] + reach);
+  int n = 0, k = 0;
   for (int64_t x = xyz[0] - reach; x <= xyz[0] + reach; ++x) {
-    if (x < 0 || x > kMask) continue;
-    for (int64_t y = xyz[1] - reach; y <= xyz[1] + reach; ++y) {
-      if (y < 0 || y > kMask) continue;
-      if (x + 1 >= static_cast<int64_t>(slab_.size())) break;
-      // One binary search among the slab's cells for the column's first cell; its few follow.
-      const auto slab_end = keys_.begin() + slab_[x + 1];
-      size_t c = std::lower_bound(keys_.begin() + slab_[x], slab_end, Pack(x, y, z0)) -
-                 keys_.begin();
-      const size_t first = c;
-      const uint64_t last = Pack(x, y, z1);
-      while (c < keys_.size() && keys_[c] <= last) ++c;
-      if (c > first) out[n++] = {start_[first], start_[c]};
+    for (int64_t y = xyz[1] - reach; y <= xyz[1] + reach; ++y, ++k) {
+      if (x < 0 || x + 1 >= static_cast<int64_t>(slab_.size()) || y < 0 || y > kMask) continue;
+      // Gallop from the cursor (at least the slab's first cell) to the first key >= (x, y, z0);
+      // the column's few cells follow.
+      const uint64_t first = Pack(x, y, z0), last = Pack(x, y, z1);
+      size_t c = std::max<size_t>(cursor[k], slab_[x]);
+      if (c < keys_.size() && keys_[c] < first) {
+        size_t step = 1;
+        while (c + step < keys_.size() && keys_[c + step] < first) c += step, step *= 2;
+        const size_t hi = std::min(keys_.size(), c + step + 1);
+        c = std::lower_bound(keys_.begin() + c, keys_.begin() + hi, first) - keys_.begin();
+      }
+      cursor[k] = c;
+      size_t e = c;
+      while (e < keys_.size() && keys_[e] <= last) ++e;
+      if (e > c) out[n++] = {start_[c], start_[e]};
     }
   }
   return n;
 }
 
+int SparseGrid::Columns(const int64_t xyz[3], int reach,
+                        std::pair<uint32_t, uint32_t>* out) const {
+  size_t cursor[25] = {};
+  return ColumnsFrom(xyz, reach, cursor, out);
+}
+
 int SparseGrid::ColumnWalker::Columns(size_t cell, std::pair<uint32_t, uint32_t>* out) {
-  const std::vector<uint64_t>& keys = grid_->keys_;
   int64_t xyz[3];
   grid_->CellCoords(cell, xyz);
-  const int64_t z0 = std::max<int64_t>(0, xyz[2] - reach_), z1 = std::min(kMask, xyz[2] + reach_);
-  int n = 0, k = 0;
-  for (int64_t x = xyz[0] - reach_; x <= xyz[0] + reach_; ++x) {
-    for (int64_t y = xyz[1] - reach_; y <= xyz[1] + reach_; ++y, ++k) {
-      if (x < 0 || x > kMask || y < 0 || y > kMask) continue;
-      // Gallop from the cursor to the first key >= (x, y, z0): the keys for offset k grow with
-      // the cell's, so the cursor never moves back.
-      const uint64_t first = Pack(x, y, z0), last = Pack(x, y, z1);
-      size_t c = cursor_[k];
-      if (c < keys.size() && keys[c] < first) {
-        size_t step = 1;
-        while (c + step < keys.size() && keys[c + step] < first) c += step, step *= 2;
-        const size_t hi = std::min(keys.size(), c + step + 1);
-        c = std::lower_bound(keys.begin() + c, keys.begin() + hi, first) - keys.begin();
-      }
-      cursor_[k] = c;
-      size_t e = c;
-      while (e < keys.size() && keys[e] <= last) ++e;
-      if (e > c) out[n++] = {grid_->start_[c], grid_->start_[e]};
-    }
-  }
-  return n;
+  return grid_->ColumnsFrom(xyz, reach_, cursor_, out);
 }
 
 double SparseGrid::KthNearestSquared(const Vec3& q, size_t k) const {

@@ -79,6 +79,10 @@ class SparseGrid {
 
  private:
   static constexpr int64_t kMask = (int64_t{1} << 21) - 1;
+  // Columns() starting each column's search at cursor[k] (k: the column's offset, x then y),
+  // which it moves to the column's first cell; cursors only move forward (ColumnWalker).
+  int ColumnsFrom(const int64_t xyz[3], int reach, size_t* cursor,
+                  std::pair<uint32_t, uint32_t>* out) const;
   static uint64_t Pack(int64_t x, int64_t y, int64_t z) {
     return (static_cast<uint64_t>(x) << 42) | (static_cast<uint64_t>(y) << 21) |
            static_cast<uint64_t>(z);
