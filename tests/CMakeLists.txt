@@ -24,7 +24,8 @@ deltavol_test(stages_test engine/preprocess_test.cc engine/registration_test.cc
                           engine/robust_registration_test.cc)
 deltavol_test(pipeline_test engine/pipeline_test.cc engine/synth_test.cc engine/segmentation_test.cc)
 deltavol_test(scan_shell_test engine/scan_shell_test.cc engine/point_normals_test.cc
-                              engine/hole_fill_test.cc engine/enclosed_test.cc)
+                              engine/hole_fill_test.cc engine/enclosed_test.cc
+                              engine/winding_test.cc)
 
 # End-to-end: the deltavol binary itself (exit codes, files, JSON output).
 add_executable(cli_test cli/cli_support.cc cli/inspect_cli_test.cc cli/run_cli_test.cc

@@ -44,9 +44,12 @@ namespace deltavol::pipeline {
 // damage's point clusters (a shell that reaches the grid's edge is warned); the least-squares
 // normal matrix summed in place.
 // 0.8.0: outlier removal's scan-line rule on the 64 nearest neighbours; the registration's last
-// pass on a subset of a larger scan (final_points) and its hypotheses by successive halving;
-// coarse CAD refined only around the damage.
-inline constexpr const char* kPipelineVersion = "0.8.0";
+// pass on a subset of a larger scan (final_points) and its hypotheses' closest points within
+// twice the Tukey cut-off; coarse CAD refined only around the damage.
+// 0.9.0: the scan construction's nodes behind a hole take the side of the scanned part's winding
+// number where it is clear (volume/winding.h); the far side of a thin wall seeds its normals'
+// orientation away from the CAD face beyond the wall.
+inline constexpr const char* kPipelineVersion = "0.9.0";
 
 // Every stage's settings; maps 1:1 to the settings JSON (settings_json.h) and to the proto.
 struct PipelineSettings {

@@ -346,9 +346,40 @@ StatusOr<OrientedNormals> EstimateOrientedNormals(std::span<const Vec3> points,
   // bore faces away from it), so a deep seed must never override the propagation.
   VertexHeap heap(n);
   std::vector<uint32_t> deep_seeds, settled;
+  // A point deeper than a neighbourhood below its closest CAD face, parallel to it, where that
+  // face is intact (scan points on it all around the point's projection): the
+  // material between them is there, so the point is the far side of a thin wall (a pocket's wall
+  // beside a bore, a pit's floor in a thin plate) and faces away from the face. A worn face
+  // within 26 degrees of its CAD face is shallower than that next to its intact rim (depth <
+  // tan(26) x distance), so it never qualifies. These seed with the on-surface ones: where the
+  // two sheets meet at a knife edge, the propagation from the face would carry its side over.
+  // Thin: at most kThinWall neighbourhoods (deeper, the face's closest point can lie past the rim
+  // of a pocket on a curved face, whose floor then looks like such a wall).
+  constexpr double kThinWall = 3;
+  auto FarSideOfThinWall = [&](size_t i) {
+    const double depth = -cad_distance[i];
+    if (!(depth > s.shallow_mm) || depth > kThinWall * s.radius_mm) return false;
+    // Parallel by its own normal: the guide's wider block reaches the face's points too.
+    if (std::abs(out.normals[i].dot(cad_normals[i])) < s.seed_cos) return false;
+    const Vec3 q = points[i] + depth * cad_normals[i];  // the projection onto the face
+    // Intact all around q, not on one side of it (q near the rim of a pocket whose floor p is
+    // on: the intact points' centroid lies ~0.42 radii off q there, for a half disc).
+    Vec3 sum = Vec3::Zero();
+    uint32_t count = 0;
+    grid.ForEachWithin(q, s.radius_mm, [&](uint32_t j, double) {
+      if (std::abs(cad_distance[j]) <= s.shallow_mm) sum += points[j], ++count;
+    });
+    return count >= s.min_neighbours && (sum / count - q).norm() < 0.25 * s.radius_mm;
+  };
   for (size_t i = 0; i < n; ++i) {
     if (!out.valid[i]) {
       (reason[i] == 1 ? out.too_few_neighbours : out.not_flat) += 1;
+      continue;
+    }
+    if (FarSideOfThinWall(i)) {  // its own normal, away from the face
+      guide[i] = out.normals[i].dot(cad_normals[i]) > 0 ? Vec3(-out.normals[i]) : out.normals[i];
+      ++out.seeds;
+      settled.push_back(static_cast<uint32_t>(i));
       continue;
     }
     const double c = guide[i].dot(cad_normals[i]);

@@ -6,7 +6,11 @@
 // closest point (`cad_normals`, unit, or zero where the CAD gives no hint), or of its opposite;
 // they take the CAD's side. Points on the CAD surface seed first and their orientation spreads
 // over all they connect to; deeper seeds orient only what that leaves (a deep point's closest
-// CAD face can be the far side of a thin wall); the on-surface seeds are fixed (the tree's
+// CAD face can be the far side of a thin wall). A point at most 3 radii below its closest CAD
+// face, parallel to it by its own normal, where that face is intact all around the point's
+// projection (points on it, centred on the projection), is that far side: it seeds with the
+// on-surface points, facing away from the face (a pocket's wall that meets a bore's wall at a
+// knife edge took the bore wall's side across the edge). The on-surface seeds are fixed (the tree's
 // root), so only the other points pass through Prim's heap. A region's floor and rim are seeds;
 // a vertical wall (normal at right angles to the CAD face it projects onto) takes its
 // orientation from them through the graph. The graph joins each point to its nearest neighbours

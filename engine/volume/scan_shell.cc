@@ -20,6 +20,7 @@
 #include "volume/enclosed.h"
 #include "volume/hole_fill.h"
 #include "volume/max_zero_set.h"
+#include "volume/winding.h"
 
 namespace deltavol::volume {
 namespace {
@@ -189,15 +190,14 @@ float Snap(float f_scan, float f_cad, double snap, double gap) {
 }
 
 // Signs of the unknown nodes (inside the CAD, off the band): per 6-connected component, the sign
-// its band neighbours agree on; a component whose neighbours disagree (more than 2 % the other
-// way) lies behind a hole in the scan: each of its nodes takes the side of the sheets around the
-// hole, extended across it (volume/hole_fill.h). Returns the number of such nodes.
-uint64_t FillUnknown(const Grid& g, std::vector<uint8_t>* state, std::vector<float>* f_scan,
-                     const HoleSides& holes) {
+// its band neighbours agree on. A component whose neighbours disagree (more than 2 % the other
+// way) lies behind a hole in the scan; its nodes are returned, for the winding number of the
+// scanned part (volume/winding.h) or the sheets around the hole (volume/hole_fill.h) to decide.
+std::vector<int64_t> FillUnknown(const Grid& g, std::vector<uint8_t>* state,
+                                 std::vector<float>* f_scan) {
   const int64_t N = g.size();
   std::vector<int32_t> comp(N, -1);
-  std::vector<int64_t> stack, members;
-  uint64_t conflicted = 0;
+  std::vector<int64_t> stack, members, conflicted;
   const int64_t step[3] = {1, g.n[0], int64_t{g.n[0]} * g.n[1]};
   const float far_value = static_cast<float>(2 * g.h);
   int32_t next_id = 0;
@@ -234,19 +234,31 @@ uint64_t FillUnknown(const Grid& g, std::vector<uint8_t>* state, std::vector<flo
       for (int64_t i : members) (*f_scan)[i] = v;
       continue;
     }
-    // Behind a hole (or touching no band at all): the sheets around it decide.
-    conflicted += members.size();
-    std::vector<float> values(members.size());
-    tbb::parallel_for(tbb::blocked_range<size_t>(0, members.size(), 1024), [&](const auto& r) {
-      for (size_t k = r.begin(); k < r.end(); ++k) {
-        double v = 0;
-        const bool ok = holes.Value(g.Node(members[k]), &v);
-        values[k] = ok && v < 0 ? -far_value : far_value;
-      }
-    });
-    for (size_t k = 0; k < members.size(); ++k) (*f_scan)[members[k]] = values[k];
+    // Behind a hole (or touching no band at all).
+    conflicted.insert(conflicted.end(), members.begin(), members.end());
   }
   return conflicted;
+}
+
+// Winding numbers of the scanned part between these are next to a hole (1/2 on the smallest
+// surface spanning it): there the sheets around the hole decide.
+constexpr double kUnclearLow = 0.25, kUnclearHigh = 0.75;
+
+// The area each oriented point stands for (for the winding number): pi d^2 / (k + 1/2), d the
+// distance to its k-th nearest neighbour (k + 1/2 points lie within d on a uniform sheet).
+std::vector<double> PointAreas(const spatial::PointGrid& grid, std::span<const Vec3> pts,
+                               double max_radius) {
+  constexpr size_t kK = 8;
+  std::vector<double> area(pts.size(), 0);
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, pts.size(), 1024), [&](const auto& r) {
+    int32_t ids[kK + 1];
+    double d2[kK + 1];
+    for (size_t i = r.begin(); i < r.end(); ++i) {
+      const size_t k = grid.Nearest(pts[i], kK + 1, max_radius, ids, d2);  // itself first
+      if (k > 1) area[i] = 3.14159265358979323846 * d2[k - 1] / (static_cast<double>(k - 1) + 0.5);
+    }
+  });
+  return area;
 }
 
 // The points along a Morton curve: neighbours in space are neighbours in memory for every
@@ -450,8 +462,30 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   if (cancelled()) return CancelledError("job cancelled");
   lap("scan_field");
   {
-    DELTAVOL_ASSIGN_OR_RETURN(auto holes, HoleSides::Build(opts, onrm, kernel, kSameSheetCos));
-    out.conflicted_nodes = FillUnknown(g, &state, &f_scan, *holes);
+    // Nodes behind a hole: the side the scanned part's winding number gives them where it is
+    // clear (below 1/4 or above 3/4), else that of the sheets around the hole extended.
+    const std::vector<int64_t> conflicted = FillUnknown(g, &state, &f_scan);
+    out.conflicted_nodes = conflicted.size();
+    if (!conflicted.empty()) {
+      const Aabb box{g.origin, g.origin + g.h * Vec3(g.n[0] - 1, g.n[1] - 1, g.n[2] - 1)};
+      const std::vector<double> areas = PointAreas(kgrid, opts, 4 * kernel);
+      DELTAVOL_ASSIGN_OR_RETURN(auto winding,
+                                PartWinding::Build(cad.mesh(), box, opts, onrm, areas));
+      DELTAVOL_ASSIGN_OR_RETURN(auto holes, HoleSides::Build(opts, onrm, kernel, kSameSheetCos));
+      const float far_value = static_cast<float>(2 * g.h);
+      tbb::parallel_for(tbb::blocked_range<size_t>(0, conflicted.size(), 256), [&](const auto& r) {
+        for (size_t k = r.begin(); k < r.end(); ++k) {
+          const int64_t i = conflicted[k];
+          const double w = winding->Value(g.Node(i), f_cad[i] < 0);
+          bool inside = w > 0.5;
+          if (w > kUnclearLow && w < kUnclearHigh) {
+            double v = 0;
+            inside = holes->Value(g.Node(i), &v) && v < 0;
+          }
+          f_scan[i] = inside ? -far_value : far_value;
+        }
+      });
+    }
   }
   if (cancelled()) return CancelledError("job cancelled");
 

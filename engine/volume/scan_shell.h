@@ -15,9 +15,10 @@
 //             the nearest point's, so two sheets of a thin wall do not mix), > 0 outside the
 //             scanned part, within sqrt(3) h + the spacing of the points; farther
 //             away its sign is filled from the band (flood fill; where a component of such nodes
-//             touches both signs, the scan has a hole and each node takes the side of the two
-//             nearest sheets around it extended to their crease, volume/hole_fill.h, and the
-//             region reports unseen area);
+//             touches both signs, the scan has a hole: each node takes the side the winding number
+//             of the scanned part gives it, volume/winding.h, or where that is unclear (between
+//             1/4 and 3/4, next to the hole) the side of the two nearest sheets around it
+//             extended to their crease, volume/hole_fill.h; the region reports unseen area);
 //   snap      where the scan surface lies within snap_sigmas x sigma of the CAD surface, it is the
 //             CAD surface (f_scan := f_cad, blended to the scan by 2 x that), so the noise of the
 //             undamaged rim adds no slivers and no one-sided bias;

@@ -152,6 +152,60 @@ TEST(OrientedNormals, PocketWallsTakeTheirSideFromTheFloorAndRim) {
   }
 }
 
+// A pocket beside a bore, its wall drafted so that it meets the bore's wall at a knife edge: the
+// bore's wall F is x = 0 (air at x < 0, on the CAD surface), the pocket's wall B is
+// x = -z tan 8 (air at larger x), its floor z = -4 and its far wall x = 6, the part's top face
+// z = 0 beyond it. B's closest CAD face is F, parallel to it and intact, so B is the far side of
+// a thin wall and faces away from F; across the knife edge the propagation from F alone carried
+// F's side onto B and the floor (a pocket beside a bore came out inside out).
+TEST(OrientedNormals, AThinWallsFarSideFacesAwayFromItsFace) {
+  std::mt19937 rng(6);
+  std::normal_distribution<double> noise(0, 0.02);
+  std::uniform_real_distribution<double> jitter(-0.045, 0.045);
+  const double s = 0.15, t = std::tan(8 * M_PI / 180);
+  Cloud c;
+  auto add = [&](Vec3 p, const Vec3& n, const Vec3& cad_n, double cad_d) {
+    p += noise(rng) * n +
+         Vec3(jitter(rng), jitter(rng), jitter(rng)).cwiseProduct(Vec3::Ones() - n.cwiseAbs());
+    c.points.push_back(p);
+    c.truth.push_back(n);
+    c.cad_normals.push_back(cad_n);
+    c.cad_distance.push_back(static_cast<float>(cad_d));
+  };
+  const Vec3 bore(-1, 0, 0), up(0, 0, 1);
+  const Vec3 wall = Vec3(1, 0, t).normalized();
+  for (double y = -3; y <= 3; y += s) {
+    for (double z = -6; z <= 0; z += s) add(Vec3(0, y, z), bore, bore, 0);                  // F
+    for (double z = -4 + s / 2; z < 0; z += s) add(Vec3(-z * t, y, z), wall, bore, z * t);  // B
+    for (double x = 4 * t + s / 2; x < 6; x += s) {                                         // floor
+      add(Vec3(x, y, -4), up, x < 4 ? bore : up, -std::min(x, 4.0));
+    }
+    for (double z = -4 + s / 2; z < 0; z += s) add(Vec3(6, y, z), -bore, up, z);  // far wall
+    for (double x = 6; x < 10; x += s) add(Vec3(x, y, 0), up, up, 0);             // top face
+  }
+  auto n = Estimate(c, 0.375, 0.02);
+  ASSERT_TRUE(n.ok());
+  // B deeper than a neighbourhood (0.375 mm: z < -2.67), B between that and the shallow bound
+  // (0.1 mm: z < -0.71; nearer the edge B's points are on the face as far as the CAD can tell),
+  // and the floor.
+  size_t deep_b = 0, deep_b_right = 0, mid_b = 0, mid_b_right = 0, floor = 0, floor_right = 0;
+  for (size_t i = 0; i < c.points.size(); ++i) {
+    if (!n->valid[i] || std::abs(c.points[i].y()) > 2.5) continue;  // not the patch's border
+    const bool right = n->normals[i].dot(c.truth[i]) > 0;
+    const double z = c.points[i].z();
+    if (c.truth[i].dot(wall) > 0.999 && z < -0.375 / t) ++deep_b, deep_b_right += right;
+    if (c.truth[i].dot(wall) > 0.999 && z > -0.375 / t && z < -0.1 / t)
+      ++mid_b, mid_b_right += right;
+    if (c.truth[i].z() > 0.999 && z < -3.9 && c.points[i].x() > 1) ++floor, floor_right += right;
+  }
+  EXPECT_GT(deep_b, 200u);
+  EXPECT_EQ(deep_b_right, deep_b);
+  EXPECT_GT(mid_b, 300u);
+  EXPECT_GT(mid_b_right, 0.95 * mid_b);
+  EXPECT_GT(floor, 500u);
+  EXPECT_EQ(floor_right, floor);
+}
+
 TEST(OrientedNormals, ThreadCountDoesNotChangeTheNormals) {
   const Cloud c = Pocket(5, 3, 0.15, 0.02, 3);
   StatusOr<OrientedNormals> one = InternalError("not run"), four = InternalError("not run");

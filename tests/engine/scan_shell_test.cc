@@ -216,7 +216,7 @@ TEST(ScanShell, ThreadCountDoesNotChangeTheShell) {
 }
 
 // A wall the scanner did not see: the pocket's +y wall has no points. The volume there is filled
-// in, not measured: the shell reports it as unseen area.
+// in, not measured: the shell reports it as unseen area, and the fill is a guess (within 3 %).
 TEST(ScanShell, AnUnseenWallIsReported) {
   auto index = spatial::ClosestPointIndex::Build(testing::Box(Vec3(0, 0, 0), Vec3(40, 30, 20)));
   ASSERT_TRUE(index.ok());
@@ -238,6 +238,18 @@ TEST(ScanShell, AnUnseenWallIsReported) {
   EXPECT_LT(seen->shells[0].unseen_area_mm2, 0.01 * wall);
   EXPECT_GT(r->shells[0].unseen_area_mm2, 0.5 * wall);
   EXPECT_TRUE(r->shells[0].volume.closed);
+  // Filled, not measured: the unseen wall's nodes take the side of the winding number, or next
+  // to the hole that of the seen sheets extended (+1.1 % here, 0.47 mm out at the wall's foot).
+  EXPECT_GT(r->conflicted_nodes, 0u);
+  EXPECT_NEAR(r->shells[0].volume.volume_mm3 / seen->shells[0].volume.volume_mm3, 1, 0.03);
+  // The winding tree and the fill in parallel: the same shell with 1 thread and with 4.
+  StatusOr<ScanShellResult> one = InternalError("not run"), four = InternalError("not run");
+  testing::WithThreads(1, [&] { one = Build(**index, s, 0.15, 0.02); });
+  testing::WithThreads(4, [&] { four = Build(**index, s, 0.15, 0.02); });
+  ASSERT_TRUE(one.ok() && four.ok());
+  EXPECT_EQ(one->conflicted_nodes, four->conflicted_nodes);
+  EXPECT_EQ(one->shells[0].volume.shell.vertices, four->shells[0].volume.shell.vertices);
+  EXPECT_EQ(one->shells[0].volume.volume_mm3, four->shells[0].volume.volume_mm3);
 }
 
 // Too few points around the region, or none damaged: a clear refusal, not a shell.
