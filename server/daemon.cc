@@ -133,12 +133,17 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
   builder.AddListeningPort(options.listen, grpc::InsecureServerCredentials(), &impl->port);
+  // gRPC sets SO_REUSEPORT by default: a second daemon on the same port would listen too, and
+  // the kernel would share the connections between the two (each with its own queue).
+  builder.AddChannelArgument(GRPC_ARG_ALLOW_REUSEPORT, 0);
   builder.SetMaxReceiveMessageSize(static_cast<int>(options.max_message_bytes));
   builder.RegisterService(impl->cas_service.get());
   builder.RegisterService(impl->jobs_service.get());
   impl->server = builder.BuildAndStart();
   if (!impl->server || impl->port == 0) {
-    return Status(StatusCode::kUnavailable, "cannot listen on " + options.listen);
+    return Status(StatusCode::kUnavailable,
+                  "cannot listen on " + options.listen +
+                      ": the port is taken (another daemon?) or the address is not this host's");
   }
   // Recovery and workers only once the port is ours (a second daemon on the same data dir
   // would fail above if it used the same port; the data dir is one daemon's).

@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <condition_variable>
+#include <filesystem>
 #include <memory>
 #include <mutex>
 #include <set>
@@ -16,6 +17,7 @@
 #include "google/rpc/status.pb.h"
 #include "pipeline/job.h"
 #include "server/server_support.h"
+#include "support/shapes.h"
 
 namespace deltavol::testing {
 namespace {
@@ -458,6 +460,31 @@ TEST_F(JobsRpcTest, GetListWatchAndCapabilities) {
   int messages = 0;
   client_->Watch(ids[0], [&](const v1::Job&) { ++messages; });
   EXPECT_EQ(messages, 1);
+}
+
+}  // namespace
+}  // namespace deltavol::testing
+
+namespace deltavol::testing {
+namespace {
+
+// gRPC sets SO_REUSEPORT by default: a second daemon on a taken port listened too, and the two
+// shared the connections (a list answered 11, 11, 0, 11, 0, 0 jobs in turn). It must refuse.
+TEST(DaemonPortTest, ASecondDaemonOnATakenPortRefusesToStart) {
+  TestDaemon first;
+  server::DaemonOptions o;
+  o.listen = first.address();
+  o.data_dir = TempPath("deltavold-second-port");
+  std::filesystem::remove_all(o.data_dir);
+  auto second = server::Daemon::Start(o);
+  ASSERT_FALSE(second.ok());
+  EXPECT_EQ(second.status().code(), StatusCode::kUnavailable);
+  EXPECT_NE(second.status().message().find("port is taken"), std::string::npos)
+      << second.status().message();
+  // The first still answers, alone.
+  auto c = first.Connect();
+  EXPECT_TRUE(c->List(v1::ListJobsRequest()).ok());
+  std::filesystem::remove_all(o.data_dir);
 }
 
 }  // namespace
