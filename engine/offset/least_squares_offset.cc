@@ -294,7 +294,9 @@ StatusOr<OffsetResult> LeastSquaresOffset(const mesh::Submesh& segment,
                                           std::span<const Vec3> normals,
                                           std::span<const Vec3> points,
                                           const LeastSquaresSettings& s,
-                                          const std::optional<Vec3>& common) {
+                                          const std::optional<Vec3>& common,
+                                          const CancelToken* cancel) {
+  auto cancelled = [&] { return cancel && cancel->cancelled(); };
   const TriangleMesh& m = segment.mesh;
   const size_t nv = m.vertices.size();
   if (m.faces.empty()) return InvalidArgumentError("offset: empty segment");
@@ -346,6 +348,7 @@ StatusOr<OffsetResult> LeastSquaresOffset(const mesh::Submesh& segment,
   // set, each step halved until the objective decreases, so the iteration cannot cycle.
   std::vector<uint8_t> active(feet.size());
   for (size_t j = 0; j < feet.size(); ++j) active[j] = feet[j].face >= 0;
+  if (cancelled()) return CancelledError("offset cancelled");
   DELTAVOL_ASSIGN_OR_RETURN(Eigen::VectorXd o, fit.Solve(active, &solver));
   int steps = 0;
   bool settled = false;
@@ -366,6 +369,7 @@ StatusOr<OffsetResult> LeastSquaresOffset(const mesh::Submesh& segment,
           std::plus<size_t>());
       settled = changed == 0;
       if (settled) return OkStatus();
+      if (cancelled()) return CancelledError("offset cancelled");
       DELTAVOL_ASSIGN_OR_RETURN(const Eigen::VectorXd target, fit.Solve(active, &solver));
       settled = true;  // unless a step below lowers the objective noticeably
       for (double step = 1; step >= 1.0 / 64; step /= 2) {
@@ -391,6 +395,7 @@ StatusOr<OffsetResult> LeastSquaresOffset(const mesh::Submesh& segment,
   // there (point-to-plane, as in ICP), and the one-sided fit resumed from the offsets so far.
   // Along a common direction the model is exact (a height field along it): no re-projection.
   for (int round = 0; !common && round < kReprojections; ++round) {
+    if (cancelled()) return CancelledError("offset cancelled");
     TriangleMesh moved = m;
     for (size_t v = 0; v < nv; ++v) {
       if (unknown[v] >= 0) moved.vertices[v] += o[unknown[v]] * normals[v];

@@ -60,11 +60,14 @@ struct LeastSquaresSettings {
 
 // normals: #V unit node directions (outward); offsets are along them. With `common_direction`
 // set, every node moves along it instead and points are matched along it (above).
+// CANCELLED when `cancel` fires: checked before every factorization (one takes up to ~0.1 s on
+// a refined region of 20 000 nodes).
 StatusOr<OffsetResult> LeastSquaresOffset(const mesh::Submesh& segment,
                                           std::span<const Vec3> normals,
                                           std::span<const Vec3> points,
                                           const LeastSquaresSettings& settings,
-                                          const std::optional<Vec3>& common_direction = {});
+                                          const std::optional<Vec3>& common_direction = {},
+                                          const CancelToken* cancel = nullptr);
 
 // The direction to offset a segment along when it spans a sharp edge: the normalised
 // area-weighted mean of its face normals, if two adjacent faces meet at more than

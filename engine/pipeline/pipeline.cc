@@ -674,7 +674,8 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
       const std::optional<Vec3> along =
           offset::CommonOffsetDirection(sub.mesh, s.offset.sharp_edge_deg);
       DELTAVOL_ASSIGN_OR_RETURN(off, offset::LeastSquaresOffset(sub, sub_normals, pts,
-                                                                {s.offset.smoothness}, along));
+                                                                {s.offset.smoothness}, along,
+                                                                cancel));
     }
     // Nodes within their own noise of the CAD surface go back on it (the undamaged surface
     // around a dent); then patches of the fitted surface shallower than the high threshold are

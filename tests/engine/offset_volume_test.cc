@@ -225,6 +225,12 @@ TEST(LeastSquaresOffset, SphericalCapDentMatchesItsClosedForm) {
   EXPECT_TRUE(dv.valid());
   EXPECT_EQ(dv.self_intersections, 0u);
   EXPECT_NEAR(dv.volume_mm3, truth, 1e-3 * truth);
+  // A cancelled job stops the fit (it checks before every factorization; it never did, and a
+  // cancel in this stage took 191 s on a large refined region).
+  CancelToken cancel;
+  cancel.Cancel();
+  EXPECT_EQ(offset::LeastSquaresOffset(patch, normals, pts, {}, {}, &cancel).status().code(),
+            StatusCode::kCancelled);
   EXPECT_NEAR(dv.max_depth_mm, h, 0.02);
   // The area of the damaged surface: the rim's disc, pi (2Rh - h^2), plus the elements just
   // outside it where the fit settles a hair (micrometres) below the surface.
