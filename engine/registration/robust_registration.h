@@ -11,8 +11,10 @@
 //   2b. a part of revolution whose turn about its axis is the one free direction: turns over the
 //      full circle every `turn_step_deg`, scored by the points within the Tukey cut-off, settled
 //      again from the best (coarse facets fix the turn, but too weakly for Gauss-Newton);
-//   3. a check: if fewer than `min_inlier_fraction` of the points lie within the inlier distance
-//      of the mesh, the scan does not show this part: FAILED_PRECONDITION, never a delta volume.
+//   3. a check: if the fine fit did not settle within its iterations, if the best pose
+//      hypothesis had fewer than `min_inlier_fraction` of its points near the mesh, or if fewer
+//      than that fraction lie within the inlier distance of the mesh at the end, the scan does
+//      not show this part: FAILED_PRECONDITION, never a delta volume.
 // Frames: T_mesh_scan maps scan points into the mesh frame (mm).
 #pragma once
 

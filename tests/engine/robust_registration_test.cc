@@ -72,11 +72,36 @@ TEST(RobustRegistration, AScanOfAnotherPartIsRefused) {
   EXPECT_THAT(r.status().message(), ::testing::HasSubstr("does not match this part"));
 }
 
+// A scan of another part that the final inlier check alone let through: the fit's own sigma
+// grows with the mismatch, and so does the inlier distance (a flange's mesh with a block's scan:
+// sigma 0.58 mm, 67 % "inliers", a delta of 0 and an excess of 10 000 mm^3; here a hub's mesh
+// with a ring's scan: sigma 0.44 mm, 61 %). An unsettled fine fit, or a best pose hypothesis with
+// too few points near the mesh, refuses it. (A block's scan inside a disc of the same thickness
+// is still accepted: its faces lie on the disc's, as a partial scan of a deeply damaged disc
+// would.)
+TEST(RobustRegistration, AMismatchTheFitsOwnSigmaHidesIsRefused) {
+  const TriangleMesh hub =
+      testing::Merge(testing::Cylinder(30, 8, 96, 4), testing::Cylinder(10, 25, 48, 8));
+  const TriangleMesh ring = testing::Torus(15, 4, 48, 16);
+  const TriangleMesh ball = testing::IcoSphere(Vec3(0, 0, 0), 15, 3);
+  const std::vector<std::pair<const TriangleMesh*, const TriangleMesh*>> pairs = {
+      {&hub, &ring}, {&ring, &hub}, {&hub, &ball}, {&ball, &ring}};
+  for (size_t k = 0; k < pairs.size(); ++k) {
+    auto index = std::move(spatial::ClosestPointIndex::Build(*pairs[k].first)).value();
+    const auto other = preprocess::SampleSurface(*pairs[k].second, 20000, 3);
+    auto r = registration::RegisterRobust(other, *index, {}, false);
+    ASSERT_FALSE(r.ok()) << "pair " << k << ": inliers " << r->fit.inlier_fraction << " sigma "
+                         << r->sigma_mm;
+    EXPECT_EQ(r.status().code(), StatusCode::kFailedPrecondition) << "pair " << k;
+    EXPECT_THAT(r.status().message(), ::testing::HasSubstr("does not match this part"));
+  }
+}
+
 TEST(RobustRegistration, SameResultWithOneAndManyThreads) {
   auto index = std::move(spatial::ClosestPointIndex::Build(LPart())).value();
   std::mt19937 rng(1);
-  const auto scan =
-      registration::TransformPoints(RandomPose(rng, 90, 100), preprocess::SampleSurface(LPart(), 8000, 3));
+  const auto scan = registration::TransformPoints(RandomPose(rng, 90, 100),
+                                                  preprocess::SampleSurface(LPart(), 8000, 3));
   registration::RobustResult a, b;
   testing::WithThreads(1, [&] { a = *registration::RegisterRobust(scan, *index, {}, false); });
   testing::WithThreads(4, [&] { b = *registration::RegisterRobust(scan, *index, {}, false); });
