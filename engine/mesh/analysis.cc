@@ -48,6 +48,12 @@ Components FaceComponents(const TriangleMesh& mesh, const MeshTopology& topo) {
   return c;
 }
 
+std::string WatertightDefects(const MeshTopology& topo) {
+  return std::to_string(topo.boundary_edges.size()) + " boundary, " +
+         std::to_string(topo.non_manifold_edges.size()) + " non-manifold and " +
+         std::to_string(topo.inconsistent_edges.size()) + " inconsistently oriented edges";
+}
+
 bool IsWatertight(const MeshTopology& topo) {
   return !topo.edges.empty() && topo.boundary_edges.empty() && topo.non_manifold_edges.empty() &&
          topo.inconsistent_edges.empty();

@@ -20,6 +20,9 @@ Components FaceComponents(const TriangleMesh& mesh, const MeshTopology& topo);
 
 // Every edge shared by exactly two faces that traverse it in opposite directions.
 bool IsWatertight(const MeshTopology& topo);
+// What keeps it from being watertight, for messages: "3 boundary, 0 non-manifold and 0
+// inconsistently oriented edges".
+std::string WatertightDefects(const MeshTopology& topo);
 // The same answer from the mesh alone, without building its topology (a sort of the 3F
 // half-edges: every directed edge occurs once and so does its reverse; a face with a repeated
 // vertex fails). For output checks of large shells.

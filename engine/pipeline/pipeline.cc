@@ -13,6 +13,7 @@
 #include <tbb/task_arena.h>
 
 #include "common/union_find.h"
+#include "mesh/analysis.h"
 #include "mesh/normals.h"
 #include "mesh/refine.h"
 #include "mesh/submesh.h"
@@ -350,6 +351,17 @@ StatusOr<OnCrop> PointsOnCrop(std::span<const Vec3> pts, std::span<const DamageC
 
 // The box of a region's damage: the clusters above without the dip rule (DamageClusters); all
 // low points when no cluster qualifies.
+// The reference must bound a solid: the delta is "inside the CAD", and the signed distance,
+// the segments' boundaries and the volumes all assume it. A hole, a non-manifold fin or faces of
+// mixed orientation gave wrong volumes with no warning (a hole near a dent: 2.81 mm^3 for 8.43).
+Status CheckClosedReference(const mesh::MeshTopology& topo) {
+  if (mesh::IsWatertight(topo)) return OkStatus();
+  return InvalidArgumentError("the reference mesh is not a closed solid (" +
+                              mesh::WatertightDefects(topo) +
+                              " after welding): the delta volume needs an inside; close or repair "
+                              "the mesh (`deltavol inspect` lists what is wrong)");
+}
+
 StatusOr<Aabb> DamageBox(std::span<const Vec3> low, std::span<const double> depth, double high,
                          double link, uint64_t min_deep) {
   Aabb box, all;
@@ -579,6 +591,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     index = owned.get();
   }
   timer.Done("index");
+  DELTAVOL_RETURN_IF_ERROR(CheckClosedReference(index->topology()));
 
   // 2. Registration (Sec. 4.1, Eq. 1; robust by default).
   report("registration", 0.15);

@@ -306,10 +306,7 @@ StatusOr<TriangleMesh> ScaledPart(const TriangleMesh& m, double size) {
   const mesh::MeshTopology topo = mesh::BuildTopology(m);
   if (!mesh::IsWatertight(topo)) {
     return InvalidArgumentError("synth: the part mesh is not closed and consistently oriented (" +
-                                std::to_string(topo.boundary_edges.size()) + " boundary, " +
-                                std::to_string(topo.non_manifold_edges.size()) + " non-manifold, " +
-                                std::to_string(topo.inconsistent_edges.size()) +
-                                " inconsistent edges): the truth needs an inside");
+                                mesh::WatertightDefects(topo) + "): the truth needs an inside");
   }
   const Aabb box = ComputeAabb(m.vertices);
   const double ext = box.extent().maxCoeff();

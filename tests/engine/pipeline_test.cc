@@ -490,5 +490,25 @@ TEST(Pipeline, BadInputsAndCancellation) {
   EXPECT_EQ(ok->timings_s.size(), 6u);
 }
 
+// A reference that bounds no solid is refused, naming what is wrong; it gave wrong volumes with
+// exit 0 (a hole near a dent: 2.81 mm^3 for 8.43). A hole (one face gone), a non-manifold fin
+// (a third face on an edge) and a flipped face.
+TEST(Pipeline, AReferenceThatIsNotAClosedSolidIsRefused) {
+  const Case c = Make(synth::Part::kBox, 1, 2);
+  TriangleMesh hole = c.welded, fin = c.welded, flipped = c.welded;
+  hole.faces.erase(hole.faces.begin() + hole.faces.size() / 2);
+  const Tri& f = fin.faces[0];
+  fin.vertices.push_back(0.5 * (fin.vertices[f[0]] + fin.vertices[f[1]]) + Vec3(0, 0, 3));
+  fin.faces.push_back({f[0], f[1], static_cast<int32_t>(fin.vertices.size() - 1)});
+  std::swap(flipped.faces[3][1], flipped.faces[3][2]);
+  for (const TriangleMesh* m : {&hole, &fin, &flipped}) {
+    auto r = pipeline::Run(*m, c.data.scan, {});
+    ASSERT_FALSE(r.ok());
+    EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument);
+    EXPECT_NE(r.status().message().find("not a closed solid"), std::string::npos)
+        << r.status().message();
+  }
+}
+
 }  // namespace
 }  // namespace deltavol
