@@ -4,6 +4,8 @@
 
 #include <google/protobuf/util/json_util.h>
 
+#include <algorithm>
+#include <csignal>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -15,6 +17,15 @@
 namespace deltavol::cli {
 namespace {
 
+// Ctrl-C (or SIGTERM) while following a job stops following it, not the job: the handler prints
+// how to re-attach (prepared before, write(2) is async-signal-safe) and exits with 4.
+char g_detach_hint[512];
+size_t g_detach_hint_len = 0;
+extern "C" void OnDetachSignal(int) {
+  if (write(STDERR_FILENO, g_detach_hint, g_detach_hint_len) < 0) {
+  }
+  _exit(kExitCancelled);
+}
 
 constexpr const char* kRemoteOptions = R"(
 Server options (every remote command):
@@ -31,7 +42,8 @@ Exit codes:
   1  internal error
   2  bad arguments or bad input; a job that FAILED on its input
   3  the scan does not match the part
-  4  cancelled (the job, or this command by SIGINT)
+  4  cancelled (the job; or this command by SIGINT / SIGTERM while it follows a job, which goes
+     on on the server: the message says how to re-attach)
   5  server unavailable, overloaded or too slow after the retries; a job that timed out
 )";
 
@@ -140,7 +152,16 @@ int FinishJob(const char* command, client::Client& c, const Args& args, v1::Job 
   const bool json = args.Has("json");
   Progress progress(false);
   if (!client::IsFinished(job.state())) {
+    const int n = std::snprintf(g_detach_hint, sizeof g_detach_hint,
+                                "\n%s: interrupted; job %s goes on on the server: re-attach with "
+                                "`deltavol watch %s`, or stop it with `deltavol cancel %s`\n",
+                                command, job.id().c_str(), job.id().c_str(), job.id().c_str());
+    g_detach_hint_len = n > 0 ? std::min<size_t>(n, sizeof g_detach_hint - 1) : 0;
+    std::signal(SIGINT, OnDetachSignal);
+    std::signal(SIGTERM, OnDetachSignal);
     auto done = c.Watch(job.id(), [&](const v1::Job& j) { progress.Job(j); });
+    std::signal(SIGINT, SIG_DFL);
+    std::signal(SIGTERM, SIG_DFL);
     if (!done.ok()) return FailRemote(command, done.status());
     job = *done;
   } else {

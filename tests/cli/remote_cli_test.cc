@@ -162,6 +162,32 @@ TEST_F(RemoteCliTest, CancelAQueuedJob) {
   EXPECT_EQ(Deltavol("watch " + Json(second).Find("id")->as_string() + *server_).exit_code, 0);
 }
 
+// Ctrl-C while `watch` follows a job stops the command, not the job: exit 4 (as the help says;
+// it was 130) with how to re-attach, and the job still succeeds.
+TEST_F(RemoteCliTest, InterruptingAWatchLeavesTheJobRunningAndSaysHowToReattach) {
+  const std::string c = Case(53);
+  const std::string submit = "submit" + *server_ + " --mesh " + c + "/ref.stl --scan " + c +
+                             "/scan.ply --skip-cache --json";
+  std::string id;
+  for (int k = 0; k < 4; ++k) {  // one worker: the last waits behind three
+    const auto r = Deltavol(submit);
+    ASSERT_EQ(r.exit_code, 0) << r.out;
+    id = Json(r).Find("id")->as_string();
+  }
+  const std::string err = TempPath("watch-interrupted.txt");
+  const std::string cmd = "sh -c '" + std::string(DELTAVOL_BIN) + " watch " + id + *server_ +
+                          " 2>" + err + " & p=$!; sleep 0.5; kill -INT $p; wait $p; echo $?'";
+  FILE* p = popen(cmd.c_str(), "r");
+  char buf[64] = {0};
+  const size_t n = fread(buf, 1, sizeof buf - 1, p);
+  pclose(p);
+  EXPECT_EQ(std::atoi(std::string(buf, n).c_str()), 4) << buf;
+  std::ifstream in(err);
+  const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
+  EXPECT_NE(text.find("deltavol watch " + id), std::string::npos) << text;
+  EXPECT_EQ(Deltavol("watch " + id + *server_).exit_code, 0);  // it went on, and succeeded
+}
+
 TEST_F(RemoteCliTest, HealthCapabilitiesAndAnUnreachableServer) {
   const auto h = Deltavol("health" + *server_ + " --json");
   EXPECT_EQ(h.exit_code, 0);
