@@ -15,9 +15,18 @@ Status ValidateMesh(const TriangleMesh& mesh) {
       }
     }
   }
-  for (size_t v = 0; v < mesh.vertices.size(); ++v) {
-    if (!mesh.vertices[v].allFinite()) {
-      return InvalidArgumentError("vertex " + std::to_string(v) + " has a NaN or infinite coordinate");
+  return ValidatePoints(mesh.vertices, "vertex");
+}
+
+Status ValidatePoints(std::span<const Vec3> points, const char* what) {
+  for (size_t v = 0; v < points.size(); ++v) {
+    if (!points[v].allFinite()) {
+      return InvalidArgumentError(std::string(what) + " " + std::to_string(v) +
+                                  " has a NaN or infinite coordinate");
+    }
+    if (points[v].cwiseAbs().maxCoeff() > kMaxCoordinateMm) {
+      return InvalidArgumentError(std::string(what) + " " + std::to_string(v) +
+                                  " lies beyond 1e9 mm of the origin (a parse or unit error?)");
     }
   }
   return OkStatus();

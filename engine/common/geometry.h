@@ -51,9 +51,16 @@ struct Aabb {
   double diagonal() const { return empty() ? 0.0 : (max - min).norm(); }
 };
 
+// Coordinates beyond this (1000 km) are a parse or unit error, not a part: squared distances of
+// such values overflow and volumes come out NaN.
+inline constexpr double kMaxCoordinateMm = 1e9;
+
 // INVALID_ARGUMENT naming the first face whose vertex index is out of range, or the first
-// non-finite vertex.
+// non-finite vertex or one beyond kMaxCoordinateMm.
 Status ValidateMesh(const TriangleMesh& mesh);
+// INVALID_ARGUMENT naming the first non-finite point or one beyond kMaxCoordinateMm; `what`
+// names the set ("scan point").
+Status ValidatePoints(std::span<const Vec3> points, const char* what);
 
 // Bounding box of a set of points (parallel).
 Aabb ComputeAabb(std::span<const Vec3> points);

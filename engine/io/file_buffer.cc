@@ -15,7 +15,9 @@ std::string ErrnoText() { return std::strerror(errno); }
 }  // namespace
 
 StatusOr<FileContents> ReadFile(const std::string& path, uint64_t max_bytes) {
-  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+  // O_NONBLOCK: opening a FIFO for reading otherwise waits for a writer (an input that hung);
+  // it is refused below as not a regular file. Reads of a regular file ignore the flag.
+  const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC | O_NONBLOCK);
   if (fd < 0) {
     if (errno == ENOENT) return NotFoundError(path + ": no such file");
     return InvalidArgumentError(path + ": cannot open: " + ErrnoText());

@@ -553,6 +553,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
   };
   if (mesh.faces.empty()) return InvalidArgumentError("the reference mesh has no triangles");
   if (scan.points.empty()) return InvalidArgumentError("the scan has no points");
+  DELTAVOL_RETURN_IF_ERROR(ValidatePoints(scan.points, "scan point"));
   PipelineResult r;
   r.scan_points = scan.points.size();
   StageTimer timer(&r);

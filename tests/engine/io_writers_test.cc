@@ -1,3 +1,6 @@
+#include <sys/stat.h>
+#include <unistd.h>
+
 #include <gtest/gtest.h>
 
 #include "io/cloud_io.h"
@@ -58,6 +61,22 @@ TEST(Writers, BinaryStlHeaderNeverStartsWithSolid) {
   const std::string bytes = io::EncodeStlBinary(testing::Box(Vec3(0, 0, 0), Vec3(1, 1, 1)), "solid x");
   EXPECT_NE(bytes.substr(0, 5), "solid");
   EXPECT_EQ(bytes.size(), 84u + 50u * 12u);
+}
+
+// A FIFO (or a directory) given as input is refused at once, not read: opening a FIFO waited
+// for a writer forever.
+TEST(ReadFile, AFifoOrADirectoryIsNotARegularFile) {
+  const std::string fifo = testing::TempPath("input.fifo");
+  ::unlink(fifo.c_str());
+  ASSERT_EQ(::mkfifo(fifo.c_str(), 0600), 0);
+  for (const std::string& path : {fifo, testing::TempPath("")}) {
+    auto r = io::ReadFile(path, 1 << 20);
+    ASSERT_FALSE(r.ok()) << path;
+    EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument);
+    EXPECT_NE(r.status().message().find("not a regular file"), std::string::npos)
+        << r.status().message();
+  }
+  ::unlink(fifo.c_str());
 }
 
 TEST(Writers, UnwritableDirectoryIsAnError) {

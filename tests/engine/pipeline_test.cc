@@ -472,6 +472,18 @@ TEST(Pipeline, BadInputsAndCancellation) {
             StatusCode::kInvalidArgument);
   EXPECT_EQ(pipeline::Run(TriangleMesh(), c.data.scan, {}).status().code(),
             StatusCode::kInvalidArgument);
+  // Coordinates near 1e308 (volumes came out NaN) and NaN: refused, naming the point.
+  for (const double v : {1e308, 1e12, std::nan("")}) {
+    PointCloud far = c.data.scan;
+    far.points[7].x() = v;
+    auto r = pipeline::Run(c.welded, far, {});
+    EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument) << v;
+    EXPECT_NE(r.status().message().find("scan point 7"), std::string::npos) << r.status().message();
+    TriangleMesh huge = c.welded;
+    huge.vertices[3].z() = v;
+    EXPECT_EQ(pipeline::Run(huge, c.data.scan, {}).status().code(), StatusCode::kInvalidArgument)
+        << v;
+  }
   pipeline::PipelineSettings bad;
   bad.damage.threshold_mm = -1;
   EXPECT_EQ(pipeline::Run(c.welded, c.data.scan, bad).status().code(),
