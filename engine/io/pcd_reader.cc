@@ -111,9 +111,13 @@ StatusOr<CloudReadResult> ParsePcd(std::string_view data, const std::string& nam
   if (counts.size() != fields.size()) {
     return FormatError(name, "PCD header: COUNT length differs from FIELDS");
   }
+  if (height != 0 && width > UINT64_MAX / height) return FormatError(name, "WIDTH*HEIGHT overflows");
   if (!have_points) {
-    if (height != 0 && width > UINT64_MAX / height) return FormatError(name, "WIDTH*HEIGHT overflows");
     points = width * height;
+  } else if (width != 0 && height != 0 && points != width * height) {
+    return FormatError(name, "PCD header: POINTS " + std::to_string(points) +
+                                 " disagrees with WIDTH x HEIGHT = " +
+                                 std::to_string(width * height) + " (lying header)");
   }
   if (points > settings.max_points) {
     return FormatError(name, "PCD header declares " + std::to_string(points) +
@@ -170,6 +174,13 @@ StatusOr<CloudReadResult> ParsePcd(std::string_view data, const std::string& nam
                                    std::to_string(record) + " bytes, but only " +
                                    std::to_string(avail) + " bytes follow: truncated or lying file");
     }
+    if (avail - points * record >= record) {
+      return FormatError(name, "PCD header declares " + std::to_string(points) + " points of " +
+                                   std::to_string(record) + " bytes, but " +
+                                   std::to_string(avail) + " bytes follow (" +
+                                   std::to_string(avail / record) +
+                                   " points' worth): lying header, the rest would be dropped");
+    }
     ReserveLarge(&pts, points);
     const char* base = data.data() + body;
     for (uint64_t i = 0; i < points; ++i) {
@@ -224,6 +235,14 @@ StatusOr<CloudReadResult> ParsePcd(std::string_view data, const std::string& nam
     if (i < points) {
       return FormatError(name, "PCD header declares " + std::to_string(points) +
                                    " points but the file ends after " + std::to_string(i));
+    }
+    while (sc.NextLine(&line)) {  // more points than declared: not silently dropped
+      TextScanner ls(line);
+      if (!ls.NextToken().empty()) {
+        return FormatError(name, "line " + std::to_string(sc.line()) + ": data after the " +
+                                     std::to_string(points) +
+                                     " points the header declares (lying header)");
+      }
     }
   } else if (data_kind == "binary_compressed") {
     return FormatError(name, "PCD 'binary_compressed' (LZF) data is not supported; re-save as "

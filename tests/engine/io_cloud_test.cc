@@ -108,6 +108,30 @@ TEST(PcdReader, LyingCountCompressedAndNan) {
   ASSERT_FALSE(short_ascii.ok());
 }
 
+// POINTS, WIDTH x HEIGHT and the data must agree (they were accepted silently, the extra points
+// dropped): a header that disagrees with itself, and more data than it declares, in ascii and
+// binary.
+TEST(PcdReader, HeaderCountsThatDisagreeWithTheDataAreRefused) {
+  std::string h = PcdHeader("ascii", 2);
+  h.replace(h.find("WIDTH 2"), 7, "WIDTH 3");
+  auto self = io::ParsePointCloud(h + "1 2 3 0\n4 5 6 0\n", "w.pcd");
+  ASSERT_FALSE(self.ok());
+  EXPECT_THAT(self.status().message(), HasSubstr("disagrees with WIDTH x HEIGHT"));
+
+  auto more_ascii = io::ParsePointCloud(PcdHeader("ascii", 1) + "1 2 3 0\n4 5 6 0\n\n", "m.pcd");
+  ASSERT_FALSE(more_ascii.ok());
+  EXPECT_THAT(more_ascii.status().message(), HasSubstr("data after the 1 points"));
+  // Trailing blank lines are no data.
+  EXPECT_TRUE(io::ParsePointCloud(PcdHeader("ascii", 1) + "1 2 3 0\n\n\n", "b.pcd").ok());
+
+  std::string bin = PcdHeader("binary", 1);
+  const float p[2][4] = {{1, 2, 3, 0}, {4, 5, 6, 0}};
+  bin.append(reinterpret_cast<const char*>(p), sizeof p);
+  auto more_binary = io::ParsePointCloud(bin, "m.pcd");
+  ASSERT_FALSE(more_binary.ok());
+  EXPECT_THAT(more_binary.status().message(), HasSubstr("2 points' worth"));
+}
+
 TEST(CloudFormat, DetectionAndUnknown) {
   auto r = io::ParsePointCloud(PcdHeader("ascii", 1) + "1 2 3 4\n", "noext");
   ASSERT_TRUE(r.ok()) << r.status().ToString();
