@@ -47,8 +47,8 @@ Options:
   --drain-timeout S        on SIGTERM/SIGINT, seconds to let running jobs finish before they
                            are cancelled and queued again (default 30)
   --mesh-cache-mb N        memory for cached reference-mesh BVHs (default 2048; 0 = off)
-  --max-points N           largest scan accepted by the parsers (default 200000000)
-  --max-triangles N        largest mesh accepted by the parsers (default 100000000)
+  --max-points N           largest scan accepted by the parsers (default 100000000)
+  --max-triangles N        largest mesh accepted by the parsers (default 50000000)
   --log-level L            trace, debug, info, warn, error, off (default info)
   --help, --version
 

@@ -8,6 +8,8 @@
 
 #include <gtest/gtest.h>
 
+#include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <regex>
@@ -154,6 +156,36 @@ TEST(DaemonProcessTest, BadOptionsExitTwoWithAMessage) {
   DaemonProcess e({DELTAVOLD_BIN, "--no-such-flag"});
   EXPECT_EQ(e.Wait(), 2);
   EXPECT_NE(e.Log().find("unknown option"), std::string::npos);
+}
+
+// The defaults `deltavold --help` prints are the daemon's (they said 200 000 000 points and
+// 100 000 000 triangles where the parsers took 100 000 000 and 50 000 000).
+TEST(DaemonProcessTest, HelpStatesTheDefaultsTheDaemonUses) {
+  FILE* p = popen((std::string(DELTAVOLD_BIN) + " --help").c_str(), "r");
+  ASSERT_NE(p, nullptr);
+  std::string help;
+  char buf[4096];
+  for (size_t n; (n = fread(buf, 1, sizeof buf, p)) > 0;) help.append(buf, n);
+  EXPECT_EQ(pclose(p), 0);
+  const server::DaemonOptions o;
+  const std::pair<const char*, uint64_t> expected[] = {
+      {"--workers N", static_cast<uint64_t>(o.workers)},
+      {"--max-queued N", static_cast<uint64_t>(o.max_queued)},
+      {"--max-blob-bytes N", static_cast<uint64_t>(o.max_blob_bytes)},
+      {"--max-message-bytes N", static_cast<uint64_t>(o.max_message_bytes)},
+      {"--max-attempts N", static_cast<uint64_t>(o.max_attempts)},
+      {"--job-timeout S", static_cast<uint64_t>(o.job_timeout_s)},
+      {"--drain-timeout S", static_cast<uint64_t>(o.drain_timeout_s)},
+      {"--mesh-cache-mb N", o.mesh_cache_bytes >> 20},
+      {"--max-points N", o.read.max_points},
+      {"--max-triangles N", o.read.max_triangles}};
+  for (const auto& [flag, value] : expected) {
+    const size_t at = help.find(flag);
+    ASSERT_NE(at, std::string::npos) << flag;
+    const size_t def = help.find("(default ", at);
+    ASSERT_NE(def, std::string::npos) << flag;
+    EXPECT_EQ(std::strtoull(help.c_str() + def + 9, nullptr, 10), value) << flag;
+  }
 }
 
 }  // namespace
