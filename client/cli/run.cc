@@ -173,7 +173,12 @@ int RunRun(const std::vector<std::string>& argv) {
     if (logger) logger->info("{:>3.0f}% {}", 100 * f, stage);
   };
   auto job = pipeline::RunJob(**mesh, *scan, settings, initial, progress, &g_cancel);
-  if (!job.ok()) return Fail("run", job.status());
+  if (!job.ok()) {  // the pipeline knows no file names: say which inputs it was given
+    return Fail("run", Status(job.status().code(),
+                              std::string(job.status().message()) + " (mesh " +
+                                  args->Get("mesh").value_or("?") + ", scan " +
+                                  args->Get("scan").value_or("?") + ")"));
+  }
   const pipeline::PipelineResult* result = &job->result;
   const std::filesystem::path dir(*out_dir);
   for (const auto& file : job->files) {

@@ -143,6 +143,19 @@ TEST(RunCli, BadArgumentsAndInputsExitWithTwo) {
   r = Deltavol("run --help");
   EXPECT_EQ(r.exit_code, 0);
   EXPECT_THAT(r.out, HasSubstr("Exit codes"));
+  // A pipeline error names the inputs (a reference with a hole: not a closed solid).
+  TriangleMesh open_box = testing::Box(Vec3(0, 0, 0), Vec3(10, 10, 10));
+  open_box.faces.pop_back();
+  const std::string open_mesh = testing::TempPath("run-open-box.stl");
+  ASSERT_TRUE(io::WriteStlBinary(open_mesh, open_box).ok());
+  const std::string scan = testing::TempPath("run-box-scan.xyz");
+  std::string xyz;
+  for (double x = 0.5; x < 10; x += 1) xyz += std::to_string(x) + " 5 10\n";
+  ASSERT_TRUE(io::WriteFileAtomic(scan, xyz).ok());
+  r = Deltavol("run --mesh " + open_mesh + " --scan " + scan + " --out " + testing::TempPath("o2"));
+  EXPECT_EQ(r.exit_code, 2) << r.out;
+  EXPECT_THAT(r.out, HasSubstr("not a closed solid"));
+  EXPECT_THAT(r.out, HasSubstr("(mesh " + open_mesh + ", scan " + scan + ")"));
 }
 
 }  // namespace
