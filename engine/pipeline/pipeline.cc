@@ -362,6 +362,34 @@ Status CheckClosedReference(const mesh::MeshTopology& topo) {
                               "the mesh (`deltavol inspect` lists what is wrong)");
 }
 
+// A scan far larger than its part is in other units (a mesh in metres with a scan in mm: about
+// 1000 x) or of something else; registration would fail on it with no word about units. (A scan
+// far smaller than the part is a partial scan as often as a unit error: not refused.)
+constexpr double kMaxScanToMeshExtent = 20;
+Status CheckUnits(const TriangleMesh& mesh, std::span<const Vec3> scan) {
+  // The scan's extent from its 1st to 99th percentiles per axis: stray outliers do not count.
+  Vec3 extent;
+  std::vector<double> v(scan.size());
+  for (int a = 0; a < 3; ++a) {
+    for (size_t i = 0; i < scan.size(); ++i) v[i] = scan[i][a];
+    const size_t lo = v.size() / 100, hi = v.size() - 1 - v.size() / 100;
+    std::nth_element(v.begin(), v.begin() + lo, v.end());
+    const double low = v[lo];
+    std::nth_element(v.begin(), v.begin() + hi, v.end());
+    extent[a] = v[hi] - low;
+  }
+  const double part = ComputeAabb(mesh.vertices).diagonal(), seen = extent.norm();
+  if (!(part > 0) || seen <= kMaxScanToMeshExtent * part) return OkStatus();
+  const double ratio = seen / part;
+  char text[320];
+  std::snprintf(text, sizeof text,
+                "the scan is %.0f x larger than the reference mesh (%.4g against %.4g units "
+                "across): are both in mm? A mesh in metres with a scan in mm gives about 1000 x, "
+                "in inches about 25 x (convert the mesh, or the scan is of another object)",
+                ratio, seen, part);
+  return FailedPreconditionError(text);
+}
+
 StatusOr<Aabb> DamageBox(std::span<const Vec3> low, std::span<const double> depth, double high,
                          double link, uint64_t min_deep) {
   Aabb box, all;
@@ -554,6 +582,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
   if (mesh.faces.empty()) return InvalidArgumentError("the reference mesh has no triangles");
   if (scan.points.empty()) return InvalidArgumentError("the scan has no points");
   DELTAVOL_RETURN_IF_ERROR(ValidatePoints(scan.points, "scan point"));
+  DELTAVOL_RETURN_IF_ERROR(CheckUnits(mesh, scan.points));
   PipelineResult r;
   r.scan_points = scan.points.size();
   StageTimer timer(&r);

@@ -484,6 +484,17 @@ TEST(Pipeline, BadInputsAndCancellation) {
     EXPECT_EQ(pipeline::Run(huge, c.data.scan, {}).status().code(), StatusCode::kInvalidArgument)
         << v;
   }
+  // A mesh in metres with the scan in mm: a units hint, not a registration failure. A few far
+  // outliers do not look like another unit.
+  TriangleMesh metres = c.welded;
+  for (Vec3& v : metres.vertices) v *= 1e-3;
+  auto units = pipeline::Run(metres, c.data.scan, {});
+  EXPECT_EQ(units.status().code(), StatusCode::kFailedPrecondition);
+  EXPECT_NE(units.status().message().find("are both in mm"), std::string::npos)
+      << units.status().message();
+  PointCloud stray = c.data.scan;
+  for (int k = 0; k < 5; ++k) stray.points[k] = Vec3(1e5, -1e5, 1e5);
+  EXPECT_TRUE(pipeline::Run(c.welded, stray, {}).ok());
   pipeline::PipelineSettings bad;
   bad.damage.threshold_mm = -1;
   EXPECT_EQ(pipeline::Run(c.welded, c.data.scan, bad).status().code(),
