@@ -366,12 +366,14 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
     // Every hypothesis runs its coarse iterations. (Successive halving, the 8 with most Tukey
     // weight after a third of them going on, was tried: on a turbine, whose blades repeat,
     // the survivors settled on a turn a few degrees off and gave 4 regions and +26 %.)
-    std::vector<std::pair<double, Transform>> scored;
-    for (const Transform& H : hyps) {
-      const FitState f = Refine(few, mesh, s, H, start_sigma, s.coarse_iterations, diag / 2,
-                                cancel, kHypothesisReach);
-      scored.emplace_back(InlierFraction(few, mesh, f.T, std::max(0.005 * diag, 0.1)), f.T);
-    }
+    // In parallel over the hypotheses (each one's 2000 points are too few to keep the cores
+    // busy alone); each is computed alone, so the scores do not depend on the thread count.
+    std::vector<std::pair<double, Transform>> scored(hyps.size());
+    tbb::parallel_for(size_t{0}, hyps.size(), [&](size_t k) {
+      const FitState f = Refine(few, mesh, s, hyps[k], start_sigma, s.coarse_iterations,
+                                diag / 2, cancel, kHypothesisReach);
+      scored[k] = {InlierFraction(few, mesh, f.T, std::max(0.005 * diag, 0.1)), f.T};
+    });
     if (cancel && cancel->cancelled()) return CancelledError("registration cancelled");
     int best = 0;
     for (size_t k = 1; k < scored.size(); ++k) {

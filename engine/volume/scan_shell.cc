@@ -244,6 +244,94 @@ std::vector<int64_t> FillUnknown(const Grid& g, std::vector<uint8_t>* state,
 // surface spanning it): there the sheets around the hole decide.
 constexpr double kUnclearLow = 0.25, kUnclearHigh = 0.75;
 
+// The side of each node behind a hole (`behind`, ascending node indices): 1 inside the scanned
+// part. Its winding number w decides where it is clear (outside [kUnclearLow, kUnclearHigh]),
+// the sheets around the hole elsewhere. Off the scanned sheets w is harmonic (continuous across
+// the CAD surface, whose jump the clipped faces cancel), so a block of kBlock^3 cells whose
+// nodes are all behind the hole (no scan point in it: it would have made band nodes) and whose
+// eight corners are all clearly on one side, by a margin, takes that side without evaluating
+// its other nodes (the 0.1 M-point cylinder: 0.18 s of evaluations otherwise).
+std::vector<uint8_t> BehindHoleSides(const Grid& g, const std::vector<int64_t>& behind,
+                                     const std::vector<float>& f_cad, const PartWinding& winding,
+                                     const HoleSides& holes) {
+  constexpr int kBlock = 4;
+  constexpr double kMargin = 0.1;
+  const int64_t N = g.size();
+  // Node -> position in `behind` + 1 (0: not behind).
+  std::vector<uint32_t> slot(N, 0);
+  for (size_t k = 0; k < behind.size(); ++k) slot[behind[k]] = static_cast<uint32_t>(k + 1);
+  auto side_of = [&](int64_t i, double w) {
+    if (w > kUnclearLow && w < kUnclearHigh) {
+      double v = 0;
+      return holes.Value(g.Node(i), &v) && v < 0;
+    }
+    return w > 0.5;
+  };
+  // Blocks whose (kBlock + 1)^3 nodes all lie behind the hole, and their corners.
+  const int nb[3] = {(g.n[0] - 1) / kBlock, (g.n[1] - 1) / kBlock, (g.n[2] - 1) / kBlock};
+  std::vector<int64_t> blocks;  // by the index of their lowest corner
+  for (int bz = 0; bz < nb[2]; ++bz) {
+    for (int by = 0; by < nb[1]; ++by) {
+      for (int bx = 0; bx < nb[0]; ++bx) {
+        bool all = true;
+        for (int z = 0; z <= kBlock && all; ++z) {
+          for (int y = 0; y <= kBlock && all; ++y) {
+            for (int x = 0; x <= kBlock && all; ++x) {
+              all = slot[g.Index(kBlock * bx + x, kBlock * by + y, kBlock * bz + z)] > 0;
+            }
+          }
+        }
+        if (all) blocks.push_back(g.Index(kBlock * bx, kBlock * by, kBlock * bz));
+      }
+    }
+  }
+  std::vector<double> w(behind.size(), std::nan(""));  // evaluated winding numbers
+  std::vector<int64_t> corners;
+  for (const int64_t b : blocks) {
+    for (int c = 0; c < 8; ++c) {
+      corners.push_back(b + (c & 1 ? kBlock : 0) + (c & 2 ? kBlock * int64_t{g.n[0]} : 0) +
+                        (c & 4 ? kBlock * int64_t{g.n[0]} * g.n[1] : 0));
+    }
+  }
+  std::sort(corners.begin(), corners.end());
+  corners.erase(std::unique(corners.begin(), corners.end()), corners.end());
+  tbb::parallel_for(size_t{0}, corners.size(), [&](size_t k) {
+    const int64_t i = corners[k];
+    w[slot[i] - 1] = winding.Value(g.Node(i), f_cad[i] < 0);
+  });
+  std::vector<int8_t> decided(behind.size(), -1);  // -1: evaluate the node itself
+  for (const int64_t b : blocks) {
+    double lo = 1e30, hi = -1e30;
+    for (int c = 0; c < 8; ++c) {
+      const int64_t i = b + (c & 1 ? kBlock : 0) + (c & 2 ? kBlock * int64_t{g.n[0]} : 0) +
+                        (c & 4 ? kBlock * int64_t{g.n[0]} * g.n[1] : 0);
+      lo = std::min(lo, w[slot[i] - 1]);
+      hi = std::max(hi, w[slot[i] - 1]);
+    }
+    const int8_t side = lo > kUnclearHigh + kMargin ? 1 : hi < kUnclearLow - kMargin ? 0 : -1;
+    if (side < 0) continue;
+    const int bx = static_cast<int>(b % g.n[0]), by = static_cast<int>((b / g.n[0]) % g.n[1]),
+              bz = static_cast<int>(b / (int64_t{g.n[0]} * g.n[1]));
+    for (int z = 0; z <= kBlock; ++z) {
+      for (int y = 0; y <= kBlock; ++y) {
+        for (int x = 0; x <= kBlock; ++x) decided[slot[g.Index(bx + x, by + y, bz + z)] - 1] = side;
+      }
+    }
+  }
+  std::vector<uint8_t> inside(behind.size(), 0);
+  tbb::parallel_for(tbb::blocked_range<size_t>(0, behind.size(), 256), [&](const auto& r) {
+    for (size_t k = r.begin(); k < r.end(); ++k) {
+      if (decided[k] >= 0) {
+        inside[k] = static_cast<uint8_t>(decided[k]);
+        continue;
+      }
+      const int64_t i = behind[k];
+      inside[k] = side_of(i, std::isnan(w[k]) ? winding.Value(g.Node(i), f_cad[i] < 0) : w[k]);
+    }
+  });
+  return inside;
+}
+
 // The area each oriented point stands for (for the winding number): pi d^2 / (k + 1/2), d the
 // distance to its k-th nearest neighbour (k + 1/2 points lie within d on a uniform sheet).
 std::vector<double> PointAreas(const spatial::PointGrid& grid, std::span<const Vec3> pts,
@@ -472,19 +560,11 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
       DELTAVOL_ASSIGN_OR_RETURN(auto winding,
                                 PartWinding::Build(cad.mesh(), box, opts, onrm, areas));
       DELTAVOL_ASSIGN_OR_RETURN(auto holes, HoleSides::Build(opts, onrm, kernel, kSameSheetCos));
+      const std::vector<uint8_t> inside = BehindHoleSides(g, conflicted, f_cad, *winding, *holes);
       const float far_value = static_cast<float>(2 * g.h);
-      tbb::parallel_for(tbb::blocked_range<size_t>(0, conflicted.size(), 256), [&](const auto& r) {
-        for (size_t k = r.begin(); k < r.end(); ++k) {
-          const int64_t i = conflicted[k];
-          const double w = winding->Value(g.Node(i), f_cad[i] < 0);
-          bool inside = w > 0.5;
-          if (w > kUnclearLow && w < kUnclearHigh) {
-            double v = 0;
-            inside = holes->Value(g.Node(i), &v) && v < 0;
-          }
-          f_scan[i] = inside ? -far_value : far_value;
-        }
-      });
+      for (size_t k = 0; k < conflicted.size(); ++k) {
+        f_scan[conflicted[k]] = inside[k] ? -far_value : far_value;
+      }
     }
   }
   if (cancelled()) return CancelledError("job cancelled");
