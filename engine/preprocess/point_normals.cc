@@ -346,17 +346,18 @@ StatusOr<OrientedNormals> EstimateOrientedNormals(std::span<const Vec3> points,
   // bore faces away from it), so a deep seed must never override the propagation.
   VertexHeap heap(n);
   std::vector<uint32_t> deep_seeds, settled;
-  // A point deeper than a neighbourhood below its closest CAD face, parallel to it, where that
-  // face is intact (scan points on it all around the point's projection): the
-  // material between them is there, so the point is the far side of a thin wall (a pocket's wall
-  // beside a bore, a pit's floor in a thin plate) and faces away from the face. A worn face
-  // within 26 degrees of its CAD face is shallower than that next to its intact rim (depth <
-  // tan(26) x distance), so it never qualifies. These seed with the on-surface ones: where the
-  // two sheets meet at a knife edge, the propagation from the face would carry its side over.
-  // Thin: at most kThinWall neighbourhoods (deeper, the face's closest point can lie past the rim
-  // of a pocket on a curved face, whose floor then looks like such a wall).
+  // A point below the on-surface band (deeper than shallow_mm) and at most kThinWall
+  // neighbourhoods below its closest CAD face, parallel to it by its own normal, where that face
+  // is intact all around the point's projection (scan points on it, centred on the projection):
+  // the material between them is there, so the point is the far side of a thin wall (a pocket's
+  // wall beside a bore, a pit's floor in a thin plate) and faces away from the face. A worn face
+  // projects near its rim there, where the intact points lie on one side of the projection, so
+  // it does not qualify. These seed with the on-surface ones: where the two sheets meet at a
+  // knife edge, the propagation from the face carried its side over. (Deeper than kThinWall
+  // neighbourhoods, the face's closest point can lie past the rim of a pocket on a curved face,
+  // whose floor then looks like such a wall.)
   constexpr double kThinWall = 3;
-  auto FarSideOfThinWall = [&](size_t i) {
+  auto far_side_of_thin_wall = [&](size_t i) {
     const double depth = -cad_distance[i];
     if (!(depth > s.shallow_mm) || depth > kThinWall * s.radius_mm) return false;
     // Parallel by its own normal: the guide's wider block reaches the face's points too.
@@ -376,7 +377,7 @@ StatusOr<OrientedNormals> EstimateOrientedNormals(std::span<const Vec3> points,
       (reason[i] == 1 ? out.too_few_neighbours : out.not_flat) += 1;
       continue;
     }
-    if (FarSideOfThinWall(i)) {  // its own normal, away from the face
+    if (far_side_of_thin_wall(i)) {  // its own normal, away from the face
       guide[i] = out.normals[i].dot(cad_normals[i]) > 0 ? Vec3(-out.normals[i]) : out.normals[i];
       ++out.seeds;
       settled.push_back(static_cast<uint32_t>(i));

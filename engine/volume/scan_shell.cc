@@ -244,7 +244,7 @@ std::vector<int64_t> FillUnknown(const Grid& g, std::vector<uint8_t>* state,
 // surface spanning it): there the sheets around the hole decide.
 constexpr double kUnclearLow = 0.25, kUnclearHigh = 0.75;
 
-// The side of each node behind a hole (`behind`, ascending node indices): 1 inside the scanned
+// The side of each node behind a hole (`behind`: node indices, each once): 1 inside the scanned
 // part. Its winding number w decides where it is clear (outside [kUnclearLow, kUnclearHigh]),
 // the sheets around the hole elsewhere. Off the scanned sheets w is harmonic (continuous across
 // the CAD surface, whose jump the clipped faces cancel), so a block of kBlock^3 cells whose

@@ -32,9 +32,9 @@
 // on the box's faces count as outside, so every shell is closed even where the damage leaves the
 // box. The points are taken in Morton order (the stages' memory access follows space).
 //
-// Memory: about 14 B per grid node (max_grid_nodes bounds it: h grows, with a note, before the
-// grid does). Parallel over grid blocks with TBB in the caller's arena; results do not depend on
-// the thread count.
+// Memory: about 14 B per grid node, 4 more while nodes behind a hole are decided (max_grid_nodes
+// bounds it: h grows, with a note, before the grid does). Parallel over grid blocks with TBB in
+// the caller's arena; results do not depend on the thread count.
 #pragma once
 
 #include <cstdint>
