@@ -1,5 +1,7 @@
 #include "common/geometry.h"
 
+#include <cmath>
+
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_reduce.h>
 
@@ -30,6 +32,13 @@ Status ValidatePoints(std::span<const Vec3> points, const char* what) {
     }
   }
   return OkStatus();
+}
+
+double SolidAngle(const Vec3& a0, const Vec3& b0, const Vec3& c0, const Vec3& x) {
+  const Vec3 a = a0 - x, b = b0 - x, c = c0 - x;
+  const double la = a.norm(), lb = b.norm(), lc = c.norm();
+  return 2.0 * std::atan2(a.dot(b.cross(c)),
+                          la * lb * lc + a.dot(b) * lc + a.dot(c) * lb + b.dot(c) * la);
 }
 
 Aabb ComputeAabb(std::span<const Vec3> points) {

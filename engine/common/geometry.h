@@ -62,6 +62,11 @@ Status ValidateMesh(const TriangleMesh& mesh);
 // names the set ("scan point").
 Status ValidatePoints(std::span<const Vec3> points, const char* what);
 
+// Solid angle (sr) of triangle (a, b, c) seen from x (Van Oosterom and Strackee 1983): positive
+// when x lies behind the face (counter-clockwise seen from the front), so it sums to 4 pi inside
+// a closed outward mesh and to 0 outside.
+double SolidAngle(const Vec3& a, const Vec3& b, const Vec3& c, const Vec3& x);
+
 // Bounding box of a set of points (parallel).
 Aabb ComputeAabb(std::span<const Vec3> points);
 

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cmath>
 #include <numeric>
 
 #include <tbb/blocked_range.h>
@@ -46,6 +47,61 @@ Components FaceComponents(const TriangleMesh& mesh, const MeshTopology& topo) {
     c.face_label[f] = label_of_root[r];
   }
   return c;
+}
+
+std::pair<int32_t, int32_t> OverlappingShells(const TriangleMesh& mesh, const MeshTopology& topo) {
+  const Components comp = FaceComponents(mesh, topo);
+  if (comp.count < 2) return {-1, -1};
+  constexpr size_t kSamples = 64;
+  std::vector<std::vector<int32_t>> faces(comp.count);
+  for (size_t f = 0; f < mesh.faces.size(); ++f) faces[comp.face_label[f]].push_back(f);
+  std::vector<Aabb> box(comp.count);
+  std::vector<double> volume(comp.count, 0);
+  for (int32_t c = 0; c < comp.count; ++c) {
+    for (const int32_t f : faces[c]) {
+      const Tri& t = mesh.faces[f];
+      const Vec3 &a = mesh.vertices[t[0]], &b = mesh.vertices[t[1]], &d = mesh.vertices[t[2]];
+      box[c].Extend(a), box[c].Extend(b), box[c].Extend(d);
+      volume[c] += a.dot(b.cross(d)) / 6;
+    }
+  }
+  auto meet = [&](int32_t a, int32_t b) {
+    return (box[a].min.array() <= box[b].max.array()).all() &&
+           (box[b].min.array() <= box[a].max.array()).all();
+  };
+  // Winding number of shell c at x: its faces' solid angles over 4 pi.
+  auto winding = [&](int32_t c, const Vec3& x) {
+    double sum = 0;
+    for (const int32_t f : faces[c]) {
+      const Tri& t = mesh.faces[f];
+      sum += SolidAngle(mesh.vertices[t[0]], mesh.vertices[t[1]], mesh.vertices[t[2]], x);
+    }
+    return sum / (4 * 3.14159265358979323846);
+  };
+  for (int32_t a = 0; a < comp.count; ++a) {
+    if (!(volume[a] > 0)) continue;
+    const double eps = 1e-4 * box[a].diagonal();
+    for (int32_t b = 0; b < comp.count; ++b) {
+      if (b == a || !(volume[b] > 0) || !meet(a, b)) continue;
+      // A's faces whose centres lie in B's box, strided to kSamples, each probed just inside A.
+      std::vector<Vec3> probes;
+      for (const int32_t f : faces[a]) {
+        const Tri& t = mesh.faces[f];
+        const Vec3 &p = mesh.vertices[t[0]], &q = mesh.vertices[t[1]], &r = mesh.vertices[t[2]];
+        const Vec3 n = (q - p).cross(r - p);
+        if (!(n.norm() > 0)) continue;
+        const Vec3 c = (p + q + r) / 3 - eps * n.normalized();
+        if ((c.array() >= box[b].min.array()).all() && (c.array() <= box[b].max.array()).all()) {
+          probes.push_back(c);
+        }
+      }
+      const size_t stride = std::max<size_t>(1, probes.size() / kSamples);
+      for (size_t k = 0; k < probes.size(); k += stride) {
+        if (winding(b, probes[k]) > 0.5) return {std::min(a, b), std::max(a, b)};
+      }
+    }
+  }
+  return {-1, -1};
 }
 
 std::string WatertightDefects(const MeshTopology& topo) {

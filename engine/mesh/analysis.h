@@ -3,6 +3,7 @@
 
 #include <cstdint>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "common/geometry.h"
@@ -20,6 +21,13 @@ Components FaceComponents(const TriangleMesh& mesh, const MeshTopology& topo);
 
 // Every edge shared by exactly two faces that traverse it in opposite directions.
 bool IsWatertight(const MeshTopology& topo);
+// Two outward shells (components of positive volume) whose solids overlap: points just inside
+// one's surface lie inside the other (winding number over 1/2; up to 64 samples per pair of
+// shells whose boxes meet, the winding number summed over the other's faces). Returns the pair
+// (lower id first; FaceComponents' ids), or {-1, -1}. Shells that only touch, and a void's
+// inward shell inside a solid, do not count. Watertight meshes only (`topo` of `mesh`).
+std::pair<int32_t, int32_t> OverlappingShells(const TriangleMesh& mesh, const MeshTopology& topo);
+
 // What keeps it from being watertight, for messages: "3 boundary, 0 non-manifold and 0
 // inconsistently oriented edges".
 std::string WatertightDefects(const MeshTopology& topo);

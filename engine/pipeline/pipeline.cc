@@ -352,10 +352,18 @@ StatusOr<OnCrop> PointsOnCrop(std::span<const Vec3> pts, std::span<const DamageC
 // The box of a region's damage: the clusters above without the dip rule (DamageClusters); all
 // low points when no cluster qualifies.
 // The reference must bound a solid: the delta is "inside the CAD", and the signed distance,
-// the segments' boundaries and the volumes all assume it. A hole, a non-manifold fin or faces of
-// mixed orientation gave wrong volumes with no warning (a hole near a dent: 2.81 mm^3 for 8.43).
-Status CheckClosedReference(const mesh::MeshTopology& topo) {
-  if (mesh::IsWatertight(topo)) return OkStatus();
+// the segments' boundaries and the volumes all assume it. A hole, a non-manifold fin, faces of
+// mixed orientation or two overlapping shells gave wrong volumes with no warning (a hole near a
+// dent: 2.81 mm^3 for 8.43; two overlapping shells 4.18 for 8.47).
+Status CheckClosedReference(const TriangleMesh& mesh, const mesh::MeshTopology& topo) {
+  if (mesh::IsWatertight(topo)) {
+    const auto [a, b] = mesh::OverlappingShells(mesh, topo);
+    if (a < 0) return OkStatus();
+    return InvalidArgumentError(
+        "the reference mesh has overlapping shells (components " + std::to_string(a) + " and " +
+        std::to_string(b) + " of its faces: each is closed, but their solids overlap, so the part's "
+        "inside is counted twice there); merge them into one surface (a Boolean union)");
+  }
   return InvalidArgumentError("the reference mesh is not a closed solid (" +
                               mesh::WatertightDefects(topo) +
                               " after welding): the delta volume needs an inside; close or repair "
@@ -621,7 +629,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     index = owned.get();
   }
   timer.Done("index");
-  DELTAVOL_RETURN_IF_ERROR(CheckClosedReference(index->topology()));
+  DELTAVOL_RETURN_IF_ERROR(CheckClosedReference(index->mesh(), index->topology()));
 
   // 2. Registration (Sec. 4.1, Eq. 1; robust by default).
   report("registration", 0.15);

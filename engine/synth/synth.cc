@@ -308,6 +308,11 @@ StatusOr<TriangleMesh> ScaledPart(const TriangleMesh& m, double size) {
     return InvalidArgumentError("synth: the part mesh is not closed and consistently oriented (" +
                                 mesh::WatertightDefects(topo) + "): the truth needs an inside");
   }
+  if (const auto [a, b] = mesh::OverlappingShells(m, topo); a >= 0) {
+    return InvalidArgumentError("synth: the part mesh has overlapping shells (components " +
+                                std::to_string(a) + " and " + std::to_string(b) +
+                                "): the truth needs one inside");
+  }
   const Aabb box = ComputeAabb(m.vertices);
   const double ext = box.extent().maxCoeff();
   if (!(ext > 0)) return InvalidArgumentError("synth: the part mesh is flat");

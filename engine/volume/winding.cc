@@ -56,14 +56,9 @@ void ClipToBox(const Vec3& a, const Vec3& b, const Vec3& c, const Aabb& box,
   }
 }
 
-// Solid angle of triangle (a, b, c) seen from x over 4 pi (Van Oosterom and Strackee 1983):
-// positive behind an outward-oriented face.
+// Solid angle of a triangle seen from x over 4 pi: positive behind an outward-oriented face.
 double TriangleWinding(const std::array<Vec3, 3>& t, const Vec3& x) {
-  const Vec3 a = t[0] - x, b = t[1] - x, c = t[2] - x;
-  const double la = a.norm(), lb = b.norm(), lc = c.norm();
-  const double num = a.dot(b.cross(c));
-  const double den = la * lb * lc + a.dot(b) * lc + a.dot(c) * lb + b.dot(c) * la;
-  return 2.0 * std::atan2(num, den) * kInv4Pi;
+  return SolidAngle(t[0], t[1], t[2], x) * kInv4Pi;
 }
 
 double DipoleWinding(const Vec3& centre, const Vec3& dipole, const Vec3& x) {

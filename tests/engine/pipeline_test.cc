@@ -531,6 +531,16 @@ TEST(Pipeline, AReferenceThatIsNotAClosedSolidIsRefused) {
     EXPECT_NE(r.status().message().find("not a closed solid"), std::string::npos)
         << r.status().message();
   }
+  // Two closed shells whose solids overlap (4.18 mm^3 for 8.47 before).
+  const Aabb box = ComputeAabb(c.welded.vertices);
+  const Vec3 mid = 0.5 * (box.min + box.max), quarter = 0.25 * box.extent();
+  const TriangleMesh overlapping =
+      testing::Merge(c.welded, testing::Box(mid - quarter, mid + 3 * quarter));
+  auto r = pipeline::Run(overlapping, c.data.scan, {});
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(r.status().message().find("overlapping shells"), std::string::npos)
+      << r.status().message();
 }
 
 }  // namespace

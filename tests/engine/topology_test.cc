@@ -112,6 +112,26 @@ TEST(Topology, SameResultWithOneAndManyThreads) {
   EXPECT_EQ(a.edges.size(), 3u * 200u * 100u);
 }
 
+// Two closed shells whose solids overlap are found (they gave 4.18 mm^3 for 8.47 as a
+// reference); shells that only touch, disjoint ones, and a void (an inward shell inside a solid)
+// are not overlaps.
+TEST(Topology, OverlappingShells) {
+  using testing::Box;
+  auto overlap = [](const TriangleMesh& m) {
+    return mesh::OverlappingShells(m, mesh::BuildTopology(m));
+  };
+  const TriangleMesh a = Box(Vec3(0, 0, 0), Vec3(10, 10, 10));
+  EXPECT_EQ(overlap(a).first, -1);
+  EXPECT_EQ(overlap(testing::Merge(a, Box(Vec3(5, 2, 2), Vec3(15, 8, 8)))),
+            std::make_pair(0, 1));  // crossing
+  EXPECT_EQ(overlap(testing::Merge(a, Box(Vec3(2, 2, 2), Vec3(8, 8, 8)))).first, 0);  // nested
+  EXPECT_EQ(overlap(testing::Merge(a, Box(Vec3(10, 0, 0), Vec3(20, 10, 10)))).first, -1);  // touch
+  EXPECT_EQ(overlap(testing::Merge(a, Box(Vec3(12, 0, 0), Vec3(20, 10, 10)))).first, -1);
+  TriangleMesh hollow = testing::Merge(a, Box(Vec3(2, 2, 2), Vec3(8, 8, 8)));
+  for (size_t f = 12; f < hollow.faces.size(); ++f) std::swap(hollow.faces[f][1], hollow.faces[f][2]);
+  EXPECT_EQ(overlap(hollow).first, -1);  // a void inside the solid
+}
+
 TEST(Summary, UnitsGuess) {
   EXPECT_EQ(mesh::GuessUnits(0.3).unit, "m");
   EXPECT_EQ(mesh::GuessUnits(150).unit, "mm");
