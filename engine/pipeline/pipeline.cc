@@ -389,11 +389,12 @@ Status CheckUnits(const TriangleMesh& mesh, std::span<const Vec3> scan) {
   const double part = ComputeAabb(mesh.vertices).diagonal(), seen = extent.norm();
   if (!(part > 0) || seen <= kMaxScanToMeshExtent * part) return OkStatus();
   const double ratio = seen / part;
-  char text[320];
+  char text[400];
   std::snprintf(text, sizeof text,
                 "the scan is %.0f x larger than the reference mesh (%.4g against %.4g units "
                 "across): are both in mm? A mesh in metres with a scan in mm gives about 1000 x, "
-                "in inches about 25 x (convert the mesh, or the scan is of another object)",
+                "in inches about 25 x (convert the mesh; or crop a scanned background, or the "
+                "scan is of another object)",
                 ratio, seen, part);
   return FailedPreconditionError(text);
 }
