@@ -349,8 +349,6 @@ StatusOr<OnCrop> PointsOnCrop(std::span<const Vec3> pts, std::span<const DamageC
   return out;
 }
 
-// The box of a region's damage: the clusters above without the dip rule (DamageClusters); all
-// low points when no cluster qualifies.
 // The reference must bound a solid: the delta is "inside the CAD", and the signed distance,
 // the segments' boundaries and the volumes all assume it. A hole, a non-manifold fin, faces of
 // mixed orientation or two overlapping shells gave wrong volumes with no warning (a hole near a
@@ -399,6 +397,8 @@ Status CheckUnits(const TriangleMesh& mesh, std::span<const Vec3> scan) {
   return FailedPreconditionError(text);
 }
 
+// The box of a region's damage: the clusters above without the dip rule (DamageClusters); all
+// low points when no cluster qualifies.
 StatusOr<Aabb> DamageBox(std::span<const Vec3> low, std::span<const double> depth, double high,
                          double link, uint64_t min_deep) {
   Aabb box, all;

@@ -446,25 +446,24 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
   // flange's mesh with the block's scan: sigma 0.58 mm, 67 % "inliers"), so two more checks: the
   // fine fit must settle, and the best pose hypothesis must have had as many points near the
   // mesh as the final check asks for (that pair: 121 iterations unsettled, best hypothesis 29 %).
+  auto mismatch = [&](const std::string& why) {
+    return FailedPreconditionError("the scan does not match this part: " + why);
+  };
+  const std::string needed =
+      " (at least " + std::to_string(static_cast<int>(100 * s.min_inlier_fraction)) + " % needed)";
   if (!out.fit.converged) {
-    return FailedPreconditionError(
-        "the scan does not match this part: the registration did not settle in " +
-        std::to_string(out.fit.iterations) + " iterations (residual sigma " +
-        std::to_string(out.sigma_mm) + " mm)");
+    return mismatch("the registration did not settle in " + std::to_string(out.fit.iterations) +
+                    " iterations (residual sigma " + std::to_string(out.sigma_mm) + " mm)");
   }
   if (out.hypothesis >= 0 && out.hypothesis_score < s.min_inlier_fraction) {
-    return FailedPreconditionError(
-        "the scan does not match this part: the best of the pose hypotheses has only " +
-        std::to_string(static_cast<int>(100 * out.hypothesis_score)) +
-        " % of its points near the mesh (at least " +
-        std::to_string(static_cast<int>(100 * s.min_inlier_fraction)) + " % needed)");
+    return mismatch("the best of the pose hypotheses has only " +
+                    std::to_string(static_cast<int>(100 * out.hypothesis_score)) +
+                    " % of its points near the mesh" + needed);
   }
   if (out.fit.inlier_fraction < s.min_inlier_fraction) {
-    return FailedPreconditionError(
-        "the scan does not match this part: only " +
-        std::to_string(static_cast<int>(100 * out.fit.inlier_fraction)) + " % of its points lie within " +
-        std::to_string(d_in) + " mm of the mesh after registration (at least " +
-        std::to_string(static_cast<int>(100 * s.min_inlier_fraction)) + " % needed)");
+    return mismatch("only " + std::to_string(static_cast<int>(100 * out.fit.inlier_fraction)) +
+                    " % of its points lie within " + std::to_string(d_in) +
+                    " mm of the mesh after registration" + needed);
   }
   // Sensitivity: rotation rows scaled by the part radius so both blocks are in mm.
   {
