@@ -7,6 +7,7 @@ add_library(deltavol_server STATIC
   queue/job_events.cc
   queue/scheduler.cc
   service/convert.cc
+  service/submit_validation.cc
   service/mesh_cache.cc
   service/executor.cc
   service/cas_service.cc

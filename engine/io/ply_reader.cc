@@ -4,6 +4,8 @@
 // multi-GB allocation).
 #include <algorithm>
 #include <bit>
+#include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <vector>
 
@@ -138,6 +140,10 @@ StatusOr<PlyHeader> ParseHeader(std::string_view data, const std::string& name) 
       PlyElement e;
       if (n != 3 || !ParseUint64(f[2], &e.count)) return err("expected 'element <name> <count>'");
       e.name = std::string(f[1]);
+      for (const PlyElement& o : h.elements) {
+        // Which of two 'vertex' elements would be the points is anyone's guess.
+        if (o.name == e.name) return err("element '" + e.name + "' declared twice");
+      }
       h.elements.push_back(std::move(e));
     } else if (f[0] == "property") {
       if (h.elements.empty()) return err("property before any element");
@@ -244,6 +250,7 @@ Status CheckCount(const PlyElement& e, const PlyData& d, uint64_t limit, const c
 // sink(instance, property index, values, count) is called per property.
 template <typename Sink>
 Status ReadElement(PlyData& d, const PlyElement& e, Sink&& sink) {
+  if (e.props.empty()) return OkStatus();  // its instances occupy no bytes, whatever the count
   std::vector<double> list;
   for (uint64_t i = 0; i < e.count; ++i) {
     for (size_t pi = 0; pi < e.props.size(); ++pi) {
@@ -256,7 +263,11 @@ Status ReadElement(PlyData& d, const PlyElement& e, Sink&& sink) {
       }
       double count;
       DELTAVOL_RETURN_IF_ERROR(d.Read(p.count_type, &count));
-      if (count < 0) return d.Error("negative list length in element '" + e.name + "'");
+      // ASCII counts are parsed as numbers: NaN, 2.5 or 4e55 are no lengths (4e55 overflowed the
+      // conversion below; found by fuzz_mesh_ply).
+      if (!(count >= 0) || count != std::floor(count) || count > 0x1p53) {
+        return d.Error("bad list length in element '" + e.name + "'");
+      }
       const uint64_t n = static_cast<uint64_t>(count);
       const uint64_t item = d.binary() ? TypeSize(p.type) : 2;
       if (n > (d.remaining() + (d.binary() ? 0 : 1)) / item) {
@@ -400,9 +411,12 @@ StatusOr<PlyContents> ParsePly(std::string_view data, const std::string& name,
       if (static_cast<int>(pi) != list_prop) return OkStatus();
       for (uint64_t k = 0; k < n; ++k) {
         if (!(v[k] >= 0 && v[k] < nv) || v[k] != static_cast<double>(static_cast<int64_t>(v[k]))) {
-          return d.Error("face " + std::to_string(i) + " references vertex " +
-                         std::to_string(static_cast<int64_t>(v[k])) + " (the file has " +
-                         std::to_string(vertex->count) + " vertices)");
+          // The index as written: converting 3.8e24 to an integer was undefined behaviour
+          // (found by fuzz_mesh_ply).
+          char index[32];
+          std::snprintf(index, sizeof index, "%.15g", v[k]);
+          return d.Error("face " + std::to_string(i) + " references vertex " + index +
+                         " (the file has " + std::to_string(vertex->count) + " vertices)");
         }
       }
       if (n < 3) {

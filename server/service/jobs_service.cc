@@ -13,6 +13,7 @@
 #include "google/rpc/status.pb.h"
 #include "pipeline/pipeline.h"
 #include "service/convert.h"
+#include "service/submit_validation.h"
 
 namespace deltavol::server {
 namespace {
@@ -47,20 +48,6 @@ grpc::Status WithDetail(grpc::StatusCode code, const std::string& message, const
   s.set_message(message);
   s.add_details()->PackFrom(detail);
   return grpc::Status(code, message, s.SerializeAsString());
-}
-
-Status ValidateLabels(const google::protobuf::Map<std::string, std::string>& labels) {
-  if (labels.size() > 32) return InvalidArgumentError("at most 32 labels per job");
-  for (const auto& [k, v] : labels) {
-    bool ok = !k.empty() && k.size() <= 63;
-    for (char c : k) {
-      ok = ok && ((c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '_' || c == '.' ||
-                  c == '-');
-    }
-    if (!ok) return InvalidArgumentError("label key '" + k.substr(0, 80) + "' must match [a-z0-9_.-]{1,63}");
-    if (v.size() > 256) return InvalidArgumentError("label '" + k + "': value longer than 256");
-  }
-  return OkStatus();
 }
 
 // Server-streaming Watch. Woken by JobEvents (any thread) and by its own write completions; it
@@ -155,30 +142,8 @@ class WatchReactor : public grpc::ServerWriteReactor<v1::Job> {
 grpc::Status JobsService::DoSubmit(const v1::SubmitRequest& req, v1::Job* response) {
   // Everything that can be checked before queueing is checked here, so that a job that is
   // accepted fails later only on the content of its files.
-  if (!req.has_mesh() || !req.has_scan()) {
-    return ToGrpc(InvalidArgumentError("mesh and scan digests are required"));
-  }
-  Status st = digest::Validate(req.mesh(), options_.max_blob_bytes);
-  if (st.ok()) st = digest::Validate(req.scan(), options_.max_blob_bytes);
-  if (!st.ok()) return ToGrpc(st);
-  auto settings = SettingsFromProto(req.settings());
+  auto settings = ValidateSubmit(req, options_.max_blob_bytes);
   if (!settings.ok()) return ToGrpc(settings.status());
-  if (auto f = MeshFormatOf(req); !f.ok()) return ToGrpc(f.status());
-  if (auto f = ScanFormatOf(req); !f.ok()) return ToGrpc(f.status());
-  if (auto t = InitialTransformOf(req); !t.ok()) return ToGrpc(t.status());
-  if (req.priority() < -100 || req.priority() > 100) {
-    return ToGrpc(InvalidArgumentError("priority must be in [-100, 100]"));
-  }
-  if (req.request_id().size() > 128) return ToGrpc(InvalidArgumentError("request_id longer than 128"));
-  // The same bound as --job-timeout: a deadline past it would overflow the clock.
-  if (req.timeout_seconds() < 0 || req.timeout_seconds() > kMaxTimeoutSeconds) {
-    return ToGrpc(InvalidArgumentError("timeout_seconds must be in [0, " +
-                                       std::to_string(kMaxTimeoutSeconds) + "] (0 = the default)"));
-  }
-  if (req.mesh_name().size() > 1024 || req.scan_name().size() > 1024) {
-    return ToGrpc(InvalidArgumentError("mesh_name / scan_name longer than 1024"));
-  }
-  if (st = ValidateLabels(req.labels()); !st.ok()) return ToGrpc(st);
 
   google::rpc::PreconditionFailure missing;
   for (const auto& [what, d] : {std::pair{"mesh", &req.mesh()}, std::pair{"scan", &req.scan()}}) {

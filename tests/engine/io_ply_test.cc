@@ -134,6 +134,15 @@ TEST(PlyReader, IndexOutOfRange) {
   ASSERT_FALSE(r.ok());
   EXPECT_THAT(r.status().message(), HasSubstr("references vertex 3"));
   EXPECT_THAT(r.status().message(), HasSubstr("line 13"));
+  // Found by fuzz_mesh_ply: an index beyond any integer was converted to one for the message
+  // (undefined behaviour); it is now named as written.
+  auto huge = io::ParseMesh(
+      "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+      "property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n"
+      "0 0 0\n1 0 0\n0 1 0\n3 0 1 3.7777e24\n",
+      "oob.ply");
+  ASSERT_FALSE(huge.ok());
+  EXPECT_THAT(huge.status().message(), HasSubstr("references vertex 3.7777e+24"));
 }
 
 TEST(PlyReader, NanAndHeaderErrors) {
@@ -161,6 +170,39 @@ TEST(PlyReader, NanAndHeaderErrors) {
       "ply\nformat ascii 1.0\nelement vertex 1\nproperty float x\nend_header\n1\n", "x.ply");
   ASSERT_FALSE(no_xyz.ok());
   EXPECT_THAT(no_xyz.status().message(), HasSubstr("x, y and z"));
+}
+
+// Found by fuzz_mesh_ply: an element without properties declared 2.7e13 times took its count
+// in empty loop turns (hours), and a second 'vertex' element silently replaced the first.
+TEST(PlyReader, PropertylessElementsAndDuplicateElementsAnswerAtOnce) {
+  const std::string tail =
+      "element vertex 3\nproperty float x\nproperty float y\nproperty float z\n"
+      "element face 1\nproperty list uchar int vertex_indices\nend_header\n"
+      "0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n";
+  auto empty = io::ParseMesh("ply\nformat ascii 1.0\nelement marker 9223372036854775807\n" + tail,
+                             "marker.ply");
+  ASSERT_TRUE(empty.ok()) << empty.status().ToString();
+  EXPECT_EQ(empty->mesh.faces.size(), 1u);
+  auto twice = io::ParseMesh("ply\nformat ascii 1.0\nelement vertex 26666666000000\n" + tail,
+                             "twice.ply");
+  ASSERT_FALSE(twice.ok());
+  EXPECT_THAT(twice.status().message(), HasSubstr("element 'vertex' declared twice"));
+  EXPECT_THAT(twice.status().message(), HasSubstr("line 4"));
+}
+
+// Found by fuzz_mesh_ply: an ASCII list length of 4.4e55 overflowed its conversion to an integer
+// (undefined behaviour); NaN and 2.5 are no lengths either.
+TEST(PlyReader, AListLengthThatIsNoCountIsRefused) {
+  for (const char* count : {"4.4e55", "nan", "2.5", "-1"}) {
+    const std::string ply = std::string(
+        "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+        "property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n"
+        "0 0 0\n1 0 0\n0 1 0\n") + count + " 0 1 2\n";
+    auto r = io::ParseMesh(ply, "len.ply");
+    ASSERT_FALSE(r.ok()) << count;
+    EXPECT_THAT(r.status().message(), HasSubstr("bad list length in element 'face'")) << count;
+    EXPECT_THAT(r.status().message(), HasSubstr("line 13")) << count;
+  }
 }
 
 TEST(PlyReader, CloudIgnoresExtraPropertiesAndFaces) {
