@@ -5,14 +5,18 @@
 #include <functional>
 #include <memory>
 #include <random>
+#include <span>
 
 #include <Eigen/Geometry>
+#include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
+#include <tbb/parallel_reduce.h>
 
 #include "common/json_writer.h"
 #include "mesh/analysis.h"
 #include "mesh/refine.h"
 #include "mesh/topology.h"
+#include "spatial/point_kdtree.h"
 #include "spatial/ray_caster.h"
 
 namespace deltavol::synth {
@@ -246,14 +250,18 @@ double BallInSphere(double R, double rp, double d) {
          (d * d + 2 * d * R - 3 * R * R + 2 * d * rp + 6 * R * rp - 3 * rp * rp) / (12 * d);
 }
 
-// Volume of ball ∩ solid(ref) by columns along `axis` (midpoint rule, N x N over the disk).
-double BallInMesh(const spatial::RayCaster& rc, const Vec3& c, double R, const Vec3& axis, int N) {
+// Ball ∩ solid(ref) by columns along `axis` (midpoint rule, N x N over the disk): its volume
+// and connected pieces.
+ColumnSolid BallInMesh(const spatial::RayCaster& rc, const Vec3& c, double R, const Vec3& axis,
+                       int N) {
   const Vec3 n = axis.normalized();
   const Vec3 e1 = n.unitOrthogonal(), e2 = n.cross(e1);
   const double h = 2 * R / N;
   const Aabb box = ComputeAabb(rc.mesh().vertices);
   const double reach = (c - 0.5 * (box.min + box.max)).norm() + box.diagonal();
   std::vector<double> rows(N, 0);
+  std::vector<std::vector<ColumnRun>> runs(N);
+  std::vector<std::vector<SurfaceSample>> surface(N);
   tbb::parallel_for(0, N, [&](int i) {
     double acc = 0;
     for (int j = 0; j < N; ++j) {
@@ -273,7 +281,14 @@ double BallInMesh(const spatial::RayCaster& rc, const Vec3& c, double R, const V
       const double lo = -start - w, hi = -start + w;  // ball interval in ray parameter
       auto add = [&](double a, double b) {
         const double s = std::max(a, lo), e = std::min(b, hi);
-        if (e > s) len += e - s;
+        if (e > s) {
+          len += e - s;
+          runs[i].push_back({j, s, e});
+          // Where the ball bounds the run: its surface inside the part (cosine w / R).
+          const double area = h * h / std::max(0.05, w / R);
+          if (lo > a) surface[i].push_back({o + s * n, area});
+          if (hi < b) surface[i].push_back({o + e * n, area});
+        }
       };
       for (const auto& hit : hits) {
         if (inside) add(prev, hit.t);
@@ -285,15 +300,57 @@ double BallInMesh(const spatial::RayCaster& rc, const Vec3& c, double R, const V
     }
     rows[i] = acc;
   });
-  double total = 0;
-  for (double r : rows) total += r;
-  return total * h * h;
+  ColumnSolid out;
+  for (double r : rows) out.volume_mm3 += r;
+  out.volume_mm3 *= h * h;
+  out.pieces_mm3 = ColumnPieces(runs, h * h);
+  for (auto& row : surface) out.surface.insert(out.surface.end(), row.begin(), row.end());
+  return out;
 }
 
 struct Ball {
   Vec3 c;
   double r;
 };
+
+// Pieces of removed material that count as regions: at least this share of their tool's removed
+// volume (smaller ones are slivers of a column or two where the tool grazes the surface).
+constexpr double kPieceShare = 0.01;
+
+std::vector<double> CountedPieces(const ColumnSolid& removed) {
+  std::vector<double> out;
+  for (double v : removed.pieces_mm3) {
+    if (v >= kPieceShare * removed.volume_mm3) out.push_back(v);
+  }
+  return out;
+}
+
+// Each damage's surface (the tool's surface inside the part) and the part of it that no scan
+// hit on a damaged surface lies within `radius` of: what no station saw (a hit on intact
+// surface nearby does not count: a thin skin left over a cavity is not its floor). `hits`: the
+// scan's hits on removed tools, no outliers, CAD frame. Frees the samples.
+void SeenSurface(std::span<const Vec3> hits, double radius, SynthCase* c) {
+  const spatial::PointKdTree tree(hits);
+  auto measure = [&](std::vector<SurfaceSample>* samples, double* surface, double* unseen) {
+    const auto [all, hidden] = tbb::parallel_reduce(
+        tbb::blocked_range<size_t>(0, samples->size(), 4096), std::pair<double, double>(0, 0),
+        [&](const tbb::blocked_range<size_t>& r, std::pair<double, double> acc) {
+          for (size_t k = r.begin(); k != r.end(); ++k) {
+            const SurfaceSample& x = (*samples)[k];
+            acc.first += x.area_mm2;
+            if (tree.CountWithin(x.p, radius, 1) == 0) acc.second += x.area_mm2;
+          }
+          return acc;
+        },
+        [](std::pair<double, double> a, std::pair<double, double> b) {
+          return std::pair<double, double>(a.first + b.first, a.second + b.second);
+        });
+    *surface = all, *unseen = hidden;
+    std::vector<SurfaceSample>().swap(*samples);
+  };
+  for (Dent& d : c->dents) measure(&d.surface, &d.surface_mm2, &d.unseen_surface_mm2);
+  for (Pocket& p : c->pockets) measure(&p.surface, &p.surface_mm2, &p.unseen_surface_mm2);
+}
 
 // The caller's part, checked closed, scaled so that its largest box extent is `size` and moved
 // so that its box starts at the origin.
@@ -328,7 +385,8 @@ StatusOr<TriangleMesh> ScaledPart(const TriangleMesh& m, double size) {
 // with its outward normal. `tools`: removed (dents, pockets) then added (bumps) from index
 // `first_bump` on.
 bool FirstHit(const spatial::RayCaster& rc, const std::vector<const Tool*>& tools,
-              size_t first_bump, const Vec3& o, const Vec3& d, Vec3* p, Vec3* normal) {
+              size_t first_bump, const Vec3& o, const Vec3& d, Vec3* p, Vec3* normal,
+              int* surface) {
   const auto hits = rc.AllHits(o, d);
   if (hits.empty()) return false;
   struct Event {
@@ -365,6 +423,7 @@ bool FirstHit(const spatial::RayCaster& rc, const std::vector<const Tool*>& tool
     else in_tool[e.kind] = !in_tool[e.kind];
     if (!solid()) continue;
     *p = o + e.t * d;
+    *surface = e.kind;
     if (e.kind < 0) {
       const Tri& t = m.faces[e.face];
       *normal = (m.vertices[t[1]] - m.vertices[t[0]]).cross(m.vertices[t[2]] - m.vertices[t[0]]).normalized();
@@ -391,6 +450,11 @@ void WriteBalls(JsonWriter& w, const char* key, const char* depth_key, const std
     w.Field(depth_key, d.depth);
     w.Field("volume_mm3", d.volume_mm3);
     w.Field("volume_vs_ref_mm3", d.volume_vs_ref_mm3);
+    if (!d.pieces_mm3.empty()) {  // dents (bumps add material)
+      w.DoubleArray("pieces_mm3", d.pieces_mm3.data(), d.pieces_mm3.size());
+      w.Field("surface_mm2", d.surface_mm2);
+      w.Field("unseen_surface_mm2", d.unseen_surface_mm2);
+    }
     w.EndObject();
     *total += d.volume_mm3;
     *total_ref += d.volume_vs_ref_mm3;
@@ -406,7 +470,7 @@ StatusOr<double> BallVolumeInMesh(const TriangleMesh& ref, const Vec3& centre, d
     return InvalidArgumentError("ball volume: radius, axis and n must be positive");
   }
   DELTAVOL_ASSIGN_OR_RETURN(auto caster, spatial::RayCaster::Build(ref));
-  return BallInMesh(*caster, centre, radius, axis, n);
+  return BallInMesh(*caster, centre, radius, axis, n).volume_mm3;
 }
 
 StatusOr<Part> PartFromName(const std::string& name) {
@@ -624,7 +688,10 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
     auto tool = std::make_unique<PocketTool>(pk.shape, part_box);
     // Columns oblique to every wall (a wall parallel to them makes the midpoint rule first order).
     const Vec3 axis = (n + 0.31 * pk.shape.u + 0.17 * pk.shape.v).normalized();
-    pk.volume_vs_ref_mm3 = ToolVolumeInMesh(*caster, *tool, axis, 800);
+    const ColumnSolid removed = ToolSolidInMesh(*caster, *tool, axis, 800);
+    pk.volume_vs_ref_mm3 = removed.volume_mm3;
+    pk.pieces_mm3 = CountedPieces(removed);
+    pk.surface = removed.surface;
     pk.volume_mm3 = pk.volume_vs_ref_mm3;  // the reference is exact on flat faces
     if ((s.part == Part::kBox || s.part == Part::kPlate) && s.draft_deg == 0 &&
         s.floor_radius_mm == 0) {
@@ -648,7 +715,10 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
     d.depth = s.dent_depth_mm;
     d.normal = n;
     d.center = p + n * (d.radius - d.depth);
-    d.volume_vs_ref_mm3 = BallInMesh(*caster, d.center, d.radius, n, 500);
+    const ColumnSolid removed = BallInMesh(*caster, d.center, d.radius, n, 500);
+    d.volume_vs_ref_mm3 = removed.volume_mm3;
+    d.pieces_mm3 = CountedPieces(removed);
+    d.surface = removed.surface;
     switch (s.part) {
       case Part::kSphere: d.volume_mm3 = BallInSphere(d.radius, S / 2, d.center.norm()); break;
       case Part::kCylinder: d.volume_mm3 = BallInCylinder(d.center, d.radius, S / 2); break;
@@ -704,7 +774,7 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
         d.volume_mm3 = -1;  // set below, from the reference
         break;
     }
-    d.volume_vs_ref_mm3 = whole - BallInMesh(*caster, d.center, d.radius, n, 500);
+    d.volume_vs_ref_mm3 = whole - BallInMesh(*caster, d.center, d.radius, n, 500).volume_mm3;
     if (d.volume_mm3 < 0) d.volume_mm3 = d.volume_vs_ref_mm3;
     out.bumps.push_back(d);
     balls.push_back({d.center, d.radius});
@@ -739,6 +809,7 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
   const int grid = static_cast<int>(std::ceil(2 * reach / s.spacing_mm));
   const double max_cos = std::cos(s.max_incidence_deg * M_PI / 180);
   std::vector<std::vector<Vec3>> per_row(static_cast<size_t>(s.stations) * grid);
+  std::vector<std::vector<Vec3>> on_damage(per_row.size());  // the hits on a removed tool
   for (int st = 0; st < s.stations; ++st) {
     const double z = 1 - (st + 0.5) * 2.0 / s.stations, a = st * M_PI * (3 - std::sqrt(5.0));
     const Vec3 dir(std::sqrt(1 - z * z) * std::cos(a), std::sqrt(1 - z * z) * std::sin(a), z);
@@ -753,17 +824,26 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
                             e2 * (-reach + (j + 0.5) * s.spacing_mm);
         const Vec3 d = (target - eye).normalized();
         Vec3 p, n;
-        if (!FirstHit(*caster, scan_tools, first_added, eye, d, &p, &n)) continue;
+        int surface;
+        if (!FirstHit(*caster, scan_tools, first_added, eye, d, &p, &n, &surface)) continue;
         if (std::abs(n.dot(d)) < max_cos) continue;  // grazing: lost
         bool hidden = false;
         for (const Ball& h : holes) hidden |= (p - h.c).norm() < h.r;
         if (hidden) continue;
         row.push_back(p + noise(row_rng) * d);
+        if (surface >= 0 && static_cast<size_t>(surface) < first_added) {
+          on_damage[static_cast<size_t>(st) * grid + i].push_back(row.back());
+        }
       }
     });
   }
   std::vector<Vec3> pts;
   for (const auto& row : per_row) pts.insert(pts.end(), row.begin(), row.end());
+  {
+    std::vector<Vec3> damage_hits;
+    for (const auto& row : on_damage) damage_hits.insert(damage_hits.end(), row.begin(), row.end());
+    SeenSurface(damage_hits, kUnseenFactor * s.spacing_mm, &out);
+  }
   // Outliers: uniform in the bounding box grown by 10 %.
   const uint64_t n_out = static_cast<uint64_t>(s.outlier_share * pts.size());
   const Vec3 lo = box.min - 0.1 * box.extent(), ext = 1.2 * box.extent();
@@ -804,7 +884,13 @@ std::string GroundTruthJson(const SynthSettings& s, const SynthCase& c) {
   w.Field("true_volume_mm3", c.true_volume_mm3);
   w.Field("scan_points", static_cast<uint64_t>(c.scan.points.size()));
   w.Field("outliers_added", c.outliers_added);
-  w.Field("regions", static_cast<int64_t>(c.dents.size() + c.pockets.size()));
+  int64_t pieces = 0;
+  double unseen = 0;
+  for (const Dent& d : c.dents) pieces += d.pieces_mm3.size(), unseen += d.unseen_surface_mm2;
+  for (const Pocket& p : c.pockets) pieces += p.pieces_mm3.size(), unseen += p.unseen_surface_mm2;
+  w.Field("regions", pieces);
+  w.Field("unseen_surface_mm2", unseen);
+  w.Field("unseen_radius_mm", kUnseenFactor * s.spacing_mm);
   double total = 0, total_ref = 0, excess = 0, excess_ref = 0;
   WriteBalls(w, "dents", "depth_mm", c.dents, &total, &total_ref);
   w.Key("pockets");
@@ -823,6 +909,9 @@ std::string GroundTruthJson(const SynthSettings& s, const SynthCase& c) {
     w.Field("floor_radius_mm", p.shape.rf);
     w.Field("volume_mm3", p.volume_mm3);
     w.Field("volume_vs_ref_mm3", p.volume_vs_ref_mm3);
+    w.DoubleArray("pieces_mm3", p.pieces_mm3.data(), p.pieces_mm3.size());
+    w.Field("surface_mm2", p.surface_mm2);
+    w.Field("unseen_surface_mm2", p.unseen_surface_mm2);
     w.EndObject();
     total += p.volume_mm3;
     total_ref += p.volume_vs_ref_mm3;

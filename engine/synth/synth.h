@@ -6,7 +6,9 @@
 //     circle-circle intersection areas (ball in a cylinder);
 //   - delta_volume_vs_ref_mm3: the same relative to the tessellated reference mesh, integrated
 //     over columns along the dent's normal with exact ray/mesh crossings (Embree) against the
-//     exact ball interval; this is what the pipeline should reproduce.
+//     exact ball interval; this is what the pipeline should reproduce;
+//   - regions: the connected pieces of removed material; unseen_surface_mm2: the damaged surface
+//     no station saw.
 // Frames: ref.stl in the CAD frame; scan.ply in the scan frame, p_scan = R p_cad + t;
 // T_mesh_scan maps scan points back into the CAD frame.
 #pragma once
@@ -32,6 +34,10 @@ enum class Part { kSphere, kCylinder, kBox, kTube, kPlate, kFillet, kMesh };
 // rectangles or round, vertical or drafted walls, flat or ball-end floors); kNotch: a slot
 // milled down through a tube's rim.
 enum class Damage { kBall, kPocket, kNotch };
+
+// A damaged surface point is unseen when no scan hit lies within this x spacing_mm of it (the
+// pipeline's scan construction uses the same factor of its own spacing).
+inline constexpr double kUnseenFactor = 3.0;
 
 struct SynthSettings {
   Part part = Part::kSphere;
@@ -78,6 +84,13 @@ struct Dent {
   double depth = 0;
   double volume_mm3 = 0;      // analytic, vs the true part
   double volume_vs_ref_mm3 = 0;
+  // Dents: the connected pieces of ball ∩ reference of at least 1 % of its volume (largest
+  // first; one unless the ball cuts through a thin part), each a region. Bumps: empty.
+  std::vector<double> pieces_mm3;
+  // Dents: the ball's surface inside the reference (the damaged surface), and the part of it
+  // with no scan hit within kUnseenFactor x spacing (no station saw it).
+  double surface_mm2 = 0, unseen_surface_mm2 = 0;
+  std::vector<SurfaceSample> surface;  // while generating
 };
 
 struct Pocket {
@@ -85,6 +98,9 @@ struct Pocket {
   const char* kind = "pocket";  // "pocket" or "notch"
   double volume_mm3 = 0;        // vs the true part: closed form on flat faces, else as below
   double volume_vs_ref_mm3 = 0; // pocket ∩ reference mesh (ToolVolumeInMesh)
+  std::vector<double> pieces_mm3;  // its connected pieces (as a dent's), largest first
+  double surface_mm2 = 0, unseen_surface_mm2 = 0;  // as a dent's
+  std::vector<SurfaceSample> surface;              // while generating
 };
 
 struct SynthCase {

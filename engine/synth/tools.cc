@@ -1,10 +1,13 @@
 #include "synth/tools.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <vector>
 
 #include <tbb/parallel_for.h>
+
+#include "common/union_find.h"
 
 namespace deltavol::synth {
 namespace {
@@ -128,14 +131,15 @@ Vec3 PocketTool::Normal(const Vec3& p) const {
 
 Aabb PocketTool::Bounds(const Aabb& clip) const { return Intersect(box_, clip); }
 
-double ToolVolumeInMesh(const spatial::RayCaster& rc, const Tool& tool, const Vec3& axis, int n) {
+ColumnSolid ToolSolidInMesh(const spatial::RayCaster& rc, const Tool& tool, const Vec3& axis,
+                            int n) {
   const Vec3 ax = axis.normalized();
   const Vec3 e1 = ax.unitOrthogonal(), e2 = ax.cross(e1);
   Aabb part = ComputeAabb(rc.mesh().vertices);
   part.min -= Vec3::Constant(1);
   part.max += Vec3::Constant(1);
   const Aabb tb = tool.Bounds(part);
-  if (tb.empty()) return 0;
+  if (tb.empty()) return {};
   double u0 = 1e300, u1 = -1e300, v0 = 1e300, v1 = -1e300, s0 = 1e300, s1 = -1e300;
   for (int k = 0; k < 8; ++k) {
     const Vec3 c((k & 1) ? tb.max.x() : tb.min.x(), (k & 2) ? tb.max.y() : tb.min.y(),
@@ -148,8 +152,13 @@ double ToolVolumeInMesh(const spatial::RayCaster& rc, const Tool& tool, const Ve
   }
   const double hu = (u1 - u0) / n, hv = (v1 - v0) / n, length = s1 - s0 + 2;
   std::vector<double> rows(n, 0);
+  std::vector<std::vector<ColumnRun>> runs(n);
+  std::vector<std::vector<SurfaceSample>> surface(n);
   tbb::parallel_for(0, n, [&](int i) {
     double acc = 0;
+    auto sample = [&](const Vec3& p) {
+      surface[i].push_back({p, hu * hv / std::max(0.05, std::abs(tool.Normal(p).dot(ax)))});
+    };
     for (int j = 0; j < n; ++j) {
       // From outside the part's box, so the crossings' parity alone gives the solid.
       const Vec3 o = (u0 + (i + 0.5) * hu) * e1 + (v0 + (j + 0.5) * hv) * e2 + (s0 - 1) * ax;
@@ -159,16 +168,93 @@ double ToolVolumeInMesh(const spatial::RayCaster& rc, const Tool& tool, const Ve
       bool inside = false;
       double prev = 0;
       for (const auto& h : hits) {
-        if (inside) acc += std::max(0.0, std::min(h.t, t1) - std::max(prev, t0));
+        if (inside) {
+          const double a = std::max(prev, t0), b = std::min(h.t, t1);
+          if (b > a) {
+            runs[i].push_back({j, a, b});
+            if (t0 > prev) sample(o + a * ax);  // the column enters the solid's part in the tool
+            if (t1 < h.t) sample(o + b * ax);
+          }
+          acc += std::max(0.0, b - a);
+        }
         inside = !inside;
         prev = h.t;
       }
     }
     rows[i] = acc;
   });
-  double total = 0;
-  for (double r : rows) total += r;
-  return total * hu * hv;
+  ColumnSolid out;
+  for (double r : rows) out.volume_mm3 += r;
+  out.volume_mm3 *= hu * hv;
+  out.pieces_mm3 = ColumnPieces(runs, hu * hv);
+  for (auto& row : surface) out.surface.insert(out.surface.end(), row.begin(), row.end());
+  return out;
+}
+
+double ToolVolumeInMesh(const spatial::RayCaster& rc, const Tool& tool, const Vec3& axis, int n) {
+  return ToolSolidInMesh(rc, tool, axis, n).volume_mm3;
+}
+
+std::vector<double> ColumnPieces(const std::vector<std::vector<ColumnRun>>& rows,
+                                 double cell_area) {
+  std::vector<size_t> first(rows.size() + 1, 0);
+  for (size_t i = 0; i < rows.size(); ++i) first[i + 1] = first[i] + rows[i].size();
+  UnionFind<size_t> sets(first.back());
+  // Joins the runs of column-sorted ranges a (global index base ia) and b (ib) that overlap.
+  auto join = [&](const ColumnRun* a, size_t na, size_t ia, const ColumnRun* b, size_t nb,
+                  size_t ib) {
+    for (size_t x = 0; x < na; ++x) {
+      for (size_t y = 0; y < nb; ++y) {
+        if (a[x].t0 < b[y].t1 && b[y].t0 < a[x].t1) sets.Union(ia + x, ib + y);
+      }
+    }
+  };
+  // Each row as groups of one column's runs: (column, begin, end).
+  auto groups = [](const std::vector<ColumnRun>& row) {
+    std::vector<std::array<size_t, 3>> g;
+    for (size_t k = 0; k < row.size(); ++k) {
+      if (g.empty() || row[g.back()[1]].j != row[k].j) g.push_back({size_t(row[k].j), k, k});
+      g.back()[2] = k + 1;
+    }
+    return g;
+  };
+  std::vector<std::array<size_t, 3>> prev;
+  for (size_t i = 0; i < rows.size(); ++i) {
+    const auto cur = groups(rows[i]);
+    const ColumnRun* r = rows[i].data();
+    for (size_t k = 1; k < cur.size(); ++k) {  // along the row
+      if (cur[k][0] != cur[k - 1][0] + 1) continue;
+      join(r + cur[k - 1][1], cur[k - 1][2] - cur[k - 1][1], first[i] + cur[k - 1][1],
+           r + cur[k][1], cur[k][2] - cur[k][1], first[i] + cur[k][1]);
+    }
+    if (i > 0) {  // across to the previous row, the same column
+      const ColumnRun* q = rows[i - 1].data();
+      for (size_t a = 0, b = 0; a < cur.size() && b < prev.size();) {
+        if (cur[a][0] < prev[b][0]) {
+          ++a;
+        } else if (prev[b][0] < cur[a][0]) {
+          ++b;
+        } else {
+          join(r + cur[a][1], cur[a][2] - cur[a][1], first[i] + cur[a][1], q + prev[b][1],
+               prev[b][2] - prev[b][1], first[i - 1] + prev[b][1]);
+          ++a, ++b;
+        }
+      }
+    }
+    prev = cur;
+  }
+  std::vector<double> volume(first.back(), 0);
+  for (size_t i = 0; i < rows.size(); ++i) {
+    for (size_t k = 0; k < rows[i].size(); ++k) {
+      volume[sets.Find(first[i] + k)] += (rows[i][k].t1 - rows[i][k].t0) * cell_area;
+    }
+  }
+  std::vector<double> pieces;
+  for (size_t x = 0; x < volume.size(); ++x) {
+    if (sets.IsRoot(x)) pieces.push_back(volume[x]);
+  }
+  std::sort(pieces.rbegin(), pieces.rend());
+  return pieces;
 }
 
 }  // namespace deltavol::synth

@@ -4,6 +4,7 @@
 #pragma once
 
 #include <memory>
+#include <vector>
 
 #include "common/geometry.h"
 #include "spatial/ray_caster.h"
@@ -67,5 +68,40 @@ class PocketTool : public Tool {
 // box. An axis oblique to every wall keeps the column lengths continuous (a wall parallel to the
 // columns would make the midpoint rule first order).
 double ToolVolumeInMesh(const spatial::RayCaster& rc, const Tool& tool, const Vec3& axis, int n);
+
+// A point of the damaged surface (the tool's surface inside the part) standing for `area_mm2`.
+struct SurfaceSample {
+  Vec3 p;
+  double area_mm2;
+};
+
+// A solid inside a tool, integrated by columns: its volume, its connected pieces, and samples of
+// the tool's surface inside the part (one where a column enters or leaves the solid through
+// the tool, standing for the column's cross-section over the cosine between the column and the
+// surface, the cosine at least 0.05).
+struct ColumnSolid {
+  double volume_mm3 = 0;
+  std::vector<double> pieces_mm3;  // one per connected piece, largest first; sums to volume_mm3
+  std::vector<SurfaceSample> surface;
+};
+
+// As ToolVolumeInMesh, with the pieces of tool ∩ solid(mesh) (a tool that cuts through a thin
+// part removes several).
+ColumnSolid ToolSolidInMesh(const spatial::RayCaster& rc, const Tool& tool, const Vec3& axis,
+                            int n);
+
+// One column's stretch inside a solid: column j of its row, t0 < t1 along the columns (one
+// origin plane for all columns).
+struct ColumnRun {
+  int j;
+  double t0, t1;
+};
+
+// Connected pieces of a solid sampled on a grid of parallel columns: rows[i] holds row i's runs
+// ordered by column, then by t0. Two runs are connected when their columns are 4-neighbours and
+// their t ranges overlap. Each piece's volume is its runs' length times cell_area (mm^2); largest
+// first. Pieces that touch only between columns (closer than a column's width) count as one.
+std::vector<double> ColumnPieces(const std::vector<std::vector<ColumnRun>>& rows,
+                                 double cell_area);
 
 }  // namespace deltavol::synth

@@ -56,6 +56,98 @@ TEST(Synth, BallVolumeAcrossAnEdgeMatchesTheWedgeIntegral) {
   }
 }
 
+// A ball through two slabs 1 mm apart removes two pieces, each a spherical segment of height
+// h = R - 0.5 (pi h^2 (3R - h) / 3); a ball within one slab removes one.
+TEST(Synth, ToolSolidCountsTheConnectedPiecesItRemoves) {
+  TriangleMesh slabs = testing::Box(Vec3(-10, -10, -3), Vec3(10, 10, -0.5));
+  const TriangleMesh upper = testing::Box(Vec3(-10, -10, 0.5), Vec3(10, 10, 3));
+  const int base = static_cast<int>(slabs.vertices.size());
+  slabs.vertices.insert(slabs.vertices.end(), upper.vertices.begin(), upper.vertices.end());
+  for (Tri t : upper.faces) slabs.faces.push_back(Tri(t[0] + base, t[1] + base, t[2] + base));
+  auto rc = spatial::RayCaster::Build(slabs);
+  ASSERT_TRUE(rc.ok());
+  const double R = 2, h = R - 0.5, segment = M_PI * h * h * (3 * R - h) / 3;
+  for (const Vec3& axis : {Vec3(0, 0, 1), Vec3(0.3, 0.2, 1), Vec3(1, 0, 0.05)}) {
+    const synth::ColumnSolid two =
+        synth::ToolSolidInMesh(**rc, synth::BallTool(Vec3(0, 0, 0), R), axis, 400);
+    ASSERT_EQ(two.pieces_mm3.size(), 2u) << axis.transpose();
+    EXPECT_NEAR(two.pieces_mm3[0], segment, 2e-3 * segment);
+    EXPECT_NEAR(two.pieces_mm3[1], segment, 2e-3 * segment);
+    EXPECT_NEAR(two.volume_mm3, two.pieces_mm3[0] + two.pieces_mm3[1], 1e-9 * segment);
+    const synth::ColumnSolid one =
+        synth::ToolSolidInMesh(**rc, synth::BallTool(Vec3(0, 0, 1.75), 1), axis, 400);
+    ASSERT_EQ(one.pieces_mm3.size(), 1u) << axis.transpose();
+    EXPECT_NEAR(one.pieces_mm3[0], 4 * M_PI / 3, 2e-3 * 4 * M_PI / 3);  // whole, inside one slab
+  }
+}
+
+// The damaged surface's samples against closed forms: a pocket's floor and walls, a ball's cap
+// (2 pi R h) on a face.
+TEST(Synth, ToolSolidSamplesTheDamagedSurface) {
+  const TriangleMesh box = testing::Box(Vec3(0, 0, 0), Vec3(40, 32, 24));
+  auto rc = spatial::RayCaster::Build(box);
+  ASSERT_TRUE(rc.ok());
+  Aabb limit = ComputeAabb(box.vertices);
+  limit.min -= Vec3::Constant(1);
+  limit.max += Vec3::Constant(1);
+  synth::PocketShape s;
+  s.o = Vec3(20, 16, 24), s.u = Vec3(1, 0, 0), s.v = Vec3(0, 1, 0), s.w = Vec3(0, 0, 1);
+  s.a = 11, s.b = 8, s.r = 3, s.depth = 5;
+  const double floor = 4 * s.a * s.b - (4 - M_PI) * s.r * s.r;
+  const double walls = (4 * (s.a + s.b) - 8 * s.r + 2 * M_PI * s.r) * s.depth;
+  const Vec3 axis = (s.w + 0.31 * s.u + 0.17 * s.v).normalized();
+  const synth::ColumnSolid pocket =
+      synth::ToolSolidInMesh(**rc, synth::PocketTool(s, limit), axis, 800);
+  double area = 0;
+  for (const synth::SurfaceSample& x : pocket.surface) area += x.area_mm2;
+  EXPECT_NEAR(area, floor + walls, 0.01 * (floor + walls));
+  const double R = 6, h = 1.5;
+  const synth::ColumnSolid cap = synth::ToolSolidInMesh(
+      **rc, synth::BallTool(Vec3(20, 16, 24 + R - h), R), Vec3(0.1, 0.2, 1).normalized(), 500);
+  area = 0;
+  for (const synth::SurfaceSample& x : cap.surface) {
+    EXPECT_NEAR((x.p - Vec3(20, 16, 24 + R - h)).norm(), R, 1e-6);
+    area += x.area_mm2;
+  }
+  EXPECT_NEAR(area, 2 * M_PI * R * h, 0.01 * 2 * M_PI * R * h);
+}
+
+// A dent no station sees (one station, looking along +x at a dent on the top face: grazing) is
+// unseen all over; seen from ten stations, none of it is.
+TEST(Synth, UnseenSurfaceIsWhatNoStationHit) {
+  synth::SynthSettings s = Small(synth::Part::kBox);
+  s.stations = 1;
+  auto blind = synth::Generate(s);
+  ASSERT_TRUE(blind.ok()) << blind.status().ToString();
+  const synth::Dent& d = blind->dents[0];
+  EXPECT_NEAR(d.surface_mm2, 2 * M_PI * d.radius * d.depth, 0.01 * 2 * M_PI * d.radius * d.depth);
+  EXPECT_GT(d.unseen_surface_mm2, 0.99 * d.surface_mm2);
+  s.stations = 10;
+  auto seen = synth::Generate(s);
+  ASSERT_TRUE(seen.ok());
+  EXPECT_LT(seen->dents[0].unseen_surface_mm2, 0.01 * seen->dents[0].surface_mm2);
+  EXPECT_EQ(seen->dents[0].pieces_mm3.size(), 1u);
+}
+
+// Runs join across 4-neighbour columns where their t ranges overlap, and not diagonally.
+TEST(Synth, ColumnPiecesJoinOverlappingNeighbours) {
+  using R = synth::ColumnRun;
+  // Row 0: column 0 holds two runs; column 1 one that overlaps the lower. Row 1: column 1 a run
+  // over the upper of row 0's column 0 only diagonally (apart), column 2 a run touching nothing.
+  const std::vector<std::vector<R>> rows = {{{0, 0, 1}, {0, 2, 3}, {1, 0.5, 1.5}},
+                                            {{1, 2.2, 2.8}, {3, 0, 1}}};
+  const std::vector<double> p = synth::ColumnPieces(rows, 2.0);
+  ASSERT_EQ(p.size(), 4u);
+  EXPECT_DOUBLE_EQ(p[0], 4.0);  // (1 + 1) x 2: row 0's lower runs
+  EXPECT_DOUBLE_EQ(p[1], 2.0);
+  EXPECT_DOUBLE_EQ(p[2], 2.0);
+  EXPECT_NEAR(p[3], 1.2, 1e-12);
+  // Row 1's column 1 run lifted to overlap row 0's column 1 run: joins it.
+  const std::vector<std::vector<R>> joined = {{{0, 0, 1}, {1, 0.5, 1.5}}, {{1, 1.0, 2.0}}};
+  ASSERT_EQ(synth::ColumnPieces(joined, 1.0).size(), 1u);
+  EXPECT_TRUE(synth::ColumnPieces({}, 1.0).empty());
+}
+
 // Pockets: the oblique column integration against closed forms. Vertical walls and a flat floor:
 // area x depth; walls drafted by theta: the integral of the growing rounded rectangle's area.
 TEST(Synth, PocketTruthMatchesClosedForms) {
