@@ -259,9 +259,7 @@ ColumnSolid BallInMesh(const spatial::RayCaster& rc, const Vec3& c, double R, co
   const double h = 2 * R / N;
   const Aabb box = ComputeAabb(rc.mesh().vertices);
   const double reach = (c - 0.5 * (box.min + box.max)).norm() + box.diagonal();
-  std::vector<double> rows(N, 0);
-  std::vector<std::vector<ColumnRun>> runs(N);
-  std::vector<std::vector<SurfaceSample>> surface(N);
+  ColumnRows rows(N);
   tbb::parallel_for(0, N, [&](int i) {
     double acc = 0;
     for (int j = 0; j < N; ++j) {
@@ -283,11 +281,11 @@ ColumnSolid BallInMesh(const spatial::RayCaster& rc, const Vec3& c, double R, co
         const double s = std::max(a, lo), e = std::min(b, hi);
         if (e > s) {
           len += e - s;
-          runs[i].push_back({j, s, e});
+          rows.runs[i].push_back({j, s, e});
           // Where the ball bounds the run: its surface inside the part (cosine w / R).
           const double area = h * h / std::max(0.05, w / R);
-          if (lo > a) surface[i].push_back({o + s * n, area});
-          if (hi < b) surface[i].push_back({o + e * n, area});
+          if (lo > a) rows.surface[i].push_back({o + s * n, area});
+          if (hi < b) rows.surface[i].push_back({o + e * n, area});
         }
       };
       for (const auto& hit : hits) {
@@ -298,14 +296,9 @@ ColumnSolid BallInMesh(const spatial::RayCaster& rc, const Vec3& c, double R, co
       if (inside) add(prev, 2 * (R + 1.0 + reach));
       acc += len;
     }
-    rows[i] = acc;
+    rows.length[i] = acc;
   });
-  ColumnSolid out;
-  for (double r : rows) out.volume_mm3 += r;
-  out.volume_mm3 *= h * h;
-  out.pieces_mm3 = ColumnPieces(runs, h * h);
-  for (auto& row : surface) out.surface.insert(out.surface.end(), row.begin(), row.end());
-  return out;
+  return std::move(rows).Assemble(h * h);
 }
 
 struct Ball {
@@ -332,7 +325,7 @@ std::vector<double> CountedPieces(const ColumnSolid& removed) {
 void SeenSurface(std::span<const Vec3> hits, double radius, SynthCase* c) {
   const spatial::PointKdTree tree(hits);
   auto measure = [&](std::vector<SurfaceSample>* samples, double* surface, double* unseen) {
-    const auto [all, hidden] = tbb::parallel_reduce(
+    const auto [all, hidden] = tbb::parallel_deterministic_reduce(  // the same sums every run
         tbb::blocked_range<size_t>(0, samples->size(), 4096), std::pair<double, double>(0, 0),
         [&](const tbb::blocked_range<size_t>& r, std::pair<double, double> acc) {
           for (size_t k = r.begin(); k != r.end(); ++k) {

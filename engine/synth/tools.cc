@@ -151,13 +151,11 @@ ColumnSolid ToolSolidInMesh(const spatial::RayCaster& rc, const Tool& tool, cons
     s0 = std::min(s0, m.dot(ax)), s1 = std::max(s1, m.dot(ax));
   }
   const double hu = (u1 - u0) / n, hv = (v1 - v0) / n, length = s1 - s0 + 2;
-  std::vector<double> rows(n, 0);
-  std::vector<std::vector<ColumnRun>> runs(n);
-  std::vector<std::vector<SurfaceSample>> surface(n);
+  ColumnRows rows(n);
   tbb::parallel_for(0, n, [&](int i) {
     double acc = 0;
     auto sample = [&](const Vec3& p) {
-      surface[i].push_back({p, hu * hv / std::max(0.05, std::abs(tool.Normal(p).dot(ax)))});
+      rows.surface[i].push_back({p, hu * hv / std::max(0.05, std::abs(tool.Normal(p).dot(ax)))});
     };
     for (int j = 0; j < n; ++j) {
       // From outside the part's box, so the crossings' parity alone gives the solid.
@@ -171,7 +169,7 @@ ColumnSolid ToolSolidInMesh(const spatial::RayCaster& rc, const Tool& tool, cons
         if (inside) {
           const double a = std::max(prev, t0), b = std::min(h.t, t1);
           if (b > a) {
-            runs[i].push_back({j, a, b});
+            rows.runs[i].push_back({j, a, b});
             if (t0 > prev) sample(o + a * ax);  // the column enters the solid's part in the tool
             if (t1 < h.t) sample(o + b * ax);
           }
@@ -181,12 +179,16 @@ ColumnSolid ToolSolidInMesh(const spatial::RayCaster& rc, const Tool& tool, cons
         prev = h.t;
       }
     }
-    rows[i] = acc;
+    rows.length[i] = acc;
   });
+  return std::move(rows).Assemble(hu * hv);
+}
+
+ColumnSolid ColumnRows::Assemble(double cell_area) && {
   ColumnSolid out;
-  for (double r : rows) out.volume_mm3 += r;
-  out.volume_mm3 *= hu * hv;
-  out.pieces_mm3 = ColumnPieces(runs, hu * hv);
+  for (double l : length) out.volume_mm3 += l;
+  out.volume_mm3 *= cell_area;
+  out.pieces_mm3 = ColumnPieces(runs, cell_area);
   for (auto& row : surface) out.surface.insert(out.surface.end(), row.begin(), row.end());
   return out;
 }

@@ -85,17 +85,29 @@ struct ColumnSolid {
   std::vector<SurfaceSample> surface;
 };
 
-// As ToolVolumeInMesh, with the pieces of tool ∩ solid(mesh) (a tool that cuts through a thin
-// part removes several).
-ColumnSolid ToolSolidInMesh(const spatial::RayCaster& rc, const Tool& tool, const Vec3& axis,
-                            int n);
-
 // One column's stretch inside a solid: column j of its row, t0 < t1 along the columns (one
 // origin plane for all columns).
 struct ColumnRun {
   int j;
   double t0, t1;
 };
+
+// A column integration's results, row by row (rows run in parallel, each writes its own).
+struct ColumnRows {
+  explicit ColumnRows(int n) : length(n, 0), runs(n), surface(n) {}
+  // The volume (the rows' lengths summed in row order, times cell_area, mm^2), the pieces and
+  // the surface samples.
+  ColumnSolid Assemble(double cell_area) &&;
+
+  std::vector<double> length;                       // per row: its columns' lengths in the solid
+  std::vector<std::vector<ColumnRun>> runs;         // per row: its runs (ColumnPieces)
+  std::vector<std::vector<SurfaceSample>> surface;  // per row: its surface samples
+};
+
+// As ToolVolumeInMesh, with the pieces of tool ∩ solid(mesh) (a tool that cuts through a thin
+// part removes several).
+ColumnSolid ToolSolidInMesh(const spatial::RayCaster& rc, const Tool& tool, const Vec3& axis,
+                            int n);
 
 // Connected pieces of a solid sampled on a grid of parallel columns: rows[i] holds row i's runs
 // ordered by column, then by t0. Two runs are connected when their columns are 4-neighbours and

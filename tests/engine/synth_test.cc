@@ -11,6 +11,14 @@
 namespace deltavol {
 namespace {
 
+// Where a pocket tool can matter on `part`: its box grown by 1 mm (as Generate sets it).
+Aabb PocketLimit(const TriangleMesh& part) {
+  Aabb limit = ComputeAabb(part.vertices);
+  limit.min -= Vec3::Constant(1);
+  limit.max += Vec3::Constant(1);
+  return limit;
+}
+
 synth::SynthSettings Small(synth::Part part) {
   synth::SynthSettings s;
   s.part = part;
@@ -87,9 +95,7 @@ TEST(Synth, ToolSolidSamplesTheDamagedSurface) {
   const TriangleMesh box = testing::Box(Vec3(0, 0, 0), Vec3(40, 32, 24));
   auto rc = spatial::RayCaster::Build(box);
   ASSERT_TRUE(rc.ok());
-  Aabb limit = ComputeAabb(box.vertices);
-  limit.min -= Vec3::Constant(1);
-  limit.max += Vec3::Constant(1);
+  const Aabb limit = PocketLimit(box);
   synth::PocketShape s;
   s.o = Vec3(20, 16, 24), s.u = Vec3(1, 0, 0), s.v = Vec3(0, 1, 0), s.w = Vec3(0, 0, 1);
   s.a = 11, s.b = 8, s.r = 3, s.depth = 5;
@@ -154,9 +160,7 @@ TEST(Synth, PocketTruthMatchesClosedForms) {
   const TriangleMesh box = testing::Box(Vec3(0, 0, 0), Vec3(40, 32, 24));
   auto rc = spatial::RayCaster::Build(box);
   ASSERT_TRUE(rc.ok());
-  Aabb limit = ComputeAabb(box.vertices);
-  limit.min -= Vec3::Constant(1);
-  limit.max += Vec3::Constant(1);
+  const Aabb limit = PocketLimit(box);
   for (double draft : {0.0, 10.0}) {
     synth::PocketShape s;
     s.o = Vec3(20, 16, 24), s.u = Vec3(1, 0, 0), s.v = Vec3(0, 1, 0), s.w = Vec3(0, 0, 1);
