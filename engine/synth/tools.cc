@@ -1,11 +1,11 @@
 #include "synth/tools.h"
 
+#include <tbb/parallel_for.h>
+
 #include <algorithm>
 #include <array>
 #include <cmath>
 #include <vector>
-
-#include <tbb/parallel_for.h>
 
 #include "common/union_find.h"
 
@@ -20,7 +20,8 @@ Aabb Intersect(const Aabb& a, const Aabb& b) {
 }
 
 // The ray's parameter range inside the box (slab test), within [0, t_max].
-bool ClipToBox(const Aabb& box, const Vec3& o, const Vec3& d, double t_max, double* t0, double* t1) {
+bool ClipToBox(const Aabb& box, const Vec3& o, const Vec3& d, double t_max, double* t0,
+               double* t1) {
   double lo = 0, hi = t_max;
   for (int a = 0; a < 3; ++a) {
     if (std::abs(d[a]) < 1e-300) {
@@ -81,14 +82,17 @@ double PocketTool::Phi(const Vec3& p) const {
   const double ai = s_.a + grow - s_.rf, bi = s_.b + grow - s_.rf;
   const double ri = std::clamp(s_.r + grow - s_.rf, 0.0, std::min(ai, bi));
   const double qx = x - (ai - ri), qy = y - (bi - ri);
-  const double d2 = (std::hypot(std::max(qx, 0.0), std::max(qy, 0.0)) +
-                     std::min(std::max(qx, qy), 0.0) - ri) * cos_;
+  const double d2 =
+      (std::hypot(std::max(qx, 0.0), std::max(qy, 0.0)) + std::min(std::max(qx, qy), 0.0) - ri) *
+      cos_;
   const double fz = (s_.rf - s_.depth) - z;  // > 0 below the inner floor
-  const double inner = std::hypot(std::max(d2, 0.0), std::max(fz, 0.0)) + std::min(std::max(d2, fz), 0.0);
+  const double inner =
+      std::hypot(std::max(d2, 0.0), std::max(fz, 0.0)) + std::min(std::max(d2, fz), 0.0);
   return inner - s_.rf;
 }
 
-bool PocketTool::Interval(const Vec3& o, const Vec3& d, double t_max, double* t0, double* t1) const {
+bool PocketTool::Interval(const Vec3& o, const Vec3& d, double t_max, double* t0,
+                          double* t1) const {
   double lo, hi;
   if (!ClipToBox(box_, o, d, t_max, &lo, &hi)) return false;
   auto f = [&](double t) { return Phi(o + t * d); };

@@ -113,7 +113,6 @@ ColumnSolid ToolSolidInMesh(const spatial::RayCaster& rc, const Tool& tool, cons
 // ordered by column, then by t0. Two runs are connected when their columns are 4-neighbours and
 // their t ranges overlap. Each piece's volume is its runs' length times cell_area (mm^2); largest
 // first. Pieces that touch only between columns (closer than a column's width) count as one.
-std::vector<double> ColumnPieces(const std::vector<std::vector<ColumnRun>>& rows,
-                                 double cell_area);
+std::vector<double> ColumnPieces(const std::vector<std::vector<ColumnRun>>& rows, double cell_area);
 
 }  // namespace deltavol::synth

@@ -14,10 +14,12 @@ Status ValidateLabels(const google::protobuf::Map<std::string, std::string>& lab
   for (const auto& [k, v] : labels) {
     bool ok = !k.empty() && k.size() <= 63;
     for (char c : k) {
-      ok = ok && ((c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '_' || c == '.' ||
-                  c == '-');
+      ok = ok &&
+           ((c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '_' || c == '.' || c == '-');
     }
-    if (!ok) return InvalidArgumentError("label key '" + k.substr(0, 80) + "' must match [a-z0-9_.-]{1,63}");
+    if (!ok)
+      return InvalidArgumentError("label key '" + k.substr(0, 80) +
+                                  "' must match [a-z0-9_.-]{1,63}");
     if (v.size() > 256) return InvalidArgumentError("label '" + k + "': value longer than 256");
   }
   return OkStatus();

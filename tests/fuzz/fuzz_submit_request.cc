@@ -15,6 +15,7 @@ extern "C" int LLVMFuzzerTestOneInput(const uint8_t* data, size_t size) {
   if (!req.ParseFromArray(data, static_cast<int>(size))) return 0;
   const auto settings = server::ValidateSubmit(req, 1ull << 32);
   if (!settings.ok()) return 0;
-  if (!pipeline::ValidateSettings(*settings).ok()) std::abort();  // accepted what the engine refuses
+  if (!pipeline::ValidateSettings(*settings).ok())
+    std::abort();  // accepted what the engine refuses
   return 0;
 }
