@@ -1,10 +1,11 @@
 #include "preprocess/point_normals.h"
 
-#include <algorithm>
-#include <cmath>
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
 
 #include <Eigen/Eigenvalues>
-#include <tbb/parallel_for.h>
+#include <algorithm>
+#include <cmath>
 
 #include "spatial/point_grid.h"
 
@@ -37,9 +38,8 @@ struct Moments {
     if (!(w > 0)) return false;
     const Vec3 c(x / w, y / w, z / w);
     Eigen::Matrix3d cov;
-    cov << xx / w - c.x() * c.x(), xy / w - c.x() * c.y(), xz / w - c.x() * c.z(),
-        0, yy / w - c.y() * c.y(), yz / w - c.y() * c.z(),
-        0, 0, zz / w - c.z() * c.z();
+    cov << xx / w - c.x() * c.x(), xy / w - c.x() * c.y(), xz / w - c.x() * c.z(), 0,
+        yy / w - c.y() * c.y(), yz / w - c.y() * c.z(), 0, 0, zz / w - c.z() * c.z();
     cov(1, 0) = cov(0, 1), cov(2, 0) = cov(0, 2), cov(2, 1) = cov(1, 2);
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
     eig.computeDirect(cov);
@@ -162,6 +162,52 @@ class VertexHeap {
   std::vector<int64_t> pos_;  // -1 never offered, -2 popped
   std::vector<uint32_t> heap_;
 };
+
+// VoteOrientation (point_normals.h) on a grid of cell >= radius. Where a dent meets the
+// intact surface at a knife edge, the points of the dent's wall within the on-surface band
+// near the edge are reached from the intact surface first, across the edge, and face into the
+// part (libcgal's anchor: 5 points at its tip, whose fits made 0.4 mm^3 of removed material
+// look intact); the rest of the wall, oriented along it, surrounds them.
+uint64_t Vote(const spatial::PointGrid& grid, std::span<const Vec3> points,
+              std::span<const uint8_t> may_flip, double radius, double same_cos, double plane_tol,
+              OrientedNormals* out) {
+  constexpr int kVotePasses = 3;
+  const size_t n = points.size();
+  std::vector<uint8_t> flip(n, 0), changed(n, 0);
+  for (int pass = 0; pass < kVotePasses; ++pass) {
+    tbb::parallel_for(tbb::blocked_range<size_t>(0, n, 1024), [&](const auto& r) {
+      for (size_t i = r.begin(); i < r.end(); ++i) {
+        flip[i] = 0;
+        if (!out->valid[i] || !may_flip[i]) continue;
+        const Vec3& ni = out->normals[i];
+        uint32_t same = 0, other = 0;
+        grid.ForEachWithin(points[i], radius, [&](uint32_t j, double d2) {
+          if (j == i || !out->valid[j]) return;
+          const double c = ni.dot(out->normals[j]);
+          if (std::abs(c) < same_cos) return;  // another sheet
+          // Off its plane by more than the noise: across a wall (the far side of a knife edge
+          // of 8 degrees lies 0.1 mm off where it is 0.7 mm from the edge). One facing the other
+          // way counts only within the noise of the plane itself; one facing the same way also
+          // where the sheet curves away (a fifth of the offset's length).
+          const double off = std::abs(ni.dot(points[j] - points[i]));
+          if (off > (c > 0 ? std::max(0.5 * plane_tol, 0.2 * std::sqrt(d2)) : 0.5 * plane_tol)) {
+            return;
+          }
+          (c > 0 ? same : other) += 1;
+        });
+        flip[i] = other > same;
+      }
+    });
+    size_t flipped = 0;
+    for (size_t i = 0; i < n; ++i) {
+      if (flip[i]) out->normals[i] = -out->normals[i], ++flipped, ++changed[i];
+    }
+    if (flipped == 0) break;
+  }
+  uint64_t net = 0;
+  for (uint8_t c : changed) net += c & 1;
+  return net;
+}
 
 }  // namespace
 
@@ -383,8 +429,14 @@ StatusOr<OrientedNormals> EstimateOrientedNormals(std::span<const Vec3> points,
       settled.push_back(static_cast<uint32_t>(i));
       continue;
     }
+    // The guide and the point's own normal both parallel to the CAD face: next to a knife edge
+    // the guide (a wider block) lies between the two sheets, and a point of the far sheet whose
+    // guide is parallel to the face took the face's side (libcgal's anchor: the removed tip's
+    // points faced into the part, and their fits made 0.4 mm^3 of removed material intact).
     const double c = guide[i].dot(cad_normals[i]);
-    if (std::abs(c) < s.seed_cos) continue;
+    if (std::abs(c) < s.seed_cos || std::abs(out.normals[i].dot(cad_normals[i])) < s.seed_cos) {
+      continue;
+    }
     if (c < 0) guide[i] = -guide[i];
     ++out.seeds;
     if (std::abs(cad_distance[i]) <= s.shallow_mm) {
@@ -404,7 +456,7 @@ StatusOr<OrientedNormals> EstimateOrientedNormals(std::span<const Vec3> points,
     const double off = std::max(std::abs(guide[a].dot(d)), std::abs(guide[b].dot(d)));
     return off <= plane_tol || off <= 0.5 * len;
   };
-  std::vector<uint8_t> oriented(n, 0);
+  std::vector<uint8_t> oriented(n, 0), seeded(n, 0);
   auto relax = [&](uint32_t v) {
     auto edge = [&](uint32_t j) {
       if (j != v && out.valid[j] && !heap.Done(j) && tangential(v, j)) {
@@ -420,13 +472,14 @@ StatusOr<OrientedNormals> EstimateOrientedNormals(std::span<const Vec3> points,
       const uint32_t v = heap.Pop(&from);
       // from == v: a seed, already turned to the CAD's side.
       if (from != v && guide[from].dot(guide[v]) < 0) guide[v] = -guide[v];
+      seeded[v] |= from == v;
       oriented[v] = 1;
       relax(v);
     }
   };
   // The on-surface seeds are fixed (one root of the tree, never re-oriented by a neighbour):
   // only the points they do not cover pass through the heap.
-  for (const uint32_t i : settled) heap.Settle(i), oriented[i] = 1;
+  for (const uint32_t i : settled) heap.Settle(i), oriented[i] = seeded[i] = 1;
   for (const uint32_t i : settled) relax(i);
   grow();
   for (const uint32_t i : deep_seeds) {
@@ -445,7 +498,25 @@ StatusOr<OrientedNormals> EstimateOrientedNormals(std::span<const Vec3> points,
       ++out.unreached;
     }
   }
+  // Seeds keep the CAD's side (a thin wall's far side beside a knife edge among them, whose
+  // neighbours next to the edge face the other way as often as not); the rest took theirs from
+  // the propagation.
+  std::vector<uint8_t> may_flip(n);
+  for (size_t i = 0; i < n; ++i) may_flip[i] = !seeded[i];
+  Vote(grid, points, may_flip, s.radius_mm, s.seed_cos, plane_tol, &out);
   return out;
+}
+
+StatusOr<uint64_t> VoteOrientation(std::span<const Vec3> points, std::span<const uint8_t> may_flip,
+                                   double radius_mm, double same_cos, double plane_tol_mm,
+                                   OrientedNormals* normals) {
+  if (normals->normals.size() != points.size() || normals->valid.size() != points.size() ||
+      may_flip.size() != points.size()) {
+    return InvalidArgumentError("orientation vote: points, normals and mask differ in size");
+  }
+  if (!(radius_mm > 0)) return InvalidArgumentError("orientation vote: radius must be positive");
+  DELTAVOL_ASSIGN_OR_RETURN(auto grid, spatial::PointGrid::BuildForRadius(points, radius_mm));
+  return Vote(grid, points, may_flip, radius_mm, same_cos, plane_tol_mm, normals);
 }
 
 }  // namespace deltavol::preprocess

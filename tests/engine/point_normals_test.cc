@@ -201,7 +201,7 @@ TEST(OrientedNormals, AThinWallsFarSideFacesAwayFromItsFace) {
   EXPECT_GT(deep_b, 200u);
   EXPECT_EQ(deep_b_right, deep_b);
   EXPECT_GT(mid_b, 300u);
-  EXPECT_GT(mid_b_right, 0.95 * mid_b);
+  EXPECT_GT(mid_b_right, 0.95 * mid_b) << mid_b_right << " of " << mid_b;
   EXPECT_GT(floor, 500u);
   EXPECT_EQ(floor_right, floor);
 }
@@ -255,6 +255,51 @@ TEST(OrientedNormals, BadInputIsRefused) {
   tiny.radius_mm = 1e-3;
   auto huge = EstimateOrientedNormals(far, fn, fd, tiny);
   EXPECT_EQ(huge.status().code(), StatusCode::kResourceExhausted);
+}
+
+// A patch facing the wrong way inside a sheet takes the sheet's side; the far side of a thin
+// wall below it (facing the other way by right) and a wall across a crease keep theirs.
+TEST(OrientationVote, APatchTakesItsSheetsSideNotAcrossAWall) {
+  OrientedNormals n;
+  std::vector<Vec3> pts;
+  auto add = [&](const Vec3& p, const Vec3& normal) {
+    pts.push_back(p);
+    n.normals.push_back(normal);
+    n.valid.push_back(1);
+  };
+  for (int i = 0; i <= 40; ++i) {
+    for (int j = 0; j <= 40; ++j) {
+      const double x = 0.1 * i, y = 0.1 * j;
+      const bool patch = (Vec3(x, y, 0) - Vec3(2, 2, 0)).norm() < 0.25;
+      add(Vec3(x, y, 0), patch ? Vec3(0, 0, -1) : Vec3(0, 0, 1));  // the top, a patch flipped
+      add(Vec3(x, y, -0.2), Vec3(0, 0, -1));                       // a 0.2 mm plate's bottom
+      if (j <= 10) add(Vec3(4.0, y, -0.3 - 0.1 * i), Vec3(1, 0, 0)); // a wall down its edge
+    }
+  }
+  const size_t count = pts.size();
+  const std::vector<uint8_t> all(count, 1);
+  auto flipped = VoteOrientation(pts, all, 0.4, 0.9, 0.12, &n);
+  ASSERT_TRUE(flipped.ok()) << flipped.status().ToString();
+  size_t patch = 0;
+  for (size_t k = 0; k < count; ++k) {
+    const Vec3& p = pts[k];
+    if (p.z() == 0) {
+      ASSERT_GT(n.normals[k].z(), 0) << p.transpose();  // the whole top faces up
+      patch += (p - Vec3(2, 2, 0)).norm() < 0.25;
+    } else if (p.z() == -0.2 && p.x() < 4) {
+      ASSERT_LT(n.normals[k].z(), 0) << p.transpose();  // the bottom still faces down
+    } else if (p.x() == 4.0 && p.z() < -0.25) {
+      ASSERT_GT(n.normals[k].x(), 0) << p.transpose();
+    }
+  }
+  EXPECT_EQ(*flipped, patch);
+  OrientedNormals wrong;
+  EXPECT_FALSE(VoteOrientation(pts, all, 0.4, 0.9, 0.12, &wrong).ok());
+  // Points outside the mask keep their side, however their neighbours face.
+  n.normals[0] = -n.normals[0];
+  std::vector<uint8_t> none(count, 0);
+  ASSERT_EQ(*VoteOrientation(pts, none, 0.4, 0.9, 0.12, &n), 0u);
+  EXPECT_LT(n.normals[0].z(), 0);
 }
 
 }  // namespace
