@@ -49,7 +49,10 @@ namespace deltavol::pipeline {
 // 0.9.0: the scan construction's nodes behind a hole take the side of the scanned part's winding
 // number where it is clear (volume/winding.h); the far side of a thin wall seeds its normals'
 // orientation away from the CAD face beyond the wall.
-inline constexpr const char* kPipelineVersion = "0.9.0";
+// 0.9.1: a point seeds its normal's orientation only when its own normal (not only its guide)
+// is parallel to its CAD face; a last vote turns patches of non-seeds that face against their
+// sheet (knife edges).
+inline constexpr const char* kPipelineVersion = "0.9.1";
 
 // Every stage's settings; maps 1:1 to the settings JSON (settings_json.h) and to the proto.
 struct PipelineSettings {
