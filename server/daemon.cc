@@ -54,6 +54,9 @@ Status CheckOptions(const DaemonOptions& o) {
   }
   if (o.max_queued < 1) return InvalidArgumentError("--max-queued must be >= 1");
   if (o.max_blob_bytes < 1) return InvalidArgumentError("--max-blob-bytes must be >= 1");
+  if (o.max_uploads < 1 || o.max_uploads_per_client < 1) {
+    return InvalidArgumentError("--max-uploads and --max-uploads-per-client must be >= 1");
+  }
   if (o.max_message_bytes < (64 << 10)) {
     return InvalidArgumentError("--max-message-bytes must be >= 65536");
   }
@@ -77,6 +80,8 @@ void TuneAllocator() {
 Daemon::Daemon(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 
 Daemon::~Daemon() { Shutdown(); }
+
+int Daemon::open_uploads() const { return impl_->cas_service->open_uploads(); }
 
 int Daemon::port() const { return impl_->port; }
 
@@ -118,7 +123,8 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
       so);
 
   impl->cas_service = std::make_unique<CasService>(
-      impl->blobs.get(), CasOptions{options.max_blob_bytes, 1 << 20});
+      impl->blobs.get(), CasOptions{options.max_blob_bytes, 1 << 20, options.max_uploads,
+                                    options.max_uploads_per_client});
   JobsOptions jo;
   jo.max_blob_bytes = options.max_blob_bytes;
   jo.max_message_bytes = options.max_message_bytes;

@@ -21,6 +21,8 @@ struct DaemonOptions {
   int job_threads = 0;                      // TBB threads per job; 0 = all cores
   int64_t max_queued = 1000;
   int64_t max_blob_bytes = 4LL << 30;
+  int max_uploads = 64;                     // Write streams open at once, in all
+  int max_uploads_per_client = 8;           // ... and per client address
   int64_t max_message_bytes = 4 << 20;      // gRPC receive limit
   int max_attempts = 3;
   int64_t job_timeout_s = 3600;
@@ -50,6 +52,8 @@ class Daemon {
   ~Daemon();
 
   int port() const;
+  // Upload streams open now (for tests and metrics).
+  int open_uploads() const;
   // Graceful stop: health NOT_SERVING, Submit UNAVAILABLE, no new claims; running jobs get
   // drain_timeout_s to finish, then are cancelled and queued again; watchers are closed; the
   // gRPC server shuts down. Idempotent.

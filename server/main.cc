@@ -40,6 +40,10 @@ Options:
   --max-queued N           queued jobs beyond which Submit fails RESOURCE_EXHAUSTED with
                            RetryInfo (default 1000)
   --max-blob-bytes N       largest accepted blob (default 4294967296)
+  --max-uploads N          upload streams open at once; beyond, RESOURCE_EXHAUSTED with
+                           RetryInfo (default 64)
+  --max-uploads-per-client N
+                           the same per client address (default 8)
   --max-message-bytes N    gRPC receive limit (default 4194304; uploads use 1 MiB chunks)
   --max-attempts N         attempts per job: daemon crashes mid-job and transient errors
                            count; then the job fails with the last error (default 3)
@@ -99,6 +103,8 @@ int main(int argc, char** argv) {
       {"job-threads", Int(&o.job_threads, 0, 1024)},
       {"max-queued", Int(&o.max_queued, 1, 100'000'000)},
       {"max-blob-bytes", Int(&o.max_blob_bytes, 1, INT64_MAX)},
+      {"max-uploads", Int(&o.max_uploads, 1, 100'000)},
+      {"max-uploads-per-client", Int(&o.max_uploads_per_client, 1, 100'000)},
       {"max-message-bytes", Int(&o.max_message_bytes, 65536, 1 << 30)},
       {"max-attempts", Int(&o.max_attempts, 1, 100)},
       {"job-timeout", Int(&o.job_timeout_s, 1, deltavol::server::kMaxTimeoutSeconds)},

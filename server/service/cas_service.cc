@@ -6,6 +6,7 @@
 #include "common/log.h"
 #include "digest/digest.h"
 #include "service/convert.h"
+#include "service/rpc_status.h"
 
 namespace deltavol::server {
 namespace {
@@ -43,8 +44,9 @@ grpc::ServerUnaryReactor* Done(grpc::CallbackServerContext* ctx, const Status& s
 // at once and the partial upload is dropped.
 class WriteReactor : public grpc::ServerReadReactor<v1::WriteRequest> {
  public:
-  WriteReactor(BlobStore* blobs, int64_t max_blob_bytes, v1::WriteResponse* response)
-      : blobs_(blobs), max_blob_bytes_(max_blob_bytes), response_(response) {
+  WriteReactor(BlobStore* blobs, int64_t max_blob_bytes, v1::WriteResponse* response,
+               std::shared_ptr<void> slot)
+      : blobs_(blobs), max_blob_bytes_(max_blob_bytes), response_(response), slot_(std::move(slot)) {
     StartRead(&request_);
   }
 
@@ -146,7 +148,17 @@ class WriteReactor : public grpc::ServerReadReactor<v1::WriteRequest> {
   std::string upload_id_;
   std::unique_ptr<BlobUpload> upload_;
   bool finished_ = false;
+  std::shared_ptr<void> slot_;  // its UploadSlots slot, given back when the stream is done
 };
+
+// The peer address without its port: "ipv4:10.0.0.7:53412" -> "ipv4:10.0.0.7".
+std::string ClientOf(const std::string& peer) {
+  const size_t colon = peer.rfind(':');
+  if (peer.rfind("ipv4:", 0) == 0 || peer.rfind("ipv6:", 0) == 0) {
+    if (colon != std::string::npos && colon > 4) return peer.substr(0, colon);
+  }
+  return peer;
+}
 
 // Server-streaming download, one chunk in flight at a time.
 class ReadReactor : public grpc::ServerWriteReactor<v1::ReadResponse> {
@@ -197,9 +209,50 @@ grpc::ServerUnaryReactor* CasService::FindMissing(grpc::CallbackServerContext* c
   return Done(ctx, OkStatus());
 }
 
-grpc::ServerReadReactor<v1::WriteRequest>* CasService::Write(grpc::CallbackServerContext*,
+std::shared_ptr<void> UploadSlots::Acquire(const std::string& client, std::string* why) {
+  std::lock_guard<std::mutex> lock(mu_);
+  if (open_ >= total_) {
+    *why = "the server has " + std::to_string(open_) +
+           " uploads open, its limit (--max-uploads); retry later";
+    return nullptr;
+  }
+  int& mine = by_client_[client];
+  if (mine >= per_client_) {
+    *why = "this client has " + std::to_string(mine) +
+           " uploads open, the limit per client (--max-uploads-per-client); retry when one ends";
+    return nullptr;
+  }
+  ++mine, ++open_;
+  // Holds this object (not the service), so a stream that outlives the service gives back safely.
+  auto self = shared_from_this();
+  return std::shared_ptr<void>(this, [self, client](void*) { self->Release(client); });
+}
+
+void UploadSlots::Release(const std::string& client) {
+  std::lock_guard<std::mutex> lock(mu_);
+  --open_;
+  if (--by_client_[client] == 0) by_client_.erase(client);
+}
+
+int UploadSlots::open() const {
+  std::lock_guard<std::mutex> lock(mu_);
+  return open_;
+}
+
+grpc::ServerReadReactor<v1::WriteRequest>* CasService::Write(grpc::CallbackServerContext* ctx,
                                                              v1::WriteResponse* response) {
-  return new WriteReactor(blobs_, options_.max_blob_bytes, response);
+  std::string why;
+  std::shared_ptr<void> slot = slots_->Acquire(ClientOf(ctx->peer()), &why);
+  if (!slot) {
+    class Refused : public grpc::ServerReadReactor<v1::WriteRequest> {
+     public:
+      explicit Refused(const grpc::Status& s) { Finish(s); }
+      void OnDone() override { delete this; }
+    };
+    Logger("cas")->warn("upload from {} refused: {}", ctx->peer(), why);
+    return new Refused(RetryLater(why, options_.retry_after_s));
+  }
+  return new WriteReactor(blobs_, options_.max_blob_bytes, response, std::move(slot));
 }
 
 grpc::ServerUnaryReactor* CasService::QueryWriteStatus(grpc::CallbackServerContext* ctx,

@@ -13,6 +13,7 @@
 #include "google/rpc/status.pb.h"
 #include "pipeline/pipeline.h"
 #include "service/convert.h"
+#include "service/rpc_status.h"
 #include "service/submit_validation.h"
 
 namespace deltavol::server {
@@ -39,16 +40,6 @@ std::string NewJobId() {
   return buf;
 }
 
-
-// A grpc::Status carrying a google.rpc.Status with one detail message.
-template <typename Detail>
-grpc::Status WithDetail(grpc::StatusCode code, const std::string& message, const Detail& detail) {
-  google::rpc::Status s;
-  s.set_code(code);
-  s.set_message(message);
-  s.add_details()->PackFrom(detail);
-  return grpc::Status(code, message, s.SerializeAsString());
-}
 
 // Server-streaming Watch. Woken by JobEvents (any thread) and by its own write completions; it
 // reads the job when it is about to write, so a slow client skips states instead of queueing
@@ -182,11 +173,7 @@ grpc::Status JobsService::DoSubmit(const v1::SubmitRequest& req, v1::Job* respon
   bool queue_full = false;
   auto stored = scheduler_->Enqueue(job, &queue_full);
   if (!stored.ok()) {
-    if (queue_full) {
-      google::rpc::RetryInfo retry;
-      retry.mutable_retry_delay()->set_seconds(options_.retry_after_s);
-      return WithDetail(grpc::StatusCode::RESOURCE_EXHAUSTED, stored.status().message(), retry);
-    }
+    if (queue_full) return RetryLater(std::string(stored.status().message()), options_.retry_after_s);
     return ToGrpc(stored.status());
   }
   if (stored->id() != job.id() &&

@@ -5,9 +5,12 @@
 
 #include <limits>
 #include <random>
+#include <thread>
 
 #include "deltavol/v1/cas.grpc.pb.h"
 #include "digest/digest.h"
+#include "google/rpc/error_details.pb.h"
+#include "google/rpc/status.pb.h"
 #include "server/server_support.h"
 
 namespace deltavol::testing {
@@ -337,6 +340,89 @@ TEST_F(CasRpcTest, ClientUploadsLargeBlobsDigestLast) {
   const std::string small = RandomBytes(1000, 13);
   ASSERT_TRUE(c->Upload(small, nullptr, &uploaded).ok());
   EXPECT_TRUE(uploaded);
+}
+
+// Upload streams beyond --max-uploads-per-client (one client: 127.0.0.1) or --max-uploads are
+// refused at once with RESOURCE_EXHAUSTED and RetryInfo (each open stream costs ~21 MB and 3
+// threads: 60 held 1.35 GB); a slot given back admits the next stream; the client library's
+// upload waits and retries, so it still succeeds.
+TEST(CasUploadLimits, StreamsBeyondTheCapsAreRefusedAndRetried) {
+  for (const bool per_client : {true, false}) {
+    server::DaemonOptions o;
+    o.max_uploads = per_client ? 64 : 2;
+    o.max_uploads_per_client = per_client ? 2 : 64;
+    TestDaemon daemon(o);
+    auto channel = grpc::CreateChannel(daemon.address(), grpc::InsecureChannelCredentials());
+    auto stub = v1::ContentStore::NewStub(channel);
+    // A raw stream that has sent its first KiB.
+    struct Stream {
+      std::string data;
+      v1::Digest digest;
+      grpc::ClientContext ctx;
+      v1::WriteResponse resp;
+      std::unique_ptr<grpc::ClientWriter<v1::WriteRequest>> w;
+    };
+    uint32_t seed = per_client ? 10 : 20;
+    auto open = [&](Stream* s) {
+      s->data = RandomBytes(1 << 16, seed++);
+      s->digest = digest::DigestOf(s->data);
+      s->w = stub->Write(&s->ctx, &s->resp);
+      v1::WriteRequest req;
+      *req.mutable_digest() = s->digest;
+      req.set_data(s->data.substr(0, 1024));
+      s->w->Write(req);
+    };
+    // Until the server holds `n` streams open.
+    auto held = [&](int n) {
+      for (int i = 0; i < 500 && daemon.daemon().open_uploads() != n; ++i) {
+        std::this_thread::sleep_for(std::chrono::milliseconds(10));
+      }
+      return daemon.daemon().open_uploads() == n;
+    };
+    auto close = [](Stream* s) {
+      s->w->WritesDone();
+      return s->w->Finish();
+    };
+    Stream a, b, c;
+    open(&a), open(&b);
+    ASSERT_TRUE(held(2));
+    open(&c);
+    const grpc::Status refused = close(&c);
+    EXPECT_EQ(refused.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << per_client;
+    EXPECT_NE(refused.error_message().find(per_client ? "(--max-uploads-per-client)"
+                                                      : "(--max-uploads)"),
+              std::string::npos)
+        << refused.error_message();
+    google::rpc::Status details;
+    ASSERT_TRUE(details.ParseFromString(refused.error_details()));
+    ASSERT_EQ(details.details_size(), 1);
+    EXPECT_TRUE(details.details(0).Is<google::rpc::RetryInfo>());
+    // One stream ends: the next is admitted and completes.
+    EXPECT_TRUE(close(&a).ok());
+    Stream e;
+    open(&e);
+    v1::WriteRequest rest;
+    rest.set_write_offset(1024);
+    rest.set_data(e.data.substr(1024));
+    rest.set_finish_write(true);
+    e.w->Write(rest);
+    EXPECT_TRUE(close(&e).ok());
+    EXPECT_EQ(e.resp.committed_size(), 1 << 16);
+    // Every slot held by raw streams: the client library's upload waits (RetryInfo) and
+    // succeeds once one is given back.
+    Stream f;
+    open(&f);
+    ASSERT_TRUE(held(2));
+    auto client = daemon.Connect(/*retries=*/8);
+    std::thread release([&] {
+      std::this_thread::sleep_for(std::chrono::milliseconds(300));
+      close(&f);
+    });
+    auto up = client->Upload(RandomBytes(1 << 16, seed++));
+    release.join();
+    EXPECT_TRUE(up.ok()) << up.status().ToString();
+    close(&b);
+  }
 }
 
 }  // namespace
