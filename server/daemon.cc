@@ -10,6 +10,7 @@
 #include <unistd.h>
 
 #include <algorithm>
+#include <condition_variable>
 #include <filesystem>
 #include <mutex>
 #include <thread>
@@ -40,10 +41,36 @@ struct Daemon::Impl {
   int port = 0;
   int lock_fd = -1;  // flock on <data-dir>/LOCK: one daemon per data dir
   std::once_flag shutdown_once;
+  // Expires abandoned partial uploads (upload_expiry_s) until stopped.
+  std::mutex sweep_mu;
+  std::condition_variable sweep_cv;
+  bool sweep_stop = false;
+  std::thread sweeper;
+  void StopSweeper() {
+    {
+      std::lock_guard<std::mutex> lock(sweep_mu);
+      sweep_stop = true;
+    }
+    sweep_cv.notify_all();
+    if (sweeper.joinable()) sweeper.join();
+  }
   ~Impl() {
+    StopSweeper();
     if (lock_fd >= 0) ::close(lock_fd);
   }
 };
+
+namespace {
+
+void ExpireUploads(DiskBlobStore* blobs, int64_t expiry_s) {
+  const auto [count, bytes] = blobs->ExpireUploads(std::chrono::seconds(expiry_s));
+  if (count > 0) {
+    Logger("cas")->info("removed {} partial upload(s) of {} bytes not written for {} s", count,
+                        bytes, expiry_s);
+  }
+}
+
+}  // namespace
 
 namespace {
 
@@ -54,6 +81,7 @@ Status CheckOptions(const DaemonOptions& o) {
   }
   if (o.max_queued < 1) return InvalidArgumentError("--max-queued must be >= 1");
   if (o.max_blob_bytes < 1) return InvalidArgumentError("--max-blob-bytes must be >= 1");
+  if (o.upload_expiry_s < 0) return InvalidArgumentError("--upload-expiry must be >= 0 s");
   if (o.max_uploads < 1 || o.max_uploads_per_client < 1) {
     return InvalidArgumentError("--max-uploads and --max-uploads-per-client must be >= 1");
   }
@@ -101,6 +129,19 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
                                    " is in use by another deltavold (one daemon per --data-dir)");
   }
   DELTAVOL_ASSIGN_OR_RETURN(impl->blobs, DiskBlobStore::Open(options.data_dir + "/cas"));
+  if (options.upload_expiry_s > 0) {
+    ExpireUploads(impl->blobs.get(), options.upload_expiry_s);
+    const auto period = std::chrono::seconds(std::clamp<int64_t>(options.upload_expiry_s / 4, 1, 3600));
+    Impl* self = impl.get();
+    impl->sweeper = std::thread([self, period] {
+      std::unique_lock<std::mutex> lock(self->sweep_mu);
+      while (!self->sweep_cv.wait_for(lock, period, [self] { return self->sweep_stop; })) {
+        lock.unlock();
+        ExpireUploads(self->blobs.get(), self->options.upload_expiry_s);
+        lock.lock();
+      }
+    });
+  }
   DELTAVOL_ASSIGN_OR_RETURN(impl->jobs, SqliteJobStore::Open(options.data_dir + "/jobs.sqlite"));
   impl->meshes = std::make_unique<MeshCache>(options.mesh_cache_bytes);
   impl->executor = std::make_unique<JobExecutor>(
@@ -167,6 +208,7 @@ void Daemon::Shutdown() {
     auto log = Logger("deltavold");
     log->info("shutting down: not serving, draining for up to {} s", impl_->options.drain_timeout_s);
     impl_->server->GetHealthCheckService()->SetServingStatus(false);
+    impl_->StopSweeper();
     impl_->scheduler->Drain(std::chrono::steady_clock::now() +
                             std::chrono::seconds(impl_->options.drain_timeout_s));
     impl_->events.CloseAll();

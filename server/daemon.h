@@ -23,6 +23,9 @@ struct DaemonOptions {
   int64_t max_blob_bytes = 4LL << 30;
   int max_uploads = 64;                     // Write streams open at once, in all
   int max_uploads_per_client = 8;           // ... and per client address
+  // Partial uploads not written for this long are removed, at start and then every quarter of
+  // it (at most hourly); 0 keeps them forever.
+  int64_t upload_expiry_s = 86400;
   int64_t max_message_bytes = 4 << 20;      // gRPC receive limit
   int max_attempts = 3;
   int64_t job_timeout_s = 3600;

@@ -44,6 +44,8 @@ Options:
                            RetryInfo (default 64)
   --max-uploads-per-client N
                            the same per client address (default 8)
+  --upload-expiry S        remove partial uploads not written for S seconds, at start and
+                           then every S/4 (at most hourly); 0 keeps them (default 86400)
   --max-message-bytes N    gRPC receive limit (default 4194304; uploads use 1 MiB chunks)
   --max-attempts N         attempts per job: daemon crashes mid-job and transient errors
                            count; then the job fails with the last error (default 3)
@@ -105,6 +107,7 @@ int main(int argc, char** argv) {
       {"max-blob-bytes", Int(&o.max_blob_bytes, 1, INT64_MAX)},
       {"max-uploads", Int(&o.max_uploads, 1, 100'000)},
       {"max-uploads-per-client", Int(&o.max_uploads_per_client, 1, 100'000)},
+      {"upload-expiry", Int(&o.upload_expiry_s, 0, 100'000'000)},
       {"max-message-bytes", Int(&o.max_message_bytes, 65536, 1 << 30)},
       {"max-attempts", Int(&o.max_attempts, 1, 100)},
       {"job-timeout", Int(&o.job_timeout_s, 1, deltavol::server::kMaxTimeoutSeconds)},

@@ -12,6 +12,7 @@
 #include <cstring>
 #include <deque>
 #include <filesystem>
+#include <set>
 #include <memory>
 #include <mutex>
 #include <thread>
@@ -440,7 +441,7 @@ StatusOr<std::unique_ptr<BlobUpload>> DiskBlobStore::Begin(const v1::Digest& d,
                                                            const std::string& path) {
   {
     std::lock_guard<std::mutex> lock(mu_);
-    if (!open_uploads_.insert(key).second) {
+    if (!open_uploads_.emplace(key, path).second) {
       return Status(StatusCode::kAborted,
                     "another upload of " + key + " is in progress; retry later");
     }
@@ -464,6 +465,26 @@ StatusOr<std::unique_ptr<BlobUpload>> DiskBlobStore::Begin(const v1::Digest& d,
   auto up = std::make_unique<DiskUpload>(this, d, key, path, fd, size);
   DELTAVOL_RETURN_IF_ERROR(up->Init(size));
   return std::unique_ptr<BlobUpload>(std::move(up));
+}
+
+std::pair<uint64_t, uint64_t> DiskBlobStore::ExpireUploads(std::chrono::seconds max_age) {
+  std::lock_guard<std::mutex> lock(mu_);  // no upload begins or ends meanwhile
+  std::set<std::string> open;
+  for (const auto& [key, path] : open_uploads_) open.insert(fs::path(path).filename().string());
+  const auto cutoff = fs::file_time_type::clock::now() - max_age;
+  uint64_t count = 0, bytes = 0;
+  std::error_code ec;
+  for (const auto& entry : fs::directory_iterator(fs::path(dir_) / "uploads", ec)) {
+    const fs::path& p = entry.path();
+    if (p.extension() != ".part" || !entry.is_regular_file(ec) || open.count(p.filename().string())) {
+      continue;
+    }
+    const auto written = fs::last_write_time(p, ec);
+    if (ec || written >= cutoff) continue;
+    const uint64_t size = entry.file_size(ec);
+    if (fs::remove(p, ec)) ++count, bytes += ec ? 0 : size;
+  }
+  return {count, bytes};
 }
 
 void DiskBlobStore::Release(const std::string& key) {

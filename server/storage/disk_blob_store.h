@@ -4,9 +4,11 @@
 // blob. Thread-safe.
 #pragma once
 
+#include <chrono>
+#include <map>
 #include <mutex>
-#include <set>
 #include <string>
+#include <utility>
 
 #include "storage/blob_store.h"
 
@@ -30,6 +32,10 @@ class DiskBlobStore : public BlobStore {
   std::string BlobPath(const v1::Digest& digest) const;
   std::string UploadPath(const v1::Digest& digest) const;
   std::string DeferredUploadPath(const std::string& upload_id, int64_t size) const;
+  // Removes the partial uploads (uploads/*.part) not written for `max_age` and not open now:
+  // abandoned ones would otherwise stay forever, across restarts. Returns how many and their
+  // bytes.
+  std::pair<uint64_t, uint64_t> ExpireUploads(std::chrono::seconds max_age);
   // Called by an upload when it closes.
   void Release(const std::string& key);
   // Publishes a verified file (fsync'ed) at `tmp_path` as the blob.
@@ -41,7 +47,7 @@ class DiskBlobStore : public BlobStore {
                                               const std::string& path);
   std::string dir_;
   std::mutex mu_;
-  std::set<std::string> open_uploads_;
+  std::map<std::string, std::string> open_uploads_;  // key -> its .part path
 };
 
 }  // namespace deltavol::server

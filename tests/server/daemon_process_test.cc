@@ -174,6 +174,7 @@ TEST(DaemonProcessTest, HelpStatesTheDefaultsTheDaemonUses) {
       {"--max-blob-bytes N", static_cast<uint64_t>(o.max_blob_bytes)},
       {"--max-uploads N", static_cast<uint64_t>(o.max_uploads)},
       {"--max-uploads-per-client N", static_cast<uint64_t>(o.max_uploads_per_client)},
+      {"--upload-expiry S", static_cast<uint64_t>(o.upload_expiry_s)},
       {"--max-message-bytes N", static_cast<uint64_t>(o.max_message_bytes)},
       {"--max-attempts N", static_cast<uint64_t>(o.max_attempts)},
       {"--job-timeout S", static_cast<uint64_t>(o.job_timeout_s)},

@@ -7,6 +7,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <chrono>
 #include <filesystem>
 #include <string>
 
@@ -109,6 +110,64 @@ void MismatchIsRejectedAndDiscarded(size_t size) {
 TEST(DiskBlobStore, DigestMismatchOverManyStagesIsRejectedAndDiscarded) {
   MismatchIsRejectedAndDiscarded(9 << 20);
   MismatchIsRejectedAndDiscarded(40 << 20);  // the flusher has run
+}
+
+// Abandoned partial uploads expire: a closed .part not written for longer than the age goes, a
+// fresh one and one still open stay, whatever their age; the daemon sweeps at start.
+TEST(DiskBlobStore, AbandonedPartialUploadsExpire) {
+  const std::string dir = FreshDir(::testing::TempDir(), "expire");
+  auto store = DiskBlobStore::Open(dir);
+  ASSERT_TRUE(store.ok()) << store.status().ToString();
+  auto partial = [&](uint32_t seed) {
+    const std::string data = RandomBytes(1 << 16, seed);
+    const v1::Digest d = digest::DigestOf(data);
+    auto up = (*store)->BeginUpload(d);
+    EXPECT_TRUE(up.ok());
+    EXPECT_TRUE((*up)->Append(0, std::string_view(data).substr(0, 5000)).ok());
+    return std::make_pair(d, std::move(*up));
+  };
+  auto age = [](const std::string& path, int hours) {
+    std::filesystem::last_write_time(
+        path, std::filesystem::file_time_type::clock::now() - std::chrono::hours(hours));
+  };
+  auto [old_d, old_up] = partial(1);
+  old_up.reset();  // closed: abandoned
+  auto [fresh_d, fresh_up] = partial(2);
+  fresh_up.reset();
+  auto [open_d, open_up] = partial(3);  // still being written
+  age((*store)->UploadPath(old_d), 30);
+  age((*store)->UploadPath(open_d), 30);
+  const auto [count, bytes] = (*store)->ExpireUploads(std::chrono::hours(24));
+  EXPECT_EQ(count, 1u);
+  EXPECT_EQ(bytes, 5000u);
+  EXPECT_FALSE(std::filesystem::exists((*store)->UploadPath(old_d)));
+  EXPECT_TRUE(std::filesystem::exists((*store)->UploadPath(fresh_d)));
+  EXPECT_TRUE(std::filesystem::exists((*store)->UploadPath(open_d)));
+  EXPECT_EQ((*store)->QueryWriteStatus(old_d).committed_size, 0);  // starts over
+  open_up.reset();
+  store->reset();
+
+  // A daemon on a data dir with a day-old partial upload removes it at start.
+  const std::string data_dir = FreshDir(::testing::TempDir(), "expire-daemon");
+  std::string stale;
+  {
+    auto s = DiskBlobStore::Open(data_dir + "/cas");
+    ASSERT_TRUE(s.ok());
+    const std::string data = RandomBytes(1 << 12, 4);
+    const v1::Digest d = digest::DigestOf(data);
+    auto up = (*s)->BeginUpload(d);
+    ASSERT_TRUE(up.ok());
+    ASSERT_TRUE((*up)->Append(0, std::string_view(data).substr(0, 100)).ok());
+    up->reset();
+    stale = (*s)->UploadPath(d);
+  }
+  age(stale, 25);
+  {
+    testing::TestDaemon daemon({}, data_dir);
+    EXPECT_FALSE(std::filesystem::exists(stale));
+  }
+  std::filesystem::remove_all(dir);
+  std::filesystem::remove_all(data_dir);
 }
 
 }  // namespace
