@@ -131,7 +131,8 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
   DELTAVOL_ASSIGN_OR_RETURN(impl->blobs, DiskBlobStore::Open(options.data_dir + "/cas"));
   if (options.upload_expiry_s > 0) {
     ExpireUploads(impl->blobs.get(), options.upload_expiry_s);
-    const auto period = std::chrono::seconds(std::clamp<int64_t>(options.upload_expiry_s / 4, 1, 3600));
+    const auto period =
+        std::chrono::seconds(std::clamp<int64_t>(options.upload_expiry_s / 4, 1, 3600));
     Impl* self = impl.get();
     impl->sweeper = std::thread([self, period] {
       std::unique_lock<std::mutex> lock(self->sweep_mu);

@@ -46,7 +46,10 @@ class WriteReactor : public grpc::ServerReadReactor<v1::WriteRequest> {
  public:
   WriteReactor(BlobStore* blobs, int64_t max_blob_bytes, v1::WriteResponse* response,
                std::shared_ptr<void> slot)
-      : blobs_(blobs), max_blob_bytes_(max_blob_bytes), response_(response), slot_(std::move(slot)) {
+      : blobs_(blobs),
+        max_blob_bytes_(max_blob_bytes),
+        response_(response),
+        slot_(std::move(slot)) {
     StartRead(&request_);
   }
 

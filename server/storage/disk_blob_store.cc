@@ -476,7 +476,8 @@ std::pair<uint64_t, uint64_t> DiskBlobStore::ExpireUploads(std::chrono::seconds 
   std::error_code ec;
   for (const auto& entry : fs::directory_iterator(fs::path(dir_) / "uploads", ec)) {
     const fs::path& p = entry.path();
-    if (p.extension() != ".part" || !entry.is_regular_file(ec) || open.count(p.filename().string())) {
+    if (p.extension() != ".part" || !entry.is_regular_file(ec) ||
+        open.count(p.filename().string())) {
       continue;
     }
     const auto written = fs::last_write_time(p, ec);
