@@ -1,6 +1,7 @@
 #include "rpc/client.h"
 
 #include <grpcpp/grpcpp.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <chrono>
@@ -165,14 +166,12 @@ grpc::Status StreamChunks(const Client::Impl& impl, grpc::ClientContext* ctx, st
   return done;
 }
 
-// Digest last (cas.proto): streams `data` under a random upload id while BackgroundDigest
-// hashes it; the first chunk sent after the hash is ready carries it (the last chunk waits for
-// it). A broken stream resumes from QueryWriteStatus(upload_id) within the retry budget.
-StatusOr<v1::Digest> UploadDigestLast(const Client::Impl& impl, std::string_view data,
-                                      const ByteProgress& progress, bool* uploaded) {
-  if (uploaded) *uploaded = false;
-  BackgroundDigest hashing(data);
-  const std::string id = RandomUploadId();
+// Digest last (cas.proto): streams `data` under upload id `id` while `hashing` hashes it; the
+// first chunk sent after the hash is ready carries it (the last chunk waits for it). A broken
+// stream resumes from QueryWriteStatus(upload_id) within the retry budget.
+Status UploadDigestLastAs(const Client::Impl& impl, std::string_view data, const std::string& id,
+                          BackgroundDigest& hashing, const ByteProgress& progress,
+                          bool* uploaded) {
   const int64_t size = static_cast<int64_t>(data.size());
   bool stored = false;
   DELTAVOL_RETURN_IF_ERROR(WithRetry(
@@ -204,10 +203,41 @@ StatusOr<v1::Digest> UploadDigestLast(const Client::Impl& impl, std::string_view
         return st;
       }));
   if (uploaded) *uploaded = stored;
+  return OkStatus();
+}
+
+// Under the id UploadIdFor derives (a new process of this client resumes it), or, when the
+// server refuses the digest because the partial upload under that id held other bytes, once
+// more under a random id.
+StatusOr<v1::Digest> UploadDigestLast(const Client::Impl& impl, std::string_view data,
+                                      const ByteProgress& progress, bool* uploaded) {
+  if (uploaded) *uploaded = false;
+  BackgroundDigest hashing(data);
+  Status st = UploadDigestLastAs(impl, data, UploadIdFor(impl.options.upload_namespace, data), hashing,
+                                 progress, uploaded);
+  if (st.code() == StatusCode::kInvalidArgument &&
+      st.message().find("digest mismatch") != std::string::npos) {
+    st = UploadDigestLastAs(impl, data, RandomUploadId(), hashing, progress, uploaded);
+  }
+  DELTAVOL_RETURN_IF_ERROR(st);
   return hashing.Wait();
 }
 
 }  // namespace
+
+std::string UploadIdFor(const std::string& upload_namespace, std::string_view data) {
+  constexpr size_t kEnd = 1 << 20, kWindow = 4096, kWindows = 64;
+  std::string key = upload_namespace + '\n' + std::to_string(data.size()) + '\n';
+  key.append(data.substr(0, kEnd));
+  if (data.size() > 2 * kEnd) {
+    const size_t middle = data.size() - 2 * kEnd;
+    for (size_t k = 0; k < kWindows; ++k) {
+      key.append(data.substr(kEnd + middle * k / kWindows, std::min(kWindow, middle)));
+    }
+  }
+  if (data.size() > kEnd) key.append(data.substr(std::max(kEnd, data.size() - kEnd)));
+  return digest::DigestOf(key).hash().substr(0, 32);
+}
 
 std::string StateName(v1::JobState state) {
   return state == v1::JOB_STATE_UNSPECIFIED ? "UNSPECIFIED" : v1::JobState_Name(state);
@@ -242,6 +272,11 @@ StatusOr<std::unique_ptr<Client>> Client::Connect(const ClientOptions& options) 
   args.SetMaxReceiveMessageSize(16 << 20);
   auto impl = std::make_unique<Impl>();
   impl->options = options;
+  if (impl->options.upload_namespace.empty()) {
+    char host[256] = "";
+    ::gethostname(host, sizeof host - 1);
+    impl->options.upload_namespace = std::string(host) + ":" + std::to_string(::getuid());
+  }
   impl->channel = grpc::CreateCustomChannel(options.server, creds, args);
   impl->cas = v1::ContentStore::NewStub(impl->channel);
   impl->jobs = v1::Jobs::NewStub(impl->channel);

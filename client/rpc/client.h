@@ -29,6 +29,10 @@ struct ClientOptions {
   // already). Smaller ones are hashed first and sent only if FindMissing lists them. 0: always
   // digest first.
   int64_t digest_last_bytes = 16 << 20;
+  // A digest-last upload's id is derived from this, the blob's size and samples of its bytes
+  // (UploadIdFor), so that another process of the same client resumes an upload this one
+  // began. Empty: "<host name>:<user id>".
+  std::string upload_namespace;
   // Transport security (for the hardening work): TLS with the system roots or ca_file, and a
   // bearer token sent as "authorization: Bearer <token>" (only over TLS).
   bool tls = false;
@@ -80,6 +84,13 @@ class Client {
 
 // "QUEUED", "RUNNING", ...
 std::string StateName(v1::JobState state);
+
+// The upload id of a digest-last upload of `data`: 32 hexadecimal characters of SHA-256 over
+// `upload_namespace`, the size and 2 MiB of samples (the first and last MiB, 64 windows of
+// 4 KiB between). Two blobs of one size that agree in every sample share it: the second then
+// resumes the first's partial upload, the server refuses the digest, and the upload starts
+// over under a random id.
+std::string UploadIdFor(const std::string& upload_namespace, std::string_view data);
 bool IsFinished(v1::JobState state);
 
 }  // namespace deltavol::client

@@ -342,6 +342,49 @@ TEST_F(CasRpcTest, ClientUploadsLargeBlobsDigestLast) {
   EXPECT_TRUE(uploaded);
 }
 
+// A killed client's digest-last upload is resumed by the next process of that client: the
+// upload id follows from the client's namespace and the blob (it was random, and a new process
+// started from zero). A partial upload under that id with other bytes (a blob that agrees in
+// every sample) makes the server refuse the digest; the client then starts over under a random
+// id and succeeds.
+TEST_F(CasRpcTest, ANewProcessResumesADigestLastUploadUnderADerivedId) {
+  client::ClientOptions o;
+  o.server = daemon_->address();
+  o.digest_last_bytes = 1 << 20;
+  o.upload_namespace = "station-7:1000";
+  const std::string data = RandomBytes((6 << 20) + 5, 41);
+  const std::string id = client::UploadIdFor(o.upload_namespace, data);
+  EXPECT_EQ(id.size(), 32u);
+  EXPECT_NE(id, client::UploadIdFor("station-8:1000", data));
+  int64_t committed = 0;
+  // The first process sends 3 MiB and dies.
+  ASSERT_TRUE(WriteDigestLast(id, data, 0, 3 << 20, "", 0, false, &committed).ok());
+  ASSERT_EQ(committed, 3 << 20);
+  auto c = client::Client::Connect(o);
+  ASSERT_TRUE(c.ok());
+  int64_t first_report = -1;
+  auto d = (*c)->Upload(data, [&](int64_t done, int64_t) {
+    if (first_report < 0) first_report = done;
+  });
+  ASSERT_TRUE(d.ok()) << d.status().ToString();
+  EXPECT_EQ(digest::ToString(*d), digest::ToString(digest::DigestOf(data)));
+  EXPECT_GT(first_report, 3 << 20);  // it went on from the server's 3 MiB
+  EXPECT_EQ(*(*c)->Read(*d), data);
+
+  // Another blob of that size, equal in every sample: the same id, other bytes.
+  std::string other = RandomBytes((6 << 20) + 5, 42), twin = other;
+  const size_t middle = other.size() - (2 << 20);
+  twin[(1 << 20) + middle / 128] ^= 0x5a;  // between the first two sampled windows
+  ASSERT_EQ(client::UploadIdFor(o.upload_namespace, twin),
+            client::UploadIdFor(o.upload_namespace, other));
+  const std::string twin_id = client::UploadIdFor(o.upload_namespace, twin);
+  ASSERT_TRUE(WriteDigestLast(twin_id, twin, 0, 3 << 20, "", 0, false, &committed).ok());
+  d = (*c)->Upload(other);
+  ASSERT_TRUE(d.ok()) << d.status().ToString();
+  EXPECT_EQ(digest::ToString(*d), digest::ToString(digest::DigestOf(other)));
+  EXPECT_EQ(*(*c)->Read(*d), other);
+}
+
 // Upload streams beyond --max-uploads-per-client (one client: 127.0.0.1) or --max-uploads are
 // refused at once with RESOURCE_EXHAUSTED and RetryInfo (each open stream costs ~21 MB and 3
 // threads: 60 held 1.35 GB); a slot given back admits the next stream; the client library's
@@ -399,6 +442,7 @@ TEST(CasUploadLimits, StreamsBeyondTheCapsAreRefusedAndRetried) {
     EXPECT_TRUE(details.details(0).Is<google::rpc::RetryInfo>());
     // One stream ends: the next is admitted and completes.
     EXPECT_TRUE(close(&a).ok());
+    ASSERT_TRUE(held(1));  // the server gives the slot back when the call is done, just after
     Stream e;
     open(&e);
     v1::WriteRequest rest;
