@@ -112,6 +112,9 @@ int ParseLyingHeaderUnderMemoryCap() {
 }
 
 TEST(PlyReaderDeathTest, NoHugeAllocationUnderMemoryCap) {
+#if defined(__SANITIZE_ADDRESS__)
+  GTEST_SKIP() << "ASan's shadow memory needs far more address space than the 1 GiB cap";
+#endif
   GTEST_FLAG_SET(death_test_style, "threadsafe");
   EXPECT_EXIT(std::exit(ParseLyingHeaderUnderMemoryCap()), ::testing::ExitedWithCode(0), "");
 }
