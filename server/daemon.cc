@@ -70,10 +70,6 @@ void ExpireUploads(DiskBlobStore* blobs, int64_t expiry_s) {
   }
 }
 
-}  // namespace
-
-namespace {
-
 Status CheckOptions(const DaemonOptions& o) {
   if (o.workers < 1 || o.workers > 256) return InvalidArgumentError("--workers must be in [1, 256]");
   if (o.job_threads < 0 || o.job_threads > 1024) {

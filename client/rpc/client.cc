@@ -213,8 +213,8 @@ StatusOr<v1::Digest> UploadDigestLast(const Client::Impl& impl, std::string_view
                                       const ByteProgress& progress, bool* uploaded) {
   if (uploaded) *uploaded = false;
   BackgroundDigest hashing(data);
-  Status st = UploadDigestLastAs(impl, data, UploadIdFor(impl.options.upload_namespace, data), hashing,
-                                 progress, uploaded);
+  Status st = UploadDigestLastAs(impl, data, UploadIdFor(impl.options.upload_namespace, data),
+                                 hashing, progress, uploaded);
   if (st.code() == StatusCode::kInvalidArgument &&
       st.message().find("digest mismatch") != std::string::npos) {
     st = UploadDigestLastAs(impl, data, RandomUploadId(), hashing, progress, uploaded);

@@ -6,6 +6,7 @@
 #include <memory>
 #include <random>
 #include <span>
+#include <utility>
 
 #include <Eigen/Geometry>
 #include <tbb/blocked_range.h>
@@ -681,10 +682,10 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
     auto tool = std::make_unique<PocketTool>(pk.shape, part_box);
     // Columns oblique to every wall (a wall parallel to them makes the midpoint rule first order).
     const Vec3 axis = (n + 0.31 * pk.shape.u + 0.17 * pk.shape.v).normalized();
-    const ColumnSolid removed = ToolSolidInMesh(*caster, *tool, axis, 800);
+    ColumnSolid removed = ToolSolidInMesh(*caster, *tool, axis, 800);
     pk.volume_vs_ref_mm3 = removed.volume_mm3;
     pk.pieces_mm3 = CountedPieces(removed);
-    pk.surface = removed.surface;
+    pk.surface = std::move(removed.surface);  // up to ~1M samples
     pk.volume_mm3 = pk.volume_vs_ref_mm3;  // the reference is exact on flat faces
     if ((s.part == Part::kBox || s.part == Part::kPlate) && s.draft_deg == 0 &&
         s.floor_radius_mm == 0) {
@@ -708,10 +709,10 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
     d.depth = s.dent_depth_mm;
     d.normal = n;
     d.center = p + n * (d.radius - d.depth);
-    const ColumnSolid removed = BallInMesh(*caster, d.center, d.radius, n, 500);
+    ColumnSolid removed = BallInMesh(*caster, d.center, d.radius, n, 500);
     d.volume_vs_ref_mm3 = removed.volume_mm3;
     d.pieces_mm3 = CountedPieces(removed);
-    d.surface = removed.surface;
+    d.surface = std::move(removed.surface);
     switch (s.part) {
       case Part::kSphere: d.volume_mm3 = BallInSphere(d.radius, S / 2, d.center.norm()); break;
       case Part::kCylinder: d.volume_mm3 = BallInCylinder(d.center, d.radius, S / 2); break;

@@ -452,6 +452,7 @@ TEST(CasUploadLimits, StreamsBeyondTheCapsAreRefusedAndRetried) {
     e.w->Write(rest);
     EXPECT_TRUE(close(&e).ok());
     EXPECT_EQ(e.resp.committed_size(), 1 << 16);
+    ASSERT_TRUE(held(1));  // e's slot back: only b open
     // Every slot held by raw streams: the client library's upload waits (RetryInfo) and
     // succeeds once one is given back.
     Stream f;
