@@ -60,8 +60,8 @@ double RobustSigma(std::vector<double> r, double floor) {
 }
 
 struct FitState {
-  Transform T;
-  double sigma;
+  Transform T = Transform::Identity();
+  double sigma = 0;
   int iterations = 0;
   bool converged = false;
   Mat6 H = Mat6::Zero();  // normal matrix of the last iteration
@@ -77,7 +77,9 @@ struct FitState {
 FitState Refine(std::span<const Vec3> pts, const spatial::ClosestPointIndex& mesh,
                 const RobustSettings& s, Transform T, double sigma, int iterations, double radius,
                 const CancelToken* cancel, double reach = 0) {
-  FitState st{T, sigma};
+  FitState st;
+  st.T = T;
+  st.sigma = sigma;
   const auto& faces = mesh.pseudo_normals().face;
   std::vector<double> res(pts.size());
   for (int it = 0; it < iterations; ++it) {
@@ -149,12 +151,17 @@ FitState Refine(std::span<const Vec3> pts, const spatial::ClosestPointIndex& mes
 // The hypotheses' closest points: within twice the Tukey cut-off (Refine's reach). A point
 // beyond the cut-off weighs nothing unless its closest point lies on an edge seen obliquely.
 constexpr double kHypothesisReach = 2;
+// A hypothesis's first coarse iterations use every kCoarseThin-th of its points, its last
+// kCoarseSettle all of them.
+constexpr size_t kCoarseThin = 8;
+constexpr int kCoarseSettle = 2;
 
 // Fraction of points within `d` of the mesh under T.
 double InlierFraction(std::span<const Vec3> pts, const spatial::ClosestPointIndex& mesh,
                       const Transform& T, double d) {
   spatial::QuerySettings q;
   q.max_distance = d;
+  q.local_search = false;  // the hypotheses' points land on faces no later query needs
   const auto hits = mesh.QueryBatch(TransformPoints(T, pts), q);
   size_t n = 0;
   for (const auto& h : hits) n += h.found();
@@ -190,7 +197,7 @@ constexpr double kFreeRatio = 2e-3;
 struct TurnSearch {
   bool searched = false;
   double turn_deg = 0;  // the turn chosen, in (-180, 180]
-  Transform T;
+  Transform T = Transform::Identity();
 };
 
 TurnSearch SearchFreeTurn(std::span<const Vec3> pts, const spatial::ClosestPointIndex& mesh,
@@ -213,6 +220,9 @@ TurnSearch SearchFreeTurn(std::span<const Vec3> pts, const spatial::ClosestPoint
   const int n = static_cast<int>(std::lround(180 / step_deg));
   spatial::QuerySettings q;
   q.max_distance = cutoff;
+  // Each turn puts the probe points on other faces, which no later query needs: BVH traversal
+  // alone, without building their neighbourhoods (as for the pose hypotheses).
+  q.local_search = false;
   // Only points whose residual the turn changes can tell turns apart (a smooth body of
   // revolution and faces across the axis cost the same at every turn): keep the `keep` most
   // sensitive, |J v| at the current pose, in their original order.
@@ -368,12 +378,35 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
     // the survivors settled on a turn a few degrees off and gave 4 regions and +26 %.)
     // In parallel over the hypotheses (each one's 2000 points are too few to keep the cores
     // busy alone); each is computed alone, so the scores do not depend on the thread count.
+    // Each hypothesis starts on an eighth of its points (far from its pose a step needs few of
+    // them); its last kCoarseSettle iterations and its score use all of them.
+    const std::vector<Vec3> fewer = Strided(few, few.size() / kCoarseThin);
+    const int settle = std::min(s.coarse_iterations, kCoarseSettle);
+    // A hypothesis that starts where an earlier one does (a 30-degree turn about a near-symmetry
+    // axis that is also an axis permutation) would end where it does: it takes that one's result.
+    std::vector<size_t> same(hyps.size());
+    for (size_t k = 0; k < hyps.size(); ++k) {
+      same[k] = k;
+      for (size_t j = 0; j < k && same[k] == k; ++j) {
+        if (same[j] == j && (hyps[k] - hyps[j]).cwiseAbs().maxCoeff() <= 1e-12 * (1 + diag)) {
+          same[k] = j;
+        }
+      }
+    }
     std::vector<std::pair<double, Transform>> scored(hyps.size());
     tbb::parallel_for(size_t{0}, hyps.size(), [&](size_t k) {
-      const FitState f = Refine(few, mesh, s, hyps[k], start_sigma, s.coarse_iterations,
-                                diag / 2, cancel, kHypothesisReach);
+      if (same[k] != k) return;
+      FitState f;
+      f.T = hyps[k];
+      f.sigma = start_sigma;
+      if (s.coarse_iterations > settle) {
+        f = Refine(fewer, mesh, s, f.T, f.sigma, s.coarse_iterations - settle, diag / 2, cancel,
+                   kHypothesisReach);
+      }
+      f = Refine(few, mesh, s, f.T, f.sigma, settle, diag / 2, cancel, kHypothesisReach);
       scored[k] = {InlierFraction(few, mesh, f.T, std::max(0.005 * diag, 0.1)), f.T};
     });
+    for (size_t k = 0; k < hyps.size(); ++k) scored[k] = scored[same[k]];
     if (cancel && cancel->cancelled()) return CancelledError("registration cancelled");
     int best = 0;
     for (size_t k = 1; k < scored.size(); ++k) {

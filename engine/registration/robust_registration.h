@@ -33,8 +33,8 @@ namespace deltavol::registration {
 struct RobustSettings {
   bool global = true;            // coarse alignment from any pose when no initial pose is given
   double voxel_mm = 0;           // > 0: register voxel centroids (the last iterations: final_points)
-  size_t coarse_points = 2000;   // points per hypothesis
-  int coarse_iterations = 15;
+  size_t coarse_points = 2000;   // points per hypothesis (scored on all; its first
+  int coarse_iterations = 15;    // coarse_iterations - 2 on an eighth of them)
   size_t max_points = 20000;     // subset for the fine iterations before the last ones
   int max_iterations = 60;
   int final_iterations = 1;      // with every point, or final_points of them (>= 1)

@@ -127,9 +127,9 @@ struct ClosestPointIndex::Impl {
     int32_t face;
     float delta;  // distance from the ball's centre, rounded down
   };
-  // Lists are built on demand, the first time a batch query needs one (BuildHood): 0 = not
-  // built, 1 = being built by some thread, 2 = ready (release/acquire on this flag publishes
-  // the list). Their storage is reserved whole but only touched where queries land.
+  // Lists are built on demand, the second time a batch query needs one (HoodReady): 0 = never
+  // asked for, 3 = asked for once, 1 = being built by some thread, 2 = ready (release/acquire on
+  // this flag publishes the list). Their storage is reserved whole but only touched where queries land.
   std::unique_ptr<std::atomic<uint8_t>[]> hood_state;
   std::unique_ptr<HoodFace[]> hood_faces;
   std::vector<double> rho;  // circumradius of each internal face (distance centroid-corner)
@@ -423,7 +423,16 @@ void ClosestPointIndex::Impl::PrepareHoods() {
 bool ClosestPointIndex::Impl::HoodReady(int32_t f) const {
   uint8_t state = hood_state[f].load(std::memory_order_acquire);
   if (state == 2) return true;
-  if (state == 1 || !hood_state[f].compare_exchange_strong(state, 1)) return false;
+  if (state == 1) return false;
+  // The first time a face is asked for, its list is not built: a query costs less than a list
+  // (about one BVH traversal against several), and on a mesh with about as many faces as scan
+  // points, or for queries that land on new faces every time (pose hypotheses, turns), most
+  // faces are never asked for again. The second time it is.
+  if (state == 0) {
+    hood_state[f].compare_exchange_strong(state, 3, std::memory_order_relaxed);
+    return false;
+  }
+  if (!hood_state[f].compare_exchange_strong(state, 1)) return false;
   thread_local std::vector<int32_t> near;
   thread_local std::vector<std::pair<double, int32_t>> found;
   Hood& h = hoods[f];  // this thread owns the list until it publishes it

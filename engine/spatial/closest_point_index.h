@@ -10,14 +10,16 @@
 //
 // Batch queries (QueryBatch) run in parallel with TBB in the caller's task arena. They are sorted
 // along a Morton curve and each query starts from the face its predecessor found: the exact
-// distance d to it bounds the answer. Every face has a neighbourhood, built the first time a
-// batch needs it: a ball B(c, s) around its centroid and the list of all faces that come within s
-// of c (IndexSettings::neighbourhoods). A face closer to q than d lies within |q - c| + d of c, so
-// when |q - c| + d < s the list holds the answer and scanning it (float bounds first, exact tests
-// after) is a certificate; otherwise a walk across edges or the best face found picks the next
-// ball, and after a few balls, or when q lies outside the ball, Embree's BVH traversal finishes
-// with radius d. Ties between triangles at the same distance go to the lowest face id, so results are
-// bit-identical for any thread count, any batching and the naive per-point query.
+// distance d to it bounds the answer. Every face has a neighbourhood, built the second time a
+// batch needs it (a face asked for once, by a pass of about one query per face or by queries
+// that land somewhere new every time, gets the BVH instead): a ball B(c, s) around its centroid
+// and the list of all faces that come within s of c (IndexSettings::neighbourhoods). A face
+// closer to q than d lies within |q - c| + d of c, so when |q - c| + d < s the list holds the
+// answer and scanning it (float bounds first, exact tests after) is a certificate; otherwise a
+// walk across edges or the best face found picks the next ball, and after a few balls, or when q
+// lies outside the ball, Embree's BVH traversal finishes with radius d. Ties between triangles at
+// the same distance go to the lowest face id, so results are bit-identical for any thread count,
+// any batching and the naive per-point query.
 #pragma once
 
 #include <cmath>
@@ -42,8 +44,8 @@ struct IndexSettings {
   bool compact = false;
   // RTC_BUILD_QUALITY_HIGH (SAH with spatial splits off) instead of MEDIUM.
   bool high_quality = false;
-  // Per-face neighbourhoods for batch queries, each built the first time a batch needs it (about
-  // 2 us per face on first use; 244 B per triangle reserved, touched only where queries land;
+  // Per-face neighbourhoods for batch queries, each built the second time a batch needs it
+  // (about 2 us per face; 244 B per triangle reserved, touched only where queries land;
   // docs/benchmarks.md). Without them batches use the seeded BVH traversal alone.
   bool neighbourhoods = true;
 };

@@ -324,16 +324,22 @@ TEST(ClosestPointIndex, NeighbourhoodSearchEqualsTheBvhSearch) {
 
 TEST(ClosestPointIndex, SparseQueriesBuildFewNeighbourhoods) {
   // 300 queries on a 60k-triangle mesh: only the lists the queries use are built (a sparse scan
-  // of a fine CAD mesh must not pay for every face), and the answers stay exact.
+  // of a fine CAD mesh must not pay for every face), the second time a face is asked for (one
+  // pass of queries that each land on a face of their own builds none), and the answers stay
+  // exact either way.
   std::mt19937 rng(16);
   const TriangleMesh m = testing::Torus(50, 12, 300, 100);
   const auto q = ScanLike(m, 300, 0.02, rng);
   auto index = Index(m, /*compact=*/false);
-  std::vector<ClosestPoint> got;
-  testing::WithThreads(4, [&] { got = index->QueryBatch(q); });
-  EXPECT_GT(index->neighbourhoods_built(), 0u);
+  std::vector<ClosestPoint> first, second;
+  testing::WithThreads(4, [&] { first = index->QueryBatch(q); });
+  const size_t after_first = index->neighbourhoods_built();
+  EXPECT_LT(after_first, q.size() / 10);
+  testing::WithThreads(4, [&] { second = index->QueryBatch(q); });
+  EXPECT_GT(index->neighbourhoods_built(), after_first);
   EXPECT_LT(index->neighbourhoods_built(), 5 * q.size());
-  ExpectMatchesBruteForce(m, q, got, std::numeric_limits<double>::infinity());
+  ExpectMatchesBruteForce(m, q, first, std::numeric_limits<double>::infinity());
+  ExpectMatchesBruteForce(m, q, second, std::numeric_limits<double>::infinity());
 }
 
 TEST(ClosestPointIndex, RejectsBadMeshesAndIgnoresNanQueries) {
@@ -379,7 +385,9 @@ TEST(MortonOrder, StableAcrossManyChunks) {
   testing::WithThreads(4, [&] { many = spatial::MortonOrder(p); });
   EXPECT_EQ(one, many);
   for (size_t k = 1; k < one.size(); ++k) {
-    if (p[one[k]] == p[one[k - 1]]) ASSERT_LT(one[k - 1], one[k]) << k;
+    if (p[one[k]] == p[one[k - 1]]) {
+      ASSERT_LT(one[k - 1], one[k]) << k;
+    }
   }
   std::vector<uint32_t> sorted = one;
   std::sort(sorted.begin(), sorted.end());
