@@ -41,7 +41,7 @@ deltavol_engine_library(registration
   PUBLIC deltavol::spatial deltavol::preprocess)
 
 deltavol_engine_library(segmentation
-  SOURCES segmentation/segmentation.cc
+  SOURCES segmentation/segmentation.cc segmentation/wall_share.cc
   PUBLIC deltavol::spatial)
 
 deltavol_engine_library(offset

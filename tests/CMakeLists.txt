@@ -22,7 +22,8 @@ deltavol_test(spatial_test engine/point_triangle_test.cc engine/closest_point_in
 deltavol_test(stages_test engine/preprocess_test.cc engine/registration_test.cc
                           engine/offset_volume_test.cc engine/settings_json_test.cc
                           engine/robust_registration_test.cc)
-deltavol_test(pipeline_test engine/pipeline_test.cc engine/synth_test.cc engine/segmentation_test.cc)
+deltavol_test(pipeline_test engine/pipeline_test.cc engine/synth_test.cc engine/segmentation_test.cc
+                             engine/wall_share_test.cc)
 deltavol_test(scan_shell_test engine/scan_shell_test.cc engine/point_normals_test.cc
                               engine/hole_fill_test.cc engine/enclosed_test.cc
                               engine/winding_test.cc)

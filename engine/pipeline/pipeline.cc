@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <exception>
 #include <functional>
+#include <map>
 #include <new>
 #include <optional>
 
@@ -20,6 +21,7 @@
 #include "mesh/topology.h"
 #include "offset/least_squares_offset.h"
 #include "preprocess/outlier_removal.h"
+#include "segmentation/wall_share.h"
 #include "spatial/closest_point_index.h"
 #include "spatial/crop.h"
 #include "spatial/point_grid.h"
@@ -142,11 +144,22 @@ void CheckShell(const PipelineSettings& s, Fitted* f, PipelineResult* r) {
 // A region kept after its offset fit, before its construction is chosen.
 struct Candidate {
   Fitted fitted;
+  bool has_fit = true;  // false: sent to the scan construction first, for `reason`
+  size_t region = 0;    // its segmentation region (for the late fit when has_fit is false)
+  std::string reason;
+  double steep_points = 0;  // the region's share of damaged points on steep walls
   uint64_t damaged = 0;
   size_t points = 0;
   Aabb box;                // its points below the low threshold (mesh frame)
   std::vector<Vec3> deep;  // its points below the high threshold
 };
+
+// The offset fit of a candidate sent to the scan construction first (RunStages' late fit): the
+// candidates fitted from its segmentation region.
+using LateFit = std::function<StatusOr<std::vector<Candidate>>(const Candidate&)>;
+
+// SteepPointShare's cells: cubes of this many median point spacings.
+constexpr double kWallCells = 2;
 
 // Share of `deep` farther than `tolerance` from `shell` (1 when the shell is empty).
 double Misfit(const TriangleMesh& shell, std::span<const Vec3> deep, double tolerance) {
@@ -236,6 +249,7 @@ RegionResult FromOffset(const PipelineSettings& s, Candidate* c, std::string rea
   rr.construction_reason = std::move(reason);
   rr.misfit_fraction = misfit;
   rr.wall_share = steep;
+  rr.steep_point_share = c->steep_points;
   return rr;
 }
 
@@ -415,13 +429,17 @@ StatusOr<Aabb> DamageBox(std::span<const Vec3> low, std::span<const double> dept
 Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Vec3> registered,
                      const segmentation::SegmentationResult& seg, double spacing,
                      const PipelineSettings& s, std::vector<Candidate> cands, bool excess,
-                     const CancelToken* cancel, PipelineResult* r) {
+                     const LateFit& late_fit, const CancelToken* cancel, PipelineResult* r) {
   using Mode = PipelineSettings::Construction::Mode;
   const size_t n = cands.size();
   std::vector<uint8_t> scan(n, 0);
   std::vector<uint8_t> offset_failed(n, 0);  // auto chose the scan: the offset fit misfits or fails
   std::vector<std::string> reason(n);
   std::vector<double> misfit(n, 0), steep(n, 0);
+  // Late fits of regions sent to the scan first, by segmentation region; a fitted candidate
+  // reported already is marked kTaken.
+  std::map<size_t, std::vector<Candidate>> late;
+  static const std::string kTaken = "(reported)";
   for (size_t i = 0; i < n; ++i) {
     Candidate& c = cands[i];
     if (excess || s.construction.mode == Mode::kOffset) {
@@ -429,6 +447,10 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
       continue;
     }
     if (cancel && cancel->cancelled()) return CancelledError("job cancelled");
+    if (!c.has_fit) {
+      scan[i] = 1, offset_failed[i] = 1, reason[i] = c.reason;
+      continue;
+    }
     CheckShell(s, &c.fitted, r);
     misfit[i] = Misfit(c.fitted.dv.shell, c.deep, s.construction.misfit_sigmas * seg.noise_sigma_mm);
     steep[i] = SteepShare(c.fitted, s.construction.wall_deg, seg.high_threshold_mm);
@@ -531,25 +553,48 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
       const std::string why = built.ok() ? "the scan construction found no delta volume"
                                          : built.status().message();
       bool warned = false;
-      for (size_t j : members) {
+      // `may_be_noise`: the region went to the scan because the offset could not represent it.
+      auto fall_back = [&](Candidate* c, const std::string& reason_j, double misfit_j,
+                           double steep_j, bool may_be_noise) {
         // The scan shows nothing deeper than the threshold, and the offset fit barely reaches
         // below it (an outlier cluster the offset surface bent to): noise, not damage.
-        if (built.ok() && offset_failed[j] &&
-            cands[j].fitted.dv.max_depth_mm < 2 * seg.high_threshold_mm) {
-          r->ignored_regions.push_back({cands[j].fitted.sub.mesh.faces.size(), cands[j].damaged,
-                                        cands[j].fitted.dv.max_depth_mm,
+        if (may_be_noise && built.ok() && c->fitted.dv.max_depth_mm < 2 * seg.high_threshold_mm) {
+          r->ignored_regions.push_back({c->fitted.sub.mesh.faces.size(), c->damaged,
+                                        c->fitted.dv.max_depth_mm,
                                         "the scan shows no delta volume deeper than the threshold (" +
-                                            reason[j] + ")"});
-          continue;
+                                            reason_j + ")"});
+          return;
         }
         if (!warned) {
           r->warnings.push_back("a region the offset fit misfits (" + reason[members[0]] +
                                 ") is reported from its offset fit: " + why);
           warned = true;
         }
-        AddRegion(FromOffset(s, &cands[j], reason[j] + "; scan construction failed: " + why,
-                             misfit[j], steep[j], r),
-                  excess, CoversWholeComponent(cands[j]), r);
+        AddRegion(FromOffset(s, c, reason_j + "; scan construction failed: " + why, misfit_j,
+                             steep_j, r),
+                  excess, CoversWholeComponent(*c), r);
+      };
+      for (size_t j : members) {
+        if (cands[j].has_fit) {
+          fall_back(&cands[j], reason[j], misfit[j], steep[j], offset_failed[j]);
+          continue;
+        }
+        // Sent to the scan first: its region fitted now (once for all its clusters), and the
+        // fitted candidates in this one's box reported.
+        auto cached = late.find(cands[j].region);
+        if (cached == late.end()) {
+          DELTAVOL_ASSIGN_OR_RETURN(std::vector<Candidate> fitted, late_fit(cands[j]));
+          cached = late.emplace(cands[j].region, std::move(fitted)).first;
+        }
+        for (Candidate& f : cached->second) {
+          if (f.reason == kTaken || !Overlap(f.box, cands[j].box, 0)) continue;
+          f.reason = kTaken;
+          CheckShell(s, &f.fitted, r);
+          const double m = Misfit(f.fitted.dv.shell, f.deep,
+                                  s.construction.misfit_sigmas * seg.noise_sigma_mm);
+          const double st = SteepShare(f.fitted, s.construction.wall_deg, seg.high_threshold_mm);
+          fall_back(&f, reason[j], m, st, true);
+        }
       }
       continue;
     }
@@ -560,8 +605,10 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
       rr.damaged_points = sh.seed_points;
       rr.construction = "scan";
       rr.construction_reason = reason[members[0]];
+      rr.offset_fitted = cands[members[0]].has_fit;
       rr.misfit_fraction = misfit[members[0]];
       rr.wall_share = steep[members[0]];
+      rr.steep_point_share = cands[members[0]].steep_points;
       rr.scan_area_mm2 = sh.scan_area_mm2;
       rr.unseen_area_mm2 = sh.unseen_area_mm2;
       rr.voxel_mm = built->voxel_mm;
@@ -746,6 +793,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
   // (FinishRegions), so that regions built from the scan can share a grid.
   std::vector<Candidate> candidates, excess_candidates;
   double spacing = r.median_spacing_mm;  // (0 until needed when outlier removal gave none)
+  double steep_points = 0;  // the region's SteepPointShare (scan_first), for its candidates
   auto record = [&](Fitted fitted, uint64_t damaged, const std::vector<Vec3>& pts) -> Status {
     if (fitted.dv.max_depth_mm < seg.high_threshold_mm) {
       // The fitted damaged surface never gets below the high threshold: noise, not damage.
@@ -756,6 +804,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     Candidate c;
     c.damaged = damaged;
     c.points = pts.size();
+    c.steep_points = steep_points;
     if (!excess) {
       const std::vector<spatial::ClosestPoint> at = index->QueryBatch(pts);
       std::vector<Vec3> low;
@@ -782,10 +831,9 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
   };
   const std::vector<Vec3> normals = mesh::VertexNormals(mesh, index->topology());
   std::vector<std::array<Vec3, 3>> corner_normals;  // of `mesh`, computed when first needed
-  auto process = [&](const segmentation::SegmentationResult& found) -> Status {
-  for (size_t k = 0; k < found.regions.size(); ++k) {
-    DELTAVOL_RETURN_IF_ERROR(check());
-    report("offset", 0.5 + 0.45 * static_cast<double>(k) / found.regions.size());
+  // One segmentation region's offset candidates: its fit, refined where its CAD triangles are
+  // long (each refined region a candidate), or its place among the ignored ones.
+  auto fit_region = [&](const segmentation::SegmentationResult& found, size_t k) -> Status {
     const segmentation::Region& reg = found.regions[k];
     const mesh::Submesh sub = mesh::ExtractSubmesh(mesh, reg.faces);
     std::vector<Vec3> pts(reg.points.size());
@@ -827,7 +875,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
                         mesh::MaxEdgeLength(sub.mesh) > 2 * h;
     if (!refine) {
       DELTAVOL_RETURN_IF_ERROR(emit(sub, sub_normals, pts, reg.damaged_points));
-      continue;
+      return OkStatus();
     }
     // The unrefined fit confirms the damage before the refinement (issue 19: on at most
     // kConfirmPoints of the segment's points, strided: a long CAD strip holds a million, and the
@@ -842,7 +890,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
       DELTAVOL_ASSIGN_OR_RETURN(Fitted f, fit(sub, sub_normals, confirmed_on_all ? pts : few));
       if (f.dv.max_depth_mm < seg.high_threshold_mm) {  // noise at this level: stays ignored
         DELTAVOL_RETURN_IF_ERROR(record(std::move(f), reg.damaged_points, pts));
-        continue;
+        return OkStatus();
       }
       unrefined = std::move(f);
     }
@@ -926,7 +974,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
         DELTAVOL_ASSIGN_OR_RETURN(unrefined, fit(sub, sub_normals, pts));
       }
       DELTAVOL_RETURN_IF_ERROR(record(std::move(*unrefined), reg.damaged_points, pts));
-      continue;
+      return OkStatus();
     }
     ++r.refined_regions;
     for (const auto& ig : fine_seg.ignored) {
@@ -935,8 +983,88 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     for (FineRegion& fr : fits) {
       DELTAVOL_RETURN_IF_ERROR(record(std::move(fr.fitted), fr.damaged, fr.points));
     }
-  }
-  return OkStatus();
+    return OkStatus();
+  };
+  // Auto (and scan) mode: a region whose scan shows steep walls (segmentation/wall_share.h) goes
+  // to the scan construction without an offset fit; it is fitted only if that fails
+  // (FinishRegions' late fit).
+  auto scan_first = [&](const segmentation::SegmentationResult& found, size_t k) -> Status {
+    const segmentation::Region& reg = found.regions[k];
+    std::vector<Vec3> projections, low;
+    std::vector<double> depths, signed_depth;
+    Candidate c;
+    c.region = k;
+    c.has_fit = false;
+    c.damaged = reg.damaged_points;
+    c.points = reg.points.size();
+    for (const uint32_t i : reg.points) {
+      const spatial::ClosestPoint& h = found.hits[i];
+      if (!(h.signed_distance < -found.low_threshold_mm)) continue;
+      projections.push_back(h.point);
+      depths.push_back(-h.signed_distance);
+      low.push_back(registered[i]);
+      signed_depth.push_back(h.signed_distance);
+      if (h.signed_distance < -found.high_threshold_mm) c.deep.push_back(registered[i]);
+    }
+    if (spacing <= 0) spacing = preprocess::MedianSpacing(registered);
+    c.steep_points = segmentation::SteepPointShare(projections, depths, kWallCells * spacing,
+                                                   s.construction.wall_deg, found.noise_sigma_mm);
+    steep_points = c.steep_points;
+    if (s.construction.mode == PipelineSettings::Construction::Mode::kScan) {
+      c.reason = "setting";
+    } else if (c.steep_points > s.construction.max_steep_point_share) {
+      char why[128];
+      std::snprintf(why, sizeof why,
+                    "scan walls steeper than %g degrees (%.0f %% of its damaged points)",
+                    s.construction.wall_deg, 100 * c.steep_points);
+      c.reason = why;
+    } else {
+      return fit_region(found, k);
+    }
+    // One candidate per damage cluster (DamageBox's), as the refined regions of a fit would be:
+    // two pockets on one long CAD face get a grid each.
+    DELTAVOL_ASSIGN_OR_RETURN(
+        const std::vector<DamageCluster> clusters,
+        DamageClusters(low, signed_depth, found.high_threshold_mm,
+                       s.damage.cluster_spacings * spacing,
+                       std::max<uint64_t>(1, s.damage.min_region_points), false));
+    if (clusters.empty()) return fit_region(found, k);  // no damage for the scan to seed from
+    for (const DamageCluster& cl : clusters) {
+      Candidate one = c;
+      one.box = cl.box;
+      one.deep.clear();
+      for (const Vec3& p : c.deep) {
+        if ((p.array() >= cl.box.min.array()).all() && (p.array() <= cl.box.max.array()).all()) {
+          one.deep.push_back(p);
+        }
+      }
+      candidates.push_back(std::move(one));
+    }
+    return OkStatus();
+  };
+  auto process = [&](const segmentation::SegmentationResult& found) -> Status {
+    for (size_t k = 0; k < found.regions.size(); ++k) {
+      DELTAVOL_RETURN_IF_ERROR(check());
+      report("offset", 0.5 + 0.45 * static_cast<double>(k) / found.regions.size());
+      steep_points = 0;
+      const bool offset_only =
+          excess || s.construction.mode == PipelineSettings::Construction::Mode::kOffset;
+      DELTAVOL_RETURN_IF_ERROR(offset_only ? fit_region(found, k) : scan_first(found, k));
+    }
+    return OkStatus();
+  };
+  // The late fit of a region sent to the scan construction first (for FinishRegions).
+  auto late_fit = [&](const Candidate& c) -> StatusOr<std::vector<Candidate>> {
+    std::vector<Candidate> fitted;
+    std::swap(fitted, candidates);
+    const bool was_excess = excess;
+    excess = false;
+    const Status st = fit_region(seg, c.region);
+    excess = was_excess;
+    std::swap(fitted, candidates);
+    DELTAVOL_RETURN_IF_ERROR(st);
+    for (Candidate& f : fitted) f.steep_points = c.steep_points;
+    return fitted;
   };
   DELTAVOL_RETURN_IF_ERROR(process(seg));
   if (s.excess.enabled) {
@@ -956,9 +1084,9 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
   report("construction", 0.9);
   if (spacing <= 0) spacing = preprocess::MedianSpacing(registered);
   DELTAVOL_RETURN_IF_ERROR(FinishRegions(*index, registered, seg, spacing, s, std::move(candidates),
-                                         false, cancel, &r));
+                                         false, late_fit, cancel, &r));
   DELTAVOL_RETURN_IF_ERROR(FinishRegions(*index, registered, seg, spacing, s,
-                                         std::move(excess_candidates), true, cancel, &r));
+                                         std::move(excess_candidates), true, late_fit, cancel, &r));
   if (s.output_frame == PipelineSettings::OutputFrame::kScan) {
     // Shells, centroids and boxes into the scan frame: p_scan = T_mesh_scan^-1 p_mesh.
     const registration::Transform T = r.registration.T_mesh_scan.inverse();

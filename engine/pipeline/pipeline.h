@@ -100,12 +100,13 @@ struct PipelineSettings {
   //           fit), a height field over the segment: excellent for wear and dents;
   //  kScan:   the damaged surface reconstructed from the region's own scan points
   //           (volume/scan_shell.h): walls, notches, chips around edges;
-  //  kAuto:   the offset fit first; the scan construction when the offset cannot represent the
-  //           region: more than max_misfit_fraction of its damaged points (deeper than the high
-  //           threshold) lie farther than misfit_sigmas x the noise from the fitted shell, or the
-  //           fitted shell fails the output check, or its walls are steep (below). Regions
-  //           whose grids would overlap a region built from the scan are built from the scan
-  //           with it (one grid, no double count).
+  //  kAuto:   the scan construction at once when the region's scan shows steep walls
+  //           (max_steep_point_share); else the offset fit first, and the scan construction
+  //           when the offset cannot represent the region: more than max_misfit_fraction of its
+  //           damaged points (deeper than the high threshold) lie farther than misfit_sigmas x
+  //           the noise from the fitted shell, or the fitted shell fails the output check, or
+  //           its walls are steep (below). Regions whose grids would overlap a region built
+  //           from the scan are built from the scan with it (one grid, no double count).
   // Excess regions (bumps) always use the offset construction.
   struct Construction {
     enum class Mode { kAuto, kOffset, kScan };
@@ -124,6 +125,12 @@ struct PipelineSettings {
     // the offset follows it: -0.06 to +0.05 %, from the scan -0.10 to -0.15 %); dents 0.
     double wall_deg = 75;
     double max_wall_share = 0.4;
+    // Before any fit: more than this share of the region's damaged scan points on walls steeper
+    // than wall_deg (segmentation/wall_share.h: their depths span more over a cell of 2 point
+    // spacings than such a slope can) sends it to the scan construction without an offset fit
+    // (fitted later only if the scan construction fails). 1 = off. Measured on the 145 cases of
+    // docs/accuracy.md: regions the offset represents 0-0.17, machined pockets 0.2-0.68.
+    double max_steep_point_share = 0.25;
   } construction;
   volume::ScanShellSettings scan;
   // Frame of the output shells, centroids and boxes: the mesh (CAD) frame, or the scan's frame
@@ -147,8 +154,12 @@ struct RegionResult {
   // region", or the reason the scan construction was not used.
   std::string construction = "offset";
   std::string construction_reason;
+  // The offset fit's misfit and wall share (Construction), when it was fitted: a region sent to
+  // the scan construction first (steep walls in its scan, or mode scan) is not.
+  bool offset_fitted = true;
   double misfit_fraction = 0;    // of the offset fit (share of deep points beyond misfit_sigmas)
   double wall_share = 0;  // of the offset fit: share of its damaged area steeper than wall_deg
+  double steep_point_share = 0;  // of its damaged scan points on walls (max_steep_point_share)
   double scan_area_mm2 = 0;      // scan construction: the shell's faces on the scanned surface
   double unseen_area_mm2 = 0;    // of which no scan point lies near (occlusion): warned
   double voxel_mm = 0;           // scan construction: the grid step

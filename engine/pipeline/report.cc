@@ -50,8 +50,11 @@ void WriteRegions(JsonWriter& w, const char* key, const std::vector<RegionResult
     w.Field("flattened_boundary_nodes", v.flattened_nodes);
     w.Field("construction", reg.construction);
     w.Field("construction_reason", reg.construction_reason);
-    w.Field("offset_misfit_fraction", reg.misfit_fraction);
-    w.Field("offset_wall_share", reg.wall_share);
+    if (reg.offset_fitted) {
+      w.Field("offset_misfit_fraction", reg.misfit_fraction);
+      w.Field("offset_wall_share", reg.wall_share);
+    }
+    w.Field("steep_point_share", reg.steep_point_share);
     if (reg.construction == "scan") {
       w.Key("scan");
       w.BeginObject();

@@ -98,6 +98,7 @@ void Visit(PipelineSettings& s, V& v) {
     v.Field("max_misfit_fraction", s.construction.max_misfit_fraction);
     v.Field("wall_deg", s.construction.wall_deg);
     v.Field("max_wall_share", s.construction.max_wall_share);
+    v.Field("max_steep_point_share", s.construction.max_steep_point_share);
   });
   v.Section("scan", [&] {
     v.Field("voxel_factor", s.scan.voxel_factor);

@@ -99,6 +99,8 @@ Status ValidateSettings(const PipelineSettings& s) {
   c.Between(s.construction.wall_deg, 10, 89, "construction.wall_deg", "must be in [10, 89]");
   c.Between(s.construction.max_wall_share, 0, 1, "construction.max_wall_share",
             "must be in [0, 1]");
+  c.Between(s.construction.max_steep_point_share, 0, 1, "construction.max_steep_point_share",
+            "must be in [0, 1]");
   const auto& sc = s.scan;
   c.Between(sc.voxel_factor, 0.1, 10, "scan.voxel_factor", "must be in [0.1, 10]");
   c.Between(sc.min_voxel_mm, 1e-4, 10, "scan.min_voxel_mm", "must be in [0.0001, 10]");

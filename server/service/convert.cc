@@ -133,6 +133,8 @@ StatusOr<pipeline::PipelineSettings> SettingsFromProto(const v1::PipelineSetting
      &s.construction.max_misfit_fraction);
   In(con.has_wall_deg(), con.wall_deg(), &s.construction.wall_deg);
   In(con.has_max_wall_share(), con.max_wall_share(), &s.construction.max_wall_share);
+  In(con.has_max_steep_point_share(), con.max_steep_point_share(),
+     &s.construction.max_steep_point_share);
   const auto& sc = p.scan();
   In(sc.has_voxel_factor(), sc.voxel_factor(), &s.scan.voxel_factor);
   In(sc.has_min_voxel_mm(), sc.min_voxel_mm(), &s.scan.min_voxel_mm);
@@ -242,6 +244,7 @@ v1::PipelineSettings SettingsToProto(const pipeline::PipelineSettings& s) {
   con->set_max_misfit_fraction(s.construction.max_misfit_fraction);
   con->set_wall_deg(s.construction.wall_deg);
   con->set_max_wall_share(s.construction.max_wall_share);
+  con->set_max_steep_point_share(s.construction.max_steep_point_share);
   auto* sc = p.mutable_scan();
   sc->set_voxel_factor(s.scan.voxel_factor);
   sc->set_min_voxel_mm(s.scan.min_voxel_mm);

@@ -302,7 +302,11 @@ TEST(Pipeline, APocketIsBuiltFromTheScan) {
   ASSERT_TRUE(r.ok() && n.ok()) << r.status().ToString();
   ASSERT_EQ(r->regions.size(), 1u);
   EXPECT_EQ(r->regions[0].construction, "scan");
-  EXPECT_EQ(r->regions[0].construction_reason, "offset misfit");
+  // Its vertical walls hold about 30 % of its damaged points: to the scan without an offset fit.
+  EXPECT_EQ(r->regions[0].construction_reason.rfind("scan walls steeper than 75 degrees", 0), 0u)
+      << r->regions[0].construction_reason;
+  EXPECT_FALSE(r->regions[0].offset_fitted);
+  EXPECT_GT(r->regions[0].steep_point_share, 0.25);
   EXPECT_TRUE(r->regions[0].volume.valid());
   EXPECT_NEAR(r->total_volume_mm3, truth, 0.005 * truth) << "scan construction";
   bool warned = false;
@@ -314,6 +318,74 @@ TEST(Pipeline, APocketIsBuiltFromTheScan) {
   auto o = pipeline::Run(c.welded, c.data.scan, offset_only);
   ASSERT_TRUE(o.ok());
   EXPECT_GT(std::abs(o->total_volume_mm3 - truth), std::abs(r->total_volume_mm3 - truth));
+  // Without the rule the offset fit runs first, misfits, and the scan builds the same shell.
+  pipeline::PipelineSettings fit_first;
+  fit_first.construction.max_steep_point_share = 1;
+  auto f = pipeline::Run(c.welded, c.data.scan, fit_first);
+  ASSERT_TRUE(f.ok()) << f.status().ToString();
+  ASSERT_EQ(f->regions.size(), 1u);
+  EXPECT_EQ(f->regions[0].construction_reason, "offset misfit");
+  EXPECT_TRUE(f->regions[0].offset_fitted);
+  EXPECT_GT(f->regions[0].misfit_fraction, 0.01);
+  EXPECT_NEAR(f->total_volume_mm3, r->total_volume_mm3, 0.002 * truth);
+}
+
+// Two pockets on one 12-triangle plate face: one segmentation region, sent to the scan
+// construction without a fit; each pocket gets its own candidate and grid (as the refined regions
+// of a fit would), so there are two regions, both at the truth.
+TEST(Pipeline, TwoPocketsOnOneCoarseFaceAreTwoScanRegions) {
+  synth::SynthSettings p;
+  p.part = synth::Part::kPlate;
+  p.size_mm = 60;
+  p.thickness_mm = 8;
+  p.damage = synth::Damage::kPocket;
+  p.dents = 2;
+  p.pocket_length_mm = 10, p.pocket_width_mm = 8, p.corner_radius_mm = 2;
+  p.dent_depth_mm = 3;
+  p.spacing_mm = 0.25;
+  p.stations = 10;
+  p.seed = 3;
+  const Case c = Generated(p);
+  ASSERT_EQ(c.data.pockets.size(), 2u);
+  ASSERT_LE(c.welded.faces.size(), 12u);
+  auto r = pipeline::Run(c.welded, c.data.scan, {});
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  ASSERT_EQ(r->regions.size(), 2u);
+  for (const auto& reg : r->regions) {
+    EXPECT_EQ(reg.construction, "scan");
+    EXPECT_EQ(reg.construction_reason.rfind("scan walls steeper than 75 degrees", 0), 0u)
+        << reg.construction_reason;
+    EXPECT_NEAR(reg.volume.volume_mm3, c.data.pockets[0].volume_vs_ref_mm3,
+                0.01 * c.data.pockets[0].volume_vs_ref_mm3);
+  }
+  EXPECT_NEAR(r->total_volume_mm3, TrueVolume(c), 0.005 * TrueVolume(c));
+}
+
+// A region sent to the scan construction without a fit, whose scan construction then fails
+// (here: more oriented points needed than the scan has): it is fitted late and reported from its
+// offset fit, with the reason and a warning; never lost, never a silent success.
+TEST(Pipeline, ARegionSentToTheScanFirstIsFittedWhenTheScanConstructionFails) {
+  const Case c = Generated(BoxPocket(3, 0));
+  pipeline::PipelineSettings s;
+  s.scan.min_points = 100'000'000;
+  auto r = pipeline::Run(c.welded, c.data.scan, s);
+  ASSERT_TRUE(r.ok()) << r.status().ToString();
+  ASSERT_EQ(r->regions.size(), 1u);
+  const auto& reg = r->regions[0];
+  EXPECT_EQ(reg.construction, "offset");
+  EXPECT_EQ(reg.construction_reason.rfind("scan walls steeper than 75 degrees", 0), 0u)
+      << reg.construction_reason;
+  EXPECT_NE(reg.construction_reason.find("scan construction failed"), std::string::npos);
+  EXPECT_TRUE(reg.offset_fitted);
+  EXPECT_GT(reg.misfit_fraction, 0.01);
+  EXPECT_GT(reg.volume.volume_mm3, 0.5 * TrueVolume(c));
+  bool warned = false;
+  for (const auto& w : r->warnings) warned |= w.find("is reported from its offset fit") != std::string::npos;
+  EXPECT_TRUE(warned);
+  // Asked for explicitly, the scan construction's failure is the job's.
+  s.construction.mode = pipeline::PipelineSettings::Construction::Mode::kScan;
+  EXPECT_EQ(pipeline::Run(c.welded, c.data.scan, s).status().code(),
+            StatusCode::kFailedPrecondition);
 }
 
 // Noise dips below the thresholds, one point at a time, far from the damage on the same long CAD
