@@ -52,7 +52,10 @@ namespace deltavol::pipeline {
 // 0.9.1: a point seeds its normal's orientation only when its own normal (not only its guide)
 // is parallel to its CAD face; a last vote turns patches of non-seeds that face against their
 // sheet (knife edges).
-inline constexpr const char* kPipelineVersion = "0.9.1";
+// 0.9.2: the pose hypotheses' first iterations on an eighth of their points; a region whose scan
+// shows steep walls goes to the scan construction without an offset fit (max_steep_point_share),
+// one candidate per damage cluster.
+inline constexpr const char* kPipelineVersion = "0.9.2";
 
 // Every stage's settings; maps 1:1 to the settings JSON (settings_json.h) and to the proto.
 struct PipelineSettings {
@@ -129,7 +132,7 @@ struct PipelineSettings {
     // than wall_deg (segmentation/wall_share.h: their depths span more over a cell of 2 point
     // spacings than such a slope can) sends it to the scan construction without an offset fit
     // (fitted later only if the scan construction fails). 1 = off. Measured on the 145 cases of
-    // docs/accuracy.md: regions the offset represents 0-0.17, machined pockets 0.2-0.68.
+    // docs/accuracy.md: regions the offset represents 0-0.17, most machined pockets 0.25-0.68.
     double max_steep_point_share = 0.25;
   } construction;
   volume::ScanShellSettings scan;
