@@ -9,6 +9,20 @@ endif()
 option(DELTAVOL_BUILD_TESTS "Build the GoogleTest suite" ON)
 option(DELTAVOL_BUILD_BENCH "Build the benchmarks in bench/" ON)
 option(DELTAVOL_FUZZ "Build the libFuzzer targets in tests/fuzz (clang; scripts/fuzz.sh)" OFF)
+option(DELTAVOL_WERROR "Treat compiler warnings as errors (CI builds: scripts/build.sh)" OFF)
+
+# The project's own targets' warnings, in one place: -Wall -Wextra, and -Werror with
+# DELTAVOL_WERROR (not for generated protobuf code or third-party headers).
+function(deltavol_warnings target)
+  target_compile_options(${target} PRIVATE -Wall -Wextra)
+  if(CMAKE_CXX_COMPILER_ID STREQUAL "GNU" AND CMAKE_CXX_COMPILER_VERSION VERSION_LESS 13)
+    # GCC 12 warns falsely about "literal" + std::string&& at -O2 (GCC bug 105329).
+    target_compile_options(${target} PRIVATE -Wno-restrict)
+  endif()
+  if(DELTAVOL_WERROR)
+    target_compile_options(${target} PRIVATE -Werror)
+  endif()
+endfunction()
 
 find_package(embree 3 REQUIRED)
 find_package(TBB REQUIRED)

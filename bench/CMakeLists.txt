@@ -36,3 +36,7 @@ target_link_libraries(job_bench PRIVATE deltavol_bench_support deltavol::common 
 target_compile_definitions(job_bench PRIVATE DELTAVOL_BIN="$<TARGET_FILE:deltavol>"
   DELTAVOL_OPEN3D_JOB_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/open3d_job.py")
 add_dependencies(job_bench deltavol)
+
+foreach(target deltavol_bench_support io_bench closest_point_bench pipeline_bench registration_bench daemon_bench scan_bench job_bench)
+  deltavol_warnings(${target})
+endforeach()

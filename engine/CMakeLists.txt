@@ -7,7 +7,7 @@ function(deltavol_engine_library name)
   add_library(deltavol::${name} ALIAS deltavol_${name})
   target_compile_features(deltavol_${name} PUBLIC cxx_std_20)
   target_include_directories(deltavol_${name} PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-  target_compile_options(deltavol_${name} PRIVATE -Wall -Wextra)
+  deltavol_warnings(deltavol_${name})
   target_link_libraries(deltavol_${name} PUBLIC ${ARG_PUBLIC} PRIVATE ${ARG_PRIVATE})
 endfunction()
 

@@ -28,6 +28,7 @@ protobuf_generate(TARGET deltavol_proto LANGUAGE grpc
 # Digest helpers (SHA-256 via OpenSSL libcrypto), used by the daemon and the client.
 add_library(deltavol_digest STATIC digest/digest.cc)
 add_library(deltavol::digest ALIAS deltavol_digest)
+deltavol_warnings(deltavol_digest)
 target_include_directories(deltavol_digest PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(deltavol_digest PUBLIC deltavol::proto deltavol::common
                       PRIVATE OpenSSL::Crypto)

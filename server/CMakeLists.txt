@@ -14,6 +14,7 @@ add_library(deltavol_server STATIC
   service/jobs_service.cc
   daemon.cc)
 add_library(deltavol::server ALIAS deltavol_server)
+deltavol_warnings(deltavol_server)
 target_compile_features(deltavol_server PUBLIC cxx_std_20)
 target_include_directories(deltavol_server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_definitions(deltavol_server PUBLIC DELTAVOL_VERSION="${PROJECT_VERSION}")
@@ -23,6 +24,7 @@ target_link_libraries(deltavol_server
   PRIVATE gRPC::grpc++_reflection TBB::tbb)
 
 add_executable(deltavold main.cc)
+deltavol_warnings(deltavold)
 target_link_libraries(deltavold PRIVATE deltavol::server)
 
 install(TARGETS deltavold RUNTIME DESTINATION bin)

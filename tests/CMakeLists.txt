@@ -6,7 +6,7 @@ target_link_libraries(deltavol_test_support PUBLIC deltavol::common TBB::tbb)
 
 function(deltavol_test name)
   add_executable(${name} ${ARGN})
-  target_compile_options(${name} PRIVATE -Wall -Wextra)
+  deltavol_warnings(${name})
   target_link_libraries(${name} PRIVATE deltavol_test_support deltavol::io deltavol::mesh
                                         deltavol::spatial deltavol::pipeline deltavol::synth
                                         GTest::gmock GTest::gtest GTest::gtest_main)
@@ -45,7 +45,7 @@ add_executable(server_test server/server_support.cc server/cas_rpc_test.cc
                            server/jobs_rpc_test.cc server/convert_test.cc
                            server/mesh_cache_test.cc)
 target_include_directories(server_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-target_compile_options(server_test PRIVATE -Wall -Wextra)
+deltavol_warnings(server_test)
 target_link_libraries(server_test PRIVATE deltavol_test_support deltavol::server
                                           deltavol::client_rpc deltavol::synth deltavol::io
                                           GTest::gmock GTest::gtest GTest::gtest_main)
@@ -54,7 +54,7 @@ gtest_discover_tests(server_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 # The deltavold binary as a process: SIGKILL and restart, SIGTERM, the systemd unit's ExecStart.
 add_executable(daemon_process_test server/server_support.cc server/daemon_process_test.cc)
 target_include_directories(daemon_process_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-target_compile_options(daemon_process_test PRIVATE -Wall -Wextra)
+deltavol_warnings(daemon_process_test)
 target_link_libraries(daemon_process_test PRIVATE deltavol_test_support deltavol::server
                                                   deltavol::client_rpc deltavol::synth deltavol::io
                                                   GTest::gtest GTest::gtest_main)
@@ -75,5 +75,5 @@ set_tests_properties(python_client_test PROPERTIES TIMEOUT 300)
 
 # Ground truth of a generated case at the pose the pipeline found (scripts/accuracy.sh).
 add_executable(truth_at_pose tools/truth_at_pose.cc)
-target_compile_options(truth_at_pose PRIVATE -Wall -Wextra)
+deltavol_warnings(truth_at_pose)
 target_link_libraries(truth_at_pose PRIVATE deltavol::io deltavol::mesh deltavol::synth)

@@ -1,7 +1,7 @@
 add_executable(deltavol main.cc args.cc inputs.cc inspect.cc run.cc synth_cmd.cc remote.cc
                         remote_common.cc batch.cc)
 target_include_directories(deltavol PRIVATE ${CMAKE_CURRENT_SOURCE_DIR}/..)
-target_compile_options(deltavol PRIVATE -Wall -Wextra)
+deltavol_warnings(deltavol)
 target_link_libraries(deltavol PRIVATE deltavol::io deltavol::mesh deltavol::spatial deltavol::pipeline
                                        deltavol::synth deltavol::client_rpc spdlog::spdlog)
 target_compile_definitions(deltavol PRIVATE DELTAVOL_VERSION="${PROJECT_VERSION}")

@@ -818,7 +818,7 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
                             e2 * (-reach + (j + 0.5) * s.spacing_mm);
         const Vec3 d = (target - eye).normalized();
         Vec3 p, n;
-        int surface;
+        int surface = -1;
         if (!FirstHit(*caster, scan_tools, first_added, eye, d, &p, &n, &surface)) continue;
         if (std::abs(n.dot(d)) < max_cos) continue;  // grazing: lost
         bool hidden = false;

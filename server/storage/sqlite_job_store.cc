@@ -275,7 +275,10 @@ StatusOr<ListPage> SqliteJobStore::List(const ListQuery& query) {
   int i = 1;
   q.Bind(i++, query.before_seq > 0 ? query.before_seq : INT64_MAX);
   for (v1::JobState s : query.states) q.Bind(i++, static_cast<int64_t>(s));
-  for (const auto& [k, v] : query.labels) q.Bind(i++, k).Bind(i++, v);
+  for (const auto& [k, v] : query.labels) {
+    q.Bind(i++, k);
+    q.Bind(i++, v);
+  }
   q.Bind(i, static_cast<int64_t>(query.limit) + 1);
   std::vector<int64_t> seqs;
   DELTAVOL_ASSIGN_OR_RETURN(std::vector<v1::Job> jobs, Collect(q, 1, &seqs));

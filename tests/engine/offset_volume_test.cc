@@ -244,7 +244,7 @@ TEST(LeastSquaresOffset, ConicalDentsMatchTheirClosedForm) {
   // elements, noise-free points on a 0.1 mm grid: volume pi r0^2 H / 3. A wide one (r0 3 mm,
   // slope 0.5) and a narrow pit (r0 1 mm, slope 1.5) that spans two elements: a membrane that
   // let the nodes outside the rim float (acting only below the surface) lost 1.2 % of it.
-  for (const auto [r0, tolerance] : {std::pair{3.0, 5e-4}, std::pair{1.0, 3e-3}}) {
+  for (const auto& [r0, tolerance] : {std::pair{3.0, 5e-4}, std::pair{1.0, 3e-3}}) {
     const double H = 1.5, side = 12;
     const Vec3 apex(6.03, 5.98, -H);
     const mesh::Submesh patch = FlatPatch(24, 0.5);
@@ -345,7 +345,9 @@ TEST(DeltaVolume, FlatteningMovesBoundaryNodesWithinTheCadPlane) {
   EXPECT_TRUE(dv.closed);
   for (const Vec3& v : dv.shell.vertices) EXPECT_LE(v.z(), 0.01);  // fitted within noise
   for (size_t v = 0; v < patch.mesh.vertices.size(); ++v) {
-    if (off->boundary[v]) EXPECT_NEAR(dv.shell.vertices[v].z(), 0, 1e-9);  // stays on z = 0
+    if (off->boundary[v]) {
+      EXPECT_NEAR(dv.shell.vertices[v].z(), 0, 1e-9);  // stays on z = 0
+    }
   }
 }
 
@@ -564,7 +566,9 @@ TEST(LeastSquaresOffset, FitsABumpFillsNodesWithoutPointsAndIsDeterministic) {
   testing::WithThreads(4, [&] { b = *offset::LeastSquaresOffset(patch, normals, pts, {}); });
   EXPECT_EQ(a.positions, b.positions);
   for (size_t v = 0; v < patch.mesh.vertices.size(); ++v) {
-    if (a.boundary[v]) EXPECT_EQ(a.offsets[v], 0.0);
+    if (a.boundary[v]) {
+      EXPECT_EQ(a.offsets[v], 0.0);
+    }
   }
   // The centre node got no point; the membrane carries it near the true -0.3.
   const size_t centre = 10 * 21 + 10;

@@ -56,7 +56,9 @@ TEST(ConvertTest, ProtoLeavesAreExactlyTheSettingsJsonLeaves) {
   ForEachLeaf(&p, "", [&](Message* m, const FieldDescriptor* f, const std::string& path) {
     proto_leaves.insert(path);
     // Every field is filled from the engine (optional fields present, enums specified).
-    if (f->has_presence()) EXPECT_TRUE(m->GetReflection()->HasField(*m, f)) << path;
+    if (f->has_presence()) {
+      EXPECT_TRUE(m->GetReflection()->HasField(*m, f)) << path;
+    }
     if (f->type() == FieldDescriptor::TYPE_ENUM) {
       EXPECT_NE(m->GetReflection()->GetEnumValue(*m, f), 0) << path;
     }

@@ -458,7 +458,7 @@ TEST_F(JobsRpcTest, GetListWatchAndCapabilities) {
   EXPECT_EQ(client_->Watch("j-nope", nullptr).status().code(), StatusCode::kNotFound);
   // A finished job's watch is one message.
   int messages = 0;
-  client_->Watch(ids[0], [&](const v1::Job&) { ++messages; });
+  ASSERT_TRUE(client_->Watch(ids[0], [&](const v1::Job&) { ++messages; }).ok());
   EXPECT_EQ(messages, 1);
 }
 
