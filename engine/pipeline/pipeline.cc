@@ -148,6 +148,7 @@ struct Candidate {
   size_t region = 0;    // its segmentation region (for the late fit when has_fit is false)
   std::string reason;
   double steep_points = 0;  // the region's share of damaged points on steep walls
+  bool reported = false;    // a late-fitted candidate, reported already (FinishRegions)
   uint64_t damaged = 0;
   size_t points = 0;
   Aabb box;                // its points below the low threshold (mesh frame)
@@ -436,10 +437,8 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
   std::vector<uint8_t> offset_failed(n, 0);  // auto chose the scan: the offset fit misfits or fails
   std::vector<std::string> reason(n);
   std::vector<double> misfit(n, 0), steep(n, 0);
-  // Late fits of regions sent to the scan first, by segmentation region; a fitted candidate
-  // reported already is marked kTaken.
+  // Late fits of regions sent to the scan first, by segmentation region.
   std::map<size_t, std::vector<Candidate>> late;
-  static const std::string kTaken = "(reported)";
   for (size_t i = 0; i < n; ++i) {
     Candidate& c = cands[i];
     if (excess || s.construction.mode == Mode::kOffset) {
@@ -587,8 +586,8 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
           cached = late.emplace(cands[j].region, std::move(fitted)).first;
         }
         for (Candidate& f : cached->second) {
-          if (f.reason == kTaken || !Overlap(f.box, cands[j].box, 0)) continue;
-          f.reason = kTaken;
+          if (f.reported || !Overlap(f.box, cands[j].box, 0)) continue;
+          f.reported = true;
           CheckShell(s, &f.fitted, r);
           const double m = Misfit(f.fitted.dv.shell, f.deep,
                                   s.construction.misfit_sigmas * seg.noise_sigma_mm);
