@@ -11,6 +11,7 @@
 #include "cli/args.h"
 #include "cli/commands.h"
 #include "cli/inputs.h"
+#include "common/json_writer.h"
 #include "io/file_buffer.h"
 #include "io/read_settings.h"
 #include "cli/remote_common.h"
@@ -230,9 +231,15 @@ int RunFetch(const std::vector<std::string>& argv) {
   auto files = (*c)->FetchOutputs(*job, *out);
   if (!files.ok()) return FailRemote("fetch", files.status());
   if (args->Has("json")) {
-    std::string doc = "{\"job\": \"" + job->id() + "\", \"files\": [";
-    for (size_t i = 0; i < files->size(); ++i) doc += (i ? ", \"" : "\"") + (*files)[i] + "\"";
-    std::printf("%s]}\n", doc.c_str());
+    JsonWriter w(0);
+    w.BeginObject();
+    w.Field("job", job->id());
+    w.Key("files");
+    w.BeginArray();
+    for (const auto& f : *files) w.String(f);
+    w.EndArray();
+    w.EndObject();
+    std::printf("%s\n", w.str().c_str());
   } else {
     for (const auto& f : *files) std::printf("%s\n", f.c_str());
   }
@@ -317,7 +324,11 @@ int RunHealth(const std::vector<std::string>& argv) {
   auto status = (*c)->Health();
   if (!status.ok()) return FailRemote("health", status.status());
   if (args->Has("json")) {
-    std::printf("{\"status\": \"%s\"}\n", status->c_str());
+    JsonWriter w(0);
+    w.BeginObject();
+    w.Field("status", *status);
+    w.EndObject();
+    std::printf("%s\n", w.str().c_str());
   } else {
     std::printf("%s\n", status->c_str());
   }

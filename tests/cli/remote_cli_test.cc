@@ -86,6 +86,20 @@ TEST_F(RemoteCliTest, SubmitWaitMatchesTheLocalRunAndPrintsOneJsonDocument) {
   ASSERT_EQ(l.exit_code, 0);
   EXPECT_EQ(Json(l).Find("jobs")->items().size(), 1u);
   EXPECT_EQ(Deltavol("get j-0000000000000000" + *server_).exit_code, 2);
+
+  // fetch --json names the files it wrote in valid JSON, whatever the directory is called.
+  const std::string odd = c + "/fe\"tch\\ed";
+  const auto f = Deltavol("fetch " + id + *server_ + " --out '" + odd + "' --json");
+  ASSERT_EQ(f.exit_code, 0) << f.out;
+  const JsonValue fetched = Json(f);
+  ASSERT_NE(fetched.Find("job"), nullptr) << f.out;
+  ASSERT_NE(fetched.Find("files"), nullptr) << f.out;
+  EXPECT_EQ(fetched.Find("job")->as_string(), id);
+  ASSERT_FALSE(fetched.Find("files")->items().empty());
+  for (const auto& file : fetched.Find("files")->items()) {
+    EXPECT_EQ(file.as_string().rfind(odd, 0), 0u) << file.as_string();
+    EXPECT_TRUE(std::filesystem::exists(file.as_string())) << file.as_string();
+  }
 }
 
 TEST_F(RemoteCliTest, BatchUploadsASharedMeshOnceAndIsIdempotent) {
