@@ -18,7 +18,9 @@ double SteepPointShare(std::span<const Vec3> projections, std::span<const double
   for (size_t i = 0; i < n; ++i) {
     if (!projections[i].allFinite() || !std::isfinite(depths[i])) continue;
     std::array<int64_t, 3> c;
-    for (int a = 0; a < 3; ++a) c[a] = static_cast<int64_t>(std::floor(projections[i][a] / cell_mm));
+    for (int a = 0; a < 3; ++a) {
+      c[a] = static_cast<int64_t>(std::floor(projections[i][a] / cell_mm));
+    }
     keyed.emplace_back(c, static_cast<uint32_t>(i));
   }
   if (keyed.size() < 2) return 0;

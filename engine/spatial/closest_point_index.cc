@@ -129,7 +129,8 @@ struct ClosestPointIndex::Impl {
   };
   // Lists are built on demand, the second time a batch query needs one (HoodReady): 0 = never
   // asked for, 3 = asked for once, 1 = being built by some thread, 2 = ready (release/acquire on
-  // this flag publishes the list). Their storage is reserved whole but only touched where queries land.
+  // this flag publishes the list). Their storage is reserved whole but only touched where
+  // queries land.
   std::unique_ptr<std::atomic<uint8_t>[]> hood_state;
   std::unique_ptr<HoodFace[]> hood_faces;
   std::vector<double> rho;  // circumradius of each internal face (distance centroid-corner)

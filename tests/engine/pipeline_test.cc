@@ -380,7 +380,9 @@ TEST(Pipeline, ARegionSentToTheScanFirstIsFittedWhenTheScanConstructionFails) {
   EXPECT_GT(reg.misfit_fraction, 0.01);
   EXPECT_GT(reg.volume.volume_mm3, 0.5 * TrueVolume(c));
   bool warned = false;
-  for (const auto& w : r->warnings) warned |= w.find("is reported from its offset fit") != std::string::npos;
+  for (const auto& w : r->warnings) {
+    warned |= w.find("is reported from its offset fit") != std::string::npos;
+  }
   EXPECT_TRUE(warned);
   // Asked for explicitly, the scan construction's failure is the job's.
   s.construction.mode = pipeline::PipelineSettings::Construction::Mode::kScan;
