@@ -792,7 +792,6 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
   // (FinishRegions), so that regions built from the scan can share a grid.
   std::vector<Candidate> candidates, excess_candidates;
   double spacing = r.median_spacing_mm;  // (0 until needed when outlier removal gave none)
-  double steep_points = 0;  // the region's SteepPointShare (scan_first), for its candidates
   auto record = [&](Fitted fitted, uint64_t damaged, const std::vector<Vec3>& pts) -> Status {
     if (fitted.dv.max_depth_mm < seg.high_threshold_mm) {
       // The fitted damaged surface never gets below the high threshold: noise, not damage.
@@ -803,7 +802,6 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     Candidate c;
     c.damaged = damaged;
     c.points = pts.size();
-    c.steep_points = steep_points;
     if (!excess) {
       const std::vector<spatial::ClosestPoint> at = index->QueryBatch(pts);
       std::vector<Vec3> low;
@@ -1008,7 +1006,15 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     if (spacing <= 0) spacing = preprocess::MedianSpacing(registered);
     c.steep_points = segmentation::SteepPointShare(projections, depths, kWallCells * spacing,
                                                    s.construction.wall_deg, found.noise_sigma_mm);
-    steep_points = c.steep_points;
+    // Fitted after all: the region's candidates carry its share too.
+    auto fit_instead = [&]() -> Status {
+      const size_t before = candidates.size();
+      DELTAVOL_RETURN_IF_ERROR(fit_region(found, k));
+      for (size_t i = before; i < candidates.size(); ++i) {
+        candidates[i].steep_points = c.steep_points;
+      }
+      return OkStatus();
+    };
     if (s.construction.mode == PipelineSettings::Construction::Mode::kScan) {
       c.reason = "setting";
     } else if (c.steep_points > s.construction.max_steep_point_share) {
@@ -1018,7 +1024,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
                     s.construction.wall_deg, 100 * c.steep_points);
       c.reason = why;
     } else {
-      return fit_region(found, k);
+      return fit_instead();
     }
     // One candidate per damage cluster (DamageBox's), as the refined regions of a fit would be:
     // two pockets on one long CAD face get a grid each.
@@ -1027,7 +1033,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
         DamageClusters(low, signed_depth, found.high_threshold_mm,
                        s.damage.cluster_spacings * spacing,
                        std::max<uint64_t>(1, s.damage.min_region_points), false));
-    if (clusters.empty()) return fit_region(found, k);  // no damage for the scan to seed from
+    if (clusters.empty()) return fit_instead();  // no damage for the scan to seed from
     for (const DamageCluster& cl : clusters) {
       Candidate one = c;
       one.box = cl.box;
@@ -1045,7 +1051,6 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     for (size_t k = 0; k < found.regions.size(); ++k) {
       DELTAVOL_RETURN_IF_ERROR(check());
       report("offset", 0.5 + 0.45 * static_cast<double>(k) / found.regions.size());
-      steep_points = 0;
       const bool offset_only =
           excess || s.construction.mode == PipelineSettings::Construction::Mode::kOffset;
       DELTAVOL_RETURN_IF_ERROR(offset_only ? fit_region(found, k) : scan_first(found, k));
