@@ -32,6 +32,7 @@ find_package(nanoflann REQUIRED)
 find_package(Protobuf REQUIRED)
 find_package(gRPC CONFIG REQUIRED)
 find_package(SQLite3 REQUIRED)
+find_package(PostgreSQL REQUIRED)  # libpq (libpq-dev), the shared job store
 find_package(OpenSSL REQUIRED)
 
 add_subdirectory(engine)

@@ -11,6 +11,8 @@ PACKAGES=(
   libembree-dev libtbb-dev libeigen3-dev libspdlog-dev libnanoflann-dev
   # daemon and client: gRPC + Protobuf, SQLite job store, SHA-256 (OpenSSL libcrypto)
   libgrpc++-dev libprotobuf-dev protobuf-compiler protobuf-compiler-grpc libsqlite3-dev libssl-dev
+  # the shared job store: libpq, and a PostgreSQL server for its tests (scripts/pg-throwaway.sh)
+  libpq-dev postgresql
   # Python client example and its test (client/python)
   python3 python3-grpcio python3-protobuf
   # tests and benchmarks

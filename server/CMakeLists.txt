@@ -3,6 +3,9 @@
 add_library(deltavol_server STATIC
   common/log.cc
   storage/disk_blob_store.cc
+  storage/job_store.cc
+  storage/open_job_store.cc
+  storage/postgres_job_store.cc
   storage/sqlite_job_store.cc
   queue/job_events.cc
   queue/scheduler.cc
@@ -20,7 +23,7 @@ target_include_directories(deltavol_server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_definitions(deltavol_server PUBLIC DELTAVOL_VERSION="${PROJECT_VERSION}")
 target_link_libraries(deltavol_server
   PUBLIC deltavol::proto deltavol::digest deltavol::pipeline gRPC::grpc++ spdlog::spdlog
-         SQLite::SQLite3
+         SQLite::SQLite3 PostgreSQL::PostgreSQL
   PRIVATE gRPC::grpc++_reflection TBB::tbb)
 
 add_executable(deltavold main.cc)

@@ -23,14 +23,14 @@
 #include "service/jobs_service.h"
 #include "service/mesh_cache.h"
 #include "storage/disk_blob_store.h"
-#include "storage/sqlite_job_store.h"
+#include "storage/open_job_store.h"
 
 namespace deltavol::server {
 
 struct Daemon::Impl {
   DaemonOptions options;
   std::unique_ptr<DiskBlobStore> blobs;
-  std::unique_ptr<SqliteJobStore> jobs;
+  std::unique_ptr<JobStore> jobs;
   std::unique_ptr<MeshCache> meshes;
   std::unique_ptr<JobExecutor> executor;
   JobEvents events;
@@ -39,7 +39,9 @@ struct Daemon::Impl {
   std::unique_ptr<JobsService> jobs_service;
   std::unique_ptr<grpc::Server> server;
   int port = 0;
-  int lock_fd = -1;  // flock on <data-dir>/LOCK: one daemon per data dir
+  // flock on <data-dir>/LOCK: exclusive with the SQLite store (one daemon per data dir), shared
+  // with a shared store (replicas share the blobs; an SQLite daemon cannot join them).
+  int lock_fd = -1;
   std::once_flag shutdown_once;
   // Expires abandoned partial uploads (upload_expiry_s) until stopped.
   std::mutex sweep_mu;
@@ -70,6 +72,16 @@ void ExpireUploads(DiskBlobStore* blobs, int64_t expiry_s) {
   }
 }
 
+// This process in lease records: host, pid and start time (a restarted pid is another owner).
+std::string ProcessName() {
+  char host[256] = {};
+  ::gethostname(host, sizeof host - 1);
+  return std::string(host) + ":" + std::to_string(::getpid()) + ":" +
+         std::to_string(std::chrono::duration_cast<std::chrono::milliseconds>(
+                            std::chrono::system_clock::now().time_since_epoch())
+                            .count());
+}
+
 Status CheckOptions(const DaemonOptions& o) {
   if (o.workers < 1 || o.workers > 256) return InvalidArgumentError("--workers must be in [1, 256]");
   if (o.job_threads < 0 || o.job_threads > 1024) {
@@ -90,6 +102,7 @@ Status CheckOptions(const DaemonOptions& o) {
   if (o.job_timeout_s < 1) return InvalidArgumentError("--job-timeout must be >= 1 s");
   if (o.drain_timeout_s < 0) return InvalidArgumentError("--drain-timeout must be >= 0 s");
   if (o.data_dir.empty()) return InvalidArgumentError("--data-dir must not be empty");
+  if (o.lease_s < 2 || o.lease_s > 3600) return InvalidArgumentError("--lease must be in [2, 3600] s");
   return OkStatus();
 }
 
@@ -117,12 +130,18 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
   std::error_code ec;
   std::filesystem::create_directories(options.data_dir, ec);
   if (ec) return InvalidArgumentError(options.data_dir + ": cannot create --data-dir: " + ec.message());
+  // The store first: its errors (a wrong URL, PostgreSQL down, a newer schema) say more than a
+  // lock conflict would.
+  DELTAVOL_ASSIGN_OR_RETURN(impl->jobs, OpenJobStore(options.store, options.data_dir));
+  const bool shared = impl->jobs->shared();
   const std::string lock_path = options.data_dir + "/LOCK";
   impl->lock_fd = ::open(lock_path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
   if (impl->lock_fd < 0) return InvalidArgumentError(lock_path + ": cannot open");
-  if (::flock(impl->lock_fd, LOCK_EX | LOCK_NB) != 0) {
-    return FailedPreconditionError(options.data_dir +
-                                   " is in use by another deltavold (one daemon per --data-dir)");
+  if (::flock(impl->lock_fd, (shared ? LOCK_SH : LOCK_EX) | LOCK_NB) != 0) {
+    return FailedPreconditionError(
+        options.data_dir + (shared ? " is in use by a deltavold with its own SQLite store"
+                                   : " is in use by another deltavold (one daemon per --data-dir "
+                                     "with the SQLite store)"));
   }
   DELTAVOL_ASSIGN_OR_RETURN(impl->blobs, DiskBlobStore::Open(options.data_dir + "/cas"));
   if (options.upload_expiry_s > 0) {
@@ -139,7 +158,6 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
       }
     });
   }
-  DELTAVOL_ASSIGN_OR_RETURN(impl->jobs, SqliteJobStore::Open(options.data_dir + "/jobs.sqlite"));
   impl->meshes = std::make_unique<MeshCache>(options.mesh_cache_bytes);
   impl->executor = std::make_unique<JobExecutor>(
       impl->blobs.get(), impl->meshes.get(), ExecutorOptions{options.job_threads, options.read});
@@ -149,6 +167,10 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
   so.max_queued = options.max_queued;
   so.max_attempts = options.max_attempts;
   so.default_timeout_s = options.job_timeout_s;
+  so.lease = std::chrono::seconds(options.lease_s);
+  so.heartbeat = std::min<std::chrono::milliseconds>(std::chrono::milliseconds(500), so.lease / 4);
+  so.owner = ProcessName();
+  if (shared) so.poll = std::chrono::seconds(5);  // LISTEN/NOTIFY wakes the workers first
   JobExecutor* executor = impl->executor.get();
   auto hook = options.before_attempt;
   impl->scheduler = std::make_unique<Scheduler>(
@@ -194,8 +216,9 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
   DELTAVOL_RETURN_IF_ERROR(impl->scheduler->Start());
   auto* health = impl->server->GetHealthCheckService();
   health->SetServingStatus(true);
-  log->info("listening on {} (port {}), data dir {}, {} worker(s), {} thread(s) per job",
-            options.listen, impl->port, options.data_dir, options.workers,
+  log->info("listening on {} (port {}), data dir {}, store {}, {} worker(s), {} thread(s) per job",
+            options.listen, impl->port, options.data_dir,
+            DescribeStore(options.store, options.data_dir), options.workers,
             options.job_threads > 0 ? std::to_string(options.job_threads) : "all");
   return std::unique_ptr<Daemon>(new Daemon(std::move(impl)));
 }

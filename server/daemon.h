@@ -17,6 +17,10 @@ namespace deltavol::server {
 struct DaemonOptions {
   std::string listen = "127.0.0.1:50051";  // host:port; port 0 picks a free one
   std::string data_dir = "./deltavol-data";
+  // The job store (storage/open_job_store.h): "" = SQLite in data_dir (one daemon per data dir);
+  // postgres://... = shared by replicas, whose data_dir (the blobs) is then one shared directory.
+  std::string store;
+  int64_t lease_s = 30;                     // shared stores: a running job's lease
   int workers = 1;                          // jobs running at once
   int job_threads = 0;                      // TBB threads per job; 0 = all cores
   int64_t max_queued = 1000;

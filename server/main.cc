@@ -24,8 +24,8 @@ constexpr const char* kHelp = R"(Usage: deltavold [options]
 The deltavol daemon: scanning stations and MES systems upload reference meshes and scans
 (content-addressed, resumable), submit repair jobs, watch them and fetch the delta-volume STLs
 and reports over gRPC (proto/deltavol/v1). Jobs are stored durably under --data-dir (SQLite +
-on-disk blob store): a job accepted by Submit survives a crash or a kill and is completed after
-the restart.
+on-disk blob store), or in PostgreSQL for several replicas (--store): a job accepted by Submit
+survives a crash or a kill and is completed after the restart (or by another replica).
 
 Every option can also be set by an environment variable: DELTAVOL_ + the option's name in upper
 case with '-' as '_' (e.g. DELTAVOL_DATA_DIR). Flags override the environment.
@@ -33,7 +33,13 @@ case with '-' as '_' (e.g. DELTAVOL_DATA_DIR). Flags override the environment.
 Options:
   --listen HOST:PORT       address to serve on (default 127.0.0.1:50051; port 0 = any free)
   --data-dir DIR           jobs database and blob store (default ./deltavol-data); one daemon
-                           per directory, on a local disk
+                           per directory, on a local disk (with --store postgres://...: the
+                           blobs only, one directory that every replica mounts)
+  --store S                job store: sqlite (default, in --data-dir), sqlite:PATH, or
+                           postgres://user@host:port/db (libpq URI) shared by several
+                           daemons (docs/scale-out.md)
+  --lease S                with a shared store: seconds a running job stays claimed without a
+                           renewal (every 0.5 s) before another replica takes it (default 30)
   --workers N              jobs running at once (default 1)
   --job-threads N          threads per job (default 0 = all cores; each job runs in its own
                            TBB arena)
@@ -101,6 +107,8 @@ int main(int argc, char** argv) {
   const std::vector<Flag> flags = {
       {"listen", [&](const std::string& s) { o.listen = s; return !s.empty(); }},
       {"data-dir", [&](const std::string& s) { o.data_dir = s; return !s.empty(); }},
+      {"store", [&](const std::string& s) { o.store = s; return true; }},
+      {"lease", Int(&o.lease_s, 2, 3600)},
       {"workers", Int(&o.workers, 1, 256)},
       {"job-threads", Int(&o.job_threads, 0, 1024)},
       {"max-queued", Int(&o.max_queued, 1, 100'000'000)},

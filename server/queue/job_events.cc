@@ -29,17 +29,30 @@ void JobEvents::Notify(const std::string& job_id) {
   for (const Handle& h : live) (*h)();
 }
 
-void JobEvents::CloseAll() {
+void JobEvents::NotifyAll() {
   std::vector<Handle> live;
   {
     std::lock_guard<std::mutex> lock(mu_);
-    closed_ = true;
-    for (auto& [id, weak] : listeners_) {
-      if (auto h = weak.lock()) live.push_back(std::move(h));
+    for (auto it = listeners_.begin(); it != listeners_.end();) {
+      if (auto h = it->second.lock()) {
+        live.push_back(std::move(h));
+        ++it;
+      } else {
+        it = listeners_.erase(it);
+      }
     }
-    listeners_.clear();
   }
   for (const Handle& h : live) (*h)();
+}
+
+void JobEvents::CloseAll() {
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    closed_ = true;
+  }
+  NotifyAll();
+  std::lock_guard<std::mutex> lock(mu_);
+  listeners_.clear();
 }
 
 bool JobEvents::closed() const {

@@ -19,6 +19,9 @@ class JobEvents {
   using Handle = std::shared_ptr<std::function<void()>>;
   Handle Subscribe(const std::string& job_id, std::function<void()> on_change);
   void Notify(const std::string& job_id);
+  // Every listener: with a shared store, jobs also change on other replicas, which this hub
+  // does not hear of; the scheduler calls this every heartbeat so that watchers re-read them.
+  void NotifyAll();
   // Server shutdown: every listener is called once more and closed() turns true.
   void CloseAll();
   bool closed() const;

@@ -36,31 +36,27 @@ Scheduler::Scheduler(JobStore* store, JobEvents* events, Executor executor,
 Scheduler::~Scheduler() { Drain(Clock::now()); }
 
 Status Scheduler::Start() {
-  DELTAVOL_ASSIGN_OR_RETURN(std::vector<v1::Job> orphans, store_->AllInState(v1::RUNNING));
-  for (v1::Job& job : orphans) {
-    const int attempt = job.attempt();
-    job.set_stage("");
-    job.set_progress(0);
-    if (attempt >= options_.max_attempts) {
-      job.set_state(v1::FAILED);
-      *job.mutable_finish_time() = TimeUtil::GetCurrentTime();
-      SetError(&job, StatusCode::kInternal,
-               "the daemon stopped " + std::to_string(attempt) +
-                   " times while running this job; giving up (max attempts " +
-                   std::to_string(options_.max_attempts) + ")");
-      log_->error("job {}: failed after {} interrupted attempts", job.id(), attempt);
-    } else {
-      job.set_state(v1::QUEUED);
-      log_->warn("job {}: was running when the daemon stopped (attempt {}); queued again",
-                 job.id(), attempt);
+  if (!store_->shared()) {
+    // This process is the store's only user: every RUNNING job is an orphan of a previous one.
+    DELTAVOL_ASSIGN_OR_RETURN(std::vector<v1::Job> orphans, store_->AllInState(v1::RUNNING));
+    for (v1::Job& job : orphans) {
+      const int attempt = job.attempt();
+      MarkRescued(&job, options_.max_attempts);
+      if (job.state() == v1::FAILED) {
+        log_->error("job {}: failed after {} interrupted attempts", job.id(), attempt);
+      } else {
+        log_->warn("job {}: was running when the daemon stopped (attempt {}); queued again",
+                   job.id(), attempt);
+      }
+      DELTAVOL_RETURN_IF_ERROR(store_->Update(job, v1::RUNNING, attempt));
     }
-    DELTAVOL_RETURN_IF_ERROR(store_->Update(job, v1::RUNNING, attempt));
   }
   std::lock_guard<std::mutex> lock(mu_);
   if (started_) return FailedPreconditionError("scheduler already started");
   started_ = true;
   for (int i = 0; i < std::max(1, options_.workers); ++i) workers_.emplace_back([this] { WorkerLoop(); });
   watchdog_ = std::thread([this] { WatchdogLoop(); });
+  if (store_->shared()) listener_ = std::thread([this] { ListenLoop(); });
   return OkStatus();
 }
 
@@ -112,23 +108,39 @@ StatusOr<v1::Job> Scheduler::Cancel(const std::string& id) {
     Overlay(&job);
     return job;
   }
-  // Not running: claims also happen under mu_, so a QUEUED job stays queued until updated here.
+  // Not running here: this process's claims also happen under mu_, so a QUEUED job stays queued
+  // until updated here, unless another replica claims it first (the update then fails and the
+  // job is RUNNING there).
   DELTAVOL_ASSIGN_OR_RETURN(v1::Job job, store_->Get(id));
-  if (job.state() != v1::QUEUED) return job;
-  job.set_state(v1::CANCELLED);
-  *job.mutable_finish_time() = TimeUtil::GetCurrentTime();
-  SetError(&job, StatusCode::kCancelled, "cancelled by a client while queued");
-  DELTAVOL_RETURN_IF_ERROR(store_->Update(job, v1::QUEUED, job.attempt()));
+  if (job.state() == v1::QUEUED) {
+    v1::Job cancelled = job;
+    cancelled.set_state(v1::CANCELLED);
+    *cancelled.mutable_finish_time() = TimeUtil::GetCurrentTime();
+    SetError(&cancelled, StatusCode::kCancelled, "cancelled by a client while queued");
+    const Status st = store_->Update(cancelled, v1::QUEUED, job.attempt());
+    if (st.ok()) {
+      lock.unlock();
+      log_->info("job {}: cancelled while queued", id);
+      events_->Notify(id);
+      return cancelled;
+    }
+    if (st.code() != StatusCode::kFailedPrecondition) return st;
+    DELTAVOL_ASSIGN_OR_RETURN(job, store_->Get(id));
+  }
+  if (job.state() != v1::RUNNING) return job;
+  // Running on another replica: it sees the request at its next lease renewal.
+  DELTAVOL_ASSIGN_OR_RETURN(job, store_->RequestCancel(id));
   lock.unlock();
-  log_->info("job {}: cancelled while queued", id);
-  events_->Notify(id);
+  log_->info("job {}: cancel requested; it runs on {}", id,
+             job.state() == v1::RUNNING ? "another replica" : "no replica any more");
   return job;
 }
 
 void Scheduler::WorkerLoop() {
   std::unique_lock<std::mutex> lock(mu_);
+  const Lease lease{options_.owner, options_.lease};
   while (!draining_) {
-    auto claimed = store_->ClaimNext();
+    auto claimed = store_->ClaimNext(lease);
     if (!claimed.ok()) {
       log_->error("claiming a job failed: {}", claimed.status().message());
       work_cv_.wait_for(lock, options_.poll);
@@ -138,9 +150,11 @@ void Scheduler::WorkerLoop() {
       work_cv_.wait_for(lock, options_.poll);
       continue;
     }
-    v1::Job job = std::move(**claimed);
+    v1::Job job = std::move((*claimed)->job);
+    const int64_t fence = (*claimed)->fence;
     Running& r = running_[job.id()];
     r.token = std::make_shared<CancelToken>();
+    r.fence = fence;
     r.timeout_s = std::min(kMaxTimeoutSeconds, job.request().timeout_seconds() > 0
                                                    ? job.request().timeout_seconds()
                                                    : options_.default_timeout_s);
@@ -150,12 +164,12 @@ void Scheduler::WorkerLoop() {
     lock.unlock();
     log_->info("job {}: running (attempt {})", job.id(), job.attempt());
     events_->Notify(job.id());
-    RunOne(std::move(job), std::move(token));
+    RunOne(std::move(job), fence, std::move(token));
     lock.lock();
   }
 }
 
-void Scheduler::RunOne(v1::Job job, std::shared_ptr<CancelToken> token) {
+void Scheduler::RunOne(v1::Job job, int64_t fence, std::shared_ptr<CancelToken> token) {
   const std::string id = job.id();
   const int attempt = job.attempt();
   const auto t0 = Clock::now();
@@ -188,7 +202,12 @@ void Scheduler::RunOne(v1::Job job, std::shared_ptr<CancelToken> token) {
   const double seconds = std::chrono::duration<double>(Clock::now() - t0).count();
   out.set_stage("");
   out.set_progress(st.ok() ? 1.0 : out.progress());
-  if (st.ok()) {
+  if (reason == Reason::kLost) {
+    // Another replica rescued the job after this lease ran out: the fence refuses whatever this
+    // attempt would commit.
+    log_->warn("job {}: lease lost after {:.3f} s; this attempt's result is discarded", id,
+               seconds);
+  } else if (st.ok()) {
     out.set_state(v1::SUCCEEDED);
     out.clear_error();
     log_->info("job {}: succeeded in {:.3f} s", id, seconds);
@@ -219,17 +238,20 @@ void Scheduler::RunOne(v1::Job job, std::shared_ptr<CancelToken> token) {
     // The store update and the removal from running_ happen together, so Get never sees the
     // job neither running nor finished.
     std::lock_guard<std::mutex> lock(mu_);
-    const Status saved = store_->Update(out, v1::RUNNING, attempt);
-    if (!saved.ok()) log_->error("job {}: cannot store the result: {}", id, saved.ToString());
+    if (reason != Reason::kLost) {
+      const Status saved = store_->Update(out, v1::RUNNING, attempt, fence);
+      if (!saved.ok()) log_->error("job {}: cannot store the result: {}", id, saved.ToString());
+    }
     running_.erase(id);
   }
   idle_cv_.notify_all();
-  if (out.state() == v1::QUEUED) work_cv_.notify_one();
+  if (reason != Reason::kLost && out.state() == v1::QUEUED) work_cv_.notify_one();
   events_->Notify(id);
 }
 
 void Scheduler::WatchdogLoop() {
   std::unique_lock<std::mutex> lock(mu_);
+  auto next_beat = Clock::now();
   while (!draining_ || !running_.empty()) {
     const auto now = Clock::now();
     for (auto& [id, r] : running_) {
@@ -239,7 +261,80 @@ void Scheduler::WatchdogLoop() {
         log_->warn("job {}: time limit of {} s reached; cancelling", id, r.timeout_s);
       }
     }
+    if (store_->shared() && now >= next_beat) {
+      next_beat = now + options_.heartbeat;
+      lock.unlock();
+      Heartbeat();
+      lock.lock();
+    }
     idle_cv_.wait_for(lock, std::chrono::milliseconds(100));
+  }
+}
+
+void Scheduler::Heartbeat() {
+  struct Held {
+    std::string id;
+    int64_t fence;
+    std::string stage;
+    double progress;
+  };
+  std::vector<Held> held;
+  {
+    std::lock_guard<std::mutex> lock(mu_);
+    for (const auto& [id, r] : running_) held.push_back({id, r.fence, r.stage, r.progress});
+  }
+  const Lease lease{options_.owner, options_.lease};
+  for (const auto& [id, fence, stage, progress] : held) {
+    bool cancel = false;
+    const Status st = store_->Renew(id, fence, lease, stage, progress, &cancel);
+    if (!st.ok() && st.code() != StatusCode::kFailedPrecondition) {
+      // The store is unreachable: keep working; if the lease runs out meanwhile, the fence
+      // refuses the commit.
+      log_->warn("job {}: cannot renew the lease: {}", id, st.ToString());
+      continue;
+    }
+    std::lock_guard<std::mutex> lock(mu_);
+    auto it = running_.find(id);
+    if (it == running_.end() || it->second.fence != fence) continue;
+    if (!st.ok()) {
+      if (it->second.reason != Reason::kLost) {
+        it->second.reason = Reason::kLost;
+        it->second.token->Cancel();
+        log_->warn("job {}: lease lost ({}); stopping it", id, st.message());
+      }
+    } else if (cancel && it->second.reason == Reason::kNone) {
+      it->second.reason = Reason::kUser;
+      it->second.token->Cancel();
+      log_->info("job {}: cancel requested through another replica", id);
+    }
+  }
+  auto rescued = store_->RescueExpired(options_.max_attempts);
+  if (!rescued.ok()) {
+    log_->warn("rescuing expired leases failed: {}", rescued.status().ToString());
+    return;
+  }
+  // Watchers here of jobs that change on other replicas: re-read them.
+  events_->NotifyAll();
+  for (const v1::Job& job : *rescued) {
+    if (job.state() == v1::FAILED) {
+      log_->error("job {}: its worker stopped (lease expired) on {} attempts; failed", job.id(),
+                  job.attempt());
+    } else {
+      log_->warn("job {}: its worker stopped (lease expired, attempt {}); queued again",
+                 job.id(), job.attempt());
+    }
+    events_->Notify(job.id());
+  }
+  if (!rescued->empty()) work_cv_.notify_all();
+}
+
+void Scheduler::ListenLoop() {
+  for (;;) {
+    {
+      std::lock_guard<std::mutex> lock(mu_);
+      if (draining_) return;
+    }
+    if (store_->WaitForWork(std::chrono::milliseconds(500))) work_cv_.notify_all();
   }
 }
 
@@ -260,6 +355,7 @@ void Scheduler::Drain(Clock::time_point deadline) {
   }
   for (std::thread& t : workers_) t.join();
   workers_.clear();
+  if (listener_.joinable()) listener_.join();
   idle_cv_.notify_all();
   if (watchdog_.joinable()) watchdog_.join();
   std::lock_guard<std::mutex> lock(mu_);

@@ -3,11 +3,13 @@
 // non-blocking methods here; geometry runs on the workers.
 //
 // Guarantees: a job accepted by Enqueue is stored before it returns; a job RUNNING when the
-// daemon died is queued again by Start (or failed, after max_attempts such attempts: a poison
-// input never crash-loops the daemon); cancellation and per-job timeouts reach a running job
-// through its CancelToken; failed attempts with transient codes (INTERNAL, UNKNOWN, ABORTED,
+// daemon died is queued again (or failed, after max_attempts such attempts: a poison input never
+// crash-loops the daemon): by Start for an unshared store, and once its lease expires for a
+// shared one (several replicas: docs/scale-out.md); cancellation and per-job timeouts reach a
+// running job through its CancelToken (a cancel sent to another replica through the store, seen
+// at the next lease renewal); failed attempts with transient codes (INTERNAL, UNKNOWN, ABORTED,
 // RESOURCE_EXHAUSTED, UNAVAILABLE) are retried up to max_attempts, then the job fails with the
-// last error kept.
+// last error kept. A worker whose lease was lost stops its job and commits nothing (fencing).
 #pragma once
 
 #include <chrono>
@@ -40,6 +42,12 @@ struct SchedulerOptions {
   int max_attempts = 3;               // attempts per job (crashes and transient errors)
   int64_t default_timeout_s = 3600;   // per job, unless the request sets one
   std::chrono::milliseconds poll{500};  // workers re-check the store this often when idle
+  // Shared stores only: a claim's lease, renewed every `heartbeat` (which also bounds how late
+  // a cancel sent through another replica is seen); expired leases are rescued every
+  // `heartbeat` too. `owner` names this process in the store.
+  std::chrono::milliseconds lease{30000};
+  std::chrono::milliseconds heartbeat{500};
+  std::string owner = "deltavold";
 };
 
 // Runs one attempt of a job: fills out->result and out->mesh_cache_hit. A non-OK status fails
@@ -79,9 +87,10 @@ class Scheduler {
   int running() const;
 
  private:
-  enum class Reason { kNone, kUser, kTimeout, kDrain };
+  enum class Reason { kNone, kUser, kTimeout, kDrain, kLost };
   struct Running {
     std::shared_ptr<CancelToken> token;
+    int64_t fence = 0;
     Reason reason = Reason::kNone;
     std::chrono::steady_clock::time_point deadline;
     int64_t timeout_s = 0;
@@ -91,7 +100,9 @@ class Scheduler {
 
   void WorkerLoop();
   void WatchdogLoop();
-  void RunOne(v1::Job job, std::shared_ptr<CancelToken> token);
+  void ListenLoop();
+  void Heartbeat();  // renews leases, sees remote cancels, rescues expired leases
+  void RunOne(v1::Job job, int64_t fence, std::shared_ptr<CancelToken> token);
   void Overlay(v1::Job* job) const;  // needs mu_
 
   JobStore* store_;
@@ -108,6 +119,7 @@ class Scheduler {
   std::map<std::string, Running> running_;
   std::vector<std::thread> workers_;
   std::thread watchdog_;
+  std::thread listener_;  // shared stores: LISTEN for work announced by other replicas
 };
 
 }  // namespace deltavol::server
