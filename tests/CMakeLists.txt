@@ -39,7 +39,17 @@ target_compile_definitions(cli_test PRIVATE DELTAVOL_BIN="$<TARGET_FILE:deltavol
 add_dependencies(cli_test deltavol deltavold)
 gtest_discover_tests(cli_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 
-# The daemon in process (port 0): every RPC and error code, against the local pipeline.
+# PostgreSQL for the tests (a database each, or a server of their own).
+add_library(deltavol_pg_test_support STATIC server/postgres_support.cc)
+target_include_directories(deltavol_pg_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
+deltavol_warnings(deltavol_pg_test_support)
+target_link_libraries(deltavol_pg_test_support PUBLIC deltavol_test_support PostgreSQL::PostgreSQL
+                                               GTest::gtest)
+target_compile_definitions(deltavol_pg_test_support PRIVATE
+  DELTAVOL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+# The daemon in process (port 0): every RPC and error code, against the local pipeline; the
+# job-store conformance suite on SQLite and PostgreSQL.
 add_executable(server_test server/server_support.cc server/cas_rpc_test.cc
                            server/disk_blob_store_test.cc
                            server/jobs_rpc_test.cc server/convert_test.cc
@@ -48,7 +58,7 @@ target_include_directories(server_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 deltavol_warnings(server_test)
 target_link_libraries(server_test PRIVATE deltavol_test_support deltavol::server
                                           deltavol::client_rpc deltavol::synth deltavol::io
-                                          PostgreSQL::PostgreSQL SQLite::SQLite3
+                                          deltavol_pg_test_support SQLite::SQLite3
                                           GTest::gmock GTest::gtest GTest::gtest_main)
 gtest_discover_tests(server_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 
@@ -63,6 +73,18 @@ target_compile_definitions(daemon_process_test PRIVATE
   DELTAVOLD_BIN="$<TARGET_FILE:deltavold>" DELTAVOL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(daemon_process_test deltavold)
 gtest_discover_tests(daemon_process_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+
+# Replicas on one PostgreSQL as processes: SIGKILL of one, a PostgreSQL restart, a paused
+# replica fenced off (issue 18).
+add_executable(replicas_test server/server_support.cc server/replicas_test.cc)
+target_include_directories(replicas_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+deltavol_warnings(replicas_test)
+target_link_libraries(replicas_test PRIVATE deltavol_pg_test_support deltavol::server
+                                            deltavol::client_rpc deltavol::synth deltavol::io
+                                            GTest::gtest GTest::gtest_main)
+target_compile_definitions(replicas_test PRIVATE DELTAVOLD_BIN="$<TARGET_FILE:deltavold>")
+add_dependencies(replicas_test deltavold)
+gtest_discover_tests(replicas_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
 
 add_test(NAME deploy_check
   COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/deploy_check.sh ${PROJECT_SOURCE_DIR}

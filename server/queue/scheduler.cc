@@ -202,50 +202,62 @@ void Scheduler::RunOne(v1::Job job, int64_t fence, std::shared_ptr<CancelToken> 
   const double seconds = std::chrono::duration<double>(Clock::now() - t0).count();
   out.set_stage("");
   out.set_progress(st.ok() ? 1.0 : out.progress());
+  // What happened, logged once the store took it (a refused commit is logged instead).
+  spdlog::level::level_enum level = spdlog::level::warn;
+  std::string outcome;
   if (reason == Reason::kLost) {
     // Another replica rescued the job after this lease ran out: the fence refuses whatever this
-    // attempt would commit.
-    log_->warn("job {}: lease lost after {:.3f} s; this attempt's result is discarded", id,
-               seconds);
+    // attempt would commit, so it commits nothing.
   } else if (st.ok()) {
     out.set_state(v1::SUCCEEDED);
     out.clear_error();
-    log_->info("job {}: succeeded in {:.3f} s", id, seconds);
+    level = spdlog::level::info;
+    outcome = fmt::format("succeeded in {:.3f} s", seconds);
   } else if (reason == Reason::kDrain) {
     out.set_state(v1::QUEUED);
     out.set_attempt(attempt - 1);  // interrupted by the shutdown, not by the job
-    log_->warn("job {}: interrupted by shutdown after {:.3f} s; queued again", id, seconds);
+    outcome = fmt::format("interrupted by shutdown after {:.3f} s; queued again", seconds);
   } else if (reason == Reason::kUser) {
     out.set_state(v1::CANCELLED);
     SetError(&out, StatusCode::kCancelled, "cancelled by a client while running");
-    log_->info("job {}: cancelled after {:.3f} s", id, seconds);
+    level = spdlog::level::info;
+    outcome = fmt::format("cancelled after {:.3f} s", seconds);
   } else if (reason == Reason::kTimeout) {
     out.set_state(v1::FAILED);
     SetError(&out, StatusCode::kDeadlineExceeded,
              "the job exceeded its time limit of " + std::to_string(timeout_s) + " s");
-    log_->warn("job {}: timed out after {:.3f} s", id, seconds);
+    outcome = fmt::format("timed out after {:.3f} s", seconds);
   } else if (Transient(st.code()) && attempt < options_.max_attempts) {
     out.set_state(v1::QUEUED);
     SetError(&out, st.code(), "attempt " + std::to_string(attempt) + " failed: " + st.message());
-    log_->warn("job {}: attempt {} failed ({}); queued again", id, attempt, st.ToString());
+    outcome = fmt::format("attempt {} failed ({}); queued again", attempt, st.ToString());
   } else {
     out.set_state(v1::FAILED);
     SetError(&out, st.code(), st.message());
-    log_->warn("job {}: failed: {}", id, st.ToString());
+    outcome = "failed: " + st.ToString();
   }
   if (out.state() != v1::QUEUED) *out.mutable_finish_time() = TimeUtil::GetCurrentTime();
+  Status saved;
   {
     // The store update and the removal from running_ happen together, so Get never sees the
     // job neither running nor finished.
     std::lock_guard<std::mutex> lock(mu_);
-    if (reason != Reason::kLost) {
-      const Status saved = store_->Update(out, v1::RUNNING, attempt, fence);
-      if (!saved.ok()) log_->error("job {}: cannot store the result: {}", id, saved.ToString());
-    }
+    if (reason != Reason::kLost) saved = store_->Update(out, v1::RUNNING, attempt, fence);
     running_.erase(id);
   }
+  if (reason == Reason::kLost) {
+    log_->warn("job {}: lease lost after {:.3f} s; this attempt's result is discarded", id,
+               seconds);
+  } else if (saved.code() == StatusCode::kFailedPrecondition) {
+    log_->warn("job {}: the store refused this attempt's result ({}): its lease ran out and "
+               "another replica took the job", id, outcome);
+  } else if (!saved.ok()) {
+    log_->error("job {}: cannot store the result ({}): {}", id, outcome, saved.ToString());
+  } else {
+    log_->log(level, "job {}: {}", id, outcome);
+  }
   idle_cv_.notify_all();
-  if (reason != Reason::kLost && out.state() == v1::QUEUED) work_cv_.notify_one();
+  if (saved.ok() && reason != Reason::kLost && out.state() == v1::QUEUED) work_cv_.notify_one();
   events_->Notify(id);
 }
 

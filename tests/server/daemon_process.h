@@ -66,6 +66,7 @@ class DaemonProcess {
     return ss.str();
   }
   void Kill(int sig) { kill(pid_, sig); }
+  pid_t pid() const { return pid_; }
   int Wait() {
     int status = 0;
     waitpid(pid_, &status, 0);

@@ -25,24 +25,6 @@
 namespace deltavol::testing {
 namespace {
 
-std::unique_ptr<client::Client> ConnectTo(int port) {
-  client::ClientOptions o;
-  o.server = "127.0.0.1:" + std::to_string(port);
-  o.backoff_s = 0.05;
-  auto c = client::Client::Connect(o);
-  EXPECT_TRUE(c.ok());
-  return std::move(*c);
-}
-
-std::string LocalDelta(const SampleFiles& f) {
-  pipeline::PipelineSettings s;
-  auto mesh = pipeline::PrepareMesh(f.ref_stl, "ref.stl", io::MeshFormat::kAuto, {}, s.weld);
-  auto scan = pipeline::PrepareScan(f.scan_ply, "scan.ply", io::CloudFormat::kAuto, {});
-  auto out = pipeline::RunJob(**mesh, *scan, s, std::nullopt, nullptr, nullptr);
-  EXPECT_TRUE(out.ok()) << out.status().ToString();
-  return out->files.at(0).bytes;  // delta.stl
-}
-
 TEST(DaemonProcessTest, SigkillMidJobLosesNothingAndResultsMatchTheLocalRun) {
   const std::string dir = TempPath("deltavold-kill");
   std::filesystem::remove_all(dir);

@@ -19,6 +19,7 @@
 #include "storage/open_job_store.h"
 #include "storage/postgres_job_store.h"
 #include "storage/sqlite_job_store.h"
+#include "server/postgres_support.h"
 #include "support/shapes.h"
 
 namespace deltavol::server {
@@ -45,43 +46,19 @@ class ScratchDir {
   std::string path_;
 };
 
-// Runs one SQL command on PostgreSQL (test setup); fails the test on error.
-void PgExec(const std::string& url, const std::string& sql) {
-  PGconn* c = PQconnectdb(url.c_str());
-  ASSERT_EQ(PQstatus(c), CONNECTION_OK) << PQerrorMessage(c);
-  PQsetNoticeProcessor(c, [](void*, const char*) {}, nullptr);
-  PGresult* r = PQexec(c, sql.c_str());
-  const ExecStatusType st = PQresultStatus(r);
-  EXPECT_TRUE(st == PGRES_COMMAND_OK || st == PGRES_TUPLES_OK) << sql << ": " << PQerrorMessage(c);
-  PQclear(r);
-  PQfinish(c);
-}
-
 // One store under test: where it lives, and how to open another handle on it (another process
 // or replica, as far as the store can tell).
 class Backend {
  public:
   explicit Backend(std::string kind) : kind_(std::move(kind)) {}
-  ~Backend() {
-    if (!db_.empty()) PgExec(admin_, "DROP DATABASE IF EXISTS " + db_ + " WITH (FORCE)");
-  }
   // False (with the reason) when this backend cannot run here.
   bool Setup(std::string* why) {
     if (kind_ == "sqlite") {
       url_ = "sqlite:" + dir_.path() + "/jobs.sqlite";
       return true;
     }
-    const char* env = std::getenv("DELTAVOL_TEST_POSTGRES");
-    if (!env || !*env) {
-      *why = "DELTAVOL_TEST_POSTGRES is not set (scripts/test.sh starts a throwaway PostgreSQL)";
-      return false;
-    }
-    admin_ = env;
-    static std::atomic<int> counter{0};
-    db_ = "deltavol_test_" + std::to_string(::getpid()) + "_" + std::to_string(counter++);
-    PgExec(admin_, "DROP DATABASE IF EXISTS " + db_ + " WITH (FORCE)");
-    PgExec(admin_, "CREATE DATABASE " + db_);
-    url_ = admin_.substr(0, admin_.rfind('/') + 1) + db_;
+    if (!pg_.Create(why)) return false;
+    url_ = pg_.url();
     return true;
   }
   std::unique_ptr<JobStore> Open() {
@@ -100,19 +77,20 @@ class Backend {
                 SQLITE_OK);
       sqlite3_close(db);
     } else {
-      PgExec(url_, "UPDATE deltavol_schema SET version = " + std::to_string(v));
+      testing::PgExec(url_, "UPDATE deltavol_schema SET version = " + std::to_string(v));
     }
   }
   const std::string& kind() const { return kind_; }
   const std::string& url() const { return url_; }
-  const std::string& db() const { return db_; }
-  const std::string& admin() const { return admin_; }
+  const std::string& db() const { return pg_.name(); }
+  const std::string& admin() const { return pg_.admin(); }
   const std::string& dir() const { return dir_.path(); }
 
  private:
   std::string kind_;
   ScratchDir dir_;
-  std::string url_, admin_, db_;
+  testing::PgDatabase pg_;
+  std::string url_;
 };
 
 v1::Job MakeJob(const std::string& id, int priority = 0, const std::string& request_id = "",
@@ -399,7 +377,7 @@ TEST_P(JobStoreTest, ReplicasStartingTogetherMigrateOnce) {
   std::string url = backend_->url() + (GetParam() == "sqlite" ? "2" : "");
   if (GetParam() == "postgres") {
     const std::string db = backend_->db() + "_fresh";
-    PgExec(backend_->admin(), "CREATE DATABASE " + db);
+    testing::PgExec(backend_->admin(), "CREATE DATABASE " + db);
     url = backend_->admin().substr(0, backend_->admin().rfind('/') + 1) + db;
   }
   std::vector<std::thread> threads;
@@ -413,7 +391,7 @@ TEST_P(JobStoreTest, ReplicasStartingTogetherMigrateOnce) {
   for (auto& t : threads) t.join();
   EXPECT_EQ(ok.load(), 4);
   if (GetParam() == "postgres") {
-    PgExec(backend_->admin(), "DROP DATABASE " + backend_->db() + "_fresh WITH (FORCE)");
+    testing::PgExec(backend_->admin(), "DROP DATABASE " + backend_->db() + "_fresh WITH (FORCE)");
   }
 }
 
@@ -496,7 +474,7 @@ TEST(PostgresJobStoreTest, ReconnectsAfterTheServerDropsItsConnection) {
   ASSERT_TRUE(store);
   bool full = false;
   ASSERT_TRUE(store->Insert(MakeJob("kept"), 10, &full).ok());
-  PgExec(b.admin(), "SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE datname = '" +
+  testing::PgExec(b.admin(), "SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE datname = '" +
                         b.db() + "' AND pid <> pg_backend_pid()");
   auto first = store->Get("kept");
   if (!first.ok()) {

@@ -7,17 +7,18 @@
 #include <random>
 
 #include "io/writers.h"
+#include "pipeline/job.h"
 #include "support/shapes.h"
 #include "synth/synth.h"
 
 namespace deltavol::testing {
 
-SampleFiles MakeSample(uint32_t seed, const std::string& part) {
+SampleFiles MakeSample(uint32_t seed, const std::string& part, double spacing_mm) {
   synth::SynthSettings s;
   s.part = part == "box" ? synth::Part::kBox : synth::Part::kCylinder;
   s.size_mm = 20;
   s.max_edge_mm = 1;
-  s.spacing_mm = 0.3;
+  s.spacing_mm = spacing_mm;
   s.dent_radius_mm = 4;
   s.dent_depth_mm = 1;
   s.seed = seed;
@@ -29,6 +30,24 @@ SampleFiles MakeSample(uint32_t seed, const std::string& part) {
   EXPECT_TRUE(ply.ok());
   f.scan_ply = *ply;
   return f;
+}
+
+std::unique_ptr<client::Client> ConnectTo(int port) {
+  client::ClientOptions o;
+  o.server = "127.0.0.1:" + std::to_string(port);
+  o.backoff_s = 0.05;
+  auto c = client::Client::Connect(o);
+  EXPECT_TRUE(c.ok());
+  return c.ok() ? std::move(*c) : nullptr;
+}
+
+std::string LocalDelta(const SampleFiles& f) {
+  pipeline::PipelineSettings s;
+  auto mesh = pipeline::PrepareMesh(f.ref_stl, "ref.stl", io::MeshFormat::kAuto, {}, s.weld);
+  auto scan = pipeline::PrepareScan(f.scan_ply, "scan.ply", io::CloudFormat::kAuto, {});
+  auto out = pipeline::RunJob(**mesh, *scan, s, std::nullopt, nullptr, nullptr);
+  EXPECT_TRUE(out.ok()) << out.status().ToString();
+  return out.ok() ? out->files.at(0).bytes : "";  // delta.stl
 }
 
 TestDaemon::TestDaemon(server::DaemonOptions options, const std::string& data_dir) {

@@ -18,7 +18,9 @@ struct SampleFiles {
 // A dented cylinder (20 mm, 1 mm edges, 0.3 mm ray spacing): a job of well under a second.
 // Different seeds give different scans (and poses) of different parts.
 // part: "cylinder" or "box" (a different part, for the wrong-scan case).
-SampleFiles MakeSample(uint32_t seed, const std::string& part = "cylinder");
+// spacing_mm: finer for a longer job (0.1: a few seconds on one thread).
+SampleFiles MakeSample(uint32_t seed, const std::string& part = "cylinder",
+                       double spacing_mm = 0.3);
 
 class TestDaemon {
  public:
@@ -39,6 +41,12 @@ class TestDaemon {
 
 // Uploads the sample's files and returns a request for them.
 v1::SubmitRequest UploadSample(client::Client& c, const SampleFiles& sample);
+
+// A client of a daemon on 127.0.0.1:port, with short retry backoffs.
+std::unique_ptr<client::Client> ConnectTo(int port);
+
+// delta.stl of the local pipeline on the sample (default settings): what a job must return.
+std::string LocalDelta(const SampleFiles& f);
 
 // n pseudo-random bytes (deterministic per seed), for blobs.
 std::string RandomBytes(size_t n, uint32_t seed);
