@@ -37,6 +37,12 @@ target_compile_definitions(job_bench PRIVATE DELTAVOL_BIN="$<TARGET_FILE:deltavo
   DELTAVOL_OPEN3D_JOB_SCRIPT="${CMAKE_CURRENT_SOURCE_DIR}/open3d_job.py")
 add_dependencies(job_bench deltavol)
 
-foreach(target deltavol_bench_support io_bench closest_point_bench pipeline_bench registration_bench daemon_bench scan_bench job_bench)
+# Claims and commits per second of the job stores: PostgreSQL with 1-3 replicas, SQLite.
+add_executable(queue_bench queue_bench.cc)
+target_link_libraries(queue_bench PRIVATE deltavol_bench_support deltavol::server)
+target_compile_definitions(queue_bench PRIVATE
+  DELTAVOL_PG_SCRIPT="${PROJECT_SOURCE_DIR}/scripts/pg-throwaway.sh")
+
+foreach(target deltavol_bench_support io_bench closest_point_bench pipeline_bench registration_bench daemon_bench scan_bench job_bench queue_bench)
   deltavol_warnings(${target})
 endforeach()

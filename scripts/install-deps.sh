@@ -15,8 +15,8 @@ PACKAGES=(
   libpq-dev postgresql
   # Python client example and its test (client/python)
   python3 python3-grpcio python3-protobuf
-  # tests and benchmarks
-  libgtest-dev libgmock-dev libbenchmark-dev
+  # tests and benchmarks (python3-yaml: the deployment manifests' test)
+  libgtest-dev libgmock-dev libbenchmark-dev python3-yaml
 )
 if [ "${1:-}" = "fuzz" ]; then
   PACKAGES+=(clang libclang-rt-14-dev)  # libFuzzer and the sanitizers' runtimes

@@ -2,7 +2,7 @@
 # A throwaway PostgreSQL for the tests: `scripts/pg-throwaway.sh start DIR` creates a cluster in
 # DIR (fsync off, trust authentication, a free loopback port, its socket in DIR), starts it and
 # prints its URL (postgresql://deltavol@127.0.0.1:PORT/postgres); `scripts/pg-throwaway.sh stop
-# DIR` stops it and removes DIR; `restart DIR` stops it (fast) and starts it again on the same
+# DIR` stops it and removes DIR (PG_FSYNC=on keeps fsync on, for benchmarks); `restart DIR` stops it (fast) and starts it again on the same
 # port (fault tests). As root, the server runs as the postgres user (initdb refuses
 # root). Needs Debian's postgresql package (scripts/install-deps.sh installs it).
 set -euo pipefail
@@ -15,7 +15,7 @@ as_pg() {
 }
 start_on() {  # port
   as_pg "$bin/pg_ctl" -D "$dir/data" -l "$dir/server.log" -w -t 30 \
-    -o "-p $1 -k $dir -c listen_addresses=127.0.0.1 -c fsync=off -c max_connections=200" \
+    -o "-p $1 -k $dir -c listen_addresses=127.0.0.1 -c fsync=${PG_FSYNC:-off} -c max_connections=200" \
     start >/dev/null 2>&1
 }
 case "$cmd" in

@@ -216,6 +216,9 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
   DELTAVOL_RETURN_IF_ERROR(impl->scheduler->Start());
   auto* health = impl->server->GetHealthCheckService();
   health->SetServingStatus(true);
+  // Liveness (Kubernetes' gRPC liveness probe asks for this service): serving as long as the
+  // process works, also while it drains, when the overall status ("", readiness) is NOT_SERVING.
+  health->SetServingStatus(kLivenessService, true);
   log->info("listening on {} (port {}), data dir {}, store {}, {} worker(s), {} thread(s) per job",
             options.listen, impl->port, options.data_dir,
             DescribeStore(options.store, options.data_dir), options.workers,
@@ -227,7 +230,7 @@ void Daemon::Shutdown() {
   std::call_once(impl_->shutdown_once, [this] {
     auto log = Logger("deltavold");
     log->info("shutting down: not serving, draining for up to {} s", impl_->options.drain_timeout_s);
-    impl_->server->GetHealthCheckService()->SetServingStatus(false);
+    impl_->server->GetHealthCheckService()->SetServingStatus("", false);
     impl_->StopSweeper();
     impl_->scheduler->Drain(std::chrono::steady_clock::now() +
                             std::chrono::seconds(impl_->options.drain_timeout_s));

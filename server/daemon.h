@@ -14,6 +14,10 @@
 
 namespace deltavol::server {
 
+// grpc.health.v1 service names: "" is readiness (NOT_SERVING from the start of a drain);
+// this one is liveness (SERVING until the process stops).
+inline constexpr const char* kLivenessService = "deltavol.liveness";
+
 struct DaemonOptions {
   std::string listen = "127.0.0.1:50051";  // host:port; port 0 picks a free one
   std::string data_dir = "./deltavol-data";

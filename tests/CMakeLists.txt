@@ -86,6 +86,11 @@ target_compile_definitions(replicas_test PRIVATE DELTAVOLD_BIN="$<TARGET_FILE:de
 add_dependencies(replicas_test deltavold)
 gtest_discover_tests(replicas_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
 
+# Kubernetes and compose manifests: the fields that matter, and only real deltavold options.
+add_test(NAME deploy_manifests
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/deploy/manifests_test.py
+          ${PROJECT_SOURCE_DIR} $<TARGET_FILE:deltavold>)
+
 add_test(NAME deploy_check
   COMMAND ${CMAKE_CURRENT_SOURCE_DIR}/deploy_check.sh ${PROJECT_SOURCE_DIR}
           $<TARGET_FILE:deltavold> $<TARGET_FILE:deltavol>)

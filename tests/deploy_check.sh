@@ -7,8 +7,10 @@ root="$1"; shift
 deps=$(sed -n '/^PACKAGES=(/,/^)/p' "$root/scripts/install-deps.sh" | grep -v '^ *#' | tr -s ' ()' '\n' | grep -v '^PACKAGES=' | sort -u)
 build_pkgs=$(awk '/^FROM .* AS build/{b=1} /^FROM debian:12-slim/{b=0} b' "$root/Dockerfile" | sed -n '/apt-get install/,/rm -rf/p' | tr ' \\' '\n\n' | grep -E '^[a-z0-9][a-z0-9+.-]+$' | grep -vE '^(apt-get|install|no-install-recommends|rm|rf|y|update|RUN)$' | sort -u)
 runtime_pkgs=$(awk '/^FROM debian:12-slim/{r=1} r' "$root/Dockerfile" | sed -n '/apt-get install/,/rm -rf/p' | tr ' \\' '\n\n' | grep -E '^lib[a-z0-9+.-]+$' | sort -u)
-# What the listed runtime packages pull in themselves (one apt-cache call).
-pulled_in=$(apt-cache depends $runtime_pkgs 2>/dev/null | awk '/Depends:/{print $2}' | sort -u)
+# What the listed runtime packages pull in themselves, transitively (one apt-cache call; e.g.
+# libpq5 -> libgssapi-krb5-2 -> libkrb5-3).
+pulled_in=$(apt-cache depends --recurse --no-recommends --no-suggests --no-conflicts --no-breaks \
+  --no-replaces --no-enhances $runtime_pkgs 2>/dev/null | awk '/Depends:/{print $2}' | sort -u)
 fail=0
 for p in $build_pkgs; do
   if ! grep -qx "$p" <<<"$deps"; then echo "Dockerfile build stage installs $p, not in install-deps.sh"; fail=1; fi

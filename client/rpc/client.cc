@@ -396,12 +396,14 @@ StatusOr<v1::ServerCapabilities> Client::Capabilities() {
   return caps;
 }
 
-StatusOr<std::string> Client::Health() {
+StatusOr<std::string> Client::Health(const std::string& service) {
   grpc::health::v1::HealthCheckResponse resp;
   // No retries: the answer is about now.
   grpc::ClientContext ctx;
   impl_->Prepare(&ctx, impl_->options.deadline_s);
-  const grpc::Status st = impl_->health->Check(&ctx, grpc::health::v1::HealthCheckRequest(), &resp);
+  grpc::health::v1::HealthCheckRequest req;
+  req.set_service(service);
+  const grpc::Status st = impl_->health->Check(&ctx, req, &resp);
   if (!st.ok()) return FromGrpc(st, "health check");
   return grpc::health::v1::HealthCheckResponse::ServingStatus_Name(resp.status());
 }

@@ -63,8 +63,9 @@ class Client {
   StatusOr<v1::Job> Cancel(const std::string& id);
   StatusOr<v1::ListJobsResponse> List(const v1::ListJobsRequest& request);
   StatusOr<v1::ServerCapabilities> Capabilities();
-  // "SERVING", "NOT_SERVING", ... of the whole server.
-  StatusOr<std::string> Health();
+  // "SERVING", "NOT_SERVING", ... of the whole server (readiness), or of a named health service
+  // ("deltavol.liveness": serving until the process stops, also while it drains).
+  StatusOr<std::string> Health(const std::string& service = "");
 
   // Streams the job's states to `on_update` until it is finished; re-attaches when the stream
   // breaks (UNAVAILABLE) within the retry budget. Returns the final job.

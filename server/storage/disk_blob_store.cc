@@ -1,6 +1,7 @@
 #include "storage/disk_blob_store.h"
 
 #include <fcntl.h>
+#include <sys/file.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
@@ -451,6 +452,13 @@ StatusOr<std::unique_ptr<BlobUpload>> DiskBlobStore::Begin(const v1::Digest& d,
     Release(key);
     return Errno("open " + path);
   }
+  // Replicas sharing the directory: the writer holds the partial file's lock until it closes it,
+  // so two processes never append to one .part (the second retries, then finds the blob).
+  if (::flock(fd, LOCK_EX | LOCK_NB) != 0) {
+    ::close(fd);
+    Release(key);
+    return Status(StatusCode::kAborted, "another process is uploading " + key + "; retry later");
+  }
   struct stat st;
   ::fstat(fd, &st);
   int64_t size = st.st_size;
@@ -482,8 +490,13 @@ std::pair<uint64_t, uint64_t> DiskBlobStore::ExpireUploads(std::chrono::seconds 
     }
     const auto written = fs::last_write_time(p, ec);
     if (ec || written >= cutoff) continue;
+    // Open in another process sharing the directory (it holds the lock): not abandoned.
+    const int fd = ::open(p.c_str(), O_RDONLY | O_CLOEXEC);
+    if (fd < 0) continue;
+    const bool idle = ::flock(fd, LOCK_EX | LOCK_NB) == 0;
     const uint64_t size = entry.file_size(ec);
-    if (fs::remove(p, ec)) ++count, bytes += ec ? 0 : size;
+    if (idle && fs::remove(p, ec)) ++count, bytes += ec ? 0 : size;
+    ::close(fd);
   }
   return {count, bytes};
 }

@@ -1,7 +1,11 @@
 // The embedded CAS: one file per blob under <dir>/blobs/<hash[0:2]>/<hash>-<size>, uploads under
 // <dir>/uploads/<hash>-<size>.part (digest-last ones: <dir>/uploads/id-<upload_id>-<size>.part).
 // Publishing is fsync + atomic rename + directory fsync, so a crash never leaves a visible partial
-// blob. Thread-safe.
+// blob. Thread-safe, and safe for several processes sharing the directory (replicas on one
+// ReadWriteMany volume, docs/scale-out.md): a partial upload is flock()ed by its writer, so a
+// second writer of the same digest gets ABORTED (retry) instead of interleaving its bytes, and
+// expiry skips files another process holds; two publishers of one digest rename identical,
+// verified bytes onto the same name, which is atomic either way.
 #pragma once
 
 #include <chrono>

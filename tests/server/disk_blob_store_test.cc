@@ -170,5 +170,39 @@ TEST(DiskBlobStore, AbandonedPartialUploadsExpire) {
   std::filesystem::remove_all(data_dir);
 }
 
+// Two processes on one shared directory (two stores here: flock is per open file, so two stores
+// in one process conflict as two processes would): the second writer of a digest is refused
+// while the first writes, the first's bytes are published intact, and the second's expiry
+// leaves the first's open partial alone.
+TEST(DiskBlobStore, TwoStoresOnOneDirectoryNeverInterleaveAnUpload) {
+  const std::string dir = FreshDir(::testing::TempDir(), "shared");
+  auto a = DiskBlobStore::Open(dir);
+  auto b = DiskBlobStore::Open(dir);
+  ASSERT_TRUE(a.ok() && b.ok());
+  const std::string data = RandomBytes(1 << 16, 9);
+  const v1::Digest d = digest::DigestOf(data);
+  auto up = (*a)->BeginUpload(d);
+  ASSERT_TRUE(up.ok());
+  ASSERT_TRUE((*up)->Append(0, std::string_view(data).substr(0, 1000)).ok());
+  auto second = (*b)->BeginUpload(d);
+  EXPECT_EQ(second.status().code(), StatusCode::kAborted) << second.status().ToString();
+  std::filesystem::last_write_time((*a)->UploadPath(d),
+                                   std::filesystem::file_time_type::clock::now() -
+                                       std::chrono::hours(30));
+  EXPECT_EQ((*b)->ExpireUploads(std::chrono::hours(24)).first, 0u);
+  EXPECT_TRUE(std::filesystem::exists((*a)->UploadPath(d)));
+  ASSERT_TRUE((*up)->Append(1000, std::string_view(data).substr(1000)).ok());
+  ASSERT_TRUE((*up)->Finish(d.hash()).ok());
+  up->reset();
+  EXPECT_TRUE((*b)->Contains(d));
+  auto read = (*b)->ReadAll(d);
+  ASSERT_TRUE(read.ok());
+  EXPECT_EQ(*read, data);
+  // Once the first writer is done the digest can be written again (e.g. after a deletion).
+  auto again = (*b)->BeginUpload(d);
+  EXPECT_TRUE(again.ok()) << again.status().ToString();
+  std::filesystem::remove_all(dir);
+}
+
 }  // namespace
 }  // namespace deltavol::server

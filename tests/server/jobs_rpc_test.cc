@@ -406,6 +406,8 @@ TEST_F(JobsRpcTest, DrainRejectsSubmitsAndRequeuesRunningJobs) {
     std::this_thread::sleep_for(std::chrono::milliseconds(5));
   }
   EXPECT_EQ(health, "NOT_SERVING");
+  // Liveness stays SERVING while it drains (a Kubernetes liveness probe must not kill it).
+  EXPECT_EQ(*client_->Health(server::kLivenessService), "SERVING");
   v1::Job j;
   EXPECT_EQ(RawSubmit(req, &j).error_code(), grpc::StatusCode::UNAVAILABLE);
   stopper.join();
@@ -421,6 +423,8 @@ TEST_F(JobsRpcTest, DrainRejectsSubmitsAndRequeuesRunningJobs) {
 TEST_F(JobsRpcTest, GetListWatchAndCapabilities) {
   Start();
   EXPECT_EQ(*client_->Health(), "SERVING");
+  EXPECT_EQ(*client_->Health(server::kLivenessService), "SERVING");
+  EXPECT_EQ(client_->Health("no.such.service").status().code(), StatusCode::kNotFound);
   auto caps = client_->Capabilities();
   ASSERT_TRUE(caps.ok());
   EXPECT_EQ(caps->pipeline_version(), pipeline::kPipelineVersion);
