@@ -238,12 +238,22 @@ void Scheduler::RunOne(v1::Job job, int64_t fence, std::shared_ptr<CancelToken> 
   }
   if (out.state() != v1::QUEUED) *out.mutable_finish_time() = TimeUtil::GetCurrentTime();
   Status saved;
-  {
+  for (auto retry_until = Clock::now() + options_.lease;;) {
     // The store update and the removal from running_ happen together, so Get never sees the
     // job neither running nor finished.
-    std::lock_guard<std::mutex> lock(mu_);
+    std::unique_lock<std::mutex> lock(mu_);
     if (reason != Reason::kLost) saved = store_->Update(out, v1::RUNNING, attempt, fence);
+    // The store is unreachable (a shared database restarting): the job is still this worker's
+    // while its lease lasts, so try again until then; past it, another replica re-runs it.
+    if (saved.code() == StatusCode::kUnavailable && store_->shared() &&
+        Clock::now() < retry_until) {
+      lock.unlock();
+      log_->warn("job {}: cannot store the result yet ({}); retrying", id, saved.message());
+      std::this_thread::sleep_for(std::chrono::milliseconds(250));
+      continue;
+    }
     running_.erase(id);
+    break;
   }
   if (reason == Reason::kLost) {
     log_->warn("job {}: lease lost after {:.3f} s; this attempt's result is discarded", id,

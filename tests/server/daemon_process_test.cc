@@ -140,6 +140,28 @@ TEST(DaemonProcessTest, BadOptionsExitTwoWithAMessage) {
   EXPECT_NE(e.Log().find("unknown option"), std::string::npos);
 }
 
+// A wrong job store fails the start with what is wrong, before anything is served: a malformed
+// --store is a bad option (exit 2), an unreachable server a failed start (exit 1); the password
+// of a URL is not logged.
+TEST(DaemonProcessTest, AWrongStoreFailsTheStartWithTheReason) {
+  const std::string dir = TempPath("deltavold-bad-store");
+  DaemonProcess scheme({DELTAVOLD_BIN, "--data-dir", dir, "--store", "mysql://db/jobs"});
+  EXPECT_EQ(scheme.Wait(), 2);
+  EXPECT_NE(scheme.Log().find("expected sqlite, sqlite:PATH, postgres://"), std::string::npos)
+      << scheme.Log();
+  DaemonProcess down({DELTAVOLD_BIN, "--data-dir", dir, "--store",
+                      "postgresql://deltavol:hunter2@127.0.0.1:1/jobs?connect_timeout=2"});
+  EXPECT_EQ(down.Wait(), 1);
+  EXPECT_NE(down.Log().find("cannot connect"), std::string::npos) << down.Log();
+  EXPECT_EQ(down.Log().find("hunter2"), std::string::npos) << down.Log();
+  setenv("DELTAVOL_STORE", "sqlite:", 1);  // the environment variable is read too
+  DaemonProcess empty({DELTAVOLD_BIN, "--data-dir", dir});
+  unsetenv("DELTAVOL_STORE");
+  EXPECT_EQ(empty.Wait(), 2);
+  EXPECT_NE(empty.Log().find("sqlite:PATH needs a path"), std::string::npos) << empty.Log();
+  std::filesystem::remove_all(dir);
+}
+
 // The defaults `deltavold --help` prints are the daemon's (they said 200 000 000 points and
 // 100 000 000 triangles where the parsers took 100 000 000 and 50 000 000).
 TEST(DaemonProcessTest, HelpStatesTheDefaultsTheDaemonUses) {
