@@ -32,7 +32,14 @@ find_package(nanoflann REQUIRED)
 find_package(Protobuf REQUIRED)
 find_package(gRPC CONFIG REQUIRED)
 find_package(SQLite3 REQUIRED)
-find_package(PostgreSQL REQUIRED)  # libpq (libpq-dev), the shared job store
+find_package(PostgreSQL REQUIRED)
+# lib3mf (lib3mf-dev 1.8, 3MF output) ships no CMake package; its pkg-config file adds -lzip
+# (libzip-dev) that only a static link needs, so the shared library is imported directly.
+find_path(LIB3MF_INCLUDE_DIR Model/COM/NMR_DLLInterfaces.h PATH_SUFFIXES lib3mf REQUIRED)
+find_library(LIB3MF_LIBRARY NAMES 3MF REQUIRED)
+add_library(lib3mf::lib3mf UNKNOWN IMPORTED)
+set_target_properties(lib3mf::lib3mf PROPERTIES IMPORTED_LOCATION "${LIB3MF_LIBRARY}"
+                      INTERFACE_INCLUDE_DIRECTORIES "${LIB3MF_INCLUDE_DIR}")  # libpq (libpq-dev), the shared job store
 find_package(OpenSSL REQUIRED)
 
 add_subdirectory(engine)

@@ -17,8 +17,9 @@ deltavol_engine_library(common
 
 deltavol_engine_library(io
   SOURCES io/file_buffer.cc io/mesh_io.cc io/cloud_io.cc io/stl_reader.cc io/obj_reader.cc
-          io/ply_reader.cc io/pcd_reader.cc io/xyz_reader.cc io/writers.cc
-  PUBLIC deltavol::common)
+          io/ply_reader.cc io/pcd_reader.cc io/xyz_reader.cc io/writers.cc io/threemf.cc
+  PUBLIC deltavol::common
+  PRIVATE lib3mf::lib3mf)
 
 deltavol_engine_library(mesh
   SOURCES mesh/weld.cc mesh/topology.cc mesh/normals.cc mesh/analysis.cc mesh/submesh.cc
@@ -55,7 +56,7 @@ deltavol_engine_library(volume
 
 deltavol_engine_library(pipeline
   SOURCES pipeline/pipeline.cc pipeline/settings_json.cc pipeline/report.cc pipeline/validate.cc
-          pipeline/job.cc
+          pipeline/job.cc pipeline/deviation.cc
   PUBLIC deltavol::io deltavol::preprocess deltavol::registration deltavol::segmentation deltavol::offset
          deltavol::volume)
 

@@ -24,6 +24,8 @@ deltavol_test(stages_test engine/preprocess_test.cc engine/registration_test.cc
                           engine/robust_registration_test.cc)
 deltavol_test(pipeline_test engine/pipeline_test.cc engine/synth_test.cc engine/segmentation_test.cc
                              engine/wall_share_test.cc)
+deltavol_test(outputs_test engine/outputs_test.cc)
+target_link_libraries(outputs_test PRIVATE lib3mf::lib3mf)
 deltavol_test(scan_shell_test engine/scan_shell_test.cc engine/point_normals_test.cc
                               engine/hole_fill_test.cc engine/enclosed_test.cc
                               engine/winding_test.cc)
@@ -47,6 +49,11 @@ target_link_libraries(deltavol_pg_test_support PUBLIC deltavol_test_support Post
                                                GTest::gtest)
 target_compile_definitions(deltavol_pg_test_support PRIVATE
   DELTAVOL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+
+# deviation.ply through an independent reader (Open3D's tensor PLY reader).
+add_test(NAME deviation_open3d
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/cli/deviation_open3d_test.py
+          $<TARGET_FILE:deltavol> ${CMAKE_CURRENT_BINARY_DIR})
 
 # The daemon in process (port 0): every RPC and error code, against the local pipeline; the
 # job-store conformance suite on SQLite and PostgreSQL.

@@ -14,6 +14,25 @@ std::set<std::string> Union(std::set<std::string> a, const std::set<std::string>
   return a;
 }
 
+StatusOr<pipeline::PipelineSettings::Outputs> ParseOutputs(const std::string& text) {
+  pipeline::PipelineSettings::Outputs out;
+  size_t start = 0;
+  for (;;) {
+    const size_t comma = text.find(',', start);
+    const std::string name = text.substr(start, comma == std::string::npos ? comma : comma - start);
+    if (name == "3mf") {
+      out.threemf = true;
+    } else if (name == "ply") {
+      out.deviation_ply = true;
+    } else if (name != "stl" && name != "json") {
+      return InvalidArgumentError("--outputs: unknown output '" + name +
+                                  "' (known: stl, json, 3mf, ply; report.html is not built yet)");
+    }
+    if (comma == std::string::npos) return out;
+    start = comma + 1;
+  }
+}
+
 StatusOr<std::vector<double>> ParseNumberList(const std::string& text, const char* flag) {
   std::vector<double> v;
   size_t start = 0;

@@ -35,6 +35,10 @@ StatusOr<pipeline::PreparedScan> PrepareScanFromArgs(const Args& args, const io:
 // "a,b,c": comma-separated finite numbers (for --initial-transform).
 StatusOr<std::vector<double>> ParseNumberList(const std::string& text, const char* flag);
 
+// --outputs: a comma-separated list of stl, json (the minimum, always written), 3mf
+// (delta.3mf) and ply (deviation.ply). INVALID_ARGUMENT names an unknown entry.
+StatusOr<pipeline::PipelineSettings::Outputs> ParseOutputs(const std::string& text);
+
 // The exit code of a status (docs/cli.md).
 int ExitCodeOf(const Status& status);
 // Prints "deltavol <command>: message" and returns ExitCodeOf(status).

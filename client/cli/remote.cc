@@ -54,6 +54,11 @@ StatusOr<v1::SubmitRequest> BuildRequest(const Args& args) {
                                         : *c == "offset" ? v1::ConstructionSettings::OFFSET
                                                          : v1::ConstructionSettings::AUTO);
   }
+  if (auto o = args.Get("outputs")) {
+    DELTAVOL_ASSIGN_OR_RETURN(auto outputs, ParseOutputs(*o));
+    s->mutable_outputs()->set_threemf(outputs.threemf);
+    s->mutable_outputs()->set_deviation_ply(outputs.deviation_ply);
+  }
   if (auto f = args.Get("output-frame")) {
     if (*f != "mesh" && *f != "scan") return InvalidArgumentError("--output-frame must be mesh or scan");
     s->set_output_frame(*f == "mesh" ? v1::MESH : v1::SCAN);
@@ -101,7 +106,7 @@ Job options:
   --mesh FILE, --scan FILE   inputs (required); --mesh-format / --scan-format to force a format
   --config FILE              settings JSON, the same file as 'deltavol run --config'
   --threshold-mm X, --offset M, --construction C, --registration M, --output-frame F,
-  --no-register,
+  --outputs LIST, --no-register,
   --initial-transform M, --threads N     as for 'deltavol run'
   --priority N               higher runs first, FIFO within a priority; [-100, 100] (default 0)
   --labels k=v[,k=v...]      e.g. part_id=P-1234,station=scan-2,order=4711
@@ -115,7 +120,7 @@ Job options:
   auto args = ParseRemote(argv, kHelp,
                           {"mesh", "scan", "mesh-format", "scan-format", "config", "threshold-mm",
                            "offset", "construction", "registration", "output-frame",
-                           "initial-transform",
+                           "initial-transform", "outputs",
                            "threads", "priority", "labels", "request-id", "timeout", "out"},
                           {"no-register", "skip-cache", "wait"}, &exit);
   if (!args.ok()) return Fail("submit", args.status());

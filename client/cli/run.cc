@@ -32,6 +32,10 @@ Writes, in the mesh (CAD) frame unless --output-frame scan, mm:
   DIR/region-<k>.stl   one closed shell per region
   DIR/excess-<k>.stl   material above the CAD surface (to machine off), never in delta.stl
   DIR/report.json      inputs, settings, registration, regions, timings (docs/report.md)
+  with --outputs 3mf:  DIR/delta.3mf   every region one object (excess regions as non-build
+                       objects), millimetres, region values in the metadata (lib3mf)
+  with --outputs ply:  DIR/deviation.ply   every scan point with its signed distance to the
+                       CAD, region and class, coloured blue (below) - grey - red (above)
 
 Options:
   --mesh FILE              reference mesh: STL, OBJ, PLY (required)
@@ -53,6 +57,7 @@ Options:
                            scan: always the scan (report.json says which and why)
   --output-frame F         mesh (default): outputs in the CAD frame; scan: in the scan's frame
                            (the DED cell's, where the part is fixtured)
+  --outputs LIST           files beyond the default stl,json: 3mf, ply (e.g. stl,3mf,ply)
   --threads N              worker threads (default: all cores)
   --json                   also print report.json on stdout
   --mesh-format FMT, --scan-format FMT, --weld-tolerance R, --skip-invalid-points,
@@ -89,7 +94,8 @@ StatusOr<registration::Transform> ParseMatrix4(const std::string& text) {
 int RunRun(const std::vector<std::string>& argv) {
   auto args = Args::Parse(argv, Union(kInputValueFlags,
                                 {"out", "threshold-mm", "config", "threads", "initial-transform",
-                                 "registration", "output-frame", "offset", "construction"}),
+                                 "registration", "output-frame", "offset", "construction",
+                                 "outputs"}),
                           Union(kInputBoolFlags, {"no-register", "json", "help"}));
   if (!args.ok()) return Fail("run", args.status());
   if (args->Has("help")) {
@@ -126,6 +132,11 @@ int RunRun(const std::vector<std::string>& argv) {
     const auto mode = pipeline::ConstructionFromName(*c);
     if (!mode) return Fail("run", InvalidArgumentError("--construction must be auto, offset or scan"));
     settings.construction.mode = *mode;
+  }
+  if (auto o = args->Get("outputs")) {
+    auto outputs = ParseOutputs(*o);
+    if (!outputs.ok()) return Fail("run", outputs.status());
+    settings.outputs = *outputs;
   }
   if (auto f = args->Get("output-frame")) {
     if (*f == "mesh") {

@@ -1,9 +1,41 @@
 #include "pipeline/job.h"
 
+#include <cstdio>
+
+#include "io/threemf.h"
 #include "io/writers.h"
+#include "pipeline/deviation.h"
 #include "spatial/closest_point_index.h"
 
 namespace deltavol::pipeline {
+namespace {
+
+// delta.3mf: each region an object to build, each excess region an object of type "other" (not
+// built: material to machine off); the regions' values in the Description metadata.
+StatusOr<std::string> ThreeMf(const PipelineResult& r) {
+  std::vector<io::ThreeMfObject> objects;
+  std::string description = "deltavol " + std::string(kPipelineVersion) + " delta volume, mm.";
+  char line[256];
+  for (const auto* list : {&r.regions, &r.excess_regions}) {
+    const bool excess = list == &r.excess_regions;
+    for (const RegionResult& g : *list) {
+      const std::string name = (excess ? "excess-" : "region-") + std::to_string(g.id);
+      objects.push_back({name, &g.volume.shell, !excess});
+      std::snprintf(line, sizeof line,
+                    " %s: volume_mm3=%.6g max_depth_mm=%.6g area_mm2=%.6g construction=%s;",
+                    name.c_str(), g.volume.volume_mm3, g.volume.max_depth_mm, g.volume.area_mm2,
+                    g.construction.c_str());
+      description += line;
+    }
+  }
+  const std::pair<std::string, std::string> meta[] = {
+      {"Title", "delta volume"},
+      {"Application", "deltavol " + std::string(kPipelineVersion)},
+      {"Description", description}};
+  return io::EncodeThreeMf(objects, meta);
+}
+
+}  // namespace
 
 uint64_t PreparedMesh::memory_bytes() const {
   return index ? index->stats().bvh_bytes + index->stats().index_bytes : 0;
@@ -62,6 +94,20 @@ StatusOr<JobOutput> RunJob(const PreparedMesh& mesh, const PreparedScan& scan,
     ctx.excess_files.push_back("excess-" + std::to_string(region.id) + ".stl");
     out.files.push_back({ctx.excess_files.back(), io::EncodeStlBinary(region.volume.shell)});
   }
+  if (settings.outputs.threemf) {  // written also without regions: a model with no objects
+    DELTAVOL_ASSIGN_OR_RETURN(std::string bytes, ThreeMf(out.result));
+    out.files.push_back({"delta.3mf", std::move(bytes)});
+  }
+  DeviationCloud deviation;
+  if (settings.outputs.deviation_ply) {
+    DELTAVOL_ASSIGN_OR_RETURN(deviation, ComputeDeviation(*mesh.index, scan.read.cloud,
+                                                          out.result, settings, cancel));
+    const bool scan_frame = settings.output_frame == PipelineSettings::OutputFrame::kScan;
+    out.files.push_back({"deviation.ply", EncodeDeviationPly(deviation, scan_frame ? "scan" : "mesh")});
+    ctx.deviation = &deviation;
+  }
+  for (const auto& f : out.files) ctx.files.push_back(f.name);
+  ctx.files.push_back("report.json");
   out.report_json = ReportJson(ctx, settings, out.result);
   return out;
 }

@@ -52,14 +52,16 @@ StatusOr<PreparedScan> PrepareScan(std::string_view data, const std::string& nam
                                    io::CloudFormat format, const io::ReadSettings& read);
 
 struct OutputFile {
-  std::string name;   // "delta.stl", "region-<k>.stl", "excess-<k>.stl"
-  std::string bytes;  // binary STL
+  std::string name;   // "delta.stl", "region-<k>.stl", "excess-<k>.stl", and with
+                      // PipelineSettings::outputs "delta.3mf", "deviation.ply"
+  std::string bytes;  // binary STL, 3MF package, binary PLY
 };
 
 struct JobOutput {
   PipelineResult result;
   std::string report_json;         // docs/report.md; names the files below
-  std::vector<OutputFile> files;   // delta.stl first, then regions, then excess regions
+  std::vector<OutputFile> files;   // delta.stl first, then regions, excess regions, delta.3mf,
+                                   // deviation.ply (the last two when selected)
 };
 
 // pipeline::Run on a prepared mesh and scan, then the outputs. Errors as pipeline::Run.

@@ -660,6 +660,16 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     }
     clean.resize(w);
   }
+  if (s.outputs.deviation_ply) {
+    r.point_removed.assign(scan.points.size(), 0);
+    for (size_t i = 0, c = 0; i < scan.points.size(); ++i) {
+      if (!outliers.keep[i]) {
+        r.point_removed[i] = 1;
+      } else if (stat.removed > 0 && !stat.keep[c++]) {
+        r.point_removed[i] = 2;
+      }
+    }
+  }
   r.statistical_outliers_removed = stat.removed;
   r.outliers_removed = outliers.removed;
   r.outlier_radius_mm = outliers.radius_mm;

@@ -140,6 +140,13 @@ struct PipelineSettings {
   // (where a DED cell prints the part as it is fixtured for scanning).
   enum class OutputFrame { kMesh, kScan };
   OutputFrame output_frame = OutputFrame::kMesh;
+  // Files beyond the default minimum (delta.stl, region-<k>.stl, excess-<k>.stl, report.json),
+  // issue 17: delta.3mf (every region one object, lib3mf; pipeline/outputs.h) and deviation.ply
+  // (the scan with its signed distance, region and class per point, coloured; deviation.h).
+  struct Outputs {
+    bool threemf = false;
+    bool deviation_ply = false;
+  } outputs;
   int threads = 0;  // worker threads of the job's task arena; 0 = all cores
 };
 
@@ -211,6 +218,9 @@ struct PipelineResult {
   // scan_shell and its parts scan_shell.<part> (volume/scan_shell.h).
   std::vector<std::pair<std::string, double>> substage_timings_s;
   std::vector<std::string> warnings;
+  // Per input scan point (outputs.deviation_ply only, else empty): 0 kept, 1 removed by the
+  // radius outlier removal, 2 by the statistical one.
+  std::vector<uint8_t> point_removed;
 };
 
 // `mesh` must be welded (mesh::WeldMesh). INVALID_ARGUMENT for bad settings or inputs (empty

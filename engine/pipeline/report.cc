@@ -154,6 +154,23 @@ std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
   w.EndArray();
   w.Field("total_volume_mm3", r.total_volume_mm3);
   w.Field("total_excess_volume_mm3", r.total_excess_volume_mm3);
+  w.Key("outputs");
+  w.BeginArray();
+  for (const std::string& f : c.files) w.String(f);
+  w.EndArray();
+  if (c.deviation) {
+    static constexpr const char* kClasses[5] = {"fit", "damaged", "excess", "noise", "outlier"};
+    w.Key("deviation");
+    w.BeginObject();
+    w.Field("file", "deviation.ply");
+    w.Field("points", static_cast<uint64_t>(c.deviation->points.size()));
+    w.Field("colour_range_mm", c.deviation->range_mm);
+    w.Key("classes");
+    w.BeginObject();
+    for (int k = 0; k < 5; ++k) w.Field(kClasses[k], c.deviation->counts[k]);
+    w.EndObject();
+    w.EndObject();
+  }
   w.Key("timings_s");
   w.BeginObject();
   double total = 0;

@@ -4,6 +4,7 @@
 
 #include <string>
 
+#include "pipeline/deviation.h"
 #include "pipeline/pipeline.h"
 
 namespace deltavol::pipeline {
@@ -22,6 +23,8 @@ struct ReportContext {
   std::vector<std::string> region_files;  // per region, relative to the output directory
   std::vector<std::string> excess_files;  // per excess region
   std::vector<std::string> input_warnings;
+  std::vector<std::string> files;       // every output file of the job, in order
+  const DeviationCloud* deviation = nullptr;  // when deviation.ply was written
 };
 
 std::string ReportJson(const ReportContext& context, const PipelineSettings& settings,

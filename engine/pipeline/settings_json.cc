@@ -112,6 +112,10 @@ void Visit(PipelineSettings& s, V& v) {
     v.Field("min_points", s.scan.min_points);
     v.Field("min_seed_points", s.scan.min_seed_points);
   });
+  v.Section("outputs", [&] {
+    v.Field("threemf", s.outputs.threemf);
+    v.Field("deviation_ply", s.outputs.deviation_ply);
+  });
   v.Top("output_frame", s.output_frame);
   v.Top("threads", s.threads);
 }

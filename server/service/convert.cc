@@ -147,6 +147,8 @@ StatusOr<pipeline::PipelineSettings> SettingsFromProto(const v1::PipelineSetting
   In(sc.has_min_points(), sc.min_points(), &s.scan.min_points);
   In(sc.has_min_seed_points(), sc.min_seed_points(), &s.scan.min_seed_points);
 
+  s.outputs.threemf = p.outputs().threemf();
+  s.outputs.deviation_ply = p.outputs().deviation_ply();
   switch (p.output_frame()) {
     case v1::OUTPUT_FRAME_UNSPECIFIED: break;
     case v1::MESH: s.output_frame = EngineFrame::kMesh; break;
@@ -257,6 +259,8 @@ v1::PipelineSettings SettingsToProto(const pipeline::PipelineSettings& s) {
   sc->set_min_points(s.scan.min_points);
   sc->set_min_seed_points(s.scan.min_seed_points);
   p.set_output_frame(s.output_frame == EngineFrame::kScan ? v1::SCAN : v1::MESH);
+  p.mutable_outputs()->set_threemf(s.outputs.threemf);
+  p.mutable_outputs()->set_deviation_ply(s.outputs.deviation_ply);
   p.set_threads(s.threads);
   return p;
 }

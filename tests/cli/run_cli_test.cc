@@ -156,6 +156,48 @@ TEST(RunCli, BadArgumentsAndInputsExitWithTwo) {
   EXPECT_EQ(r.exit_code, 2) << r.out;
   EXPECT_THAT(r.out, HasSubstr("not a closed solid"));
   EXPECT_THAT(r.out, HasSubstr("(mesh " + open_mesh + ", scan " + scan + ")"));
+  r = Deltavol("run --outputs stl,html --mesh " + mesh + " --scan x.ply --out o");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr("--outputs: unknown output 'html'"));
+  r = Deltavol("run --outputs stl,,ply --mesh " + mesh + " --scan x.ply --out o");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr("unknown output ''"));
+}
+
+// --outputs stl,3mf,ply: delta.3mf and deviation.ply beside the STLs, listed in report.json with
+// the deviation's classes (the files' content: outputs_test; an independent PLY reader:
+// deviation_open3d_test.py). An output folder that cannot be written is named.
+TEST(RunCli, OutputsAddThreeMfAndTheDeviationMap) {
+  const std::string dir = testing::TempPath("case-outputs");
+  auto r = Deltavol("synth --part cylinder --size-mm 30 --max-edge-mm 0.8 --spacing-mm 0.3 "
+                    "--seed 5 --out " + dir);
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  const std::string out = dir + "/result";
+  r = Deltavol("run --outputs stl,3mf,ply --mesh " + dir + "/ref.stl --scan " + dir +
+               "/scan.ply --out " + out);
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  for (const char* f : {"delta.stl", "delta.3mf", "deviation.ply", "report.json"}) {
+    EXPECT_TRUE(std::filesystem::is_regular_file(out + "/" + f)) << f;
+  }
+  const JsonValue report = ReadJson(out + "/report.json");
+  std::vector<std::string> listed;
+  for (const auto& f : report.Find("outputs")->items()) listed.push_back(f.as_string());
+  EXPECT_THAT(listed, ::testing::Contains("delta.3mf"));
+  EXPECT_THAT(listed, ::testing::Contains("deviation.ply"));
+  EXPECT_EQ(listed.back(), "report.json");
+  const double points = report.Path({"deviation", "points"})->as_number();
+  double classes = 0;
+  for (const auto& [k, v] : report.Path({"deviation", "classes"})->members()) classes += v.as_number();
+  EXPECT_EQ(classes, points);
+  EXPECT_GT(report.Path({"deviation", "classes", "damaged"})->as_number(), 0);
+  EXPECT_TRUE(report.Path({"settings", "outputs", "deviation_ply"})->as_bool());
+  // A file where the output folder should be.
+  const std::string blocked = testing::TempPath("outputs-blocked");
+  ASSERT_TRUE(io::WriteFileAtomic(blocked, "x").ok());
+  r = Deltavol("run --outputs 3mf --mesh " + dir + "/ref.stl --scan " + dir + "/scan.ply --out " +
+               blocked + "/sub");
+  EXPECT_NE(r.exit_code, 0);
+  EXPECT_THAT(r.out, HasSubstr(blocked));
 }
 
 }  // namespace

@@ -9,6 +9,7 @@
 #include <memory>
 #include <mutex>
 #include <set>
+#include <map>
 #include <thread>
 
 #include "deltavol/v1/jobs.grpc.pb.h"
@@ -110,9 +111,10 @@ SampleFiles* JobsRpcTest::sample_ = nullptr;
 SampleFiles* JobsRpcTest::other_ = nullptr;
 
 // The same job run locally (what `deltavol run` does).
-pipeline::JobOutput LocalRun(const SampleFiles& f, int threads) {
+pipeline::JobOutput LocalRun(const SampleFiles& f, int threads, bool all_outputs = false) {
   pipeline::PipelineSettings s;
   s.threads = threads;
+  s.outputs.threemf = s.outputs.deviation_ply = all_outputs;
   auto mesh = pipeline::PrepareMesh(f.ref_stl, "ref.stl", io::MeshFormat::kAuto, {}, s.weld);
   EXPECT_TRUE(mesh.ok());
   auto scan = pipeline::PrepareScan(f.scan_ply, "scan.ply", io::CloudFormat::kAuto, {});
@@ -151,6 +153,38 @@ TEST_F(JobsRpcTest, JobMatchesTheLocalRunWithOneAndTwoThreads) {
     }
     EXPECT_EQ(done->result().outputs(done->result().outputs_size() - 1).name(), "report.json");
     EXPECT_NE(done->result().report_json().find("\"total_volume_mm3\""), std::string::npos);
+  }
+}
+
+// The outputs beyond the STLs come from the daemon too: deviation.ply with the local run's bytes;
+// delta.3mf with its size within a few bytes (a 3MF package holds the ZIP entries' times and
+// random object UUIDs; its content is checked through lib3mf in outputs_test).
+TEST_F(JobsRpcTest, ThreeMfAndTheDeviationMapAreJobOutputs) {
+  Start();
+  const pipeline::JobOutput local = LocalRun(*sample_, 2, true);
+  v1::SubmitRequest req = UploadSample(*client_, *sample_);
+  req.mutable_settings()->mutable_outputs()->set_threemf(true);
+  req.mutable_settings()->mutable_outputs()->set_deviation_ply(true);
+  auto job = client_->Submit(req);
+  ASSERT_TRUE(job.ok()) << job.status().ToString();
+  auto done = client_->Watch(job->id(), nullptr);
+  ASSERT_TRUE(done.ok());
+  ASSERT_EQ(done->state(), v1::SUCCEEDED) << done->error().message();
+  std::map<std::string, v1::Digest> outputs;
+  for (const auto& o : done->result().outputs()) outputs[o.name()] = o.digest();
+  for (const char* name : {"delta.3mf", "deviation.ply"}) {
+    ASSERT_TRUE(outputs.count(name)) << name;
+    const pipeline::OutputFile* want = nullptr;
+    for (const auto& f : local.files) want = f.name == name ? &f : want;
+    ASSERT_NE(want, nullptr);
+    auto bytes = client_->Read(outputs[name]);
+    ASSERT_TRUE(bytes.ok());
+    if (std::string(name) == "deviation.ply") {
+      EXPECT_TRUE(*bytes == want->bytes) << name << " differs from the local run";
+    } else {
+      EXPECT_EQ(bytes->substr(0, 2), "PK");  // a ZIP package
+      EXPECT_NEAR(static_cast<double>(bytes->size()), static_cast<double>(want->bytes.size()), 64);
+    }
   }
 }
 

@@ -173,7 +173,6 @@ TEST_F(ReplicasTest, ThreeReplicasLoseNoJobWhenOneIsKilledMidJob) {
       ASSERT_EQ(job->state(), v1::SUCCEEDED) << ids[i] << ": " << job->error().message();
       ++attempts[job->attempt()];
       rescued += job->attempt() > 1;
-      EXPECT_EQ(Commits(replicas, ids[i]), 1) << ids[i];
       ASSERT_GE(job->result().outputs_size(), 1);
       auto bytes = clients[1]->Read(job->result().outputs(0).digest());
       ASSERT_TRUE(bytes.ok());
@@ -194,6 +193,9 @@ TEST_F(ReplicasTest, ThreeReplicasLoseNoJobWhenOneIsKilledMidJob) {
       replicas[r]->Kill(SIGTERM);
       EXPECT_EQ(replicas[r]->Wait(), 0) << replicas[r]->Log();
     }
+    // Each result committed once, by the replicas' complete logs (a replica logs a commit just
+    // after it, so a watcher can see SUCCEEDED a moment before the line is written).
+    for (const std::string& id : ids) EXPECT_EQ(Commits(replicas, id), 1) << id;
     if (HasFailure()) return;
   }
 }
@@ -236,7 +238,6 @@ TEST_F(ReplicasTest, PostgresRestartsUnderLoadAndNoJobIsLost) {
     auto job = AwaitEnd(*clients[0], id, 180s);
     ASSERT_TRUE(job.ok()) << job.status().ToString();
     ASSERT_EQ(job->state(), v1::SUCCEEDED) << id << ": " << job->error().message();
-    EXPECT_EQ(Commits(replicas, id), 1) << id;
     auto bytes = clients[0]->Read(job->result().outputs(0).digest());
     ASSERT_TRUE(bytes.ok());
     EXPECT_EQ(*bytes, expected_[sample]) << id;
@@ -247,6 +248,7 @@ TEST_F(ReplicasTest, PostgresRestartsUnderLoadAndNoJobIsLost) {
     r->Kill(SIGTERM);
     EXPECT_EQ(r->Wait(), 0) << r->Log();
   }
+  for (const auto& [id, sample] : ids) EXPECT_EQ(Commits(replicas, id), 1) << id;
 }
 
 // A cancel sent to one replica stops the job another runs (it sees the request at its next lease
@@ -287,7 +289,6 @@ TEST_F(ReplicasTest, APausedReplicaCannotCommitAfterItsLeaseRanOut) {
     if (!seen) std::this_thread::sleep_for(50ms);
   }
   EXPECT_TRUE(seen) << p.replicas[p.holder]->Log();
-  EXPECT_EQ(Commits(p.replicas, p.job), 1);
   auto after = other.Get(p.job);
   ASSERT_TRUE(after.ok());
   EXPECT_EQ(after->state(), v1::SUCCEEDED);
@@ -296,6 +297,7 @@ TEST_F(ReplicasTest, APausedReplicaCannotCommitAfterItsLeaseRanOut) {
   ASSERT_TRUE(bytes.ok());
   EXPECT_EQ(*bytes, expected);
   p.Stop();
+  EXPECT_EQ(Commits(p.replicas, p.job), 1);
 }
 
 }  // namespace
