@@ -19,7 +19,8 @@ struct ThreeMfObject {
                                // type "other", kept in the file but not built (excess material)
 };
 
-// The package's bytes: units millimetre, one mesh object per entry, the build items, and model
+// The package's bytes, the same for the same input (fixed object UUIDs and ZIP entry times):
+// units millimetre, one mesh object per entry, the build items, and model
 // metadata (names of the 3MF core specification only: Title, Designer, Description, Copyright,
 // LicenseTerms, Rating, CreationDate, ModificationDate, Application; lib3mf 1.8 cannot declare a
 // namespace for others). INVALID_ARGUMENT for another metadata name, an empty mesh or more than

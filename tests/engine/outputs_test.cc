@@ -270,6 +270,10 @@ TEST(ThreeMfTest, ExcessIsKeptButNotBuiltAndBadMetadataIsRefused) {
   const TriangleMesh empty;
   const io::ThreeMfObject none[] = {{"region-0", &empty, true}};
   EXPECT_EQ(io::EncodeThreeMf(none, meta).status().code(), StatusCode::kInvalidArgument);
+  // The same objects give the same bytes (fixed UUIDs and ZIP times), and a change shows.
+  EXPECT_TRUE(*io::EncodeThreeMf(objects, meta) == *bytes);
+  const std::pair<std::string, std::string> other[] = {{"Title", "u"}};
+  EXPECT_FALSE(*io::EncodeThreeMf(objects, other) == *bytes);
   // No regions: a valid model without objects.
   auto nothing = io::EncodeThreeMf({}, meta);
   ASSERT_TRUE(nothing.ok());

@@ -156,9 +156,7 @@ TEST_F(JobsRpcTest, JobMatchesTheLocalRunWithOneAndTwoThreads) {
   }
 }
 
-// The outputs beyond the STLs come from the daemon too: deviation.ply with the local run's bytes;
-// delta.3mf with its size within a few bytes (a 3MF package holds the ZIP entries' times and
-// random object UUIDs; its content is checked through lib3mf in outputs_test).
+// The outputs beyond the STLs come from the daemon too, with the local run's bytes.
 TEST_F(JobsRpcTest, ThreeMfAndTheDeviationMapAreJobOutputs) {
   Start();
   const pipeline::JobOutput local = LocalRun(*sample_, 2, true);
@@ -179,12 +177,7 @@ TEST_F(JobsRpcTest, ThreeMfAndTheDeviationMapAreJobOutputs) {
     ASSERT_NE(want, nullptr);
     auto bytes = client_->Read(outputs[name]);
     ASSERT_TRUE(bytes.ok());
-    if (std::string(name) == "deviation.ply") {
-      EXPECT_TRUE(*bytes == want->bytes) << name << " differs from the local run";
-    } else {
-      EXPECT_EQ(bytes->substr(0, 2), "PK");  // a ZIP package
-      EXPECT_NEAR(static_cast<double>(bytes->size()), static_cast<double>(want->bytes.size()), 64);
-    }
+    EXPECT_TRUE(*bytes == want->bytes) << name << " differs from the local run";
   }
 }
 
