@@ -56,7 +56,7 @@ deltavol_engine_library(volume
 
 deltavol_engine_library(pipeline
   SOURCES pipeline/pipeline.cc pipeline/settings_json.cc pipeline/report.cc pipeline/validate.cc
-          pipeline/job.cc pipeline/deviation.cc
+          pipeline/job.cc pipeline/deviation.cc pipeline/uncertainty.cc
   PUBLIC deltavol::io deltavol::preprocess deltavol::registration deltavol::segmentation deltavol::offset
          deltavol::volume)
 

@@ -33,6 +33,16 @@ StatusOr<pipeline::PipelineSettings::Outputs> ParseOutputs(const std::string& te
   }
 }
 
+StatusOr<double> ParseDensity(const std::string& text) {
+  char* end = nullptr;
+  const double v = std::strtod(text.c_str(), &end);
+  if (text.empty() || *end != '\0' || !(v > 0 && v <= 30)) {
+    return InvalidArgumentError("--density-g-cm3 must be a density in (0, 30] g/cm^3, not '" +
+                                text + "'");
+  }
+  return v;
+}
+
 StatusOr<std::vector<double>> ParseNumberList(const std::string& text, const char* flag) {
   std::vector<double> v;
   size_t start = 0;

@@ -39,6 +39,9 @@ StatusOr<std::vector<double>> ParseNumberList(const std::string& text, const cha
 // (delta.3mf) and ply (deviation.ply). INVALID_ARGUMENT names an unknown entry.
 StatusOr<pipeline::PipelineSettings::Outputs> ParseOutputs(const std::string& text);
 
+// --density-g-cm3: a number in (0, 30]; INVALID_ARGUMENT otherwise (0 or below is no density).
+StatusOr<double> ParseDensity(const std::string& text);
+
 // The exit code of a status (docs/cli.md).
 int ExitCodeOf(const Status& status);
 // Prints "deltavol <command>: message" and returns ExitCodeOf(status).

@@ -54,6 +54,10 @@ StatusOr<v1::SubmitRequest> BuildRequest(const Args& args) {
                                         : *c == "offset" ? v1::ConstructionSettings::OFFSET
                                                          : v1::ConstructionSettings::AUTO);
   }
+  if (auto d = args.Get("density-g-cm3")) {
+    DELTAVOL_ASSIGN_OR_RETURN(double density, ParseDensity(*d));
+    s->mutable_report()->set_density_g_cm3(density);
+  }
   if (auto o = args.Get("outputs")) {
     DELTAVOL_ASSIGN_OR_RETURN(auto outputs, ParseOutputs(*o));
     s->mutable_outputs()->set_threemf(outputs.threemf);
@@ -106,7 +110,7 @@ Job options:
   --mesh FILE, --scan FILE   inputs (required); --mesh-format / --scan-format to force a format
   --config FILE              settings JSON, the same file as 'deltavol run --config'
   --threshold-mm X, --offset M, --construction C, --registration M, --output-frame F,
-  --outputs LIST, --no-register,
+  --outputs LIST, --density-g-cm3 X, --no-register,
   --initial-transform M, --threads N     as for 'deltavol run'
   --priority N               higher runs first, FIFO within a priority; [-100, 100] (default 0)
   --labels k=v[,k=v...]      e.g. part_id=P-1234,station=scan-2,order=4711
@@ -120,7 +124,7 @@ Job options:
   auto args = ParseRemote(argv, kHelp,
                           {"mesh", "scan", "mesh-format", "scan-format", "config", "threshold-mm",
                            "offset", "construction", "registration", "output-frame",
-                           "initial-transform", "outputs",
+                           "initial-transform", "outputs", "density-g-cm3",
                            "threads", "priority", "labels", "request-id", "timeout", "out"},
                           {"no-register", "skip-cache", "wait"}, &exit);
   if (!args.ok()) return Fail("submit", args.status());

@@ -58,6 +58,7 @@ Options:
   --output-frame F         mesh (default): outputs in the CAD frame; scan: in the scan's frame
                            (the DED cell's, where the part is fixtured)
   --outputs LIST           files beyond the default stl,json: 3mf, ply (e.g. stl,3mf,ply)
+  --density-g-cm3 X        the deposit's density: report.json gives the delta's mass (g)
   --threads N              worker threads (default: all cores)
   --json                   also print report.json on stdout
   --mesh-format FMT, --scan-format FMT, --weld-tolerance R, --skip-invalid-points,
@@ -95,7 +96,7 @@ int RunRun(const std::vector<std::string>& argv) {
   auto args = Args::Parse(argv, Union(kInputValueFlags,
                                 {"out", "threshold-mm", "config", "threads", "initial-transform",
                                  "registration", "output-frame", "offset", "construction",
-                                 "outputs"}),
+                                 "outputs", "density-g-cm3"}),
                           Union(kInputBoolFlags, {"no-register", "json", "help"}));
   if (!args.ok()) return Fail("run", args.status());
   if (args->Has("help")) {
@@ -137,6 +138,11 @@ int RunRun(const std::vector<std::string>& argv) {
     auto outputs = ParseOutputs(*o);
     if (!outputs.ok()) return Fail("run", outputs.status());
     settings.outputs = *outputs;
+  }
+  if (args->Has("density-g-cm3")) {
+    auto density = ParseDensity(*args->Get("density-g-cm3"));
+    if (!density.ok()) return Fail("run", density.status());
+    settings.report.density_g_cm3 = *density;
   }
   if (auto f = args->Get("output-frame")) {
     if (*f == "mesh") {

@@ -58,6 +58,7 @@ Options (defaults in brackets):
   --bump-radius-mm R         radius of the ball that makes each bump [6]
   --bump-height-mm H         height of each bump above the surface [1]
   --noise-mm SIGMA           Gaussian noise along the ray [0.02]
+  --noise-seed N             another draw of the noise, all else the same [0: from --seed]
   --outliers F               outliers as a fraction of the points [0.03]
   --stations K               scanner stations around the part [6]
   --spacing-mm D             ray spacing at the part [0.2]
@@ -76,6 +77,7 @@ int RunSynth(const std::vector<std::string>& argv) {
                           {"part",
                            "out",
                            "seed",
+                           "noise-seed",
                            "size-mm",
                            "chord-mm",
                            "max-edge-mm",
@@ -161,6 +163,10 @@ int RunSynth(const std::vector<std::string>& argv) {
   auto seed = args->GetUint("seed", s.seed);
   if (!seed.ok()) return Fail("synth", seed.status());
   s.seed = static_cast<uint32_t>(*seed);
+  auto noise_seed = args->GetUint("noise-seed", s.noise_seed);
+  if (!noise_seed.ok()) return Fail("synth", noise_seed.status());
+  if (*noise_seed > UINT32_MAX) return Fail("synth", InvalidArgumentError("--noise-seed too large"));
+  s.noise_seed = static_cast<uint32_t>(*noise_seed);
   s.dent_on_edge = args->Has("dent-on-edge");
   s.pocket_round = args->Has("pocket-round");
   s.near_bore = args->Has("near-bore");

@@ -1101,6 +1101,30 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
                                          false, late_fit, cancel, &r));
   DELTAVOL_RETURN_IF_ERROR(FinishRegions(*index, registered, seg, spacing, s,
                                          std::move(excess_candidates), true, late_fit, cancel, &r));
+  {
+    // Volume uncertainties (pipeline/uncertainty.h), in the mesh frame.
+    Vec3 scan_centroid = Vec3::Zero();
+    for (const Vec3& p : registered) scan_centroid += p;
+    scan_centroid /= static_cast<double>(registered.size());
+    std::vector<VolumeUncertainty> all;
+    for (auto* list : {&r.regions, &r.excess_regions}) {
+      for (RegionResult& reg : *list) {
+        UncertaintyInputs u;
+        u.area_mm2 = reg.volume.area_mm2;
+        u.unseen_area_mm2 = reg.unseen_area_mm2;
+        u.max_depth_mm = reg.volume.max_depth_mm;
+        u.centroid = reg.volume.centroid;
+        u.noise_sigma_mm = r.noise_sigma_mm;
+        u.spacing_mm = spacing;
+        u.translation_stddev_mm = r.translation_stddev_mm;
+        u.rotation_stddev_deg = r.rotation_stddev_deg;
+        u.scan_centroid = scan_centroid;
+        reg.uncertainty = RegionUncertainty(u);
+        if (list == &r.regions) all.push_back(reg.uncertainty);
+      }
+    }
+    r.total_uncertainty = TotalUncertainty(all);
+  }
   if (s.output_frame == PipelineSettings::OutputFrame::kScan) {
     // Shells, centroids and boxes into the scan frame: p_scan = T_mesh_scan^-1 p_mesh.
     const registration::Transform T = r.registration.T_mesh_scan.inverse();

@@ -18,6 +18,7 @@
 #include "mesh/weld.h"
 #include "offset/mesh_offset.h"
 #include "preprocess/outlier_removal.h"
+#include "pipeline/uncertainty.h"
 #include "registration/icp.h"
 #include "registration/robust_registration.h"
 #include "segmentation/segmentation.h"
@@ -147,6 +148,11 @@ struct PipelineSettings {
     bool threemf = false;
     bool deviation_ply = false;
   } outputs;
+  // The report's mass of the delta: volume x density (g/cm^3, e.g. 7.9 for a stainless steel,
+  // 4.43 Ti-6Al-4V, 8.2 Inconel 718); 0 = no mass reported. [0, 30].
+  struct Report {
+    double density_g_cm3 = 0;
+  } report;
   int threads = 0;  // worker threads of the job's task arena; 0 = all cores
 };
 
@@ -173,6 +179,7 @@ struct RegionResult {
   double scan_area_mm2 = 0;      // scan construction: the shell's faces on the scanned surface
   double unseen_area_mm2 = 0;    // of which no scan point lies near (occlusion): warned
   double voxel_mm = 0;           // scan construction: the grid step
+  VolumeUncertainty uncertainty;  // of volume.volume_mm3 (pipeline/uncertainty.h)
 };
 
 struct IgnoredRegion {
@@ -209,6 +216,7 @@ struct PipelineResult {
   std::vector<RegionResult> regions;
   std::vector<IgnoredRegion> ignored_regions;
   double total_volume_mm3 = 0;
+  VolumeUncertainty total_uncertainty;  // of total_volume_mm3
   std::vector<RegionResult> excess_regions;
   double total_excess_volume_mm3 = 0;
   std::vector<std::pair<std::string, double>> timings_s;  // stage name, seconds, in order

@@ -25,8 +25,18 @@ void WriteInput(JsonWriter& w, const char* key, const InputSummary& in, const ch
   w.EndObject();
 }
 
+void WriteUncertainty(JsonWriter& w, const char* key, const VolumeUncertainty& u) {
+  w.Key(key);
+  w.BeginObject();
+  w.Field("noise", u.noise_mm3);
+  w.Field("registration", u.registration_mm3);
+  w.Field("coverage", u.coverage_mm3);
+  w.Field("total", u.total_mm3);
+  w.EndObject();
+}
+
 void WriteRegions(JsonWriter& w, const char* key, const std::vector<RegionResult>& regions,
-                  const std::vector<std::string>& files) {
+                  const std::vector<std::string>& files, double density_g_cm3) {
   w.Key(key);
   w.BeginArray();
   for (const RegionResult& reg : regions) {
@@ -35,6 +45,8 @@ void WriteRegions(JsonWriter& w, const char* key, const std::vector<RegionResult
     w.Field("id", static_cast<int64_t>(reg.id));
     if (static_cast<size_t>(reg.id) < files.size()) w.Field("file", files[reg.id]);
     w.Field("volume_mm3", v.volume_mm3);
+    WriteUncertainty(w, "volume_uncertainty_mm3", reg.uncertainty);
+    if (density_g_cm3 > 0) w.Field("mass_g", v.volume_mm3 * density_g_cm3 * 1e-3);
     w.Field("area_mm2", v.area_mm2);
     w.Field("max_depth_mm", v.max_depth_mm);
     w.Field("mean_depth_mm", v.mean_depth_mm);
@@ -139,8 +151,9 @@ std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
   w.Field("refined_regions", r.refined_regions);
   w.Field("scan_regions", r.scan_regions);
   w.EndObject();
-  WriteRegions(w, "regions", r.regions, c.region_files);
-  WriteRegions(w, "excess_regions", r.excess_regions, c.excess_files);
+  const double density = settings.report.density_g_cm3;
+  WriteRegions(w, "regions", r.regions, c.region_files, density);
+  WriteRegions(w, "excess_regions", r.excess_regions, c.excess_files, density);
   w.Key("ignored_regions");
   w.BeginArray();
   for (const IgnoredRegion& ig : r.ignored_regions) {
@@ -153,6 +166,11 @@ std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
   }
   w.EndArray();
   w.Field("total_volume_mm3", r.total_volume_mm3);
+  WriteUncertainty(w, "total_volume_uncertainty_mm3", r.total_uncertainty);
+  if (density > 0) {
+    w.Field("density_g_cm3", density);
+    w.Field("total_mass_g", r.total_volume_mm3 * density * 1e-3);
+  }
   w.Field("total_excess_volume_mm3", r.total_excess_volume_mm3);
   w.Key("outputs");
   w.BeginArray();

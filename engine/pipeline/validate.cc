@@ -115,6 +115,8 @@ Status ValidateSettings(const PipelineSettings& s) {
             "must be in [10, 100000000]");
   c.Require(sc.min_seed_points >= 1 && sc.min_seed_points <= 1'000'000, "scan.min_seed_points",
             "must be in [1, 1000000]");
+  c.Between(s.report.density_g_cm3, 0, 30, "report.density_g_cm3",
+            "must be in [0, 30] g/cm^3 (0 = no mass)");
   c.Require(s.threads >= 0 && s.threads <= 1024, "threads", "must be in [0, 1024] (0 = all cores)");
   return c.status();
 }

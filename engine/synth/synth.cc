@@ -810,7 +810,7 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
     const Vec3 eye = centre + dist * dir, fwd = -dir;
     const Vec3 e1 = fwd.unitOrthogonal(), e2 = fwd.cross(e1);
     tbb::parallel_for(0, grid, [&](int i) {
-      std::mt19937 row_rng(s.seed * 7919u + st * 104729u + i);
+      std::mt19937 row_rng((s.noise_seed ? s.noise_seed : s.seed) * 7919u + st * 104729u + i);
       std::normal_distribution<double> noise(0, s.noise_mm);
       auto& row = per_row[static_cast<size_t>(st) * grid + i];
       for (int j = 0; j < grid; ++j) {

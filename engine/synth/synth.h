@@ -75,6 +75,9 @@ struct SynthSettings {
   double max_angle_deg = 10;  // random pose: rotation angle up to this
   double max_translation_mm = 5;
   uint32_t seed = 1;
+  // The scan noise's own seed (0: from `seed`): the same part, damage, pose and rays with another
+  // draw of the noise (uncertainty tests).
+  uint32_t noise_seed = 0;
 };
 
 struct Dent {

@@ -162,6 +162,12 @@ TEST(RunCli, BadArgumentsAndInputsExitWithTwo) {
   r = Deltavol("run --outputs stl,,ply --mesh " + mesh + " --scan x.ply --out o");
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_THAT(r.out, HasSubstr("unknown output ''"));
+  for (const char* density : {"0", "-7.9", "abc", "31"}) {
+    r = Deltavol(std::string("run --density-g-cm3 ") + density + " --mesh " + mesh +
+                 " --scan x.ply --out o");
+    EXPECT_EQ(r.exit_code, 2) << density;
+    EXPECT_THAT(r.out, HasSubstr("--density-g-cm3 must be a density in (0, 30]")) << density;
+  }
 }
 
 // --outputs stl,3mf,ply: delta.3mf and deviation.ply beside the STLs, listed in report.json with
@@ -191,6 +197,19 @@ TEST(RunCli, OutputsAddThreeMfAndTheDeviationMap) {
   EXPECT_EQ(classes, points);
   EXPECT_GT(report.Path({"deviation", "classes", "damaged"})->as_number(), 0);
   EXPECT_TRUE(report.Path({"settings", "outputs", "deviation_ply"})->as_bool());
+  // The uncertainty always; the mass with a density (Ti-6Al-4V here).
+  const JsonValue* u = report.Path({"total_volume_uncertainty_mm3", "total"});
+  ASSERT_NE(u, nullptr);
+  EXPECT_GT(u->as_number(), 0);
+  EXPECT_EQ(report.Find("total_mass_g"), nullptr);
+  r = Deltavol("run --density-g-cm3 4.43 --mesh " + dir + "/ref.stl --scan " + dir +
+               "/scan.ply --out " + out + "-mass");
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  const JsonValue massed = ReadJson(out + "-mass/report.json");
+  EXPECT_NEAR(massed.Find("total_mass_g")->as_number(),
+              massed.Find("total_volume_mm3")->as_number() * 4.43e-3, 1e-9);
+  EXPECT_NEAR(massed.Find("regions")->items()[0].Find("mass_g")->as_number(),
+              massed.Find("regions")->items()[0].Find("volume_mm3")->as_number() * 4.43e-3, 1e-9);
   // A file where the output folder should be.
   const std::string blocked = testing::TempPath("outputs-blocked");
   ASSERT_TRUE(io::WriteFileAtomic(blocked, "x").ok());

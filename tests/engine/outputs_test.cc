@@ -5,6 +5,7 @@
 #include <gtest/gtest.h>
 
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <string>
 
@@ -12,8 +13,10 @@
 #include "io/threemf.h"
 #include "io/writers.h"
 #include "mesh/analysis.h"
+#include "mesh/weld.h"
 #include "pipeline/deviation.h"
 #include "pipeline/job.h"
+#include "pipeline/uncertainty.h"
 #include "spatial/point_triangle.h"
 #include "support/shapes.h"
 #include "synth/synth.h"
@@ -278,6 +281,91 @@ TEST(ThreeMfTest, ExcessIsKeptButNotBuiltAndBadMetadataIsRefused) {
   auto nothing = io::EncodeThreeMf({}, meta);
   ASSERT_TRUE(nothing.ok());
   EXPECT_EQ(ReadThreeMf(*nothing).objects.size(), 0u);
+}
+
+// The stated uncertainty against the spread of volumes over draws of the scan noise: the same
+// part, damage, pose and rays, 12 noise seeds; a dent built by the offset fit and a pocket with
+// drafted (seen) walls built from the scan. A pocket with vertical walls that no station sees is
+// not a test of these terms: its spread comes from the guessed walls, which the coverage term
+// bounds. The noise and registration terms together must match the spread's standard
+// deviation within a factor of 2 (the claim in docs/report.md).
+void ExpectUncertaintyMatchesSpread(synth::SynthSettings s, const pipeline::PipelineSettings& ps,
+                                    const char* what) {
+  std::vector<double> volumes, stated;
+  for (uint32_t draw = 1; draw <= 12; ++draw) {
+    s.noise_seed = 100 + draw;
+    auto c = synth::Generate(s);
+    ASSERT_TRUE(c.ok()) << c.status().ToString();
+    auto r = pipeline::Run(mesh::WeldMesh(c->ref)->mesh, c->scan, ps);
+    ASSERT_TRUE(r.ok()) << r.status().ToString();
+    ASSERT_EQ(r->regions.size(), 1u) << what << ", draw " << draw;
+    volumes.push_back(r->total_volume_mm3);
+    const auto& u = r->total_uncertainty;
+    EXPECT_GT(u.noise_mm3, 0);
+    EXPECT_NEAR(u.total_mm3, std::hypot(u.noise_mm3, u.registration_mm3) + u.coverage_mm3, 1e-12);
+    stated.push_back(std::hypot(u.noise_mm3, u.registration_mm3));
+  }
+  double mean = 0;
+  for (double v : volumes) mean += v;
+  mean /= volumes.size();
+  double var = 0;
+  for (double v : volumes) var += (v - mean) * (v - mean);
+  const double spread = std::sqrt(var / (volumes.size() - 1));
+  double claim = 0;
+  for (double v : stated) claim += v;
+  claim /= stated.size();
+  std::printf("uncertainty, %s: spread over 12 noise draws %.4f mm^3, stated %.4f mm^3 (ratio "
+              "%.2f), mean volume %.3f mm^3\n", what, spread, claim, claim / spread, mean);
+  EXPECT_GT(claim, spread / 2) << what;
+  EXPECT_LT(claim, spread * 2) << what;
+}
+
+TEST(UncertaintyTest, NoiseAndRegistrationTermsMatchTheSpreadOverNoiseDraws) {
+  synth::SynthSettings s;
+  s.part = synth::Part::kBox;
+  s.size_mm = 30;
+  s.max_edge_mm = 0.8;
+  s.spacing_mm = 0.25;
+  s.dents = 1;
+  s.dent_radius_mm = 5;
+  s.dent_depth_mm = 1;
+  s.noise_mm = 0.05;
+  s.outlier_share = 0;
+  s.seed = 17;
+  ExpectUncertaintyMatchesSpread(s, {}, "a dent (offset)");
+  s.part = synth::Part::kPlate;
+  s.size_mm = 40;
+  s.thickness_mm = 8;
+  s.damage = synth::Damage::kPocket;
+  s.pocket_length_mm = 14;
+  s.pocket_width_mm = 10;
+  s.dent_depth_mm = 2;
+  s.draft_deg = 15;
+  s.spacing_mm = 0.2;
+  pipeline::PipelineSettings scan;
+  scan.construction.mode = pipeline::PipelineSettings::Construction::Mode::kScan;
+  ExpectUncertaintyMatchesSpread(s, scan, "a drafted pocket (scan)");
+}
+
+TEST(UncertaintyTest, TermsFollowTheirFormulas) {
+  pipeline::UncertaintyInputs in;
+  in.area_mm2 = 100;
+  in.unseen_area_mm2 = 4;
+  in.max_depth_mm = 2;
+  in.centroid = Vec3(30, 0, 0);
+  in.scan_centroid = Vec3(0, 0, 0);
+  in.noise_sigma_mm = 0.02;
+  in.spacing_mm = 0.2;
+  in.translation_stddev_mm = 0.001;
+  in.rotation_stddev_deg = 0.01;
+  const auto u = pipeline::RegionUncertainty(in);
+  EXPECT_NEAR(u.noise_mm3, 0.02 * 0.2 * 10, 1e-12);
+  EXPECT_NEAR(u.registration_mm3, 100 * (0.001 + 30 * 0.01 * M_PI / 180), 1e-12);
+  EXPECT_NEAR(u.coverage_mm3, 4.0, 1e-12);
+  const auto t = pipeline::TotalUncertainty({u, u});
+  EXPECT_NEAR(t.noise_mm3, std::sqrt(2.0) * u.noise_mm3, 1e-12);
+  EXPECT_NEAR(t.registration_mm3, 2 * u.registration_mm3, 1e-12);
+  EXPECT_NEAR(t.coverage_mm3, 8.0, 1e-12);
 }
 
 }  // namespace
