@@ -126,18 +126,23 @@ int main(int argc, char** argv) {
   int jobs = 3000;
   std::vector<int> replicas = {1, 2, 3};
   for (int i = 1; i < argc; ++i) {
-    if (!std::strcmp(argv[i], "--store") && i + 1 < argc) url = argv[++i];
-    else if (!std::strcmp(argv[i], "--jobs") && i + 1 < argc) jobs = std::atoi(argv[++i]);
-    else if (!std::strcmp(argv[i], "--replicas") && i + 1 < argc) replicas = ParseInts(argv[++i]);
+    if (!std::strcmp(argv[i], "--store") && i + 1 < argc)
+      url = argv[++i];
+    else if (!std::strcmp(argv[i], "--jobs") && i + 1 < argc)
+      jobs = std::atoi(argv[++i]);
+    else if (!std::strcmp(argv[i], "--replicas") && i + 1 < argc)
+      replicas = ParseInts(argv[++i]);
     else {
-      std::fprintf(stderr, "usage: queue_bench [--store postgresql://...] [--jobs N] "
-                           "[--replicas 1,2,3]\n");
+      std::fprintf(stderr,
+                   "usage: queue_bench [--store postgresql://...] [--jobs N] "
+                   "[--replicas 1,2,3]\n");
       return 2;
     }
   }
   const std::string scratch = bench::ScratchDir() + "/queue_bench";
   std::string throwaway;
-  if (url.empty() && std::getenv("DELTAVOL_TEST_POSTGRES")) url = std::getenv("DELTAVOL_TEST_POSTGRES");
+  if (url.empty() && std::getenv("DELTAVOL_TEST_POSTGRES"))
+    url = std::getenv("DELTAVOL_TEST_POSTGRES");
   if (url.empty()) {
     throwaway = scratch + "/pg";
     std::system(("rm -rf '" + scratch + "' && mkdir -p '" + scratch + "'").c_str());

@@ -17,9 +17,9 @@ deltavol_engine_library(common
 
 deltavol_engine_library(io
   SOURCES io/file_buffer.cc io/mesh_io.cc io/cloud_io.cc io/stl_reader.cc io/obj_reader.cc
-          io/ply_reader.cc io/pcd_reader.cc io/xyz_reader.cc io/writers.cc io/threemf.cc
+          io/ply_reader.cc io/pcd_reader.cc io/xyz_reader.cc io/writers.cc io/threemf.cc io/png.cc
   PUBLIC deltavol::common
-  PRIVATE lib3mf::lib3mf)
+  PRIVATE lib3mf::lib3mf PNG::PNG)
 
 deltavol_engine_library(mesh
   SOURCES mesh/weld.cc mesh/topology.cc mesh/normals.cc mesh/analysis.cc mesh/submesh.cc
@@ -57,6 +57,7 @@ deltavol_engine_library(volume
 deltavol_engine_library(pipeline
   SOURCES pipeline/pipeline.cc pipeline/settings_json.cc pipeline/report.cc pipeline/validate.cc
           pipeline/job.cc pipeline/deviation.cc pipeline/uncertainty.cc
+          pipeline/report_html.cc pipeline/pictures.cc
   PUBLIC deltavol::io deltavol::preprocess deltavol::registration deltavol::segmentation deltavol::offset
          deltavol::volume)
 

@@ -9,8 +9,8 @@ PACKAGES=(
   g++ cmake ninja-build
   # engine
   libembree-dev libtbb-dev libeigen3-dev libspdlog-dev libnanoflann-dev
-  # 3MF output (delta.3mf)
-  lib3mf-dev
+  # 3MF output (delta.3mf), PNG pictures (report.html)
+  lib3mf-dev libpng-dev
   # daemon and client: gRPC + Protobuf, SQLite job store, SHA-256 (OpenSSL libcrypto)
   libgrpc++-dev libprotobuf-dev protobuf-compiler protobuf-compiler-grpc libsqlite3-dev libssl-dev
   # the shared job store: libpq, and a PostgreSQL server for its tests (scripts/pg-throwaway.sh)
@@ -20,6 +20,8 @@ PACKAGES=(
   # tests and benchmarks (python3-yaml: the deployment manifests' test; python3-open3d: an
   # independent reader of deviation.ply, and the benchmarks' Open3D baseline)
   libgtest-dev libgmock-dev libbenchmark-dev python3-yaml python3-open3d
+  # report.html rendered in a browser by its test
+  chromium
 )
 if [ "${1:-}" = "fuzz" ]; then
   PACKAGES+=(clang libclang-rt-14-dev)  # libFuzzer and the sanitizers' runtimes

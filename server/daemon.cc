@@ -102,7 +102,9 @@ Status CheckOptions(const DaemonOptions& o) {
   if (o.job_timeout_s < 1) return InvalidArgumentError("--job-timeout must be >= 1 s");
   if (o.drain_timeout_s < 0) return InvalidArgumentError("--drain-timeout must be >= 0 s");
   if (o.data_dir.empty()) return InvalidArgumentError("--data-dir must not be empty");
-  if (o.lease_s < 2 || o.lease_s > 3600) return InvalidArgumentError("--lease must be in [2, 3600] s");
+  if (o.lease_s < 2 || o.lease_s > 3600) {
+    return InvalidArgumentError("--lease must be in [2, 3600] s");
+  }
   return OkStatus();
 }
 

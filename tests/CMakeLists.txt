@@ -25,7 +25,7 @@ deltavol_test(stages_test engine/preprocess_test.cc engine/registration_test.cc
 deltavol_test(pipeline_test engine/pipeline_test.cc engine/synth_test.cc engine/segmentation_test.cc
                              engine/wall_share_test.cc)
 deltavol_test(outputs_test engine/outputs_test.cc)
-target_link_libraries(outputs_test PRIVATE lib3mf::lib3mf)
+target_link_libraries(outputs_test PRIVATE lib3mf::lib3mf PNG::PNG)
 deltavol_test(scan_shell_test engine/scan_shell_test.cc engine/point_normals_test.cc
                               engine/hole_fill_test.cc engine/enclosed_test.cc
                               engine/winding_test.cc)
@@ -54,6 +54,12 @@ target_compile_definitions(deltavol_pg_test_support PRIVATE
 add_test(NAME deviation_open3d
   COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/cli/deviation_open3d_test.py
           $<TARGET_FILE:deltavol> ${CMAKE_CURRENT_BINARY_DIR})
+
+# report.html in headless Chromium: rendered text and decoded pictures.
+add_test(NAME report_html_chromium
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/cli/report_html_test.py
+          $<TARGET_FILE:deltavol> /usr/bin/chromium ${CMAKE_CURRENT_BINARY_DIR})
+set_tests_properties(report_html_chromium PROPERTIES TIMEOUT 300)
 
 # The daemon in process (port 0): every RPC and error code, against the local pipeline; the
 # job-store conformance suite on SQLite and PostgreSQL.

@@ -24,9 +24,11 @@ StatusOr<pipeline::PipelineSettings::Outputs> ParseOutputs(const std::string& te
       out.threemf = true;
     } else if (name == "ply") {
       out.deviation_ply = true;
+    } else if (name == "html") {
+      out.html = true;
     } else if (name != "stl" && name != "json") {
       return InvalidArgumentError("--outputs: unknown output '" + name +
-                                  "' (known: stl, json, 3mf, ply; report.html is not built yet)");
+                                  "' (known: stl, json, 3mf, ply, html)");
     }
     if (comma == std::string::npos) return out;
     start = comma + 1;

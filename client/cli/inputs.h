@@ -36,7 +36,8 @@ StatusOr<pipeline::PreparedScan> PrepareScanFromArgs(const Args& args, const io:
 StatusOr<std::vector<double>> ParseNumberList(const std::string& text, const char* flag);
 
 // --outputs: a comma-separated list of stl, json (the minimum, always written), 3mf
-// (delta.3mf) and ply (deviation.ply). INVALID_ARGUMENT names an unknown entry.
+// (delta.3mf), ply (deviation.ply) and html (report.html). INVALID_ARGUMENT names an unknown
+// entry.
 StatusOr<pipeline::PipelineSettings::Outputs> ParseOutputs(const std::string& text);
 
 // --density-g-cm3: a number in (0, 30]; INVALID_ARGUMENT otherwise (0 or below is no density).

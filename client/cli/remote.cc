@@ -62,6 +62,7 @@ StatusOr<v1::SubmitRequest> BuildRequest(const Args& args) {
     DELTAVOL_ASSIGN_OR_RETURN(auto outputs, ParseOutputs(*o));
     s->mutable_outputs()->set_threemf(outputs.threemf);
     s->mutable_outputs()->set_deviation_ply(outputs.deviation_ply);
+    s->mutable_outputs()->set_html(outputs.html);
   }
   if (auto f = args.Get("output-frame")) {
     if (*f != "mesh" && *f != "scan") return InvalidArgumentError("--output-frame must be mesh or scan");

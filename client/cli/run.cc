@@ -36,6 +36,8 @@ Writes, in the mesh (CAD) frame unless --output-frame scan, mm:
                        objects), millimetres, region values in the metadata (lib3mf)
   with --outputs ply:  DIR/deviation.ply   every scan point with its signed distance to the
                        CAD, region and class, coloured blue (below) - grey - red (above)
+  with --outputs html: DIR/report.html     one self-contained printable page: summary, regions,
+                       deviation histogram, registration quality, warnings
 
 Options:
   --mesh FILE              reference mesh: STL, OBJ, PLY (required)
@@ -57,7 +59,7 @@ Options:
                            scan: always the scan (report.json says which and why)
   --output-frame F         mesh (default): outputs in the CAD frame; scan: in the scan's frame
                            (the DED cell's, where the part is fixtured)
-  --outputs LIST           files beyond the default stl,json: 3mf, ply (e.g. stl,3mf,ply)
+  --outputs LIST           files beyond the default stl,json: 3mf, ply, html (e.g. stl,3mf,html)
   --density-g-cm3 X        the deposit's density: report.json gives the delta's mass (g)
   --threads N              worker threads (default: all cores)
   --json                   also print report.json on stdout

@@ -165,7 +165,9 @@ int RunSynth(const std::vector<std::string>& argv) {
   s.seed = static_cast<uint32_t>(*seed);
   auto noise_seed = args->GetUint("noise-seed", s.noise_seed);
   if (!noise_seed.ok()) return Fail("synth", noise_seed.status());
-  if (*noise_seed > UINT32_MAX) return Fail("synth", InvalidArgumentError("--noise-seed too large"));
+  if (*noise_seed > UINT32_MAX) {
+    return Fail("synth", InvalidArgumentError("--noise-seed too large"));
+  }
   s.noise_seed = static_cast<uint32_t>(*noise_seed);
   s.dent_on_edge = args->Has("dent-on-edge");
   s.pocket_round = args->Has("pocket-round");

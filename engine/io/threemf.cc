@@ -11,7 +11,7 @@ namespace deltavol::io {
 namespace {
 
 constexpr std::array<const char*, 9> kCoreMetadata = {
-    "Title", "Designer", "Description", "Copyright", "LicenseTerms",
+    "Title",  "Designer",     "Description",      "Copyright",  "LicenseTerms",
     "Rating", "CreationDate", "ModificationDate", "Application"};
 
 // Releases a lib3mf instance on scope exit.
@@ -125,7 +125,8 @@ StatusOr<std::string> EncodeThreeMf(std::span<const ThreeMfObject> objects,
   uint64_t index = 0;
   for (const ThreeMfObject& o : objects) {
     ++index;
-    if (!o.mesh || o.mesh->faces.empty()) return InvalidArgumentError("3MF: " + o.name + " is empty");
+    if (!o.mesh || o.mesh->faces.empty())
+      return InvalidArgumentError("3MF: " + o.name + " is empty");
     if (o.mesh->vertices.size() > static_cast<size_t>(std::numeric_limits<int32_t>::max()) ||
         o.mesh->faces.size() > static_cast<size_t>(std::numeric_limits<int32_t>::max())) {
       return InvalidArgumentError("3MF: " + o.name + " has too many vertices or triangles");
@@ -144,10 +145,10 @@ StatusOr<std::string> EncodeThreeMf(std::span<const ThreeMfObject> objects,
     for (size_t i = 0; i < t.size(); ++i) {
       for (int k = 0; k < 3; ++k) t[i].m_nIndices[k] = static_cast<DWORD>(o.mesh->faces[i][k]);
     }
-    DELTAVOL_RETURN_IF_ERROR(Check(
-        NMR::lib3mf_meshobject_setgeometry(obj, v.data(), static_cast<DWORD>(v.size()),
-                                           t.data(), static_cast<DWORD>(t.size())),
-        "geometry"));
+    DELTAVOL_RETURN_IF_ERROR(
+        Check(NMR::lib3mf_meshobject_setgeometry(obj, v.data(), static_cast<DWORD>(v.size()),
+                                                 t.data(), static_cast<DWORD>(t.size())),
+              "geometry"));
     if (o.build) {
       NMR::PLib3MFModelBuildItem* item = nullptr;
       DELTAVOL_RETURN_IF_ERROR(
@@ -166,9 +167,9 @@ StatusOr<std::string> EncodeThreeMf(std::span<const ThreeMfObject> objects,
   ULONG64 size = 0;
   DELTAVOL_RETURN_IF_ERROR(Check(NMR::lib3mf_writer_getstreamsize(writer, &size), "stream size"));
   std::string out(size, '\0');
-  DELTAVOL_RETURN_IF_ERROR(Check(
-      NMR::lib3mf_writer_writetobuffer(writer, reinterpret_cast<BYTE*>(out.data()), size),
-      "write"));
+  DELTAVOL_RETURN_IF_ERROR(
+      Check(NMR::lib3mf_writer_writetobuffer(writer, reinterpret_cast<BYTE*>(out.data()), size),
+            "write"));
   if (!ClearZipTimes(&out)) return InternalError("3MF: lib3mf wrote an unexpected ZIP layout");
   return out;
 }

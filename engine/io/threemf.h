@@ -13,10 +13,10 @@
 namespace deltavol::io {
 
 struct ThreeMfObject {
-  std::string name;            // e.g. "region-0"
-  const TriangleMesh* mesh;    // closed, outward-oriented, mm
-  bool build = true;           // an item of the build (material to print); false: a resource of
-                               // type "other", kept in the file but not built (excess material)
+  std::string name;          // e.g. "region-0"
+  const TriangleMesh* mesh;  // closed, outward-oriented, mm
+  bool build = true;         // an item of the build (material to print); false: a resource of
+                             // type "other", kept in the file but not built (excess material)
 };
 
 // The package's bytes, the same for the same input (fixed object UUIDs and ZIP entry times):

@@ -52,7 +52,8 @@ std::array<uint8_t, 3> DeviationColour(double d, double range) {
   const double* end = t < 0 ? kBlue : kRed;
   const double u = std::abs(t);
   std::array<uint8_t, 3> c;
-  for (int k = 0; k < 3; ++k) c[k] = static_cast<uint8_t>(std::lround(kGrey[k] + u * (end[k] - kGrey[k])));
+  for (int k = 0; k < 3; ++k)
+    c[k] = static_cast<uint8_t>(std::lround(kGrey[k] + u * (end[k] - kGrey[k])));
   return c;
 }
 
@@ -65,8 +66,8 @@ StatusOr<DeviationCloud> ComputeDeviation(const spatial::ClosestPointIndex& cad,
         "deviation: the pipeline kept no per-point outlier flags (outputs.deviation_ply off)");
   }
   DeviationCloud out;
-  const std::vector<Vec3> registered = registration::TransformPoints(r.registration.T_mesh_scan,
-                                                                     scan.points);
+  const std::vector<Vec3> registered =
+      registration::TransformPoints(r.registration.T_mesh_scan, scan.points);
   const std::vector<spatial::ClosestPoint> hits = cad.QueryBatch(registered);
   if (cancel && cancel->cancelled()) return CancelledError("job cancelled");
   const bool scan_frame = s.output_frame == PipelineSettings::OutputFrame::kScan;
@@ -108,13 +109,18 @@ std::string EncodeDeviationPly(const DeviationCloud& c, const std::string& frame
   std::snprintf(range, sizeof range, "%.6g", c.range_mm);
   std::string out =
       "ply\nformat binary_little_endian 1.0\n"
-      "comment deltavol deviation map: every scan point, mm, " + frame + " frame\n"
+      "comment deltavol deviation map: every scan point, mm, " +
+      frame +
+      " frame\n"
       "comment signed_distance: mm to the CAD surface after registration, < 0 below it\n"
       "comment region: id of the point's delta (class 1) or excess (class 2) region, -1 none\n"
       "comment class: 0 fit, 1 damaged, 2 excess, 3 noise, 4 outlier\n"
-      "comment colour: blue at -" + std::string(range) + " mm, grey at 0, red at +" +
-      std::string(range) + " mm\n"
-      "element vertex " + std::to_string(c.points.size()) + "\n"
+      "comment colour: blue at -" +
+      std::string(range) + " mm, grey at 0, red at +" + std::string(range) +
+      " mm\n"
+      "element vertex " +
+      std::to_string(c.points.size()) +
+      "\n"
       "property float x\nproperty float y\nproperty float z\n"
       "property float signed_distance\nproperty int region\nproperty uchar class\n"
       "property uchar red\nproperty uchar green\nproperty uchar blue\nend_header\n";

@@ -1,10 +1,14 @@
 #include "pipeline/job.h"
 
+#include <chrono>
 #include <cstdio>
+#include <ctime>
 
 #include "io/threemf.h"
 #include "io/writers.h"
 #include "pipeline/deviation.h"
+#include "pipeline/pictures.h"
+#include "pipeline/report_html.h"
 #include "spatial/closest_point_index.h"
 
 namespace deltavol::pipeline {
@@ -99,16 +103,35 @@ StatusOr<JobOutput> RunJob(const PreparedMesh& mesh, const PreparedScan& scan,
     out.files.push_back({"delta.3mf", std::move(bytes)});
   }
   DeviationCloud deviation;
-  if (settings.outputs.deviation_ply) {
+  if (settings.outputs.deviation_ply || settings.outputs.html) {
     DELTAVOL_ASSIGN_OR_RETURN(deviation, ComputeDeviation(*mesh.index, scan.read.cloud,
                                                           out.result, settings, cancel));
-    const bool scan_frame = settings.output_frame == PipelineSettings::OutputFrame::kScan;
-    out.files.push_back({"deviation.ply", EncodeDeviationPly(deviation, scan_frame ? "scan" : "mesh")});
     ctx.deviation = &deviation;
   }
+  if (settings.outputs.deviation_ply) {
+    const bool scan_frame = settings.output_frame == PipelineSettings::OutputFrame::kScan;
+    out.files.push_back(
+        {"deviation.ply", EncodeDeviationPly(deviation, scan_frame ? "scan" : "mesh")});
+  }
+  std::vector<HtmlPicture> pictures;
+  if (settings.outputs.html) {
+    DELTAVOL_ASSIGN_OR_RETURN(pictures, RenderPictures(*mesh.index, out.result, settings,
+                                                       deviation, cancel));
+    for (const HtmlPicture& p : pictures) out.files.push_back({p.file, p.png});
+  }
   for (const auto& f : out.files) ctx.files.push_back(f.name);
+  if (settings.outputs.html) ctx.files.push_back("report.html");
   ctx.files.push_back("report.json");
   out.report_json = ReportJson(ctx, settings, out.result);
+  if (settings.outputs.html) {
+    const std::time_t now = std::chrono::system_clock::to_time_t(std::chrono::system_clock::now());
+    std::tm utc{};
+    gmtime_r(&now, &utc);
+    char when[32];
+    std::strftime(when, sizeof when, "%Y-%m-%dT%H:%M:%SZ", &utc);
+    out.files.push_back(
+        {"report.html", ReportHtml(ctx, settings, out.result, deviation, pictures, when)});
+  }
   return out;
 }
 

@@ -660,7 +660,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     }
     clean.resize(w);
   }
-  if (s.outputs.deviation_ply) {
+  if (s.outputs.deviation_ply || s.outputs.html) {
     r.point_removed.assign(scan.points.size(), 0);
     for (size_t i = 0, c = 0; i < scan.points.size(); ++i) {
       if (!outliers.keep[i]) {

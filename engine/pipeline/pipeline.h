@@ -147,6 +147,7 @@ struct PipelineSettings {
   struct Outputs {
     bool threemf = false;
     bool deviation_ply = false;
+    bool html = false;  // report.html (pipeline/report_html.h)
   } outputs;
   // The report's mass of the delta: volume x density (g/cm^3, e.g. 7.9 for a stainless steel,
   // 4.43 Ti-6Al-4V, 8.2 Inconel 718); 0 = no mass reported. [0, 30].
@@ -226,7 +227,7 @@ struct PipelineResult {
   // scan_shell and its parts scan_shell.<part> (volume/scan_shell.h).
   std::vector<std::pair<std::string, double>> substage_timings_s;
   std::vector<std::string> warnings;
-  // Per input scan point (outputs.deviation_ply only, else empty): 0 kept, 1 removed by the
+  // Per input scan point (outputs.deviation_ply or html only, else empty): 0 kept, 1 removed by the
   // radius outlier removal, 2 by the statistical one.
   std::vector<uint8_t> point_removed;
 };

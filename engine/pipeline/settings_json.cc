@@ -115,6 +115,7 @@ void Visit(PipelineSettings& s, V& v) {
   v.Section("outputs", [&] {
     v.Field("threemf", s.outputs.threemf);
     v.Field("deviation_ply", s.outputs.deviation_ply);
+    v.Field("html", s.outputs.html);
   });
   v.Section("report", [&] { v.Field("density_g_cm3", s.report.density_g_cm3); });
   v.Top("output_frame", s.output_frame);

@@ -27,12 +27,12 @@ struct VolumeUncertainty {
 };
 
 struct UncertaintyInputs {
-  double area_mm2 = 0;           // the region's opening on the CAD surface
+  double area_mm2 = 0;  // the region's opening on the CAD surface
   double unseen_area_mm2 = 0;
   double max_depth_mm = 0;
   Vec3 centroid = Vec3::Zero();  // mesh frame
   double noise_sigma_mm = 0;
-  double spacing_mm = 0;         // median point spacing
+  double spacing_mm = 0;  // median point spacing
   double translation_stddev_mm = 0;
   double rotation_stddev_deg = 0;
   Vec3 scan_centroid = Vec3::Zero();  // registered scan, mesh frame

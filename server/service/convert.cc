@@ -149,6 +149,7 @@ StatusOr<pipeline::PipelineSettings> SettingsFromProto(const v1::PipelineSetting
 
   s.outputs.threemf = p.outputs().threemf();
   s.outputs.deviation_ply = p.outputs().deviation_ply();
+  s.outputs.html = p.outputs().html();
   s.report.density_g_cm3 = p.report().density_g_cm3();
   switch (p.output_frame()) {
     case v1::OUTPUT_FRAME_UNSPECIFIED: break;
@@ -262,6 +263,7 @@ v1::PipelineSettings SettingsToProto(const pipeline::PipelineSettings& s) {
   p.set_output_frame(s.output_frame == EngineFrame::kScan ? v1::SCAN : v1::MESH);
   p.mutable_outputs()->set_threemf(s.outputs.threemf);
   p.mutable_outputs()->set_deviation_ply(s.outputs.deviation_ply);
+  p.mutable_outputs()->set_html(s.outputs.html);
   p.mutable_report()->set_density_g_cm3(s.report.density_g_cm3);
   p.set_threads(s.threads);
   return p;

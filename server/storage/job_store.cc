@@ -21,10 +21,9 @@ void MarkRescued(v1::Job* job, int max_attempts) {
     job->set_state(v1::FAILED);
     *job->mutable_finish_time() = TimeUtil::GetCurrentTime();
     job->mutable_error()->set_code(static_cast<int>(StatusCode::kInternal));
-    job->mutable_error()->set_message(
-        "the daemon stopped " + std::to_string(job->attempt()) +
-        " times while running this job; giving up (max attempts " +
-        std::to_string(max_attempts) + ")");
+    job->mutable_error()->set_message("the daemon stopped " + std::to_string(job->attempt()) +
+                                      " times while running this job; giving up (max attempts " +
+                                      std::to_string(max_attempts) + ")");
   } else {
     job->set_state(v1::QUEUED);
   }

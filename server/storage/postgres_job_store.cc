@@ -101,8 +101,8 @@ Status ErrorOf(pg_conn* conn, const PGresult* r, const char* what) {
   while (!msg.empty() && (msg.back() == '\n' || msg.back() == ' ')) msg.pop_back();
   const std::string text = std::string("job store (PostgreSQL) ") + what + ": " + msg;
   const std::string s = state ? state : "";
-  if (PQstatus(conn) != CONNECTION_OK || s.rfind("08", 0) == 0 || s == "57P01" ||
-      s == "57P02" || s == "57P03") {
+  if (PQstatus(conn) != CONNECTION_OK || s.rfind("08", 0) == 0 || s == "57P01" || s == "57P02" ||
+      s == "57P03") {
     return Status(StatusCode::kUnavailable, text);
   }
   if (s == "53100") return Status(StatusCode::kResourceExhausted, text);
@@ -115,8 +115,8 @@ StatusOr<Result> Run(pg_conn* conn, const char* sql, const Params& p, const char
   std::vector<const char*> values;
   std::vector<int> lengths;
   p.Arrays(&values, &lengths);
-  Result r(PQexecParams(conn, sql, p.size(), nullptr, values.data(), lengths.data(), p.formats(),
-                        1));
+  Result r(
+      PQexecParams(conn, sql, p.size(), nullptr, values.data(), lengths.data(), p.formats(), 1));
   const ExecStatusType st = r ? PQresultStatus(r.get()) : PGRES_FATAL_ERROR;
   if (st != PGRES_COMMAND_OK && st != PGRES_TUPLES_OK) return ErrorOf(conn, r.get(), what);
   return r;
@@ -215,12 +215,13 @@ StatusOr<pg_conn*> Connect(const std::string& url) {
     std::string msg = PQerrorMessage(c);
     while (!msg.empty() && (msg.back() == '\n' || msg.back() == ' ')) msg.pop_back();
     PQfinish(c);
-    return Status(StatusCode::kUnavailable, "job store (PostgreSQL) " +
-                                                PostgresJobStore::Redacted(url) +
-                                                ": cannot connect: " + msg);
+    return Status(
+        StatusCode::kUnavailable,
+        "job store (PostgreSQL) " + PostgresJobStore::Redacted(url) + ": cannot connect: " + msg);
   }
   // Quiet: notices (e.g. "relation already exists, skipping") go nowhere.
-  PQsetNoticeProcessor(c, [](void*, const char*) {}, nullptr);
+  PQsetNoticeProcessor(
+      c, [](void*, const char*) {}, nullptr);
   return c;
 }
 
@@ -274,9 +275,9 @@ Status PostgresJobStore::Connected() {
 Status PostgresJobStore::Migrate() {
   Transaction tx(conn_);
   DELTAVOL_RETURN_IF_ERROR(tx.status());
-  DELTAVOL_RETURN_IF_ERROR(Run(conn_, "SELECT pg_advisory_xact_lock($1)",
-                               Params().Int(kMigrationLock), "migration lock")
-                               .status());
+  DELTAVOL_RETURN_IF_ERROR(
+      Run(conn_, "SELECT pg_advisory_xact_lock($1)", Params().Int(kMigrationLock), "migration lock")
+          .status());
   DELTAVOL_RETURN_IF_ERROR(
       Run(conn_, "CREATE TABLE IF NOT EXISTS deltavol_schema (version integer NOT NULL)", "schema")
           .status());
@@ -285,11 +286,12 @@ Status PostgresJobStore::Migrate() {
                     "schema version"));
   const int64_t version = Int(v.get(), 0, 0);
   if (version > kSchemaVersion) {
-    return FailedPreconditionError(
-        "job store (PostgreSQL) " + Redacted(url_) + " has schema version " +
-        std::to_string(version) + ", newer than this deltavold's " +
-        std::to_string(kSchemaVersion) + ": run the newer deltavold (replicas must not be older "
-        "than the schema)");
+    return FailedPreconditionError("job store (PostgreSQL) " + Redacted(url_) +
+                                   " has schema version " + std::to_string(version) +
+                                   ", newer than this deltavold's " +
+                                   std::to_string(kSchemaVersion) +
+                                   ": run the newer deltavold (replicas must not be older "
+                                   "than the schema)");
   }
   for (int64_t k = version; k < kSchemaVersion; ++k) {
     DELTAVOL_RETURN_IF_ERROR(RunScript(conn_, kMigrations[k], "migration"));
@@ -312,8 +314,9 @@ StatusOr<v1::Job> PostgresJobStore::Insert(const v1::Job& job, int64_t max_queue
   DELTAVOL_RETURN_IF_ERROR(tx.status());
   const std::string& rid = job.request().request_id();
   auto existing = [&]() -> StatusOr<std::optional<v1::Job>> {
-    DELTAVOL_ASSIGN_OR_RETURN(Result r, Run(conn_, "SELECT job FROM deltavol_jobs WHERE request_id = $1",
-                                            Params().Text(rid), "insert"));
+    DELTAVOL_ASSIGN_OR_RETURN(Result r,
+                              Run(conn_, "SELECT job FROM deltavol_jobs WHERE request_id = $1",
+                                  Params().Text(rid), "insert"));
     if (PQntuples(r.get()) == 0) return std::optional<v1::Job>();
     DELTAVOL_ASSIGN_OR_RETURN(v1::Job j, Parse(Bytes(r.get(), 0, 0)));
     return std::optional<v1::Job>(std::move(j));
@@ -325,9 +328,11 @@ StatusOr<v1::Job> PostgresJobStore::Insert(const v1::Job& job, int64_t max_queue
   if (job.state() == v1::QUEUED) {
     // One inserter at a time counts the queue, so replicas together keep --max-queued.
     DELTAVOL_RETURN_IF_ERROR(
-        Run(conn_, "SELECT pg_advisory_xact_lock($1)", Params().Int(kQueueLock), "insert").status());
-    DELTAVOL_ASSIGN_OR_RETURN(Result c, Run(conn_, "SELECT COUNT(*)::bigint FROM deltavol_jobs WHERE state = $1",
-                                            Params().Int(v1::QUEUED), "count"));
+        Run(conn_, "SELECT pg_advisory_xact_lock($1)", Params().Int(kQueueLock), "insert")
+            .status());
+    DELTAVOL_ASSIGN_OR_RETURN(
+        Result c, Run(conn_, "SELECT COUNT(*)::bigint FROM deltavol_jobs WHERE state = $1",
+                      Params().Int(v1::QUEUED), "count"));
     const int64_t queued = Int(c.get(), 0, 0);
     if (queued >= max_queued) {
       *queue_full = true;
@@ -337,7 +342,10 @@ StatusOr<v1::Job> PostgresJobStore::Insert(const v1::Job& job, int64_t max_queue
   }
   Params p;
   p.Text(job.id()).Int(job.state()).Int(job.request().priority()).Int(job.attempt());
-  if (rid.empty()) p.Null(); else p.Text(rid);
+  if (rid.empty())
+    p.Null();
+  else
+    p.Text(rid);
   p.Text(job.cache_key()).Bytes(job.SerializeAsString());
   DELTAVOL_ASSIGN_OR_RETURN(
       Result ins,
@@ -354,9 +362,10 @@ StatusOr<v1::Job> PostgresJobStore::Insert(const v1::Job& job, int64_t max_queue
   }
   const int64_t seq = Int(ins.get(), 0, 0);
   for (const auto& [k, v] : job.request().labels()) {
-    DELTAVOL_RETURN_IF_ERROR(Run(conn_, "INSERT INTO deltavol_labels (seq, key, value) VALUES ($1, $2, $3)",
-                                 Params().Int(seq).Text(k).Text(v), "labels")
-                                 .status());
+    DELTAVOL_RETURN_IF_ERROR(
+        Run(conn_, "INSERT INTO deltavol_labels (seq, key, value) VALUES ($1, $2, $3)",
+            Params().Int(seq).Text(k).Text(v), "labels")
+            .status());
   }
   if (job.state() == v1::QUEUED) DELTAVOL_RETURN_IF_ERROR(Notify(conn_));
   DELTAVOL_RETURN_IF_ERROR(tx.Commit());
@@ -387,15 +396,15 @@ Status PostgresJobStore::Update(const v1::Job& job, v1::JobState expected_state,
   Params p;
   p.Int(job.state()).Int(job.attempt()).Bytes(job.SerializeAsString()).Text(running ? "t" : "f");
   p.Text(job.id()).Int(expected_state).Int(expected_attempt).Int(fence);
-  DELTAVOL_ASSIGN_OR_RETURN(
-      Result r,
-      Run(conn_,
-          "UPDATE deltavol_jobs SET state = $1, attempt = $2, job = $3, "
-          "lease_owner = CASE WHEN $4::boolean THEN lease_owner END, "
-          "lease_expires = CASE WHEN $4::boolean THEN lease_expires END, "
-          "cancel_requested = $4::boolean AND cancel_requested, stage = NULL "
-          "WHERE id = $5 AND state = $6 AND attempt = $7 AND ($8::bigint = 0 OR fence = $8::bigint)",
-          p, "update"));
+  DELTAVOL_ASSIGN_OR_RETURN(Result r,
+                            Run(conn_,
+                                "UPDATE deltavol_jobs SET state = $1, attempt = $2, job = $3, "
+                                "lease_owner = CASE WHEN $4::boolean THEN lease_owner END, "
+                                "lease_expires = CASE WHEN $4::boolean THEN lease_expires END, "
+                                "cancel_requested = $4::boolean AND cancel_requested, stage = NULL "
+                                "WHERE id = $5 AND state = $6 AND attempt = $7 AND ($8::bigint = 0 "
+                                "OR fence = $8::bigint)",
+                                p, "update"));
   if (std::strcmp(PQcmdTuples(r.get()), "1") != 0) {
     return FailedPreconditionError("job " + job.id() + " changed under this update");
   }
@@ -408,11 +417,11 @@ StatusOr<std::optional<Claim>> PostgresJobStore::ClaimNext(const Lease& lease) {
   DELTAVOL_RETURN_IF_ERROR(Connected());
   Transaction tx(conn_);
   DELTAVOL_RETURN_IF_ERROR(tx.status());
-  DELTAVOL_ASSIGN_OR_RETURN(
-      Result q, Run(conn_,
-                    "SELECT seq, job FROM deltavol_jobs WHERE state = $1 "
-                    "ORDER BY priority DESC, seq LIMIT 1 FOR UPDATE SKIP LOCKED",
-                    Params().Int(v1::QUEUED), "claim"));
+  DELTAVOL_ASSIGN_OR_RETURN(Result q,
+                            Run(conn_,
+                                "SELECT seq, job FROM deltavol_jobs WHERE state = $1 "
+                                "ORDER BY priority DESC, seq LIMIT 1 FOR UPDATE SKIP LOCKED",
+                                Params().Int(v1::QUEUED), "claim"));
   if (PQntuples(q.get()) == 0) {
     DELTAVOL_RETURN_IF_ERROR(tx.Commit());
     return std::optional<Claim>();
@@ -436,8 +445,7 @@ StatusOr<std::optional<Claim>> PostgresJobStore::ClaimNext(const Lease& lease) {
 }
 
 Status PostgresJobStore::Renew(const std::string& id, int64_t fence, const Lease& lease,
-                               const std::string& stage, double progress,
-                               bool* cancel_requested) {
+                               const std::string& stage, double progress, bool* cancel_requested) {
   std::lock_guard<std::mutex> lock(mu_);
   DELTAVOL_RETURN_IF_ERROR(Connected());
   char fraction[32];
@@ -448,8 +456,13 @@ Status PostgresJobStore::Renew(const std::string& id, int64_t fence, const Lease
                     "lease_expires = now() + $1::bigint * interval '1 millisecond', "
                     "stage = $5, progress = $6::double precision "
                     "WHERE id = $2 AND state = $3 AND fence = $4 RETURNING cancel_requested",
-                    Params().Text(Ms(lease.duration)).Text(id).Int(v1::RUNNING).Int(fence)
-                        .Text(stage).Text(fraction),
+                    Params()
+                        .Text(Ms(lease.duration))
+                        .Text(id)
+                        .Int(v1::RUNNING)
+                        .Int(fence)
+                        .Text(stage)
+                        .Text(fraction),
                     "renew"));
   if (PQntuples(r.get()) == 0) {
     return FailedPreconditionError("job " + id +
@@ -489,7 +502,9 @@ StatusOr<std::vector<v1::Job>> PostgresJobStore::RescueExpired(int max_attempts)
         Run(conn_,
             "UPDATE deltavol_jobs SET state = $1, job = $2, lease_owner = NULL, "
             "lease_expires = NULL, cancel_requested = false, stage = NULL WHERE seq = $3",
-            Params().Int(jobs[i].state()).Bytes(jobs[i].SerializeAsString())
+            Params()
+                .Int(jobs[i].state())
+                .Bytes(jobs[i].SerializeAsString())
                 .Int(Int(q.get(), static_cast<int>(i), 0)),
             "rescue")
             .status());
@@ -530,19 +545,20 @@ bool PostgresJobStore::WaitForWork(std::chrono::milliseconds timeout) {
 StatusOr<int64_t> PostgresJobStore::CountInState(v1::JobState state) {
   std::lock_guard<std::mutex> lock(mu_);
   DELTAVOL_RETURN_IF_ERROR(Connected());
-  DELTAVOL_ASSIGN_OR_RETURN(Result r, Run(conn_, "SELECT COUNT(*)::bigint FROM deltavol_jobs WHERE state = $1",
-                                          Params().Int(state), "count"));
+  DELTAVOL_ASSIGN_OR_RETURN(
+      Result r, Run(conn_, "SELECT COUNT(*)::bigint FROM deltavol_jobs WHERE state = $1",
+                    Params().Int(state), "count"));
   return Int(r.get(), 0, 0);
 }
 
 StatusOr<std::optional<v1::Job>> PostgresJobStore::FindSucceeded(const std::string& cache_key) {
   std::lock_guard<std::mutex> lock(mu_);
   DELTAVOL_RETURN_IF_ERROR(Connected());
-  DELTAVOL_ASSIGN_OR_RETURN(
-      Result r, Run(conn_,
-                    "SELECT job FROM deltavol_jobs WHERE cache_key = $1 AND state = $2 "
-                    "ORDER BY seq DESC LIMIT 1",
-                    Params().Text(cache_key).Int(v1::SUCCEEDED), "cache lookup"));
+  DELTAVOL_ASSIGN_OR_RETURN(Result r,
+                            Run(conn_,
+                                "SELECT job FROM deltavol_jobs WHERE cache_key = $1 AND state = $2 "
+                                "ORDER BY seq DESC LIMIT 1",
+                                Params().Text(cache_key).Int(v1::SUCCEEDED), "cache lookup"));
   if (PQntuples(r.get()) == 0) return std::optional<v1::Job>();
   DELTAVOL_ASSIGN_OR_RETURN(v1::Job job, Parse(Bytes(r.get(), 0, 0)));
   return std::optional<v1::Job>(std::move(job));
@@ -565,8 +581,7 @@ StatusOr<ListPage> PostgresJobStore::List(const ListQuery& query) {
     sql += ")";
   }
   for (const auto& [k, v] : query.labels) {
-    sql += " AND EXISTS (SELECT 1 FROM deltavol_labels l WHERE l.seq = j.seq AND l.key = " +
-           next();
+    sql += " AND EXISTS (SELECT 1 FROM deltavol_labels l WHERE l.seq = j.seq AND l.key = " + next();
     sql += " AND l.value = " + next() + ")";
     p.Text(k).Text(v);
   }

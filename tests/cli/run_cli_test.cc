@@ -156,9 +156,9 @@ TEST(RunCli, BadArgumentsAndInputsExitWithTwo) {
   EXPECT_EQ(r.exit_code, 2) << r.out;
   EXPECT_THAT(r.out, HasSubstr("not a closed solid"));
   EXPECT_THAT(r.out, HasSubstr("(mesh " + open_mesh + ", scan " + scan + ")"));
-  r = Deltavol("run --outputs stl,html --mesh " + mesh + " --scan x.ply --out o");
+  r = Deltavol("run --outputs stl,pdf --mesh " + mesh + " --scan x.ply --out o");
   EXPECT_EQ(r.exit_code, 2);
-  EXPECT_THAT(r.out, HasSubstr("--outputs: unknown output 'html'"));
+  EXPECT_THAT(r.out, HasSubstr("--outputs: unknown output 'pdf'"));
   r = Deltavol("run --outputs stl,,ply --mesh " + mesh + " --scan x.ply --out o");
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_THAT(r.out, HasSubstr("unknown output ''"));
@@ -193,7 +193,9 @@ TEST(RunCli, OutputsAddThreeMfAndTheDeviationMap) {
   EXPECT_EQ(listed.back(), "report.json");
   const double points = report.Path({"deviation", "points"})->as_number();
   double classes = 0;
-  for (const auto& [k, v] : report.Path({"deviation", "classes"})->members()) classes += v.as_number();
+  for (const auto& [k, v] : report.Path({"deviation", "classes"})->members()) {
+    classes += v.as_number();
+  }
   EXPECT_EQ(classes, points);
   EXPECT_GT(report.Path({"deviation", "classes", "damaged"})->as_number(), 0);
   EXPECT_TRUE(report.Path({"settings", "outputs", "deviation_ply"})->as_bool());

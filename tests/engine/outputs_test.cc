@@ -3,6 +3,7 @@
 // through lib3mf's own reader: objects, build, units, metadata, volumes).
 #include <Model/COM/NMR_DLLInterfaces.h>
 #include <gtest/gtest.h>
+#include <png.h>
 
 #include <cmath>
 #include <cstdio>
@@ -10,12 +11,14 @@
 #include <string>
 
 #include "io/cloud_io.h"
+#include "io/png.h"
 #include "io/threemf.h"
 #include "io/writers.h"
 #include "mesh/analysis.h"
 #include "mesh/weld.h"
 #include "pipeline/deviation.h"
 #include "pipeline/job.h"
+#include "pipeline/report_html.h"
 #include "pipeline/uncertainty.h"
 #include "spatial/point_triangle.h"
 #include "support/shapes.h"
@@ -181,8 +184,7 @@ Read3mf ReadThreeMf(const std::string& bytes) {
   PLib3MFModelReader* reader = nullptr;
   EXPECT_EQ(lib3mf_model_queryreader(model, "3mf", &reader), LIB3MF_OK);
   std::string copy = bytes;
-  EXPECT_EQ(lib3mf_reader_readfrombuffer(reader, reinterpret_cast<BYTE*>(copy.data()),
-                                         copy.size()),
+  EXPECT_EQ(lib3mf_reader_readfrombuffer(reader, reinterpret_cast<BYTE*>(copy.data()), copy.size()),
             LIB3MF_OK);
   lib3mf_model_getunit(model, &out.unit);
   DWORD count = 0;
@@ -213,8 +215,10 @@ Read3mf ReadThreeMf(const std::string& bytes) {
     std::vector<MODELMESHTRIANGLE> t(nt);
     lib3mf_meshobject_getvertices(res, v.data(), nv, nullptr);
     lib3mf_meshobject_gettriangleindices(res, t.data(), nt, nullptr);
-    for (const auto& x : v) o.mesh.vertices.emplace_back(x.m_fPosition[0], x.m_fPosition[1], x.m_fPosition[2]);
-    for (const auto& x : t) o.mesh.faces.emplace_back(x.m_nIndices[0], x.m_nIndices[1], x.m_nIndices[2]);
+    for (const auto& x : v)
+      o.mesh.vertices.emplace_back(x.m_fPosition[0], x.m_fPosition[1], x.m_fPosition[2]);
+    for (const auto& x : t)
+      o.mesh.faces.emplace_back(x.m_nIndices[0], x.m_nIndices[1], x.m_nIndices[2]);
     out.objects.push_back(std::move(o));
     lib3mf_release(res);
   }
@@ -314,8 +318,10 @@ void ExpectUncertaintyMatchesSpread(synth::SynthSettings s, const pipeline::Pipe
   double claim = 0;
   for (double v : stated) claim += v;
   claim /= stated.size();
-  std::printf("uncertainty, %s: spread over 12 noise draws %.4f mm^3, stated %.4f mm^3 (ratio "
-              "%.2f), mean volume %.3f mm^3\n", what, spread, claim, claim / spread, mean);
+  std::printf(
+      "uncertainty, %s: spread over 12 noise draws %.4f mm^3, stated %.4f mm^3 (ratio "
+      "%.2f), mean volume %.3f mm^3\n",
+      what, spread, claim, claim / spread, mean);
   EXPECT_GT(claim, spread / 2) << what;
   EXPECT_LT(claim, spread * 2) << what;
 }
@@ -345,6 +351,57 @@ TEST(UncertaintyTest, NoiseAndRegistrationTermsMatchTheSpreadOverNoiseDraws) {
   pipeline::PipelineSettings scan;
   scan.construction.mode = pipeline::PipelineSettings::Construction::Mode::kScan;
   ExpectUncertaintyMatchesSpread(s, scan, "a drafted pocket (scan)");
+}
+
+// PNG through libpng's own reader: the pixels come back; a wrong buffer is refused.
+TEST(PngTest, PixelsRoundTripThroughLibpng) {
+  io::RgbImage im;
+  im.width = 7;
+  im.height = 5;
+  for (int i = 0; i < 7 * 5 * 3; ++i) im.rgb.push_back(static_cast<uint8_t>(i * 37 % 251));
+  auto png = io::EncodePng(im);
+  ASSERT_TRUE(png.ok()) << png.status().ToString();
+  png_image read{};
+  read.version = PNG_IMAGE_VERSION;
+  ASSERT_TRUE(png_image_begin_read_from_memory(&read, png->data(), png->size()));
+  read.format = PNG_FORMAT_RGB;
+  std::vector<uint8_t> back(PNG_IMAGE_SIZE(read));
+  ASSERT_TRUE(png_image_finish_read(&read, nullptr, back.data(), 0, nullptr));
+  EXPECT_EQ(read.width, 7u);
+  EXPECT_EQ(read.height, 5u);
+  EXPECT_EQ(back, im.rgb);
+  im.rgb.pop_back();
+  EXPECT_EQ(io::EncodePng(im).status().code(), StatusCode::kInvalidArgument);
+}
+
+// report.html escapes what comes from the user (file names, warnings) and embeds the pictures.
+TEST(ReportHtmlTest, NamesAreEscapedAndPicturesEmbedded) {
+  EXPECT_EQ(pipeline::HtmlEscape("<a href=\"x\">&</a>"),
+            "&lt;a href=&quot;x&quot;&gt;&amp;&lt;/a&gt;");
+  Job j = MakeJob();
+  j.settings.outputs = {};
+  j.settings.outputs.html = true;
+  j.scan.name = "<script>alert(1)</script>.ply";
+  auto out = pipeline::RunJob(*j.mesh, j.scan, j.settings, std::nullopt, nullptr, nullptr);
+  ASSERT_TRUE(out.ok()) << out.status().ToString();
+  const pipeline::OutputFile* page = Find(*out, "report.html");
+  ASSERT_NE(page, nullptr);
+  EXPECT_EQ(page->bytes.find("<script>"), std::string::npos);
+  EXPECT_NE(page->bytes.find("&lt;script&gt;"), std::string::npos);
+  // Every picture is a file and a data URI; a region's pictures per region.
+  size_t uris = 0;
+  const std::string uri = "data:image/png;base64,";
+  for (size_t at = page->bytes.find(uri); at != std::string::npos;
+       at = page->bytes.find(uri, at + 1)) {
+    ++uris;
+  }
+  EXPECT_EQ(uris, 1 + 2 * out->result.regions.size());
+  for (const char* f : {"part.png", "region-0.png", "section-0.png"}) {
+    const pipeline::OutputFile* png = Find(*out, f);
+    ASSERT_NE(png, nullptr) << f;
+    EXPECT_EQ(png->bytes.substr(1, 3), "PNG") << f;
+  }
+  EXPECT_EQ(Find(*out, "deviation.ply"), nullptr);  // html alone writes no PLY
 }
 
 TEST(UncertaintyTest, TermsFollowTheirFormulas) {

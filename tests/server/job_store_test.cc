@@ -16,10 +16,10 @@
 #include <set>
 #include <thread>
 
+#include "server/postgres_support.h"
 #include "storage/open_job_store.h"
 #include "storage/postgres_job_store.h"
 #include "storage/sqlite_job_store.h"
-#include "server/postgres_support.h"
 #include "support/shapes.h"
 
 namespace deltavol::server {
@@ -385,7 +385,10 @@ TEST_P(JobStoreTest, ReplicasStartingTogetherMigrateOnce) {
   for (int i = 0; i < 4; ++i) {
     threads.emplace_back([&] {
       auto s = OpenJobStore(url, backend_->dir());
-      if (s.ok()) ++ok; else ADD_FAILURE() << s.status().ToString();
+      if (s.ok())
+        ++ok;
+      else
+        ADD_FAILURE() << s.status().ToString();
     });
   }
   for (auto& t : threads) t.join();
@@ -422,13 +425,14 @@ TEST(OpenJobStoreTest, NamesTheProblemWithAWrongStore) {
   auto unknown = OpenJobStore("mysql://db/jobs", dir.path());
   EXPECT_EQ(unknown.status().code(), StatusCode::kInvalidArgument);
   EXPECT_NE(unknown.status().message().find("postgres://"), std::string::npos);
-  auto unreachable = OpenJobStore("postgresql://nobody:secret@127.0.0.1:1/jobs?connect_timeout=2",
-                                  dir.path());
+  auto unreachable =
+      OpenJobStore("postgresql://nobody:secret@127.0.0.1:1/jobs?connect_timeout=2", dir.path());
   EXPECT_EQ(unreachable.status().code(), StatusCode::kUnavailable);
   EXPECT_EQ(unreachable.status().message().find("secret"), std::string::npos)
       << unreachable.status().message();
   auto malformed = OpenJobStore("postgresql://host/db?no_such_option=1", dir.path());
-  EXPECT_EQ(malformed.status().code(), StatusCode::kInvalidArgument) << malformed.status().ToString();
+  EXPECT_EQ(malformed.status().code(), StatusCode::kInvalidArgument)
+      << malformed.status().ToString();
   auto sqlite = OpenJobStore("", dir.path());
   ASSERT_TRUE(sqlite.ok());
   EXPECT_TRUE(std::filesystem::exists(dir.path() + "/jobs.sqlite"));
@@ -447,10 +451,14 @@ CREATE TABLE jobs (seq INTEGER PRIMARY KEY AUTOINCREMENT, id TEXT NOT NULL UNIQU
   state INTEGER NOT NULL, priority INTEGER NOT NULL, attempt INTEGER NOT NULL,
   request_id TEXT UNIQUE, cache_key TEXT NOT NULL, job BLOB NOT NULL);
 CREATE TABLE labels (seq INTEGER NOT NULL REFERENCES jobs (seq), key TEXT NOT NULL,
-  value TEXT NOT NULL, PRIMARY KEY (seq, key));)sql", nullptr, nullptr, nullptr), SQLITE_OK);
+  value TEXT NOT NULL, PRIMARY KEY (seq, key));)sql",
+                         nullptr, nullptr, nullptr),
+            SQLITE_OK);
   sqlite3_stmt* st = nullptr;
-  ASSERT_EQ(sqlite3_prepare_v2(db, "INSERT INTO jobs (id, state, priority, attempt, cache_key, job) "
-                                   "VALUES ('old', 1, 0, 0, 'k', ?)", -1, &st, nullptr),
+  ASSERT_EQ(sqlite3_prepare_v2(db,
+                               "INSERT INTO jobs (id, state, priority, attempt, cache_key, job) "
+                               "VALUES ('old', 1, 0, 0, 'k', ?)",
+                               -1, &st, nullptr),
             SQLITE_OK);
   sqlite3_bind_blob(st, 1, bytes.data(), static_cast<int>(bytes.size()), SQLITE_TRANSIENT);
   ASSERT_EQ(sqlite3_step(st), SQLITE_DONE);
@@ -474,8 +482,9 @@ TEST(PostgresJobStoreTest, ReconnectsAfterTheServerDropsItsConnection) {
   ASSERT_TRUE(store);
   bool full = false;
   ASSERT_TRUE(store->Insert(MakeJob("kept"), 10, &full).ok());
-  testing::PgExec(b.admin(), "SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE datname = '" +
-                        b.db() + "' AND pid <> pg_backend_pid()");
+  testing::PgExec(b.admin(),
+                  "SELECT pg_terminate_backend(pid) FROM pg_stat_activity WHERE datname = '" +
+                      b.db() + "' AND pid <> pg_backend_pid()");
   auto first = store->Get("kept");
   if (!first.ok()) {
     EXPECT_EQ(first.status().code(), StatusCode::kUnavailable) << first.status().ToString();

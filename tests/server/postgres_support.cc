@@ -20,7 +20,8 @@ std::string PgExec(const std::string& url, const std::string& sql) {
     PQfinish(c);
     return "";
   }
-  PQsetNoticeProcessor(c, [](void*, const char*) {}, nullptr);
+  PQsetNoticeProcessor(
+      c, [](void*, const char*) {}, nullptr);
   PGresult* r = PQexec(c, sql.c_str());
   const ExecStatusType st = PQresultStatus(r);
   EXPECT_TRUE(st == PGRES_COMMAND_OK || st == PGRES_TUPLES_OK) << sql << ": " << PQerrorMessage(c);
@@ -72,9 +73,7 @@ PgServer::PgServer() {
   EXPECT_FALSE(url_.empty()) << "scripts/pg-throwaway.sh could not start a server in " << dir_;
 }
 
-PgServer::~PgServer() {
-  (void)std::system((Script() + " stop '" + dir_ + "'").c_str());
-}
+PgServer::~PgServer() { (void)std::system((Script() + " stop '" + dir_ + "'").c_str()); }
 
 bool PgServer::Restart() {
   return std::system((Script() + " restart '" + dir_ + "'").c_str()) == 0;

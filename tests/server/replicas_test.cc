@@ -3,9 +3,8 @@
 // lease. Every accepted job must end SUCCEEDED exactly once (one committed result, found by the
 // replicas' logs), with the bytes of the local run. Needs DELTAVOL_TEST_POSTGRES (scripts/test.sh
 // starts a throwaway server); skipped, and saying so, without it.
-#include <signal.h>
-
 #include <gtest/gtest.h>
+#include <signal.h>
 
 #include <chrono>
 #include <cstdio>
@@ -64,8 +63,8 @@ int Commits(const std::vector<std::unique_ptr<DaemonProcess>>& replicas, const s
   int n = 0;
   for (const auto& r : replicas) {
     const std::string log = r->Log();
-    n += static_cast<int>(std::distance(std::sregex_iterator(log.begin(), log.end(), re),
-                                        std::sregex_iterator()));
+    n += static_cast<int>(
+        std::distance(std::sregex_iterator(log.begin(), log.end(), re), std::sregex_iterator()));
   }
   return n;
 }
@@ -137,8 +136,9 @@ TEST_F(ReplicasTest, ThreeReplicasLoseNoJobWhenOneIsKilledMidJob) {
   constexpr int kJobs = 30, kRounds = 10;
   for (int round = 0; round < kRounds; ++round) {
     SCOPED_TRACE("round " + std::to_string(round));
-    PgExec(db_.url(), "DROP TABLE IF EXISTS deltavol_labels, deltavol_jobs, deltavol_schema; "
-                      "DROP SEQUENCE IF EXISTS deltavol_fences");
+    PgExec(db_.url(),
+           "DROP TABLE IF EXISTS deltavol_labels, deltavol_jobs, deltavol_schema; "
+           "DROP SEQUENCE IF EXISTS deltavol_fences");
     const std::string dir = TempPath("replicas-kill");
     std::filesystem::remove_all(dir);
     std::vector<std::unique_ptr<DaemonProcess>> replicas;
@@ -186,9 +186,10 @@ TEST_F(ReplicasTest, ThreeReplicasLoseNoJobWhenOneIsKilledMidJob) {
     for (const auto& [a, n] : attempts) {
       histogram += " attempt " + std::to_string(a) + ": " + std::to_string(n);
     }
-    std::printf("replicas round %d: %d jobs submitted to 3 replicas, replica 0 killed mid-job; "
-                "%d succeeded, each committed once; %d rescued;%s\n",
-                round + 1, kJobs, kJobs, rescued, histogram.c_str());
+    std::printf(
+        "replicas round %d: %d jobs submitted to 3 replicas, replica 0 killed mid-job; "
+        "%d succeeded, each committed once; %d rescued;%s\n",
+        round + 1, kJobs, kJobs, rescued, histogram.c_str());
     for (int r = 1; r < 3; ++r) {
       replicas[r]->Kill(SIGTERM);
       EXPECT_EQ(replicas[r]->Wait(), 0) << replicas[r]->Log();
@@ -242,8 +243,10 @@ TEST_F(ReplicasTest, PostgresRestartsUnderLoadAndNoJobIsLost) {
     ASSERT_TRUE(bytes.ok());
     EXPECT_EQ(*bytes, expected_[sample]) << id;
   }
-  std::printf("postgres restart: %zu jobs accepted by 2 replicas around a restart, all succeeded "
-              "once\n", ids.size());
+  std::printf(
+      "postgres restart: %zu jobs accepted by 2 replicas around a restart, all succeeded "
+      "once\n",
+      ids.size());
   for (auto& r : replicas) {
     r->Kill(SIGTERM);
     EXPECT_EQ(r->Wait(), 0) << r->Log();
