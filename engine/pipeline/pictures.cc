@@ -79,6 +79,7 @@ StatusOr<io::RgbImage> Shaded(const spatial::RayCaster& caster, const std::vecto
     const double px = (q.dot(cam.right) / cam.half + 1) * size / 2 - 0.5;
     const double py = (1 - q.dot(cam.up) / cam.half) * size / 2 - 0.5;
     const double z = q.dot(cam.forward);
+    if (px < -r_px - 1 || py < -r_px - 1 || px > size + r_px || py > size + r_px) continue;
     const int cx = static_cast<int>(std::lround(px)), cy = static_cast<int>(std::lround(py));
     for (int y = cy - r_px; y <= cy + r_px; ++y) {
       for (int x = cx - r_px; x <= cx + r_px; ++x) {
