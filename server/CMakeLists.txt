@@ -2,6 +2,7 @@
 # convert.* between proto and engine types), and the daemon binary.
 add_library(deltavol_server STATIC
   common/log.cc
+  common/metrics.cc
   storage/disk_blob_store.cc
   storage/job_store.cc
   storage/open_job_store.cc
@@ -24,7 +25,7 @@ target_compile_definitions(deltavol_server PUBLIC DELTAVOL_VERSION="${PROJECT_VE
 target_link_libraries(deltavol_server
   PUBLIC deltavol::proto deltavol::digest deltavol::pipeline gRPC::grpc++ spdlog::spdlog
          SQLite::SQLite3 PostgreSQL::PostgreSQL
-  PRIVATE gRPC::grpc++_reflection TBB::tbb)
+  PRIVATE gRPC::grpc++_reflection TBB::tbb prometheus-cpp::core prometheus-cpp::pull)
 
 add_executable(deltavold main.cc)
 deltavol_warnings(deltavold)

@@ -16,6 +16,7 @@
 #include <thread>
 
 #include "common/log.h"
+#include "common/metrics.h"
 #include "queue/job_events.h"
 #include "queue/scheduler.h"
 #include "service/cas_service.h"
@@ -124,6 +125,8 @@ int Daemon::open_uploads() const { return impl_->cas_service->open_uploads(); }
 
 int Daemon::port() const { return impl_->port; }
 
+int Daemon::metrics_port() const { return Metrics::Get().port(); }
+
 StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
   DELTAVOL_RETURN_IF_ERROR(CheckOptions(options));
   auto log = Logger("deltavold");
@@ -197,6 +200,24 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
   impl->jobs_service = std::make_unique<JobsService>(impl->scheduler.get(), &impl->events,
                                                      impl->blobs.get(), jo);
 
+  // Queue depth for the metrics, read from the store at every scrape.
+  JobStore* store = impl->jobs.get();
+  Metrics::Get().SetQueueCounts([store] {
+    std::vector<std::tuple<std::string, int, int64_t>> out;
+    auto counts = store->CountByStateAndPriority();
+    if (counts.ok()) {
+      for (const auto& c : *counts) {
+        out.emplace_back(v1::JobState_Name(c.state), c.priority, c.jobs);
+      }
+    }
+    return out;
+  });
+  Metrics::Get().Workers(0, options.workers);
+  if (!options.metrics_listen.empty()) {
+    DELTAVOL_RETURN_IF_ERROR(Metrics::Get().Expose(options.metrics_listen));
+    log->info("metrics on {} (metrics port {})", options.metrics_listen, Metrics::Get().port());
+  }
+
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
@@ -205,6 +226,9 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
   // the kernel would share the connections between the two (each with its own queue).
   builder.AddChannelArgument(GRPC_ARG_ALLOW_REUSEPORT, 0);
   builder.SetMaxReceiveMessageSize(static_cast<int>(options.max_message_bytes));
+  std::vector<std::unique_ptr<grpc::experimental::ServerInterceptorFactoryInterface>> interceptors;
+  interceptors.push_back(Metrics::Interceptor());  // RED per RPC
+  builder.experimental().SetInterceptorCreators(std::move(interceptors));
   builder.RegisterService(impl->cas_service.get());
   builder.RegisterService(impl->jobs_service.get());
   impl->server = builder.BuildAndStart();
@@ -241,6 +265,8 @@ void Daemon::Shutdown() {
     // second (uploads are resumable, watchers were closed above).
     impl_->server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(1));
     impl_->server->Wait();
+    Metrics::Get().SetQueueCounts(nullptr);  // the store goes with this daemon
+    if (!impl_->options.metrics_listen.empty()) Metrics::Get().StopExposing();
     log->info("stopped");
   });
 }

@@ -25,6 +25,8 @@ struct DaemonOptions {
   // postgres://... = shared by replicas, whose data_dir (the blobs) is then one shared directory.
   std::string store;
   int64_t lease_s = 30;                     // shared stores: a running job's lease
+  // Prometheus /metrics on host:port (common/metrics.h); "" = not served (still recorded).
+  std::string metrics_listen;
   int workers = 1;                          // jobs running at once
   int job_threads = 0;                      // TBB threads per job; 0 = all cores
   int64_t max_queued = 1000;
@@ -63,6 +65,7 @@ class Daemon {
   ~Daemon();
 
   int port() const;
+  int metrics_port() const;  // 0 when metrics are not served
   // Upload streams open now (for tests and metrics).
   int open_uploads() const;
   // Graceful stop: health NOT_SERVING, Submit UNAVAILABLE, no new claims; running jobs get

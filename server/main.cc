@@ -38,6 +38,9 @@ Options:
   --store S                job store: sqlite (default, in --data-dir), sqlite:PATH, or
                            postgres://user@host:port/db (libpq URI) shared by several
                            daemons (docs/scale-out.md)
+  --metrics-listen HOST:PORT
+                           serve Prometheus metrics at http://HOST:PORT/metrics
+                           (docs/observability.md; default: not served)
   --lease S                with a shared store: seconds a running job stays claimed without a
                            renewal (every 0.5 s) before another replica takes it (default 30)
   --workers N              jobs running at once (default 1)
@@ -109,6 +112,7 @@ int main(int argc, char** argv) {
       {"data-dir", [&](const std::string& s) { o.data_dir = s; return !s.empty(); }},
       {"store", [&](const std::string& s) { o.store = s; return true; }},
       {"lease", Int(&o.lease_s, 2, 3600)},
+      {"metrics-listen", [&](const std::string& s) { o.metrics_listen = s; return true; }},
       {"workers", Int(&o.workers, 1, 256)},
       {"job-threads", Int(&o.job_threads, 0, 1024)},
       {"max-queued", Int(&o.max_queued, 1, 100'000'000)},

@@ -7,6 +7,7 @@
 #include <exception>
 
 #include "common/log.h"
+#include "common/metrics.h"
 
 namespace deltavol::server {
 namespace {
@@ -160,6 +161,7 @@ void Scheduler::WorkerLoop() {
                                                    : options_.default_timeout_s);
     r.deadline = Clock::now() + std::chrono::seconds(r.timeout_s);
     r.stage = job.stage();
+    Metrics::Get().Workers(static_cast<int>(running_.size()), std::max(1, options_.workers));
     auto token = r.token;
     lock.unlock();
     log_->info("job {}: running (attempt {})", job.id(), job.attempt());
@@ -253,6 +255,7 @@ void Scheduler::RunOne(v1::Job job, int64_t fence, std::shared_ptr<CancelToken> 
       continue;
     }
     running_.erase(id);
+    Metrics::Get().Workers(static_cast<int>(running_.size()), std::max(1, options_.workers));
     break;
   }
   if (reason == Reason::kLost) {
@@ -265,7 +268,11 @@ void Scheduler::RunOne(v1::Job job, int64_t fence, std::shared_ptr<CancelToken> 
     log_->error("job {}: cannot store the result ({}): {}", id, outcome, saved.ToString());
   } else {
     log_->log(level, "job {}: {}", id, outcome);
+    if (out.state() != v1::QUEUED) {
+      Metrics::Get().JobFinished(v1::JobState_Name(out.state()), seconds);
+    }
   }
+  Metrics::Get().WorkerBusySeconds(seconds);
   idle_cv_.notify_all();
   if (saved.ok() && reason != Reason::kLost && out.state() == v1::QUEUED) work_cv_.notify_one();
   events_->Notify(id);

@@ -4,6 +4,7 @@
 #include <set>
 
 #include "common/log.h"
+#include "common/metrics.h"
 #include "digest/digest.h"
 #include "service/convert.h"
 #include "service/rpc_status.h"
@@ -109,6 +110,7 @@ class WriteReactor : public grpc::ServerReadReactor<v1::WriteRequest> {
       if (finished_) return OkStatus();
     }
     DELTAVOL_RETURN_IF_ERROR(upload_->Append(request_.write_offset(), request_.data()));
+    Metrics::Get().UploadBytes(request_.data().size());
     if (request_.finish_write()) {
       if (digest_.hash().empty()) {
         return InvalidArgumentError("finish_write of upload " + upload_id_ +

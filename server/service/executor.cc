@@ -5,6 +5,7 @@
 #include <cstdio>
 
 #include "common/log.h"
+#include "common/metrics.h"
 #include "digest/digest.h"
 #include "service/convert.h"
 #include "spatial/closest_point_index.h"
@@ -43,6 +44,7 @@ Status JobExecutor::Run(const v1::Job& job, const pipeline::PipelineSettings& se
           },
           &hit));
   out->set_mesh_cache_hit(hit);
+  Metrics::Get().BvhCache(hit, meshes_->stats().bytes);
   Logger("executor")->info("job {}: reference mesh {} ({} triangles{})", job.id(), mesh->name,
                            mesh->index->mesh().faces.size(), hit ? ", BVH from cache" : "");
   if (cancel.cancelled()) return CancelledError("job cancelled");
@@ -54,6 +56,9 @@ Status JobExecutor::Run(const v1::Job& job, const pipeline::PipelineSettings& se
   }
   DELTAVOL_ASSIGN_OR_RETURN(pipeline::JobOutput output,
                             pipeline::RunJob(*mesh, scan, settings, initial, progress, &cancel));
+  for (const auto& [stage, seconds] : output.result.timings_s) {
+    if (stage != "total") Metrics::Get().StageSeconds(stage, seconds);
+  }
   v1::JobResult* result = out->mutable_result();
   result->Clear();
   ResultToProto(output, result);

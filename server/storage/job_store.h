@@ -84,6 +84,13 @@ class JobStore {
   virtual bool WaitForWork(std::chrono::milliseconds timeout) = 0;
 
   virtual StatusOr<int64_t> CountInState(v1::JobState state) = 0;
+  // (state, priority, jobs) for every pair present (metrics: queue depth).
+  struct Count {
+    v1::JobState state;
+    int priority;
+    int64_t jobs;
+  };
+  virtual StatusOr<std::vector<Count>> CountByStateAndPriority() = 0;
   // The newest SUCCEEDED job with this cache key, if any.
   virtual StatusOr<std::optional<v1::Job>> FindSucceeded(const std::string& cache_key) = 0;
   virtual StatusOr<ListPage> List(const ListQuery& query) = 0;

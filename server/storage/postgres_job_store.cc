@@ -551,6 +551,22 @@ StatusOr<int64_t> PostgresJobStore::CountInState(v1::JobState state) {
   return Int(r.get(), 0, 0);
 }
 
+StatusOr<std::vector<JobStore::Count>> PostgresJobStore::CountByStateAndPriority() {
+  std::lock_guard<std::mutex> lock(mu_);
+  DELTAVOL_RETURN_IF_ERROR(Connected());
+  DELTAVOL_ASSIGN_OR_RETURN(
+      Result r, Run(conn_,
+                    "SELECT state::bigint, priority::bigint, COUNT(*)::bigint FROM deltavol_jobs "
+                    "GROUP BY state, priority ORDER BY state, priority",
+                    "count"));
+  std::vector<Count> out;
+  for (int i = 0; i < PQntuples(r.get()); ++i) {
+    out.push_back({static_cast<v1::JobState>(Int(r.get(), i, 0)),
+                   static_cast<int>(Int(r.get(), i, 1)), Int(r.get(), i, 2)});
+  }
+  return out;
+}
+
 StatusOr<std::optional<v1::Job>> PostgresJobStore::FindSucceeded(const std::string& cache_key) {
   std::lock_guard<std::mutex> lock(mu_);
   DELTAVOL_RETURN_IF_ERROR(Connected());

@@ -44,6 +44,7 @@ class PostgresJobStore : public JobStore {
   StatusOr<std::vector<v1::Job>> RescueExpired(int max_attempts) override;
   bool WaitForWork(std::chrono::milliseconds timeout) override;
   StatusOr<int64_t> CountInState(v1::JobState state) override;
+  StatusOr<std::vector<Count>> CountByStateAndPriority() override;
   StatusOr<std::optional<v1::Job>> FindSucceeded(const std::string& cache_key) override;
   StatusOr<ListPage> List(const ListQuery& query) override;
   StatusOr<std::vector<v1::Job>> AllInState(v1::JobState state) override;

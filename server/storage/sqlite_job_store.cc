@@ -368,6 +368,18 @@ StatusOr<int64_t> SqliteJobStore::CountInState(v1::JobState state) {
   return q.Int(0);
 }
 
+StatusOr<std::vector<JobStore::Count>> SqliteJobStore::CountByStateAndPriority() {
+  std::lock_guard<std::mutex> lock(mu_);
+  Stmt q(db_, "SELECT state, priority, COUNT(*) FROM jobs GROUP BY state, priority "
+              "ORDER BY state, priority");
+  std::vector<Count> out;
+  while (q.Step() == SQLITE_ROW) {
+    out.push_back({static_cast<v1::JobState>(q.Int(0)), static_cast<int>(q.Int(1)), q.Int(2)});
+  }
+  if (q.rc() != SQLITE_DONE) return q.Error("count");
+  return out;
+}
+
 StatusOr<std::optional<v1::Job>> SqliteJobStore::FindSucceeded(const std::string& cache_key) {
   std::lock_guard<std::mutex> lock(mu_);
   Stmt q(db_, "SELECT job FROM jobs WHERE cache_key = ? AND state = ? ORDER BY seq DESC LIMIT 1");

@@ -8,11 +8,16 @@
 
 #include <gtest/gtest.h>
 
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
 #include <regex>
+#include <set>
 #include <sstream>
 #include <thread>
 
@@ -24,6 +29,39 @@
 
 namespace deltavol::testing {
 namespace {
+
+// GET http://127.0.0.1:port/path, the body ("" on failure).
+std::string HttpGet(int port, const std::string& path) {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in a{};
+  a.sin_family = AF_INET;
+  a.sin_port = htons(static_cast<uint16_t>(port));
+  a.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+  if (fd < 0 || ::connect(fd, reinterpret_cast<sockaddr*>(&a), sizeof a) != 0) {
+    if (fd >= 0) ::close(fd);
+    return "";
+  }
+  const std::string req = "GET " + path + " HTTP/1.0\r\nHost: 127.0.0.1\r\n\r\n";
+  if (::write(fd, req.data(), req.size()) != static_cast<ssize_t>(req.size())) {
+    ::close(fd);
+    return "";
+  }
+  std::string resp;
+  char buf[65536];
+  for (ssize_t n; (n = ::read(fd, buf, sizeof buf)) > 0;) resp.append(buf, static_cast<size_t>(n));
+  ::close(fd);
+  const size_t body = resp.find("\r\n\r\n");
+  return body == std::string::npos ? "" : resp.substr(body + 4);
+}
+
+// The value of the sample `name{labels}` exactly as Prometheus' text format writes it, or -1.
+double Sample(const std::string& text, const std::string& series) {
+  std::istringstream in(text);
+  for (std::string line; std::getline(in, line);) {
+    if (line.rfind(series + " ", 0) == 0) return std::stod(line.substr(series.size() + 1));
+  }
+  return -1;
+}
 
 TEST(DaemonProcessTest, SigkillMidJobLosesNothingAndResultsMatchTheLocalRun) {
   const std::string dir = TempPath("deltavold-kill");
@@ -66,6 +104,75 @@ TEST(DaemonProcessTest, SigkillMidJobLosesNothingAndResultsMatchTheLocalRun) {
     ASSERT_TRUE(bytes.ok());
     EXPECT_EQ(*bytes, LocalDelta(samples[i])) << "job " << ids[i];
   }
+  d.Kill(SIGTERM);
+  EXPECT_EQ(d.Wait(), 0) << d.Log();
+}
+
+// Prometheus metrics, scraped from the real binary while a job runs and after all are done:
+// their counts match the jobs (docs/observability.md).
+TEST(DaemonProcessTest, MetricsCountTheJobsRpcsUploadsAndCache) {
+  const std::string dir = TempPath("deltavold-metrics");
+  std::filesystem::remove_all(dir);
+  const SampleFiles slow = MakeSample(41, "cylinder", 0.1), fast = MakeSample(42),
+                    box = MakeSample(43, "box");
+  DaemonProcess d({DELTAVOLD_BIN, "--listen", "127.0.0.1:0", "--data-dir", dir,
+                   "--metrics-listen", "127.0.0.1:0", "--workers", "1", "--job-threads", "1"});
+  const int port = d.Port();
+  std::smatch m;
+  const std::string log = d.Log();
+  ASSERT_TRUE(std::regex_search(log, m, std::regex("\\(metrics port ([0-9]+)\\)"))) << log;
+  const int metrics = std::stoi(m[1]);
+  auto c = ConnectTo(port);
+  std::vector<std::string> ids;
+  auto submit = [&](v1::SubmitRequest req) {
+    req.set_skip_cache_lookup(true);
+    auto job = c->Submit(req);
+    ASSERT_TRUE(job.ok()) << job.status().ToString();
+    ids.push_back(job->id());
+  };
+  submit(UploadSample(*c, slow));
+  // While the slow job runs: one busy worker of one.
+  bool running = false;
+  for (int i = 0; i < 4000 && !running; ++i) {
+    running = c->Get(ids[0])->state() == v1::RUNNING;
+    if (!running) std::this_thread::sleep_for(std::chrono::milliseconds(2));
+  }
+  ASSERT_TRUE(running);
+  const std::string during = HttpGet(metrics, "/metrics");
+  EXPECT_EQ(Sample(during, "deltavol_workers{state=\"busy\"}"), 1) << during;
+  EXPECT_EQ(Sample(during, "deltavol_workers{state=\"total\"}"), 1);
+  EXPECT_EQ(Sample(during, "deltavol_queue_jobs{state=\"RUNNING\",priority=\"0\"}"), 1);
+  const v1::SubmitRequest fast_req = UploadSample(*c, fast);
+  submit(fast_req);
+  submit(fast_req);
+  v1::SubmitRequest wrong = fast_req;  // a scan of another part: FAILED
+  *wrong.mutable_mesh() = *c->Upload(box.ref_stl);
+  submit(wrong);
+  for (const std::string& id : ids) ASSERT_TRUE(c->Watch(id, nullptr).ok());
+  const std::string after = HttpGet(metrics, "/metrics");
+  EXPECT_EQ(Sample(after, "deltavol_jobs_finished_total{state=\"SUCCEEDED\"}"), 3) << after;
+  EXPECT_EQ(Sample(after, "deltavol_jobs_finished_total{state=\"FAILED\"}"), 1);
+  EXPECT_EQ(Sample(after, "deltavol_job_duration_seconds_count{state=\"SUCCEEDED\"}"), 3);
+  EXPECT_EQ(Sample(after, "deltavol_rpc_requests_total{code=\"OK\",method=\"/deltavol.v1.Jobs/"
+                          "Submit\"}"),
+            4);
+  // The cache builds each distinct reference mesh once (the cylinders' references may be the
+  // same part); the client uploads each distinct blob once.
+  const std::set<std::string> meshes = {slow.ref_stl, fast.ref_stl, box.ref_stl};
+  EXPECT_EQ(Sample(after, "deltavol_bvh_cache_requests_total{result=\"miss\"}"), meshes.size());
+  EXPECT_EQ(Sample(after, "deltavol_bvh_cache_requests_total{result=\"hit\"}"),
+            4 - meshes.size());
+  size_t bytes = 0;
+  for (const std::string& b : std::set<std::string>{slow.ref_stl, slow.scan_ply, fast.ref_stl,
+                                                    fast.scan_ply, box.ref_stl}) {
+    bytes += b.size();
+  }
+  EXPECT_EQ(Sample(after, "deltavol_upload_bytes_total"), static_cast<double>(bytes));
+  EXPECT_EQ(Sample(after, "deltavol_queue_jobs{state=\"SUCCEEDED\",priority=\"0\"}"), 3);
+  EXPECT_EQ(Sample(after, "deltavol_queue_jobs{state=\"FAILED\",priority=\"0\"}"), 1);
+  EXPECT_EQ(Sample(after, "deltavol_workers{state=\"busy\"}"), 0);
+  EXPECT_GE(Sample(after, "deltavol_stage_duration_seconds_count{stage=\"registration\"}"), 3);
+  EXPECT_GT(Sample(after, "deltavol_worker_busy_seconds_total"), 0);
   d.Kill(SIGTERM);
   EXPECT_EQ(d.Wait(), 0) << d.Log();
 }

@@ -359,6 +359,17 @@ TEST_P(JobStoreTest, ListsByStateAndLabelsNewestFirstInPages) {
   EXPECT_EQ(r->jobs[0].id(), "j0");
   EXPECT_EQ(store_->AllInState(v1::QUEUED)->size(), 4u);
   EXPECT_EQ(*store_->CountInState(v1::RUNNING), 1);
+  Insert(MakeJob("urgent", 9));
+  auto counts = store_->CountByStateAndPriority();
+  ASSERT_TRUE(counts.ok()) << counts.status().ToString();
+  ASSERT_EQ(counts->size(), 3u);  // (QUEUED, 0) x4, (QUEUED, 9) x1, (RUNNING, 0) x1
+  EXPECT_EQ((*counts)[0].state, v1::QUEUED);
+  EXPECT_EQ((*counts)[0].priority, 0);
+  EXPECT_EQ((*counts)[0].jobs, 4);
+  EXPECT_EQ((*counts)[1].priority, 9);
+  EXPECT_EQ((*counts)[1].jobs, 1);
+  EXPECT_EQ((*counts)[2].state, v1::RUNNING);
+  EXPECT_EQ((*counts)[2].jobs, 1);
 }
 
 TEST_P(JobStoreTest, ASchemaNewerThanTheBinaryIsRefused) {
