@@ -200,18 +200,6 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
   impl->jobs_service = std::make_unique<JobsService>(impl->scheduler.get(), &impl->events,
                                                      impl->blobs.get(), jo);
 
-  // Queue depth for the metrics, read from the store at every scrape.
-  JobStore* store = impl->jobs.get();
-  Metrics::Get().SetQueueCounts([store] {
-    std::vector<std::tuple<std::string, int, int64_t>> out;
-    auto counts = store->CountByStateAndPriority();
-    if (counts.ok()) {
-      for (const auto& c : *counts) {
-        out.emplace_back(v1::JobState_Name(c.state), c.priority, c.jobs);
-      }
-    }
-    return out;
-  });
   Metrics::Get().Workers(0, options.workers);
   if (!options.metrics_listen.empty()) {
     DELTAVOL_RETURN_IF_ERROR(Metrics::Get().Expose(options.metrics_listen));
@@ -240,6 +228,19 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
   // Recovery and workers only once the port is ours (a second daemon on the same data dir
   // would fail above if it used the same port; the data dir is one daemon's).
   DELTAVOL_RETURN_IF_ERROR(impl->scheduler->Start());
+  // Queue depth for the metrics, read from the store at every scrape (set once the daemon is
+  // up: Shutdown clears it before the store goes).
+  JobStore* store = impl->jobs.get();
+  Metrics::Get().SetQueueCounts([store] {
+    std::vector<std::tuple<std::string, int, int64_t>> out;
+    auto counts = store->CountByStateAndPriority();
+    if (counts.ok()) {
+      for (const auto& c : *counts) {
+        out.emplace_back(v1::JobState_Name(c.state), c.priority, c.jobs);
+      }
+    }
+    return out;
+  });
   auto* health = impl->server->GetHealthCheckService();
   health->SetServingStatus(true);
   // Liveness (Kubernetes' gRPC liveness probe asks for this service): serving as long as the
