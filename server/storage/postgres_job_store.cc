@@ -209,7 +209,11 @@ Status Notify(pg_conn* conn) {
 }
 
 StatusOr<pg_conn*> Connect(const std::string& url) {
-  pg_conn* c = PQconnectdb(url.c_str());
+  // A server that cannot be reached fails within 10 s (libpq waits forever by default), unless
+  // the URL sets its own connect_timeout: the URL's keywords come later and win.
+  const char* keys[] = {"connect_timeout", "dbname", nullptr};
+  const char* values[] = {"10", url.c_str(), nullptr};
+  pg_conn* c = PQconnectdbParams(keys, values, /*expand_dbname=*/1);
   if (!c) return Status(StatusCode::kResourceExhausted, "job store (PostgreSQL): out of memory");
   if (PQstatus(c) != CONNECTION_OK) {
     std::string msg = PQerrorMessage(c);
