@@ -50,7 +50,7 @@ deltavol_engine_library(offset
   PUBLIC deltavol::spatial)
 
 deltavol_engine_library(volume
-  SOURCES volume/delta_volume.cc volume/scan_shell.cc volume/max_zero_set.cc volume/hole_fill.cc volume/winding.cc
+  SOURCES volume/delta_volume.cc volume/scan_shell.cc volume/grid_box.cc volume/max_zero_set.cc volume/hole_fill.cc volume/winding.cc
           volume/enclosed.cc
   PUBLIC deltavol::offset deltavol::spatial deltavol::preprocess)
 

@@ -28,7 +28,7 @@ deltavol_test(outputs_test engine/outputs_test.cc)
 target_link_libraries(outputs_test PRIVATE lib3mf::lib3mf PNG::PNG)
 deltavol_test(scan_shell_test engine/scan_shell_test.cc engine/point_normals_test.cc
                               engine/hole_fill_test.cc engine/enclosed_test.cc
-                              engine/winding_test.cc)
+                              engine/winding_test.cc engine/grid_box_test.cc)
 
 # End-to-end: the deltavol binary itself (exit codes, files, JSON output).
 add_executable(cli_test cli/cli_support.cc cli/inspect_cli_test.cc cli/run_cli_test.cc

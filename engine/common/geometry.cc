@@ -57,4 +57,12 @@ Aabb ComputeAabb(std::span<const Vec3> points) {
       });
 }
 
+Aabb Intersection(const Aabb& a, const Aabb& b) {
+  Aabb out;
+  out.min = a.min.cwiseMax(b.min);
+  out.max = a.max.cwiseMin(b.max);
+  if (!(out.min.array() <= out.max.array()).all()) return Aabb{};
+  return out;
+}
+
 }  // namespace deltavol

@@ -51,6 +51,9 @@ struct Aabb {
   double diagonal() const { return empty() ? 0.0 : (max - min).norm(); }
 };
 
+// The common part of two boxes; empty when they are disjoint along any axis.
+Aabb Intersection(const Aabb& a, const Aabb& b);
+
 // Coordinates beyond this (1000 km) are a parse or unit error, not a part: squared distances of
 // such values overflow and volumes come out NaN.
 inline constexpr double kMaxCoordinateMm = 1e9;

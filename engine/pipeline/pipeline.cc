@@ -611,6 +611,8 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
       rr.scan_area_mm2 = sh.scan_area_mm2;
       rr.unseen_area_mm2 = sh.unseen_area_mm2;
       rr.voxel_mm = built->voxel_mm;
+      rr.grid_nodes = built->grid_nodes;
+      rr.grid_rebuilt = built->grid_rebuilt;
       rr.volume = std::move(sh.volume);
       if (s.volume.check_self_intersections) {
         rr.volume.self_intersections = volume::CountSelfIntersections(rr.volume.shell);

@@ -56,7 +56,7 @@ namespace deltavol::pipeline {
 // 0.9.2: the pose hypotheses' first iterations on an eighth of their points; a region whose scan
 // shows steep walls goes to the scan construction without an offset fit (max_steep_point_share),
 // one candidate per damage cluster.
-inline constexpr const char* kPipelineVersion = "0.9.2";
+inline constexpr const char* kPipelineVersion = "0.9.3";
 
 // Every stage's settings; maps 1:1 to the settings JSON (settings_json.h) and to the proto.
 struct PipelineSettings {
@@ -180,6 +180,8 @@ struct RegionResult {
   double scan_area_mm2 = 0;      // scan construction: the shell's faces on the scanned surface
   double unseen_area_mm2 = 0;    // of which no scan point lies near (occlusion): warned
   double voxel_mm = 0;           // scan construction: the grid step
+  uint64_t grid_nodes = 0;       // the nodes of its grid (volume/grid_box.h)
+  bool grid_rebuilt = false;     // built again on the full grid (ScanShellResult::grid_rebuilt)
   VolumeUncertainty uncertainty;  // of volume.volume_mm3 (pipeline/uncertainty.h)
 };
 

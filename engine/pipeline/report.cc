@@ -71,6 +71,8 @@ void WriteRegions(JsonWriter& w, const char* key, const std::vector<RegionResult
       w.Key("scan");
       w.BeginObject();
       w.Field("voxel_mm", reg.voxel_mm);
+      w.Field("grid_nodes", static_cast<int64_t>(reg.grid_nodes));
+      w.Field("grid_rebuilt", reg.grid_rebuilt);
       w.Field("scan_area_mm2", reg.scan_area_mm2);
       w.Field("unseen_area_mm2", reg.unseen_area_mm2);
       w.EndObject();

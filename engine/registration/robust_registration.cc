@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <numeric>
 
 #include <Eigen/Cholesky>
 #include <Eigen/Eigenvalues>
@@ -243,7 +244,7 @@ TurnSearch SearchFreeTurn(std::span<const Vec3> pts, const spatial::ClosestPoint
     std::sort(sens.begin(), sens.end(), [](const auto& a, const auto& b) { return a.second < b.second; });
     for (const auto& [neg, i] : sens) probe.push_back(pts[i]);
   }
-  auto score = [&](int k) {
+  auto score = [&](int k, std::span<const Vec3> probe_pts) {
     Transform turn = Transform::Identity();
     const Eigen::Matrix3d R = Eigen::AngleAxisd(k * step_deg * M_PI / 180, w).toRotationMatrix();
     turn.topLeftCorner<3, 3>() = R;
@@ -252,7 +253,7 @@ TurnSearch SearchFreeTurn(std::span<const Vec3> pts, const spatial::ClosestPoint
     // The fit's own objective, the Tukey cost sum rho(d) / rho(cutoff): the best turn is the
     // objective's minimum along the axis. Points beyond the cut-off (damage, outliers) cost 1
     // at every turn.
-    const auto hits = mesh.QueryBatch(TransformPoints(candidate, probe), q);
+    const auto hits = mesh.QueryBatch(TransformPoints(candidate, probe_pts), q);
     double cost = 0;
     for (const auto& h : hits) {
       const double u = h.found() ? std::min(h.distance() / cutoff, 1.0) : 1.0;
@@ -261,19 +262,40 @@ TurnSearch SearchFreeTurn(std::span<const Vec3> pts, const spatial::ClosestPoint
     }
     return std::pair(cost, candidate);
   };
-  // Turns 0, +1, -1, +2, ... steps (180 degrees once), scored in parallel, the first least wins.
+  // Turns 0, +1, -1, +2, ... steps (180 degrees once).
   std::vector<int> turns{0};
   for (int k = 1; k <= n; ++k) {
     turns.push_back(k);
     if (k < n) turns.push_back(-k);
   }
-  std::vector<std::pair<double, Transform>> scored(turns.size());
-  tbb::parallel_for(size_t{0}, turns.size(), [&](size_t i) { scored[i] = score(turns[i]); });
+  // Coarse to fine: every turn on every kCoarseStride-th probe point, then the kFinalists of
+  // least cost there (and turn 0) on all of them, in parallel; the first least cost wins.
+  constexpr size_t kCoarseStride = 8, kFinalists = 16;
+  std::vector<size_t> finalists(turns.size());
+  std::iota(finalists.begin(), finalists.end(), size_t{0});
+  if (probe.size() >= kCoarseStride * 64 && turns.size() > kFinalists + 1) {
+    std::vector<Vec3> coarse;
+    for (size_t i = 0; i < probe.size(); i += kCoarseStride) coarse.push_back(probe[i]);
+    std::vector<double> cost(turns.size());
+    tbb::parallel_for(size_t{0}, turns.size(),
+                      [&](size_t i) { cost[i] = score(turns[i], coarse).first; });
+    std::vector<size_t> order(turns.size() - 1);
+    std::iota(order.begin(), order.end(), size_t{1});
+    std::partial_sort(order.begin(), order.begin() + kFinalists, order.end(), [&](size_t a, size_t b) {
+      return cost[a] != cost[b] ? cost[a] < cost[b] : a < b;
+    });
+    finalists.assign(order.begin(), order.begin() + kFinalists);
+    finalists.push_back(0);
+    std::sort(finalists.begin(), finalists.end());
+  }
+  std::vector<std::pair<double, Transform>> scored(finalists.size());
+  tbb::parallel_for(size_t{0}, finalists.size(),
+                    [&](size_t i) { scored[i] = score(turns[finalists[i]], probe); });
   size_t best = 0;
   for (size_t i = 1; i < scored.size(); ++i) {
     if (scored[i].first < scored[best].first) best = i;
   }
-  return {true, turns[best] * step_deg, scored[best].second};
+  return {true, turns[finalists[best]] * step_deg, scored[best].second};
 }
 
 struct Principal {

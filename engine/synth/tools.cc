@@ -12,13 +12,6 @@
 namespace deltavol::synth {
 namespace {
 
-Aabb Intersect(const Aabb& a, const Aabb& b) {
-  Aabb r;
-  r.min = a.min.cwiseMax(b.min);
-  r.max = a.max.cwiseMin(b.max);
-  return r;
-}
-
 // The ray's parameter range inside the box (slab test), within [0, t_max].
 bool ClipToBox(const Aabb& box, const Vec3& o, const Vec3& d, double t_max, double* t0,
                double* t1) {
@@ -55,7 +48,7 @@ Aabb BallTool::Bounds(const Aabb& clip) const {
   Aabb b;
   b.min = c_ - Vec3::Constant(r_);
   b.max = c_ + Vec3::Constant(r_);
-  return Intersect(b, clip);
+  return Intersection(b, clip);
 }
 
 PocketTool::PocketTool(const PocketShape& s, const Aabb& limit)
@@ -72,7 +65,7 @@ PocketTool::PocketTool(const PocketShape& s, const Aabb& limit)
     const double z = k & 4 ? top : -s.depth;
     box_.Extend(s.o + x * s.u + y * s.v + z * s.w);
   }
-  box_ = Intersect(box_, limit);
+  box_ = Intersection(box_, limit);
 }
 
 double PocketTool::Phi(const Vec3& p) const {
@@ -133,7 +126,7 @@ Vec3 PocketTool::Normal(const Vec3& p) const {
   return g.norm() > 0 ? Vec3(g.normalized()) : s_.w;
 }
 
-Aabb PocketTool::Bounds(const Aabb& clip) const { return Intersect(box_, clip); }
+Aabb PocketTool::Bounds(const Aabb& clip) const { return Intersection(box_, clip); }
 
 ColumnSolid ToolSolidInMesh(const spatial::RayCaster& rc, const Tool& tool, const Vec3& axis,
                             int n) {

@@ -2,9 +2,12 @@
 
 #include <algorithm>
 #include <cmath>
+#include <functional>
 #include <unordered_map>
 
 #include <Eigen/SVD>
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_reduce.h>
 
 #include "mesh/analysis.h"
 #include "mesh/topology.h"
@@ -250,35 +253,42 @@ uint64_t CountSelfIntersections(const TriangleMesh& shell) {
   if (!caster.ok()) return 0;
   const mesh::MeshTopology topo = mesh::BuildTopology(shell);
   const double eps = 1e-9 * std::max(ComputeAabb(shell.vertices).diagonal(), 1e-12);
-  uint64_t crossings = 0;
-  for (const auto& e : topo.edges) {
-    const Vec3& a = shell.vertices[e[0]];
-    const Vec3& b = shell.vertices[e[1]];
-    const double len = (b - a).norm();
-    if (!(len > 2 * eps)) continue;
-    const Vec3 dir = (b - a) / len;
-    for (const auto& hit : (*caster)->AllHits(a, b - a, len)) {
-      // Hits at the edge's own end points (float ray parameters are good to ~1e-6 of the
-      // coordinates) are contacts at a shared position, not crossings.
-      const double end_eps = std::max(eps, 1e-4 * len);
-      if (hit.t <= end_eps || hit.t >= len - end_eps) continue;
-      const Tri& f = shell.faces[hit.face];
-      // An edge in (or nearly in) the face's plane does not cross it: float ray tests of
-      // coplanar neighbours on a flat CAD face report spurious hits.
-      const Vec3 n = (shell.vertices[f[1]] - shell.vertices[f[0]])
-                         .cross(shell.vertices[f[2]] - shell.vertices[f[0]]);
-      if (std::abs(n.normalized().dot(dir)) < 1e-3) continue;
-      // Contacts at a shared corner are not crossings, also where the corner is shared by
-      // position only: a node left on the CAD surface (offset 0) sits where its top twin is.
-      bool touches = false;
-      for (int32_t v : f) {
-        const Vec3& p = shell.vertices[v];
-        touches |= v == e[0] || v == e[1] || (p - a).norm() <= eps || (p - b).norm() <= eps;
-      }
-      if (!touches) ++crossings;
-    }
-  }
-  return crossings;
+  // The edges in parallel (the count is a sum of integers: the same for any thread count).
+  return tbb::parallel_reduce(
+      tbb::blocked_range<size_t>(0, topo.edges.size(), 1024), uint64_t{0},
+      [&](const tbb::blocked_range<size_t>& r, uint64_t crossings) {
+        for (size_t k = r.begin(); k < r.end(); ++k) {
+          const auto& e = topo.edges[k];
+          const Vec3& a = shell.vertices[e[0]];
+          const Vec3& b = shell.vertices[e[1]];
+          const double len = (b - a).norm();
+          if (!(len > 2 * eps)) continue;
+          const Vec3 dir = (b - a) / len;
+          for (const auto& hit : (*caster)->AllHits(a, b - a, len)) {
+            // Hits at the edge's own end points (float ray parameters are good to ~1e-6 of the
+            // coordinates) are contacts at a shared position, not crossings.
+            const double end_eps = std::max(eps, 1e-4 * len);
+            if (hit.t <= end_eps || hit.t >= len - end_eps) continue;
+            const Tri& f = shell.faces[hit.face];
+            // An edge in (or nearly in) the face's plane does not cross it: float ray tests of
+            // coplanar neighbours on a flat CAD face report spurious hits.
+            const Vec3 n = (shell.vertices[f[1]] - shell.vertices[f[0]])
+                               .cross(shell.vertices[f[2]] - shell.vertices[f[0]]);
+            if (std::abs(n.normalized().dot(dir)) < 1e-3) continue;
+            // Contacts at a shared corner are not crossings, also where the corner is shared by
+            // position only: a node left on the CAD surface (offset 0) sits where its top twin
+            // is.
+            bool touches = false;
+            for (int32_t v : f) {
+              const Vec3& p = shell.vertices[v];
+              touches |= v == e[0] || v == e[1] || (p - a).norm() <= eps || (p - b).norm() <= eps;
+            }
+            if (!touches) ++crossings;
+          }
+        }
+        return crossings;
+      },
+      std::plus<uint64_t>());
 }
 
 }  // namespace deltavol::volume

@@ -5,6 +5,7 @@
 #include <atomic>
 #include <chrono>
 #include <cmath>
+#include <functional>
 
 #include <tbb/parallel_for.h>
 
@@ -18,6 +19,7 @@
 #include "spatial/point_grid.h"
 #include "volume/apss.h"
 #include "volume/enclosed.h"
+#include "volume/grid_box.h"
 #include "volume/hole_fill.h"
 #include "volume/max_zero_set.h"
 #include "volume/winding.h"
@@ -403,6 +405,206 @@ void Measure(const spatial::ClosestPointIndex& cad, const spatial::PointGrid& se
   }
 }
 
+// What every grid of one region shares: the oriented scan points around it and the fit's scales.
+struct Oriented {
+  std::span<const Vec3> opts, onrm;
+  std::span<const float> ospacing;     // local spacing per oriented point
+  const spatial::PointGrid& kgrid;     // over opts, cells of the kernel radius
+  const spatial::PointGrid& seen;      // over every gathered point, cells of unseen_r
+  double unseen_r, kernel, sigma;
+};
+
+// The shells of one grid: out->shells and the grid's counters (the rest of *out is kept).
+Status ShellsOnGrid(const spatial::ClosestPointIndex& cad, const Grid& g, const Oriented& o,
+                    const ScanShellInput& in, const ScanShellSettings& s,
+                    const CancelToken* cancel, const std::function<void(const char*)>& lap,
+                    ScanShellResult* out) {
+  auto cancelled = [&] { return cancel && cancel->cancelled(); };
+  out->shells.clear();
+  out->voxel_mm = g.h;
+  out->grid_nodes = static_cast<uint64_t>(g.size());
+  // f_cad everywhere (bounded far from the surface), f_scan on the band, signs filled off it.
+  const int64_t N = g.size();
+  std::vector<float> f_cad(N), f_scan(N, 0);
+  DELTAVOL_RETURN_IF_ERROR(EvaluateCad(cad, g, &f_cad, cancel));
+  lap("cad_field");
+  std::vector<uint8_t> state(N, kFar);
+  MarkBand(g, o.opts, o.ospacing, f_cad, &state);
+  lap("band");
+  const float need = static_cast<float>(std::sqrt(3.0) * g.h);
+  // At least a tenth of a voxel: near a crease the fitted surface bends by that much over a cell.
+  const double snap = std::max(s.snap_sigmas * o.sigma, 0.1 * g.h);
+  tbb::parallel_for(tbb::blocked_range<int64_t>(0, N, 4096), [&](const auto& r) {
+    for (int64_t i = r.begin(); i < r.end(); ++i) {
+      if (state[i] == kBand) {
+        double v = 0;
+        if (SphereFit(o.kgrid, o.opts, o.onrm, g.Node(i), o.kernel, &v)) {
+          f_scan[i] = Snap(static_cast<float>(v), f_cad[i], snap, 0.5 * snap);
+        } else {
+          state[i] = kUnknown;
+        }
+      } else if (f_cad[i] < need) {
+        state[i] = kUnknown;
+      }
+    }
+  });
+  if (cancelled()) return CancelledError("job cancelled");
+  lap("scan_field");
+  {
+    // Nodes behind a hole: the side the scanned part's winding number gives them where it is
+    // clear (below 1/4 or above 3/4), else that of the sheets around the hole extended.
+    const std::vector<int64_t> conflicted = FillUnknown(g, &state, &f_scan);
+    out->conflicted_nodes = conflicted.size();
+    if (!conflicted.empty()) {
+      const Aabb box{g.origin, g.origin + g.h * Vec3(g.n[0] - 1, g.n[1] - 1, g.n[2] - 1)};
+      const std::vector<double> areas = PointAreas(o.kgrid, o.opts, 4 * o.kernel);
+      DELTAVOL_ASSIGN_OR_RETURN(auto winding,
+                                PartWinding::Build(cad.mesh(), box, o.opts, o.onrm, areas));
+      DELTAVOL_ASSIGN_OR_RETURN(auto holes, HoleSides::Build(o.opts, o.onrm, o.kernel, kSameSheetCos));
+      const std::vector<uint8_t> inside = BehindHoleSides(g, conflicted, f_cad, *winding, *holes);
+      const float far_value = static_cast<float>(2 * g.h);
+      for (size_t k = 0; k < conflicted.size(); ++k) {
+        f_scan[conflicted[k]] = inside[k] ? -far_value : far_value;
+      }
+    }
+  }
+  if (cancelled()) return CancelledError("job cancelled");
+
+  // g = max(f_cad, side) < 0 inside the delta, side = -f_scan (f_cad where the scan is not
+  // needed); the grid's faces are outside.
+  std::vector<float> gv(N), side(N);
+  const float tiny = static_cast<float>(1e-4 * g.h);
+  tbb::parallel_for(tbb::blocked_range<int64_t>(0, N, 4096), [&](const auto& r) {
+    for (int64_t i = r.begin(); i < r.end(); ++i) {
+      side[i] = state[i] == kFar ? f_cad[i] : -f_scan[i];
+      const int x = static_cast<int>(i % g.n[0]), y = static_cast<int>((i / g.n[0]) % g.n[1]),
+                z = static_cast<int>(i / (int64_t{g.n[0]} * g.n[1]));
+      if (g.OnFace(x, y, z)) f_cad[i] = std::max(f_cad[i], static_cast<float>(g.h));
+      // No node value within tiny of zero: a surface through a node would give the extraction
+      // zero-area faces of no definite orientation (noise-free planes on grid planes).
+      if (std::abs(f_cad[i]) < tiny) f_cad[i] = tiny;
+      if (std::abs(side[i]) < tiny) side[i] = tiny;
+      gv[i] = std::max(f_cad[i], side[i]);
+    }
+  });
+  f_scan = {};
+  out->enclosed_nodes = FillEnclosed(g, f_cad, side, gv);
+
+  // Components of delta nodes over the tetrahedra's edges.
+  UnionFind<int64_t> uf(static_cast<size_t>(N));
+  for (int z = 0; z < g.n[2]; ++z) {
+    for (int y = 0; y < g.n[1]; ++y) {
+      for (int x = 0; x < g.n[0]; ++x) {
+        const int64_t i = g.Index(x, y, z);
+        if (!(gv[i] < 0)) continue;
+        for (const auto& o : kKuhnEdges) {
+          const int xx = x + o[0], yy = y + o[1], zz = z + o[2];
+          if (xx >= g.n[0] || yy >= g.n[1] || zz >= g.n[2]) continue;
+          const int64_t j = g.Index(xx, yy, zz);
+          if (gv[j] < 0) uf.Union(i, j);
+        }
+      }
+    }
+  }
+  // Seeds per component: the delta nodes of the cell each seed lies in.
+  std::vector<uint32_t> seeds_of(N, 0);
+  for (const Vec3& p : in.seeds) {
+    const Vec3 q = (p - g.origin) / g.h;
+    int c[3];
+    bool inside = true;
+    for (int a = 0; a < 3; ++a) {
+      c[a] = static_cast<int>(std::floor(q[a]));
+      inside = inside && c[a] >= 0 && c[a] + 1 < g.n[a];
+    }
+    if (!inside) continue;
+    int64_t best = -1;
+    for (int k = 0; k < 8 && best < 0; ++k) {
+      const int64_t j = g.Index(c[0] + (k & 1), c[1] + (k >> 1 & 1), c[2] + (k >> 2 & 1));
+      if (gv[j] < 0) best = uf.Find(j);
+    }
+    if (best >= 0) ++seeds_of[best];
+  }
+  std::vector<int64_t> roots;
+  for (int64_t i = 0; i < N; ++i) {
+    if (gv[i] < 0 && uf.Find(i) == i && seeds_of[i] >= s.min_seed_points) roots.push_back(i);
+  }
+  // Component id per node (-1: not kept).
+  std::vector<int32_t> comp_of_root(N, -1);
+  for (size_t k = 0; k < roots.size(); ++k) comp_of_root[roots[k]] = static_cast<int32_t>(k);
+  {
+    uint64_t all_roots = 0;
+    for (int64_t i = 0; i < N; ++i) all_roots += gv[i] < 0 && uf.IsRoot(i);
+    out->dropped_components = all_roots - roots.size();
+  }
+
+  lap("fill_and_components");
+  // The shells: the zero set of g, component by component (volume/max_zero_set.h).
+  std::vector<int32_t> component(N, -1);
+  std::vector<uint64_t> nodes_of(roots.size(), 0);
+  for (int64_t i = 0; i < N; ++i) {
+    if (gv[i] < 0) {
+      component[i] = comp_of_root[uf.Find(i)];
+      if (component[i] >= 0) ++nodes_of[component[i]];
+    }
+  }
+  comp_of_root = {};
+  gv = {};
+  // A component next to the grid's faces (which count as outside) is cut there: the damage
+  // leaves the box (ScanShell::reaches_grid_edge; the pipeline warns).
+  std::vector<uint8_t> at_edge(roots.size(), 0);
+  for (int64_t i = 0; i < N; ++i) {
+    if (component[i] < 0 || at_edge[component[i]]) continue;
+    const int c[3] = {static_cast<int>(i % g.n[0]), static_cast<int>((i / g.n[0]) % g.n[1]),
+                      static_cast<int>(i / (int64_t{g.n[0]} * g.n[1]))};
+    for (int a = 0; a < 3; ++a) {
+      if (c[a] <= 1 || c[a] >= g.n[a] - 2) at_edge[component[i]] = 1;
+    }
+  }
+  std::vector<ZeroSetShell> zero_sets =
+      ExtractMaxZeroSet(g, f_cad, side, component, static_cast<int>(roots.size()));
+  lap("extract");
+  if (cancelled()) return CancelledError("job cancelled");
+
+  for (size_t c = 0; c < roots.size(); ++c) {
+    ScanShell shell;
+    shell.seed_points = seeds_of[roots[c]];
+    shell.volume.shell = std::move(zero_sets[c].mesh);
+    Measure(cad, o.seen, o.unseen_r, zero_sets[c].face_on_a, &shell);
+    shell.grid_nodes = nodes_of[c];
+    shell.reaches_grid_edge = at_edge[c];
+    // Noise: shallower than the threshold; a void inside the material with no opening on the CAD
+    // surface (less than a grid cell of it: stray points, a reflection or a cluster of outliers,
+    // enclose such bubbles; damage opens onto the surface, and a scanner cannot see a void); or
+    // a mean depth over the opening below 3 sigma (a few noisy points just past the threshold).
+    if (shell.volume.max_depth_mm < in.min_depth_mm || shell.volume.area_mm2 < g.h * g.h ||
+        shell.volume.mean_depth_mm < 3 * o.sigma) {
+      ++out->dropped_components;
+      continue;
+    }
+    out->shells.push_back(std::move(shell));
+  }
+  lap("measure");
+  return OkStatus();
+}
+
+// The nodes of `full` inside DeltaBounds of the seeds (its lattice, so its node values).
+Grid TightGrid(const TriangleMesh& cad, const Grid& full, std::span<const Vec3> seeds,
+               double tangential, double normal) {
+  const Aabb limit{full.origin, full.Node(full.n[0] - 1, full.n[1] - 1, full.n[2] - 1)};
+  const Aabb box = DeltaBounds(cad, seeds, limit, tangential, normal);
+  if (box.empty()) return full;
+  Grid g = full;
+  for (int a = 0; a < 3; ++a) {
+    const int lo = std::clamp(
+        static_cast<int>(std::floor((box.min[a] - full.origin[a]) / full.h)), 0, full.n[a] - 1);
+    const int hi = std::clamp(static_cast<int>(std::ceil((box.max[a] - full.origin[a]) / full.h)),
+                              lo, full.n[a] - 1);
+    g.origin[a] = full.origin[a] + lo * full.h;
+    g.n[a] = hi - lo + 1;
+  }
+  return g;
+}
+
 }  // namespace
 
 StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
@@ -445,8 +647,8 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   if (s.depth_steps > 0 && depth > 0) h = std::min(h, depth / s.depth_steps);
   h = std::max(h, s.min_voxel_mm);
 
-  // Grid box: the damage grown by the kernel and a few voxels, so its faces lie on undamaged
-  // surface (or in the air) where the delta is empty.
+  // The full grid: the damage grown by twice the kernel and a few voxels, so its faces lie on
+  // undamaged surface (or in the air) where the delta is empty.
   Grid g;
   for (int attempt = 0;; ++attempt) {
     const double margin = 2 * kernel + 4 * h;
@@ -468,8 +670,7 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
                         std::to_string(h * grow) + " mm to stay within max_grid_nodes");
     h *= grow;
   }
-  out.voxel_mm = g.h;
-  out.grid_nodes = static_cast<uint64_t>(g.size());
+  const Grid full = g;
 
   // Points around the grid (the kernel and the normals need their neighbours).
   const double reach = kernel + normal_r;
@@ -521,170 +722,23 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   }
   if (cancelled()) return CancelledError("job cancelled");
 
-  // f_cad everywhere (bounded far from the surface), f_scan on the band, signs filled off it.
-  const int64_t N = g.size();
-  std::vector<float> f_cad(N), f_scan(N, 0);
-  DELTAVOL_RETURN_IF_ERROR(EvaluateCad(cad, g, &f_cad, cancel));
-  lap("cad_field");
-  std::vector<uint8_t> state(N, kFar);
-  MarkBand(g, opts, ospacing, f_cad, &state);
-  lap("band");
   DELTAVOL_ASSIGN_OR_RETURN(auto kgrid, spatial::PointGrid::Build(opts, kernel));
-  const float need = static_cast<float>(std::sqrt(3.0) * g.h);
-  // At least a tenth of a voxel: near a crease the fitted surface bends by that much over a cell.
-  const double snap = std::max(s.snap_sigmas * sigma, 0.1 * g.h);
-  tbb::parallel_for(tbb::blocked_range<int64_t>(0, N, 4096), [&](const auto& r) {
-    for (int64_t i = r.begin(); i < r.end(); ++i) {
-      if (state[i] == kBand) {
-        double v = 0;
-        if (SphereFit(kgrid, opts, onrm, g.Node(i), kernel, &v)) {
-          f_scan[i] = Snap(static_cast<float>(v), f_cad[i], snap, 0.5 * snap);
-        } else {
-          state[i] = kUnknown;
-        }
-      } else if (f_cad[i] < need) {
-        state[i] = kUnknown;
-      }
-    }
-  });
-  if (cancelled()) return CancelledError("job cancelled");
-  lap("scan_field");
-  {
-    // Nodes behind a hole: the side the scanned part's winding number gives them where it is
-    // clear (below 1/4 or above 3/4), else that of the sheets around the hole extended.
-    const std::vector<int64_t> conflicted = FillUnknown(g, &state, &f_scan);
-    out.conflicted_nodes = conflicted.size();
-    if (!conflicted.empty()) {
-      const Aabb box{g.origin, g.origin + g.h * Vec3(g.n[0] - 1, g.n[1] - 1, g.n[2] - 1)};
-      const std::vector<double> areas = PointAreas(kgrid, opts, 4 * kernel);
-      DELTAVOL_ASSIGN_OR_RETURN(auto winding,
-                                PartWinding::Build(cad.mesh(), box, opts, onrm, areas));
-      DELTAVOL_ASSIGN_OR_RETURN(auto holes, HoleSides::Build(opts, onrm, kernel, kSameSheetCos));
-      const std::vector<uint8_t> inside = BehindHoleSides(g, conflicted, f_cad, *winding, *holes);
-      const float far_value = static_cast<float>(2 * g.h);
-      for (size_t k = 0; k < conflicted.size(); ++k) {
-        f_scan[conflicted[k]] = inside[k] ? -far_value : far_value;
-      }
-    }
-  }
-  if (cancelled()) return CancelledError("job cancelled");
-
-  // g = max(f_cad, side) < 0 inside the delta, side = -f_scan (f_cad where the scan is not
-  // needed); the grid's faces are outside.
-  std::vector<float> gv(N), side(N);
-  const float tiny = static_cast<float>(1e-4 * g.h);
-  tbb::parallel_for(tbb::blocked_range<int64_t>(0, N, 4096), [&](const auto& r) {
-    for (int64_t i = r.begin(); i < r.end(); ++i) {
-      side[i] = state[i] == kFar ? f_cad[i] : -f_scan[i];
-      const int x = static_cast<int>(i % g.n[0]), y = static_cast<int>((i / g.n[0]) % g.n[1]),
-                z = static_cast<int>(i / (int64_t{g.n[0]} * g.n[1]));
-      if (g.OnFace(x, y, z)) f_cad[i] = std::max(f_cad[i], static_cast<float>(g.h));
-      // No node value within tiny of zero: a surface through a node would give the extraction
-      // zero-area faces of no definite orientation (noise-free planes on grid planes).
-      if (std::abs(f_cad[i]) < tiny) f_cad[i] = tiny;
-      if (std::abs(side[i]) < tiny) side[i] = tiny;
-      gv[i] = std::max(f_cad[i], side[i]);
-    }
-  });
-  f_scan = {};
-  out.enclosed_nodes = FillEnclosed(g, f_cad, side, gv);
-
-  // Components of delta nodes over the tetrahedra's edges.
-  UnionFind<int64_t> uf(static_cast<size_t>(N));
-  for (int z = 0; z < g.n[2]; ++z) {
-    for (int y = 0; y < g.n[1]; ++y) {
-      for (int x = 0; x < g.n[0]; ++x) {
-        const int64_t i = g.Index(x, y, z);
-        if (!(gv[i] < 0)) continue;
-        for (const auto& o : kKuhnEdges) {
-          const int xx = x + o[0], yy = y + o[1], zz = z + o[2];
-          if (xx >= g.n[0] || yy >= g.n[1] || zz >= g.n[2]) continue;
-          const int64_t j = g.Index(xx, yy, zz);
-          if (gv[j] < 0) uf.Union(i, j);
-        }
-      }
-    }
-  }
-  // Seeds per component: the delta nodes of the cell each seed lies in.
-  std::vector<uint32_t> seeds_of(N, 0);
-  for (const Vec3& p : in.seeds) {
-    const Vec3 q = (p - g.origin) / g.h;
-    int c[3];
-    bool inside = true;
-    for (int a = 0; a < 3; ++a) {
-      c[a] = static_cast<int>(std::floor(q[a]));
-      inside = inside && c[a] >= 0 && c[a] + 1 < g.n[a];
-    }
-    if (!inside) continue;
-    int64_t best = -1;
-    for (int k = 0; k < 8 && best < 0; ++k) {
-      const int64_t j = g.Index(c[0] + (k & 1), c[1] + (k >> 1 & 1), c[2] + (k >> 2 & 1));
-      if (gv[j] < 0) best = uf.Find(j);
-    }
-    if (best >= 0) ++seeds_of[best];
-  }
-  std::vector<int64_t> roots;
-  for (int64_t i = 0; i < N; ++i) {
-    if (gv[i] < 0 && uf.Find(i) == i && seeds_of[i] >= s.min_seed_points) roots.push_back(i);
-  }
-  // Component id per node (-1: not kept).
-  std::vector<int32_t> comp_of_root(N, -1);
-  for (size_t k = 0; k < roots.size(); ++k) comp_of_root[roots[k]] = static_cast<int32_t>(k);
-  {
-    uint64_t all_roots = 0;
-    for (int64_t i = 0; i < N; ++i) all_roots += gv[i] < 0 && uf.IsRoot(i);
-    out.dropped_components = all_roots - roots.size();
-  }
-
-  lap("fill_and_components");
-  // The shells: the zero set of g, component by component (volume/max_zero_set.h).
-  std::vector<int32_t> component(N, -1);
-  std::vector<uint64_t> nodes_of(roots.size(), 0);
-  for (int64_t i = 0; i < N; ++i) {
-    if (gv[i] < 0) {
-      component[i] = comp_of_root[uf.Find(i)];
-      if (component[i] >= 0) ++nodes_of[component[i]];
-    }
-  }
-  comp_of_root = {};
-  gv = {};
-  // A component next to the grid's faces (which count as outside) is cut there: the damage
-  // leaves the box (ScanShell::reaches_grid_edge; the pipeline warns).
-  std::vector<uint8_t> at_edge(roots.size(), 0);
-  for (int64_t i = 0; i < N; ++i) {
-    if (component[i] < 0 || at_edge[component[i]]) continue;
-    const int c[3] = {static_cast<int>(i % g.n[0]), static_cast<int>((i / g.n[0]) % g.n[1]),
-                      static_cast<int>(i / (int64_t{g.n[0]} * g.n[1]))};
-    for (int a = 0; a < 3; ++a) {
-      if (c[a] <= 1 || c[a] >= g.n[a] - 2) at_edge[component[i]] = 1;
-    }
-  }
-  std::vector<ZeroSetShell> zero_sets =
-      ExtractMaxZeroSet(g, f_cad, side, component, static_cast<int>(roots.size()));
-  lap("extract");
-  if (cancelled()) return CancelledError("job cancelled");
-
   const double unseen_r = s.unseen_factor * spacing;
   DELTAVOL_ASSIGN_OR_RETURN(auto seen_grid, spatial::PointGrid::Build(pts, unseen_r));
-  for (size_t c = 0; c < roots.size(); ++c) {
-    ScanShell shell;
-    shell.seed_points = seeds_of[roots[c]];
-    shell.volume.shell = std::move(zero_sets[c].mesh);
-    Measure(cad, seen_grid, unseen_r, zero_sets[c].face_on_a, &shell);
-    shell.grid_nodes = nodes_of[c];
-    shell.reaches_grid_edge = at_edge[c];
-    // Noise: shallower than the threshold; a void inside the material with no opening on the CAD
-    // surface (less than a grid cell of it: stray points, a reflection or a cluster of outliers,
-    // enclose such bubbles; damage opens onto the surface, and a scanner cannot see a void); or
-    // a mean depth over the opening below 3 sigma (a few noisy points just past the threshold).
-    if (shell.volume.max_depth_mm < in.min_depth_mm || shell.volume.area_mm2 < g.h * g.h ||
-        shell.volume.mean_depth_mm < 3 * sigma) {
-      ++out.dropped_components;
-      continue;
-    }
-    out.shells.push_back(std::move(shell));
+  const Oriented o{opts, onrm, ospacing, kgrid, seen_grid, unseen_r, kernel, sigma};
+
+  // First on the part of the full grid that can hold the delta (volume/grid_box.h): its nodes
+  // are the full grid's, so the shells are the same (up to rounding) unless the delta reaches the smaller box's
+  // faces; then again on the full grid.
+  const Grid tight = TightGrid(cad.mesh(), full, in.seeds, kernel + 4 * h,
+                               std::sqrt(3.0) * h + spacing + 4 * h);
+  const bool smaller = tight.size() < full.size();
+  DELTAVOL_RETURN_IF_ERROR(ShellsOnGrid(cad, smaller ? tight : full, o, in, s, cancel, lap, &out));
+  if (smaller && std::any_of(out.shells.begin(), out.shells.end(),
+                             [](const ScanShell& sh) { return sh.reaches_grid_edge; })) {
+    out.grid_rebuilt = true;
+    DELTAVOL_RETURN_IF_ERROR(ShellsOnGrid(cad, full, o, in, s, cancel, lap, &out));
   }
-  lap("measure");
   std::stable_sort(out.shells.begin(), out.shells.end(), [](const ScanShell& a, const ScanShell& b) {
     return a.volume.volume_mm3 > b.volume.volume_mm3;
   });

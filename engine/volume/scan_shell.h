@@ -96,7 +96,9 @@ struct ScanShell {
 struct ScanShellResult {
   std::vector<ScanShell> shells;  // components holding seeds, deepest first ties by first seed
   double voxel_mm = 0;
-  uint64_t grid_nodes = 0;
+  uint64_t grid_nodes = 0;        // of the grid the shells come from
+  bool grid_rebuilt = false;      // a shell reached the faces of the box that can hold the delta
+                                  // (volume/grid_box.h): built again on the full grid
   uint64_t points_used = 0;       // oriented points in the box
   uint64_t points_in_box = 0;
   uint64_t unoriented_points = 0; // no normal (too few neighbours, not flat, not reached)

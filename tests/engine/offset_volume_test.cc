@@ -1,4 +1,5 @@
 #include <gtest/gtest.h>
+#include <tbb/task_arena.h>
 
 #include <random>
 
@@ -597,6 +598,41 @@ TEST(DeltaVolume, SelfIntersectionCheck) {
   const TriangleMesh apart = testing::Merge(testing::Box(Vec3(0, 0, 0), Vec3(1, 1, 1)),
                                             testing::Box(Vec3(2, 2, 2), Vec3(3, 3, 3)));
   EXPECT_EQ(volume::CountSelfIntersections(apart), 0u);
+}
+
+// Brute force: segment-triangle crossings (Moller-Trumbore) of every edge with every face that
+// shares no vertex with it.
+uint64_t BruteCrossings(const TriangleMesh& m) {
+  const mesh::MeshTopology topo = mesh::BuildTopology(m);
+  uint64_t n = 0;
+  for (const auto& e : topo.edges) {
+    const Vec3 &a = m.vertices[e[0]], &b = m.vertices[e[1]];
+    for (const Tri& f : m.faces) {
+      if ((f.array() == e[0]).any() || (f.array() == e[1]).any()) continue;
+      const Vec3 &p0 = m.vertices[f[0]], e1 = m.vertices[f[1]] - p0, e2 = m.vertices[f[2]] - p0;
+      const Vec3 d = b - a, q = d.cross(e2);
+      const double det = e1.dot(q);
+      if (std::abs(det) < 1e-14) continue;
+      const Vec3 s = a - p0;
+      const double u = s.dot(q) / det, v = d.dot(s.cross(e1)) / det, t = e2.dot(s.cross(e1)) / det;
+      if (u > 0 && v > 0 && u + v < 1 && t > 0 && t < 1) ++n;
+    }
+  }
+  return n;
+}
+
+TEST(DeltaVolume, SelfIntersectionCountMatchesBruteForceOnAnyThreadCount) {
+  // Two overlapping icospheres (1280 faces each) in one mesh, in general position.
+  const TriangleMesh two = testing::Merge(testing::IcoSphere(Vec3(0, 0, 0), 5, 3),
+                                          testing::IcoSphere(Vec3(3.1, 1.3, 0.7), 4, 3));
+  const uint64_t brute = BruteCrossings(two);
+  ASSERT_GT(brute, 100u);
+  for (int threads : {1, 4}) {
+    tbb::task_arena arena(threads);
+    uint64_t count = 0;
+    arena.execute([&] { count = volume::CountSelfIntersections(two); });
+    EXPECT_EQ(count, brute) << threads << " thread(s)";
+  }
 }
 
 }  // namespace

@@ -122,28 +122,48 @@ TEST(ScanShell, VerticalWalledPocketMatchesClosedForm) {
 }
 
 // A box that holds only part of the damage: the shell is cut by the grid's faces, and says so
-// (the pipeline warns); the whole damage's box does not.
+// (the pipeline warns); the whole damage's box does not. The grid is first cut to the box that
+// can hold the delta around the seeds (volume/grid_box.h): with the seeds of a third of the
+// pocket that box cuts the pocket, so the shell is built again on the grid of the whole box, and
+// comes out as with every seed (which needed the smaller grid only).
 TEST(ScanShell, AShellCutByItsGridSaysSo) {
   auto index = spatial::ClosestPointIndex::Build(testing::Box(Vec3(0, 0, 0), Vec3(40, 30, 20)));
   ASSERT_TRUE(index.ok());
   const RoundedRect rr{20, 15, 11, 8, 3};
   const Sampled s = SamplePocket(rr, 5, 0.2, 0.01, 7);
   auto whole = Build(**index, s, 0.2, 0.01);
-  ScanShellInput in;
-  for (const Vec3& p : s.seeds) {
-    if (p.x() < 14) in.box.Extend(p);  // the pocket's left third
-  }
-  in.seeds = s.seeds;
-  in.spacing_mm = 0.2;
-  in.noise_sigma_mm = 0.01;
-  in.min_depth_mm = 0.06;
-  auto part = BuildScanShells(**index, s.points, in, {});
-  ASSERT_TRUE(whole.ok() && part.ok());
+  ASSERT_TRUE(whole.ok());
   ASSERT_EQ(whole->shells.size(), 1u);
-  ASSERT_EQ(part->shells.size(), 1u);
   EXPECT_FALSE(whole->shells[0].reaches_grid_edge);
-  EXPECT_TRUE(part->shells[0].reaches_grid_edge);
-  EXPECT_LT(part->shells[0].volume.volume_mm3, 0.8 * whole->shells[0].volume.volume_mm3);
+  EXPECT_FALSE(whole->grid_rebuilt);
+  std::vector<Vec3> third;
+  Aabb all, left;
+  for (const Vec3& p : s.seeds) {
+    all.Extend(p);
+    if (p.x() < 14) left.Extend(p), third.push_back(p);
+  }
+  auto build = [&](const Aabb& box, std::span<const Vec3> seeds) {
+    ScanShellInput in;
+    in.box = box;
+    in.seeds = seeds;
+    in.spacing_mm = 0.2;
+    in.noise_sigma_mm = 0.01;
+    in.min_depth_mm = 0.06;
+    return BuildScanShells(**index, s.points, in, {});
+  };
+  auto cut = build(left, s.seeds);
+  ASSERT_TRUE(cut.ok());
+  ASSERT_EQ(cut->shells.size(), 1u);
+  EXPECT_TRUE(cut->shells[0].reaches_grid_edge);
+  EXPECT_LT(cut->shells[0].volume.volume_mm3, 0.8 * whole->shells[0].volume.volume_mm3);
+
+  auto again = build(all, third);
+  ASSERT_TRUE(again.ok());
+  ASSERT_EQ(again->shells.size(), 1u);
+  EXPECT_TRUE(again->grid_rebuilt);
+  EXPECT_FALSE(again->shells[0].reaches_grid_edge);
+  EXPECT_LT(whole->grid_nodes, again->grid_nodes);
+  EXPECT_NEAR(again->shells[0].volume.volume_mm3 / whole->shells[0].volume.volume_mm3 - 1, 0, 1e-9);
 }
 
 }  // namespace
