@@ -32,3 +32,10 @@ deltavol_warnings(deltavol_digest)
 target_include_directories(deltavol_digest PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(deltavol_digest PUBLIC deltavol::proto deltavol::common
                       PRIVATE OpenSSL::Crypto)
+
+# Trace context and request ids in gRPC metadata (proto/trace), used by the daemon and the client.
+add_library(deltavol_trace STATIC trace/trace_context.cc)
+add_library(deltavol::trace ALIAS deltavol_trace)
+deltavol_warnings(deltavol_trace)
+target_compile_features(deltavol_trace PUBLIC cxx_std_20)
+target_include_directories(deltavol_trace PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})

@@ -16,6 +16,7 @@ add_library(deltavol_server STATIC
   service/executor.cc
   service/cas_service.cc
   service/jobs_service.cc
+  service/trace_metadata.cc
   daemon.cc)
 add_library(deltavol::server ALIAS deltavol_server)
 deltavol_warnings(deltavol_server)
@@ -23,7 +24,7 @@ target_compile_features(deltavol_server PUBLIC cxx_std_20)
 target_include_directories(deltavol_server PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_definitions(deltavol_server PUBLIC DELTAVOL_VERSION="${PROJECT_VERSION}")
 target_link_libraries(deltavol_server
-  PUBLIC deltavol::proto deltavol::digest deltavol::pipeline gRPC::grpc++ spdlog::spdlog
+  PUBLIC deltavol::proto deltavol::digest deltavol::trace deltavol::pipeline gRPC::grpc++ spdlog::spdlog
          SQLite::SQLite3 PostgreSQL::PostgreSQL
   PRIVATE gRPC::grpc++_reflection TBB::tbb prometheus-cpp::core prometheus-cpp::pull)
 

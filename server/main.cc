@@ -65,6 +65,8 @@ Options:
   --max-points N           largest scan accepted by the parsers (default 100000000)
   --max-triangles N        largest mesh accepted by the parsers (default 50000000)
   --log-level L            trace, debug, info, warn, error, off (default info)
+  --log-format F           text, or json: one object per line with the job id, request id and
+                           W3C traceparent of every line about a job (default text)
   --help, --version
 
 Signals: SIGTERM / SIGINT drain and stop (health turns NOT_SERVING first).
@@ -128,6 +130,7 @@ int main(int argc, char** argv) {
       {"max-points", Int(&o.read.max_points, 1, INT64_MAX)},
       {"max-triangles", Int(&o.read.max_triangles, 1, INT64_MAX)},
       {"log-level", [&](const std::string& s) { log_level = s; return true; }},
+      {"log-format", [&](const std::string& s) { return deltavol::server::SetLogFormat(s); }},
   };
   auto apply = [&](const Flag& f, const std::string& value, const std::string& where) {
     if (f.set(value)) return true;

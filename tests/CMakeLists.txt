@@ -66,7 +66,8 @@ set_tests_properties(report_html_chromium PROPERTIES TIMEOUT 300)
 add_executable(server_test server/server_support.cc server/cas_rpc_test.cc
                            server/disk_blob_store_test.cc
                            server/jobs_rpc_test.cc server/convert_test.cc
-                           server/mesh_cache_test.cc server/job_store_test.cc)
+                           server/mesh_cache_test.cc server/job_store_test.cc
+                           server/trace_context_test.cc)
 target_include_directories(server_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 deltavol_warnings(server_test)
 target_link_libraries(server_test PRIVATE deltavol_test_support deltavol::server

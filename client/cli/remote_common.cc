@@ -36,6 +36,8 @@ Server options (every remote command):
   --tls                TLS with the system roots (or --ca-file PEM)
   --token T            bearer token (default $DELTAVOL_TOKEN); needs --tls
   --json               one JSON document on stdout (proto3 JSON of the job / response)
+Every call sends an x-request-id (--request-id, else a random one) and a W3C traceparent
+($TRACEPARENT, else a new trace); the daemon logs both on every line about the job.
 
 Exit codes:
   0  success (for a waited job: it SUCCEEDED)
@@ -65,6 +67,9 @@ StatusOr<std::unique_ptr<client::Client>> Connect(const Args& args) {
   client::ClientOptions o;
   if (const char* env = std::getenv("DELTAVOL_SERVER")) o.server = env;
   if (const char* env = std::getenv("DELTAVOL_TOKEN")) o.token = env;
+  // A calling process's trace (the OpenTelemetry convention for passing one to a child).
+  if (const char* env = std::getenv("TRACEPARENT")) o.traceparent = env;
+  if (auto v = args.Get("request-id")) o.request_id = *v;
   if (auto v = args.Get("server")) o.server = *v;
   if (auto v = args.Get("token")) o.token = *v;
   if (auto v = args.Get("ca-file")) o.ca_file = *v;

@@ -19,6 +19,7 @@
 #include "google/rpc/status.pb.h"
 #include "grpc/health/v1/health.grpc.pb.h"
 #include "io/file_buffer.h"
+#include "trace/trace_context.h"
 
 namespace deltavol::client {
 
@@ -33,6 +34,8 @@ struct Client::Impl {
     ctx->set_deadline(std::chrono::system_clock::now() +
                       std::chrono::milliseconds(static_cast<int64_t>(seconds * 1000)));
     if (!options.token.empty()) ctx->AddMetadata("authorization", "Bearer " + options.token);
+    ctx->AddMetadata(trace::kRequestIdKey, options.request_id);
+    ctx->AddMetadata(trace::kTraceparentKey, options.traceparent);
   }
 };
 
@@ -256,6 +259,14 @@ StatusOr<std::unique_ptr<Client>> Client::Connect(const ClientOptions& options) 
     return InvalidArgumentError("a token is sent only over TLS: add --tls");
   }
   if (!(options.deadline_s > 0)) return InvalidArgumentError("--deadline must be > 0");
+  if (!options.request_id.empty() && !trace::ValidRequestId(options.request_id)) {
+    return InvalidArgumentError("request id '" + options.request_id +
+                                "': 1-128 printable ASCII characters without spaces");
+  }
+  if (!options.traceparent.empty() && !trace::ValidTraceparent(options.traceparent)) {
+    return InvalidArgumentError("traceparent '" + options.traceparent +
+                                "' is not a W3C trace context (00-<32 hex>-<16 hex>-<2 hex>)");
+  }
   if (options.chunk_bytes < 1024 || options.chunk_bytes > (3 << 20)) {
     return InvalidArgumentError("chunk size must be in [1 KiB, 3 MiB]");
   }
@@ -272,6 +283,8 @@ StatusOr<std::unique_ptr<Client>> Client::Connect(const ClientOptions& options) 
   args.SetMaxReceiveMessageSize(16 << 20);
   auto impl = std::make_unique<Impl>();
   impl->options = options;
+  if (impl->options.request_id.empty()) impl->options.request_id = trace::NewRequestId();
+  if (impl->options.traceparent.empty()) impl->options.traceparent = trace::NewTraceparent();
   if (impl->options.upload_namespace.empty()) {
     char host[256] = "";
     ::gethostname(host, sizeof host - 1);

@@ -38,6 +38,11 @@ struct ClientOptions {
   bool tls = false;
   std::string ca_file;
   std::string token;
+  // Sent with every call as the "x-request-id" and "traceparent" metadata (proto/trace): the
+  // daemon logs them on every line about a job this client submits. Empty: a new random
+  // request id and a new W3C trace per Client. INVALID_ARGUMENT from Connect when malformed.
+  std::string request_id;
+  std::string traceparent;
 };
 
 // bytes done, bytes total

@@ -65,7 +65,8 @@ Aabb ClippedSurfaceBounds(const TriangleMesh& mesh, const Aabb& box) {
           const Vec3& b = mesh.vertices[t[1]];
           const Vec3& c = mesh.vertices[t[2]];
           const Vec3 lo = a.cwiseMin(b).cwiseMin(c), hi = a.cwiseMax(b).cwiseMax(c);
-          if ((hi.array() < box.min.array()).any() || (lo.array() > box.max.array()).any()) continue;
+          if ((hi.array() < box.min.array()).any() || (lo.array() > box.max.array()).any())
+            continue;
           ExtendByClipped(a, b, c, box, &acc);
         }
         return acc;

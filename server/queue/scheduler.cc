@@ -34,6 +34,14 @@ Scheduler::Scheduler(JobStore* store, JobEvents* events, Executor executor,
     : store_(store), events_(events), executor_(std::move(executor)),
       options_(options), log_(Logger("scheduler")) {}
 
+namespace {
+
+LogFields FieldsOf(const v1::Job& job) {
+  return {job.id(), job.trace().request_id(), job.trace().traceparent()};
+}
+
+}  // namespace
+
 Scheduler::~Scheduler() { Drain(Clock::now()); }
 
 Status Scheduler::Start() {
@@ -42,6 +50,7 @@ Status Scheduler::Start() {
     DELTAVOL_ASSIGN_OR_RETURN(std::vector<v1::Job> orphans, store_->AllInState(v1::RUNNING));
     for (v1::Job& job : orphans) {
       const int attempt = job.attempt();
+      const LogScope scope(FieldsOf(job));
       MarkRescued(&job, options_.max_attempts);
       if (job.state() == v1::FAILED) {
         log_->error("job {}: failed after {} interrupted attempts", job.id(), attempt);
@@ -69,6 +78,7 @@ StatusOr<v1::Job> Scheduler::Enqueue(const v1::Job& job, bool* queue_full) {
   }
   DELTAVOL_ASSIGN_OR_RETURN(v1::Job stored, store_->Insert(job, options_.max_queued, queue_full));
   if (stored.id() == job.id()) {
+    const LogScope scope(FieldsOf(job));
     log_->info("job {}: {} (priority {}, mesh {}, scan {})", job.id(),
                job.state() == v1::QUEUED ? "queued" : "result from cache",
                job.request().priority(), job.request().mesh().hash().substr(0, 12),
@@ -104,6 +114,7 @@ StatusOr<v1::Job> Scheduler::Cancel(const std::string& id) {
   if (auto it = running_.find(id); it != running_.end()) {
     if (it->second.reason == Reason::kNone) it->second.reason = Reason::kUser;
     it->second.token->Cancel();
+    const LogScope scope(it->second.log);
     log_->info("job {}: cancel requested while running", id);
     DELTAVOL_ASSIGN_OR_RETURN(v1::Job job, store_->Get(id));
     Overlay(&job);
@@ -121,6 +132,7 @@ StatusOr<v1::Job> Scheduler::Cancel(const std::string& id) {
     const Status st = store_->Update(cancelled, v1::QUEUED, job.attempt());
     if (st.ok()) {
       lock.unlock();
+      const LogScope scope(FieldsOf(job));
       log_->info("job {}: cancelled while queued", id);
       events_->Notify(id);
       return cancelled;
@@ -132,6 +144,7 @@ StatusOr<v1::Job> Scheduler::Cancel(const std::string& id) {
   // Running on another replica: it sees the request at its next lease renewal.
   DELTAVOL_ASSIGN_OR_RETURN(job, store_->RequestCancel(id));
   lock.unlock();
+  const LogScope scope(FieldsOf(job));
   log_->info("job {}: cancel requested; it runs on {}", id,
              job.state() == v1::RUNNING ? "another replica" : "no replica any more");
   return job;
@@ -161,9 +174,11 @@ void Scheduler::WorkerLoop() {
                                                    : options_.default_timeout_s);
     r.deadline = Clock::now() + std::chrono::seconds(r.timeout_s);
     r.stage = job.stage();
+    r.log = FieldsOf(job);
     Metrics::Get().Workers(static_cast<int>(running_.size()), std::max(1, options_.workers));
     auto token = r.token;
     lock.unlock();
+    const LogScope scope(FieldsOf(job));
     log_->info("job {}: running (attempt {})", job.id(), job.attempt());
     events_->Notify(job.id());
     RunOne(std::move(job), fence, std::move(token));
@@ -287,6 +302,7 @@ void Scheduler::WatchdogLoop() {
       if (r.reason == Reason::kNone && now > r.deadline) {
         r.reason = Reason::kTimeout;
         r.token->Cancel();
+        const LogScope scope(r.log);
         log_->warn("job {}: time limit of {} s reached; cancelling", id, r.timeout_s);
       }
     }
@@ -306,14 +322,16 @@ void Scheduler::Heartbeat() {
     int64_t fence;
     std::string stage;
     double progress;
+    LogFields log;
   };
   std::vector<Held> held;
   {
     std::lock_guard<std::mutex> lock(mu_);
-    for (const auto& [id, r] : running_) held.push_back({id, r.fence, r.stage, r.progress});
+    for (const auto& [id, r] : running_) held.push_back({id, r.fence, r.stage, r.progress, r.log});
   }
   const Lease lease{options_.owner, options_.lease};
-  for (const auto& [id, fence, stage, progress] : held) {
+  for (const auto& [id, fence, stage, progress, fields] : held) {
+    const LogScope scope(fields);
     bool cancel = false;
     const Status st = store_->Renew(id, fence, lease, stage, progress, &cancel);
     if (!st.ok() && st.code() != StatusCode::kFailedPrecondition) {
@@ -345,6 +363,7 @@ void Scheduler::Heartbeat() {
   // Watchers here of jobs that change on other replicas: re-read them.
   events_->NotifyAll();
   for (const v1::Job& job : *rescued) {
+    const LogScope scope(FieldsOf(job));
     if (job.state() == v1::FAILED) {
       log_->error("job {}: its worker stopped (lease expired) on {} attempts; failed", job.id(),
                   job.attempt());

@@ -24,6 +24,7 @@
 #include "common/cancel.h"
 #include "common/status.h"
 #include "queue/job_events.h"
+#include "common/log.h"
 #include "storage/job_store.h"
 
 namespace spdlog {
@@ -96,6 +97,7 @@ class Scheduler {
     int64_t timeout_s = 0;
     std::string stage;
     double progress = 0;
+    LogFields log;  // the job's id and trace (common/log.h)
   };
 
   void WorkerLoop();

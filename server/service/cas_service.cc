@@ -8,6 +8,7 @@
 #include "digest/digest.h"
 #include "service/convert.h"
 #include "service/rpc_status.h"
+#include "service/trace_metadata.h"
 
 namespace deltavol::server {
 namespace {
@@ -46,11 +47,12 @@ grpc::ServerUnaryReactor* Done(grpc::CallbackServerContext* ctx, const Status& s
 class WriteReactor : public grpc::ServerReadReactor<v1::WriteRequest> {
  public:
   WriteReactor(BlobStore* blobs, int64_t max_blob_bytes, v1::WriteResponse* response,
-               std::shared_ptr<void> slot)
+               std::shared_ptr<void> slot, LogFields log)
       : blobs_(blobs),
         max_blob_bytes_(max_blob_bytes),
         response_(response),
-        slot_(std::move(slot)) {
+        slot_(std::move(slot)),
+        log_(std::move(log)) {
     StartRead(&request_);
   }
 
@@ -60,6 +62,7 @@ class WriteReactor : public grpc::ServerReadReactor<v1::WriteRequest> {
       response_->set_committed_size(upload_ ? upload_->committed_size() : 0);
       return End(grpc::Status::OK);
     }
+    const LogScope scope(log_);
     const Status st = Handle();
     if (!st.ok()) return End(ToGrpc(st));
     if (finished_) return End(grpc::Status::OK);
@@ -154,6 +157,7 @@ class WriteReactor : public grpc::ServerReadReactor<v1::WriteRequest> {
   std::unique_ptr<BlobUpload> upload_;
   bool finished_ = false;
   std::shared_ptr<void> slot_;  // its UploadSlots slot, given back when the stream is done
+  LogFields log_;               // the call's request id and trace (service/trace_metadata.h)
 };
 
 // The peer address without its port: "ipv4:10.0.0.7:53412" -> "ipv4:10.0.0.7".
@@ -254,10 +258,12 @@ grpc::ServerReadReactor<v1::WriteRequest>* CasService::Write(grpc::CallbackServe
       explicit Refused(const grpc::Status& s) { Finish(s); }
       void OnDone() override { delete this; }
     };
+    const LogScope scope(FieldsOf(TraceOf(*ctx, false)));
     Logger("cas")->warn("upload from {} refused: {}", ctx->peer(), why);
     return new Refused(RetryLater(why, options_.retry_after_s));
   }
-  return new WriteReactor(blobs_, options_.max_blob_bytes, response, std::move(slot));
+  return new WriteReactor(blobs_, options_.max_blob_bytes, response, std::move(slot),
+                          FieldsOf(TraceOf(*ctx, false)));
 }
 
 grpc::ServerUnaryReactor* CasService::QueryWriteStatus(grpc::CallbackServerContext* ctx,

@@ -15,6 +15,7 @@
 #include "service/convert.h"
 #include "service/rpc_status.h"
 #include "service/submit_validation.h"
+#include "service/trace_metadata.h"
 
 namespace deltavol::server {
 namespace {
@@ -130,7 +131,8 @@ class WatchReactor : public grpc::ServerWriteReactor<v1::Job> {
 
 }  // namespace
 
-grpc::Status JobsService::DoSubmit(const v1::SubmitRequest& req, v1::Job* response) {
+grpc::Status JobsService::DoSubmit(const v1::SubmitRequest& req, const v1::TraceContext& trace,
+                                   v1::Job* response) {
   // Everything that can be checked before queueing is checked here, so that a job that is
   // accepted fails later only on the content of its files.
   auto settings = ValidateSubmit(req, options_.max_blob_bytes);
@@ -156,6 +158,8 @@ grpc::Status JobsService::DoSubmit(const v1::SubmitRequest& req, v1::Job* respon
   *job.mutable_request() = req;
   *job.mutable_create_time() = TimeUtil::GetCurrentTime();
   job.set_cache_key(CacheKey(req, *settings));
+  *job.mutable_trace() = trace;
+  const LogScope scope(FieldsOf(trace, job.id()));
   if (!req.skip_cache_lookup()) {
     // The newest identical job that succeeded (failed results are never cached).
     auto cached = scheduler_->FindCached(job.cache_key());
@@ -189,7 +193,7 @@ grpc::Status JobsService::DoSubmit(const v1::SubmitRequest& req, v1::Job* respon
 grpc::ServerUnaryReactor* JobsService::Submit(grpc::CallbackServerContext* ctx,
                                               const v1::SubmitRequest* request,
                                               v1::Job* response) {
-  return Done(ctx, DoSubmit(*request, response));
+  return Done(ctx, DoSubmit(*request, TraceOf(*ctx, true), response));
 }
 
 grpc::ServerUnaryReactor* JobsService::Get(grpc::CallbackServerContext* ctx,

@@ -44,7 +44,8 @@ class JobsService final : public v1::Jobs::CallbackService {
                                          v1::ServerCapabilities* response) override;
 
  private:
-  grpc::Status DoSubmit(const v1::SubmitRequest& request, v1::Job* response);
+  grpc::Status DoSubmit(const v1::SubmitRequest& request, const v1::TraceContext& trace,
+                        v1::Job* response);
 
   Scheduler* scheduler_;
   JobEvents* events_;

@@ -4,6 +4,7 @@
 // and as a redrawn bar on one.
 #include <gtest/gtest.h>
 
+#include <cstdlib>
 #include <filesystem>
 #include <fstream>
 
@@ -200,6 +201,35 @@ TEST_F(RemoteCliTest, InterruptingAWatchLeavesTheJobRunningAndSaysHowToReattach)
   const std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   EXPECT_NE(text.find("deltavol watch " + id), std::string::npos) << text;
   EXPECT_EQ(Deltavol("watch " + id + *server_).exit_code, 0);  // it went on, and succeeded
+}
+
+// Every call carries --request-id (else a random one) as x-request-id and $TRACEPARENT (else a
+// new trace) as traceparent; the daemon stores them with the job (and logs them). A malformed
+// $TRACEPARENT exits 2 naming it.
+TEST_F(RemoteCliTest, TheRequestIdAndTraceparentReachTheJob) {
+  const std::string c = Case(53);
+  const std::string submit = "submit" + *server_ + " --mesh " + c + "/ref.stl --scan " + c +
+                             "/scan.ply --json";
+  const std::string tp = "00-0af7651916cd43dd8448eb211c80319c-b7ad6b7169203331-01";
+  ::setenv("TRACEPARENT", tp.c_str(), 1);
+  const auto traced = Deltavol(submit + " --request-id line-17-of-batch-3");
+  ::setenv("TRACEPARENT", "00-0af7651916cd43dd8448eb211c80319c-b7ad6b7169203331", 1);
+  const auto bad = Deltavol("health" + *server_);
+  ::unsetenv("TRACEPARENT");
+  const auto plain = Deltavol(submit + " --skip-cache");
+  ASSERT_EQ(traced.exit_code, 0) << traced.out;
+  EXPECT_EQ(Json(traced).Path({"trace", "request_id"})->as_string(), "line-17-of-batch-3");
+  EXPECT_EQ(Json(traced).Path({"trace", "traceparent"})->as_string(), tp);
+  EXPECT_EQ(bad.exit_code, 2) << bad.out;
+  EXPECT_NE(bad.out.find("traceparent"), std::string::npos) << bad.out;
+  ASSERT_EQ(plain.exit_code, 0) << plain.out;
+  const std::string made = Json(plain).Path({"trace", "traceparent"})->as_string();
+  EXPECT_NE(made, tp);
+  EXPECT_EQ(made.size(), 55u) << made;
+  EXPECT_EQ(Json(plain).Path({"trace", "request_id"})->as_string().size(), 32u);
+  for (const auto* r : {&traced, &plain}) {
+    EXPECT_EQ(Deltavol("watch " + Json(*r).Find("id")->as_string() + *server_).exit_code, 0);
+  }
 }
 
 TEST_F(RemoteCliTest, HealthCapabilitiesAndAnUnreachableServer) {

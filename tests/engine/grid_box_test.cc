@@ -2,10 +2,10 @@
 // of each triangle inside the box, and a plane with a dent below it.
 #include "volume/grid_box.h"
 
+#include <gtest/gtest.h>
+
 #include <algorithm>
 #include <random>
-
-#include <gtest/gtest.h>
 
 #include "support/shapes.h"
 

@@ -16,11 +16,13 @@
 #include <cstdlib>
 #include <filesystem>
 #include <fstream>
+#include <map>
 #include <regex>
 #include <set>
 #include <sstream>
 #include <thread>
 
+#include "common/json_value.h"
 #include "pipeline/job.h"
 #include "server/daemon_process.h"
 #include "server/server_support.h"
@@ -175,6 +177,83 @@ TEST(DaemonProcessTest, MetricsCountTheJobsRpcsUploadsAndCache) {
   EXPECT_GT(Sample(after, "deltavol_worker_busy_seconds_total"), 0);
   d.Kill(SIGTERM);
   EXPECT_EQ(d.Wait(), 0) << d.Log();
+}
+
+// --log-format json: every line is one JSON object, and every line about a job carries the job
+// id with the request id and W3C traceparent its Submit came with (made up when the client sent
+// none). The data dir's name has a quote and a backslash, which the "listening" line shows.
+TEST(DaemonProcessTest, JsonLogsCarryEachJobsRequestIdAndTraceparent) {
+  const std::string dir = TempPath("deltavold-json \"q\\");
+  std::filesystem::remove_all(dir);
+  const SampleFiles a = MakeSample(44), b = MakeSample(45);
+  DaemonProcess d({DELTAVOLD_BIN, "--listen", "127.0.0.1:0", "--data-dir", dir, "--log-format",
+                   "json", "--workers", "1"});
+  const int port = d.Port();
+  const std::string traceparent = "00-4bf92f3577b34da6a3ce929d0e0e4736-00f067aa0ba902b7-01";
+  client::ClientOptions o;
+  o.server = "127.0.0.1:" + std::to_string(port);
+  o.request_id = "mes-order-4711";
+  o.traceparent = traceparent;
+  auto traced = client::Client::Connect(o);
+  ASSERT_TRUE(traced.ok());
+  auto plain = ConnectTo(port);
+  auto ja = (*traced)->Submit(UploadSample(**traced, a));
+  auto jb = plain->Submit(UploadSample(*plain, b));
+  ASSERT_TRUE(ja.ok() && jb.ok());
+  ASSERT_TRUE((*traced)->Watch(ja->id(), nullptr).ok());
+  ASSERT_TRUE(plain->Watch(jb->id(), nullptr).ok());
+  EXPECT_EQ(ja->trace().request_id(), "mes-order-4711");
+  EXPECT_EQ(ja->trace().traceparent(), traceparent);
+  d.Kill(SIGTERM);
+  ASSERT_EQ(d.Wait(), 0) << d.Log();
+
+  std::istringstream in(d.Log());
+  std::map<std::string, std::vector<JsonValue>> about;  // job id -> its lines
+  bool saw_dir = false;
+  int lines = 0, traced_uploads = 0;
+  for (std::string line; std::getline(in, line);) {
+    ++lines;
+    auto v = ParseJson(line);
+    ASSERT_TRUE(v.ok() && v->is_object()) << line;
+    for (const char* key : {"time", "level", "logger", "message"}) {
+      ASSERT_TRUE(v->Find(key) && v->Find(key)->is_string()) << key << " in " << line;
+    }
+    const std::string& msg = v->Find("message")->as_string();
+    saw_dir = saw_dir || msg.find(dir) != std::string::npos;
+    // The uploads' lines carry their call's request id (and no job).
+    if (msg.rfind("stored blob", 0) == 0 && v->Find("request_id") &&
+        v->Find("request_id")->as_string() == "mes-order-4711") {
+      ++traced_uploads;
+      EXPECT_EQ(v->Find("job_id"), nullptr) << line;
+    }
+    for (const std::string& id : {ja->id(), jb->id()}) {
+      if (msg.find("job " + id + ":") != std::string::npos) about[id].push_back(*v);
+    }
+  }
+  EXPECT_GT(lines, 5);
+  EXPECT_TRUE(saw_dir) << d.Log();
+  EXPECT_GE(traced_uploads, 1) << d.Log();
+  auto field = [](const JsonValue& v, const char* key) {
+    const JsonValue* f = v.Find(key);
+    return f && f->is_string() ? f->as_string() : std::string("<absent>");
+  };
+  // queued, running, its mesh, succeeded: at least those four per job.
+  ASSERT_GE(about[ja->id()].size(), 4u) << d.Log();
+  ASSERT_GE(about[jb->id()].size(), 4u) << d.Log();
+  for (const JsonValue& v : about[ja->id()]) {
+    EXPECT_EQ(field(v, "job_id"), ja->id());
+    EXPECT_EQ(field(v, "request_id"), "mes-order-4711");
+    EXPECT_EQ(field(v, "traceparent"), traceparent);
+    EXPECT_EQ(field(v, "trace_id"), "4bf92f3577b34da6a3ce929d0e0e4736");
+  }
+  const std::string made_up = field(about[jb->id()][0], "traceparent");
+  EXPECT_TRUE(std::regex_match(made_up, std::regex("00-[0-9a-f]{32}-[0-9a-f]{16}-01"))) << made_up;
+  EXPECT_NE(made_up, traceparent);
+  for (const JsonValue& v : about[jb->id()]) {
+    EXPECT_EQ(field(v, "job_id"), jb->id());
+    EXPECT_TRUE(std::regex_match(field(v, "request_id"), std::regex("[0-9a-f]{32}")));
+    EXPECT_EQ(field(v, "traceparent"), made_up);
+  }
 }
 
 // A job that was running every time the daemon died is failed after --max-attempts, instead of
