@@ -36,6 +36,7 @@ find_package(PostgreSQL REQUIRED)
 # lib3mf (lib3mf-dev 1.8, 3MF output) ships no CMake package; its pkg-config file adds -lzip
 # (libzip-dev) that only a static link needs, so the shared library is imported directly.
 find_package(prometheus-cpp CONFIG REQUIRED)  # prometheus-cpp-dev: deltavold's /metrics
+find_package(civetweb CONFIG REQUIRED)  # libcivetweb-dev (+ civetweb): deltavold's queue page
 find_package(PNG REQUIRED)  # libpng-dev: report.html's pictures
 find_path(LIB3MF_INCLUDE_DIR Model/COM/NMR_DLLInterfaces.h PATH_SUFFIXES lib3mf REQUIRED)
 find_library(LIB3MF_LIBRARY NAMES 3MF REQUIRED)

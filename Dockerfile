@@ -5,7 +5,7 @@ RUN apt-get update && apt-get install -y --no-install-recommends \
       g++ cmake ninja-build \
       libembree-dev libtbb-dev libeigen3-dev libspdlog-dev libnanoflann-dev \
       libgrpc++-dev libprotobuf-dev protobuf-compiler protobuf-compiler-grpc libsqlite3-dev libssl-dev \
-      libpq-dev lib3mf-dev libpng-dev prometheus-cpp-dev \
+      libpq-dev lib3mf-dev libpng-dev prometheus-cpp-dev libcivetweb-dev civetweb \
     && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY CMakeLists.txt ./
@@ -21,7 +21,7 @@ RUN cmake -S . -B build -G Ninja -DCMAKE_BUILD_TYPE=Release \
 FROM debian:12-slim
 RUN apt-get update && apt-get install -y --no-install-recommends \
       libembree3-3 libtbb12 libspdlog1.10 libfmt9 libgrpc++1.51 libgrpc29 libprotobuf32 \
-      libsqlite3-0 libssl3 libpq5 lib3mf1 libpng16-16 libprometheus-cpp-pull1.0 \
+      libsqlite3-0 libssl3 libpq5 lib3mf1 libpng16-16 libprometheus-cpp-pull1.0 libcivetweb1 \
     && rm -rf /var/lib/apt/lists/* \
     && useradd --system --uid 10001 --home /var/lib/deltavol --shell /usr/sbin/nologin deltavol \
     && mkdir -p /var/lib/deltavol && chown deltavol:deltavol /var/lib/deltavol

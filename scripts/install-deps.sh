@@ -15,8 +15,9 @@ PACKAGES=(
   libgrpc++-dev libprotobuf-dev protobuf-compiler protobuf-compiler-grpc libsqlite3-dev libssl-dev
   # the shared job store: libpq, and a PostgreSQL server for its tests (scripts/pg-throwaway.sh)
   libpq-dev postgresql
-  # Prometheus metrics (deltavold --metrics-listen)
-  prometheus-cpp-dev
+  # Prometheus metrics (deltavold --metrics-listen) and the queue page (--http-listen; civetweb's
+  # CMake package checks that its server binary, package civetweb, is installed)
+  prometheus-cpp-dev libcivetweb-dev civetweb
   # Python client example and its test (client/python)
   python3 python3-grpcio python3-protobuf
   # tests and benchmarks (python3-yaml: the deployment manifests' test; python3-open3d: an

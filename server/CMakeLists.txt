@@ -17,6 +17,8 @@ add_library(deltavol_server STATIC
   service/cas_service.cc
   service/jobs_service.cc
   service/trace_metadata.cc
+  web/queue_html.cc
+  web/queue_page.cc
   daemon.cc)
 add_library(deltavol::server ALIAS deltavol_server)
 deltavol_warnings(deltavol_server)
@@ -26,7 +28,8 @@ target_compile_definitions(deltavol_server PUBLIC DELTAVOL_VERSION="${PROJECT_VE
 target_link_libraries(deltavol_server
   PUBLIC deltavol::proto deltavol::digest deltavol::trace deltavol::pipeline gRPC::grpc++ spdlog::spdlog
          SQLite::SQLite3 PostgreSQL::PostgreSQL
-  PRIVATE gRPC::grpc++_reflection TBB::tbb prometheus-cpp::core prometheus-cpp::pull)
+  PRIVATE gRPC::grpc++_reflection TBB::tbb prometheus-cpp::core prometheus-cpp::pull
+          civetweb::civetweb)
 
 add_executable(deltavold main.cc)
 deltavol_warnings(deltavold)

@@ -17,6 +17,7 @@
 
 #include "common/log.h"
 #include "common/metrics.h"
+#include "pipeline/pipeline.h"
 #include "queue/job_events.h"
 #include "queue/scheduler.h"
 #include "service/cas_service.h"
@@ -25,6 +26,7 @@
 #include "service/mesh_cache.h"
 #include "storage/disk_blob_store.h"
 #include "storage/open_job_store.h"
+#include "web/queue_page.h"
 
 namespace deltavol::server {
 
@@ -39,6 +41,7 @@ struct Daemon::Impl {
   std::unique_ptr<CasService> cas_service;
   std::unique_ptr<JobsService> jobs_service;
   std::unique_ptr<grpc::Server> server;
+  std::unique_ptr<QueuePage> page;  // before the scheduler and the stores go
   int port = 0;
   // flock on <data-dir>/LOCK: exclusive with the SQLite store (one daemon per data dir), shared
   // with a shared store (replicas share the blobs; an SQLite daemon cannot join them).
@@ -126,6 +129,8 @@ int Daemon::open_uploads() const { return impl_->cas_service->open_uploads(); }
 int Daemon::port() const { return impl_->port; }
 
 int Daemon::metrics_port() const { return Metrics::Get().port(); }
+
+int Daemon::http_port() const { return impl_->page ? impl_->page->port() : 0; }
 
 StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
   DELTAVOL_RETURN_IF_ERROR(CheckOptions(options));
@@ -225,6 +230,15 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
                   "cannot listen on " + options.listen +
                       ": the port is taken (another daemon?) or the address is not this host's");
   }
+  // The queue page before any worker starts (a taken port fails the start with nothing run).
+  if (!options.http_listen.empty()) {
+    DELTAVOL_ASSIGN_OR_RETURN(
+        impl->page,
+        QueuePage::Start(options.http_listen, impl->scheduler.get(), impl->blobs.get(),
+                         std::string("deltavold ") + DELTAVOL_VERSION + ", pipeline " +
+                             pipeline::kPipelineVersion));
+    log->info("queue page on {} (http port {})", options.http_listen, impl->page->port());
+  }
   // Recovery and workers only once the port is ours (a second daemon on the same data dir
   // would fail above if it used the same port; the data dir is one daemon's).
   DELTAVOL_RETURN_IF_ERROR(impl->scheduler->Start());
@@ -266,6 +280,7 @@ void Daemon::Shutdown() {
     // second (uploads are resumable, watchers were closed above).
     impl_->server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(1));
     impl_->server->Wait();
+    impl_->page.reset();
     Metrics::Get().SetQueueCounts(nullptr);  // the store goes with this daemon
     if (!impl_->options.metrics_listen.empty()) Metrics::Get().StopExposing();
     log->info("stopped");

@@ -27,6 +27,8 @@ struct DaemonOptions {
   int64_t lease_s = 30;                     // shared stores: a running job's lease
   // Prometheus /metrics on host:port (common/metrics.h); "" = not served (still recorded).
   std::string metrics_listen;
+  // The read-only queue web page on host:port (web/queue_page.h); "" = not served.
+  std::string http_listen;
   int workers = 1;                          // jobs running at once
   int job_threads = 0;                      // TBB threads per job; 0 = all cores
   int64_t max_queued = 1000;
@@ -66,6 +68,7 @@ class Daemon {
 
   int port() const;
   int metrics_port() const;  // 0 when metrics are not served
+  int http_port() const;     // 0 when the queue page is not served
   // Upload streams open now (for tests and metrics).
   int open_uploads() const;
   // Graceful stop: health NOT_SERVING, Submit UNAVAILABLE, no new claims; running jobs get

@@ -41,6 +41,9 @@ Options:
   --metrics-listen HOST:PORT
                            serve Prometheus metrics at http://HOST:PORT/metrics
                            (docs/observability.md; default: not served)
+  --http-listen HOST:PORT  serve the read-only queue page at http://HOST:PORT/ (jobs, states,
+                           progress, links to outputs; no authentication: a trusted address;
+                           docs/observability.md; default: not served)
   --lease S                with a shared store: seconds a running job stays claimed without a
                            renewal (every 0.5 s) before another replica takes it (default 30)
   --workers N              jobs running at once (default 1)
@@ -115,6 +118,7 @@ int main(int argc, char** argv) {
       {"store", [&](const std::string& s) { o.store = s; return true; }},
       {"lease", Int(&o.lease_s, 2, 3600)},
       {"metrics-listen", [&](const std::string& s) { o.metrics_listen = s; return true; }},
+      {"http-listen", [&](const std::string& s) { o.http_listen = s; return true; }},
       {"workers", Int(&o.workers, 1, 256)},
       {"job-threads", Int(&o.job_threads, 0, 1024)},
       {"max-queued", Int(&o.max_queued, 1, 100'000'000)},

@@ -61,13 +61,20 @@ add_test(NAME report_html_chromium
           $<TARGET_FILE:deltavol> /usr/bin/chromium ${CMAKE_CURRENT_BINARY_DIR})
 set_tests_properties(report_html_chromium PROPERTIES TIMEOUT 300)
 
+# The daemon's queue page (deltavold --http-listen) in headless Chromium, jobs in every state.
+add_test(NAME queue_page_chromium
+  COMMAND /usr/bin/python3 ${CMAKE_CURRENT_SOURCE_DIR}/server/queue_page_test.py
+          $<TARGET_FILE:deltavol> $<TARGET_FILE:deltavold> /usr/bin/chromium
+          ${CMAKE_CURRENT_BINARY_DIR})
+set_tests_properties(queue_page_chromium PROPERTIES TIMEOUT 300)
+
 # The daemon in process (port 0): every RPC and error code, against the local pipeline; the
 # job-store conformance suite on SQLite and PostgreSQL.
 add_executable(server_test server/server_support.cc server/cas_rpc_test.cc
                            server/disk_blob_store_test.cc
                            server/jobs_rpc_test.cc server/convert_test.cc
                            server/mesh_cache_test.cc server/job_store_test.cc
-                           server/trace_context_test.cc)
+                           server/trace_context_test.cc server/queue_html_test.cc)
 target_include_directories(server_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 deltavol_warnings(server_test)
 target_link_libraries(server_test PRIVATE deltavol_test_support deltavol::server

@@ -24,7 +24,7 @@ std::string ReportHtml(const ReportContext& context, const PipelineSettings& set
                        const PipelineResult& result, const DeviationCloud& deviation,
                        const std::vector<HtmlPicture>& pictures, const std::string& generated);
 
-// Text with &, <, >, " escaped for HTML.
+// Text with &, <, >, " and ' escaped for HTML (element text and quoted attributes).
 std::string HtmlEscape(const std::string& text);
 
 }  // namespace deltavol::pipeline

@@ -324,6 +324,25 @@ TEST(DaemonProcessTest, BadOptionsExitTwoWithAMessage) {
   DaemonProcess e({DELTAVOLD_BIN, "--no-such-flag"});
   EXPECT_EQ(e.Wait(), 2);
   EXPECT_NE(e.Log().find("unknown option"), std::string::npos);
+  DaemonProcess f({DELTAVOLD_BIN, "--log-format", "xml"});
+  EXPECT_EQ(f.Wait(), 2);
+  EXPECT_NE(f.Log().find("--log-format"), std::string::npos) << f.Log();
+  // A queue page on a taken port fails the start (exit 1) with the reason, before any job runs.
+  const std::string dir = TempPath("deltavold-http-taken");
+  DaemonProcess first({DELTAVOLD_BIN, "--listen", "127.0.0.1:0", "--data-dir", dir + "-1",
+                       "--http-listen", "127.0.0.1:0"});
+  first.Port();
+  std::smatch m;
+  const std::string log = first.Log();
+  ASSERT_TRUE(std::regex_search(log, m, std::regex("\\(http port ([0-9]+)\\)"))) << log;
+  DaemonProcess second({DELTAVOLD_BIN, "--listen", "127.0.0.1:0", "--data-dir", dir + "-2",
+                        "--http-listen", "127.0.0.1:" + m[1].str()});
+  EXPECT_EQ(second.Wait(), 1);
+  EXPECT_NE(second.Log().find("cannot serve the queue page on 127.0.0.1:" + m[1].str()),
+            std::string::npos)
+      << second.Log();
+  first.Kill(SIGTERM);
+  EXPECT_EQ(first.Wait(), 0);
 }
 
 // A wrong job store fails the start with what is wrong, before anything is served: a malformed
