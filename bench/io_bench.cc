@@ -91,19 +91,25 @@ void BM_ReadXyzText(benchmark::State& state) {
 int main(int argc, char** argv) {
   MakeInputs();
   benchmark::RegisterBenchmark("raw_read/stl_100MB", BM_RawRead, &g_stl)
-      ->Unit(benchmark::kMillisecond)->UseRealTime();
+      ->Unit(benchmark::kMillisecond)
+      ->UseRealTime();
   benchmark::RegisterBenchmark("read/stl_binary_100MB", BM_ReadStlBinary)
-      ->Unit(benchmark::kMillisecond)->UseRealTime();
+      ->Unit(benchmark::kMillisecond)
+      ->UseRealTime();
   benchmark::RegisterBenchmark("raw_read/ply_5Mpoints", BM_RawRead, &g_ply)
-      ->Unit(benchmark::kMillisecond)->UseRealTime();
+      ->Unit(benchmark::kMillisecond)
+      ->UseRealTime();
   benchmark::RegisterBenchmark("read/ply_binary_5Mpoints", BM_ReadPlyCloud)
-      ->Unit(benchmark::kMillisecond)->UseRealTime();
+      ->Unit(benchmark::kMillisecond)
+      ->UseRealTime();
   benchmark::RegisterBenchmark("read/xyz_text_1Mpoints", BM_ReadXyzText)
-      ->Unit(benchmark::kMillisecond)->UseRealTime();
+      ->Unit(benchmark::kMillisecond)
+      ->UseRealTime();
   std::vector<char*> args(argv, argv + argc);
   std::string fmt = "--benchmark_format=json";
   bool has_format = false;
-  for (int i = 1; i < argc; ++i) has_format |= std::string(argv[i]).rfind("--benchmark_format", 0) == 0;
+  for (int i = 1; i < argc; ++i)
+    has_format |= std::string(argv[i]).rfind("--benchmark_format", 0) == 0;
   if (!has_format) args.push_back(fmt.data());
   int n = static_cast<int>(args.size());
   benchmark::Initialize(&n, args.data());

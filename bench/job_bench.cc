@@ -16,6 +16,7 @@
 #include <spawn.h>
 #include <sys/resource.h>
 #include <sys/wait.h>
+#include <tbb/info.h>
 
 #include <cmath>
 #include <cstdio>
@@ -25,8 +26,6 @@
 #include <string>
 #include <string_view>
 #include <vector>
-
-#include <tbb/info.h>
 
 #include "bench_support.h"
 #include "common/json_value.h"
@@ -114,11 +113,16 @@ int main(int argc, char** argv) {
   std::vector<double> sizes = {0.1, 0.3, 1, 3}, triangles;
   bool kinds = false, open3d = true, keep = false;
   for (int i = 1; i < argc; ++i) {
-    if (!std::strcmp(argv[i], "--sizes") && i + 1 < argc) sizes = ParseList(argv[++i]);
-    else if (!std::strcmp(argv[i], "--triangles") && i + 1 < argc) triangles = ParseList(argv[++i]);
-    else if (!std::strcmp(argv[i], "--kinds")) kinds = true;
-    else if (!std::strcmp(argv[i], "--no-open3d")) open3d = false;
-    else if (!std::strcmp(argv[i], "--keep")) keep = true;
+    if (!std::strcmp(argv[i], "--sizes") && i + 1 < argc)
+      sizes = ParseList(argv[++i]);
+    else if (!std::strcmp(argv[i], "--triangles") && i + 1 < argc)
+      triangles = ParseList(argv[++i]);
+    else if (!std::strcmp(argv[i], "--kinds"))
+      kinds = true;
+    else if (!std::strcmp(argv[i], "--no-open3d"))
+      open3d = false;
+    else if (!std::strcmp(argv[i], "--keep"))
+      keep = true;
     else {
       std::fprintf(stderr,
                    "usage: job_bench [--sizes 0.1,0.3,1,3] [--triangles 10,100,1000] [--kinds] "
@@ -151,23 +155,41 @@ int main(int argc, char** argv) {
     std::snprintf(spacing, sizeof spacing, "%.4f", spacing_for(1));
     std::snprintf(name, sizeof name, "cylinder-%gk-triangles", t);
     cases.push_back({name,
-                     {"--part", "cylinder", "--size-mm", "80", "--max-edge-mm", edge, "--dents", "2",
-                      "--seed", "7", "--spacing-mm", spacing},
+                     {"--part", "cylinder", "--size-mm", "80", "--max-edge-mm", edge, "--dents",
+                      "2", "--seed", "7", "--spacing-mm", spacing},
                      false});
   }
   if (kinds) {
     cases.push_back({"plate-cavity",
-                     {"--part", "plate", "--size-mm", "60", "--thickness-mm", "8", "--damage", "pocket",
-                      "--pocket-length-mm", "22", "--pocket-width-mm", "16", "--corner-radius-mm",
-                      "3", "--dent-depth-mm", "5", "--spacing-mm", "0.15", "--seed", "3"}});
-    cases.push_back({"cylinder-two-dents",
-                     {"--part", "cylinder", "--dents", "2", "--spacing-mm", "0.12", "--seed", "5"}});
+                     {"--part",
+                      "plate",
+                      "--size-mm",
+                      "60",
+                      "--thickness-mm",
+                      "8",
+                      "--damage",
+                      "pocket",
+                      "--pocket-length-mm",
+                      "22",
+                      "--pocket-width-mm",
+                      "16",
+                      "--corner-radius-mm",
+                      "3",
+                      "--dent-depth-mm",
+                      "5",
+                      "--spacing-mm",
+                      "0.15",
+                      "--seed",
+                      "3"}});
+    cases.push_back(
+        {"cylinder-two-dents",
+         {"--part", "cylinder", "--dents", "2", "--spacing-mm", "0.12", "--seed", "5"}});
     cases.push_back({"coarse-box-corner-chip",
                      {"--part", "box", "--dent-on-edge", "--dent-radius-mm", "6", "--dent-depth-mm",
                       "3", "--spacing-mm", "0.12", "--seed", "4"}});
     cases.push_back({"sphere-1M-triangles",
-                     {"--part", "sphere", "--size-mm", "80", "--max-edge-mm", "0.25", "--spacing-mm",
-                      "0.13", "--seed", "6"}});
+                     {"--part", "sphere", "--size-mm", "80", "--max-edge-mm", "0.25",
+                      "--spacing-mm", "0.13", "--seed", "6"}});
   }
 
   const std::string dir = bench::ScratchDir() + "/job_bench";
@@ -192,9 +214,9 @@ int main(int argc, char** argv) {
       w.EndObject();
       continue;
     }
-    const Proc job = Run({bin, "run", "--mesh", cd + "/ref.stl", "--scan", cd + "/scan.ply", "--out",
-                          cd + "/out"},
-                         cd + ".run.log");
+    const Proc job = Run(
+        {bin, "run", "--mesh", cd + "/ref.stl", "--scan", cd + "/scan.ply", "--out", cd + "/out"},
+        cd + ".run.log");
     auto report = ParseJson(Slurp(cd + "/out/report.json"));
     auto truth = ParseJson(Slurp(cd + "/gt.json"));
     if (job.status != 0 || !report.ok() || !truth.ok()) {

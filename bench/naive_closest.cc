@@ -1,12 +1,11 @@
 #include "naive_closest.h"
 
 #include <embree3/rtcore.h>
+#include <tbb/parallel_for.h>
 
 #include <chrono>
 #include <cmath>
 #include <limits>
-
-#include <tbb/parallel_for.h>
 
 #include "spatial/point_triangle.h"
 
@@ -69,8 +68,7 @@ NaiveClosest::NaiveClosest(const TriangleMesh& mesh) : impl_(std::make_unique<Im
   rtcAttachGeometry(impl_->scene, g);
   rtcReleaseGeometry(g);
   rtcCommitScene(impl_->scene);
-  build_seconds_ =
-      std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  build_seconds_ = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
 NaiveClosest::~NaiveClosest() = default;

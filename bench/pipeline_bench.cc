@@ -3,11 +3,11 @@
 // on an 8-core i9-9900K). Outliers are removed and the scan is mapped into the CAD frame with the
 // true pose first (untimed), so only stages 3-6 are timed, with 1 thread and with all threads, in
 // the same run. JSON on stdout.
-#include <chrono>
-#include <cstdio>
-
 #include <tbb/info.h>
 #include <tbb/task_arena.h>
+
+#include <chrono>
+#include <cstdio>
 
 #include "bench_support.h"
 #include "common/json_writer.h"
@@ -44,7 +44,8 @@ StageTimes RunStages(const spatial::ClosestPointIndex& index, const std::vector<
     std::vector<Vec3> n(sub.parent_vertex.size()), p(reg.points.size());
     for (size_t v = 0; v < n.size(); ++v) n[v] = normals[sub.parent_vertex[v]];
     for (size_t i = 0; i < p.size(); ++i) p[i] = pts[reg.points[i]];
-    auto off = paper ? offset::OffsetSegment(sub, n, p, {}) : offset::LeastSquaresOffset(sub, n, p, {});
+    auto off =
+        paper ? offset::OffsetSegment(sub, n, p, {}) : offset::LeastSquaresOffset(sub, n, p, {});
     t.volume += volume::BuildDeltaVolume(sub, *off, {}).volume_mm3;
   }
   const auto t2 = Clock::now();
@@ -96,25 +97,25 @@ int main() {
   w.Key("runs");
   w.BeginArray();
   for (bool paper : {false, true}) {
-  for (int threads : {1, static_cast<int>(tbb::info::default_concurrency())}) {
-    tbb::task_arena arena(threads);
-    StageTimes best;
-    best.total = 1e30;
-    for (int rep = 0; rep < 5; ++rep) {
-      StageTimes t;
-      arena.execute([&] { t = RunStages(*index, pts, paper); });
-      if (t.total < best.total) best = t;
+    for (int threads : {1, static_cast<int>(tbb::info::default_concurrency())}) {
+      tbb::task_arena arena(threads);
+      StageTimes best;
+      best.total = 1e30;
+      for (int rep = 0; rep < 5; ++rep) {
+        StageTimes t;
+        arena.execute([&] { t = RunStages(*index, pts, paper); });
+        if (t.total < best.total) best = t;
+      }
+      w.BeginObject();
+      w.Field("offset", paper ? "paper" : "least_squares");
+      w.Field("threads", static_cast<int64_t>(threads));
+      w.Field("segmentation_s", best.segmentation);
+      w.Field("offset_and_volume_s", best.offset_volume);
+      w.Field("total_s", best.total);
+      w.Field("vs_paper", 0.143 / best.total);
+      w.Field("volume_mm3", best.volume);
+      w.EndObject();
     }
-    w.BeginObject();
-    w.Field("offset", paper ? "paper" : "least_squares");
-    w.Field("threads", static_cast<int64_t>(threads));
-    w.Field("segmentation_s", best.segmentation);
-    w.Field("offset_and_volume_s", best.offset_volume);
-    w.Field("total_s", best.total);
-    w.Field("vs_paper", 0.143 / best.total);
-    w.Field("volume_mm3", best.volume);
-    w.EndObject();
-  }
   }
   w.EndArray();
   w.EndObject();

@@ -5,15 +5,15 @@
 //     normal-carrying mesh samples, 1 mm correspondence distance, 50 iterations) from the same
 //     start. Error: mean displacement of the scan points from their true position;
 //   - radius outlier removal: same radius and neighbour count on the same cloud.
+#include <tbb/info.h>
+
+#include <Eigen/Geometry>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
 #include <fstream>
 #include <random>
 #include <sstream>
-
-#include <Eigen/Geometry>
-#include <tbb/info.h>
 
 #include "bench_support.h"
 #include "common/json_writer.h"
@@ -28,11 +28,13 @@ using namespace deltavol;
 
 namespace {
 
-double MeanError(const Eigen::Matrix4d& T, const Eigen::Matrix4d& truth, const std::vector<Vec3>& p) {
+double MeanError(const Eigen::Matrix4d& T, const Eigen::Matrix4d& truth,
+                 const std::vector<Vec3>& p) {
   double s = 0;
   for (const Vec3& q : p) {
     s += ((T.topLeftCorner<3, 3>() * q + T.topRightCorner<3, 1>()) -
-          (truth.topLeftCorner<3, 3>() * q + truth.topRightCorner<3, 1>())).norm();
+          (truth.topLeftCorner<3, 3>() * q + truth.topRightCorner<3, 1>()))
+             .norm();
   }
   return s / p.size();
 }
@@ -56,7 +58,8 @@ int main() {
   std::normal_distribution<double> g(0, 1);
   Eigen::Matrix4d P = Eigen::Matrix4d::Identity();
   P.topLeftCorner<3, 3>() =
-      Eigen::AngleAxisd(8 * M_PI / 180, Vec3(g(rng), g(rng), g(rng)).normalized()).toRotationMatrix();
+      Eigen::AngleAxisd(8 * M_PI / 180, Vec3(g(rng), g(rng), g(rng)).normalized())
+          .toRotationMatrix();
   P.topRightCorner<3, 1>() = 2.0 * Vec3(g(rng), g(rng), g(rng)).normalized();
   const Vec3 centre = 0.5 * (ComputeAabb(mesh.vertices).min + ComputeAabb(mesh.vertices).max);
   // Rotate about the part's centre, not the origin.
@@ -74,7 +77,8 @@ int main() {
   ror.radius_mm = 0.6;
   ror.min_neighbors = 4;
   preprocess::RadiusOutlierResult ror_r;
-  const double t_ror = bench::MedianSeconds(reps, [&] { ror_r = *preprocess::RemoveRadiusOutliers(scan, ror); });
+  const double t_ror =
+      bench::MedianSeconds(reps, [&] { ror_r = *preprocess::RemoveRadiusOutliers(scan, ror); });
 
   JsonWriter w;
   w.BeginObject();
@@ -135,8 +139,9 @@ int main() {
       w.Key("ratios");
       w.BeginObject();
       w.Field("registration_speed", o_icp / t_ours);
-      w.Field("registration_error", MeanError(T, c->T_mesh_scan, scan) /
-                                        std::max(MeanError(ours.fit.T_mesh_scan, c->T_mesh_scan, scan), 1e-12));
+      w.Field("registration_error",
+              MeanError(T, c->T_mesh_scan, scan) /
+                  std::max(MeanError(ours.fit.T_mesh_scan, c->T_mesh_scan, scan), 1e-12));
       w.Field("radius_outlier_speed", o_ror / t_ror);
       w.EndObject();
     } else {

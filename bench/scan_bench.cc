@@ -4,10 +4,9 @@
 // median time, its stages' sizes, the volume against the closed form, peak RSS, and the ratio to
 // a baseline run in the same process: one closest-point batch over the same points.
 #include <sys/resource.h>
+#include <tbb/task_arena.h>
 
 #include <cstdio>
-
-#include <tbb/task_arena.h>
 
 #include "bench_support.h"
 #include "common/json_writer.h"

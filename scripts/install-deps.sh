@@ -5,8 +5,8 @@
 set -euo pipefail
 
 PACKAGES=(
-  # toolchain
-  g++ cmake ninja-build
+  # toolchain (clang-format: scripts/check-format.sh, run by .ci/run)
+  g++ cmake ninja-build clang-format
   # engine
   libembree-dev libtbb-dev libeigen3-dev libspdlog-dev libnanoflann-dev
   # 3MF output (delta.3mf), PNG pictures (report.html)

@@ -1,10 +1,9 @@
 #include "daemon.h"
 
+#include <fcntl.h>
 #include <grpcpp/ext/proto_server_reflection_plugin.h>
 #include <grpcpp/grpcpp.h>
 #include <grpcpp/health_check_service_interface.h>
-
-#include <fcntl.h>
 #include <malloc.h>
 #include <sys/file.h>
 #include <unistd.h>
@@ -87,7 +86,8 @@ std::string ProcessName() {
 }
 
 Status CheckOptions(const DaemonOptions& o) {
-  if (o.workers < 1 || o.workers > 256) return InvalidArgumentError("--workers must be in [1, 256]");
+  if (o.workers < 1 || o.workers > 256)
+    return InvalidArgumentError("--workers must be in [1, 256]");
   if (o.job_threads < 0 || o.job_threads > 1024) {
     return InvalidArgumentError("--job-threads must be in [0, 1024]");
   }
@@ -139,7 +139,8 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
   impl->options = options;
   std::error_code ec;
   std::filesystem::create_directories(options.data_dir, ec);
-  if (ec) return InvalidArgumentError(options.data_dir + ": cannot create --data-dir: " + ec.message());
+  if (ec)
+    return InvalidArgumentError(options.data_dir + ": cannot create --data-dir: " + ec.message());
   // The store first: its errors (a wrong URL, PostgreSQL down, a newer schema) say more than a
   // lock conflict would.
   DELTAVOL_ASSIGN_OR_RETURN(impl->jobs, OpenJobStore(options.store, options.data_dir));
@@ -202,8 +203,8 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
   jo.workers = options.workers;
   jo.default_timeout_s = options.job_timeout_s;
   jo.max_attempts = options.max_attempts;
-  impl->jobs_service = std::make_unique<JobsService>(impl->scheduler.get(), &impl->events,
-                                                     impl->blobs.get(), jo);
+  impl->jobs_service =
+      std::make_unique<JobsService>(impl->scheduler.get(), &impl->events, impl->blobs.get(), jo);
 
   Metrics::Get().Workers(0, options.workers);
   if (!options.metrics_listen.empty()) {
@@ -233,10 +234,9 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
   // The queue page before any worker starts (a taken port fails the start with nothing run).
   if (!options.http_listen.empty()) {
     DELTAVOL_ASSIGN_OR_RETURN(
-        impl->page,
-        QueuePage::Start(options.http_listen, impl->scheduler.get(), impl->blobs.get(),
-                         std::string("deltavold ") + DELTAVOL_VERSION + ", pipeline " +
-                             pipeline::kPipelineVersion));
+        impl->page, QueuePage::Start(options.http_listen, impl->scheduler.get(), impl->blobs.get(),
+                                     std::string("deltavold ") + DELTAVOL_VERSION + ", pipeline " +
+                                         pipeline::kPipelineVersion));
     log->info("queue page on {} (http port {})", options.http_listen, impl->page->port());
   }
   // Recovery and workers only once the port is ours (a second daemon on the same data dir
@@ -270,7 +270,8 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
 void Daemon::Shutdown() {
   std::call_once(impl_->shutdown_once, [this] {
     auto log = Logger("deltavold");
-    log->info("shutting down: not serving, draining for up to {} s", impl_->options.drain_timeout_s);
+    log->info("shutting down: not serving, draining for up to {} s",
+              impl_->options.drain_timeout_s);
     impl_->server->GetHealthCheckService()->SetServingStatus("", false);
     impl_->StopSweeper();
     impl_->scheduler->Drain(std::chrono::steady_clock::now() +

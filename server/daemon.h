@@ -8,7 +8,6 @@
 #include <string>
 
 #include "common/cancel.h"
-
 #include "common/status.h"
 #include "io/read_settings.h"
 
@@ -24,26 +23,26 @@ struct DaemonOptions {
   // The job store (storage/open_job_store.h): "" = SQLite in data_dir (one daemon per data dir);
   // postgres://... = shared by replicas, whose data_dir (the blobs) is then one shared directory.
   std::string store;
-  int64_t lease_s = 30;                     // shared stores: a running job's lease
+  int64_t lease_s = 30;  // shared stores: a running job's lease
   // Prometheus /metrics on host:port (common/metrics.h); "" = not served (still recorded).
   std::string metrics_listen;
   // The read-only queue web page on host:port (web/queue_page.h); "" = not served.
   std::string http_listen;
-  int workers = 1;                          // jobs running at once
-  int job_threads = 0;                      // TBB threads per job; 0 = all cores
+  int workers = 1;      // jobs running at once
+  int job_threads = 0;  // TBB threads per job; 0 = all cores
   int64_t max_queued = 1000;
   int64_t max_blob_bytes = 4LL << 30;
-  int max_uploads = 64;                     // Write streams open at once, in all
-  int max_uploads_per_client = 8;           // ... and per client address
+  int max_uploads = 64;            // Write streams open at once, in all
+  int max_uploads_per_client = 8;  // ... and per client address
   // Partial uploads not written for this long are removed, at start and then every quarter of
   // it (at most hourly); 0 keeps them forever.
   int64_t upload_expiry_s = 86400;
-  int64_t max_message_bytes = 4 << 20;      // gRPC receive limit
+  int64_t max_message_bytes = 4 << 20;  // gRPC receive limit
   int max_attempts = 3;
   int64_t job_timeout_s = 3600;
-  int64_t drain_timeout_s = 30;             // SIGTERM: wait this long for running jobs
-  uint64_t mesh_cache_bytes = 2ULL << 30;   // BVH cache budget; 0 disables it
-  io::ReadSettings read;                    // parser limits for job inputs
+  int64_t drain_timeout_s = 30;            // SIGTERM: wait this long for running jobs
+  uint64_t mesh_cache_bytes = 2ULL << 30;  // BVH cache budget; 0 disables it
+  io::ReadSettings read;                   // parser limits for job inputs
   // Test instrumentation only (no flag sets it): called on the worker before each attempt's
   // real work, e.g. to hold a job RUNNING until the test releases or cancels it; a non-OK status
   // fails that attempt as if the work had (fault injection for the retry path).

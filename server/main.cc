@@ -113,12 +113,32 @@ int main(int argc, char** argv) {
   std::string log_level = "info";
   int64_t mesh_cache_mb = static_cast<int64_t>(o.mesh_cache_bytes >> 20);
   const std::vector<Flag> flags = {
-      {"listen", [&](const std::string& s) { o.listen = s; return !s.empty(); }},
-      {"data-dir", [&](const std::string& s) { o.data_dir = s; return !s.empty(); }},
-      {"store", [&](const std::string& s) { o.store = s; return true; }},
+      {"listen",
+       [&](const std::string& s) {
+         o.listen = s;
+         return !s.empty();
+       }},
+      {"data-dir",
+       [&](const std::string& s) {
+         o.data_dir = s;
+         return !s.empty();
+       }},
+      {"store",
+       [&](const std::string& s) {
+         o.store = s;
+         return true;
+       }},
       {"lease", Int(&o.lease_s, 2, 3600)},
-      {"metrics-listen", [&](const std::string& s) { o.metrics_listen = s; return true; }},
-      {"http-listen", [&](const std::string& s) { o.http_listen = s; return true; }},
+      {"metrics-listen",
+       [&](const std::string& s) {
+         o.metrics_listen = s;
+         return true;
+       }},
+      {"http-listen",
+       [&](const std::string& s) {
+         o.http_listen = s;
+         return true;
+       }},
       {"workers", Int(&o.workers, 1, 256)},
       {"job-threads", Int(&o.job_threads, 0, 1024)},
       {"max-queued", Int(&o.max_queued, 1, 100'000'000)},
@@ -133,7 +153,11 @@ int main(int argc, char** argv) {
       {"mesh-cache-mb", Int(&mesh_cache_mb, 0, 1 << 30)},
       {"max-points", Int(&o.read.max_points, 1, INT64_MAX)},
       {"max-triangles", Int(&o.read.max_triangles, 1, INT64_MAX)},
-      {"log-level", [&](const std::string& s) { log_level = s; return true; }},
+      {"log-level",
+       [&](const std::string& s) {
+         log_level = s;
+         return true;
+       }},
       {"log-format", [&](const std::string& s) { return deltavol::server::SetLogFormat(s); }},
   };
   auto apply = [&](const Flag& f, const std::string& value, const std::string& where) {

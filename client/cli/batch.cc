@@ -18,7 +18,8 @@
 namespace deltavol::cli {
 namespace {
 
-constexpr const char* kHelp = R"(Usage: deltavol batch MANIFEST.csv [--out DIR] [--summary FILE] [options]
+constexpr const char* kHelp =
+    R"(Usage: deltavol batch MANIFEST.csv [--out DIR] [--summary FILE] [options]
 
 Submits one repair job per manifest row to deltavold, uploading each distinct mesh and scan once
 (a reference mesh shared by many rows is sent once, and not at all if the server has it), follows
@@ -124,7 +125,7 @@ StatusOr<std::vector<Row>> ParseManifest(const std::string& path, std::string_vi
     auto get = [&](const char* name) {
       auto it = col.find(name);
       return it != col.end() && it->second < static_cast<int>(fields.size()) ? fields[it->second]
-                                                                            : std::string();
+                                                                             : std::string();
     };
     Row r;
     r.line = lineno;
@@ -132,7 +133,8 @@ StatusOr<std::vector<Row>> ParseManifest(const std::string& path, std::string_vi
     r.scan = resolve(get("scan"));
     r.settings = resolve(get("settings"));
     r.part_id = get("part_id").empty() ? "row-" + std::to_string(rows.size() + 1) : get("part_id");
-    if (r.mesh.empty() || r.scan.empty()) return InvalidArgumentError(where + "mesh and scan are required");
+    if (r.mesh.empty() || r.scan.empty())
+      return InvalidArgumentError(where + "mesh and scan are required");
     if (r.part_id.find('/') != std::string::npos || r.part_id[0] == '.') {
       return InvalidArgumentError(where + "part_id '" + r.part_id + "' cannot be a folder name");
     }
@@ -143,7 +145,8 @@ StatusOr<std::vector<Row>> ParseManifest(const std::string& path, std::string_vi
       char* end = nullptr;
       const long v = std::strtol(p.c_str(), &end, 10);
       if (*end != '\0' || v < -100 || v > 100) {
-        return InvalidArgumentError(where + "priority '" + p + "' is not an integer in [-100, 100]");
+        return InvalidArgumentError(where + "priority '" + p +
+                                    "' is not an integer in [-100, 100]");
       }
       r.priority = static_cast<int>(v);
     }
@@ -261,9 +264,9 @@ int RunBatch(const std::vector<std::string>& argv) {
     const std::string label = "upload " + std::filesystem::path(path).filename().string();
     DELTAVOL_ASSIGN_OR_RETURN(
         v1::Digest d,
-        (*c)->Upload(data.view(), [&](int64_t done, int64_t total) {
-          progress.Bytes(label, done, total);
-        }, &sent));
+        (*c)->Upload(
+            data.view(), [&](int64_t done, int64_t total) { progress.Bytes(label, done, total); },
+            &sent));
     sent ? ++uploads : ++reused;
     uploaded[path] = d;
     return d;
@@ -352,14 +355,15 @@ int RunBatch(const std::vector<std::string>& argv) {
   if (out) {
     for (const Part& p : parts) {
       if (!p.error.ok() || p.job.state() != v1::SUCCEEDED) continue;
-      auto files = (*c)->FetchOutputs(p.job, (std::filesystem::path(*out) / p.row.part_id).string());
+      auto files =
+          (*c)->FetchOutputs(p.job, (std::filesystem::path(*out) / p.row.part_id).string());
       if (!files.ok()) return FailRemote("batch", files.status());
     }
   }
   std::string summary_path = args->Get("summary").value_or(out ? *out + "/summary.csv" : "");
   if (!summary_path.empty()) {
-    const bool as_json = summary_path.size() >= 5 &&
-                         summary_path.compare(summary_path.size() - 5, 5, ".json") == 0;
+    const bool as_json =
+        summary_path.size() >= 5 && summary_path.compare(summary_path.size() - 5, 5, ".json") == 0;
     const Status st = io::WriteFileAtomic(
         summary_path, as_json ? SummaryJson(parts, uploads, reused) : SummaryCsv(parts));
     if (!st.ok()) return Fail("batch", st);

@@ -8,11 +8,11 @@ namespace deltavol::cli {
 
 // Exit codes shared by every subcommand (documented in `deltavol --help` and docs/cli.md).
 inline constexpr int kExitOk = 0;
-inline constexpr int kExitFailure = 1;     // internal error
-inline constexpr int kExitBadInput = 2;    // bad arguments or unreadable / invalid input files
-inline constexpr int kExitMismatch = 3;    // the scan does not match the part
-inline constexpr int kExitCancelled = 4;   // interrupted (SIGINT / SIGTERM), or job cancelled
-inline constexpr int kExitUnavailable = 5; // server unreachable, busy or too slow (after retries)
+inline constexpr int kExitFailure = 1;      // internal error
+inline constexpr int kExitBadInput = 2;     // bad arguments or unreadable / invalid input files
+inline constexpr int kExitMismatch = 3;     // the scan does not match the part
+inline constexpr int kExitCancelled = 4;    // interrupted (SIGINT / SIGTERM), or job cancelled
+inline constexpr int kExitUnavailable = 5;  // server unreachable, busy or too slow (after retries)
 
 // argv[0] is the subcommand name.
 int RunInspect(const std::vector<std::string>& argv);

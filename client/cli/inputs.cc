@@ -68,12 +68,15 @@ int ExitCodeOf(const Status& st) {
     case StatusCode::kNotFound:
     case StatusCode::kOutOfRange:
       return kExitBadInput;
-    case StatusCode::kFailedPrecondition: return kExitMismatch;
-    case StatusCode::kCancelled: return kExitCancelled;
+    case StatusCode::kFailedPrecondition:
+      return kExitMismatch;
+    case StatusCode::kCancelled:
+      return kExitCancelled;
     case StatusCode::kUnavailable:
     case StatusCode::kDeadlineExceeded:
       return kExitUnavailable;
-    default: return kExitFailure;
+    default:
+      return kExitFailure;
   }
 }
 

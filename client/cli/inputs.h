@@ -14,8 +14,8 @@ namespace deltavol::cli {
 
 // Flags every command that reads files accepts (value flags and boolean flags).
 inline const std::set<std::string> kInputValueFlags = {
-    "mesh", "scan", "mesh-format", "scan-format", "weld-tolerance", "max-file-bytes",
-    "max-points", "max-triangles"};
+    "mesh",           "scan",           "mesh-format", "scan-format",
+    "weld-tolerance", "max-file-bytes", "max-points",  "max-triangles"};
 inline const std::set<std::string> kInputBoolFlags = {"skip-invalid-points"};
 
 struct LoadedMesh {

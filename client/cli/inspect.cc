@@ -1,14 +1,14 @@
 // `deltavol inspect`: what was read, and how far the scan lies from the mesh before registration.
+#include <spdlog/spdlog.h>
+
 #include <chrono>
 #include <cstdio>
 #include <memory>
 #include <string>
 
-#include <spdlog/spdlog.h>
-
 #include "cli/args.h"
-#include "cli/inputs.h"
 #include "cli/commands.h"
+#include "cli/inputs.h"
 #include "common/json_writer.h"
 #include "io/cloud_io.h"
 #include "io/mesh_io.h"
@@ -47,9 +47,7 @@ double Since(std::chrono::steady_clock::time_point t0) {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
 }
 
-void WriteVec(JsonWriter& w, const char* key, const Vec3& v) {
-  w.DoubleArray(key, v.data(), 3);
-}
+void WriteVec(JsonWriter& w, const char* key, const Vec3& v) { w.DoubleArray(key, v.data(), 3); }
 
 struct ScanReport {
   io::CloudReadResult read;
@@ -61,26 +59,27 @@ struct ScanReport {
 
 void PrintText(const std::string& mesh_path, const io::MeshReadResult& read,
                const mesh::WeldResult& weld, const mesh::MeshSummary& s,
-               const mesh::UnitsGuess& units, const ScanReport* scan,
-               const std::string& scan_path, const std::vector<std::string>& warnings) {
+               const mesh::UnitsGuess& units, const ScanReport* scan, const std::string& scan_path,
+               const std::vector<std::string>& warnings) {
   std::printf("mesh: %s (%s)\n", mesh_path.c_str(), read.format.c_str());
   std::printf("  read:        %llu triangles, %llu vertices%s\n",
               (unsigned long long)weld.input_faces, (unsigned long long)weld.input_vertices,
               read.is_soup ? " (triangle soup)" : "");
-  std::printf("  welded:      %llu vertices merged (tolerance %.3g mm), %llu degenerate and %llu "
-              "duplicate triangles removed, %llu zero-area kept\n",
-              (unsigned long long)weld.merged_vertices, weld.tolerance_mm,
-              (unsigned long long)weld.degenerate_faces_removed,
-              (unsigned long long)weld.duplicate_faces_removed,
-              (unsigned long long)weld.zero_area_faces);
+  std::printf(
+      "  welded:      %llu vertices merged (tolerance %.3g mm), %llu degenerate and %llu "
+      "duplicate triangles removed, %llu zero-area kept\n",
+      (unsigned long long)weld.merged_vertices, weld.tolerance_mm,
+      (unsigned long long)weld.degenerate_faces_removed,
+      (unsigned long long)weld.duplicate_faces_removed, (unsigned long long)weld.zero_area_faces);
   std::printf("  mesh:        %llu triangles, %llu vertices, %llu edges\n",
               (unsigned long long)s.faces, (unsigned long long)s.vertices,
               (unsigned long long)s.edges);
-  std::printf("  bbox:        [%.4f %.4f %.4f] .. [%.4f %.4f %.4f] (size %.4f x %.4f x %.4f, "
-              "diagonal %.4f)\n",
-              s.bbox.min.x(), s.bbox.min.y(), s.bbox.min.z(), s.bbox.max.x(), s.bbox.max.y(),
-              s.bbox.max.z(), s.bbox.extent().x(), s.bbox.extent().y(), s.bbox.extent().z(),
-              s.bbox.diagonal());
+  std::printf(
+      "  bbox:        [%.4f %.4f %.4f] .. [%.4f %.4f %.4f] (size %.4f x %.4f x %.4f, "
+      "diagonal %.4f)\n",
+      s.bbox.min.x(), s.bbox.min.y(), s.bbox.min.z(), s.bbox.max.x(), s.bbox.max.y(),
+      s.bbox.max.z(), s.bbox.extent().x(), s.bbox.extent().y(), s.bbox.extent().z(),
+      s.bbox.diagonal());
   std::printf("  units guess: %s (%s)\n", units.unit.c_str(), units.reason.c_str());
   std::printf("  components:  %d\n", s.components);
   std::printf("  edges:       %llu boundary, %llu non-manifold, %llu inconsistently oriented\n",
@@ -130,8 +129,8 @@ void PrintText(const std::string& mesh_path, const io::MeshReadResult& read,
 
 void PrintJson(const std::string& mesh_path, const io::MeshReadResult& read,
                const mesh::WeldResult& weld, const mesh::MeshSummary& s,
-               const mesh::UnitsGuess& units, const ScanReport* scan,
-               const std::string& scan_path, const std::vector<std::string>& warnings) {
+               const mesh::UnitsGuess& units, const ScanReport* scan, const std::string& scan_path,
+               const std::vector<std::string>& warnings) {
   JsonWriter w;
   w.BeginObject();
   w.Field("version", DELTAVOL_VERSION);
@@ -236,9 +235,9 @@ void CheckUnitRatio(const Aabb& mesh_box, const Aabb& scan_box, std::vector<std:
   const struct {
     double ratio;
     const char* what;
-  } kCases[] = {{1000, "scan in um or mesh in m?"},      {1.0 / 1000, "scan in m or mesh in um?"},
-                {25.4, "scan in mm and mesh in inch?"},  {1 / 25.4, "scan in inch and mesh in mm?"},
-                {10, "scan in mm and mesh in cm?"},      {0.1, "scan in cm and mesh in mm?"}};
+  } kCases[] = {{1000, "scan in um or mesh in m?"},     {1.0 / 1000, "scan in m or mesh in um?"},
+                {25.4, "scan in mm and mesh in inch?"}, {1 / 25.4, "scan in inch and mesh in mm?"},
+                {10, "scan in mm and mesh in cm?"},     {0.1, "scan in cm and mesh in mm?"}};
   for (const auto& c : kCases) {
     if (r > c.ratio * 0.8 && r < c.ratio * 1.25) {
       out->push_back("scan is " + std::to_string(r) + "x the size of the mesh: " + c.what);

@@ -1,19 +1,19 @@
 // deltavol: command-line front end of the deltavol engine.
 #include <malloc.h>
+#include <spdlog/sinks/stdout_color_sinks.h>
+#include <spdlog/spdlog.h>
 
 #include <cstdio>
 #include <exception>
 #include <string>
 #include <vector>
 
-#include <spdlog/sinks/stdout_color_sinks.h>
-#include <spdlog/spdlog.h>
-
 #include "cli/commands.h"
 
 namespace {
 
-constexpr const char* kUsage = R"(deltavol )" DELTAVOL_VERSION R"( - delta volumes of damaged parts for DED repair
+constexpr const char* kUsage =
+    R"(deltavol )" DELTAVOL_VERSION R"( - delta volumes of damaged parts for DED repair
 
 Usage: deltavol <command> [options]
 

@@ -11,10 +11,10 @@
 #include "cli/args.h"
 #include "cli/commands.h"
 #include "cli/inputs.h"
+#include "cli/remote_common.h"
 #include "common/json_writer.h"
 #include "io/file_buffer.h"
 #include "io/read_settings.h"
-#include "cli/remote_common.h"
 #include "rpc/client.h"
 
 namespace deltavol::cli {
@@ -65,7 +65,8 @@ StatusOr<v1::SubmitRequest> BuildRequest(const Args& args) {
     s->mutable_outputs()->set_html(outputs.html);
   }
   if (auto f = args.Get("output-frame")) {
-    if (*f != "mesh" && *f != "scan") return InvalidArgumentError("--output-frame must be mesh or scan");
+    if (*f != "mesh" && *f != "scan")
+      return InvalidArgumentError("--output-frame must be mesh or scan");
     s->set_output_frame(*f == "mesh" ? v1::MESH : v1::SCAN);
   }
   if (auto t = args.Get("initial-transform")) {
@@ -100,7 +101,8 @@ StatusOr<std::string> OneId(const Args& args, const char* command) {
 }  // namespace
 
 int RunSubmit(const std::vector<std::string>& argv) {
-  constexpr const char* kHelp = R"(Usage: deltavol submit --mesh REF --scan SCAN [--wait [--out DIR]] [options]
+  constexpr const char* kHelp =
+      R"(Usage: deltavol submit --mesh REF --scan SCAN [--wait [--out DIR]] [options]
 
 Uploads the reference mesh and the scan to deltavold (only what the server does not already
 hold: a reference mesh is uploaded once for all its scans; interrupted uploads resume), queues a
@@ -122,12 +124,12 @@ Job options:
   --out DIR                  with --wait: download the outputs here
 )";
   int exit;
-  auto args = ParseRemote(argv, kHelp,
-                          {"mesh", "scan", "mesh-format", "scan-format", "config", "threshold-mm",
-                           "offset", "construction", "registration", "output-frame",
-                           "initial-transform", "outputs", "density-g-cm3",
-                           "threads", "priority", "labels", "request-id", "timeout", "out"},
-                          {"no-register", "skip-cache", "wait"}, &exit);
+  auto args = ParseRemote(
+      argv, kHelp,
+      {"mesh", "scan", "mesh-format", "scan-format", "config", "threshold-mm", "offset",
+       "construction", "registration", "output-frame", "initial-transform", "outputs",
+       "density-g-cm3", "threads", "priority", "labels", "request-id", "timeout", "out"},
+      {"no-register", "skip-cache", "wait"}, &exit);
   if (!args.ok()) return Fail("submit", args.status());
   if (exit >= 0) return exit;
   const auto mesh_path = args->Get("mesh");
@@ -176,7 +178,8 @@ Job options:
 
 int RunWatch(const std::vector<std::string>& argv) {
   int exit;
-  auto args = ParseRemote(argv, "Usage: deltavol watch JOB_ID [--out DIR]\n\nFollows a job to the "
+  auto args = ParseRemote(argv,
+                          "Usage: deltavol watch JOB_ID [--out DIR]\n\nFollows a job to the "
                           "end (re-attaching after a server restart); with --out downloads its "
                           "outputs. Exit code from the job's final state.\n",
                           {"out"}, {}, &exit);
@@ -193,7 +196,8 @@ int RunWatch(const std::vector<std::string>& argv) {
 
 int RunGet(const std::vector<std::string>& argv) {
   int exit;
-  auto args = ParseRemote(argv, "Usage: deltavol get JOB_ID\n\nPrints a job: state, stage, result "
+  auto args = ParseRemote(argv,
+                          "Usage: deltavol get JOB_ID\n\nPrints a job: state, stage, result "
                           "summary or error (with --json: the whole Job, report included).\n",
                           {}, {}, &exit);
   if (!args.ok()) return Fail("get", args.status());
@@ -214,7 +218,8 @@ int RunGet(const std::vector<std::string>& argv) {
 
 int RunFetch(const std::vector<std::string>& argv) {
   int exit;
-  auto args = ParseRemote(argv, "Usage: deltavol fetch JOB_ID --out DIR\n\nDownloads the outputs "
+  auto args = ParseRemote(argv,
+                          "Usage: deltavol fetch JOB_ID --out DIR\n\nDownloads the outputs "
                           "of a succeeded job (each verified against its digest). Another job: "
                           "the exit code of its final state, 2 while it runs.\n",
                           {"out"}, {}, &exit);
@@ -258,7 +263,8 @@ int RunFetch(const std::vector<std::string>& argv) {
 
 int RunCancel(const std::vector<std::string>& argv) {
   int exit;
-  auto args = ParseRemote(argv, "Usage: deltavol cancel JOB_ID\n\nCancels a queued job at once, a "
+  auto args = ParseRemote(argv,
+                          "Usage: deltavol cancel JOB_ID\n\nCancels a queued job at once, a "
                           "running one within a second; a finished job is left as it is.\n",
                           {}, {}, &exit);
   if (!args.ok()) return Fail("cancel", args.status());
@@ -279,11 +285,13 @@ int RunCancel(const std::vector<std::string>& argv) {
 
 int RunList(const std::vector<std::string>& argv) {
   int exit;
-  auto args = ParseRemote(argv, R"(Usage: deltavol list [--state S[,S...]] [--labels k=v[,...]] [--limit N] [--page-token T]
+  auto args = ParseRemote(
+      argv,
+      R"(Usage: deltavol list [--state S[,S...]] [--labels k=v[,...]] [--limit N] [--page-token T]
 
 Lists jobs, newest first. States: QUEUED RUNNING SUCCEEDED FAILED CANCELLED.
 )",
-                          {"state", "labels", "limit", "page-token"}, {}, &exit);
+      {"state", "labels", "limit", "page-token"}, {}, &exit);
   if (!args.ok()) return Fail("list", args.status());
   if (exit >= 0) return exit;
   v1::ListJobsRequest req;
@@ -325,8 +333,10 @@ Lists jobs, newest first. States: QUEUED RUNNING SUCCEEDED FAILED CANCELLED.
 
 int RunHealth(const std::vector<std::string>& argv) {
   int exit;
-  auto args = ParseRemote(argv, "Usage: deltavol health\n\nAsks the server's grpc.health.v1 "
-                          "service; exit 0 when SERVING, 5 otherwise.\n", {}, {}, &exit);
+  auto args = ParseRemote(argv,
+                          "Usage: deltavol health\n\nAsks the server's grpc.health.v1 "
+                          "service; exit 0 when SERVING, 5 otherwise.\n",
+                          {}, {}, &exit);
   if (!args.ok()) return Fail("health", args.status());
   if (exit >= 0) return exit;
   auto c = Connect(*args);
@@ -347,8 +357,10 @@ int RunHealth(const std::vector<std::string>& argv) {
 
 int RunCapabilities(const std::vector<std::string>& argv) {
   int exit;
-  auto args = ParseRemote(argv, "Usage: deltavol capabilities\n\nPrints the server's versions, "
-                          "limits and formats.\n", {}, {}, &exit);
+  auto args = ParseRemote(argv,
+                          "Usage: deltavol capabilities\n\nPrints the server's versions, "
+                          "limits and formats.\n",
+                          {}, {}, &exit);
   if (!args.ok()) return Fail("capabilities", args.status());
   if (exit >= 0) return exit;
   auto c = Connect(*args);

@@ -1,12 +1,11 @@
 #include "cli/remote_common.h"
 
+#include <google/protobuf/util/json_util.h>
 #include <unistd.h>
 
-#include <google/protobuf/util/json_util.h>
-
 #include <algorithm>
-#include <csignal>
 #include <cmath>
+#include <csignal>
 #include <cstdio>
 #include <cstdlib>
 
@@ -92,8 +91,10 @@ std::string ToJson(const google::protobuf::Message& m) {
 // Exit code of a finished job.
 int JobExit(const v1::Job& job) {
   switch (job.state()) {
-    case v1::SUCCEEDED: return kExitOk;
-    case v1::CANCELLED: return kExitCancelled;
+    case v1::SUCCEEDED:
+      return kExitOk;
+    case v1::CANCELLED:
+      return kExitCancelled;
     case v1::FAILED: {
       const auto code = static_cast<StatusCode>(job.error().code());
       if (code == StatusCode::kDeadlineExceeded) return kExitUnavailable;
@@ -104,21 +105,24 @@ int JobExit(const v1::Job& job) {
       }
       return kExitFailure;
     }
-    default: return kExitFailure;
+    default:
+      return kExitFailure;
   }
 }
 
 void PrintJobSummary(const v1::Job& job) {
   std::printf("%s  %s", job.id().c_str(), client::StateName(job.state()).c_str());
-  if (job.state() == v1::RUNNING) std::printf("  %s %.0f%%", job.stage().c_str(), 100 * job.progress());
+  if (job.state() == v1::RUNNING)
+    std::printf("  %s %.0f%%", job.stage().c_str(), 100 * job.progress());
   if (job.cached()) std::printf("  (cached result of %s)", job.cached_from().c_str());
   std::printf("\n");
   if (job.state() == v1::SUCCEEDED) {
     const auto& r = job.result();
-    std::printf("  delta volume %.4f mm^3 in %d region(s); excess %.4f mm^3 in %d region(s); "
-                "registration RMS %.4f mm\n",
-                r.total_volume_mm3(), r.regions(), r.total_excess_volume_mm3(),
-                r.excess_regions(), r.registration_rms_mm());
+    std::printf(
+        "  delta volume %.4f mm^3 in %d region(s); excess %.4f mm^3 in %d region(s); "
+        "registration RMS %.4f mm\n",
+        r.total_volume_mm3(), r.regions(), r.total_excess_volume_mm3(), r.excess_regions(),
+        r.registration_rms_mm());
     for (const auto& w : r.warnings()) std::printf("  warning: %s\n", w.c_str());
   }
   if (job.has_error() && job.error().code() != 0) {

@@ -2,9 +2,8 @@
 // exit codes of jobs, JSON printing, progress display.
 #pragma once
 
-#include <unistd.h>
-
 #include <google/protobuf/message.h>
+#include <unistd.h>
 
 #include <cmath>
 #include <cstdio>
@@ -46,7 +45,7 @@ int FinishJob(const char* command, client::Client& c, const Args& args, v1::Job 
 // Progress on stderr: a bar redrawn in place on a terminal, one line per change otherwise.
 class Progress {
  public:
-    // A redrawn bar only when both stdout and stderr are terminals; plain lines otherwise.
+  // A redrawn bar only when both stdout and stderr are terminals; plain lines otherwise.
   explicit Progress(bool quiet)
       : quiet_(quiet), tty_(isatty(STDOUT_FILENO) == 1 && isatty(STDERR_FILENO) == 1) {}
   ~Progress() { End(); }

@@ -1,12 +1,12 @@
 // `deltavol run`: the delta-volume pipeline on local files.
+#include <spdlog/spdlog.h>
+
 #include <cmath>
 #include <csignal>
-#include <cstdlib>
 #include <cstdio>
+#include <cstdlib>
 #include <filesystem>
 #include <string>
-
-#include <spdlog/spdlog.h>
 
 #include "cli/args.h"
 #include "cli/commands.h"
@@ -82,7 +82,8 @@ void OnSignal(int) { g_cancel.Cancel(); }
 StatusOr<registration::Transform> ParseMatrix4(const std::string& text) {
   DELTAVOL_ASSIGN_OR_RETURN(std::vector<double> v, ParseNumberList(text, "initial-transform"));
   if (v.size() != 16) {
-    return InvalidArgumentError("--initial-transform needs 16 numbers, got " + std::to_string(v.size()));
+    return InvalidArgumentError("--initial-transform needs 16 numbers, got " +
+                                std::to_string(v.size()));
   }
   registration::Transform T;
   for (int i = 0; i < 16; ++i) T(i / 4, i % 4) = v[i];
@@ -95,11 +96,12 @@ StatusOr<registration::Transform> ParseMatrix4(const std::string& text) {
 }  // namespace
 
 int RunRun(const std::vector<std::string>& argv) {
-  auto args = Args::Parse(argv, Union(kInputValueFlags,
-                                {"out", "threshold-mm", "config", "threads", "initial-transform",
-                                 "registration", "output-frame", "offset", "construction",
-                                 "outputs", "density-g-cm3"}),
-                          Union(kInputBoolFlags, {"no-register", "json", "help"}));
+  auto args =
+      Args::Parse(argv,
+                  Union(kInputValueFlags, {"out", "threshold-mm", "config", "threads",
+                                           "initial-transform", "registration", "output-frame",
+                                           "offset", "construction", "outputs", "density-g-cm3"}),
+                  Union(kInputBoolFlags, {"no-register", "json", "help"}));
   if (!args.ok()) return Fail("run", args.status());
   if (args->Has("help")) {
     std::fputs(kHelp, stdout);
@@ -133,7 +135,8 @@ int RunRun(const std::vector<std::string>& argv) {
   }
   if (auto c = args->Get("construction")) {
     const auto mode = pipeline::ConstructionFromName(*c);
-    if (!mode) return Fail("run", InvalidArgumentError("--construction must be auto, offset or scan"));
+    if (!mode)
+      return Fail("run", InvalidArgumentError("--construction must be auto, offset or scan"));
     settings.construction.mode = *mode;
   }
   if (auto o = args->Get("outputs")) {
@@ -193,10 +196,9 @@ int RunRun(const std::vector<std::string>& argv) {
   };
   auto job = pipeline::RunJob(**mesh, *scan, settings, initial, progress, &g_cancel);
   if (!job.ok()) {  // the pipeline knows no file names: say which inputs it was given
-    return Fail("run", Status(job.status().code(),
-                              std::string(job.status().message()) + " (mesh " +
-                                  args->Get("mesh").value_or("?") + ", scan " +
-                                  args->Get("scan").value_or("?") + ")"));
+    return Fail("run", Status(job.status().code(), std::string(job.status().message()) + " (mesh " +
+                                                       args->Get("mesh").value_or("?") + ", scan " +
+                                                       args->Get("scan").value_or("?") + ")"));
   }
   const pipeline::PipelineResult* result = &job->result;
   const std::filesystem::path dir(*out_dir);
@@ -208,10 +210,11 @@ int RunRun(const std::vector<std::string>& argv) {
   const Status st = io::WriteFileAtomic((dir / "report.json").string(), report);
   if (!st.ok()) return Fail("run", st);
   if (logger) {
-    logger->info("{} region(s), total delta volume {:.4f} mm^3; {} excess region(s), {:.4f} mm^3; "
-                 "wrote {}",
-                 result->regions.size(), result->total_volume_mm3, result->excess_regions.size(),
-                 result->total_excess_volume_mm3, dir.string());
+    logger->info(
+        "{} region(s), total delta volume {:.4f} mm^3; {} excess region(s), {:.4f} mm^3; "
+        "wrote {}",
+        result->regions.size(), result->total_volume_mm3, result->excess_regions.size(),
+        result->total_excess_volume_mm3, dir.string());
     for (const auto& w : result->warnings) logger->warn("{}", w);
   }
   if (args->Has("json")) std::fputs(report.c_str(), stdout);

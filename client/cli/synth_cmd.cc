@@ -1,8 +1,8 @@
 // `deltavol synth`: a synthetic damaged part with its ground truth.
+#include <spdlog/spdlog.h>
+
 #include <cstdio>
 #include <filesystem>
-
-#include <spdlog/spdlog.h>
 
 #include "cli/args.h"
 #include "cli/commands.h"
@@ -152,12 +152,15 @@ int RunSynth(const std::vector<std::string>& argv) {
   const struct {
     const char* flag;
     int* value;
-  } ints[] = {{"dents", &s.dents}, {"bumps", &s.bumps}, {"stations", &s.stations},
+  } ints[] = {{"dents", &s.dents},
+              {"bumps", &s.bumps},
+              {"stations", &s.stations},
               {"missing", &s.missing_patches}};
   for (const auto& d : ints) {
     auto v = args->GetUint(d.flag, static_cast<uint64_t>(*d.value));
     if (!v.ok()) return Fail("synth", v.status());
-    if (*v > 1000) return Fail("synth", InvalidArgumentError(std::string("--") + d.flag + " too large"));
+    if (*v > 1000)
+      return Fail("synth", InvalidArgumentError(std::string("--") + d.flag + " too large"));
     *d.value = static_cast<int>(*v);
   }
   auto seed = args->GetUint("seed", s.seed);
@@ -173,10 +176,14 @@ int RunSynth(const std::vector<std::string>& argv) {
   s.pocket_round = args->Has("pocket-round");
   s.near_bore = args->Has("near-bore");
   if (auto d = args->Get("damage")) {
-    if (*d == "ball") s.damage = synth::Damage::kBall;
-    else if (*d == "pocket") s.damage = synth::Damage::kPocket;
-    else if (*d == "notch") s.damage = synth::Damage::kNotch;
-    else return Fail("synth", InvalidArgumentError("--damage must be ball, pocket or notch"));
+    if (*d == "ball")
+      s.damage = synth::Damage::kBall;
+    else if (*d == "pocket")
+      s.damage = synth::Damage::kPocket;
+    else if (*d == "notch")
+      s.damage = synth::Damage::kNotch;
+    else
+      return Fail("synth", InvalidArgumentError("--damage must be ball, pocket or notch"));
   }
   if (s.part == synth::Part::kMesh) {
     if (!args->Get("mesh"))
@@ -196,19 +203,21 @@ int RunSynth(const std::vector<std::string>& argv) {
   std::filesystem::create_directories(*out, ec);
   if (ec) return Fail("synth", InvalidArgumentError(*out + ": cannot create: " + ec.message()));
   const std::filesystem::path dir(*out);
-  for (const Status& st : {io::WriteStlBinary((dir / "ref.stl").string(), c->ref),
-                           io::WritePlyPoints((dir / "scan.ply").string(), c->scan),
-                           io::WriteFileAtomic((dir / "gt.json").string(),
-                                               synth::GroundTruthJson(s, *c))}) {
+  for (const Status& st :
+       {io::WriteStlBinary((dir / "ref.stl").string(), c->ref),
+        io::WritePlyPoints((dir / "scan.ply").string(), c->scan),
+        io::WriteFileAtomic((dir / "gt.json").string(), synth::GroundTruthJson(s, *c))}) {
     if (!st.ok()) return Fail("synth", st);
   }
   if (auto logger = spdlog::get("cli")) {
     double total = 0;
     for (const auto& d : c->dents) total += d.volume_vs_ref_mm3;
     for (const auto& p : c->pockets) total += p.volume_vs_ref_mm3;
-    logger->info("{}: {} triangles, {} scan points, {} damage site(s), delta volume vs ref {:.4f} "
-                 "mm^3", dir.string(), c->ref.faces.size(), c->scan.points.size(),
-                 c->dents.size() + c->pockets.size(), total);
+    logger->info(
+        "{}: {} triangles, {} scan points, {} damage site(s), delta volume vs ref {:.4f} "
+        "mm^3",
+        dir.string(), c->ref.faces.size(), c->scan.points.size(),
+        c->dents.size() + c->pockets.size(), total);
   }
   return kExitOk;
 }

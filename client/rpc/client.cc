@@ -173,8 +173,7 @@ grpc::Status StreamChunks(const Client::Impl& impl, grpc::ClientContext* ctx, st
 // first chunk sent after the hash is ready carries it (the last chunk waits for it). A broken
 // stream resumes from QueryWriteStatus(upload_id) within the retry budget.
 Status UploadDigestLastAs(const Client::Impl& impl, std::string_view data, const std::string& id,
-                          BackgroundDigest& hashing, const ByteProgress& progress,
-                          bool* uploaded) {
+                          BackgroundDigest& hashing, const ByteProgress& progress, bool* uploaded) {
   const int64_t size = static_cast<int64_t>(data.size());
   bool stored = false;
   DELTAVOL_RETURN_IF_ERROR(WithRetry(

@@ -1,9 +1,9 @@
 #include "common/geometry.h"
 
-#include <cmath>
-
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_reduce.h>
+
+#include <cmath>
 
 namespace deltavol {
 

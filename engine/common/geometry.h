@@ -4,13 +4,12 @@
 // is in the frame its file gave (the scan frame) until a stage maps it with T_mesh_scan.
 #pragma once
 
+#include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <cstdint>
 #include <limits>
 #include <span>
 #include <vector>
-
-#include <Eigen/Core>
-#include <Eigen/Geometry>
 
 #include "common/status.h"
 

@@ -1,7 +1,7 @@
 #include "common/json_value.h"
 
-#include <charconv>
 #include <cctype>
+#include <charconv>
 #include <cmath>
 
 namespace deltavol {
@@ -129,14 +129,15 @@ class Parser {
   Status Number(JsonValue* out) {
     const size_t start = pos_;
     if (pos_ < s_.size() && s_[pos_] == '-') ++pos_;
-    while (pos_ < s_.size() && (std::isdigit(static_cast<unsigned char>(s_[pos_])) ||
-                                s_[pos_] == '.' || s_[pos_] == 'e' || s_[pos_] == 'E' ||
-                                s_[pos_] == '+' || s_[pos_] == '-')) {
+    while (pos_ < s_.size() &&
+           (std::isdigit(static_cast<unsigned char>(s_[pos_])) || s_[pos_] == '.' ||
+            s_[pos_] == 'e' || s_[pos_] == 'E' || s_[pos_] == '+' || s_[pos_] == '-')) {
       ++pos_;
     }
     double d;
     auto res = std::from_chars(s_.data() + start, s_.data() + pos_, d);
-    if (start == pos_ || res.ec != std::errc() || res.ptr != s_.data() + pos_ || !std::isfinite(d)) {
+    if (start == pos_ || res.ec != std::errc() || res.ptr != s_.data() + pos_ ||
+        !std::isfinite(d)) {
       pos_ = start;
       return Error("invalid value");
     }
@@ -157,14 +158,30 @@ class Parser {
       if (pos_ >= s_.size()) break;
       const char e = s_[pos_++];
       switch (e) {
-        case '"': out->push_back('"'); break;
-        case '\\': out->push_back('\\'); break;
-        case '/': out->push_back('/'); break;
-        case 'b': out->push_back('\b'); break;
-        case 'f': out->push_back('\f'); break;
-        case 'n': out->push_back('\n'); break;
-        case 'r': out->push_back('\r'); break;
-        case 't': out->push_back('\t'); break;
+        case '"':
+          out->push_back('"');
+          break;
+        case '\\':
+          out->push_back('\\');
+          break;
+        case '/':
+          out->push_back('/');
+          break;
+        case 'b':
+          out->push_back('\b');
+          break;
+        case 'f':
+          out->push_back('\f');
+          break;
+        case 'n':
+          out->push_back('\n');
+          break;
+        case 'r':
+          out->push_back('\r');
+          break;
+        case 't':
+          out->push_back('\t');
+          break;
         case 'u': {
           if (pos_ + 4 > s_.size()) return Error("truncated \\u escape");
           unsigned code = 0;
@@ -184,7 +201,8 @@ class Parser {
           }
           break;
         }
-        default: return Error("bad escape in string");
+        default:
+          return Error("bad escape in string");
       }
     }
     return Error("unterminated string");

@@ -77,7 +77,7 @@ template <typename T>
 class [[nodiscard]] StatusOr {
  public:
   StatusOr(T value) : value_(std::move(value)) {}  // NOLINT(runtime/explicit)
-  StatusOr(Status status) {                         // NOLINT(runtime/explicit)
+  StatusOr(Status status) {                        // NOLINT(runtime/explicit)
     if (status.ok()) status = InternalError("StatusOr constructed from an OK status");
     status_ = std::move(status);
   }
@@ -100,10 +100,10 @@ class [[nodiscard]] StatusOr {
 }  // namespace deltavol
 
 // Propagates a non-OK Status from an expression returning Status.
-#define DELTAVOL_RETURN_IF_ERROR(expr)            \
-  do {                                            \
-    ::deltavol::Status _dv_status = (expr);       \
-    if (!_dv_status.ok()) return _dv_status;      \
+#define DELTAVOL_RETURN_IF_ERROR(expr)       \
+  do {                                       \
+    ::deltavol::Status _dv_status = (expr);  \
+    if (!_dv_status.ok()) return _dv_status; \
   } while (0)
 
 #define DELTAVOL_CONCAT_INNER(a, b) a##b

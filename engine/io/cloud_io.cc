@@ -24,20 +24,28 @@ StatusOr<CloudReadResult> ParsePointCloud(std::string_view data, const std::stri
     auto by_ext = CloudFormatFromName(internal::Extension(name));
     if (by_ext.ok()) format = *by_ext;
     if (format == CloudFormat::kAuto) {
-      if (data.substr(0, 3) == "ply") format = CloudFormat::kPly;
-      else if (data.substr(0, 5) == "# .PC" || data.substr(0, 7) == "VERSION") format = CloudFormat::kPcd;
-      else if (data.find('\0') == std::string_view::npos) format = CloudFormat::kXyz;
+      if (data.substr(0, 3) == "ply")
+        format = CloudFormat::kPly;
+      else if (data.substr(0, 5) == "# .PC" || data.substr(0, 7) == "VERSION")
+        format = CloudFormat::kPcd;
+      else if (data.find('\0') == std::string_view::npos)
+        format = CloudFormat::kXyz;
     }
   }
   if (data.empty()) return InvalidArgumentError(name + ": file is empty");
   switch (format) {
-    case CloudFormat::kPly: return internal::ParsePlyCloud(data, name, settings);
-    case CloudFormat::kPcd: return internal::ParsePcd(data, name, settings);
-    case CloudFormat::kXyz: return internal::ParseXyz(data, name, settings);
-    case CloudFormat::kAuto: break;
+    case CloudFormat::kPly:
+      return internal::ParsePlyCloud(data, name, settings);
+    case CloudFormat::kPcd:
+      return internal::ParsePcd(data, name, settings);
+    case CloudFormat::kXyz:
+      return internal::ParseXyz(data, name, settings);
+    case CloudFormat::kAuto:
+      break;
   }
-  return InvalidArgumentError(name + ": unknown point cloud format (expected .ply, .pcd, .xyz, "
-                                     ".asc, .csv, .pts or .txt)");
+  return InvalidArgumentError(name +
+                              ": unknown point cloud format (expected .ply, .pcd, .xyz, "
+                              ".asc, .csv, .pts or .txt)");
 }
 
 StatusOr<CloudReadResult> ReadPointCloud(const std::string& path, const ReadSettings& settings,

@@ -18,7 +18,7 @@ enum class CloudFormat { kAuto, kPly, kPcd, kXyz };
 
 struct CloudReadResult {
   PointCloud cloud;
-  std::string format;  // "ply-binary-le", "pcd-binary", "xyz", ...
+  std::string format;            // "ply-binary-le", "pcd-binary", "xyz", ...
   uint64_t skipped_invalid = 0;  // NaN/Inf points dropped (only with skip_invalid_points)
   Warnings warnings;
 };

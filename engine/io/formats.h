@@ -46,7 +46,8 @@ inline std::string Extension(const std::string& name) {
   return Lower(std::string_view(name).substr(dot + 1));
 }
 
-inline bool IsFinite(const Vec3& p) { return std::isfinite(p.x()) && std::isfinite(p.y()) &&
-                                             std::isfinite(p.z()); }
+inline bool IsFinite(const Vec3& p) {
+  return std::isfinite(p.x()) && std::isfinite(p.y()) && std::isfinite(p.z());
+}
 
 }  // namespace deltavol::io::internal

@@ -36,17 +36,25 @@ StatusOr<MeshReadResult> ParseMesh(std::string_view data, const std::string& nam
                                    const ReadSettings& settings, MeshFormat format) {
   if (format == MeshFormat::kAuto) {
     const std::string ext = Extension(name);
-    if (ext == "stl") format = MeshFormat::kStl;
-    else if (ext == "obj") format = MeshFormat::kObj;
-    else if (ext == "ply") format = MeshFormat::kPly;
-    else format = Sniff(data);
+    if (ext == "stl")
+      format = MeshFormat::kStl;
+    else if (ext == "obj")
+      format = MeshFormat::kObj;
+    else if (ext == "ply")
+      format = MeshFormat::kPly;
+    else
+      format = Sniff(data);
   }
   if (data.empty()) return InvalidArgumentError(name + ": file is empty");
   switch (format) {
-    case MeshFormat::kStl: return internal::ParseStl(data, name, settings);
-    case MeshFormat::kObj: return internal::ParseObj(data, name, settings);
-    case MeshFormat::kPly: return internal::ParsePlyMesh(data, name, settings);
-    case MeshFormat::kAuto: break;
+    case MeshFormat::kStl:
+      return internal::ParseStl(data, name, settings);
+    case MeshFormat::kObj:
+      return internal::ParseObj(data, name, settings);
+    case MeshFormat::kPly:
+      return internal::ParsePlyMesh(data, name, settings);
+    case MeshFormat::kAuto:
+      break;
   }
   return InvalidArgumentError(name + ": unknown mesh format (expected .stl, .obj or .ply)");
 }

@@ -19,7 +19,7 @@ enum class MeshFormat { kAuto, kStl, kObj, kPly };
 
 struct MeshReadResult {
   TriangleMesh mesh;
-  std::string format;  // "stl-binary", "stl-ascii", "obj", "ply-ascii", "ply-binary-le", ...
+  std::string format;    // "stl-binary", "stl-ascii", "obj", "ply-ascii", "ply-binary-le", ...
   bool is_soup = false;  // true for STL: vertices are not shared between faces
   Warnings warnings;
 };

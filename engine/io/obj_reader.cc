@@ -54,8 +54,8 @@ StatusOr<MeshReadResult> ParseObj(std::string_view data, const std::string& name
         if (idx < 0) {
           idx += static_cast<int64_t>(mesh.vertices.size()) + 1;
           if (idx < 1) {
-            return err(sc.line(), "relative index '" + std::string(tok) +
-                                      "' points before the first vertex");
+            return err(sc.line(),
+                       "relative index '" + std::string(tok) + "' points before the first vertex");
           }
         }
         poly.push_back(idx - 1);
@@ -65,16 +65,15 @@ StatusOr<MeshReadResult> ParseObj(std::string_view data, const std::string& name
       }
       for (size_t k = 1; k + 1 < poly.size(); ++k) {
         for (int64_t v : {poly[0], poly[k], poly[k + 1]}) {
-          if (v > INT32_MAX) return err(sc.line(), "vertex index " + std::to_string(v + 1) +
-                                                       " out of range");
+          if (v > INT32_MAX)
+            return err(sc.line(), "vertex index " + std::to_string(v + 1) + " out of range");
         }
         mesh.faces.emplace_back(static_cast<int32_t>(poly[0]), static_cast<int32_t>(poly[k]),
                                 static_cast<int32_t>(poly[k + 1]));
         face_line.push_back(sc.line());
       }
       if (mesh.faces.size() > settings.max_triangles) {
-        return err(sc.line(), "more than " + std::to_string(settings.max_triangles) +
-                                  " triangles");
+        return err(sc.line(), "more than " + std::to_string(settings.max_triangles) + " triangles");
       }
     }
     // Other records (vn, vt, g, o, s, usemtl, mtllib, l, p) do not affect the geometry.

@@ -21,20 +21,60 @@ struct PcdField {
 double LoadPcdValue(const char* p, char type, uint64_t size) {
   switch (type) {
     case 'F':
-      if (size == 4) { float v; std::memcpy(&v, p, 4); return v; }
-      if (size == 8) { double v; std::memcpy(&v, p, 8); return v; }
+      if (size == 4) {
+        float v;
+        std::memcpy(&v, p, 4);
+        return v;
+      }
+      if (size == 8) {
+        double v;
+        std::memcpy(&v, p, 8);
+        return v;
+      }
       break;
     case 'I':
-      if (size == 1) { int8_t v; std::memcpy(&v, p, 1); return v; }
-      if (size == 2) { int16_t v; std::memcpy(&v, p, 2); return v; }
-      if (size == 4) { int32_t v; std::memcpy(&v, p, 4); return v; }
-      if (size == 8) { int64_t v; std::memcpy(&v, p, 8); return static_cast<double>(v); }
+      if (size == 1) {
+        int8_t v;
+        std::memcpy(&v, p, 1);
+        return v;
+      }
+      if (size == 2) {
+        int16_t v;
+        std::memcpy(&v, p, 2);
+        return v;
+      }
+      if (size == 4) {
+        int32_t v;
+        std::memcpy(&v, p, 4);
+        return v;
+      }
+      if (size == 8) {
+        int64_t v;
+        std::memcpy(&v, p, 8);
+        return static_cast<double>(v);
+      }
       break;
     case 'U':
-      if (size == 1) { uint8_t v; std::memcpy(&v, p, 1); return v; }
-      if (size == 2) { uint16_t v; std::memcpy(&v, p, 2); return v; }
-      if (size == 4) { uint32_t v; std::memcpy(&v, p, 4); return v; }
-      if (size == 8) { uint64_t v; std::memcpy(&v, p, 8); return static_cast<double>(v); }
+      if (size == 1) {
+        uint8_t v;
+        std::memcpy(&v, p, 1);
+        return v;
+      }
+      if (size == 2) {
+        uint16_t v;
+        std::memcpy(&v, p, 2);
+        return v;
+      }
+      if (size == 4) {
+        uint32_t v;
+        std::memcpy(&v, p, 4);
+        return v;
+      }
+      if (size == 8) {
+        uint64_t v;
+        std::memcpy(&v, p, 8);
+        return static_cast<double>(v);
+      }
       break;
   }
   return 0;
@@ -92,9 +132,14 @@ StatusOr<CloudReadResult> ParsePcd(std::string_view data, const std::string& nam
     } else if (key == "WIDTH" || key == "HEIGHT" || key == "POINTS") {
       uint64_t x;
       if (vals.size() != 1 || !ParseUint64(vals[0], &x)) return err("bad " + std::string(key));
-      if (key == "WIDTH") width = x;
-      else if (key == "HEIGHT") height = x;
-      else { points = x; have_points = true; }
+      if (key == "WIDTH")
+        width = x;
+      else if (key == "HEIGHT")
+        height = x;
+      else {
+        points = x;
+        have_points = true;
+      }
     } else if (key == "DATA") {
       if (vals.size() != 1) return err("DATA needs one of ascii, binary, binary_compressed");
       data_kind = std::string(vals[0]);
@@ -111,7 +156,8 @@ StatusOr<CloudReadResult> ParsePcd(std::string_view data, const std::string& nam
   if (counts.size() != fields.size()) {
     return FormatError(name, "PCD header: COUNT length differs from FIELDS");
   }
-  if (height != 0 && width > UINT64_MAX / height) return FormatError(name, "WIDTH*HEIGHT overflows");
+  if (height != 0 && width > UINT64_MAX / height)
+    return FormatError(name, "WIDTH*HEIGHT overflows");
   if (!have_points) {
     points = width * height;
   } else if (width != 0 && height != 0 && points != width * height) {
@@ -121,7 +167,8 @@ StatusOr<CloudReadResult> ParsePcd(std::string_view data, const std::string& nam
   }
   if (points > settings.max_points) {
     return FormatError(name, "PCD header declares " + std::to_string(points) +
-                                 " points, over the limit of " + std::to_string(settings.max_points));
+                                 " points, over the limit of " +
+                                 std::to_string(settings.max_points));
   }
   int xyz[3] = {-1, -1, -1};
   uint64_t record = 0, columns = 0;
@@ -131,12 +178,12 @@ StatusOr<CloudReadResult> ParsePcd(std::string_view data, const std::string& nam
     f.type = types[i];
     f.count = counts[i];
     if (f.size != 1 && f.size != 2 && f.size != 4 && f.size != 8) {
-      return FormatError(name, "PCD field '" + f.name + "' has unsupported SIZE " +
-                                   std::to_string(f.size));
+      return FormatError(
+          name, "PCD field '" + f.name + "' has unsupported SIZE " + std::to_string(f.size));
     }
     if (f.type == 'F' && f.size < 4) {
-      return FormatError(name, "PCD field '" + f.name + "' is a float of " +
-                                   std::to_string(f.size) + " bytes");
+      return FormatError(
+          name, "PCD field '" + f.name + "' is a float of " + std::to_string(f.size) + " bytes");
     }
     if (f.count > 1'000'000) return FormatError(name, "PCD field '" + f.name + "' COUNT too large");
     f.offset = record;
@@ -172,13 +219,13 @@ StatusOr<CloudReadResult> ParsePcd(std::string_view data, const std::string& nam
     if (record == 0 || points > avail / record) {
       return FormatError(name, "PCD header declares " + std::to_string(points) + " points of " +
                                    std::to_string(record) + " bytes, but only " +
-                                   std::to_string(avail) + " bytes follow: truncated or lying file");
+                                   std::to_string(avail) +
+                                   " bytes follow: truncated or lying file");
     }
     if (avail - points * record >= record) {
       return FormatError(name, "PCD header declares " + std::to_string(points) + " points of " +
-                                   std::to_string(record) + " bytes, but " +
-                                   std::to_string(avail) + " bytes follow (" +
-                                   std::to_string(avail / record) +
+                                   std::to_string(record) + " bytes, but " + std::to_string(avail) +
+                                   " bytes follow (" + std::to_string(avail / record) +
                                    " points' worth): lying header, the rest would be dropped");
     }
     ReserveLarge(&pts, points);
@@ -245,8 +292,9 @@ StatusOr<CloudReadResult> ParsePcd(std::string_view data, const std::string& nam
       }
     }
   } else if (data_kind == "binary_compressed") {
-    return FormatError(name, "PCD 'binary_compressed' (LZF) data is not supported; re-save as "
-                             "binary or ascii (pcl_convert_pcd_ascii_binary)");
+    return FormatError(name,
+                       "PCD 'binary_compressed' (LZF) data is not supported; re-save as "
+                       "binary or ascii (pcl_convert_pcd_ascii_binary)");
   } else {
     return FormatError(name, "unknown PCD DATA kind '" + data_kind + "'");
   }

@@ -2,15 +2,15 @@
 // Every element count is checked against the bytes left in the file and against the settings'
 // limits before anything is allocated (python-plyfile#90: a ~100-byte header must never cause a
 // multi-GB allocation).
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_reduce.h>
+
 #include <algorithm>
 #include <bit>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <vector>
-
-#include <tbb/blocked_range.h>
-#include <tbb/parallel_reduce.h>
 
 #include "common/memory.h"
 #include "io/formats.h"
@@ -46,14 +46,13 @@ bool ParseType(std::string_view s, PlyType* t) {
   static const struct {
     const char* name;
     PlyType type;
-  } kTypes[] = {{"char", PlyType::kInt8},     {"int8", PlyType::kInt8},
-                {"uchar", PlyType::kUint8},   {"uint8", PlyType::kUint8},
-                {"short", PlyType::kInt16},   {"int16", PlyType::kInt16},
-                {"ushort", PlyType::kUint16}, {"uint16", PlyType::kUint16},
-                {"int", PlyType::kInt32},     {"int32", PlyType::kInt32},
-                {"uint", PlyType::kUint32},   {"uint32", PlyType::kUint32},
-                {"float", PlyType::kFloat32}, {"float32", PlyType::kFloat32},
-                {"double", PlyType::kFloat64}, {"float64", PlyType::kFloat64}};
+  } kTypes[] = {
+      {"char", PlyType::kInt8},      {"int8", PlyType::kInt8},       {"uchar", PlyType::kUint8},
+      {"uint8", PlyType::kUint8},    {"short", PlyType::kInt16},     {"int16", PlyType::kInt16},
+      {"ushort", PlyType::kUint16},  {"uint16", PlyType::kUint16},   {"int", PlyType::kInt32},
+      {"int32", PlyType::kInt32},    {"uint", PlyType::kUint32},     {"uint32", PlyType::kUint32},
+      {"float", PlyType::kFloat32},  {"float32", PlyType::kFloat32}, {"double", PlyType::kFloat64},
+      {"float64", PlyType::kFloat64}};
   for (const auto& e : kTypes) {
     if (s == e.name) {
       *t = e.type;
@@ -66,13 +65,17 @@ bool ParseType(std::string_view s, PlyType* t) {
 size_t TypeSize(PlyType t) {
   switch (t) {
     case PlyType::kInt8:
-    case PlyType::kUint8: return 1;
+    case PlyType::kUint8:
+      return 1;
     case PlyType::kInt16:
-    case PlyType::kUint16: return 2;
+    case PlyType::kUint16:
+      return 2;
     case PlyType::kInt32:
     case PlyType::kUint32:
-    case PlyType::kFloat32: return 4;
-    case PlyType::kFloat64: return 8;
+    case PlyType::kFloat32:
+      return 4;
+    case PlyType::kFloat64:
+      return 8;
   }
   return 1;
 }
@@ -94,14 +97,22 @@ T LoadAs(const char* p, bool swap) {
 
 double LoadScalar(const char* p, PlyType t, bool swap) {
   switch (t) {
-    case PlyType::kInt8: return LoadAs<int8_t>(p, swap);
-    case PlyType::kUint8: return LoadAs<uint8_t>(p, swap);
-    case PlyType::kInt16: return LoadAs<int16_t>(p, swap);
-    case PlyType::kUint16: return LoadAs<uint16_t>(p, swap);
-    case PlyType::kInt32: return LoadAs<int32_t>(p, swap);
-    case PlyType::kUint32: return LoadAs<uint32_t>(p, swap);
-    case PlyType::kFloat32: return LoadAs<float>(p, swap);
-    case PlyType::kFloat64: return LoadAs<double>(p, swap);
+    case PlyType::kInt8:
+      return LoadAs<int8_t>(p, swap);
+    case PlyType::kUint8:
+      return LoadAs<uint8_t>(p, swap);
+    case PlyType::kInt16:
+      return LoadAs<int16_t>(p, swap);
+    case PlyType::kUint16:
+      return LoadAs<uint16_t>(p, swap);
+    case PlyType::kInt32:
+      return LoadAs<int32_t>(p, swap);
+    case PlyType::kUint32:
+      return LoadAs<uint32_t>(p, swap);
+    case PlyType::kFloat32:
+      return LoadAs<float>(p, swap);
+    case PlyType::kFloat64:
+      return LoadAs<double>(p, swap);
   }
   return 0;
 }
@@ -113,7 +124,8 @@ StatusOr<PlyHeader> ParseHeader(std::string_view data, const std::string& name) 
   auto err = [&](const std::string& msg) {
     return FormatError(name, "PLY header line " + std::to_string(sc.line()) + ": " + msg);
   };
-  if (!sc.NextLine(&line) || line != "ply") return FormatError(name, "not a PLY file (no 'ply' magic)");
+  if (!sc.NextLine(&line) || line != "ply")
+    return FormatError(name, "not a PLY file (no 'ply' magic)");
   bool have_format = false, ended = false;
   while (sc.NextLine(&line)) {
     std::string_view f[6];
@@ -131,10 +143,14 @@ StatusOr<PlyHeader> ParseHeader(std::string_view data, const std::string& name) 
     }
     if (f[0] == "format") {
       if (n < 2) return err("format line without a format");
-      if (f[1] == "ascii") h.format = PlyFormat::kAscii;
-      else if (f[1] == "binary_little_endian") h.format = PlyFormat::kBinaryLe;
-      else if (f[1] == "binary_big_endian") h.format = PlyFormat::kBinaryBe;
-      else return err("unknown format '" + std::string(f[1]) + "'");
+      if (f[1] == "ascii")
+        h.format = PlyFormat::kAscii;
+      else if (f[1] == "binary_little_endian")
+        h.format = PlyFormat::kBinaryLe;
+      else if (f[1] == "binary_big_endian")
+        h.format = PlyFormat::kBinaryBe;
+      else
+        return err("unknown format '" + std::string(f[1]) + "'");
       have_format = true;
     } else if (f[0] == "element") {
       PlyElement e;
@@ -175,8 +191,12 @@ StatusOr<PlyHeader> ParseHeader(std::string_view data, const std::string& name) 
 class PlyData {
  public:
   PlyData(std::string_view data, const PlyHeader& h, const std::string& name)
-      : data_(data), name_(name), format_(h.format), pos_(h.data_offset),
-        text_(data.substr(h.data_offset)), line_base_(h.data_line - 1) {}
+      : data_(data),
+        name_(name),
+        format_(h.format),
+        pos_(h.data_offset),
+        text_(data.substr(h.data_offset)),
+        line_base_(h.data_line - 1) {}
 
   bool binary() const { return format_ != PlyFormat::kAscii; }
   bool swap() const {
@@ -221,8 +241,10 @@ class PlyData {
 uint64_t MinInstanceBytes(const PlyElement& e, bool binary) {
   uint64_t bytes = 0;
   for (const PlyProperty& p : e.props) {
-    if (binary) bytes += TypeSize(p.is_list ? p.count_type : p.type);
-    else bytes += 2;  // one digit and one separator
+    if (binary)
+      bytes += TypeSize(p.is_list ? p.count_type : p.type);
+    else
+      bytes += 2;  // one digit and one separator
   }
   return bytes;
 }
@@ -355,9 +377,12 @@ Status ReadVertices(PlyData& d, const PlyElement& e, const ReadSettings& setting
 
 const char* FormatName(PlyFormat f) {
   switch (f) {
-    case PlyFormat::kAscii: return "ply-ascii";
-    case PlyFormat::kBinaryLe: return "ply-binary-le";
-    case PlyFormat::kBinaryBe: return "ply-binary-be";
+    case PlyFormat::kAscii:
+      return "ply-ascii";
+    case PlyFormat::kBinaryLe:
+      return "ply-binary-le";
+    case PlyFormat::kBinaryBe:
+      return "ply-binary-be";
   }
   return "ply";
 }
@@ -456,7 +481,8 @@ StatusOr<MeshReadResult> ParsePlyMesh(std::string_view data, const std::string& 
   r.mesh.vertices = std::move(c.vertices);
   r.mesh.faces = std::move(c.faces);
   r.warnings = std::move(c.warnings);
-  if (r.mesh.faces.empty()) return FormatError(name, "PLY file has no faces (is it a point cloud?)");
+  if (r.mesh.faces.empty())
+    return FormatError(name, "PLY file has no faces (is it a point cloud?)");
   return r;
 }
 

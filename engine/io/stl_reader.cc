@@ -1,11 +1,11 @@
 // STL reader. Binary vs ASCII is decided by the size equation 84 + 50 * N == file size first
 // (a binary file may begin with "solid", as SolidWorks and Magics write), then by the "solid"
 // keyword. N is read as uint32 and the equation is evaluated in 64 bits, before any allocation.
-#include <cmath>
-#include <cstring>
-
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_reduce.h>
+
+#include <cmath>
+#include <cstring>
 
 #include "common/memory.h"
 #include "io/formats.h"
@@ -103,7 +103,8 @@ StatusOr<MeshReadResult> ParseAsciiStl(std::string_view data, const std::string&
       in_solid = false;
       continue;
     }
-    if (tok != "facet") return err("expected 'facet' or 'endsolid', found '" + std::string(tok) + "'");
+    if (tok != "facet")
+      return err("expected 'facet' or 'endsolid', found '" + std::string(tok) + "'");
     if (!in_solid) return err("'facet' outside of a 'solid' block");
     // "normal nx ny nz": the normal is recomputed from the vertices, so it is not parsed.
     DELTAVOL_RETURN_IF_ERROR(expect("normal"));

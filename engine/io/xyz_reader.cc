@@ -40,8 +40,8 @@ StatusOr<CloudReadResult> ParseXyz(std::string_view data, const std::string& nam
     }
     if (!IsFinite(p)) {
       if (!settings.skip_invalid_points) {
-        return FormatError(name, "line " + std::to_string(sc.line()) +
-                                     ": NaN or infinite coordinate");
+        return FormatError(name,
+                           "line " + std::to_string(sc.line()) + ": NaN or infinite coordinate");
       }
       ++result.skipped_invalid;
       continue;

@@ -1,15 +1,15 @@
 #include "mesh/analysis.h"
 
-#include <algorithm>
-#include <atomic>
-#include <cmath>
-#include <numeric>
-
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_reduce.h>
 #include <tbb/parallel_sort.h>
 #include <tbb/partitioner.h>
+
+#include <algorithm>
+#include <atomic>
+#include <cmath>
+#include <numeric>
 
 #include "common/union_find.h"
 
@@ -151,16 +151,18 @@ double SignedVolume(const TriangleMesh& mesh) {
   // without the cancellation a far-away origin causes.
   const auto& v = mesh.vertices;
   const Vec3 c = v[0];
-  return DeterministicFaceSum(mesh, [&](const Tri& f) {
-           return (v[f[0]] - c).dot((v[f[1]] - c).cross(v[f[2]] - c));
-         }) / 6.0;
+  return DeterministicFaceSum(
+             mesh,
+             [&](const Tri& f) { return (v[f[0]] - c).dot((v[f[1]] - c).cross(v[f[2]] - c)); }) /
+         6.0;
 }
 
 double SurfaceArea(const TriangleMesh& mesh) {
   const auto& v = mesh.vertices;
-  return DeterministicFaceSum(mesh, [&](const Tri& f) {
-           return (v[f[1]] - v[f[0]]).cross(v[f[2]] - v[f[0]]).norm();
-         }) / 2.0;
+  return DeterministicFaceSum(
+             mesh,
+             [&](const Tri& f) { return (v[f[1]] - v[f[0]]).cross(v[f[2]] - v[f[0]]).norm(); }) /
+         2.0;
 }
 
 }  // namespace deltavol::mesh

@@ -1,9 +1,9 @@
 #include "mesh/normals.h"
 
+#include <tbb/parallel_for.h>
+
 #include <algorithm>
 #include <cmath>
-
-#include <tbb/parallel_for.h>
 
 namespace deltavol::mesh {
 namespace {

@@ -11,7 +11,8 @@ namespace deltavol::mesh {
 double MaxEdgeLength(const TriangleMesh& m) {
   double e = 0;
   for (const Tri& f : m.faces) {
-    for (int k = 0; k < 3; ++k) e = std::max(e, (m.vertices[f[k]] - m.vertices[f[(k + 1) % 3]]).norm());
+    for (int k = 0; k < 3; ++k)
+      e = std::max(e, (m.vertices[f[k]] - m.vertices[f[(k + 1) % 3]]).norm());
   }
   return e;
 }
@@ -63,8 +64,8 @@ void DropUnusedVertices(TriangleMesh* m) {
 // and each face is re-triangulated by the number of its split edges (1: two triangles, 2:
 // three, 3: four), so neighbours stay conforming and orientation is kept.
 // *origin (optional): for each new face, the index of the face it came from.
-void SplitMarkedEdges(const MeshTopology& topo, const std::vector<uint8_t>& split,
-                      TriangleMesh* m, std::vector<int32_t>* origin = nullptr) {
+void SplitMarkedEdges(const MeshTopology& topo, const std::vector<uint8_t>& split, TriangleMesh* m,
+                      std::vector<int32_t>* origin = nullptr) {
   std::vector<int32_t> mid(topo.edges.size(), -1);
   for (size_t e = 0; e < topo.edges.size(); ++e) {
     if (!split[e]) continue;
@@ -99,7 +100,8 @@ void SplitMarkedEdges(const MeshTopology& topo, const std::vector<uint8_t>& spli
       const int32_t mbc = s[(k + 1) % 3], mca = s[(k + 2) % 3];
       faces.emplace_back(mbc, c, mca);
       // Quad a, b, mbc, mca: split along its shorter diagonal.
-      if ((m->vertices[a] - m->vertices[mbc]).norm() <= (m->vertices[b] - m->vertices[mca]).norm()) {
+      if ((m->vertices[a] - m->vertices[mbc]).norm() <=
+          (m->vertices[b] - m->vertices[mca]).norm()) {
         faces.emplace_back(a, b, mbc);
         faces.emplace_back(a, mbc, mca);
       } else {
@@ -170,8 +172,7 @@ StatusOr<TriangleMesh> GridStrips(const TriangleMesh& in, double max_edge, size_
     if (d < 0) continue;
     const Vec3 &A = in.vertices[a], &B = in.vertices[b], &C = in.vertices[c], &D = in.vertices[d];
     const Vec3 nf = (B - A).cross(C - A), ng = (A - B).cross(D - B);
-    if (nf.norm() == 0 || ng.norm() == 0 ||
-        nf.normalized().dot(ng.normalized()) < 1 - kCoplanar) {
+    if (nf.norm() == 0 || ng.norm() == 0 || nf.normalized().dot(ng.normalized()) < 1 - kCoplanar) {
       continue;
     }
     // Corners in the faces' winding: a, d, b, c.
@@ -186,7 +187,8 @@ StatusOr<TriangleMesh> GridStrips(const TriangleMesh& in, double max_edge, size_
     // Without a crop every cell is made: refuse before allocating. With one, cells are counted
     // as they are made (and the cells looked at are bounded too).
     const size_t cells = static_cast<size_t>(n) * static_cast<size_t>(m);
-    if (keep.empty() && (planned += 2 * cells) > max_faces) return TooManyFaces(max_faces, max_edge);
+    if (keep.empty() && (planned += 2 * cells) > max_faces)
+      return TooManyFaces(max_faces, max_edge);
     if (!keep.empty() && cells > 64 * max_faces) return TooManyFaces(max_faces, max_edge);  // time
     auto at = [&](int i, int j) -> Vec3 {
       const double u = static_cast<double>(i) / n, v = static_cast<double>(j) / m;

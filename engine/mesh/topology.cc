@@ -1,11 +1,11 @@
 #include "mesh/topology.h"
 
-#include <numeric>
-
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_scan.h>
 #include <tbb/parallel_sort.h>
+
+#include <numeric>
 
 namespace deltavol::mesh {
 namespace {
@@ -118,7 +118,8 @@ MeshTopology BuildTopology(const TriangleMesh& mesh) {
   std::vector<int64_t> counts(nf + 1, 0);
   tbb::parallel_for(size_t(0), nf, [&](size_t f) {
     int64_t c = 0;
-    for (int k = 0; k < 3; ++k) c += static_cast<int64_t>(t.edge_faces.row(t.face_edges[f][k]).size()) - 1;
+    for (int k = 0; k < 3; ++k)
+      c += static_cast<int64_t>(t.edge_faces.row(t.face_edges[f][k]).size()) - 1;
     counts[f + 1] = c;
   });
   std::partial_sum(counts.begin(), counts.end(), counts.begin());

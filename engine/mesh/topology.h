@@ -35,9 +35,9 @@ struct MeshTopology {
   Csr face_faces;                                  // #F rows: faces across each edge (ascending)
   std::vector<uint8_t> boundary_vertex;            // #V: 1 if on a boundary edge
 
-  std::vector<int32_t> boundary_edges;       // edges with exactly one face
-  std::vector<int32_t> non_manifold_edges;   // edges with more than two faces
-  std::vector<int32_t> inconsistent_edges;   // two faces traversing the edge in the same direction
+  std::vector<int32_t> boundary_edges;      // edges with exactly one face
+  std::vector<int32_t> non_manifold_edges;  // edges with more than two faces
+  std::vector<int32_t> inconsistent_edges;  // two faces traversing the edge in the same direction
 
   bool is_boundary_edge(int32_t e) const { return edge_faces.row(e).size() == 1; }
 };

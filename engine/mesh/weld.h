@@ -26,14 +26,14 @@ struct WeldSettings {
 
 struct WeldResult {
   TriangleMesh mesh;
-  double tolerance_mm = 0;               // absolute merge distance used
+  double tolerance_mm = 0;  // absolute merge distance used
   uint64_t input_vertices = 0;
   uint64_t input_faces = 0;
-  uint64_t merged_vertices = 0;          // input vertices merged into another one
-  uint64_t unreferenced_vertices = 0;    // vertices dropped because no face used them
+  uint64_t merged_vertices = 0;        // input vertices merged into another one
+  uint64_t unreferenced_vertices = 0;  // vertices dropped because no face used them
   uint64_t degenerate_faces_removed = 0;
   uint64_t duplicate_faces_removed = 0;
-  uint64_t zero_area_faces = 0;          // kept; see above
+  uint64_t zero_area_faces = 0;  // kept; see above
   // For each output vertex, an input vertex it came from (the first occurrence).
   std::vector<int32_t> source_vertex;
 };

@@ -1,15 +1,15 @@
 #include "offset/least_squares_offset.h"
 
-#include <algorithm>
-#include <array>
-#include <functional>
-
-#include <Eigen/Sparse>
-#include <Eigen/SparseCholesky>
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_reduce.h>
 #include <tbb/partitioner.h>
+
+#include <Eigen/Sparse>
+#include <Eigen/SparseCholesky>
+#include <algorithm>
+#include <array>
+#include <functional>
 
 #include "mesh/normals.h"
 #include "mesh/topology.h"
@@ -106,7 +106,7 @@ std::vector<double> MembraneWeights(const TriangleMesh& m, const mesh::MeshTopol
 // point's 3 x 3 block in place (per element first, in parallel) instead of sorting 9 triplets
 // per point: the matrix costs O(points + elements), not a sort of 9 x points.
 struct NormalPattern {
-  Eigen::SparseMatrix<double> A;                 // compressed, values zero
+  Eigen::SparseMatrix<double> A;                  // compressed, values zero
   std::vector<std::array<int64_t, 9>> face_slot;  // (i, k) -> value index, -1: a boundary node
   std::vector<std::array<int64_t, 4>> edge_slot;  // (u,u) (v,v) (u,v) (v,u), -1 where boundary
 
@@ -130,7 +130,8 @@ struct NormalPattern {
     face_slot.resize(m.faces.size());
     for (size_t f = 0; f < m.faces.size(); ++f) {
       for (int i = 0; i < 3; ++i) {
-        for (int k = 0; k < 3; ++k) face_slot[f][3 * i + k] = slot(unknown[m.faces[f][i]], unknown[m.faces[f][k]]);
+        for (int k = 0; k < 3; ++k)
+          face_slot[f][3 * i + k] = slot(unknown[m.faces[f][i]], unknown[m.faces[f][k]]);
       }
     }
     edge_slot.resize(topo.edges.size());
@@ -204,7 +205,6 @@ struct Fit {
     return o;
   }
 };
-
 
 Eigen::SparseMatrix<double> Fit::NormalMatrix(const std::vector<uint8_t>& active,
                                               Eigen::VectorXd* rhs) const {
@@ -290,12 +290,9 @@ std::optional<Vec3> CommonOffsetDirection(const TriangleMesh& m, double sharp_ed
   return d;
 }
 
-StatusOr<OffsetResult> LeastSquaresOffset(const mesh::Submesh& segment,
-                                          std::span<const Vec3> normals,
-                                          std::span<const Vec3> points,
-                                          const LeastSquaresSettings& s,
-                                          const std::optional<Vec3>& common,
-                                          const CancelToken* cancel) {
+StatusOr<OffsetResult> LeastSquaresOffset(
+    const mesh::Submesh& segment, std::span<const Vec3> normals, std::span<const Vec3> points,
+    const LeastSquaresSettings& s, const std::optional<Vec3>& common, const CancelToken* cancel) {
   auto cancelled = [&] { return cancel && cancel->cancelled(); };
   const TriangleMesh& m = segment.mesh;
   const size_t nv = m.vertices.size();

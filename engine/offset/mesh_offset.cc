@@ -1,11 +1,11 @@
 #include "offset/mesh_offset.h"
 
-#include <cmath>
-
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_reduce.h>
 #include <tbb/partitioner.h>
+
+#include <cmath>
 
 #include "mesh/topology.h"
 #include "spatial/closest_point_index.h"
@@ -175,9 +175,7 @@ size_t DropInsignificantNodes(const TriangleMesh& m, double sigma_mm, double sig
   // an edge's dropped nodes keep their offsets, until no such edge is left.
   const mesh::MeshTopology topo = mesh::BuildTopology(m);
   auto below = [&](int32_t v) { return off->offsets[v] < 0 && !drop[v] && !off->boundary[v]; };
-  auto on_surface = [&](int32_t v) {
-    return drop[v] || off->boundary[v] || off->offsets[v] == 0;
-  };
+  auto on_surface = [&](int32_t v) { return drop[v] || off->boundary[v] || off->offsets[v] == 0; };
   for (bool again = true; again;) {
     again = false;
     for (size_t e = 0; e < topo.edges.size(); ++e) {

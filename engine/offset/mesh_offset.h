@@ -29,8 +29,8 @@ struct OffsetSettings {
   // kLeastSquares: least_squares_offset.h (default); kPaper: Algorithm 1 below.
   enum class Method { kLeastSquares, kPaper };
   Method method = Method::kLeastSquares;
-  double smoothness = 0.01;  // least squares: membrane weight per point per node
-  int max_iterations = 50;  // Algorithm 1
+  double smoothness = 0.01;    // least squares: membrane weight per point per node
+  int max_iterations = 50;     // Algorithm 1
   double tolerance_mm = 1e-4;  // mean |node move| of an iteration below which it stops
   // Least squares: a segment with a dihedral turn above this between adjacent faces is offset
   // along one common direction (least_squares_offset.h: CommonOffsetDirection); 0 = never.
@@ -41,9 +41,9 @@ struct OffsetSettings {
 };
 
 struct OffsetResult {
-  std::vector<Vec3> positions;     // #V local: M_offset (boundary nodes unchanged)
-  std::vector<double> offsets;     // #V signed distance moved along the normal (mm, < 0 inward)
-  std::vector<uint8_t> boundary;   // #V 1 = boundary node of M_segmented
+  std::vector<Vec3> positions;    // #V local: M_offset (boundary nodes unchanged)
+  std::vector<double> offsets;    // #V signed distance moved along the normal (mm, < 0 inward)
+  std::vector<uint8_t> boundary;  // #V 1 = boundary node of M_segmented
   int iterations = 0;
   double last_mean_move_mm = 0;
   bool converged = false;

@@ -104,8 +104,8 @@ StatusOr<JobOutput> RunJob(const PreparedMesh& mesh, const PreparedScan& scan,
   }
   DeviationCloud deviation;
   if (settings.outputs.deviation_ply || settings.outputs.html) {
-    DELTAVOL_ASSIGN_OR_RETURN(deviation, ComputeDeviation(*mesh.index, scan.read.cloud,
-                                                          out.result, settings, cancel));
+    DELTAVOL_ASSIGN_OR_RETURN(
+        deviation, ComputeDeviation(*mesh.index, scan.read.cloud, out.result, settings, cancel));
     ctx.deviation = &deviation;
   }
   if (settings.outputs.deviation_ply) {
@@ -115,8 +115,8 @@ StatusOr<JobOutput> RunJob(const PreparedMesh& mesh, const PreparedScan& scan,
   }
   std::vector<HtmlPicture> pictures;
   if (settings.outputs.html) {
-    DELTAVOL_ASSIGN_OR_RETURN(pictures, RenderPictures(*mesh.index, out.result, settings,
-                                                       deviation, cancel));
+    DELTAVOL_ASSIGN_OR_RETURN(pictures,
+                              RenderPictures(*mesh.index, out.result, settings, deviation, cancel));
     for (const HtmlPicture& p : pictures) out.files.push_back({p.file, p.png});
   }
   for (const auto& f : out.files) ctx.files.push_back(f.name);

@@ -59,9 +59,9 @@ struct OutputFile {
 
 struct JobOutput {
   PipelineResult result;
-  std::string report_json;         // docs/report.md; names the files below
-  std::vector<OutputFile> files;   // delta.stl first, then regions, excess regions, delta.3mf,
-                                   // deviation.ply (the last two when selected)
+  std::string report_json;        // docs/report.md; names the files below
+  std::vector<OutputFile> files;  // delta.stl first, then regions, excess regions, delta.3mf,
+                                  // deviation.ply (the last two when selected)
 };
 
 // pipeline::Run on a prepared mesh and scan, then the outputs. Errors as pipeline::Run.

@@ -23,7 +23,7 @@ struct ReportContext {
   std::vector<std::string> region_files;  // per region, relative to the output directory
   std::vector<std::string> excess_files;  // per excess region
   std::vector<std::string> input_warnings;
-  std::vector<std::string> files;       // every output file of the job, in order
+  std::vector<std::string> files;             // every output file of the job, in order
   const DeviationCloud* deviation = nullptr;  // when deviation.ply was written
 };
 

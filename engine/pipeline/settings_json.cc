@@ -212,29 +212,39 @@ struct Reader {
     const JsonValue* v = Get(name);
     if (!v) return;
     const double d = v->is_number() ? v->as_number() : NAN;
-    if (!(d == std::floor(d) && d >= 0 && d < 9e15)) return Fail(name, "must be a non-negative integer");
+    if (!(d == std::floor(d) && d >= 0 && d < 9e15))
+      return Fail(name, "must be a non-negative integer");
     out = static_cast<uint64_t>(d);
   }
   void Field(const char* name, Target& out) {
     const JsonValue* v = Get(name);
     if (!v) return;
-    if (v->is_string() && v->as_string() == "mesh_surface") out = Target::kMeshSurface;
-    else if (v->is_string() && v->as_string() == "mesh_samples") out = Target::kMeshSamples;
-    else Fail(name, "must be \"mesh_surface\" or \"mesh_samples\"");
+    if (v->is_string() && v->as_string() == "mesh_surface")
+      out = Target::kMeshSurface;
+    else if (v->is_string() && v->as_string() == "mesh_samples")
+      out = Target::kMeshSamples;
+    else
+      Fail(name, "must be \"mesh_surface\" or \"mesh_samples\"");
   }
   void Field(const char* name, Method& out) {
     const JsonValue* v = Get(name);
     if (!v) return;
-    if (v->is_string() && v->as_string() == "robust") out = Method::kRobust;
-    else if (v->is_string() && v->as_string() == "paper_icp") out = Method::kPaperIcp;
-    else Fail(name, "must be \"robust\" or \"paper_icp\"");
+    if (v->is_string() && v->as_string() == "robust")
+      out = Method::kRobust;
+    else if (v->is_string() && v->as_string() == "paper_icp")
+      out = Method::kPaperIcp;
+    else
+      Fail(name, "must be \"robust\" or \"paper_icp\"");
   }
   void Field(const char* name, OffsetMethod& out) {
     const JsonValue* v = Get(name);
     if (!v) return;
-    if (v->is_string() && v->as_string() == "paper") out = OffsetMethod::kPaper;
-    else if (v->is_string() && v->as_string() == "least_squares") out = OffsetMethod::kLeastSquares;
-    else Fail(name, "must be \"least_squares\" or \"paper\"");
+    if (v->is_string() && v->as_string() == "paper")
+      out = OffsetMethod::kPaper;
+    else if (v->is_string() && v->as_string() == "least_squares")
+      out = OffsetMethod::kLeastSquares;
+    else
+      Fail(name, "must be \"least_squares\" or \"paper\"");
   }
   void Field(const char* name, ConstructionMode& out) {
     const JsonValue* v = Get(name);
@@ -246,9 +256,12 @@ struct Reader {
   void Field(const char* name, Frame& out) {
     const JsonValue* v = Get(name);
     if (!v) return;
-    if (v->is_string() && v->as_string() == "mesh") out = Frame::kMesh;
-    else if (v->is_string() && v->as_string() == "scan") out = Frame::kScan;
-    else Fail(name, "must be \"mesh\" or \"scan\"");
+    if (v->is_string() && v->as_string() == "mesh")
+      out = Frame::kMesh;
+    else if (v->is_string() && v->as_string() == "scan")
+      out = Frame::kScan;
+    else
+      Fail(name, "must be \"mesh\" or \"scan\"");
   }
   template <typename T>
   void Top(const char* name, T& out) {
@@ -264,9 +277,12 @@ struct Reader {
 
 const char* ConstructionName(PipelineSettings::Construction::Mode m) {
   switch (m) {
-    case ConstructionMode::kOffset: return "offset";
-    case ConstructionMode::kScan: return "scan";
-    case ConstructionMode::kAuto: break;
+    case ConstructionMode::kOffset:
+      return "offset";
+    case ConstructionMode::kScan:
+      return "scan";
+    case ConstructionMode::kAuto:
+      break;
   }
   return "auto";
 }
@@ -294,7 +310,8 @@ Status ReadSettingsJson(const JsonValue& json, PipelineSettings* settings) {
   Visit(s, reader);
   if (!reader.status.ok()) return reader.status;
   for (const auto& [k, v] : json.members()) {
-    if (!reader.top_known.count(k)) return InvalidArgumentError("settings: " + k + ": unknown setting");
+    if (!reader.top_known.count(k))
+      return InvalidArgumentError("settings: " + k + ": unknown setting");
   }
   *settings = s;
   return OkStatus();

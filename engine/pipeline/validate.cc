@@ -12,9 +12,12 @@ namespace {
 class Checker {
  public:
   void Require(bool ok, const char* key, const char* what) {
-    if (!ok && status_.ok()) status_ = InvalidArgumentError(std::string("settings: ") + key + " " + what);
+    if (!ok && status_.ok())
+      status_ = InvalidArgumentError(std::string("settings: ") + key + " " + what);
   }
-  void Positive(double v, const char* key) { Require(std::isfinite(v) && v > 0, key, "must be > 0"); }
+  void Positive(double v, const char* key) {
+    Require(std::isfinite(v) && v > 0, key, "must be > 0");
+  }
   void NonNegative(double v, const char* key) {
     Require(std::isfinite(v) && v >= 0, key, "must be >= 0");
   }

@@ -1,14 +1,14 @@
 #include "preprocess/outlier_removal.h"
 
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
 #include <algorithm>
 #include <array>
 #include <cmath>
 #include <limits>
 #include <optional>
 #include <tuple>
-
-#include <tbb/blocked_range.h>
-#include <tbb/parallel_for.h>
 
 #include "spatial/point_kdtree.h"
 #include "spatial/sparse_grid.h"
@@ -57,7 +57,7 @@ bool InAScanLine(const spatial::SparseGrid& grid, size_t slot,
   }
   auto closer = [](const auto& a, const auto& b) {
     return std::get<0>(a) != std::get<0>(b) ? std::get<0>(a) < std::get<0>(b)
-                                             : std::get<1>(a) < std::get<1>(b);
+                                            : std::get<1>(a) < std::get<1>(b);
   };
   if (near.size() > kMax) {
     std::nth_element(near.begin(), near.begin() + kMax, near.end(), closer);
@@ -122,34 +122,34 @@ StatusOr<RadiusOutlierResult> RemoveRadiusOutliers(std::span<const Vec3> points,
   // One task per block of cells; a cell's columns of neighbour cells are found once, when the
   // first of its points needs them, by walkers that move forward with the cells.
   const spatial::SparseGrid& g = *grid;
-  tbb::parallel_for(tbb::blocked_range<size_t>(0, g.cells(), 256),
-                    [&](const tbb::blocked_range<size_t>& cells) {
-    spatial::SparseGrid::ColumnWalker near_walker(g, 1), line_walker(g, 2);
-    for (size_t c = cells.begin(); c < cells.end(); ++c) {
-      std::pair<uint32_t, uint32_t> near[9], line[25];
-      int n_near = -1, n_line = -1;
-      const size_t begin = g.CellBegin(c), end = g.CellEnd(c);
-      for (size_t e = begin; e < end; ++e) {
-        // The point's own cell first: most neighbours are there, so the count stops early.
-        size_t found = 0;
-        for (size_t f = begin; f < end && found < need; ++f) {
-          found += f != e && (g.point(f) - g.point(e)).squaredNorm() < r2;
-        }
-        if (found < need && n_near < 0) n_near = near_walker.Columns(c, near);
-        for (int k = 0; k < n_near && found < need; ++k) {
-          for (size_t f = near[k].first; f < near[k].second && found < need; ++f) {
-            found += (f < begin || f >= end) && (g.point(f) - g.point(e)).squaredNorm() < r2;
+  tbb::parallel_for(
+      tbb::blocked_range<size_t>(0, g.cells(), 256), [&](const tbb::blocked_range<size_t>& cells) {
+        spatial::SparseGrid::ColumnWalker near_walker(g, 1), line_walker(g, 2);
+        for (size_t c = cells.begin(); c < cells.end(); ++c) {
+          std::pair<uint32_t, uint32_t> near[9], line[25];
+          int n_near = -1, n_line = -1;
+          const size_t begin = g.CellBegin(c), end = g.CellEnd(c);
+          for (size_t e = begin; e < end; ++e) {
+            // The point's own cell first: most neighbours are there, so the count stops early.
+            size_t found = 0;
+            for (size_t f = begin; f < end && found < need; ++f) {
+              found += f != e && (g.point(f) - g.point(e)).squaredNorm() < r2;
+            }
+            if (found < need && n_near < 0) n_near = near_walker.Columns(c, near);
+            for (int k = 0; k < n_near && found < need; ++k) {
+              for (size_t f = near[k].first; f < near[k].second && found < need; ++f) {
+                found += (f < begin || f >= end) && (g.point(f) - g.point(e)).squaredNorm() < r2;
+              }
+            }
+            bool keep = found >= need;
+            if (!keep && settings.keep_scan_lines) {
+              if (n_line < 0) n_line = line_walker.Columns(c, line);
+              keep = InAScanLine(g, e, {line, static_cast<size_t>(n_line)}, 4 * r2);
+            }
+            r.keep[g.index(e)] = keep;
           }
         }
-        bool keep = found >= need;
-        if (!keep && settings.keep_scan_lines) {
-          if (n_line < 0) n_line = line_walker.Columns(c, line);
-          keep = InAScanLine(g, e, {line, static_cast<size_t>(n_line)}, 4 * r2);
-        }
-        r.keep[g.index(e)] = keep;
-      }
-    }
-  });
+      });
   for (uint8_t k : r.keep) r.removed += k == 0;
   return r;
 }
@@ -158,9 +158,10 @@ StatusOr<RadiusOutlierResult> RemoveRadiusOutliers(std::span<const Vec3> points,
 
 namespace deltavol::preprocess {
 
-StatusOr<StatisticalOutlierResult> RemoveStatisticalOutliers(
-    std::span<const Vec3> points, const StatisticalOutlierSettings& s) {
-  if (s.k < 1 || s.k > 1000) return InvalidArgumentError("statistical outlier k must be in [1, 1000]");
+StatusOr<StatisticalOutlierResult> RemoveStatisticalOutliers(std::span<const Vec3> points,
+                                                             const StatisticalOutlierSettings& s) {
+  if (s.k < 1 || s.k > 1000)
+    return InvalidArgumentError("statistical outlier k must be in [1, 1000]");
   if (!(s.std_ratio > 0)) return InvalidArgumentError("statistical outlier std_ratio must be > 0");
   StatisticalOutlierResult r;
   r.keep.assign(points.size(), 1);
@@ -202,8 +203,9 @@ StatusOr<std::vector<Vec3>> VoxelDownsample(std::span<const Vec3> points, double
   std::vector<Keyed> keys(points.size());
   tbb::parallel_for(size_t(0), points.size(), [&](size_t i) {
     const Vec3 q = (points[i] - box.min) / voxel_mm;
-    keys[i] = {{static_cast<int64_t>(q.x()), static_cast<int64_t>(q.y()), static_cast<int64_t>(q.z())},
-               static_cast<uint32_t>(i)};
+    keys[i] = {
+        {static_cast<int64_t>(q.x()), static_cast<int64_t>(q.y()), static_cast<int64_t>(q.z())},
+        static_cast<uint32_t>(i)};
   });
   std::sort(keys.begin(), keys.end(), [](const Keyed& a, const Keyed& b) {
     return a.key != b.key ? a.key < b.key : a.index < b.index;

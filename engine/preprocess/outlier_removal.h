@@ -21,8 +21,8 @@ struct RadiusOutlierSettings {
   // Minimum number of other points within the radius for a point to be kept.
   int min_neighbors = 4;
   // Also keep a point with fewer when four points within twice the radius lie on a line through
-  // it, two on each side: a wall seen at a grazing angle is sampled along scan lines only, about one
-  // station's spacing apart along each (up to ~3 x the median spacing where stations overlap)
+  // it, two on each side: a wall seen at a grazing angle is sampled along scan lines only, about
+  // one station's spacing apart along each (up to ~3 x the median spacing where stations overlap)
   // and far apart across them, so its points had 0-3 neighbours within the radius and a pocket's
   // lower walls were removed as outliers. An isolated outlier has none, or none in line.
   bool keep_scan_lines = true;
@@ -31,7 +31,7 @@ struct RadiusOutlierSettings {
 struct RadiusOutlierResult {
   std::vector<uint8_t> keep;  // #P, 1 = inlier
   uint64_t removed = 0;
-  double radius_mm = 0;       // radius used
+  double radius_mm = 0;  // radius used
   double median_spacing_mm = 0;
 };
 

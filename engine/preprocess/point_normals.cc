@@ -1,11 +1,11 @@
 #include "preprocess/point_normals.h"
 
-#include <algorithm>
-#include <cmath>
-
-#include <Eigen/Eigenvalues>
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
+
+#include <Eigen/Eigenvalues>
+#include <algorithm>
+#include <cmath>
 
 #include "spatial/point_grid.h"
 
@@ -38,9 +38,8 @@ struct Moments {
     if (!(w > 0)) return false;
     const Vec3 c(x / w, y / w, z / w);
     Eigen::Matrix3d cov;
-    cov << xx / w - c.x() * c.x(), xy / w - c.x() * c.y(), xz / w - c.x() * c.z(),
-        0, yy / w - c.y() * c.y(), yz / w - c.y() * c.z(),
-        0, 0, zz / w - c.z() * c.z();
+    cov << xx / w - c.x() * c.x(), xy / w - c.x() * c.y(), xz / w - c.x() * c.z(), 0,
+        yy / w - c.y() * c.y(), yz / w - c.y() * c.z(), 0, 0, zz / w - c.z() * c.z();
     cov(1, 0) = cov(0, 1), cov(2, 0) = cov(0, 2), cov(2, 1) = cov(1, 2);
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> eig;
     eig.computeDirect(cov);

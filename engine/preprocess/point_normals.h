@@ -35,12 +35,12 @@
 namespace deltavol::preprocess {
 
 struct NormalSettings {
-  double radius_mm = 0.4;      // PCA neighbourhood; at least ~5-6 noise sigmas and 2 spacings
+  double radius_mm = 0.4;  // PCA neighbourhood; at least ~5-6 noise sigmas and 2 spacings
   // Fewer points than this within the radius (a sparsely sampled wall seen at a grazing angle):
   // the knn nearest points instead, their farthest setting the point's support radius.
   uint32_t min_neighbours = 8;
   uint32_t knn = 16;
-  double seed_cos = 0.9;       // |n . n_cad| above this seeds the orientation
+  double seed_cos = 0.9;  // |n . n_cad| above this seeds the orientation
   // Points within this of the CAD surface (the undamaged surface: set it to the damage
   // threshold) seed first; deeper ones only orient what those do not reach, with the confidence
   // |n . n_cad| exp(-depth / seed_depth_mm).
@@ -64,12 +64,12 @@ struct NormalSettings {
 };
 
 struct OrientedNormals {
-  std::vector<Vec3> normals;   // #P, unit; zero where valid[i] == 0
-  std::vector<uint8_t> valid;  // #P
+  std::vector<Vec3> normals;      // #P, unit; zero where valid[i] == 0
+  std::vector<uint8_t> valid;     // #P
   std::vector<float> support_mm;  // #P: the neighbourhood radius used (radius_mm or the knn's)
   uint64_t too_few_neighbours = 0;
   uint64_t not_flat = 0;
-  uint64_t unreached = 0;      // with a normal, but in no graph component holding a seed
+  uint64_t unreached = 0;  // with a normal, but in no graph component holding a seed
   uint64_t seeds = 0;
 };
 

@@ -1,13 +1,13 @@
 #include "registration/icp.h"
 
+#include <tbb/parallel_for.h>
+
+#include <Eigen/Geometry>
+#include <Eigen/SVD>
 #include <algorithm>
 #include <cmath>
 #include <memory>
 #include <numeric>
-
-#include <Eigen/Geometry>
-#include <Eigen/SVD>
-#include <tbb/parallel_for.h>
 
 #include "preprocess/mesh_sampling.h"
 #include "spatial/point_kdtree.h"
@@ -104,9 +104,9 @@ StatusOr<RegistrationResult> RegisterIcp(std::span<const Vec3> scan,
     // Trim: keep the closest trim_fraction of the pairs (ties by index: deterministic).
     std::iota(order.begin(), order.end(), 0u);
     const size_t keep = std::max<size_t>(3, static_cast<size_t>(s.trim_fraction * src.size()));
-    std::nth_element(order.begin(), order.begin() + (keep - 1), order.end(), [&](uint32_t a, uint32_t b) {
-      return d2[a] != d2[b] ? d2[a] < d2[b] : a < b;
-    });
+    std::nth_element(
+        order.begin(), order.begin() + (keep - 1), order.end(),
+        [&](uint32_t a, uint32_t b) { return d2[a] != d2[b] ? d2[a] < d2[b] : a < b; });
     std::sort(order.begin(), order.begin() + keep);
     std::vector<Vec3> a(keep), b(keep);
     double sum = 0;
@@ -120,8 +120,7 @@ StatusOr<RegistrationResult> RegisterIcp(std::span<const Vec3> scan,
     r.iterations = it + 1;
     const Transform step = RigidFit(a, b);
     r.T_mesh_scan = step * r.T_mesh_scan;
-    const double angle =
-        Eigen::AngleAxisd(Eigen::Matrix3d(step.topLeftCorner<3, 3>())).angle();
+    const double angle = Eigen::AngleAxisd(Eigen::Matrix3d(step.topLeftCorner<3, 3>())).angle();
     const bool tiny_step = step.topRightCorner<3, 1>().norm() < 1e-5 && angle < 1e-7;
     if (tiny_step || std::abs(prev_rms - rms) <= s.relative_tolerance * std::max(rms, 1e-12)) {
       r.converged = true;

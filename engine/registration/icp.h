@@ -7,10 +7,9 @@
 // takes an initial transform and reports an error estimate.
 #pragma once
 
+#include <Eigen/Core>
 #include <cstdint>
 #include <span>
-
-#include <Eigen/Core>
 
 #include "common/cancel.h"
 #include "common/geometry.h"
@@ -41,7 +40,7 @@ struct IcpSettings {
 
 struct RegistrationResult {
   Transform T_mesh_scan = Transform::Identity();
-  double rms_mm = 0;           // RMS distance of the kept correspondences, last iteration
+  double rms_mm = 0;  // RMS distance of the kept correspondences, last iteration
   int iterations = 0;
   bool converged = false;
   double inlier_fraction = 0;  // fraction of used points within 3 x rms of the target

@@ -18,7 +18,8 @@ bool InsideAlphaBox(const TriangleMesh& m, int32_t f, const Vec3& p, double alph
 
 double FaceArea(const TriangleMesh& m, int32_t f) {
   const Tri& t = m.faces[f];
-  return 0.5 * (m.vertices[t[1]] - m.vertices[t[0]]).cross(m.vertices[t[2]] - m.vertices[t[0]]).norm();
+  return 0.5 *
+         (m.vertices[t[1]] - m.vertices[t[0]]).cross(m.vertices[t[2]] - m.vertices[t[0]]).norm();
 }
 
 // Labels edge-connected components of the faces with in_set[f] == want; -1 elsewhere.
@@ -70,7 +71,8 @@ bool MarkPinchNodes(const TriangleMesh& m, const mesh::MeshTopology& topo,
   for (size_t e = 0; e < topo.edges.size(); ++e) {
     int inside = 0, total = 0;
     for (int32_t f : topo.edge_faces.row(e)) inside += in_set[f], ++total;
-    if (inside > 0 && inside < total) on_boundary[topo.edges[e][0]] = on_boundary[topo.edges[e][1]] = 1;
+    if (inside > 0 && inside < total)
+      on_boundary[topo.edges[e][0]] = on_boundary[topo.edges[e][1]] = 1;
     if (inside > 0 && total == 1) on_boundary[topo.edges[e][0]] = on_boundary[topo.edges[e][1]] = 1;
   }
   pinch->assign(m.vertices.size(), 0);
@@ -141,11 +143,13 @@ StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
   // Signed depth below the surface on the side that is segmented.
   const double sign = side == Side::kExcess ? -1.0 : 1.0;
   auto depth = [sign](const spatial::ClosestPoint& h) { return sign * h.signed_distance; };
-  if (!(s.threshold_mm >= 0)) return InvalidArgumentError("threshold_mm must be >= 0 (0 = automatic)");
+  if (!(s.threshold_mm >= 0))
+    return InvalidArgumentError("threshold_mm must be >= 0 (0 = automatic)");
   if (!(s.low_fraction > 0 && s.low_fraction <= 1) || !(s.high_sigmas > 0) ||
       !(s.low_sigmas > 0 && s.low_sigmas <= s.high_sigmas) || !(s.min_threshold_mm > 0)) {
-    return InvalidArgumentError("damage: need 0 < low_fraction <= 1, 0 < low_sigmas <= high_sigmas, "
-                                "min_threshold_mm > 0");
+    return InvalidArgumentError(
+        "damage: need 0 < low_fraction <= 1, 0 < low_sigmas <= high_sigmas, "
+        "min_threshold_mm > 0");
   }
   if (!(s.alpha >= 0)) return InvalidArgumentError("alpha must be >= 0");
   if (!(s.cluster_spacings >= 0)) return InvalidArgumentError("cluster_spacings must be >= 0");
@@ -198,10 +202,10 @@ StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
     deep[i] = 1;
   }
   if (s.cluster_spacings > 0 && spacing_mm > 0) {
-    DELTAVOL_ASSIGN_OR_RETURN(r.noise_points,
-                              DropSmallClusters(points, r.hits, depth, high,
-                                                s.cluster_spacings * spacing_mm,
-                                                std::max<uint64_t>(1, s.min_region_points), &deep));
+    DELTAVOL_ASSIGN_OR_RETURN(
+        r.noise_points,
+        DropSmallClusters(points, r.hits, depth, high, s.cluster_spacings * spacing_mm,
+                          std::max<uint64_t>(1, s.min_region_points), &deep));
   }
   for (size_t i = 0; i < points.size(); ++i) {
     if (!deep[i]) continue;
@@ -271,8 +275,8 @@ StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
         b = (b == -1 || b == label[g]) ? label[g] : -2;
       }
     }
-    const int32_t largest =
-        static_cast<int32_t>(std::max_element(rest_area.begin(), rest_area.end()) - rest_area.begin());
+    const int32_t largest = static_cast<int32_t>(
+        std::max_element(rest_area.begin(), rest_area.end()) - rest_area.begin());
     for (size_t f = 0; f < m.faces.size(); ++f) {
       if (label[f] >= 0) continue;
       const int32_t c = rest[f];

@@ -1,8 +1,8 @@
 #include "spatial/crop.h"
 
-#include <algorithm>
-
 #include <tbb/parallel_for.h>
+
+#include <algorithm>
 
 namespace deltavol::spatial {
 

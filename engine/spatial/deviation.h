@@ -9,12 +9,12 @@
 namespace deltavol::spatial {
 
 struct DeviationStats {
-  uint64_t count = 0;          // finite distances used
-  double mean = 0;             // signed, mm
-  double stddev = 0;           // signed, mm
-  double rms = 0;              // sqrt(mean(d^2)), mm
+  uint64_t count = 0;  // finite distances used
+  double mean = 0;     // signed, mm
+  double stddev = 0;   // signed, mm
+  double rms = 0;      // sqrt(mean(d^2)), mm
   double mean_abs = 0;
-  double min = 0, max = 0;     // signed extremes
+  double min = 0, max = 0;  // signed extremes
   // Percentiles of the signed distance at 1, 5, 25, 50, 75, 95, 99 %.
   std::array<double, 7> signed_percentiles{};
   // Percentiles of |d| at 50, 90, 95, 99 %.

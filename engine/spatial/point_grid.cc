@@ -39,9 +39,9 @@ StatusOr<PointGrid> PointGrid::Build(std::span<const Vec3> points, double cell,
     g.dims_[a] = static_cast<int>(n);
     cells *= static_cast<uint64_t>(g.dims_[a]);
     if (cells > max_cells) {
-      return ResourceExhaustedError("point grid: " + std::to_string(cells) +
-                                    "+ cells of " + std::to_string(cell) +
-                                    " mm exceed the limit of " + std::to_string(max_cells));
+      return ResourceExhaustedError("point grid: " + std::to_string(cells) + "+ cells of " +
+                                    std::to_string(cell) + " mm exceed the limit of " +
+                                    std::to_string(max_cells));
     }
   }
   std::vector<uint32_t> cell_of(points.size());
@@ -51,7 +51,8 @@ StatusOr<PointGrid> PointGrid::Build(std::span<const Vec3> points, double cell,
     for (int a = 0; a < 3; ++a) {
       c[a] = std::clamp(static_cast<int>((points[i][a] - g.origin_[a]) / cell), 0, g.dims_[a] - 1);
     }
-    cell_of[i] = static_cast<uint32_t>((static_cast<uint64_t>(c[2]) * g.dims_[1] + c[1]) * g.dims_[0] + c[0]);
+    cell_of[i] = static_cast<uint32_t>(
+        (static_cast<uint64_t>(c[2]) * g.dims_[1] + c[1]) * g.dims_[0] + c[0]);
     ++g.start_[cell_of[i] + 1];
   }
   for (uint64_t c = 0; c < cells; ++c) g.start_[c + 1] += g.start_[c];

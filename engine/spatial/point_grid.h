@@ -80,7 +80,9 @@ class PointGrid {
   size_t size() const { return points_.size(); }
   // Cells, x fastest: dims, and the ids of the points in cell (x, y, z), ascending.
   const int* dims() const { return dims_; }
-  const Vec3& origin() const { return origin_; }  // cell (x, y, z) starts at origin + cell (x, y, z)
+  const Vec3& origin() const {
+    return origin_;
+  }  // cell (x, y, z) starts at origin + cell (x, y, z)
   std::span<const uint32_t> CellPoints(int x, int y, int z) const {
     const int64_t c = (static_cast<int64_t>(z) * dims_[1] + y) * dims_[0] + x;
     return {ids_.data() + start_[c], ids_.data() + start_[c + 1]};

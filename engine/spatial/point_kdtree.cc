@@ -15,8 +15,8 @@ struct Cloud {
   }
 };
 
-using Tree = nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<double, Cloud>,
-                                                 Cloud, 3, uint32_t>;
+using Tree = nanoflann::KDTreeSingleIndexAdaptor<nanoflann::L2_Simple_Adaptor<double, Cloud>, Cloud,
+                                                 3, uint32_t>;
 
 // Counts points within a squared radius and stops the search at `stop_at`.
 struct CountingResultSet {
@@ -41,7 +41,8 @@ struct PointKdTree::Impl {
 
 PointKdTree::PointKdTree(std::span<const Vec3> points) : impl_(std::make_unique<Impl>()) {
   impl_->cloud.pts.assign(points.begin(), points.end());
-  impl_->tree = std::make_unique<Tree>(3, impl_->cloud, nanoflann::KDTreeSingleIndexAdaptorParams(16));
+  impl_->tree =
+      std::make_unique<Tree>(3, impl_->cloud, nanoflann::KDTreeSingleIndexAdaptorParams(16));
   impl_->tree->buildIndex();
 }
 

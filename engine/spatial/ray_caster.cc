@@ -52,10 +52,10 @@ StatusOr<std::unique_ptr<RayCaster>> RayCaster::Build(const TriangleMesh& mesh) 
   impl->scene = rtcNewScene(impl->device);
   rtcSetSceneFlags(impl->scene, RTC_SCENE_FLAG_ROBUST);
   RTCGeometry g = rtcNewGeometry(impl->device, RTC_GEOMETRY_TYPE_TRIANGLE);
-  auto* vb = static_cast<float*>(rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_VERTEX, 0,
-                                                         RTC_FORMAT_FLOAT3, 12, mesh.vertices.size()));
-  auto* ib = static_cast<uint32_t*>(
-      rtcSetNewGeometryBuffer(g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 12, mesh.faces.size()));
+  auto* vb = static_cast<float*>(rtcSetNewGeometryBuffer(
+      g, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 12, mesh.vertices.size()));
+  auto* ib = static_cast<uint32_t*>(rtcSetNewGeometryBuffer(
+      g, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 12, mesh.faces.size()));
   if (!vb || !ib) {
     rtcReleaseGeometry(g);
     return ResourceExhaustedError("Embree could not allocate ray-casting buffers");
@@ -72,7 +72,8 @@ StatusOr<std::unique_ptr<RayCaster>> RayCaster::Build(const TriangleMesh& mesh) 
   rtcAttachGeometry(impl->scene, g);
   rtcReleaseGeometry(g);
   rtcCommitScene(impl->scene);
-  if (rtcGetDeviceError(impl->device) != RTC_ERROR_NONE) return InternalError("Embree build failed");
+  if (rtcGetDeviceError(impl->device) != RTC_ERROR_NONE)
+    return InternalError("Embree build failed");
   return std::unique_ptr<RayCaster>(new RayCaster(std::move(impl)));
 }
 
@@ -91,16 +92,17 @@ std::vector<RayHit> RayCaster::AllHits(const Vec3& origin, const Vec3& dir, doub
   rh.ray.dir_y = static_cast<float>(d.y());
   rh.ray.dir_z = static_cast<float>(d.z());
   rh.ray.tnear = 0;
-  rh.ray.tfar = std::isinf(t_max) ? std::numeric_limits<float>::infinity()
-                                  : static_cast<float>(t_max);
+  rh.ray.tfar =
+      std::isinf(t_max) ? std::numeric_limits<float>::infinity() : static_cast<float>(t_max);
   rh.ray.time = 0;
   rh.ray.mask = 0xffffffffu;
   rh.ray.id = 0;
   rh.ray.flags = 0;
   rh.hit.geomID = RTC_INVALID_GEOMETRY_ID;
   rtcIntersect1(impl_->scene, &ctx.context, &rh);
-  std::sort(hits.begin(), hits.end(),
-            [](const RayHit& a, const RayHit& b) { return a.t != b.t ? a.t < b.t : a.face < b.face; });
+  std::sort(hits.begin(), hits.end(), [](const RayHit& a, const RayHit& b) {
+    return a.t != b.t ? a.t < b.t : a.face < b.face;
+  });
   std::vector<RayHit> merged;
   const double eps = 1e-9 * impl_->scale;
   for (const RayHit& h : hits) {

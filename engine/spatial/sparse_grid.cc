@@ -1,13 +1,13 @@
 #include "spatial/sparse_grid.h"
 
-#include <algorithm>
-#include <cmath>
-#include <limits>
-
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_reduce.h>
 #include <tbb/parallel_sort.h>
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
 
 namespace deltavol::spatial {
 
@@ -118,8 +118,7 @@ int SparseGrid::ColumnsFrom(const int64_t xyz[3], int reach, size_t* cursor,
   return n;
 }
 
-int SparseGrid::Columns(const int64_t xyz[3], int reach,
-                        std::pair<uint32_t, uint32_t>* out) const {
+int SparseGrid::Columns(const int64_t xyz[3], int reach, std::pair<uint32_t, uint32_t>* out) const {
   size_t cursor[25] = {};
   return ColumnsFrom(xyz, reach, cursor, out);
 }

@@ -1,5 +1,10 @@
 #include "synth/synth.h"
 
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+#include <tbb/parallel_reduce.h>
+
+#include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
 #include <functional>
@@ -7,11 +12,6 @@
 #include <random>
 #include <span>
 #include <utility>
-
-#include <Eigen/Geometry>
-#include <tbb/blocked_range.h>
-#include <tbb/parallel_for.h>
-#include <tbb/parallel_reduce.h>
 
 #include "common/json_writer.h"
 #include "mesh/analysis.h"
@@ -37,7 +37,8 @@ int Divisions(double length, double max_edge) {
 void AddGrid(TriangleMesh* m, const Vec3& o, const Vec3& u, const Vec3& v, int nu, int nv) {
   const int base = static_cast<int>(m->vertices.size());
   for (int j = 0; j <= nv; ++j) {
-    for (int i = 0; i <= nu; ++i) m->vertices.push_back(o + u * (double(i) / nu) + v * (double(j) / nv));
+    for (int i = 0; i <= nu; ++i)
+      m->vertices.push_back(o + u * (double(i) / nu) + v * (double(j) / nv));
   }
   auto id = [&](int i, int j) { return base + j * (nu + 1) + i; };
   for (int j = 0; j < nv; ++j) {
@@ -54,18 +55,19 @@ TriangleMesh MakeBox(const Vec3& s, double max_edge) {
   const Vec3 X(s.x(), 0, 0), Y(0, s.y(), 0), Z(0, 0, s.z()), O(0, 0, 0);
   const int nx = Divisions(s.x(), max_edge), ny = Divisions(s.y(), max_edge),
             nz = Divisions(s.z(), max_edge);
-  AddGrid(&m, O, Y, X, ny, nx);          // z = 0, normal -z
-  AddGrid(&m, Z, X, Y, nx, ny);          // z = top, +z
-  AddGrid(&m, O, X, Z, nx, nz);          // y = 0, -y
-  AddGrid(&m, Y, Z, X, nz, nx);          // y = top, +y
-  AddGrid(&m, O, Z, Y, nz, ny);          // x = 0, -x
-  AddGrid(&m, X, Y, Z, ny, nz);          // x = top, +x
+  AddGrid(&m, O, Y, X, ny, nx);  // z = 0, normal -z
+  AddGrid(&m, Z, X, Y, nx, ny);  // z = top, +z
+  AddGrid(&m, O, X, Z, nx, nz);  // y = 0, -y
+  AddGrid(&m, Y, Z, X, nz, nx);  // y = top, +y
+  AddGrid(&m, O, Z, Y, nz, ny);  // x = 0, -x
+  AddGrid(&m, X, Y, Z, ny, nz);  // x = top, +x
   return m;
 }
 
 // Indexed UV sphere centred at the origin.
 TriangleMesh MakeSphere(double r, double chord, double max_edge) {
-  const int n = SegmentsForChord(r, chord, max_edge > 0 ? int(std::ceil(2 * M_PI * r / max_edge)) : 0);
+  const int n =
+      SegmentsForChord(r, chord, max_edge > 0 ? int(std::ceil(2 * M_PI * r / max_edge)) : 0);
   const int rings = std::max(4, n / 2);
   TriangleMesh m;
   m.vertices.emplace_back(0, 0, r);
@@ -93,7 +95,8 @@ TriangleMesh MakeSphere(double r, double chord, double max_edge) {
 
 // Closed cylinder of radius r from z = 0 to h.
 TriangleMesh MakeCylinder(double r, double h, double chord, double max_edge) {
-  const int n = SegmentsForChord(r, chord, max_edge > 0 ? int(std::ceil(2 * M_PI * r / max_edge)) : 0);
+  const int n =
+      SegmentsForChord(r, chord, max_edge > 0 ? int(std::ceil(2 * M_PI * r / max_edge)) : 0);
   const int nz = Divisions(h, max_edge), nr = Divisions(r, max_edge);
   TriangleMesh m;
   // Side rings k = 0..nz; cap rings c = 1..nr-1 inside each cap; centres.
@@ -121,8 +124,10 @@ TriangleMesh MakeCylinder(double r, double h, double chord, double max_edge) {
     const int centre = static_cast<int>(m.vertices.size());
     m.vertices.emplace_back(0, 0, z);
     auto tri = [&](int a, int b, int c) {
-      if (cap == 0) m.faces.emplace_back(a, c, b);  // bottom faces -z
-      else m.faces.emplace_back(a, b, c);
+      if (cap == 0)
+        m.faces.emplace_back(a, c, b);  // bottom faces -z
+      else
+        m.faces.emplace_back(a, b, c);
     };
     for (size_t q = 0; q + 1 < rings_ids.size(); ++q) {
       for (int j = 0; j < n; ++j) {
@@ -138,7 +143,8 @@ TriangleMesh MakeCylinder(double r, double h, double chord, double max_edge) {
 // Tube from z = 0 to h: outer radius ro, bore ri; side walls and end annuli as separate grids of
 // long triangles (CAD-like; welded later by the reader).
 TriangleMesh MakeTube(double ro, double ri, double h, double chord, double max_edge) {
-  const int n = SegmentsForChord(ro, chord, max_edge > 0 ? int(std::ceil(2 * M_PI * ro / max_edge)) : 0);
+  const int n =
+      SegmentsForChord(ro, chord, max_edge > 0 ? int(std::ceil(2 * M_PI * ro / max_edge)) : 0);
   const int nz = Divisions(h, max_edge), nr = Divisions(ro - ri, max_edge);
   TriangleMesh m;
   auto point = [&](double rad, int j, double z) {
@@ -163,10 +169,14 @@ TriangleMesh MakeTube(double ro, double ri, double h, double chord, double max_e
       }
     }
   };
-  band(nz, [&](int j, int k) { return point(ro, j, h * k / nz); }, false);  // outer, outwards
-  band(nz, [&](int j, int k) { return point(ri, j, h * k / nz); }, true);   // bore, inwards
-  band(nr, [&](int j, int k) { return point(ri + (ro - ri) * k / nr, j, h); }, true);    // +z
-  band(nr, [&](int j, int k) { return point(ri + (ro - ri) * k / nr, j, 0.0); }, false);  // -z
+  band(
+      nz, [&](int j, int k) { return point(ro, j, h * k / nz); }, false);  // outer, outwards
+  band(
+      nz, [&](int j, int k) { return point(ri, j, h * k / nz); }, true);  // bore, inwards
+  band(
+      nr, [&](int j, int k) { return point(ri + (ro - ri) * k / nr, j, h); }, true);  // +z
+  band(
+      nr, [&](int j, int k) { return point(ri + (ro - ri) * k / nr, j, 0.0); }, false);  // -z
   return m;
 }
 
@@ -395,8 +405,10 @@ bool FirstHit(const spatial::RayCaster& rc, const std::vector<const Tool*>& tool
   for (size_t k = 0; k < tools.size(); ++k) {
     double t0, t1;
     if (!tools[k]->Interval(o, d, t_max, &t0, &t1)) continue;
-    if (t0 > 0) ev.push_back({t0, int(k), -1});
-    else in_tool[k] = 1;
+    if (t0 > 0)
+      ev.push_back({t0, int(k), -1});
+    else
+      in_tool[k] = 1;
     ev.push_back({t1, int(k), -1});
   }
   std::sort(ev.begin(), ev.end(), [](const Event& a, const Event& b) { return a.t < b.t; });
@@ -413,14 +425,18 @@ bool FirstHit(const spatial::RayCaster& rc, const std::vector<const Tool*>& tool
   };
   const TriangleMesh& m = rc.mesh();
   for (const Event& e : ev) {
-    if (e.kind < 0) in_ref = !in_ref;
-    else in_tool[e.kind] = !in_tool[e.kind];
+    if (e.kind < 0)
+      in_ref = !in_ref;
+    else
+      in_tool[e.kind] = !in_tool[e.kind];
     if (!solid()) continue;
     *p = o + e.t * d;
     *surface = e.kind;
     if (e.kind < 0) {
       const Tri& t = m.faces[e.face];
-      *normal = (m.vertices[t[1]] - m.vertices[t[0]]).cross(m.vertices[t[2]] - m.vertices[t[0]]).normalized();
+      *normal = (m.vertices[t[1]] - m.vertices[t[0]])
+                    .cross(m.vertices[t[2]] - m.vertices[t[0]])
+                    .normalized();
     } else if (static_cast<size_t>(e.kind) < first_bump) {
       *normal = -tools[e.kind]->Normal(*p);  // the removed tool's wall faces into it
     } else {
@@ -432,8 +448,8 @@ bool FirstHit(const spatial::RayCaster& rc, const std::vector<const Tool*>& tool
 }
 
 // The dents or bumps of a case as a JSON array; sums their two volumes.
-void WriteBalls(JsonWriter& w, const char* key, const char* depth_key, const std::vector<Dent>& balls,
-                double* total, double* total_ref) {
+void WriteBalls(JsonWriter& w, const char* key, const char* depth_key,
+                const std::vector<Dent>& balls, double* total, double* total_ref) {
   w.Key(key);
   w.BeginArray();
   for (const Dent& d : balls) {
@@ -481,11 +497,16 @@ StatusOr<Part> PartFromName(const std::string& name) {
 
 const char* PartName(Part p) {
   switch (p) {
-    case Part::kSphere: return "sphere";
-    case Part::kCylinder: return "cylinder";
-    case Part::kBox: return "box";
-    case Part::kTube: return "tube";
-    case Part::kPlate: return "plate";
+    case Part::kSphere:
+      return "sphere";
+    case Part::kCylinder:
+      return "cylinder";
+    case Part::kBox:
+      return "box";
+    case Part::kTube:
+      return "tube";
+    case Part::kPlate:
+      return "plate";
     case Part::kFillet:
       return "fillet";
     case Part::kMesh:
@@ -498,9 +519,9 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
   const bool ball = s.damage == Damage::kBall;
   if (!(s.size_mm > 0) || !(s.chord_mm > 0) || !(s.max_edge_mm >= 0) || s.dents < 0 ||
       !(s.dent_radius_mm > 0) || !(s.dent_depth_mm > 0) ||
-      (ball && s.dent_depth_mm >= s.dent_radius_mm) ||
-      !(s.noise_mm >= 0) || !(s.outlier_share >= 0 && s.outlier_share < 1) || s.stations < 1 ||
-      !(s.spacing_mm > 0) || s.missing_patches < 0) {
+      (ball && s.dent_depth_mm >= s.dent_radius_mm) || !(s.noise_mm >= 0) ||
+      !(s.outlier_share >= 0 && s.outlier_share < 1) || s.stations < 1 || !(s.spacing_mm > 0) ||
+      s.missing_patches < 0) {
     return InvalidArgumentError("synth: invalid settings (sizes > 0, 0 < depth < radius, ...)");
   }
   // The pocket (or notch) in its own frame, from the settings.
@@ -520,8 +541,9 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
   if (!ball && (!(shape.a > shape.rf && shape.b > shape.rf) || !(shape.r >= 0) ||
                 !(s.draft_deg >= 0 && s.draft_deg < 30) || !(s.floor_radius_mm >= 0) ||
                 !(s.floor_radius_mm < shape.depth))) {
-    return InvalidArgumentError("synth: a pocket needs sizes above its floor radius, a floor "
-                                "radius below its depth and a draft in [0, 30) degrees");
+    return InvalidArgumentError(
+        "synth: a pocket needs sizes above its floor radius, a floor "
+        "radius below its depth and a draft in [0, 30) degrees");
   }
   SynthCase out;
   std::mt19937 rng(s.seed);
@@ -560,7 +582,8 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
     }
     case Part::kTube: {
       const double ro = S / 2, ri = S / 2 - s.wall_mm, h = 0.5 * S;
-      if (!(ri > 1)) return InvalidArgumentError("synth: the tube's wall is thicker than its radius");
+      if (!(ri > 1))
+        return InvalidArgumentError("synth: the tube's wall is thicker than its radius");
       out.ref = MakeTube(ro, ri, h, s.chord_mm, s.max_edge_mm);
       out.true_volume_mm3 = M_PI * (ro * ro - ri * ri) * h;
       site = [&, ro, ri, h] {
@@ -572,15 +595,16 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
         }
         // On the end face: through the wall (notch), beside the bore, or mid-wall.
         const double rho = s.damage == Damage::kNotch ? 0.5 * (ro + ri)
-                           : s.near_bore               ? ri + 0.5 + shape.b
-                                                       : 0.5 * (ro + ri);
+                           : s.near_bore              ? ri + 0.5 + shape.b
+                                                      : 0.5 * (ro + ri);
         return std::make_pair(Vec3(rho * radial.x(), rho * radial.y(), h), Vec3(0, 0, 1));
       };
       break;
     }
     case Part::kPlate: {
       const Vec3 size(S, 0.6 * S, s.thickness_mm);
-      if (2 * foot + 2 >= size.y()) return InvalidArgumentError("synth: damage larger than the plate");
+      if (2 * foot + 2 >= size.y())
+        return InvalidArgumentError("synth: damage larger than the plate");
       out.ref = MakeBox(size, s.max_edge_mm);
       out.true_volume_mm3 = size.prod();
       site = [&, size] {
@@ -637,7 +661,8 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
     }
     case Part::kBox: {
       const Vec3 size(S, 0.8 * S, 0.6 * S);
-      if (2 * foot + 2 >= size.y()) return InvalidArgumentError("synth: dent larger than the box face");
+      if (2 * foot + 2 >= size.y())
+        return InvalidArgumentError("synth: dent larger than the box face");
       out.ref = MakeBox(size, s.max_edge_mm);
       out.true_volume_mm3 = size.prod();
       site = [&, size] {  // the top face, or its front edge (y = 0, z = top)
@@ -659,7 +684,8 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
   part_box.max += Vec3::Constant(1);
   std::vector<std::unique_ptr<Tool>> tools;
   for (int k = 0, tries = 0; !ball && k < s.dents; ++tries) {
-    if (tries > 10000) return InvalidArgumentError("synth: cannot place that many separate pockets");
+    if (tries > 10000)
+      return InvalidArgumentError("synth: cannot place that many separate pockets");
     const auto [p, n] = site();
     bool far = true;
     for (const Pocket& q : out.pockets) far &= (q.shape.o - p).norm() > 2 * foot + 1;
@@ -686,7 +712,7 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
     pk.volume_vs_ref_mm3 = removed.volume_mm3;
     pk.pieces_mm3 = CountedPieces(removed);
     pk.surface = std::move(removed.surface);  // up to ~1M samples
-    pk.volume_mm3 = pk.volume_vs_ref_mm3;  // the reference is exact on flat faces
+    pk.volume_mm3 = pk.volume_vs_ref_mm3;     // the reference is exact on flat faces
     if ((s.part == Part::kBox || s.part == Part::kPlate) && s.draft_deg == 0 &&
         s.floor_radius_mm == 0) {
       pk.volume_mm3 = (4 * shape.a * shape.b - (4 - M_PI) * shape.r * shape.r) * shape.depth;
@@ -702,7 +728,8 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
     if (tries > 10000) return InvalidArgumentError("synth: cannot place that many separate dents");
     const auto [p, n] = site();
     bool far = true;
-    for (const Dent& d : out.dents) far &= (d.center - d.normal * (d.radius - d.depth) - p).norm() > 2 * foot + 1;
+    for (const Dent& d : out.dents)
+      far &= (d.center - d.normal * (d.radius - d.depth) - p).norm() > 2 * foot + 1;
     if (!far) continue;
     Dent d;
     d.radius = s.dent_radius_mm;
@@ -714,8 +741,12 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
     d.pieces_mm3 = CountedPieces(removed);
     d.surface = std::move(removed.surface);
     switch (s.part) {
-      case Part::kSphere: d.volume_mm3 = BallInSphere(d.radius, S / 2, d.center.norm()); break;
-      case Part::kCylinder: d.volume_mm3 = BallInCylinder(d.center, d.radius, S / 2); break;
+      case Part::kSphere:
+        d.volume_mm3 = BallInSphere(d.radius, S / 2, d.center.norm());
+        break;
+      case Part::kCylinder:
+        d.volume_mm3 = BallInCylinder(d.center, d.radius, S / 2);
+        break;
       case Part::kBox:
         // On a face: the spherical cap. Across an edge: the box mesh is exact, so the column
         // integration is the truth.
@@ -739,9 +770,9 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
   if (s.bumps > 0 && !(s.bump_height_mm > 0 && s.bump_height_mm < s.bump_radius_mm)) {
     return InvalidArgumentError("synth: need 0 < bump height < bump radius");
   }
-  const double bump_foot = std::sqrt(s.bump_radius_mm * s.bump_radius_mm -
-                                     (s.bump_radius_mm - s.bump_height_mm) *
-                                         (s.bump_radius_mm - s.bump_height_mm));
+  const double bump_foot =
+      std::sqrt(s.bump_radius_mm * s.bump_radius_mm -
+                (s.bump_radius_mm - s.bump_height_mm) * (s.bump_radius_mm - s.bump_height_mm));
   for (int k = 0, tries = 0; k < s.bumps; ++tries) {
     if (tries > 10000) return InvalidArgumentError("synth: cannot place that many separate bumps");
     const auto [p, n] = site();
@@ -756,8 +787,12 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
     d.center = p - n * (d.radius - d.depth);
     const double whole = 4.0 / 3.0 * M_PI * d.radius * d.radius * d.radius;
     switch (s.part) {
-      case Part::kSphere: d.volume_mm3 = whole - BallInSphere(d.radius, S / 2, d.center.norm()); break;
-      case Part::kCylinder: d.volume_mm3 = whole - BallInCylinder(d.center, d.radius, S / 2); break;
+      case Part::kSphere:
+        d.volume_mm3 = whole - BallInSphere(d.radius, S / 2, d.center.norm());
+        break;
+      case Part::kCylinder:
+        d.volume_mm3 = whole - BallInCylinder(d.center, d.radius, S / 2);
+        break;
       case Part::kBox:
         d.volume_mm3 = M_PI * d.depth * d.depth * (3 * d.radius - d.depth) / 3;
         break;
@@ -841,7 +876,8 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
   // Outliers: uniform in the bounding box grown by 10 %.
   const uint64_t n_out = static_cast<uint64_t>(s.outlier_share * pts.size());
   const Vec3 lo = box.min - 0.1 * box.extent(), ext = 1.2 * box.extent();
-  for (uint64_t k = 0; k < n_out; ++k) pts.push_back(lo + Vec3(u(rng), u(rng), u(rng)).cwiseProduct(ext));
+  for (uint64_t k = 0; k < n_out; ++k)
+    pts.push_back(lo + Vec3(u(rng), u(rng), u(rng)).cwiseProduct(ext));
   out.outliers_added = n_out;
   std::shuffle(pts.begin(), pts.end(), rng);
 

@@ -13,11 +13,10 @@
 // T_mesh_scan maps scan points back into the CAD frame.
 #pragma once
 
+#include <Eigen/Core>
 #include <cstdint>
 #include <string>
 #include <vector>
-
-#include <Eigen/Core>
 
 #include "common/geometry.h"
 #include "common/status.h"
@@ -41,38 +40,38 @@ inline constexpr double kUnseenFactor = 3.0;
 
 struct SynthSettings {
   Part part = Part::kSphere;
-  double size_mm = 40;       // sphere diameter; cylinder diameter (height 1.25x); box x (y 0.8x, z 0.6x)
-  double chord_mm = 0.01;    // tessellation chord tolerance of curved surfaces
-  double max_edge_mm = 0;    // 0: CAD-like (long triangles); > 0: no edge longer than this
+  double size_mm = 40;  // sphere diameter; cylinder diameter (height 1.25x); box x (y 0.8x, z 0.6x)
+  double chord_mm = 0.01;  // tessellation chord tolerance of curved surfaces
+  double max_edge_mm = 0;  // 0: CAD-like (long triangles); > 0: no edge longer than this
   int dents = 1;
-  bool dent_on_edge = false;  // box: dents centred on the top front edge (a chip across it)
-  double dent_radius_mm = 6;  // radius of the ball that makes the dent
-  double dent_depth_mm = 1.5; // depth of the dent at its centre (pockets, notches: their depth)
+  bool dent_on_edge = false;   // box: dents centred on the top front edge (a chip across it)
+  double dent_radius_mm = 6;   // radius of the ball that makes the dent
+  double dent_depth_mm = 1.5;  // depth of the dent at its centre (pockets, notches: their depth)
   Damage damage = Damage::kBall;
-  double pocket_length_mm = 22;   // rounded rectangle (round: the diameter)
+  double pocket_length_mm = 22;  // rounded rectangle (round: the diameter)
   double pocket_width_mm = 16;
   double corner_radius_mm = 3;
   bool pocket_round = false;
-  double draft_deg = 0;           // walls open outwards by this angle
-  double floor_radius_mm = 0;     // ball-end mill: fillet between the walls and the floor
-  bool near_bore = false;         // tube: the pocket on the end face, 0.5 mm from the bore
+  double draft_deg = 0;        // walls open outwards by this angle
+  double floor_radius_mm = 0;  // ball-end mill: fillet between the walls and the floor
+  bool near_bore = false;      // tube: the pocket on the end face, 0.5 mm from the bore
   double notch_width_mm = 6;
-  double wall_mm = 3;             // tube: wall thickness
-  double thickness_mm = 2;        // plate
-  double fillet_mm = 4;           // fillet: radius of the rounded edge
+  double wall_mm = 3;       // tube: wall thickness
+  double thickness_mm = 2;  // plate
+  double fillet_mm = 4;     // fillet: radius of the rounded edge
   // kMesh: the part, indexed and closed (any frame and unit: it is scaled so that its largest
   // box extent is size_mm and moved to the positive octant).
   TriangleMesh mesh;
-  int bumps = 0;              // excess material: balls protruding from the surface
+  int bumps = 0;  // excess material: balls protruding from the surface
   double bump_radius_mm = 6;
   double bump_height_mm = 1.0;
-  double noise_mm = 0.02;     // Gaussian, along the ray
+  double noise_mm = 0.02;  // Gaussian, along the ray
   double outlier_share = 0.03;
   int stations = 6;
-  double spacing_mm = 0.2;    // ray spacing at the part
+  double spacing_mm = 0.2;        // ray spacing at the part
   double max_incidence_deg = 75;  // hits more grazing than this are lost
-  int missing_patches = 0;    // random surface patches with no points (never on a dent)
-  double max_angle_deg = 10;  // random pose: rotation angle up to this
+  int missing_patches = 0;        // random surface patches with no points (never on a dent)
+  double max_angle_deg = 10;      // random pose: rotation angle up to this
   double max_translation_mm = 5;
   uint32_t seed = 1;
   // The scan noise's own seed (0: from `seed`): the same part, damage, pose and rays with another
@@ -85,7 +84,7 @@ struct Dent {
   Vec3 normal;        // outward surface normal at the dent's centre
   double radius = 0;  // ball radius
   double depth = 0;
-  double volume_mm3 = 0;      // analytic, vs the true part
+  double volume_mm3 = 0;  // analytic, vs the true part
   double volume_vs_ref_mm3 = 0;
   // Dents: the connected pieces of ball ∩ reference of at least 1 % of its volume (largest
   // first; one unless the ball cuts through a thin part), each a region. Bumps: empty.
@@ -98,9 +97,9 @@ struct Dent {
 
 struct Pocket {
   PocketShape shape;
-  const char* kind = "pocket";  // "pocket" or "notch"
-  double volume_mm3 = 0;        // vs the true part: closed form on flat faces, else as below
-  double volume_vs_ref_mm3 = 0; // pocket ∩ reference mesh (ToolVolumeInMesh)
+  const char* kind = "pocket";     // "pocket" or "notch"
+  double volume_mm3 = 0;           // vs the true part: closed form on flat faces, else as below
+  double volume_vs_ref_mm3 = 0;    // pocket ∩ reference mesh (ToolVolumeInMesh)
   std::vector<double> pieces_mm3;  // its connected pieces (as a dent's), largest first
   double surface_mm2 = 0, unseen_surface_mm2 = 0;  // as a dent's
   std::vector<SurfaceSample> surface;              // while generating
@@ -108,10 +107,10 @@ struct Pocket {
 
 struct SynthCase {
   TriangleMesh ref;
-  PointCloud scan;             // scan frame
+  PointCloud scan;  // scan frame
   std::vector<Dent> dents;
   std::vector<Pocket> pockets;
-  std::vector<Dent> bumps;     // depth = height; volumes are of the ball outside the part
+  std::vector<Dent> bumps;  // depth = height; volumes are of the ball outside the part
   Eigen::Matrix4d T_mesh_scan = Eigen::Matrix4d::Identity();
   double true_volume_mm3 = 0;  // analytic volume of the undamaged part
   uint64_t outliers_added = 0;

@@ -1,11 +1,11 @@
 #include "synth/tools.h"
 
+#include <tbb/parallel_for.h>
+
 #include <algorithm>
 #include <array>
 #include <cmath>
 #include <vector>
-
-#include <tbb/parallel_for.h>
 
 #include "common/union_find.h"
 

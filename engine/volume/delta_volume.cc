@@ -1,13 +1,13 @@
 #include "volume/delta_volume.h"
 
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_reduce.h>
+
+#include <Eigen/SVD>
 #include <algorithm>
 #include <cmath>
 #include <functional>
 #include <unordered_map>
-
-#include <Eigen/SVD>
-#include <tbb/blocked_range.h>
-#include <tbb/parallel_reduce.h>
 
 #include "mesh/analysis.h"
 #include "mesh/topology.h"
@@ -76,8 +76,7 @@ bool FlattenNode(int32_t b, const TriangleMesh& m0, const offset::OffsetResult& 
   const double d0 = p0.normal.dot(p0.point), d1 = p1.normal.dot(p1.point);
   const double c01 = p0.normal.dot(p1.normal);
   const double det = 1 - c01 * c01;
-  const Vec3 on_line =
-      ((d0 - c01 * d1) / det) * p0.normal + ((d1 - c01 * d0) / det) * p1.normal;
+  const Vec3 on_line = ((d0 - c01 * d1) / det) * p0.normal + ((d1 - c01 * d0) / det) * p1.normal;
   const Vec3 u = dir / s;
   const Vec3& x = m0.vertices[b];
   const Vec3 target = on_line + (x - on_line).dot(u) * u;
@@ -103,8 +102,8 @@ bool FlattenNode(int32_t b, const TriangleMesh& m0, const offset::OffsetResult& 
 // surface (positions `top`); bottom: its nodes moved by o along their direction, reversed;
 // nodes with o = 0 (cut points, boundary nodes) are shared by both, closing the shell.
 template <typename OffsetFn, typename DirFn>
-void ClipAtSurface(const TriangleMesh& m0, const std::vector<Vec3>& top, OffsetFn offset,
-                   DirFn dir, DeltaVolume* dv) {
+void ClipAtSurface(const TriangleMesh& m0, const std::vector<Vec3>& top, OffsetFn offset, DirFn dir,
+                   DeltaVolume* dv) {
   const size_t nv = m0.vertices.size();
   std::vector<int32_t> top_id(nv, -1), bottom_id(nv, -1);
   std::unordered_map<uint64_t, int32_t> cut;  // edge (lo, hi) -> shared cut vertex

@@ -31,14 +31,14 @@ struct VolumeSettings {
 };
 
 struct DeltaVolume {
-  TriangleMesh shell;      // closed, outward oriented, mesh frame (mm)
-  double volume_mm3 = 0;   // divergence theorem on the shell
-  double area_mm2 = 0;     // area of the damaged CAD surface (top of the shell)
-  double max_depth_mm = 0; // largest inward node offset
+  TriangleMesh shell;        // closed, outward oriented, mesh frame (mm)
+  double volume_mm3 = 0;     // divergence theorem on the shell
+  double area_mm2 = 0;       // area of the damaged CAD surface (top of the shell)
+  double max_depth_mm = 0;   // largest inward node offset
   double mean_depth_mm = 0;  // volume / area
   Vec3 centroid = Vec3::Zero();
   Aabb bbox;
-  bool closed = false;     // every edge shared by two consistently oriented faces
+  bool closed = false;              // every edge shared by two consistently oriented faces
   uint64_t self_intersections = 0;  // edges crossing a non-adjacent face of the shell
   uint64_t flattened_nodes = 0;
   // The output check: closed, consistently oriented, not self-intersecting, positive volume.

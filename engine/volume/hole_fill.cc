@@ -13,7 +13,7 @@ namespace {
 // Representatives per query: ~2 mm around it at 0.45 mm cells, then wider while only one sheet
 // shows (an unseen wall 4-5 mm tall: its seen part lies beyond the first ring).
 constexpr size_t kNearest[] = {32, 128, 512};
-constexpr size_t kMinSheet = 3;   // representatives for a sheet to count
+constexpr size_t kMinSheet = 3;  // representatives for a sheet to count
 
 // The sheet a normal belongs to: the first whose first normal agrees with it better than
 // same_sheet_cos; `sheets` (a new one, for the caller to append) when none does.
@@ -44,8 +44,8 @@ HoleSides::~HoleSides() = default;
 size_t HoleSides::representatives() const { return impl_->p.size(); }
 
 StatusOr<std::unique_ptr<HoleSides>> HoleSides::Build(std::span<const Vec3> points,
-                                                      std::span<const Vec3> normals,
-                                                      double cell_mm, double same_sheet_cos) {
+                                                      std::span<const Vec3> normals, double cell_mm,
+                                                      double same_sheet_cos) {
   if (points.size() != normals.size()) {
     return InvalidArgumentError("hole fill: points and normals differ in number");
   }
@@ -62,8 +62,9 @@ StatusOr<std::unique_ptr<HoleSides>> HoleSides::Build(std::span<const Vec3> poin
         // One representative per sheet in the cell, in the order the sheets first appear.
         first.clear(), sum_p.clear(), sum_n.clear(), count.clear();
         for (const uint32_t i : grid.CellPoints(x, y, z)) {
-          const size_t s = SheetOf(first.size(), [&](size_t k) -> const Vec3& { return first[k]; },
-                                   normals[i], same_sheet_cos);
+          const size_t s = SheetOf(
+              first.size(), [&](size_t k) -> const Vec3& { return first[k]; }, normals[i],
+              same_sheet_cos);
           if (s == first.size()) {
             first.push_back(normals[i]);
             sum_p.push_back(Vec3::Zero());

@@ -1,11 +1,11 @@
 #include "volume/max_zero_set.h"
 
-#include <algorithm>
-#include <array>
-
-#include <Eigen/Dense>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_sort.h>
+
+#include <Eigen/Dense>
+#include <algorithm>
+#include <array>
 
 #include "common/union_find.h"
 
@@ -32,7 +32,7 @@ struct Vertex {
 
 struct Face {
   std::array<Vertex, 3> v;
-  int32_t comp;   // the component of the tetrahedron's inside nodes, -1 when it has none
+  int32_t comp;  // the component of the tetrahedron's inside nodes, -1 when it has none
   uint8_t on_a;
 };
 
@@ -46,8 +46,7 @@ class TetMarcher {
   TetMarcher(const NodeGrid& g, std::span<const float> a, std::span<const float> b)
       : a_(a), b_(b), n_(static_cast<uint64_t>(g.size())) {}
 
-  void March(const int64_t id[4], const Vec3 pos[4], int32_t comp,
-             std::vector<Face>* out) const {
+  void March(const int64_t id[4], const Vec3 pos[4], int32_t comp, std::vector<Face>* out) const {
     for (int field = 0; field < 2; ++field) Piece(id, pos, comp, field, out);
   }
 
@@ -93,7 +92,8 @@ class TetMarcher {
       std::sort(fid, fid + 3);
       ring[r++] = {{static_cast<uint64_t>(fid[0]) * n_ + static_cast<uint64_t>(fid[1]),
                     static_cast<uint64_t>(fid[2])},
-                   cur.p + s * (nxt.p - cur.p), 0.0};
+                   cur.p + s * (nxt.p - cur.p),
+                   0.0};
     }
     if (r < 3) return;
     const Vec3 inside = pos[neg[0]];  // on the negative side of F's plane

@@ -43,8 +43,8 @@ inline constexpr int kKuhnEdges[7][3] = {{1, 0, 0}, {0, 1, 0}, {0, 0, 1}, {1, 1,
                                          {1, 0, 1}, {0, 1, 1}, {1, 1, 1}};
 
 struct ZeroSetShell {
-  TriangleMesh mesh;              // closed, outward (towards g > 0), mesh frame
-  std::vector<uint8_t> face_on_a; // #F: the face lies on a's zero set (else on b's)
+  TriangleMesh mesh;               // closed, outward (towards g > 0), mesh frame
+  std::vector<uint8_t> face_on_a;  // #F: the face lies on a's zero set (else on b's)
 };
 
 // One shell per component id, in id order.

@@ -1,13 +1,13 @@
 #include "volume/scan_shell.h"
 
+#include <tbb/parallel_for.h>
+
 #include <algorithm>
 #include <array>
 #include <atomic>
 #include <chrono>
 #include <cmath>
 #include <functional>
-
-#include <tbb/parallel_for.h>
 
 #include "common/union_find.h"
 #include "mesh/analysis.h"
@@ -103,10 +103,11 @@ Status EvaluateCad(const spatial::ClosestPointIndex& cad, const Grid& g, std::ve
   return OkStatus();
 }
 
-// Scan band: nodes within r = sqrt(3) h + its local spacing of an oriented point (where f_cad < sqrt(3) h; elsewhere g is f_cad
-// and the scan is not needed). Every node of a cell the surface crosses lies within sqrt(3) h of
-// it, and the surface within about one spacing of a point, so that radius gives every
-// such node a value (a sign filled in next to the surface would move it by a fraction of h).
+// Scan band: nodes within r = sqrt(3) h + its local spacing of an oriented point (where f_cad <
+// sqrt(3) h; elsewhere g is f_cad and the scan is not needed). Every node of a cell the surface
+// crosses lies within sqrt(3) h of it, and the surface within about one spacing of a point, so that
+// radius gives every such node a value (a sign filled in next to the surface would move it by a
+// fraction of h).
 void MarkBand(const Grid& g, std::span<const Vec3> pts, std::span<const float> spacing,
               const std::vector<float>& f_cad, std::vector<uint8_t>* state) {
   const float need = static_cast<float>(std::sqrt(3.0) * g.h);
@@ -364,8 +365,8 @@ std::vector<Vec3> MortonOrdered(std::vector<Vec3> pts) {
 
 // The shell's measures: volume, the opening (faces on the CAD surface), the scanned and unseen
 // areas (no scan point within unseen_r of a face's centre), depth, box, centroid, closedness.
-void Measure(const spatial::ClosestPointIndex& cad, const spatial::PointGrid& seen,
-             double unseen_r, std::span<const uint8_t> on_cad, ScanShell* shell) {
+void Measure(const spatial::ClosestPointIndex& cad, const spatial::PointGrid& seen, double unseen_r,
+             std::span<const uint8_t> on_cad, ScanShell* shell) {
   const TriangleMesh& m = shell->volume.shell;
   DeltaVolume& dv = shell->volume;
   // Per face (in parallel): its area and, for a scanned face, whether it is unseen; summed in face
@@ -408,17 +409,16 @@ void Measure(const spatial::ClosestPointIndex& cad, const spatial::PointGrid& se
 // What every grid of one region shares: the oriented scan points around it and the fit's scales.
 struct Oriented {
   std::span<const Vec3> opts, onrm;
-  std::span<const float> ospacing;     // local spacing per oriented point
-  const spatial::PointGrid& kgrid;     // over opts, cells of the kernel radius
-  const spatial::PointGrid& seen;      // over every gathered point, cells of unseen_r
+  std::span<const float> ospacing;  // local spacing per oriented point
+  const spatial::PointGrid& kgrid;  // over opts, cells of the kernel radius
+  const spatial::PointGrid& seen;   // over every gathered point, cells of unseen_r
   double unseen_r, kernel, sigma;
 };
 
 // The shells of one grid: out->shells and the grid's counters (the rest of *out is kept).
 Status ShellsOnGrid(const spatial::ClosestPointIndex& cad, const Grid& g, const Oriented& o,
-                    const ScanShellInput& in, const ScanShellSettings& s,
-                    const CancelToken* cancel, const std::function<void(const char*)>& lap,
-                    ScanShellResult* out) {
+                    const ScanShellInput& in, const ScanShellSettings& s, const CancelToken* cancel,
+                    const std::function<void(const char*)>& lap, ScanShellResult* out) {
   auto cancelled = [&] { return cancel && cancel->cancelled(); };
   out->shells.clear();
   out->voxel_mm = g.h;
@@ -460,7 +460,8 @@ Status ShellsOnGrid(const spatial::ClosestPointIndex& cad, const Grid& g, const 
       const std::vector<double> areas = PointAreas(o.kgrid, o.opts, 4 * o.kernel);
       DELTAVOL_ASSIGN_OR_RETURN(auto winding,
                                 PartWinding::Build(cad.mesh(), box, o.opts, o.onrm, areas));
-      DELTAVOL_ASSIGN_OR_RETURN(auto holes, HoleSides::Build(o.opts, o.onrm, o.kernel, kSameSheetCos));
+      DELTAVOL_ASSIGN_OR_RETURN(auto holes,
+                                HoleSides::Build(o.opts, o.onrm, o.kernel, kSameSheetCos));
       const std::vector<uint8_t> inside = BehindHoleSides(g, conflicted, f_cad, *winding, *holes);
       const float far_value = static_cast<float>(2 * g.h);
       for (size_t k = 0; k < conflicted.size(); ++k) {
@@ -595,8 +596,8 @@ Grid TightGrid(const TriangleMesh& cad, const Grid& full, std::span<const Vec3> 
   if (box.empty()) return full;
   Grid g = full;
   for (int a = 0; a < 3; ++a) {
-    const int lo = std::clamp(
-        static_cast<int>(std::floor((box.min[a] - full.origin[a]) / full.h)), 0, full.n[a] - 1);
+    const int lo = std::clamp(static_cast<int>(std::floor((box.min[a] - full.origin[a]) / full.h)),
+                              0, full.n[a] - 1);
     const int hi = std::clamp(static_cast<int>(std::ceil((box.max[a] - full.origin[a]) / full.h)),
                               lo, full.n[a] - 1);
     g.origin[a] = full.origin[a] + lo * full.h;
@@ -675,7 +676,8 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   // Points around the grid (the kernel and the normals need their neighbours).
   const double reach = kernel + normal_r;
   const Vec3 plo = g.origin - Vec3::Constant(reach);
-  const Vec3 phi = g.origin + g.h * Vec3(g.n[0] - 1, g.n[1] - 1, g.n[2] - 1) + Vec3::Constant(reach);
+  const Vec3 phi =
+      g.origin + g.h * Vec3(g.n[0] - 1, g.n[1] - 1, g.n[2] - 1) + Vec3::Constant(reach);
   const std::vector<Vec3> pts = MortonOrdered(spatial::PointsInBox(scan_points, plo, phi));
   out.points_in_box = pts.size();
   std::vector<Vec3> cad_n(pts.size(), Vec3::Zero());
@@ -715,10 +717,12 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   out.points_used = opts.size();
   out.unoriented_points = pts.size() - opts.size();
   if (opts.size() < s.min_points) {
-    return FailedPreconditionError(
-        "scan construction: " + std::to_string(opts.size()) + " oriented scan points around the "
-        "region (" + std::to_string(pts.size()) + " in its box), at least " +
-        std::to_string(s.min_points) + " needed to reconstruct its surface");
+    return FailedPreconditionError("scan construction: " + std::to_string(opts.size()) +
+                                   " oriented scan points around the "
+                                   "region (" +
+                                   std::to_string(pts.size()) + " in its box), at least " +
+                                   std::to_string(s.min_points) +
+                                   " needed to reconstruct its surface");
   }
   if (cancelled()) return CancelledError("job cancelled");
 
@@ -728,10 +732,10 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   const Oriented o{opts, onrm, ospacing, kgrid, seen_grid, unseen_r, kernel, sigma};
 
   // First on the part of the full grid that can hold the delta (volume/grid_box.h): its nodes
-  // are the full grid's, so the shells are the same (up to rounding) unless the delta reaches the smaller box's
-  // faces; then again on the full grid.
-  const Grid tight = TightGrid(cad.mesh(), full, in.seeds, kernel + 4 * h,
-                               std::sqrt(3.0) * h + spacing + 4 * h);
+  // are the full grid's, so the shells are the same (up to rounding) unless the delta reaches the
+  // smaller box's faces; then again on the full grid.
+  const Grid tight =
+      TightGrid(cad.mesh(), full, in.seeds, kernel + 4 * h, std::sqrt(3.0) * h + spacing + 4 * h);
   const bool smaller = tight.size() < full.size();
   DELTAVOL_RETURN_IF_ERROR(ShellsOnGrid(cad, smaller ? tight : full, o, in, s, cancel, lap, &out));
   if (smaller && std::any_of(out.shells.begin(), out.shells.end(),
@@ -739,9 +743,10 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
     out.grid_rebuilt = true;
     DELTAVOL_RETURN_IF_ERROR(ShellsOnGrid(cad, full, o, in, s, cancel, lap, &out));
   }
-  std::stable_sort(out.shells.begin(), out.shells.end(), [](const ScanShell& a, const ScanShell& b) {
-    return a.volume.volume_mm3 > b.volume.volume_mm3;
-  });
+  std::stable_sort(out.shells.begin(), out.shells.end(),
+                   [](const ScanShell& a, const ScanShell& b) {
+                     return a.volume.volume_mm3 > b.volume.volume_mm3;
+                   });
   return out;
 }
 

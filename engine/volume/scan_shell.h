@@ -59,16 +59,16 @@ struct ScanShellSettings {
   // is smooth at the kernel's scale (3 spacings) and the extraction keeps creases exactly; on
   // the accuracy classes 2 moved volumes by at most 0.07 % from 1 and built 2-6 x faster.
   double voxel_factor = 2.0;
-  double min_voxel_mm = 0.08;     // the smallest grid step
-  double depth_steps = 8;         // and at most 1/8 of the damage's depth (0: no such bound)
+  double min_voxel_mm = 0.08;            // the smallest grid step
+  double depth_steps = 8;                // and at most 1/8 of the damage's depth (0: no such bound)
   uint64_t max_grid_nodes = 16'000'000;  // ~14 B each; past it h grows (a note says so)
-  double kernel_factor = 3.0;      // sphere-fit kernel radius = max(kernel_factor x spacing, 4 sigma)
-  double normal_factor = 2.5;      // PCA radius = max(normal_factor x spacing, 6 sigma)
-  double snap_sigmas = 1.0;        // scan within this x sigma of the CAD surface is the CAD
-  double unseen_factor = 3.0;      // scan-side shell farther than this x spacing from every
-                                   // scan point is unseen (reported, warned)
-  uint64_t min_points = 50;        // fewer oriented points in the box: FAILED_PRECONDITION
-  uint64_t min_seed_points = 3;    // a delta component needs this many seeds to be a shell
+  double kernel_factor = 3.0;    // sphere-fit kernel radius = max(kernel_factor x spacing, 4 sigma)
+  double normal_factor = 2.5;    // PCA radius = max(normal_factor x spacing, 6 sigma)
+  double snap_sigmas = 1.0;      // scan within this x sigma of the CAD surface is the CAD
+  double unseen_factor = 3.0;    // scan-side shell farther than this x spacing from every
+                                 // scan point is unseen (reported, warned)
+  uint64_t min_points = 50;      // fewer oriented points in the box: FAILED_PRECONDITION
+  uint64_t min_seed_points = 3;  // a delta component needs this many seeds to be a shell
 };
 
 // One region (or several overlapping ones) to build.
@@ -84,11 +84,11 @@ struct ScanShellInput {
 };
 
 struct ScanShell {
-  DeltaVolume volume;           // area_mm2: the shell's faces on the CAD surface (the opening)
-  double scan_area_mm2 = 0;     // the shell's faces on the scanned surface
-  double unseen_area_mm2 = 0;   // of which no scan point lies within unseen_factor x spacing
+  DeltaVolume volume;          // area_mm2: the shell's faces on the CAD surface (the opening)
+  double scan_area_mm2 = 0;    // the shell's faces on the scanned surface
+  double unseen_area_mm2 = 0;  // of which no scan point lies within unseen_factor x spacing
   uint64_t seed_points = 0;
-  uint64_t grid_nodes = 0;      // negative (delta) nodes of the component
+  uint64_t grid_nodes = 0;         // negative (delta) nodes of the component
   bool reaches_grid_edge = false;  // next to the grid's faces: the damage leaves the box there
                                    // and the shell is cut (the pipeline warns)
 };
@@ -96,13 +96,13 @@ struct ScanShell {
 struct ScanShellResult {
   std::vector<ScanShell> shells;  // components holding seeds, deepest first ties by first seed
   double voxel_mm = 0;
-  uint64_t grid_nodes = 0;        // of the grid the shells come from
-  bool grid_rebuilt = false;      // a shell reached the faces of the box that can hold the delta
-                                  // (volume/grid_box.h): built again on the full grid
-  uint64_t points_used = 0;       // oriented points in the box
+  uint64_t grid_nodes = 0;    // of the grid the shells come from
+  bool grid_rebuilt = false;  // a shell reached the faces of the box that can hold the delta
+                              // (volume/grid_box.h): built again on the full grid
+  uint64_t points_used = 0;   // oriented points in the box
   uint64_t points_in_box = 0;
-  uint64_t unoriented_points = 0; // no normal (too few neighbours, not flat, not reached)
-  uint64_t conflicted_nodes = 0;  // sign from the nearest oriented point (scan holes)
+  uint64_t unoriented_points = 0;   // no normal (too few neighbours, not flat, not reached)
+  uint64_t conflicted_nodes = 0;    // sign from the nearest oriented point (scan holes)
   uint64_t dropped_components = 0;  // delta components without seeds, or noise (above)
   uint64_t enclosed_nodes = 0;      // material floating inside the delta, made delta
                                     // (volume/enclosed.h)

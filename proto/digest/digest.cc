@@ -54,8 +54,9 @@ Status Validate(const v1::Digest& d, int64_t max_size) {
   const std::string& h = d.hash();
   bool hex = h.size() == 64;
   for (char c : h) hex = hex && ((c >= '0' && c <= '9') || (c >= 'a' && c <= 'f'));
-  if (!hex) return InvalidArgumentError("digest hash must be 64 lowercase hex characters, got '" +
-                                        h.substr(0, 80) + "'");
+  if (!hex)
+    return InvalidArgumentError("digest hash must be 64 lowercase hex characters, got '" +
+                                h.substr(0, 80) + "'");
   if (d.size_bytes() < 0) return InvalidArgumentError("digest size_bytes must be >= 0");
   if (d.size_bytes() > max_size) {
     return InvalidArgumentError("blob " + ToString(d) + " is larger than the server's limit of " +

@@ -10,10 +10,10 @@
 // The job fields come from the LogScope the logging thread is in (none: the fields are absent).
 #pragma once
 
+#include <spdlog/spdlog.h>
+
 #include <memory>
 #include <string>
-
-#include <spdlog/spdlog.h>
 
 namespace deltavol::server {
 

@@ -7,7 +7,8 @@ JobEvents::Handle JobEvents::Subscribe(const std::string& job_id, std::function<
   std::lock_guard<std::mutex> lock(mu_);
   // Drop expired listeners of this job while here, so the map does not grow with dead watchers.
   auto [begin, end] = listeners_.equal_range(job_id);
-  for (auto it = begin; it != end;) it = it->second.expired() ? listeners_.erase(it) : std::next(it);
+  for (auto it = begin; it != end;)
+    it = it->second.expired() ? listeners_.erase(it) : std::next(it);
   listeners_.emplace(job_id, handle);
   return handle;
 }

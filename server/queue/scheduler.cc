@@ -16,7 +16,6 @@ using google::protobuf::util::TimeUtil;
 
 using Clock = std::chrono::steady_clock;
 
-
 bool Transient(StatusCode c) {
   return c == StatusCode::kInternal || c == StatusCode::kUnknown || c == StatusCode::kAborted ||
          c == StatusCode::kResourceExhausted || c == StatusCode::kUnavailable;
@@ -31,8 +30,11 @@ void SetError(v1::Job* job, StatusCode code, const std::string& message) {
 
 Scheduler::Scheduler(JobStore* store, JobEvents* events, Executor executor,
                      SchedulerOptions options)
-    : store_(store), events_(events), executor_(std::move(executor)),
-      options_(options), log_(Logger("scheduler")) {}
+    : store_(store),
+      events_(events),
+      executor_(std::move(executor)),
+      options_(options),
+      log_(Logger("scheduler")) {}
 
 namespace {
 
@@ -64,7 +66,8 @@ Status Scheduler::Start() {
   std::lock_guard<std::mutex> lock(mu_);
   if (started_) return FailedPreconditionError("scheduler already started");
   started_ = true;
-  for (int i = 0; i < std::max(1, options_.workers); ++i) workers_.emplace_back([this] { WorkerLoop(); });
+  for (int i = 0; i < std::max(1, options_.workers); ++i)
+    workers_.emplace_back([this] { WorkerLoop(); });
   watchdog_ = std::thread([this] { WatchdogLoop(); });
   if (store_->shared()) listener_ = std::thread([this] { ListenLoop(); });
   return OkStatus();
@@ -80,8 +83,8 @@ StatusOr<v1::Job> Scheduler::Enqueue(const v1::Job& job, bool* queue_full) {
   if (stored.id() == job.id()) {
     const LogScope scope(FieldsOf(job));
     log_->info("job {}: {} (priority {}, mesh {}, scan {})", job.id(),
-               job.state() == v1::QUEUED ? "queued" : "result from cache",
-               job.request().priority(), job.request().mesh().hash().substr(0, 12),
+               job.state() == v1::QUEUED ? "queued" : "result from cache", job.request().priority(),
+               job.request().mesh().hash().substr(0, 12),
                job.request().scan().hash().substr(0, 12));
     work_cv_.notify_one();
   }
@@ -277,8 +280,10 @@ void Scheduler::RunOne(v1::Job job, int64_t fence, std::shared_ptr<CancelToken> 
     log_->warn("job {}: lease lost after {:.3f} s; this attempt's result is discarded", id,
                seconds);
   } else if (saved.code() == StatusCode::kFailedPrecondition) {
-    log_->warn("job {}: the store refused this attempt's result ({}): its lease ran out and "
-               "another replica took the job", id, outcome);
+    log_->warn(
+        "job {}: the store refused this attempt's result ({}): its lease ran out and "
+        "another replica took the job",
+        id, outcome);
   } else if (!saved.ok()) {
     log_->error("job {}: cannot store the result ({}): {}", id, outcome, saved.ToString());
   } else {
@@ -368,8 +373,8 @@ void Scheduler::Heartbeat() {
       log_->error("job {}: its worker stopped (lease expired) on {} attempts; failed", job.id(),
                   job.attempt());
     } else {
-      log_->warn("job {}: its worker stopped (lease expired, attempt {}); queued again",
-                 job.id(), job.attempt());
+      log_->warn("job {}: its worker stopped (lease expired, attempt {}); queued again", job.id(),
+                 job.attempt());
     }
     events_->Notify(job.id());
   }

@@ -22,9 +22,9 @@
 #include <vector>
 
 #include "common/cancel.h"
+#include "common/log.h"
 #include "common/status.h"
 #include "queue/job_events.h"
-#include "common/log.h"
 #include "storage/job_store.h"
 
 namespace spdlog {
@@ -38,10 +38,10 @@ namespace deltavol::server {
 inline constexpr int64_t kMaxTimeoutSeconds = 100'000'000;
 
 struct SchedulerOptions {
-  int workers = 1;                    // jobs running at once
-  int64_t max_queued = 1000;          // Enqueue fails RESOURCE_EXHAUSTED beyond this
-  int max_attempts = 3;               // attempts per job (crashes and transient errors)
-  int64_t default_timeout_s = 3600;   // per job, unless the request sets one
+  int workers = 1;                      // jobs running at once
+  int64_t max_queued = 1000;            // Enqueue fails RESOURCE_EXHAUSTED beyond this
+  int max_attempts = 3;                 // attempts per job (crashes and transient errors)
+  int64_t default_timeout_s = 3600;     // per job, unless the request sets one
   std::chrono::milliseconds poll{500};  // workers re-check the store this often when idle
   // Shared stores only: a claim's lease, renewed every `heartbeat` (which also bounds how late
   // a cancel sent through another replica is seen); expired leases are rescued every

@@ -44,18 +44,30 @@ StatusOr<pipeline::PipelineSettings> SettingsFromProto(const v1::PipelineSetting
 
   In(p.registration().has_enabled(), p.registration().enabled(), &s.registration.enabled);
   switch (p.registration().method()) {
-    case v1::REGISTRATION_METHOD_UNSPECIFIED: break;
-    case v1::ROBUST: s.registration.method = EngineMethod::kRobust; break;
-    case v1::PAPER_ICP: s.registration.method = EngineMethod::kPaperIcp; break;
-    default: return BadEnum("registration.method", p.registration().method());
+    case v1::REGISTRATION_METHOD_UNSPECIFIED:
+      break;
+    case v1::ROBUST:
+      s.registration.method = EngineMethod::kRobust;
+      break;
+    case v1::PAPER_ICP:
+      s.registration.method = EngineMethod::kPaperIcp;
+      break;
+    default:
+      return BadEnum("registration.method", p.registration().method());
   }
 
   const auto& icp = p.icp();
   switch (icp.target()) {
-    case v1::ICP_TARGET_UNSPECIFIED: break;
-    case v1::MESH_SURFACE: s.icp.target = EngineTarget::kMeshSurface; break;
-    case v1::MESH_SAMPLES: s.icp.target = EngineTarget::kMeshSamples; break;
-    default: return BadEnum("icp.target", icp.target());
+    case v1::ICP_TARGET_UNSPECIFIED:
+      break;
+    case v1::MESH_SURFACE:
+      s.icp.target = EngineTarget::kMeshSurface;
+      break;
+    case v1::MESH_SAMPLES:
+      s.icp.target = EngineTarget::kMeshSamples;
+      break;
+    default:
+      return BadEnum("icp.target", icp.target());
   }
   In(icp.has_samples(), icp.samples(), &s.icp.samples);
   In(icp.has_max_points(), icp.max_points(), &s.icp.max_points);
@@ -102,10 +114,16 @@ StatusOr<pipeline::PipelineSettings> SettingsFromProto(const v1::PipelineSetting
 
   const auto& off = p.offset();
   switch (off.method()) {
-    case v1::OFFSET_METHOD_UNSPECIFIED: break;
-    case v1::LEAST_SQUARES: s.offset.method = EngineOffset::kLeastSquares; break;
-    case v1::PAPER: s.offset.method = EngineOffset::kPaper; break;
-    default: return BadEnum("offset.method", off.method());
+    case v1::OFFSET_METHOD_UNSPECIFIED:
+      break;
+    case v1::LEAST_SQUARES:
+      s.offset.method = EngineOffset::kLeastSquares;
+      break;
+    case v1::PAPER:
+      s.offset.method = EngineOffset::kPaper;
+      break;
+    default:
+      return BadEnum("offset.method", off.method());
   }
   In(off.has_smoothness(), off.smoothness(), &s.offset.smoothness);
   In(off.has_max_iterations(), off.max_iterations(), &s.offset.max_iterations);
@@ -114,23 +132,29 @@ StatusOr<pipeline::PipelineSettings> SettingsFromProto(const v1::PipelineSetting
   In(off.has_significance_sigmas(), off.significance_sigmas(), &s.offset.significance_sigmas);
 
   In(p.excess().has_enabled(), p.excess().enabled(), &s.excess.enabled);
-  In(p.volume().has_flatten_boundary(), p.volume().flatten_boundary(),
-     &s.volume.flatten_boundary);
+  In(p.volume().has_flatten_boundary(), p.volume().flatten_boundary(), &s.volume.flatten_boundary);
   In(p.volume().has_check_self_intersections(), p.volume().check_self_intersections(),
      &s.volume.check_self_intersections);
   In(p.volume().has_clip_at_surface(), p.volume().clip_at_surface(), &s.volume.clip_at_surface);
 
   const auto& con = p.construction();
   switch (con.mode()) {
-    case v1::ConstructionSettings::MODE_UNSPECIFIED: break;
-    case v1::ConstructionSettings::AUTO: s.construction.mode = EngineConstruction::kAuto; break;
-    case v1::ConstructionSettings::OFFSET: s.construction.mode = EngineConstruction::kOffset; break;
-    case v1::ConstructionSettings::SCAN: s.construction.mode = EngineConstruction::kScan; break;
-    default: return BadEnum("construction.mode", con.mode());
+    case v1::ConstructionSettings::MODE_UNSPECIFIED:
+      break;
+    case v1::ConstructionSettings::AUTO:
+      s.construction.mode = EngineConstruction::kAuto;
+      break;
+    case v1::ConstructionSettings::OFFSET:
+      s.construction.mode = EngineConstruction::kOffset;
+      break;
+    case v1::ConstructionSettings::SCAN:
+      s.construction.mode = EngineConstruction::kScan;
+      break;
+    default:
+      return BadEnum("construction.mode", con.mode());
   }
   In(con.has_misfit_sigmas(), con.misfit_sigmas(), &s.construction.misfit_sigmas);
-  In(con.has_max_misfit_fraction(), con.max_misfit_fraction(),
-     &s.construction.max_misfit_fraction);
+  In(con.has_max_misfit_fraction(), con.max_misfit_fraction(), &s.construction.max_misfit_fraction);
   In(con.has_wall_deg(), con.wall_deg(), &s.construction.wall_deg);
   In(con.has_max_wall_share(), con.max_wall_share(), &s.construction.max_wall_share);
   In(con.has_max_steep_point_share(), con.max_steep_point_share(),
@@ -152,10 +176,16 @@ StatusOr<pipeline::PipelineSettings> SettingsFromProto(const v1::PipelineSetting
   s.outputs.html = p.outputs().html();
   s.report.density_g_cm3 = p.report().density_g_cm3();
   switch (p.output_frame()) {
-    case v1::OUTPUT_FRAME_UNSPECIFIED: break;
-    case v1::MESH: s.output_frame = EngineFrame::kMesh; break;
-    case v1::SCAN: s.output_frame = EngineFrame::kScan; break;
-    default: return BadEnum("output_frame", p.output_frame());
+    case v1::OUTPUT_FRAME_UNSPECIFIED:
+      break;
+    case v1::MESH:
+      s.output_frame = EngineFrame::kMesh;
+      break;
+    case v1::SCAN:
+      s.output_frame = EngineFrame::kScan;
+      break;
+    default:
+      return BadEnum("output_frame", p.output_frame());
   }
   In(p.has_threads(), p.threads(), &s.threads);
   DELTAVOL_RETURN_IF_ERROR(pipeline::ValidateSettings(s));
@@ -183,8 +213,7 @@ v1::PipelineSettings SettingsToProto(const pipeline::PipelineSettings& s) {
       s.registration.method == EngineMethod::kPaperIcp ? v1::PAPER_ICP : v1::ROBUST);
 
   auto* icp = p.mutable_icp();
-  icp->set_target(s.icp.target == EngineTarget::kMeshSamples ? v1::MESH_SAMPLES
-                                                              : v1::MESH_SURFACE);
+  icp->set_target(s.icp.target == EngineTarget::kMeshSamples ? v1::MESH_SAMPLES : v1::MESH_SURFACE);
   icp->set_samples(s.icp.samples);
   icp->set_max_points(s.icp.max_points);
   icp->set_max_iterations(s.icp.max_iterations);
@@ -241,9 +270,10 @@ v1::PipelineSettings SettingsToProto(const pipeline::PipelineSettings& s) {
   p.mutable_volume()->set_check_self_intersections(s.volume.check_self_intersections);
   p.mutable_volume()->set_clip_at_surface(s.volume.clip_at_surface);
   auto* con = p.mutable_construction();
-  con->set_mode(s.construction.mode == EngineConstruction::kScan     ? v1::ConstructionSettings::SCAN
-                : s.construction.mode == EngineConstruction::kOffset ? v1::ConstructionSettings::OFFSET
-                                                                     : v1::ConstructionSettings::AUTO);
+  con->set_mode(s.construction.mode == EngineConstruction::kScan ? v1::ConstructionSettings::SCAN
+                : s.construction.mode == EngineConstruction::kOffset
+                    ? v1::ConstructionSettings::OFFSET
+                    : v1::ConstructionSettings::AUTO);
   con->set_misfit_sigmas(s.construction.misfit_sigmas);
   con->set_max_misfit_fraction(s.construction.max_misfit_fraction);
   con->set_wall_deg(s.construction.wall_deg);

@@ -2,15 +2,15 @@
 // grpc::Status (the codes are numerically equal), and the job's result-cache key.
 #pragma once
 
-#include <string>
-
 #include <grpcpp/grpcpp.h>
+
+#include <string>
 
 #include "common/status.h"
 #include "deltavol/v1/jobs.pb.h"
 #include "deltavol/v1/settings.pb.h"
-#include "pipeline/pipeline.h"
 #include "pipeline/job.h"
+#include "pipeline/pipeline.h"
 
 namespace deltavol::server {
 

@@ -39,20 +39,22 @@ Status JobExecutor::Run(const v1::Job& job, const pipeline::PipelineSettings& se
           MeshKey(req, settings),
           [&]() -> StatusOr<MeshCache::Mesh> {
             DELTAVOL_ASSIGN_OR_RETURN(std::string bytes, blobs_->ReadAll(req.mesh()));
-            return pipeline::PrepareMesh(bytes, NameOr(req.mesh_name(), req.mesh()),
-                                         mesh_format, options_.read, settings.weld);
+            return pipeline::PrepareMesh(bytes, NameOr(req.mesh_name(), req.mesh()), mesh_format,
+                                         options_.read, settings.weld);
           },
           &hit));
   out->set_mesh_cache_hit(hit);
   Metrics::Get().BvhCache(hit, meshes_->stats().bytes);
-  Logger("executor")->info("job {}: reference mesh {} ({} triangles{})", job.id(), mesh->name,
-                           mesh->index->mesh().faces.size(), hit ? ", BVH from cache" : "");
+  Logger("executor")
+      ->info("job {}: reference mesh {} ({} triangles{})", job.id(), mesh->name,
+             mesh->index->mesh().faces.size(), hit ? ", BVH from cache" : "");
   if (cancel.cancelled()) return CancelledError("job cancelled");
   pipeline::PreparedScan scan;
   {
     DELTAVOL_ASSIGN_OR_RETURN(std::string bytes, blobs_->ReadAll(req.scan()));
-    DELTAVOL_ASSIGN_OR_RETURN(scan, pipeline::PrepareScan(bytes, NameOr(req.scan_name(), req.scan()),
-                                                          scan_format, options_.read));
+    DELTAVOL_ASSIGN_OR_RETURN(
+        scan, pipeline::PrepareScan(bytes, NameOr(req.scan_name(), req.scan()), scan_format,
+                                    options_.read));
   }
   DELTAVOL_ASSIGN_OR_RETURN(pipeline::JobOutput output,
                             pipeline::RunJob(*mesh, scan, settings, initial, progress, &cancel));
@@ -75,8 +77,7 @@ Status JobExecutor::Run(const v1::Job& job, const pipeline::PipelineSettings& se
 Status JobExecutor::Execute(const v1::Job& job, const CancelToken& cancel,
                             const ProgressFn& progress, v1::Job* out) {
   const v1::SubmitRequest& req = job.request();
-  DELTAVOL_ASSIGN_OR_RETURN(pipeline::PipelineSettings settings,
-                            SettingsFromProto(req.settings()));
+  DELTAVOL_ASSIGN_OR_RETURN(pipeline::PipelineSettings settings, SettingsFromProto(req.settings()));
   if (settings.threads == 0) settings.threads = options_.job_threads;
   DELTAVOL_ASSIGN_OR_RETURN(io::MeshFormat mesh_format, MeshFormatOf(req));
   DELTAVOL_ASSIGN_OR_RETURN(io::CloudFormat scan_format, ScanFormatOf(req));
@@ -85,8 +86,9 @@ Status JobExecutor::Execute(const v1::Job& job, const CancelToken& cancel,
   // Everything of this job, BVH build included, runs in its own arena: no process-wide limits.
   tbb::task_arena arena(settings.threads > 0 ? settings.threads : tbb::task_arena::automatic);
   Status status;
-  arena.execute([&] { status = Run(job, settings, mesh_format, scan_format, initial, cancel,
-                                   progress, out); });
+  arena.execute([&] {
+    status = Run(job, settings, mesh_format, scan_format, initial, cancel, progress, out);
+  });
   return status;
 }
 

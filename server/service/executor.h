@@ -12,7 +12,7 @@
 namespace deltavol::server {
 
 struct ExecutorOptions {
-  int job_threads = 0;  // threads per job when the request sets none; 0 = all cores
+  int job_threads = 0;    // threads per job when the request sets none; 0 = all cores
   io::ReadSettings read;  // parser limits (points, triangles, bytes)
 };
 

@@ -1,7 +1,7 @@
 #include "service/jobs_service.h"
 
-#include <google/protobuf/util/time_util.h>
 #include <google/protobuf/util/message_differencer.h>
+#include <google/protobuf/util/time_util.h>
 
 #include <mutex>
 #include <random>
@@ -41,7 +41,6 @@ std::string NewJobId() {
   return buf;
 }
 
-
 // Server-streaming Watch. Woken by JobEvents (any thread) and by its own write completions; it
 // reads the job when it is about to write, so a slow client skips states instead of queueing
 // them. State is guarded by a mutex shared with the event callback, which outlives the reactor.
@@ -53,7 +52,9 @@ class WatchReactor : public grpc::ServerWriteReactor<v1::Job> {
   };
 
   WatchReactor(Scheduler* scheduler, JobEvents* events, std::string id)
-      : scheduler_(scheduler), events_(events), id_(std::move(id)),
+      : scheduler_(scheduler),
+        events_(events),
+        id_(std::move(id)),
         shared_(std::make_shared<Shared>()) {
     std::lock_guard<std::recursive_mutex> lock(shared_->mu);
     shared_->reactor = this;
@@ -177,22 +178,22 @@ grpc::Status JobsService::DoSubmit(const v1::SubmitRequest& req, const v1::Trace
   bool queue_full = false;
   auto stored = scheduler_->Enqueue(job, &queue_full);
   if (!stored.ok()) {
-    if (queue_full) return RetryLater(std::string(stored.status().message()), options_.retry_after_s);
+    if (queue_full)
+      return RetryLater(std::string(stored.status().message()), options_.retry_after_s);
     return ToGrpc(stored.status());
   }
   if (stored->id() != job.id() &&
       !google::protobuf::util::MessageDifferencer::Equals(stored->request(), req)) {
-    return ToGrpc(Status(StatusCode::kAlreadyExists,
-                         "request_id '" + req.request_id() + "' was used for job " +
-                             stored->id() + " with a different request"));
+    return ToGrpc(Status(StatusCode::kAlreadyExists, "request_id '" + req.request_id() +
+                                                         "' was used for job " + stored->id() +
+                                                         " with a different request"));
   }
   *response = std::move(*stored);
   return grpc::Status::OK;
 }
 
 grpc::ServerUnaryReactor* JobsService::Submit(grpc::CallbackServerContext* ctx,
-                                              const v1::SubmitRequest* request,
-                                              v1::Job* response) {
+                                              const v1::SubmitRequest* request, v1::Job* response) {
   return Done(ctx, DoSubmit(*request, TraceOf(*ctx, true), response));
 }
 
@@ -240,7 +241,8 @@ grpc::ServerUnaryReactor* JobsService::List(grpc::CallbackServerContext* ctx,
     job.mutable_result()->clear_report_json();
     *response->add_jobs() = std::move(job);
   }
-  if (page->next_before_seq > 0) response->set_next_page_token(std::to_string(page->next_before_seq));
+  if (page->next_before_seq > 0)
+    response->set_next_page_token(std::to_string(page->next_before_seq));
   return Done(ctx, grpc::Status::OK);
 }
 

@@ -13,9 +13,9 @@
 #include <cstring>
 #include <deque>
 #include <filesystem>
-#include <set>
 #include <memory>
 #include <mutex>
+#include <set>
 #include <thread>
 
 #include "digest/digest.h"

@@ -125,7 +125,8 @@ Status Exec(sqlite3* db, const char* sql) {
 
 StatusOr<v1::Job> Parse(const std::string& bytes) {
   v1::Job job;
-  if (!job.ParseFromString(bytes)) return Status(StatusCode::kDataLoss, "job store: corrupt job record");
+  if (!job.ParseFromString(bytes))
+    return Status(StatusCode::kDataLoss, "job store: corrupt job record");
   return job;
 }
 
@@ -147,7 +148,6 @@ class Transaction {
   Status status_;
   bool done_ = false;
 };
-
 
 // The row's job with its live stage and progress (columns `job_col` + 1 and + 2, when selected)
 // while it runs.
@@ -216,8 +216,7 @@ Status SqliteJobStore::Migrate(const std::string& path) {
 
 SqliteJobStore::~SqliteJobStore() { sqlite3_close(db_); }
 
-StatusOr<v1::Job> SqliteJobStore::Insert(const v1::Job& job, int64_t max_queued,
-                                         bool* queue_full) {
+StatusOr<v1::Job> SqliteJobStore::Insert(const v1::Job& job, int64_t max_queued, bool* queue_full) {
   std::lock_guard<std::mutex> lock(mu_);
   *queue_full = false;
   Transaction tx(db_);
@@ -241,9 +240,16 @@ StatusOr<v1::Job> SqliteJobStore::Insert(const v1::Job& job, int64_t max_queued,
   Stmt ins(db_,
            "INSERT INTO jobs (id, state, priority, attempt, request_id, cache_key, job) "
            "VALUES (?, ?, ?, ?, ?, ?, ?)");
-  ins.Bind(1, job.id()).Bind(2, job.state()).Bind(3, job.request().priority())
-      .Bind(4, job.attempt()).Bind(6, job.cache_key()).BindBlob(7, job.SerializeAsString());
-  if (rid.empty()) ins.BindNull(5); else ins.Bind(5, rid);
+  ins.Bind(1, job.id())
+      .Bind(2, job.state())
+      .Bind(3, job.request().priority())
+      .Bind(4, job.attempt())
+      .Bind(6, job.cache_key())
+      .BindBlob(7, job.SerializeAsString());
+  if (rid.empty())
+    ins.BindNull(5);
+  else
+    ins.Bind(5, rid);
   DELTAVOL_RETURN_IF_ERROR(ins.Run());
   const int64_t seq = sqlite3_last_insert_rowid(db_);
   for (const auto& [k, v] : job.request().labels()) {
@@ -269,8 +275,8 @@ StatusOr<v1::Job> SqliteJobStore::GetLocked(const std::string& id) {
   return q.Error("get");
 }
 
-Status SqliteJobStore::Update(const v1::Job& job, v1::JobState expected_state,
-                              int expected_attempt, int64_t fence) {
+Status SqliteJobStore::Update(const v1::Job& job, v1::JobState expected_state, int expected_attempt,
+                              int64_t fence) {
   std::lock_guard<std::mutex> lock(mu_);
   const int64_t running = job.state() == v1::RUNNING;
   Stmt u(db_,
@@ -370,8 +376,9 @@ StatusOr<int64_t> SqliteJobStore::CountInState(v1::JobState state) {
 
 StatusOr<std::vector<JobStore::Count>> SqliteJobStore::CountByStateAndPriority() {
   std::lock_guard<std::mutex> lock(mu_);
-  Stmt q(db_, "SELECT state, priority, COUNT(*) FROM jobs GROUP BY state, priority "
-              "ORDER BY state, priority");
+  Stmt q(db_,
+         "SELECT state, priority, COUNT(*) FROM jobs GROUP BY state, priority "
+         "ORDER BY state, priority");
   std::vector<Count> out;
   while (q.Step() == SQLITE_ROW) {
     out.push_back({static_cast<v1::JobState>(q.Int(0)), static_cast<int>(q.Int(1)), q.Int(2)});

@@ -25,8 +25,8 @@ class SqliteJobStore : public JobStore {
   Status Update(const v1::Job& job, v1::JobState expected_state, int expected_attempt,
                 int64_t fence = 0) override;
   StatusOr<std::optional<Claim>> ClaimNext(const Lease& lease) override;
-  Status Renew(const std::string& id, int64_t fence, const Lease& lease,
-               const std::string& stage, double progress, bool* cancel_requested) override;
+  Status Renew(const std::string& id, int64_t fence, const Lease& lease, const std::string& stage,
+               double progress, bool* cancel_requested) override;
   StatusOr<v1::Job> RequestCancel(const std::string& id) override;
   StatusOr<std::vector<v1::Job>> RescueExpired(int max_attempts) override;
   bool WaitForWork(std::chrono::milliseconds) override { return false; }
@@ -38,7 +38,7 @@ class SqliteJobStore : public JobStore {
 
  private:
   explicit SqliteJobStore(sqlite3* db) : db_(db) {}
-  Status Migrate(const std::string& path);  // to kSchemaVersion, in one transaction
+  Status Migrate(const std::string& path);             // to kSchemaVersion, in one transaction
   StatusOr<v1::Job> GetLocked(const std::string& id);  // needs mu_
   std::mutex mu_;
   sqlite3* db_;

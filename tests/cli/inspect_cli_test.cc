@@ -5,7 +5,6 @@
 #include <string>
 
 #include "cli/cli_support.h"
-
 #include "io/file_buffer.h"
 #include "io/writers.h"
 #include "support/shapes.h"

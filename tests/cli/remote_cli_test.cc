@@ -58,8 +58,8 @@ DaemonProcess* RemoteCliTest::daemon_ = nullptr;
 
 TEST_F(RemoteCliTest, SubmitWaitMatchesTheLocalRunAndPrintsOneJsonDocument) {
   const std::string c = Case(51);
-  const auto local = Deltavol("run --mesh " + c + "/ref.stl --scan " + c + "/scan.ply --out " +
-                              c + "/local --json");
+  const auto local = Deltavol("run --mesh " + c + "/ref.stl --scan " + c + "/scan.ply --out " + c +
+                              "/local --json");
   ASSERT_EQ(local.exit_code, 0) << local.out;
   const auto r = Deltavol("submit" + *server_ + " --mesh " + c + "/ref.stl --scan " + c +
                           "/scan.ply --labels part_id=P-51 --wait --out " + c + "/remote --json");
@@ -71,7 +71,8 @@ TEST_F(RemoteCliTest, SubmitWaitMatchesTheLocalRunAndPrintsOneJsonDocument) {
   for (const char* f : {"delta.stl", "region-0.stl", "report.json"}) {
     EXPECT_TRUE(std::filesystem::exists(c + "/remote/" + f)) << f;
   }
-  std::ifstream a(c + "/remote/delta.stl", std::ios::binary), b(c + "/local/delta.stl", std::ios::binary);
+  std::ifstream a(c + "/remote/delta.stl", std::ios::binary),
+      b(c + "/local/delta.stl", std::ios::binary);
   EXPECT_EQ(std::string(std::istreambuf_iterator<char>(a), {}),
             std::string(std::istreambuf_iterator<char>(b), {}));
   // Not a terminal: progress is plain lines, never a carriage return.
@@ -208,8 +209,8 @@ TEST_F(RemoteCliTest, InterruptingAWatchLeavesTheJobRunningAndSaysHowToReattach)
 // $TRACEPARENT exits 2 naming it.
 TEST_F(RemoteCliTest, TheRequestIdAndTraceparentReachTheJob) {
   const std::string c = Case(53);
-  const std::string submit = "submit" + *server_ + " --mesh " + c + "/ref.stl --scan " + c +
-                             "/scan.ply --json";
+  const std::string submit =
+      "submit" + *server_ + " --mesh " + c + "/ref.stl --scan " + c + "/scan.ply --json";
   const std::string tp = "00-0af7651916cd43dd8448eb211c80319c-b7ad6b7169203331-01";
   ::setenv("TRACEPARENT", tp.c_str(), 1);
   const auto traced = Deltavol(submit + " --request-id line-17-of-batch-3");

@@ -14,8 +14,8 @@
 namespace deltavol {
 namespace {
 
-using ::testing::HasSubstr;
 using testing::Deltavol;
+using ::testing::HasSubstr;
 
 JsonValue ReadJson(const std::string& path) {
   auto text = io::ReadFile(path, 1 << 26);
@@ -27,8 +27,10 @@ JsonValue ReadJson(const std::string& path) {
 
 TEST(RunCli, SynthThenRunWritesShellsAndReport) {
   const std::string dir = testing::TempPath("case-box");
-  auto r = Deltavol("synth --part box --size-mm 30 --max-edge-mm 0.5 --spacing-mm 0.25 --seed 4 "
-                    "--out " + dir);
+  auto r = Deltavol(
+      "synth --part box --size-mm 30 --max-edge-mm 0.5 --spacing-mm 0.25 --seed 4 "
+      "--out " +
+      dir);
   ASSERT_EQ(r.exit_code, 0) << r.out;
   const std::string out = dir + "/result";
   r = Deltavol("run --mesh " + dir + "/ref.stl --scan " + dir + "/scan.ply --out " + out);
@@ -70,8 +72,10 @@ TEST(RunCli, SynthThenRunWritesShellsAndReport) {
 
 TEST(RunCli, NoDamageIsSuccessWithAnEmptyDeltaAndConfigOverrides) {
   const std::string dir = testing::TempPath("case-clean");
-  auto r = Deltavol("synth --part cylinder --size-mm 24 --max-edge-mm 0.6 --spacing-mm 0.3 "
-                    "--dents 0 --out " + dir);
+  auto r = Deltavol(
+      "synth --part cylinder --size-mm 24 --max-edge-mm 0.6 --spacing-mm 0.3 "
+      "--dents 0 --out " +
+      dir);
   ASSERT_EQ(r.exit_code, 0) << r.out;
   const std::string config = dir + "/settings.json";
   ASSERT_TRUE(io::WriteFileAtomic(config, R"({"offset": {"max_iterations": 5}})").ok());
@@ -175,8 +179,10 @@ TEST(RunCli, BadArgumentsAndInputsExitWithTwo) {
 // deviation_open3d_test.py). An output folder that cannot be written is named.
 TEST(RunCli, OutputsAddThreeMfAndTheDeviationMap) {
   const std::string dir = testing::TempPath("case-outputs");
-  auto r = Deltavol("synth --part cylinder --size-mm 30 --max-edge-mm 0.8 --spacing-mm 0.3 "
-                    "--seed 5 --out " + dir);
+  auto r = Deltavol(
+      "synth --part cylinder --size-mm 30 --max-edge-mm 0.8 --spacing-mm 0.3 "
+      "--seed 5 --out " +
+      dir);
   ASSERT_EQ(r.exit_code, 0) << r.out;
   const std::string out = dir + "/result";
   r = Deltavol("run --outputs stl,3mf,ply --mesh " + dir + "/ref.stl --scan " + dir +

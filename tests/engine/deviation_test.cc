@@ -1,9 +1,9 @@
+#include "spatial/deviation.h"
+
 #include <gtest/gtest.h>
 
 #include <cmath>
 #include <vector>
-
-#include "spatial/deviation.h"
 
 namespace deltavol {
 namespace {

@@ -32,11 +32,11 @@ TEST(HoleSides, AConcaveCornerIsTheUnionOfTheSheetsExtended) {
   }
   auto h = HoleSides::Build(o.p, o.n, 0.45, 0.9);
   ASSERT_TRUE(h.ok());
-  EXPECT_LT(Side(**h, 5.3, 0.6), 0);   // behind the unseen wall: the part
-  EXPECT_LT(Side(**h, 5.3, 0.2), 0);   // next to the corner: the part
-  EXPECT_GT(Side(**h, 4.6, 0.6), 0);   // in front of it, above the floor: air
-  EXPECT_GT(Side(**h, 4.8, 0.15), 0);  // in the corner: air
-  EXPECT_LT(Side(**h, 4.6, -0.3), 0);  // under the unseen floor: the part
+  EXPECT_LT(Side(**h, 5.3, 0.6), 0);            // behind the unseen wall: the part
+  EXPECT_LT(Side(**h, 5.3, 0.2), 0);            // next to the corner: the part
+  EXPECT_GT(Side(**h, 4.6, 0.6), 0);            // in front of it, above the floor: air
+  EXPECT_GT(Side(**h, 4.8, 0.15), 0);           // in the corner: air
+  EXPECT_LT(Side(**h, 4.6, -0.3), 0);           // under the unseen floor: the part
   EXPECT_NEAR(Side(**h, 4.0, 0.6), 0.6, 0.05);  // the floor's plane, extended
 }
 

@@ -24,7 +24,8 @@ void Put(std::string* s, T v, bool big) {
 // A unit square (4 vertices, one quad face) with an extra vertex property and face property.
 template <typename Coord, typename Count, typename Index>
 std::string SquarePly(bool big, const char* coord, const char* count, const char* index) {
-  std::string s = std::string("ply\nformat ") + (big ? "binary_big_endian" : "binary_little_endian") +
+  std::string s = std::string("ply\nformat ") +
+                  (big ? "binary_big_endian" : "binary_little_endian") +
                   " 1.0\ncomment test\nelement vertex 4\nproperty " + coord + " x\nproperty " +
                   coord + " y\nproperty " + coord + " z\nproperty uchar intensity\n" +
                   "element face 1\nproperty uchar flags\nproperty list " + count + " " + index +
@@ -52,7 +53,8 @@ void ExpectSquare(const io::MeshReadResult& r) {
 
 TEST(PlyReader, BinaryLittleAndBigEndianAnyTypes) {
   {
-    auto r = io::ParseMesh(SquarePly<float, uint8_t, int32_t>(false, "float", "uchar", "int"), "a.ply");
+    auto r =
+        io::ParseMesh(SquarePly<float, uint8_t, int32_t>(false, "float", "uchar", "int"), "a.ply");
     ASSERT_TRUE(r.ok()) << r.status().ToString();
     EXPECT_EQ(r->format, "ply-binary-le");
     ExpectSquare(*r);
@@ -186,8 +188,8 @@ TEST(PlyReader, PropertylessElementsAndDuplicateElementsAnswerAtOnce) {
                              "marker.ply");
   ASSERT_TRUE(empty.ok()) << empty.status().ToString();
   EXPECT_EQ(empty->mesh.faces.size(), 1u);
-  auto twice = io::ParseMesh("ply\nformat ascii 1.0\nelement vertex 26666666000000\n" + tail,
-                             "twice.ply");
+  auto twice =
+      io::ParseMesh("ply\nformat ascii 1.0\nelement vertex 26666666000000\n" + tail, "twice.ply");
   ASSERT_FALSE(twice.ok());
   EXPECT_THAT(twice.status().message(), HasSubstr("element 'vertex' declared twice"));
   EXPECT_THAT(twice.status().message(), HasSubstr("line 4"));
@@ -197,10 +199,12 @@ TEST(PlyReader, PropertylessElementsAndDuplicateElementsAnswerAtOnce) {
 // (undefined behaviour); NaN and 2.5 are no lengths either.
 TEST(PlyReader, AListLengthThatIsNoCountIsRefused) {
   for (const char* count : {"4.4e55", "nan", "2.5", "-1"}) {
-    const std::string ply = std::string(
-        "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
-        "property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n"
-        "0 0 0\n1 0 0\n0 1 0\n") + count + " 0 1 2\n";
+    const std::string ply =
+        std::string(
+            "ply\nformat ascii 1.0\nelement vertex 3\nproperty float x\nproperty float y\n"
+            "property float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n"
+            "0 0 0\n1 0 0\n0 1 0\n") +
+        count + " 0 1 2\n";
     auto r = io::ParseMesh(ply, "len.ply");
     ASSERT_FALSE(r.ok()) << count;
     EXPECT_THAT(r.status().message(), HasSubstr("bad list length in element 'face'")) << count;

@@ -1,7 +1,6 @@
+#include <gtest/gtest.h>
 #include <sys/stat.h>
 #include <unistd.h>
-
-#include <gtest/gtest.h>
 
 #include "io/cloud_io.h"
 #include "io/file_buffer.h"
@@ -58,7 +57,8 @@ TEST(Writers, PointCloudWithScalarAndColour) {
 }
 
 TEST(Writers, BinaryStlHeaderNeverStartsWithSolid) {
-  const std::string bytes = io::EncodeStlBinary(testing::Box(Vec3(0, 0, 0), Vec3(1, 1, 1)), "solid x");
+  const std::string bytes =
+      io::EncodeStlBinary(testing::Box(Vec3(0, 0, 0), Vec3(1, 1, 1)), "solid x");
   EXPECT_NE(bytes.substr(0, 5), "solid");
   EXPECT_EQ(bytes.size(), 84u + 50u * 12u);
 }
@@ -80,7 +80,8 @@ TEST(ReadFile, AFifoOrADirectoryIsNotARegularFile) {
 }
 
 TEST(Writers, UnwritableDirectoryIsAnError) {
-  const Status st = io::WriteStlBinary("/nonexistent-dir/x.stl", testing::Box(Vec3(0, 0, 0), Vec3(1, 1, 1)));
+  const Status st =
+      io::WriteStlBinary("/nonexistent-dir/x.stl", testing::Box(Vec3(0, 0, 0), Vec3(1, 1, 1)));
   EXPECT_FALSE(st.ok());
   EXPECT_NE(st.message().find("/nonexistent-dir/x.stl"), std::string::npos);
 }

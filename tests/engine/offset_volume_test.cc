@@ -11,8 +11,8 @@
 #include "offset/least_squares_offset.h"
 #include "offset/mesh_offset.h"
 #include "spatial/closest_point_index.h"
-#include "synth/synth.h"
 #include "support/shapes.h"
+#include "synth/synth.h"
 #include "volume/delta_volume.h"
 
 namespace deltavol {
@@ -46,7 +46,8 @@ mesh::Submesh FlatPatch(int n, double h) {
 std::vector<Vec3> PointsAtDepth(double extent, double depth, int n) {
   std::vector<Vec3> p;
   for (int j = 0; j < n; ++j) {
-    for (int i = 0; i < n; ++i) p.emplace_back((i + 0.5) * extent / n, (j + 0.5) * extent / n, -depth);
+    for (int i = 0; i < n; ++i)
+      p.emplace_back((i + 0.5) * extent / n, (j + 0.5) * extent / n, -depth);
   }
   return p;
 }
@@ -182,8 +183,7 @@ TEST(DeltaVolume, CutAtTheSurfaceKeepsExactlyThePartBelowIt) {
   }
   double truth = 0, min_offset = 0;
   for (const Tri& f : patch.mesh.faces) {
-    truth += NegativePartIntegral({off.offsets[f[0]], off.offsets[f[1]], off.offsets[f[2]]},
-                                  0.125);
+    truth += NegativePartIntegral({off.offsets[f[0]], off.offsets[f[1]], off.offsets[f[2]]}, 0.125);
   }
   for (double o : off.offsets) min_offset = std::min(min_offset, o);
   const auto dv = volume::BuildDeltaVolume(patch, off, {});
@@ -391,7 +391,7 @@ TEST(CommonOffsetDirection, OnlyForSegmentsAcrossSharpEdgesThatSeeOneDirection) 
   const auto d = offset::CommonOffsetDirection(l.mesh, 30);
   ASSERT_TRUE(d.has_value());
   EXPECT_NEAR((*d - Vec3(0, 1, 1).normalized()).norm(), 0, 1e-9);
-  EXPECT_FALSE(offset::CommonOffsetDirection(l.mesh, 0).has_value());   // disabled
+  EXPECT_FALSE(offset::CommonOffsetDirection(l.mesh, 0).has_value());  // disabled
   // A gentle 20-degree fold is not a sharp edge at 30 degrees.
   TriangleMesh fold;
   fold.vertices = {Vec3(0, 0, 0), Vec3(1, 0, 0), Vec3(0.5, -1, 0),
@@ -543,8 +543,9 @@ TEST(RefineLongEdges, CadStripsBecomeGridsWithoutSlivers) {
     if (std::abs(fn[f].z()) > 0.5) continue;  // a cap face
     ++side_faces;
     for (int k = 0; k < 3; ++k) {
-      side_min_edge = std::min(
-          side_min_edge, (r->vertices[r->faces[f][k]] - r->vertices[r->faces[f][(k + 1) % 3]]).norm());
+      side_min_edge =
+          std::min(side_min_edge,
+                   (r->vertices[r->faces[f][k]] - r->vertices[r->faces[f][(k + 1) % 3]]).norm());
     }
   }
   // 36 strips of 32 x 2 cells (halvings of 52 mm and of 1.74 mm), two triangles per cell.
@@ -809,7 +810,7 @@ TEST(DropShallowPatches, OnlyPatchesShallowerThanTheFloorGoBackOnTheSurface) {
   EXPECT_EQ(off.offsets[2 * 9 + 2], -0.5);  // the deep patch is kept whole, its rim too
   EXPECT_EQ(off.offsets[3 * 9 + 2], -0.04);
   EXPECT_EQ(off.offsets[2 * 9 + 3], -0.02);
-  EXPECT_EQ(off.offsets[6 * 9 + 4], 0.02);  // above the surface: not a patch
+  EXPECT_EQ(off.offsets[6 * 9 + 4], 0.02);                         // above the surface: not a patch
   EXPECT_EQ(offset::DropShallowPatches(patch.mesh, 0, &off), 0u);  // disabled
 }
 

@@ -252,7 +252,8 @@ TEST(Pipeline, ADentInsideLongCadTrianglesIsRefined) {
   // The offset construction in both, so the comparison is the refinement's (auto may build an
   // unrefined region from the scan).
   pipeline::PipelineSettings on, off;
-  on.construction.mode = off.construction.mode = pipeline::PipelineSettings::Construction::Mode::kOffset;
+  on.construction.mode = off.construction.mode =
+      pipeline::PipelineSettings::Construction::Mode::kOffset;
   off.refine.long_edges = false;
   double refined_error = 0, coarse_error = 0;
   for (uint32_t seed : {41u, 45u, 48u}) {
@@ -310,7 +311,8 @@ TEST(Pipeline, APocketIsBuiltFromTheScan) {
   EXPECT_TRUE(r->regions[0].volume.valid());
   EXPECT_NEAR(r->total_volume_mm3, truth, 0.005 * truth) << "scan construction";
   bool warned = false;
-  for (const auto& w : r->warnings) warned |= w.find("filled in, not measured") != std::string::npos;
+  for (const auto& w : r->warnings)
+    warned |= w.find("filled in, not measured") != std::string::npos;
   EXPECT_EQ(warned, r->regions[0].unseen_area_mm2 > 0.01 * r->regions[0].scan_area_mm2);
   EXPECT_EQ(r->regions[0].volume.shell.vertices, n->regions[0].volume.shell.vertices);
   pipeline::PipelineSettings offset_only;
@@ -534,7 +536,8 @@ TEST(Pipeline, DentsOnLongCadStripsAreConfirmedOnASubset) {
   ASSERT_TRUE(r.ok()) << r.status().ToString();
   ASSERT_EQ(r->regions.size(), 2u);
   EXPECT_GE(r->refined_regions, 1u);  // one segment holds both dents
-  for (const auto& w : r->warnings) EXPECT_EQ(w.find("unrefined fit is reported"), std::string::npos);
+  for (const auto& w : r->warnings)
+    EXPECT_EQ(w.find("unrefined fit is reported"), std::string::npos);
   const double truth = TrueVolume(c);
   EXPECT_NEAR(r->total_volume_mm3, truth, 0.003 * truth);  // job_bench: +0.02 %
   ExpectShellsClosed(*r);

@@ -143,7 +143,8 @@ TEST(PointClusters, MatchBruteForceComponents) {
   };
   for (size_t i = 0; i < pts.size(); ++i) {
     for (size_t j = i + 1; j < pts.size(); ++j) {
-      if ((pts[i] - pts[j]).norm() <= link) parent[find(static_cast<uint32_t>(i))] = find(static_cast<uint32_t>(j));
+      if ((pts[i] - pts[j]).norm() <= link)
+        parent[find(static_cast<uint32_t>(i))] = find(static_cast<uint32_t>(j));
     }
   }
   auto c = PointClusters(pts, link);
@@ -151,7 +152,8 @@ TEST(PointClusters, MatchBruteForceComponents) {
   uint32_t first_new = 0;
   for (size_t i = 0; i < pts.size(); ++i) {
     for (size_t j = 0; j < i; ++j) {
-      EXPECT_EQ((*c)[i] == (*c)[j], find(static_cast<uint32_t>(i)) == find(static_cast<uint32_t>(j)));
+      EXPECT_EQ((*c)[i] == (*c)[j],
+                find(static_cast<uint32_t>(i)) == find(static_cast<uint32_t>(j)));
     }
     if ((*c)[i] == first_new) ++first_new;  // ids numbered by first point
     EXPECT_LT((*c)[i], first_new);

@@ -4,11 +4,11 @@
 // the rim through the graph), a sparse strip (the k-nearest fallback), bad input.
 #include "preprocess/point_normals.h"
 
+#include <gtest/gtest.h>
+
 #include <algorithm>
 #include <cmath>
 #include <random>
-
-#include <gtest/gtest.h>
 
 #include "support/shapes.h"
 
@@ -83,7 +83,8 @@ double CreaseDistance(const Vec3& p, double a, double depth) {
   const double cs[4][2] = {{a, a}, {-a, a}, {-a, -a}, {a, -a}};
   for (int k = 0; k < 4; ++k) {
     const int l = (k + 1) % 4;
-    for (double z : {0.0, -depth}) segment(Vec3(cs[k][0], cs[k][1], z), Vec3(cs[l][0], cs[l][1], z));
+    for (double z : {0.0, -depth})
+      segment(Vec3(cs[k][0], cs[k][1], z), Vec3(cs[l][0], cs[l][1], z));
     segment(Vec3(cs[k][0], cs[k][1], 0), Vec3(cs[k][0], cs[k][1], -depth));
   }
   return best;
@@ -118,7 +119,8 @@ TEST(OrientedNormals, SphereNormalsAreRadialAndOutward) {
   EXPECT_EQ(valid, 1.0);
   EXPECT_EQ(good, 1.0);  // none flipped, none off by more than 10 degrees
   double mean = 0;
-  for (size_t i = 0; i < c.points.size(); ++i) mean += std::acos(std::min(1.0, n->normals[i].dot(c.truth[i])));
+  for (size_t i = 0; i < c.points.size(); ++i)
+    mean += std::acos(std::min(1.0, n->normals[i].dot(c.truth[i])));
   mean *= 180 / M_PI / c.points.size();
   // Noise 0.02 mm over a 0.375 mm disc of ~40 points: a fraction of a degree, plus the
   // sphere's curvature (radius/R ~ 4 degrees at the rim of the disc, symmetric: cancels).
@@ -271,9 +273,9 @@ TEST(OrientationVote, APatchTakesItsSheetsSideNotAcrossAWall) {
     for (int j = 0; j <= 40; ++j) {
       const double x = 0.1 * i, y = 0.1 * j;
       const bool patch = (Vec3(x, y, 0) - Vec3(2, 2, 0)).norm() < 0.25;
-      add(Vec3(x, y, 0), patch ? Vec3(0, 0, -1) : Vec3(0, 0, 1));  // the top, a patch flipped
-      add(Vec3(x, y, -0.2), Vec3(0, 0, -1));                       // a 0.2 mm plate's bottom
-      if (j <= 10) add(Vec3(4.0, y, -0.3 - 0.1 * i), Vec3(1, 0, 0)); // a wall down its edge
+      add(Vec3(x, y, 0), patch ? Vec3(0, 0, -1) : Vec3(0, 0, 1));     // the top, a patch flipped
+      add(Vec3(x, y, -0.2), Vec3(0, 0, -1));                          // a 0.2 mm plate's bottom
+      if (j <= 10) add(Vec3(4.0, y, -0.3 - 0.1 * i), Vec3(1, 0, 0));  // a wall down its edge
     }
   }
   const size_t count = pts.size();

@@ -1,8 +1,8 @@
+#include "spatial/point_triangle.h"
+
 #include <gtest/gtest.h>
 
 #include <random>
-
-#include "spatial/point_triangle.h"
 
 namespace deltavol {
 namespace {

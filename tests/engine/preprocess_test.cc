@@ -27,7 +27,8 @@ TEST(RadiusOutliers, MatchesBruteForceWithOneAndManyThreads) {
   preprocess::RadiusOutlierSettings s;
   s.radius_mm = 0.8;
   s.min_neighbors = 4;
-  s.keep_scan_lines = false;  // the paper's rule (the scan-line rule: KeepsAWallSeenAtAGrazingAngle)
+  s.keep_scan_lines =
+      false;  // the paper's rule (the scan-line rule: KeepsAWallSeenAtAGrazingAngle)
   preprocess::RadiusOutlierResult one, many;
   testing::WithThreads(1, [&] { one = *preprocess::RemoveRadiusOutliers(pts, s); });
   testing::WithThreads(4, [&] { many = *preprocess::RemoveRadiusOutliers(pts, s); });
@@ -73,7 +74,8 @@ TEST(RadiusOutliers, KeepsAWallSeenAtAGrazingAngle) {
   for (int station = 0; station < 3; ++station) {
     const double shift = 0.05 * station;
     for (double x = 0; x < 10; x += 0.15) {
-      for (double y = 0; y < 10; y += 0.15) p.emplace_back(x + shift + jitter(rng), y + jitter(rng), 0);
+      for (double y = 0; y < 10; y += 0.15)
+        p.emplace_back(x + shift + jitter(rng), y + jitter(rng), 0);
     }
   }
   const size_t wall_begin = p.size();
@@ -132,7 +134,9 @@ TEST(AreaSpacing, QuantilesMatchBruteForce) {
   }
   std::sort(brute.begin(), brute.end());
   for (double q : {0.1, 0.5, 0.9}) {
-    EXPECT_DOUBLE_EQ(preprocess::AreaSpacingQuantile(p, q, 6), brute[static_cast<size_t>(q * p.size())]) << q;
+    EXPECT_DOUBLE_EQ(preprocess::AreaSpacingQuantile(p, q, 6),
+                     brute[static_cast<size_t>(q * p.size())])
+        << q;
   }
   EXPECT_DOUBLE_EQ(preprocess::MedianAreaSpacing(p, 6), brute[p.size() / 2]);
   EXPECT_EQ(preprocess::AreaSpacingQuantile(p, 1.5, 6), 0.0);

@@ -1,8 +1,7 @@
 #include <gtest/gtest.h>
 
-#include <random>
-
 #include <Eigen/Geometry>
+#include <random>
 
 #include "preprocess/mesh_sampling.h"
 #include "registration/icp.h"
@@ -15,7 +14,8 @@ using registration::Transform;
 
 Transform Pose(double angle_deg, const Vec3& axis, const Vec3& t) {
   Transform T = Transform::Identity();
-  T.topLeftCorner<3, 3>() = Eigen::AngleAxisd(angle_deg * M_PI / 180, axis.normalized()).toRotationMatrix();
+  T.topLeftCorner<3, 3>() =
+      Eigen::AngleAxisd(angle_deg * M_PI / 180, axis.normalized()).toRotationMatrix();
   T.topRightCorner<3, 1>() = t;
   return T;
 }
@@ -91,8 +91,9 @@ TEST(Icp, SameResultWithOneAndManyThreadsAndBadSettings) {
   EXPECT_FALSE(registration::RegisterIcp(std::vector<Vec3>{Vec3(0, 0, 0)}, *index, {}).ok());
   CancelToken cancel;
   cancel.Cancel();
-  EXPECT_EQ(registration::RegisterIcp(scan, *index, {}, Transform::Identity(), &cancel).status().code(),
-            StatusCode::kCancelled);
+  EXPECT_EQ(
+      registration::RegisterIcp(scan, *index, {}, Transform::Identity(), &cancel).status().code(),
+      StatusCode::kCancelled);
 }
 
 }  // namespace

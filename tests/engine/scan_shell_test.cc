@@ -3,10 +3,10 @@
 // Points are sampled on the damaged part's exact surface, noise along the surface normal.
 #include "volume/scan_shell.h"
 
+#include <gtest/gtest.h>
+
 #include <cmath>
 #include <random>
-
-#include <gtest/gtest.h>
 
 #include "preprocess/point_normals.h"
 #include "spatial/closest_point_index.h"
@@ -32,11 +32,13 @@ struct RoundedRect {
     int k = 0;
     while (k < 7 && t > seg[k]) t -= seg[k++];
     // Start at the bottom edge's left end, counter-clockwise.
-    const double corners[4][2] = {{cx + a - r, cy - b + r}, {cx + a - r, cy + b - r},
-                                  {cx - a + r, cy + b - r}, {cx - a + r, cy - b + r}};
+    const double corners[4][2] = {{cx + a - r, cy - b + r},
+                                  {cx + a - r, cy + b - r},
+                                  {cx - a + r, cy + b - r},
+                                  {cx - a + r, cy - b + r}};
     const double dirs[4][2] = {{1, 0}, {0, 1}, {-1, 0}, {0, -1}};
-    const double starts[4][2] = {{cx - a + r, cy - b}, {cx + a, cy - b + r},
-                                 {cx + a - r, cy + b}, {cx - a, cy + b - r}};
+    const double starts[4][2] = {
+        {cx - a + r, cy - b}, {cx + a, cy - b + r}, {cx + a - r, cy + b}, {cx - a, cy + b - r}};
     if (k % 2 == 0) {
       const int e = k / 2;
       *x = starts[e][0] + dirs[e][0] * t;
@@ -90,7 +92,8 @@ Sampled SamplePocket(const RoundedRect& rr, double depth, double s, double sigma
 }
 
 StatusOr<ScanShellResult> Build(const spatial::ClosestPointIndex& index, const Sampled& s,
-                                double spacing, double sigma, const ScanShellSettings& settings = {}) {
+                                double spacing, double sigma,
+                                const ScanShellSettings& settings = {}) {
   ScanShellInput in;
   for (const Vec3& p : s.seeds) in.box.Extend(p);
   in.seeds = s.seeds;
@@ -113,8 +116,8 @@ TEST(ScanShell, VerticalWalledPocketMatchesClosedForm) {
     const DeltaVolume& dv = r->shells[0].volume;
     EXPECT_TRUE(dv.closed);
     EXPECT_EQ(CountSelfIntersections(dv.shell), 0u);
-    EXPECT_NEAR(dv.volume_mm3 / truth - 1, 0, 0.0015) << "sigma " << sigma << ": " << dv.volume_mm3
-                                                      << " vs " << truth;
+    EXPECT_NEAR(dv.volume_mm3 / truth - 1, 0, 0.0015)
+        << "sigma " << sigma << ": " << dv.volume_mm3 << " vs " << truth;
     EXPECT_NEAR(dv.max_depth_mm, depth, 0.15);
     EXPECT_NEAR(dv.area_mm2 / rr.Area() - 1, 0, 0.05);  // slivers along the rim: +2-3 %
     EXPECT_LT(r->shells[0].unseen_area_mm2, 0.01 * r->shells[0].scan_area_mm2);

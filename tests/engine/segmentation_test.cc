@@ -33,8 +33,8 @@ TEST(Segmentation, PointClustersDropNoiseDipsButKeepDamage) {
   ASSERT_EQ(dips, 30);
   segmentation::DamageSettings s;
   s.threshold_mm = 0.1;  // high 0.1 mm, low 0.05 mm
-  auto plain = segmentation::Segment(*index, pts, s, nullptr, segmentation::Side::kMissing,
-                                     nullptr, /*spacing_mm=*/0);
+  auto plain = segmentation::Segment(*index, pts, s, nullptr, segmentation::Side::kMissing, nullptr,
+                                     /*spacing_mm=*/0);
   auto clustered = segmentation::Segment(*index, pts, s, nullptr, segmentation::Side::kMissing,
                                          nullptr, /*spacing_mm=*/0.1);
   ASSERT_TRUE(plain.ok() && clustered.ok());
@@ -52,10 +52,11 @@ TEST(Segmentation, PointClustersDropNoiseDipsButKeepDamage) {
   EXPECT_EQ(clustered->ignored[0].damaged_points, 1u);
   // A bad setting is an error.
   s.cluster_spacings = -1;
-  EXPECT_EQ(segmentation::Segment(*index, pts, s, nullptr, segmentation::Side::kMissing, nullptr, 0.1)
-                .status()
-                .code(),
-            StatusCode::kInvalidArgument);
+  EXPECT_EQ(
+      segmentation::Segment(*index, pts, s, nullptr, segmentation::Side::kMissing, nullptr, 0.1)
+          .status()
+          .code(),
+      StatusCode::kInvalidArgument);
 }
 
 }  // namespace

@@ -1,9 +1,10 @@
+#include "pipeline/settings_json.h"
+
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
 #include "common/json_value.h"
 #include "common/json_writer.h"
-#include "pipeline/settings_json.h"
 
 namespace deltavol {
 namespace {
@@ -18,8 +19,8 @@ TEST(Json, ParsesAndRejects) {
   EXPECT_TRUE(v->Find("d")->as_bool());
   EXPECT_TRUE(v->Find("e")->is_null());
   EXPECT_EQ(v->Find("zz"), nullptr);
-  for (const char* bad : {"{", "[1,]", "{\"a\" 1}", "{\"a\":1,\"a\":2}", "nul", "1 2", "\"abc",
-                          "{\"a\": 1e999}"}) {
+  for (const char* bad :
+       {"{", "[1,]", "{\"a\" 1}", "{\"a\":1,\"a\":2}", "nul", "1 2", "\"abc", "{\"a\": 1e999}"}) {
     EXPECT_FALSE(ParseJson(bad).ok()) << bad;
   }
   EXPECT_THAT(ParseJson("{\n  \"a\": x}").status().message(), HasSubstr("line 2"));
@@ -53,10 +54,10 @@ TEST(SettingsJson, RoundTripAndErrors) {
               HasSubstr("damage.treshold_mm: unknown setting"));
   EXPECT_THAT(pipeline::ReadSettingsJson(R"({"offsets": {}})", &partial).message(),
               HasSubstr("offsets: unknown setting"));
-  EXPECT_THAT(pipeline::ReadSettingsJson(R"({"offset": {"max_iterations": 2.5}})", &partial).message(),
-              HasSubstr("must be an integer"));
-  EXPECT_THAT(pipeline::ReadSettingsJson(R"({"icp": {"target": "points"}})", &partial)
-                  .message(),
+  EXPECT_THAT(
+      pipeline::ReadSettingsJson(R"({"offset": {"max_iterations": 2.5}})", &partial).message(),
+      HasSubstr("must be an integer"));
+  EXPECT_THAT(pipeline::ReadSettingsJson(R"({"icp": {"target": "points"}})", &partial).message(),
               HasSubstr("mesh_surface"));
 }
 

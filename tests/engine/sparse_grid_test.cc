@@ -137,8 +137,10 @@ TEST(SparseGrid, NeighbourDistanceQuantilesMatchBruteForce) {
         for (double q : {0.0, 0.1, 0.5, 0.98, 1.0}) {
           const size_t at = std::min(brute.size() - 1, static_cast<size_t>(q * brute.size()));
           double one = -1, many = -1;
-          testing::WithThreads(1, [&] { one = NeighbourSquaredDistanceQuantile(p, k, q, samples); });
-          testing::WithThreads(4, [&] { many = NeighbourSquaredDistanceQuantile(p, k, q, samples); });
+          testing::WithThreads(1,
+                               [&] { one = NeighbourSquaredDistanceQuantile(p, k, q, samples); });
+          testing::WithThreads(4,
+                               [&] { many = NeighbourSquaredDistanceQuantile(p, k, q, samples); });
           EXPECT_EQ(one, brute[at]) << "k " << k << " q " << q << " samples " << samples;
           EXPECT_EQ(many, one);
         }
@@ -176,7 +178,8 @@ TEST(SparseGrid, AutomaticOutlierRadiusMatchesBruteForce) {
     uint64_t removed = 0;
     for (size_t i = 0; i < p.size(); ++i) {
       int neighbours = 0;
-      for (size_t j = 0; j < p.size(); ++j) neighbours += j != i && (p[i] - p[j]).squaredNorm() < r2;
+      for (size_t j = 0; j < p.size(); ++j)
+        neighbours += j != i && (p[i] - p[j]).squaredNorm() < r2;
       ASSERT_EQ(one.keep[i], neighbours >= s.min_neighbors) << "point " << i;
       removed += neighbours < s.min_neighbors;
     }

@@ -1,11 +1,12 @@
+#include "synth/synth.h"
+
 #include <gtest/gtest.h>
 
 #include "mesh/analysis.h"
 #include "mesh/topology.h"
 #include "mesh/weld.h"
-#include "support/shapes.h"
 #include "spatial/ray_caster.h"
-#include "synth/synth.h"
+#include "support/shapes.h"
 #include "synth/tools.h"
 
 namespace deltavol {
@@ -167,7 +168,8 @@ TEST(Synth, PocketTruthMatchesClosedForms) {
     s.a = 11, s.b = 8, s.r = 3, s.depth = 5, s.draft_deg = draft;
     const synth::PocketTool tool(s, limit);
     const double k = std::tan(draft * M_PI / 180), D = s.depth;
-    const double exact = 4 * s.a * s.b * D + 2 * (s.a + s.b) * k * D * D + 4 * k * k * D * D * D / 3 -
+    const double exact = 4 * s.a * s.b * D + 2 * (s.a + s.b) * k * D * D +
+                         4 * k * k * D * D * D / 3 -
                          (4 - M_PI) * (s.r * s.r * D + s.r * k * D * D + k * k * D * D * D / 3);
     const Vec3 axis = (s.w + 0.31 * s.u + 0.17 * s.v).normalized();
     EXPECT_NEAR(synth::ToolVolumeInMesh(**rc, tool, axis, 800), exact, 2e-5 * exact) << draft;

@@ -1,9 +1,10 @@
+#include "mesh/topology.h"
+
 #include <gtest/gtest.h>
 
 #include <cmath>
 
 #include "mesh/analysis.h"
-#include "mesh/topology.h"
 #include "support/shapes.h"
 
 namespace deltavol {
@@ -99,8 +100,14 @@ TEST(Topology, SameResultWithOneAndManyThreads) {
   const TriangleMesh m = testing::Torus(30, 8, 200, 100);
   mesh::MeshTopology a, b;
   double va = 0, vb = 0;
-  testing::WithThreads(1, [&] { a = mesh::BuildTopology(m); va = mesh::SignedVolume(m); });
-  testing::WithThreads(4, [&] { b = mesh::BuildTopology(m); vb = mesh::SignedVolume(m); });
+  testing::WithThreads(1, [&] {
+    a = mesh::BuildTopology(m);
+    va = mesh::SignedVolume(m);
+  });
+  testing::WithThreads(4, [&] {
+    b = mesh::BuildTopology(m);
+    vb = mesh::SignedVolume(m);
+  });
   EXPECT_EQ(a.vertex_faces.items, b.vertex_faces.items);
   EXPECT_EQ(a.vertex_faces.offsets, b.vertex_faces.offsets);
   EXPECT_EQ(a.edges, b.edges);
@@ -123,12 +130,13 @@ TEST(Topology, OverlappingShells) {
   const TriangleMesh a = Box(Vec3(0, 0, 0), Vec3(10, 10, 10));
   EXPECT_EQ(overlap(a).first, -1);
   EXPECT_EQ(overlap(testing::Merge(a, Box(Vec3(5, 2, 2), Vec3(15, 8, 8)))),
-            std::make_pair(0, 1));  // crossing
+            std::make_pair(0, 1));                                                    // crossing
   EXPECT_EQ(overlap(testing::Merge(a, Box(Vec3(2, 2, 2), Vec3(8, 8, 8)))).first, 0);  // nested
   EXPECT_EQ(overlap(testing::Merge(a, Box(Vec3(10, 0, 0), Vec3(20, 10, 10)))).first, -1);  // touch
   EXPECT_EQ(overlap(testing::Merge(a, Box(Vec3(12, 0, 0), Vec3(20, 10, 10)))).first, -1);
   TriangleMesh hollow = testing::Merge(a, Box(Vec3(2, 2, 2), Vec3(8, 8, 8)));
-  for (size_t f = 12; f < hollow.faces.size(); ++f) std::swap(hollow.faces[f][1], hollow.faces[f][2]);
+  for (size_t f = 12; f < hollow.faces.size(); ++f)
+    std::swap(hollow.faces[f][1], hollow.faces[f][2]);
   EXPECT_EQ(overlap(hollow).first, -1);  // a void inside the solid
 }
 

@@ -3,13 +3,13 @@
 // a vertical-walled pocket's wall points all count and its floor only along the rim.
 #include "segmentation/wall_share.h"
 
+#include <gtest/gtest.h>
+
 #include <algorithm>
 #include <cmath>
 #include <limits>
 #include <random>
 #include <vector>
-
-#include <gtest/gtest.h>
 
 namespace deltavol {
 namespace {

@@ -1,8 +1,9 @@
+#include "mesh/weld.h"
+
 #include <gtest/gtest.h>
 
 #include <random>
 
-#include "mesh/weld.h"
 #include "support/shapes.h"
 
 namespace deltavol {
@@ -42,13 +43,13 @@ TEST(Weld, ToleranceMergesNearDuplicatesOnly) {
 
 TEST(Weld, DegenerateAndDuplicateFacesAreRemovedAndCounted) {
   TriangleMesh m = testing::Box(Vec3(0, 0, 0), Vec3(1, 1, 1));
-  m.faces.push_back(m.faces[3]);                                         // exact duplicate
-  m.faces.emplace_back(m.faces[5][2], m.faces[5][0], m.faces[5][1]);     // rotated duplicate
-  m.faces.emplace_back(m.faces[5][1], m.faces[5][0], m.faces[5][2]);     // flipped duplicate
-  m.faces.emplace_back(0, 0, 1);                                         // repeated index
-  m.vertices.push_back(Vec3(1, 1, 1) + Vec3(1e-9, 0, 0));                // merges with vertex 7
-  m.faces.emplace_back(7, 8, 3);                                         // collapses after merge
-  m.vertices.push_back(Vec3(5, 5, 5));                                   // unreferenced
+  m.faces.push_back(m.faces[3]);                                      // exact duplicate
+  m.faces.emplace_back(m.faces[5][2], m.faces[5][0], m.faces[5][1]);  // rotated duplicate
+  m.faces.emplace_back(m.faces[5][1], m.faces[5][0], m.faces[5][2]);  // flipped duplicate
+  m.faces.emplace_back(0, 0, 1);                                      // repeated index
+  m.vertices.push_back(Vec3(1, 1, 1) + Vec3(1e-9, 0, 0));             // merges with vertex 7
+  m.faces.emplace_back(7, 8, 3);                                      // collapses after merge
+  m.vertices.push_back(Vec3(5, 5, 5));                                // unreferenced
   auto w = mesh::WeldMesh(m);
   ASSERT_TRUE(w.ok());
   EXPECT_EQ(w->mesh.faces.size(), 12u);

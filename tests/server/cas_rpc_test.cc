@@ -432,9 +432,9 @@ TEST(CasUploadLimits, StreamsBeyondTheCapsAreRefusedAndRetried) {
     open(&c);
     const grpc::Status refused = close(&c);
     EXPECT_EQ(refused.error_code(), grpc::StatusCode::RESOURCE_EXHAUSTED) << per_client;
-    EXPECT_NE(refused.error_message().find(per_client ? "(--max-uploads-per-client)"
-                                                      : "(--max-uploads)"),
-              std::string::npos)
+    EXPECT_NE(
+        refused.error_message().find(per_client ? "(--max-uploads-per-client)" : "(--max-uploads)"),
+        std::string::npos)
         << refused.error_message();
     google::rpc::Status details;
     ASSERT_TRUE(details.ParseFromString(refused.error_details()));

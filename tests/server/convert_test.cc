@@ -1,6 +1,8 @@
 // PipelineSettings <-> deltavol.v1.PipelineSettings is 1:1: every proto field maps to its own
 // engine setting and back, the settings JSON of `deltavol run --config` has the same leaves, and
 // the client's reading of that JSON into the proto means the same settings.
+#include "service/convert.h"
+
 #include <google/protobuf/util/json_util.h>
 #include <google/protobuf/util/message_differencer.h>
 #include <gtest/gtest.h>
@@ -10,7 +12,6 @@
 #include "common/json_value.h"
 #include "common/json_writer.h"
 #include "pipeline/settings_json.h"
-#include "service/convert.h"
 
 namespace deltavol::server {
 namespace {
@@ -19,8 +20,9 @@ using google::protobuf::FieldDescriptor;
 using google::protobuf::Message;
 
 // Calls fn(message, field, path) for every scalar or enum field, recursing into sub-messages.
-void ForEachLeaf(Message* m, const std::string& prefix,
-                 const std::function<void(Message*, const FieldDescriptor*, const std::string&)>& fn) {
+void ForEachLeaf(
+    Message* m, const std::string& prefix,
+    const std::function<void(Message*, const FieldDescriptor*, const std::string&)>& fn) {
   const auto* d = m->GetDescriptor();
   for (int i = 0; i < d->field_count(); ++i) {
     const FieldDescriptor* f = d->field(i);
@@ -86,11 +88,20 @@ TEST(ConvertTest, EveryFieldRoundTripsToItsOwnSetting) {
           r->SetDouble(m, f, v == 0 ? 0.25 : v * 0.5);
           break;
         }
-        case FieldDescriptor::CPPTYPE_INT32: r->SetInt32(m, f, r->GetInt32(*m, f) + 1); break;
-        case FieldDescriptor::CPPTYPE_UINT64: r->SetUInt64(m, f, r->GetUInt64(*m, f) + 1); break;
-        case FieldDescriptor::CPPTYPE_BOOL: r->SetBool(m, f, !r->GetBool(*m, f)); break;
-        case FieldDescriptor::CPPTYPE_ENUM: r->SetEnumValue(m, f, r->GetEnumValue(*m, f) == 1 ? 2 : 1); break;
-        default: ADD_FAILURE() << "unexpected type of " << q;
+        case FieldDescriptor::CPPTYPE_INT32:
+          r->SetInt32(m, f, r->GetInt32(*m, f) + 1);
+          break;
+        case FieldDescriptor::CPPTYPE_UINT64:
+          r->SetUInt64(m, f, r->GetUInt64(*m, f) + 1);
+          break;
+        case FieldDescriptor::CPPTYPE_BOOL:
+          r->SetBool(m, f, !r->GetBool(*m, f));
+          break;
+        case FieldDescriptor::CPPTYPE_ENUM:
+          r->SetEnumValue(m, f, r->GetEnumValue(*m, f) == 1 ? 2 : 1);
+          break;
+        default:
+          ADD_FAILURE() << "unexpected type of " << q;
       }
     });
     auto engine = SettingsFromProto(p);

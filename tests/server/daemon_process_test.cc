@@ -1,16 +1,16 @@
 // The real deltavold binary: SIGKILL mid-job and restart (no accepted job lost, results equal to
 // the local run), SIGTERM drains and exits 0, and the systemd unit's command line starts it.
-#include <fcntl.h>
-#include <signal.h>
-#include <spawn.h>
-#include <sys/wait.h>
-#include <unistd.h>
-
-#include <gtest/gtest.h>
+#include "server/daemon_process.h"
 
 #include <arpa/inet.h>
+#include <fcntl.h>
+#include <gtest/gtest.h>
 #include <netinet/in.h>
+#include <signal.h>
+#include <spawn.h>
 #include <sys/socket.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
 #include <cstdio>
 #include <cstdlib>
@@ -24,10 +24,8 @@
 
 #include "common/json_value.h"
 #include "pipeline/job.h"
-#include "server/daemon_process.h"
 #include "server/server_support.h"
 #include "support/shapes.h"
-
 
 namespace deltavol::testing {
 namespace {
@@ -73,8 +71,8 @@ TEST(DaemonProcessTest, SigkillMidJobLosesNothingAndResultsMatchTheLocalRun) {
 
   std::vector<std::string> ids;
   {
-    DaemonProcess d({DELTAVOLD_BIN, "--listen", "127.0.0.1:0", "--data-dir", dir, "--workers",
-                     "1"});
+    DaemonProcess d(
+        {DELTAVOLD_BIN, "--listen", "127.0.0.1:0", "--data-dir", dir, "--workers", "1"});
     auto c = ConnectTo(d.Port());
     for (const auto& s : samples) {
       auto job = c->Submit(UploadSample(*c, s));
@@ -117,8 +115,8 @@ TEST(DaemonProcessTest, MetricsCountTheJobsRpcsUploadsAndCache) {
   std::filesystem::remove_all(dir);
   const SampleFiles slow = MakeSample(41, "cylinder", 0.1), fast = MakeSample(42),
                     box = MakeSample(43, "box");
-  DaemonProcess d({DELTAVOLD_BIN, "--listen", "127.0.0.1:0", "--data-dir", dir,
-                   "--metrics-listen", "127.0.0.1:0", "--workers", "1", "--job-threads", "1"});
+  DaemonProcess d({DELTAVOLD_BIN, "--listen", "127.0.0.1:0", "--data-dir", dir, "--metrics-listen",
+                   "127.0.0.1:0", "--workers", "1", "--job-threads", "1"});
   const int port = d.Port();
   std::smatch m;
   const std::string log = d.Log();
@@ -155,15 +153,15 @@ TEST(DaemonProcessTest, MetricsCountTheJobsRpcsUploadsAndCache) {
   EXPECT_EQ(Sample(after, "deltavol_jobs_finished_total{state=\"SUCCEEDED\"}"), 3) << after;
   EXPECT_EQ(Sample(after, "deltavol_jobs_finished_total{state=\"FAILED\"}"), 1);
   EXPECT_EQ(Sample(after, "deltavol_job_duration_seconds_count{state=\"SUCCEEDED\"}"), 3);
-  EXPECT_EQ(Sample(after, "deltavol_rpc_requests_total{code=\"OK\",method=\"/deltavol.v1.Jobs/"
-                          "Submit\"}"),
+  EXPECT_EQ(Sample(after,
+                   "deltavol_rpc_requests_total{code=\"OK\",method=\"/deltavol.v1.Jobs/"
+                   "Submit\"}"),
             4);
   // The cache builds each distinct reference mesh once (the cylinders' references may be the
   // same part); the client uploads each distinct blob once.
   const std::set<std::string> meshes = {slow.ref_stl, fast.ref_stl, box.ref_stl};
   EXPECT_EQ(Sample(after, "deltavol_bvh_cache_requests_total{result=\"miss\"}"), meshes.size());
-  EXPECT_EQ(Sample(after, "deltavol_bvh_cache_requests_total{result=\"hit\"}"),
-            4 - meshes.size());
+  EXPECT_EQ(Sample(after, "deltavol_bvh_cache_requests_total{result=\"hit\"}"), 4 - meshes.size());
   size_t bytes = 0;
   for (const std::string& b : std::set<std::string>{slow.ref_stl, slow.scan_ply, fast.ref_stl,
                                                     fast.scan_ply, box.ref_stl}) {
@@ -264,8 +262,8 @@ TEST(DaemonProcessTest, AJobInterruptedMaxAttemptsTimesFailsWithTheReason) {
   const SampleFiles sample = MakeSample(24);
   std::string id;
   {
-    DaemonProcess d({DELTAVOLD_BIN, "--listen", "127.0.0.1:0", "--data-dir", dir,
-                     "--max-attempts", "1"});
+    DaemonProcess d(
+        {DELTAVOLD_BIN, "--listen", "127.0.0.1:0", "--data-dir", dir, "--max-attempts", "1"});
     auto c = ConnectTo(d.Port());
     auto job = c->Submit(UploadSample(*c, sample));
     ASSERT_TRUE(job.ok());
@@ -279,8 +277,8 @@ TEST(DaemonProcessTest, AJobInterruptedMaxAttemptsTimesFailsWithTheReason) {
     d.Kill(SIGKILL);
     d.Wait();
   }
-  DaemonProcess d({DELTAVOLD_BIN, "--listen", "127.0.0.1:0", "--data-dir", dir,
-                   "--max-attempts", "1"});
+  DaemonProcess d(
+      {DELTAVOLD_BIN, "--listen", "127.0.0.1:0", "--data-dir", dir, "--max-attempts", "1"});
   auto c = ConnectTo(d.Port());
   auto job = c->Get(id);
   ASSERT_TRUE(job.ok());

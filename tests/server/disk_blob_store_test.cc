@@ -186,9 +186,8 @@ TEST(DiskBlobStore, TwoStoresOnOneDirectoryNeverInterleaveAnUpload) {
   ASSERT_TRUE((*up)->Append(0, std::string_view(data).substr(0, 1000)).ok());
   auto second = (*b)->BeginUpload(d);
   EXPECT_EQ(second.status().code(), StatusCode::kAborted) << second.status().ToString();
-  std::filesystem::last_write_time((*a)->UploadPath(d),
-                                   std::filesystem::file_time_type::clock::now() -
-                                       std::chrono::hours(30));
+  std::filesystem::last_write_time(
+      (*a)->UploadPath(d), std::filesystem::file_time_type::clock::now() - std::chrono::hours(30));
   EXPECT_EQ((*b)->ExpireUploads(std::chrono::hours(24)).first, 0u);
   EXPECT_TRUE(std::filesystem::exists((*a)->UploadPath(d)));
   ASSERT_TRUE((*up)->Append(1000, std::string_view(data).substr(1000)).ok());

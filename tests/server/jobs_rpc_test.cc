@@ -6,10 +6,10 @@
 
 #include <condition_variable>
 #include <filesystem>
+#include <map>
 #include <memory>
 #include <mutex>
 #include <set>
-#include <map>
 #include <thread>
 
 #include "deltavol/v1/jobs.grpc.pb.h"
@@ -470,7 +470,7 @@ TEST_F(JobsRpcTest, GetListWatchAndCapabilities) {
   (*list.mutable_labels())["part_id"] = "A";
   auto a = client_->List(list);
   ASSERT_EQ(a->jobs_size(), 2);
-  EXPECT_EQ(a->jobs(0).id(), ids[1]);  // newest first
+  EXPECT_EQ(a->jobs(0).id(), ids[1]);                      // newest first
   EXPECT_TRUE(a->jobs(0).result().report_json().empty());  // lists stay small
 
   list.clear_labels();

@@ -1,9 +1,10 @@
 // The BVH cache of prepared reference meshes: hits, LRU eviction within the budget, disabled
 // with budget 0, errors never cached.
+#include "service/mesh_cache.h"
+
 #include <gtest/gtest.h>
 
 #include "io/writers.h"
-#include "service/mesh_cache.h"
 #include "spatial/closest_point_index.h"
 #include "support/shapes.h"
 

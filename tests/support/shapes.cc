@@ -1,19 +1,19 @@
 #include "support/shapes.h"
 
+#include <tbb/task_arena.h>
 #include <unistd.h>
 
 #include <cmath>
 #include <filesystem>
 #include <map>
 
-#include <tbb/task_arena.h>
-
 namespace deltavol::testing {
 
 TriangleMesh Box(const Vec3& a, const Vec3& b) {
   TriangleMesh m;
   for (int i = 0; i < 8; ++i) {
-    m.vertices.emplace_back((i & 1) ? b.x() : a.x(), (i & 2) ? b.y() : a.y(), (i & 4) ? b.z() : a.z());
+    m.vertices.emplace_back((i & 1) ? b.x() : a.x(), (i & 2) ? b.y() : a.y(),
+                            (i & 4) ? b.z() : a.z());
   }
   // Outward CCW quads (as corner ids), each split into two triangles.
   const int quads[6][4] = {{0, 2, 3, 1}, {4, 5, 7, 6}, {0, 1, 5, 4},
@@ -94,8 +94,8 @@ TriangleMesh Torus(double R, double r, int nu, int nv) {
     const double u = 2 * M_PI * i / nu;
     for (int j = 0; j < nv; ++j) {
       const double v = 2 * M_PI * j / nv;
-      m.vertices.emplace_back((R + r * std::cos(v)) * std::cos(u), (R + r * std::cos(v)) * std::sin(u),
-                              r * std::sin(v));
+      m.vertices.emplace_back((R + r * std::cos(v)) * std::cos(u),
+                              (R + r * std::cos(v)) * std::sin(u), r * std::sin(v));
     }
   }
   auto id = [&](int i, int j) { return (i % nu) * nv + (j % nv); };
@@ -141,8 +141,8 @@ TriangleMesh Merge(const TriangleMesh& a, const TriangleMesh& b) {
 }
 
 std::string TempPath(const std::string& name) {
-  const auto dir = std::filesystem::temp_directory_path() /
-                   ("deltavol-test-" + std::to_string(::getpid()));
+  const auto dir =
+      std::filesystem::temp_directory_path() / ("deltavol-test-" + std::to_string(::getpid()));
   std::filesystem::create_directories(dir);
   return (dir / name).string();
 }
