@@ -1,5 +1,8 @@
 #include "pipeline/pipeline.h"
 
+#include <tbb/parallel_for.h>
+#include <tbb/task_arena.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -9,9 +12,6 @@
 #include <map>
 #include <new>
 #include <optional>
-
-#include <tbb/parallel_for.h>
-#include <tbb/task_arena.h>
 
 #include "common/union_find.h"
 #include "mesh/analysis.h"
@@ -85,9 +85,8 @@ double MedianFaceArea(const TriangleMesh& m) {
   std::vector<double> a(m.faces.size());
   for (size_t f = 0; f < a.size(); ++f) {
     const Tri& t = m.faces[f];
-    a[f] = 0.5 * (m.vertices[t[1]] - m.vertices[t[0]])
-                     .cross(m.vertices[t[2]] - m.vertices[t[0]])
-                     .norm();
+    a[f] = 0.5 *
+           (m.vertices[t[1]] - m.vertices[t[0]]).cross(m.vertices[t[2]] - m.vertices[t[0]]).norm();
   }
   if (a.empty()) return 0;
   std::nth_element(a.begin(), a.begin() + a.size() / 2, a.end());
@@ -211,12 +210,14 @@ void AddRegion(RegionResult rr, bool excess, bool whole_component, PipelineResul
                           " edge crossings; check failed)");
   }
   if (whole_component) {
-    r->warnings.push_back(name + " covers a whole closed component of the mesh (its triangles "
-                                 "are larger than the damage: coarse CAD tessellation?)");
+    r->warnings.push_back(name +
+                          " covers a whole closed component of the mesh (its triangles "
+                          "are larger than the damage: coarse CAD tessellation?)");
   }
   if (rr.volume.volume_mm3 < 0) {
-    r->warnings.push_back(name + " has a negative volume: its fitted surface lies above the CAD "
-                                 "surface");
+    r->warnings.push_back(name +
+                          " has a negative volume: its fitted surface lies above the CAD "
+                          "surface");
   }
   if (rr.construction == "offset" && !rr.offset_converged) {
     r->warnings.push_back(name + ": mesh offset stopped after " +
@@ -270,8 +271,8 @@ bool Overlap(const Aabb& a, const Aabb& b, double margin) {
 // density says (the scan-wide median nearest-neighbour distance is a fraction of it). 0 for fewer
 // than 50 points.
 double LocalSpacing(std::span<const Vec3> points, const Aabb& box) {
-  const std::vector<Vec3> near = spatial::PointsInBox(points, box.min - Vec3::Constant(1.0),
-                                                       box.max + Vec3::Constant(1.0));
+  const std::vector<Vec3> near =
+      spatial::PointsInBox(points, box.min - Vec3::Constant(1.0), box.max + Vec3::Constant(1.0));
   return near.size() < 50 ? 0.0 : preprocess::MedianAreaSpacing(near);
 }
 
@@ -290,8 +291,7 @@ struct DamageCluster {
 
 StatusOr<std::vector<DamageCluster>> DamageClusters(std::span<const Vec3> low,
                                                     std::span<const double> depth, double high,
-                                                    double link, uint64_t min_deep,
-                                                    bool dip_rule) {
+                                                    double link, uint64_t min_deep, bool dip_rule) {
   if (low.empty() || !(link > 0)) return std::vector<DamageCluster>{};
   DELTAVOL_ASSIGN_OR_RETURN(const std::vector<uint32_t> cluster, spatial::PointClusters(low, link));
   const std::vector<uint8_t> damage =
@@ -325,8 +325,8 @@ std::vector<Aabb> GrownBoxes(std::span<const DamageCluster> clusters, double dep
 // their distance to the whole coarse segment (kSameProjection), with their projections onto the
 // crop. Without clusters (no crop): every point, and no projections.
 struct OnCrop {
-  std::vector<uint32_t> kept;              // ids into pts, ascending
-  std::vector<spatial::ClosestPoint> hits; // #kept (cropped only)
+  std::vector<uint32_t> kept;               // ids into pts, ascending
+  std::vector<spatial::ClosestPoint> hits;  // #kept (cropped only)
 };
 
 StatusOr<OnCrop> PointsOnCrop(std::span<const Vec3> pts, std::span<const DamageCluster> clusters,
@@ -374,7 +374,8 @@ Status CheckClosedReference(const TriangleMesh& mesh, const mesh::MeshTopology& 
     if (a < 0) return OkStatus();
     return InvalidArgumentError(
         "the reference mesh has overlapping shells (components " + std::to_string(a) + " and " +
-        std::to_string(b) + " of its faces: each is closed, but their solids overlap, so the part's "
+        std::to_string(b) +
+        " of its faces: each is closed, but their solids overlap, so the part's "
         "inside is counted twice there); merge them into one surface (a Boolean union)");
   }
   return InvalidArgumentError("the reference mesh is not a closed solid (" +
@@ -451,7 +452,8 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
       continue;
     }
     CheckShell(s, &c.fitted, r);
-    misfit[i] = Misfit(c.fitted.dv.shell, c.deep, s.construction.misfit_sigmas * seg.noise_sigma_mm);
+    misfit[i] =
+        Misfit(c.fitted.dv.shell, c.deep, s.construction.misfit_sigmas * seg.noise_sigma_mm);
     steep[i] = SteepShare(c.fitted, s.construction.wall_deg, seg.high_threshold_mm);
     if (s.construction.mode == Mode::kScan) {
       scan[i] = 1, reason[i] = "setting";
@@ -532,25 +534,27 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
     // A shell next to the grid's faces is cut there: the damage reaches past its box. Growing
     // the box and building again was tried: it fired only on pockets beside a bore whose unseen
     // walls the hole fill had carried to the edge (+0.61 -> +0.15, +2.07 -> +1.87, +6 -> +17 %).
-    if (built.ok() && std::any_of(built->shells.begin(), built->shells.end(),
-                                  [](const volume::ScanShell& sh) { return sh.reaches_grid_edge; })) {
-      r->warnings.push_back("scan construction: a shell reaches the edge of its grid (the damage, "
-                            "or the fill of an unseen wall, goes on past it): its volume may be "
-                            "cut there");
+    if (built.ok() &&
+        std::any_of(built->shells.begin(), built->shells.end(),
+                    [](const volume::ScanShell& sh) { return sh.reaches_grid_edge; })) {
+      r->warnings.push_back(
+          "scan construction: a shell reaches the edge of its grid (the damage, "
+          "or the fill of an unseen wall, goes on past it): its volume may be "
+          "cut there");
     }
     if (built.ok()) {
       for (const auto& [part, seconds] : built->timings_s) {
         AddSubstage(r, "scan_shell." + part, seconds);
       }
     }
-    if (!built.ok() && (built.status().code() == StatusCode::kCancelled ||
-                        s.construction.mode == Mode::kScan)) {
+    if (!built.ok() &&
+        (built.status().code() == StatusCode::kCancelled || s.construction.mode == Mode::kScan)) {
       return Status(built.status().code(), "region " + std::to_string(r->regions.size()) +
                                                " (construction scan): " + built.status().message());
     }
     if (!built.ok() || built->shells.empty()) {
-      const std::string why = built.ok() ? "the scan construction found no delta volume"
-                                         : built.status().message();
+      const std::string why =
+          built.ok() ? "the scan construction found no delta volume" : built.status().message();
       bool warned = false;
       // `may_be_noise`: the region went to the scan because the offset could not represent it.
       auto fall_back = [&](Candidate* c, const std::string& reason_j, double misfit_j,
@@ -558,10 +562,9 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
         // The scan shows nothing deeper than the threshold, and the offset fit barely reaches
         // below it (an outlier cluster the offset surface bent to): noise, not damage.
         if (may_be_noise && built.ok() && c->fitted.dv.max_depth_mm < 2 * seg.high_threshold_mm) {
-          r->ignored_regions.push_back({c->fitted.sub.mesh.faces.size(), c->damaged,
-                                        c->fitted.dv.max_depth_mm,
-                                        "the scan shows no delta volume deeper than the threshold (" +
-                                            reason_j + ")"});
+          r->ignored_regions.push_back(
+              {c->fitted.sub.mesh.faces.size(), c->damaged, c->fitted.dv.max_depth_mm,
+               "the scan shows no delta volume deeper than the threshold (" + reason_j + ")"});
           return;
         }
         if (!warned) {
@@ -569,9 +572,9 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
                                 ") is reported from its offset fit: " + why);
           warned = true;
         }
-        AddRegion(FromOffset(s, c, reason_j + "; scan construction failed: " + why, misfit_j,
-                             steep_j, r),
-                  excess, CoversWholeComponent(*c), r);
+        AddRegion(
+            FromOffset(s, c, reason_j + "; scan construction failed: " + why, misfit_j, steep_j, r),
+            excess, CoversWholeComponent(*c), r);
       };
       for (size_t j : members) {
         if (cands[j].has_fit) {
@@ -589,15 +592,16 @@ Status FinishRegions(const spatial::ClosestPointIndex& index, std::span<const Ve
           if (f.reported || !Overlap(f.box, cands[j].box, 0)) continue;
           f.reported = true;
           CheckShell(s, &f.fitted, r);
-          const double m = Misfit(f.fitted.dv.shell, f.deep,
-                                  s.construction.misfit_sigmas * seg.noise_sigma_mm);
+          const double m =
+              Misfit(f.fitted.dv.shell, f.deep, s.construction.misfit_sigmas * seg.noise_sigma_mm);
           const double st = SteepShare(f.fitted, s.construction.wall_deg, seg.high_threshold_mm);
           fall_back(&f, reason[j], m, st, true);
         }
       }
       continue;
     }
-    for (const std::string& note : built->notes) r->warnings.push_back("scan construction: " + note);
+    for (const std::string& note : built->notes)
+      r->warnings.push_back("scan construction: " + note);
     for (volume::ScanShell& sh : built->shells) {
       RegionResult rr;
       rr.points = built->points_used;
@@ -676,7 +680,8 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
   r.outliers_removed = outliers.removed;
   r.outlier_radius_mm = outliers.radius_mm;
   r.median_spacing_mm = outliers.median_spacing_mm;
-  if (clean.size() < 3) return InvalidArgumentError("fewer than 3 scan points survive outlier removal");
+  if (clean.size() < 3)
+    return InvalidArgumentError("fewer than 3 scan points survive outlier removal");
   timer.Done("preprocess");
   DELTAVOL_RETURN_IF_ERROR(check());
 
@@ -714,6 +719,8 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     }
     r.turn_searched = robust.turn_searched;
     r.turn_deg = robust.turn_deg;
+    r.rotation_searched = robust.rotation_searched;
+    r.rotation_deg = robust.rotation_deg;
     if (robust.free_dofs > 0) {
       r.warnings.push_back("registration: " + std::to_string(robust.free_dofs) +
                            " pose direction(s) are not constrained by the surface (a symmetric "
@@ -726,7 +733,8 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
                            "): the part may be symmetric");
     }
   }
-  const std::vector<Vec3> registered = registration::TransformPoints(r.registration.T_mesh_scan, clean);
+  const std::vector<Vec3> registered =
+      registration::TransformPoints(r.registration.T_mesh_scan, clean);
   if (s.registration.enabled && !r.registration.converged) {
     r.warnings.push_back("registration did not converge in " +
                          std::to_string(r.registration.iterations) + " iterations");
@@ -739,10 +747,9 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
   // The point clusters' spacing (DamageSettings::cluster_spacings): outlier removal's median.
   const double cluster_spacing =
       r.median_spacing_mm > 0 ? r.median_spacing_mm : preprocess::MedianSpacing(registered);
-  DELTAVOL_ASSIGN_OR_RETURN(auto seg,
-                            segmentation::Segment(*index, registered, s.damage, cancel,
-                                                  segmentation::Side::kMissing, nullptr,
-                                                  cluster_spacing));
+  DELTAVOL_ASSIGN_OR_RETURN(
+      auto seg, segmentation::Segment(*index, registered, s.damage, cancel,
+                                      segmentation::Side::kMissing, nullptr, cluster_spacing));
   r.damaged_points = seg.damaged_points;
   r.excess_points = seg.excess_points;
   r.outside_alpha_boxes = seg.outside_alpha_boxes;
@@ -752,7 +759,8 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
   r.high_threshold_mm = seg.high_threshold_mm;
   r.low_threshold_mm = seg.low_threshold_mm;
   for (const auto& ig : seg.ignored) {
-    r.ignored_regions.push_back({ig.faces.size(), ig.damaged_points, 0.0, "too few damaged points"});
+    r.ignored_regions.push_back(
+        {ig.faces.size(), ig.damaged_points, 0.0, "too few damaged points"});
   }
   timer.Done("segmentation");
 
@@ -778,14 +786,15 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     std::optional<SubstageTimer> timer_fit(std::in_place, &r, "offset.fit");
     offset::OffsetResult off;
     if (s.offset.method == offset::OffsetSettings::Method::kPaper) {
-      DELTAVOL_ASSIGN_OR_RETURN(off, offset::OffsetSegment(sub, sub_normals, pts, s.offset, cancel));
+      DELTAVOL_ASSIGN_OR_RETURN(off,
+                                offset::OffsetSegment(sub, sub_normals, pts, s.offset, cancel));
     } else {
       // Across a sharp edge, one common direction instead of the fanning vertex normals.
       const std::optional<Vec3> along =
           offset::CommonOffsetDirection(sub.mesh, s.offset.sharp_edge_deg);
-      DELTAVOL_ASSIGN_OR_RETURN(off, offset::LeastSquaresOffset(sub, sub_normals, pts,
-                                                                {s.offset.smoothness}, along,
-                                                                cancel));
+      DELTAVOL_ASSIGN_OR_RETURN(
+          off,
+          offset::LeastSquaresOffset(sub, sub_normals, pts, {s.offset.smoothness}, along, cancel));
     }
     // Nodes within their own noise of the CAD surface go back on it (the undamaged surface
     // around a dent); then patches of the fitted surface shallower than the high threshold are
@@ -977,8 +986,9 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
       fits.push_back({std::move(f), freg.damaged_points, std::move(fpts)});
     }
     if (unrefined && !all_valid) {
-      r.warnings.push_back("a segment refined for its long CAD triangles gave a shell that fails "
-                           "the output check: its unrefined fit is reported instead");
+      r.warnings.push_back(
+          "a segment refined for its long CAD triangles gave a shell that fails "
+          "the output check: its unrefined fit is reported instead");
       if (!confirmed_on_all) {
         DELTAVOL_ASSIGN_OR_RETURN(unrefined, fit(sub, sub_normals, pts));
       }
@@ -987,7 +997,8 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     }
     ++r.refined_regions;
     for (const auto& ig : fine_seg.ignored) {
-      r.ignored_regions.push_back({ig.faces.size(), ig.damaged_points, 0.0, "too few damaged points"});
+      r.ignored_regions.push_back(
+          {ig.faces.size(), ig.damaged_points, 0.0, "too few damaged points"});
     }
     for (FineRegion& fr : fits) {
       DELTAVOL_RETURN_IF_ERROR(record(std::move(fr.fitted), fr.damaged, fr.points));
@@ -1086,12 +1097,12 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
   if (s.excess.enabled) {
     // Excess material (Sec. 4.2 mirrored): points above the surface, with the same thresholds.
     const segmentation::DamageSettings ds = SameThresholds(s.damage, seg);
-    DELTAVOL_ASSIGN_OR_RETURN(auto ex, segmentation::Segment(*index, registered, ds, cancel,
-                                                             segmentation::Side::kExcess,
-                                                             &seg.hits, cluster_spacing));
+    DELTAVOL_ASSIGN_OR_RETURN(
+        auto ex, segmentation::Segment(*index, registered, ds, cancel, segmentation::Side::kExcess,
+                                       &seg.hits, cluster_spacing));
     for (const auto& ig : ex.ignored) {
-      r.ignored_regions.push_back({ig.faces.size(), ig.damaged_points, 0.0,
-                                   "excess: too few points above the surface"});
+      r.ignored_regions.push_back(
+          {ig.faces.size(), ig.damaged_points, 0.0, "excess: too few points above the surface"});
     }
     excess = true;
     DELTAVOL_RETURN_IF_ERROR(process(ex));
@@ -1195,7 +1206,8 @@ TriangleMesh MergeShells(const PipelineResult& result) {
     const int32_t base = static_cast<int32_t>(all.vertices.size());
     all.vertices.insert(all.vertices.end(), r.volume.shell.vertices.begin(),
                         r.volume.shell.vertices.end());
-    for (const Tri& f : r.volume.shell.faces) all.faces.emplace_back(f[0] + base, f[1] + base, f[2] + base);
+    for (const Tri& f : r.volume.shell.faces)
+      all.faces.emplace_back(f[0] + base, f[1] + base, f[2] + base);
   }
   return all;
 }

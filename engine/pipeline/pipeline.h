@@ -17,8 +17,8 @@
 #include "common/status.h"
 #include "mesh/weld.h"
 #include "offset/mesh_offset.h"
-#include "preprocess/outlier_removal.h"
 #include "pipeline/uncertainty.h"
+#include "preprocess/outlier_removal.h"
 #include "registration/icp.h"
 #include "registration/robust_registration.h"
 #include "segmentation/segmentation.h"
@@ -174,14 +174,14 @@ struct RegionResult {
   // The offset fit's misfit and wall share (Construction), when it was fitted: a region sent to
   // the scan construction first (steep walls in its scan, or mode scan) is not.
   bool offset_fitted = true;
-  double misfit_fraction = 0;    // of the offset fit (share of deep points beyond misfit_sigmas)
-  double wall_share = 0;  // of the offset fit: share of its damaged area steeper than wall_deg
-  double steep_point_share = 0;  // of its damaged scan points on walls (max_steep_point_share)
-  double scan_area_mm2 = 0;      // scan construction: the shell's faces on the scanned surface
-  double unseen_area_mm2 = 0;    // of which no scan point lies near (occlusion): warned
-  double voxel_mm = 0;           // scan construction: the grid step
-  uint64_t grid_nodes = 0;       // the nodes of its grid (volume/grid_box.h)
-  bool grid_rebuilt = false;     // built again on the full grid (ScanShellResult::grid_rebuilt)
+  double misfit_fraction = 0;  // of the offset fit (share of deep points beyond misfit_sigmas)
+  double wall_share = 0;       // of the offset fit: share of its damaged area steeper than wall_deg
+  double steep_point_share = 0;   // of its damaged scan points on walls (max_steep_point_share)
+  double scan_area_mm2 = 0;       // scan construction: the shell's faces on the scanned surface
+  double unseen_area_mm2 = 0;     // of which no scan point lies near (occlusion): warned
+  double voxel_mm = 0;            // scan construction: the grid step
+  uint64_t grid_nodes = 0;        // the nodes of its grid (volume/grid_box.h)
+  bool grid_rebuilt = false;      // built again on the full grid (ScanShellResult::grid_rebuilt)
   VolumeUncertainty uncertainty;  // of volume.volume_mm3 (pipeline/uncertainty.h)
 };
 
@@ -194,19 +194,21 @@ struct IgnoredRegion {
 
 struct PipelineResult {
   uint64_t scan_points = 0;
-  uint64_t outliers_removed = 0;              // radius outlier removal
+  uint64_t outliers_removed = 0;  // radius outlier removal
   uint64_t statistical_outliers_removed = 0;
   double outlier_radius_mm = 0;
   double median_spacing_mm = 0;
   registration::RegistrationResult registration;
-  double registration_sigma_mm = 0;   // robust residual scale (robust method)
-  double hypothesis_score = 0;        // coarse alignment: best and runner-up inlier fractions
+  double registration_sigma_mm = 0;  // robust residual scale (robust method)
+  double hypothesis_score = 0;       // coarse alignment: best and runner-up inlier fractions
   double runner_up_score = 0;
-  double translation_stddev_mm = 0;   // sensitivity of the fit (robust method)
+  double translation_stddev_mm = 0;  // sensitivity of the fit (robust method)
   double rotation_stddev_deg = 0;
   int free_dofs = 0;
-  bool turn_searched = false;         // the free turn about an axis was searched (robust)
-  double turn_deg = 0;                // and turned by this much
+  bool turn_searched = false;      // the free turn about an axis was searched (robust)
+  double turn_deg = 0;             // and turned by this much
+  bool rotation_searched = false;  // the three free turns of a near-sphere were searched
+  double rotation_deg = 0;         // and rotated by this much (0: none was clearly better)
   uint64_t damaged_points = 0;
   uint64_t excess_points = 0;
   uint64_t outside_alpha_boxes = 0;
@@ -239,21 +241,18 @@ struct PipelineResult {
 // `cancel` fires; INTERNAL / RESOURCE_EXHAUSTED if third-party
 // code throws (caught here, the job boundary).
 // `initial_T_mesh_scan`, when given, is the first guess of the pose (no global search).
-StatusOr<PipelineResult> Run(const TriangleMesh& mesh, const PointCloud& scan,
-                             const PipelineSettings& settings,
-                             const std::optional<registration::Transform>& initial_T_mesh_scan =
-                                 std::nullopt,
-                             const ProgressFn& progress = nullptr,
-                             const CancelToken* cancel = nullptr);
+StatusOr<PipelineResult> Run(
+    const TriangleMesh& mesh, const PointCloud& scan, const PipelineSettings& settings,
+    const std::optional<registration::Transform>& initial_T_mesh_scan = std::nullopt,
+    const ProgressFn& progress = nullptr, const CancelToken* cancel = nullptr);
 
 // Same, with the reference mesh's index built beforehand (the daemon's BVH cache keeps one per
 // reference mesh); the mesh is index.mesh(), welded.
-StatusOr<PipelineResult> Run(const spatial::ClosestPointIndex& index, const PointCloud& scan,
-                             const PipelineSettings& settings,
-                             const std::optional<registration::Transform>& initial_T_mesh_scan =
-                                 std::nullopt,
-                             const ProgressFn& progress = nullptr,
-                             const CancelToken* cancel = nullptr);
+StatusOr<PipelineResult> Run(
+    const spatial::ClosestPointIndex& index, const PointCloud& scan,
+    const PipelineSettings& settings,
+    const std::optional<registration::Transform>& initial_T_mesh_scan = std::nullopt,
+    const ProgressFn& progress = nullptr, const CancelToken* cancel = nullptr);
 
 // OK, or INVALID_ARGUMENT naming the first setting out of range by its settings-JSON key
 // ("settings: damage.low_fraction must be in (0, 1]"). Run calls it first.

@@ -124,10 +124,11 @@ std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
   w.Field("converged", r.registration.converged);
   w.Field("inlier_fraction", r.registration.inlier_fraction);
   w.Field("points_used", r.registration.points_used);
-  w.Field("method", !settings.registration.enabled ? "none"
-                    : settings.registration.method == PipelineSettings::Registration::Method::kPaperIcp
-                        ? "paper_icp"
-                        : "robust");
+  w.Field("method",
+          !settings.registration.enabled ? "none"
+          : settings.registration.method == PipelineSettings::Registration::Method::kPaperIcp
+              ? "paper_icp"
+              : "robust");
   w.Field("residual_sigma_mm", r.registration_sigma_mm);
   w.Field("hypothesis_score", r.hypothesis_score);
   w.Field("runner_up_score", r.runner_up_score);
@@ -139,6 +140,8 @@ std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
   w.EndObject();
   w.Field("turn_searched", r.turn_searched);
   w.Field("turn_deg", r.turn_deg);
+  w.Field("rotation_searched", r.rotation_searched);
+  w.Field("rotation_deg", r.rotation_deg);
   w.EndObject();
   w.Key("segmentation");
   w.BeginObject();

@@ -1,17 +1,17 @@
 #include "registration/robust_registration.h"
 
-#include <algorithm>
-#include <chrono>
-#include <cmath>
-#include <numeric>
-
-#include <Eigen/Cholesky>
-#include <Eigen/Eigenvalues>
-#include <Eigen/Geometry>
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 #include <tbb/parallel_reduce.h>
 #include <tbb/partitioner.h>
+
+#include <Eigen/Cholesky>
+#include <Eigen/Eigenvalues>
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <numeric>
 
 #include "preprocess/mesh_sampling.h"
 #include "preprocess/outlier_removal.h"
@@ -189,6 +189,56 @@ Directions ScaledDirections(const Mat6& H, double radius) {
 // Directions weaker than 1/500 of the best-constrained one: the surface leaves them free.
 constexpr double kFreeRatio = 2e-3;
 
+// The fit's own objective at pose T, the Tukey cost sum rho(d) / rho(cutoff) over `pts`: points
+// beyond the cut-off (damage, outliers) cost 1 at every pose. Closest points by BVH traversal
+// alone (the candidates put the points on faces no later query needs).
+double TukeyCost(const spatial::ClosestPointIndex& mesh, const Transform& T,
+                 std::span<const Vec3> pts, double cutoff) {
+  spatial::QuerySettings q;
+  q.max_distance = cutoff;
+  q.local_search = false;
+  const auto hits = mesh.QueryBatch(TransformPoints(T, pts), q);
+  double cost = 0;
+  for (const auto& h : hits) {
+    const double u = h.found() ? std::min(h.distance() / cutoff, 1.0) : 1.0;
+    const double v = 1 - u * u;
+    cost += 1 - v * v * v;
+  }
+  return cost;
+}
+
+// The `keep` points whose residual the motions `directions` (twists) change most at pose T,
+// sum over them of (J x)^2, in their original order; only points within `cutoff` of the mesh.
+std::vector<Vec3> SensitivePoints(std::span<const Vec3> pts, const spatial::ClosestPointIndex& mesh,
+                                  const Transform& T, double cutoff,
+                                  std::span<const Vec6> directions, size_t keep) {
+  const std::vector<Vec3> moved = TransformPoints(T, pts);
+  spatial::QuerySettings q;
+  q.max_distance = cutoff;
+  q.local_search = false;
+  const auto hits = mesh.QueryBatch(moved, q);
+  const auto& normals = mesh.pseudo_normals().face;
+  std::vector<std::pair<double, size_t>> sens;
+  for (size_t i = 0; i < pts.size(); ++i) {
+    if (!hits[i].found()) continue;
+    const Vec3& n = normals[hits[i].face];
+    double e = 0;
+    for (const Vec6& x : directions) {
+      const double j = moved[i].cross(n).dot(x.head<3>()) + n.dot(x.tail<3>());
+      e += j * j;
+    }
+    sens.emplace_back(-e, i);
+  }
+  const size_t m = std::min(keep, sens.size());
+  std::nth_element(sens.begin(), sens.begin() + m, sens.end());
+  sens.resize(m);
+  std::sort(sens.begin(), sens.end(),
+            [](const auto& a, const auto& b) { return a.second < b.second; });
+  std::vector<Vec3> out;
+  for (const auto& [neg, i] : sens) out.push_back(pts[i]);
+  return out;
+}
+
 // A part of revolution leaves the turn about its axis free to Gauss-Newton, but coarse facets
 // (flanges of CAD exports) still fix it: off by a fraction of a facet their points miss the mesh
 // by a few sigmas, the Tukey weights drop them as damage, and the fit stops in the wrong place.
@@ -213,54 +263,24 @@ TurnSearch SearchFreeTurn(std::span<const Vec3> pts, const spatial::ClosestPoint
   const Vec6 x = d.scale.asDiagonal().inverse() * d.es.eigenvectors().col(k_free);
   // A turn about some line moves the part's points by |w| x radius; a slide (an extrusion)
   // moves them along w without turning. Only a turn has a circle to search.
-  const double slide = std::abs(x.head<3>().dot(x.tail<3>())) / std::max(x.head<3>().norm(), 1e-300);
+  const double slide =
+      std::abs(x.head<3>().dot(x.tail<3>())) / std::max(x.head<3>().norm(), 1e-300);
   if (!(x.head<3>().norm() * radius > slide)) return {false, 0, T};
   const Vec3 w = x.head<3>().normalized();
   // The twist (w, v) turns about the line through w x v / |w|^2 (its pitch is dropped).
   const Vec3 pivot = x.head<3>().cross(x.tail<3>()) / x.head<3>().squaredNorm();
   const int n = static_cast<int>(std::lround(180 / step_deg));
-  spatial::QuerySettings q;
-  q.max_distance = cutoff;
-  // Each turn puts the probe points on other faces, which no later query needs: BVH traversal
-  // alone, without building their neighbourhoods (as for the pose hypotheses).
-  q.local_search = false;
   // Only points whose residual the turn changes can tell turns apart (a smooth body of
-  // revolution and faces across the axis cost the same at every turn): keep the `keep` most
-  // sensitive, |J v| at the current pose, in their original order.
-  std::vector<Vec3> probe;
-  {
-    const std::vector<Vec3> moved = TransformPoints(T, pts);
-    const auto hits = mesh.QueryBatch(moved, q);
-    const auto& normals = mesh.pseudo_normals().face;
-    std::vector<std::pair<double, size_t>> sens;
-    for (size_t i = 0; i < pts.size(); ++i) {
-      if (!hits[i].found()) continue;
-      const Vec3& nrm = normals[hits[i].face];
-      sens.emplace_back(-std::abs(moved[i].cross(nrm).dot(x.head<3>()) + nrm.dot(x.tail<3>())), i);
-    }
-    const size_t m = std::min(keep, sens.size());
-    std::nth_element(sens.begin(), sens.begin() + m, sens.end());
-    sens.resize(m);
-    std::sort(sens.begin(), sens.end(), [](const auto& a, const auto& b) { return a.second < b.second; });
-    for (const auto& [neg, i] : sens) probe.push_back(pts[i]);
-  }
+  // revolution and faces across the axis cost the same at every turn).
+  const std::vector<Vec3> probe = SensitivePoints(pts, mesh, T, cutoff, {&x, 1}, keep);
   auto score = [&](int k, std::span<const Vec3> probe_pts) {
     Transform turn = Transform::Identity();
     const Eigen::Matrix3d R = Eigen::AngleAxisd(k * step_deg * M_PI / 180, w).toRotationMatrix();
     turn.topLeftCorner<3, 3>() = R;
     turn.topRightCorner<3, 1>() = pivot - R * pivot;
     const Transform candidate = turn * T;
-    // The fit's own objective, the Tukey cost sum rho(d) / rho(cutoff): the best turn is the
-    // objective's minimum along the axis. Points beyond the cut-off (damage, outliers) cost 1
-    // at every turn.
-    const auto hits = mesh.QueryBatch(TransformPoints(candidate, probe_pts), q);
-    double cost = 0;
-    for (const auto& h : hits) {
-      const double u = h.found() ? std::min(h.distance() / cutoff, 1.0) : 1.0;
-      const double v = 1 - u * u;
-      cost += 1 - v * v * v;
-    }
-    return std::pair(cost, candidate);
+    // The fit's own objective: the best turn is its minimum along the axis.
+    return std::pair(TukeyCost(mesh, candidate, probe_pts, cutoff), candidate);
   };
   // Turns 0, +1, -1, +2, ... steps (180 degrees once).
   std::vector<int> turns{0};
@@ -281,9 +301,9 @@ TurnSearch SearchFreeTurn(std::span<const Vec3> pts, const spatial::ClosestPoint
                       [&](size_t i) { cost[i] = score(turns[i], coarse).first; });
     std::vector<size_t> order(turns.size() - 1);
     std::iota(order.begin(), order.end(), size_t{1});
-    std::partial_sort(order.begin(), order.begin() + kFinalists, order.end(), [&](size_t a, size_t b) {
-      return cost[a] != cost[b] ? cost[a] < cost[b] : a < b;
-    });
+    std::partial_sort(
+        order.begin(), order.begin() + kFinalists, order.end(),
+        [&](size_t a, size_t b) { return cost[a] != cost[b] ? cost[a] < cost[b] : a < b; });
     finalists.assign(order.begin(), order.begin() + kFinalists);
     finalists.push_back(0);
     std::sort(finalists.begin(), finalists.end());
@@ -296,6 +316,123 @@ TurnSearch SearchFreeTurn(std::span<const Vec3> pts, const spatial::ClosestPoint
     if (scored[i].first < scored[best].first) best = i;
   }
   return {true, turns[finalists[best]] * step_deg, scored[best].second};
+}
+
+// Step 2c: a near-spherical part leaves all three turns about its centre free to Gauss-Newton
+// (a ball; a coarse polyhedral sphere, whose facets fix the pose but only once they lie on the
+// mesh's facets, which a fit that starts a facet or more off never finds).
+constexpr double kNearFreeRatio = 0.02;    // three turns weaker than this x the best direction
+constexpr double kRotationStepDeg = 10;    // the grid of rotations (axes ~ this apart, angles in
+                                           // steps of it): within 5 degrees of any rotation
+constexpr size_t kRotationFinalists = 16;  // the coarse pass's best, scored on every probe point
+constexpr size_t kRotationRefined = 4;     // of those, settled by the fit
+constexpr double kRotationGain = 0.8;      // kept if its cost is below this x the current one
+
+struct RotationSearch {
+  bool searched = false;
+  double angle_deg = 0;
+  FitState fit;  // settled at the rotation kept (when angle_deg != 0)
+};
+
+RotationSearch SearchFreeRotation(std::span<const Vec3> pts, const spatial::ClosestPointIndex& mesh,
+                                  const RobustSettings& s, const FitState& f, double radius,
+                                  const CancelToken* cancel) {
+  RotationSearch out;
+  if (!(s.turn_step_deg > 0)) return out;
+  // The three weakest directions, far weaker than the others (the facets' hold on the turns is
+  // weak but not always below kFreeRatio: a 320-face icosphere's is 1/400 to 1/1700 of its
+  // hold on the slides, depending on where the fit stopped).
+  const Directions d = ScaledDirections(f.H, radius);
+  const auto& ev = d.es.eigenvalues();
+  if (!(ev[2] < kNearFreeRatio * d.top && ev[3] > 10 * ev[2])) return out;
+  std::vector<Vec6> free;
+  for (int k = 0; k < 3; ++k)
+    free.push_back(d.scale.asDiagonal().inverse() * d.es.eigenvectors().col(k));
+  // Turns about one centre c: each free twist (w, v) has v = c x w. Least squares for c over the
+  // three; they must span the rotations and agree on c (a plane's two slides do not).
+  Eigen::Matrix<double, 9, 3> A;
+  Eigen::Matrix<double, 9, 1> b;
+  Eigen::Matrix3d W;
+  for (int k = 0; k < 3; ++k) {
+    const Vec3 w = free[k].head<3>(), v = free[k].tail<3>();
+    Eigen::Matrix3d cross;
+    cross << 0, w.z(), -w.y(), -w.z(), 0, w.x(), w.y(), -w.x(), 0;  // c x w = cross * c
+    A.block<3, 3>(3 * k, 0) = cross;
+    b.segment<3>(3 * k) = v;
+    W.col(k) = w.normalized();
+  }
+  if (std::abs(W.determinant()) < 0.5) return out;
+  const Vec3 c = A.colPivHouseholderQr().solve(b);
+  // Each twist has unit length in the scaled space (a turn's w is ~1 / radius, its v in mm):
+  // they agree on c to a twentieth of that.
+  if (!((A * c - b).norm() <= 0.05 * std::sqrt(3.0))) return out;
+  out.searched = true;
+  const double cutoff = s.tukey_c * f.sigma;
+  // The points the rotations move across the facets.
+  const std::vector<Vec3> probe = SensitivePoints(pts, mesh, f.T, cutoff, free, s.turn_points);
+  if (probe.size() < 64) return out;
+  // The grid: identity, then axes on a Fibonacci sphere about kRotationStepDeg apart, each with
+  // angles of kRotationStepDeg, 2 kRotationStepDeg, ... 180 degrees.
+  const double step = kRotationStepDeg * M_PI / 180;
+  const int axes = static_cast<int>(std::ceil(4 * M_PI / (step * step)));
+  const int angles = static_cast<int>(std::lround(180 / kRotationStepDeg));
+  auto rotation = [&](size_t k) {
+    Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
+    if (k > 0) {
+      const int a = static_cast<int>((k - 1) / angles), m = static_cast<int>((k - 1) % angles) + 1;
+      const double z = 1 - (2 * a + 1.0) / axes, r = std::sqrt(std::max(0.0, 1 - z * z));
+      const double phi = a * M_PI * (3 - std::sqrt(5.0));
+      R = Eigen::AngleAxisd(m * step, Vec3(r * std::cos(phi), r * std::sin(phi), z))
+              .toRotationMatrix();
+    }
+    Transform turn = Transform::Identity();
+    turn.topLeftCorner<3, 3>() = R;
+    turn.topRightCorner<3, 1>() = c - R * c;
+    return Transform(turn * f.T);
+  };
+  const size_t n = 1 + static_cast<size_t>(axes) * angles;
+  std::vector<Vec3> coarse;
+  for (size_t i = 0; i < probe.size(); i += 8) coarse.push_back(probe[i]);
+  std::vector<double> cost(n);
+  tbb::parallel_for(size_t{0}, n,
+                    [&](size_t k) { cost[k] = TukeyCost(mesh, rotation(k), coarse, cutoff); });
+  if (cancel && cancel->cancelled()) return out;
+  auto by_cost = [](const std::vector<double>& v) {
+    return [&v](size_t a, size_t b) { return v[a] != v[b] ? v[a] < v[b] : a < b; };
+  };
+  std::vector<size_t> order(n);
+  std::iota(order.begin(), order.end(), size_t{0});
+  const size_t finalists = std::min(kRotationFinalists, n);
+  std::partial_sort(order.begin(), order.begin() + finalists, order.end(), by_cost(cost));
+  order.resize(finalists);
+  std::vector<double> fine(finalists);
+  tbb::parallel_for(size_t{0}, finalists, [&](size_t i) {
+    fine[i] = TukeyCost(mesh, rotation(order[i]), probe, cutoff);
+  });
+  std::vector<size_t> rank(finalists);
+  std::iota(rank.begin(), rank.end(), size_t{0});
+  std::sort(rank.begin(), rank.end(), by_cost(fine));
+  // Settle the best few on the probe points and compare them with the current pose on the same
+  // points and cut-off; the one kept is settled again on every point of the subset.
+  const size_t refined = std::min(kRotationRefined, finalists);
+  std::vector<FitState> fits(refined);
+  std::vector<double> settled(refined);
+  tbb::parallel_for(size_t{0}, refined, [&](size_t i) {
+    fits[i] =
+        Refine(probe, mesh, s, rotation(order[rank[i]]), f.sigma, s.max_iterations, radius, cancel);
+    settled[i] = TukeyCost(mesh, fits[i].T, probe, cutoff);
+  });
+  const double current = TukeyCost(mesh, f.T, probe, cutoff);
+  size_t best = 0;
+  for (size_t i = 1; i < refined; ++i) {
+    if (settled[i] < settled[best]) best = i;
+  }
+  if (!(settled[best] < kRotationGain * current)) return out;
+  const Eigen::Matrix3d R =
+      fits[best].T.topLeftCorner<3, 3>() * f.T.topLeftCorner<3, 3>().transpose();
+  out.angle_deg = Eigen::AngleAxisd(R).angle() * 180 / M_PI;
+  out.fit = Refine(pts, mesh, s, fits[best].T, f.sigma, s.max_iterations, radius, cancel);
+  return out;
 }
 
 struct Principal {
@@ -344,8 +481,10 @@ std::vector<Transform> Hypotheses(const Principal& scan, const Principal& mesh) 
   }
   auto close = [](double a, double b) { return std::abs(a - b) <= 0.15 * std::max(a, b); };
   int unique = -1;
-  if (close(mesh.variances[0], mesh.variances[1])) unique = 2;
-  else if (close(mesh.variances[1], mesh.variances[2])) unique = 0;
+  if (close(mesh.variances[0], mesh.variances[1]))
+    unique = 2;
+  else if (close(mesh.variances[1], mesh.variances[2]))
+    unique = 0;
   if (unique >= 0) {
     for (int flip = 0; flip < 2; ++flip) {
       // Map the scan's distinct axis onto the mesh's (or its opposite), then turn about it.
@@ -371,8 +510,8 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
   if (!(s.min_inlier_fraction >= 0 && s.min_inlier_fraction <= 1)) {
     return InvalidArgumentError("min_inlier_fraction must be in [0, 1]");
   }
-  if (s.max_iterations < 1 || s.coarse_iterations < 1 || s.final_iterations < 1 || !(s.tukey_c > 0) ||
-      !(s.min_sigma_mm > 0) || !(s.voxel_mm >= 0)) {
+  if (s.max_iterations < 1 || s.coarse_iterations < 1 || s.final_iterations < 1 ||
+      !(s.tukey_c > 0) || !(s.min_sigma_mm > 0) || !(s.voxel_mm >= 0)) {
     return InvalidArgumentError("registration: iterations, tukey_c and min_sigma_mm must be > 0");
   }
   if (!(s.turn_step_deg >= 0 && s.turn_step_deg <= 30)) {
@@ -393,8 +532,7 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
     const std::vector<Vec3> few = Strided(scan, s.coarse_points);
     const auto samples = preprocess::SampleSurface(mesh.mesh(), 20000, 1);
     if (samples.size() < 6) return InvalidArgumentError("the mesh is too small to register to");
-    const std::vector<Transform> hyps =
-        Hypotheses(PrincipalAxes(scan), PrincipalAxes(samples));
+    const std::vector<Transform> hyps = Hypotheses(PrincipalAxes(scan), PrincipalAxes(samples));
     // Every hypothesis runs its coarse iterations. (Successive halving, the 8 with most Tukey
     // weight after a third of them going on, was tried: on a turbine, whose blades repeat,
     // the survivors settled on a turn a few degrees off and gave 4 regions and +26 %.)
@@ -439,9 +577,11 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
     for (size_t k = 0; k < scored.size(); ++k) {
       if (static_cast<int>(k) == best) continue;
       double d = 0;
-      const auto a = TransformPoints(scored[k].second, probe), b = TransformPoints(scored[best].second, probe);
+      const auto a = TransformPoints(scored[k].second, probe),
+                 b = TransformPoints(scored[best].second, probe);
       for (size_t i = 0; i < a.size(); ++i) d += (a[i] - b[i]).norm();
-      if (d / probe.size() > 0.01 * diag) out.runner_up_score = std::max(out.runner_up_score, scored[k].first);
+      if (d / probe.size() > 0.01 * diag)
+        out.runner_up_score = std::max(out.runner_up_score, scored[k].first);
     }
     out.hypothesis = best;
     out.hypothesis_score = scored[best].first;
@@ -457,8 +597,9 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
   } else {
     subset = Strided(scan, s.max_points);
   }
-  FitState f = Refine(subset, mesh, s, T, has_initial || !s.global ? start_sigma : start_sigma * 0.25,
-                      s.max_iterations, diag / 2, cancel);
+  FitState f =
+      Refine(subset, mesh, s, T, has_initial || !s.global ? start_sigma : start_sigma * 0.25,
+             s.max_iterations, diag / 2, cancel);
   if (cancel && cancel->cancelled()) return CancelledError("registration cancelled");
   lap("fine");
   // A free turn about an axis: search it over the full circle, then settle again.
@@ -473,13 +614,26 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
     if (cancel && cancel->cancelled()) return CancelledError("registration cancelled");
   }
   if (turn.searched) lap("turn_search");
+  // Three free turns about one centre: search the rotations, then settle again (2c).
+  const RotationSearch rot = SearchFreeRotation(subset, mesh, s, f, diag / 2, cancel);
+  out.rotation_searched = rot.searched;
+  out.rotation_deg = rot.angle_deg;
+  if (rot.angle_deg != 0) {
+    const int before = f.iterations;
+    f = rot.fit;
+    f.iterations += before;
+  }
+  if (cancel && cancel->cancelled()) return CancelledError("registration cancelled");
+  if (rot.searched) lap("rotation_search");
   // The last pass: on every point, or on a strided `final_points` of a larger scan. Its pose
   // error (the stddevs below, sigma / sqrt(n) along the constrained directions) stays far below
   // the noise, and the cost stops growing with the scan.
   std::vector<Vec3> final_subset;
-  if (s.final_points > 0 && scan.size() > s.final_points) final_subset = Strided(scan, s.final_points);
+  if (s.final_points > 0 && scan.size() > s.final_points)
+    final_subset = Strided(scan, s.final_points);
   const std::span<const Vec3> last_pts = final_subset.empty() ? scan : final_subset;
-  const FitState last = Refine(last_pts, mesh, s, f.T, f.sigma, s.final_iterations, diag / 2, cancel);
+  const FitState last =
+      Refine(last_pts, mesh, s, f.T, f.sigma, s.final_iterations, diag / 2, cancel);
   out.fit.T_mesh_scan = last.T;
   out.fit.iterations = f.iterations + last.iterations;
   out.fit.converged = f.converged;
@@ -487,7 +641,8 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
   out.fit.points_used = last_pts.size();
   // Inliers and their RMS from the last pass (its step moved points by less than the tolerance,
   // so there is no need for another pass).
-  const double d_in = s.inlier_distance_mm > 0 ? s.inlier_distance_mm : std::max(3 * last.sigma, 0.05);
+  const double d_in =
+      s.inlier_distance_mm > 0 ? s.inlier_distance_mm : std::max(3 * last.sigma, 0.05);
   size_t n = 0;
   double sum = 0;
   for (double d : last.distances) {
@@ -531,7 +686,8 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
         ++out.free_dofs;
         continue;
       }
-      cov += (last.sigma * last.sigma / ev) * d.es.eigenvectors().col(k) * d.es.eigenvectors().col(k).transpose();
+      cov += (last.sigma * last.sigma / ev) * d.es.eigenvectors().col(k) *
+             d.es.eigenvectors().col(k).transpose();
     }
     cov = scale.asDiagonal().inverse() * cov * scale.asDiagonal().inverse();
     Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> et(cov.bottomRightCorner<3, 3>());

@@ -61,11 +61,13 @@ int SendError(mg_connection* conn, int code, const std::string& message) {
   return Send(conn, code, "text/html; charset=utf-8", RenderError(code, message));
 }
 
-// A query parameter (URL-decoded), or "" (also for one too long).
+// A query parameter (URL-decoded), or "" when absent; "\x01" for one longer than 255 bytes
+// (refused as a bad request below).
 std::string Param(const mg_request_info* ri, const char* name) {
   if (!ri->query_string) return "";
   char buf[256];
   const int n = mg_get_var(ri->query_string, std::strlen(ri->query_string), name, buf, sizeof buf);
+  if (n == -2) return "\x01";
   return n > 0 ? std::string(buf, static_cast<size_t>(n)) : "";
 }
 
@@ -89,6 +91,9 @@ int ServeQueue(mg_connection* conn, const QueuePage::Impl& p) {
   view.now_unix_ms = NowMs();
   ListQuery q;
   q.limit = 100;
+  for (const char* name : {"limit", "state", "label"}) {
+    if (Param(ri, name) == "\x01") return SendError(conn, 400, std::string(name) + " is too long");
+  }
   if (const std::string limit = Param(ri, "limit"); !limit.empty()) {
     char* end = nullptr;
     const long v = std::strtol(limit.c_str(), &end, 10);
@@ -116,6 +121,7 @@ int ServeQueue(mg_connection* conn, const QueuePage::Impl& p) {
   auto page = p.scheduler->List(q);
   if (!page.ok()) return SendError(conn, 503, "the job store: " + page.status().message());
   view.jobs = std::move(page->jobs);
+  for (v1::Job& job : view.jobs) job.mutable_result()->clear_report_json();  // not shown here
   view.more = page->next_before_seq != 0;
   return Send(conn, 200, "text/html; charset=utf-8", RenderQueue(view));
 }

@@ -1,15 +1,15 @@
+#include "registration/robust_registration.h"
+
 #include <gmock/gmock.h>
 #include <gtest/gtest.h>
 
+#include <Eigen/Geometry>
 #include <limits>
 #include <random>
-
-#include <Eigen/Geometry>
 
 #include "mesh/weld.h"
 #include "pipeline/pipeline.h"
 #include "preprocess/mesh_sampling.h"
-#include "registration/robust_registration.h"
 #include "support/shapes.h"
 #include "synth/synth.h"
 
@@ -37,7 +37,8 @@ double MeanDisplacement(const Transform& a, const Transform& b, const std::vecto
   double s = 0;
   for (const Vec3& p : pts) {
     s += ((a.topLeftCorner<3, 3>() * p + a.topRightCorner<3, 1>()) -
-          (b.topLeftCorner<3, 3>() * p + b.topRightCorner<3, 1>())).norm();
+          (b.topLeftCorner<3, 3>() * p + b.topRightCorner<3, 1>()))
+             .norm();
   }
   return s / pts.size();
 }
@@ -155,14 +156,16 @@ TEST_P(AnyPose, DeltaVolumeWithinOnePercent) {
   auto r = pipeline::Run(mesh::WeldMesh(c->ref)->mesh, c->scan, settings);
   ASSERT_TRUE(r.ok()) << r.status().ToString();
   ASSERT_EQ(r->regions.size(), 1u);
-  EXPECT_NEAR(r->total_volume_mm3, c->dents[0].volume_vs_ref_mm3, 0.01 * c->dents[0].volume_vs_ref_mm3);
+  EXPECT_NEAR(r->total_volume_mm3, c->dents[0].volume_vs_ref_mm3,
+              0.01 * c->dents[0].volume_vs_ref_mm3);
   EXPECT_LT(r->registration.rms_mm, 0.03);
   // In the scan frame the region is where the dent really is, whichever equivalent pose was
   // chosen: the true dent centre mapped with the true pose.
   const auto& d = c->dents[0];
   const Vec3 cad = d.center - d.normal * (d.radius - d.depth);
   const Eigen::Matrix4d scan_from_cad = c->T_mesh_scan.inverse();
-  const Vec3 truth = scan_from_cad.topLeftCorner<3, 3>() * cad + scan_from_cad.topRightCorner<3, 1>();
+  const Vec3 truth =
+      scan_from_cad.topLeftCorner<3, 3>() * cad + scan_from_cad.topRightCorner<3, 1>();
   EXPECT_LT((r->regions[0].volume.centroid - truth).norm(), 1.0);
   // The pose itself, up to the part's symmetry, within 0.01 mm (mean point displacement).
   const Transform& T = r->registration.T_mesh_scan;
@@ -241,11 +244,13 @@ TEST(RobustRegistration, FacetsOfAFlangeFixTheTurnAboutTheAxis) {
       // The flange's rim moves by 18 mm x the turn error: within 0.03 mm is 0.1 degrees (the
       // wrong facet is 10 degrees off).
       EXPECT_LT(MeanDisplacement(r->fit.T_mesh_scan * scan_from_cad, Transform::Identity(),
-                                 flange.vertices), 0.03)
+                                 flange.vertices),
+                0.03)
           << "turn " << turn_deg << (given ? " from the given pose" : " from the global search");
       if (turn_deg < 0) {  // the turns are scored in parallel: the same pose with 1 thread
         registration::RobustResult one;
-        testing::WithThreads(1, [&] { one = *registration::RegisterRobust(scan, *index, {}, given); });
+        testing::WithThreads(1,
+                             [&] { one = *registration::RegisterRobust(scan, *index, {}, given); });
         EXPECT_EQ(one.fit.T_mesh_scan, r->fit.T_mesh_scan);
         EXPECT_EQ(one.turn_deg, r->turn_deg);
       }
@@ -253,8 +258,56 @@ TEST(RobustRegistration, FacetsOfAFlangeFixTheTurnAboutTheAxis) {
   }
 }
 
-INSTANTIATE_TEST_SUITE_P(Parts, AnyPose,
-                         ::testing::Values(synth::Part::kSphere, synth::Part::kBox),
+// A coarse polyhedral sphere (a 320-face icosphere, its facets up to 0.8 mm inside the sphere at
+// 20 mm): its three turns are free to Gauss-Newton, but only poses that put facets on facets fit
+// to the noise. A fit that starts tens of degrees off settles where facets cross (sigma 3 x the
+// noise); the rotation search (2c) finds a fitting pose, from a given pose and from the global
+// search, with 1 thread as with many.
+TEST(RobustRegistration, FacetsOfACoarseSphereFixItsRotation) {
+  const TriangleMesh part = testing::IcoSphere(Vec3(1, 2, 3), 20, 2);
+  ASSERT_EQ(part.faces.size(), 320u);
+  auto index = std::move(spatial::ClosestPointIndex::Build(part)).value();
+  std::mt19937 rng(17);
+  std::normal_distribution<double> noise(0, 0.02);
+  std::vector<Vec3> cad = preprocess::SampleSurface(part, 40000, 3);
+  for (Vec3& p : cad) p += Vec3(noise(rng), noise(rng), noise(rng));
+  for (double angle : {37.0, 110.0}) {
+    Transform scan_from_cad = RandomPose(rng, angle, 5);
+    const auto scan = registration::TransformPoints(scan_from_cad, cad);
+    for (bool given : {true, false}) {
+      // Given: the true pose turned by `angle` about the centre.
+      Transform off = Transform::Identity();
+      off.topLeftCorner<3, 3>() =
+          Eigen::AngleAxisd(angle * M_PI / 180, Vec3(0.3, -0.5, 0.8).normalized())
+              .toRotationMatrix();
+      off.topRightCorner<3, 1>() = Vec3(1, 2, 3) - off.topLeftCorner<3, 3>() * Vec3(1, 2, 3);
+      const Transform initial =
+          given ? Transform(off * scan_from_cad.inverse()) : Transform::Identity();
+      registration::RobustSettings none;
+      none.turn_step_deg = 0;
+      auto with = registration::RegisterRobust(scan, *index, {}, given, initial);
+      auto truth = registration::RegisterRobust(scan, *index, none, true, scan_from_cad.inverse());
+      auto without = registration::RegisterRobust(scan, *index, none, given, initial);
+      ASSERT_TRUE(with.ok() && truth.ok()) << with.status().ToString();
+      EXPECT_TRUE(with->rotation_searched);
+      // As tight as the fit from the true pose (facets on facets), up to the noise of the fit.
+      EXPECT_LT(with->sigma_mm, 1.05 * truth->sigma_mm) << angle << (given ? " given" : " global");
+      EXPECT_LT(with->fit.rms_mm, 1.05 * truth->fit.rms_mm);
+      // Without the search the fit stops where facets cross, or does not settle at all.
+      if (given && without.ok()) {
+        EXPECT_GT(without->sigma_mm, 2 * truth->sigma_mm) << angle << ": the case needs the search";
+      }
+      if (angle > 100) {
+        registration::RobustResult one;
+        testing::WithThreads(
+            1, [&] { one = *registration::RegisterRobust(scan, *index, {}, given, initial); });
+        EXPECT_EQ(one.fit.T_mesh_scan, with->fit.T_mesh_scan);
+      }
+    }
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(Parts, AnyPose, ::testing::Values(synth::Part::kSphere, synth::Part::kBox),
                          [](const auto& info) { return std::string(synth::PartName(info.param)); });
 
 }  // namespace

@@ -151,6 +151,7 @@ try:
     check(status(base + f"/jobs/{ids['SUCCEEDED']}/outputs/nothing.stl") == 404,
           "an unknown output is 404")
     check(status(base + "/?state=BOGUS") == 400, "a bad filter is 400")
+    check(status(base + "/?label=" + "k" * 300 + "=v") == 400, "a filter too long is 400")
     check(status(base + "/../etc/passwd") in (400, 404), "no path outside the routes")
 
     if screenshot:
