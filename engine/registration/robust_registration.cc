@@ -327,6 +327,7 @@ constexpr double kRotationStepDeg = 10;    // the grid of rotations (axes ~ this
 constexpr size_t kRotationFinalists = 16;  // the coarse pass's best, scored on every probe point
 constexpr size_t kRotationRefined = 4;     // of those, settled by the fit
 constexpr double kRotationGain = 0.8;      // kept if its cost is below this x the current one
+constexpr double kRotationFacetSigmas = 0.25;  // searched if facets are this x sigma deep or more
 
 struct RotationSearch {
   bool searched = false;
@@ -366,6 +367,22 @@ RotationSearch SearchFreeRotation(std::span<const Vec3> pts, const spatial::Clos
   // Each twist has unit length in the scaled space (a turn's w is ~1 / radius, its v in mm):
   // they agree on c to a twentieth of that.
   if (!((A * c - b).norm() <= 0.05 * std::sqrt(3.0))) return out;
+  // Facets shallower than a quarter of the fit's sigma (a finely meshed sphere) cannot tell one
+  // rotation from another: the median over the faces of how far the centroid lies inside the
+  // corners' radius about c.
+  {
+    const TriangleMesh& m = mesh.mesh();
+    std::vector<double> depth(m.faces.size());
+    tbb::parallel_for(size_t{0}, m.faces.size(), [&](size_t i) {
+      const Tri& t = m.faces[i];
+      const Vec3 &a = m.vertices[t[0]], &b2 = m.vertices[t[1]], &c2 = m.vertices[t[2]];
+      depth[i] =
+          ((a - c).norm() + (b2 - c).norm() + (c2 - c).norm()) / 3 - ((a + b2 + c2) / 3 - c).norm();
+    });
+    if (depth.empty()) return out;
+    std::nth_element(depth.begin(), depth.begin() + depth.size() / 2, depth.end());
+    if (!(depth[depth.size() / 2] >= kRotationFacetSigmas * f.sigma)) return out;
+  }
   out.searched = true;
   const double cutoff = s.tukey_c * f.sigma;
   // The points the rotations move across the facets.
