@@ -21,7 +21,7 @@ deltavol_test(spatial_test engine/point_triangle_test.cc engine/closest_point_in
                            engine/sparse_grid_test.cc)
 deltavol_test(stages_test engine/preprocess_test.cc engine/registration_test.cc
                           engine/offset_volume_test.cc engine/settings_json_test.cc
-                          engine/robust_registration_test.cc)
+                          engine/robust_registration_test.cc engine/status_test.cc)
 deltavol_test(pipeline_test engine/pipeline_test.cc engine/synth_test.cc engine/segmentation_test.cc
                              engine/wall_share_test.cc)
 deltavol_test(outputs_test engine/outputs_test.cc)

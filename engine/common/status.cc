@@ -1,5 +1,8 @@
 #include "common/status.h"
 
+#include <cstdio>
+#include <cstdlib>
+
 namespace deltavol {
 
 const char* StatusCodeName(StatusCode code) {
@@ -43,6 +46,11 @@ const char* StatusCodeName(StatusCode code) {
 std::string Status::ToString() const {
   if (ok()) return "OK";
   return std::string(StatusCodeName(code_)) + ": " + message_;
+}
+
+void AbortOnStatusOrAccess(const Status& status) {
+  std::fprintf(stderr, "StatusOr accessed without a value: %s\n", status.ToString().c_str());
+  std::abort();
 }
 
 }  // namespace deltavol

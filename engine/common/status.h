@@ -71,8 +71,13 @@ inline Status UnimplementedError(std::string m) {
   return Status(StatusCode::kUnimplemented, std::move(m));
 }
 
+// Prints "StatusOr accessed without a value: <status>" to stderr and aborts (a programming
+// error: the caller did not check ok()).
+[[noreturn]] void AbortOnStatusOrAccess(const Status& status);
+
 // A value or a non-OK Status. Constructing from an OK Status is a programming error and is
-// turned into an INTERNAL error rather than undefined behaviour.
+// turned into an INTERNAL error rather than undefined behaviour. value() without a value aborts
+// with the status in every build; operator* and -> check in debug builds (NDEBUG unset).
 template <typename T>
 class [[nodiscard]] StatusOr {
  public:
@@ -84,15 +89,31 @@ class [[nodiscard]] StatusOr {
 
   bool ok() const { return value_.has_value(); }
   const Status& status() const { return status_; }
-  T& value() & { return *value_; }
-  const T& value() const& { return *value_; }
-  T&& value() && { return std::move(*value_); }
-  T& operator*() & { return *value_; }
-  const T& operator*() const& { return *value_; }
-  T* operator->() { return &*value_; }
-  const T* operator->() const { return &*value_; }
+  T& value() & { return Checked(); }
+  const T& value() const& { return Checked(); }
+  T&& value() && { return std::move(Checked()); }
+  T& operator*() & { return Debug(); }
+  const T& operator*() const& { return Debug(); }
+  T* operator->() { return &Debug(); }
+  const T* operator->() const { return &Debug(); }
 
  private:
+  T& Checked() {
+    if (!value_) AbortOnStatusOrAccess(status_);
+    return *value_;
+  }
+  const T& Checked() const {
+    if (!value_) AbortOnStatusOrAccess(status_);
+    return *value_;
+  }
+#ifdef NDEBUG
+  T& Debug() { return *value_; }
+  const T& Debug() const { return *value_; }
+#else
+  T& Debug() { return Checked(); }
+  const T& Debug() const { return Checked(); }
+#endif
+
   std::optional<T> value_;
   Status status_;
 };

@@ -1,5 +1,6 @@
 #include "pipeline/pipeline.h"
 
+#include <tbb/info.h>
 #include <tbb/parallel_for.h>
 #include <tbb/task_arena.h>
 
@@ -1163,19 +1164,25 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
   return r;
 }
 
-// The job boundary: the stages run in the job's own task arena, and exceptions from TBB, Embree
-// or the allocator end here as a status.
+// The job boundary: the stages run in the job's own task arena (the caller's when it already has
+// the concurrency asked for: the daemon runs each job's loading and stages in one arena), and
+// exceptions from TBB, Embree or the allocator end here as a status.
 StatusOr<PipelineResult> RunInArena(const TriangleMesh& mesh,
                                     const spatial::ClosestPointIndex* prebuilt,
                                     const PointCloud& scan, const PipelineSettings& settings,
                                     const std::optional<registration::Transform>& initial,
                                     const ProgressFn& progress, const CancelToken* cancel) {
   DELTAVOL_RETURN_IF_ERROR(ValidateSettings(settings));
-  tbb::task_arena arena(settings.threads > 0 ? settings.threads : tbb::task_arena::automatic);
   StatusOr<PipelineResult> out = InternalError("pipeline did not run");
+  auto stages = [&] { out = RunStages(mesh, prebuilt, scan, settings, initial, progress, cancel); };
+  const int wanted = settings.threads > 0 ? settings.threads : tbb::info::default_concurrency();
   try {
-    arena.execute(
-        [&] { out = RunStages(mesh, prebuilt, scan, settings, initial, progress, cancel); });
+    if (tbb::this_task_arena::max_concurrency() == wanted) {
+      stages();
+    } else {
+      tbb::task_arena arena(wanted);
+      arena.execute(stages);
+    }
   } catch (const std::bad_alloc&) {
     return ResourceExhaustedError("out of memory while computing the delta volume");
   } catch (const std::exception& e) {
