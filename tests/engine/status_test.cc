@@ -2,9 +2,9 @@
 // behaviour.
 #include "common/status.h"
 
-#include <string>
-
 #include <gtest/gtest.h>
+
+#include <string>
 
 namespace deltavol {
 namespace {
