@@ -13,7 +13,8 @@ function(deltavol_test name)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 endfunction()
 
-deltavol_test(io_mesh_test engine/io_stl_test.cc engine/io_obj_test.cc engine/io_ply_test.cc)
+deltavol_test(io_mesh_test engine/io_stl_test.cc engine/io_obj_test.cc engine/io_ply_test.cc
+                           engine/io_cancel_test.cc)
 deltavol_test(io_cloud_test engine/io_cloud_test.cc engine/io_writers_test.cc)
 deltavol_test(mesh_test engine/weld_test.cc engine/topology_test.cc engine/normals_test.cc)
 deltavol_test(spatial_test engine/point_triangle_test.cc engine/closest_point_index_test.cc

@@ -21,7 +21,8 @@ StatusOr<MeshReadResult> ParseObj(std::string_view data, const std::string& name
     return FormatError(name, "line " + std::to_string(line_no) + ": " + msg);
   };
   std::vector<uint64_t> face_line;  // line of each face, for late index errors
-  while (sc.NextLine(&line)) {
+  for (uint64_t step = 1; sc.NextLine(&line); ++step) {
+    DELTAVOL_RETURN_IF_ERROR(CheckCancel(settings, step));
     std::string_view fields[8];
     size_t i = 0;
     while (i < line.size() && IsSpace(line[i])) ++i;

@@ -231,6 +231,7 @@ StatusOr<CloudReadResult> ParsePcd(std::string_view data, const std::string& nam
     ReserveLarge(&pts, points);
     const char* base = data.data() + body;
     for (uint64_t i = 0; i < points; ++i) {
+      DELTAVOL_RETURN_IF_ERROR(CheckCancel(settings, i + 1));
       const char* r = base + i * record;
       Vec3 p;
       for (int k = 0; k < 3; ++k) {
@@ -255,7 +256,8 @@ StatusOr<CloudReadResult> ParsePcd(std::string_view data, const std::string& nam
       for (int i = 0; i < xyz[k]; ++i) col[k] += fields[i].count;
     }
     uint64_t i = 0;
-    while (i < points && sc.NextLine(&line)) {
+    for (uint64_t step = 1; i < points && sc.NextLine(&line); ++step) {
+      DELTAVOL_RETURN_IF_ERROR(CheckCancel(settings, step));
       TextScanner ls(line);
       std::string_view tok = ls.NextToken();
       if (tok.empty()) continue;

@@ -271,10 +271,11 @@ Status CheckCount(const PlyElement& e, const PlyData& d, uint64_t limit, const c
 // Skips (or reads via `sink`) every instance of element `e`.
 // sink(instance, property index, values, count) is called per property.
 template <typename Sink>
-Status ReadElement(PlyData& d, const PlyElement& e, Sink&& sink) {
+Status ReadElement(PlyData& d, const PlyElement& e, const ReadSettings& settings, Sink&& sink) {
   if (e.props.empty()) return OkStatus();  // its instances occupy no bytes, whatever the count
   std::vector<double> list;
   for (uint64_t i = 0; i < e.count; ++i) {
+    DELTAVOL_RETURN_IF_ERROR(CheckCancel(settings, i + 1));
     for (size_t pi = 0; pi < e.props.size(); ++pi) {
       const PlyProperty& p = e.props[pi];
       if (!p.is_list) {
@@ -350,7 +351,7 @@ Status ReadVertices(PlyData& d, const PlyElement& e, const ReadSettings& setting
     }
     d.Advance(e.count * stride);
   } else {
-    Status st = ReadElement(d, e, [&](uint64_t i, size_t pi, const double* v, uint64_t) {
+    Status st = ReadElement(d, e, settings, [&](uint64_t i, size_t pi, const double* v, uint64_t) {
       for (int k = 0; k < 3; ++k) {
         if (xyz[k] == static_cast<int>(pi)) (*out)[i][k] = *v;
       }
@@ -418,8 +419,8 @@ StatusOr<PlyContents> ParsePly(std::string_view data, const std::string& name,
     DELTAVOL_RETURN_IF_ERROR(
         CheckCount(e, d, is_face ? settings.max_triangles : UINT64_MAX, "faces", name));
     if (!is_face || !want_faces) {
-      DELTAVOL_RETURN_IF_ERROR(
-          ReadElement(d, e, [](uint64_t, size_t, const double*, uint64_t) { return OkStatus(); }));
+      DELTAVOL_RETURN_IF_ERROR(ReadElement(
+          d, e, settings, [](uint64_t, size_t, const double*, uint64_t) { return OkStatus(); }));
       continue;
     }
     int list_prop = -1;
@@ -432,31 +433,33 @@ StatusOr<PlyContents> ParsePly(std::string_view data, const std::string& name,
     if (list_prop < 0) return d.Error("element 'face' has no vertex_indices list");
     ReserveLarge(&out.faces, e.count);
     const double nv = static_cast<double>(vertex->count);
-    Status st = ReadElement(d, e, [&](uint64_t i, size_t pi, const double* v, uint64_t n) {
-      if (static_cast<int>(pi) != list_prop) return OkStatus();
-      for (uint64_t k = 0; k < n; ++k) {
-        if (!(v[k] >= 0 && v[k] < nv) || v[k] != static_cast<double>(static_cast<int64_t>(v[k]))) {
-          // The index as written: converting 3.8e24 to an integer was undefined behaviour
-          // (found by fuzz_mesh_ply).
-          char index[32];
-          std::snprintf(index, sizeof index, "%.15g", v[k]);
-          return d.Error("face " + std::to_string(i) + " references vertex " + index +
-                         " (the file has " + std::to_string(vertex->count) + " vertices)");
-        }
-      }
-      if (n < 3) {
-        ++degenerate_polys;
-        return OkStatus();
-      }
-      for (uint64_t k = 1; k + 1 < n; ++k) {
-        out.faces.emplace_back(static_cast<int32_t>(v[0]), static_cast<int32_t>(v[k]),
-                               static_cast<int32_t>(v[k + 1]));
-      }
-      if (out.faces.size() > settings.max_triangles) {
-        return d.Error("more than " + std::to_string(settings.max_triangles) + " triangles");
-      }
-      return OkStatus();
-    });
+    Status st =
+        ReadElement(d, e, settings, [&](uint64_t i, size_t pi, const double* v, uint64_t n) {
+          if (static_cast<int>(pi) != list_prop) return OkStatus();
+          for (uint64_t k = 0; k < n; ++k) {
+            if (!(v[k] >= 0 && v[k] < nv) ||
+                v[k] != static_cast<double>(static_cast<int64_t>(v[k]))) {
+              // The index as written: converting 3.8e24 to an integer was undefined behaviour
+              // (found by fuzz_mesh_ply).
+              char index[32];
+              std::snprintf(index, sizeof index, "%.15g", v[k]);
+              return d.Error("face " + std::to_string(i) + " references vertex " + index +
+                             " (the file has " + std::to_string(vertex->count) + " vertices)");
+            }
+          }
+          if (n < 3) {
+            ++degenerate_polys;
+            return OkStatus();
+          }
+          for (uint64_t k = 1; k + 1 < n; ++k) {
+            out.faces.emplace_back(static_cast<int32_t>(v[0]), static_cast<int32_t>(v[k]),
+                                   static_cast<int32_t>(v[k + 1]));
+          }
+          if (out.faces.size() > settings.max_triangles) {
+            return d.Error("more than " + std::to_string(settings.max_triangles) + " triangles");
+          }
+          return OkStatus();
+        });
     DELTAVOL_RETURN_IF_ERROR(st);
   }
   if (degenerate_polys > 0) {

@@ -5,6 +5,9 @@
 #include <string>
 #include <vector>
 
+#include "common/cancel.h"
+#include "common/status.h"
+
 namespace deltavol::io {
 
 struct ReadSettings {
@@ -18,7 +21,20 @@ struct ReadSettings {
   // NaN/Inf coordinates are an error by default. Organised PCD clouds mark missing pixels with
   // NaN; set this to drop such points instead (the number dropped is reported as a warning).
   bool skip_invalid_points = false;
+  // Checked every kCancelEvery elements (lines, facets, points, faces): once it fires the reader
+  // stops with CANCELLED (a large file ends within a fraction of a second). nullptr: never.
+  const CancelToken* cancel = nullptr;
 };
+
+inline constexpr uint64_t kCancelEvery = 1 << 15;
+
+// CANCELLED when element `i` is a checkpoint and settings.cancel has fired.
+inline Status CheckCancel(const ReadSettings& settings, uint64_t i) {
+  if (settings.cancel && (i & (kCancelEvery - 1)) == 0 && settings.cancel->cancelled()) {
+    return CancelledError("reading cancelled");
+  }
+  return OkStatus();
+}
 
 // Informational messages a reader wants the user to see (never errors).
 using Warnings = std::vector<std::string>;

@@ -87,7 +87,8 @@ StatusOr<MeshReadResult> ParseAsciiStl(std::string_view data, const std::string&
     return OkStatus();
   };
   bool in_solid = false;
-  for (;;) {
+  for (uint64_t step = 1;; ++step) {
+    DELTAVOL_RETURN_IF_ERROR(CheckCancel(settings, step));
     std::string_view tok = sc.NextToken();
     if (tok.empty()) break;
     if (tok == "solid") {

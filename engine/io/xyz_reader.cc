@@ -16,7 +16,8 @@ StatusOr<CloudReadResult> ParseXyz(std::string_view data, const std::string& nam
   std::string_view line;
   uint64_t header_lines = 0;
   std::vector<Vec3>& pts = result.cloud.points;
-  while (sc.NextLine(&line)) {
+  for (uint64_t step = 1; sc.NextLine(&line); ++step) {
+    DELTAVOL_RETURN_IF_ERROR(CheckCancel(settings, step));
     size_t i = 0;
     while (i < line.size() && IsSpace(line[i])) ++i;
     line.remove_prefix(i);

@@ -50,8 +50,11 @@ StatusOr<std::shared_ptr<const PreparedMesh>> PrepareMesh(std::string_view data,
                                                           io::MeshFormat format,
                                                           const io::ReadSettings& read,
                                                           const mesh::WeldSettings& weld) {
+  auto cancelled = [&] { return read.cancel && read.cancel->cancelled(); };
   DELTAVOL_ASSIGN_OR_RETURN(io::MeshReadResult parsed, io::ParseMesh(data, name, read, format));
+  if (cancelled()) return CancelledError("job cancelled");
   DELTAVOL_ASSIGN_OR_RETURN(mesh::WeldResult welded, mesh::WeldMesh(parsed.mesh, weld));
+  if (cancelled()) return CancelledError("job cancelled");
   if (welded.mesh.faces.empty()) {
     return InvalidArgumentError(name + ": no valid triangles after welding");
   }

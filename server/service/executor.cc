@@ -32,6 +32,9 @@ Status JobExecutor::Run(const v1::Job& job, const pipeline::PipelineSettings& se
                         const CancelToken& cancel, const ProgressFn& progress, v1::Job* out) {
   const v1::SubmitRequest& req = job.request();
   if (progress) progress("loading", 0.0);
+  // Reading stops within a fraction of a second of a cancel, drain or time limit.
+  io::ReadSettings read = options_.read;
+  read.cancel = &cancel;
   bool hit = false;
   DELTAVOL_ASSIGN_OR_RETURN(
       MeshCache::Mesh mesh,
@@ -40,9 +43,9 @@ Status JobExecutor::Run(const v1::Job& job, const pipeline::PipelineSettings& se
           [&]() -> StatusOr<MeshCache::Mesh> {
             DELTAVOL_ASSIGN_OR_RETURN(std::string bytes, blobs_->ReadAll(req.mesh()));
             return pipeline::PrepareMesh(bytes, NameOr(req.mesh_name(), req.mesh()), mesh_format,
-                                         options_.read, settings.weld);
+                                         read, settings.weld);
           },
-          &hit));
+          &hit, &cancel));
   out->set_mesh_cache_hit(hit);
   Metrics::Get().BvhCache(hit, meshes_->stats().bytes);
   Logger("executor")
@@ -53,8 +56,7 @@ Status JobExecutor::Run(const v1::Job& job, const pipeline::PipelineSettings& se
   {
     DELTAVOL_ASSIGN_OR_RETURN(std::string bytes, blobs_->ReadAll(req.scan()));
     DELTAVOL_ASSIGN_OR_RETURN(
-        scan, pipeline::PrepareScan(bytes, NameOr(req.scan_name(), req.scan()), scan_format,
-                                    options_.read));
+        scan, pipeline::PrepareScan(bytes, NameOr(req.scan_name(), req.scan()), scan_format, read));
   }
   DELTAVOL_ASSIGN_OR_RETURN(pipeline::JobOutput output,
                             pipeline::RunJob(*mesh, scan, settings, initial, progress, &cancel));

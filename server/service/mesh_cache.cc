@@ -1,16 +1,21 @@
 #include "service/mesh_cache.h"
 
+#include <chrono>
+
 namespace deltavol::server {
 
 StatusOr<MeshCache::Mesh> MeshCache::GetOrBuild(const std::string& key, const Builder& build,
-                                                bool* hit) {
+                                                bool* hit, const CancelToken* cancel) {
   *hit = false;
   if (budget_ == 0) {
     std::lock_guard<std::mutex> lock(mu_);
     ++stats_.misses;
   } else {
     std::unique_lock<std::mutex> lock(mu_);
-    built_.wait(lock, [&] { return !building_.count(key); });
+    while (building_.count(key)) {
+      if (cancel && cancel->cancelled()) return CancelledError("job cancelled");
+      built_.wait_for(lock, std::chrono::milliseconds(50));
+    }
     if (auto it = entries_.find(key); it != entries_.end()) {
       lru_.splice(lru_.begin(), lru_, it->second.lru);
       ++stats_.hits;

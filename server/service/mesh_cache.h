@@ -13,6 +13,7 @@
 #include <set>
 #include <string>
 
+#include "common/cancel.h"
 #include "pipeline/job.h"
 
 namespace deltavol::server {
@@ -26,8 +27,11 @@ class MeshCache {
   explicit MeshCache(uint64_t budget_bytes) : budget_(budget_bytes) {}
 
   // The cached mesh (*hit = true) or a new one from `build`, cached if it fits the budget
-  // (least recently used entries are evicted to make room). Errors of `build` are not cached.
-  StatusOr<Mesh> GetOrBuild(const std::string& key, const Builder& build, bool* hit);
+  // (least recently used entries are evicted to make room). Errors of `build` are not cached:
+  // a job waiting for another's build of the key builds it itself if that one failed or was
+  // cancelled. CANCELLED once `cancel` fires while waiting for another job's build.
+  StatusOr<Mesh> GetOrBuild(const std::string& key, const Builder& build, bool* hit,
+                            const CancelToken* cancel = nullptr);
 
   struct Stats {
     uint64_t hits = 0, misses = 0, evictions = 0, entries = 0, bytes = 0;

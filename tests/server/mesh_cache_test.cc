@@ -4,6 +4,10 @@
 
 #include <gtest/gtest.h>
 
+#include <condition_variable>
+#include <mutex>
+#include <thread>
+
 #include "io/writers.h"
 #include "spatial/closest_point_index.h"
 #include "support/shapes.h"
@@ -58,6 +62,51 @@ TEST(MeshCache, HitsEvictsLeastRecentlyUsedAndNeverCachesErrors) {
   ASSERT_TRUE(off.GetOrBuild("a", Builder(a, &calls), &hit).ok());
   EXPECT_FALSE(hit);
   EXPECT_EQ(off.stats().misses, 2u);
+}
+
+// A job waiting for another job's build of the same mesh stops when it is cancelled (it waited
+// for the whole build before); the build goes on for the job that started it.
+TEST(MeshCache, AWaiterStopsWhenCancelled) {
+  const std::string a = io::EncodeStlBinary(testing::IcoSphere(Vec3(0, 0, 0), 5, 3));
+  MeshCache cache(1 << 30);
+  std::mutex mu;
+  std::condition_variable cv;
+  bool started = false, release = false;
+  std::thread builder([&] {
+    bool hit = false;
+    auto m = cache.GetOrBuild(
+        "a",
+        [&]() -> StatusOr<MeshCache::Mesh> {
+          {
+            std::unique_lock<std::mutex> lock(mu);
+            started = true;
+            cv.notify_all();
+            cv.wait(lock, [&] { return release; });
+          }
+          return pipeline::PrepareMesh(a, "a.stl", io::MeshFormat::kAuto, {}, {});
+        },
+        &hit);
+    EXPECT_TRUE(m.ok());
+  });
+  {
+    std::unique_lock<std::mutex> lock(mu);
+    cv.wait(lock, [&] { return started; });
+  }
+  CancelToken cancel;
+  cancel.Cancel();
+  int calls = 0;
+  bool hit = false;
+  auto waited = cache.GetOrBuild("a", Builder(a, &calls), &hit, &cancel);
+  EXPECT_EQ(waited.status().code(), StatusCode::kCancelled);
+  EXPECT_EQ(calls, 0);
+  {
+    std::lock_guard<std::mutex> lock(mu);
+    release = true;
+  }
+  cv.notify_all();
+  builder.join();
+  EXPECT_TRUE(cache.GetOrBuild("a", Builder(a, &calls), &hit).ok());
+  EXPECT_TRUE(hit);
 }
 
 }  // namespace
