@@ -29,9 +29,14 @@ COPY --from=build /opt/deltavol/bin/deltavold /opt/deltavol/bin/deltavol /usr/lo
 USER deltavol
 VOLUME ["/var/lib/deltavol"]
 EXPOSE 50051
-ENV DELTAVOL_LISTEN=0.0.0.0:50051 DELTAVOL_DATA_DIR=/var/lib/deltavol
-# Health through the gRPC health service (grpc.health.v1), with the client in the image.
+# TLS and tokens on (docs/security.md): mount the certificate, its key and the token file there
+# (readable by uid 10001), or set DELTAVOL_ALLOW_INSECURE=1 for a trusted network only.
+ENV DELTAVOL_LISTEN=0.0.0.0:50051 DELTAVOL_DATA_DIR=/var/lib/deltavol \
+    DELTAVOL_TLS_CERT=/etc/deltavol/tls/server.crt DELTAVOL_TLS_KEY=/etc/deltavol/tls/server.key \
+    DELTAVOL_TOKEN_FILE=/etc/deltavol/tokens DELTAVOL_HEALTH_LISTEN=127.0.0.1:50052
+# Health through the gRPC health service (grpc.health.v1) on the container's own plaintext
+# health port, with the client in the image.
 HEALTHCHECK --interval=15s --timeout=5s --start-period=5s --retries=3 \
-  CMD ["deltavol", "health", "--server", "127.0.0.1:50051", "--deadline", "4"]
+  CMD ["deltavol", "health", "--server", "127.0.0.1:50052", "--deadline", "4"]
 STOPSIGNAL SIGTERM
 ENTRYPOINT ["deltavold"]

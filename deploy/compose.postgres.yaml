@@ -1,6 +1,11 @@
 # Two deltavold replicas on one PostgreSQL, sharing one blob volume (docs/scale-out.md):
 #   docker compose -f deploy/compose.postgres.yaml up -d --build
 # Replica 1 serves on localhost:50051, replica 2 on localhost:50052; either takes any job.
+# TLS and tokens are on (the image's defaults): before `up`, make the certificate and the tokens
+#   scripts/make-dev-certs.sh deploy/secrets/tls localhost       (or your PKI's server.crt/.key)
+#   scripts/new-token.sh station-1 submit deploy/secrets/tokens   (prints the client's token)
+#   chown -R 10001 deploy/secrets                                 (the container's user)
+# and connect with `deltavol ... --ca-file deploy/secrets/tls/ca.crt --token ...`.
 x-deltavold: &deltavold
   build:
     context: ..
@@ -14,6 +19,8 @@ x-deltavold: &deltavold
     DELTAVOL_LOG_LEVEL: "info"
   volumes:
     - deltavol-blobs:/var/lib/deltavol
+    - ./secrets/tls:/etc/deltavol/tls:ro
+    - ./secrets/tokens:/etc/deltavol/tokens:ro
   depends_on:
     postgres:
       condition: service_healthy

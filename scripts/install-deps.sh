@@ -11,8 +11,10 @@ PACKAGES=(
   libembree-dev libtbb-dev libeigen3-dev libspdlog-dev libnanoflann-dev
   # 3MF output (delta.3mf), PNG pictures (report.html)
   lib3mf-dev libpng-dev
-  # daemon and client: gRPC + Protobuf, SQLite job store, SHA-256 (OpenSSL libcrypto)
+  # daemon and client: gRPC + Protobuf, SQLite job store, SHA-256 and TLS file checks (OpenSSL
+  # libcrypto); the openssl tool for scripts/make-dev-certs.sh, new-token.sh and the TLS tests
   libgrpc++-dev libprotobuf-dev protobuf-compiler protobuf-compiler-grpc libsqlite3-dev libssl-dev
+  openssl
   # the shared job store: libpq, and a PostgreSQL server for its tests (scripts/pg-throwaway.sh)
   libpq-dev postgresql
   # Prometheus metrics (deltavold --metrics-listen) and the queue page (--http-listen; civetweb's

@@ -17,6 +17,8 @@ add_library(deltavol_server STATIC
   service/cas_service.cc
   service/jobs_service.cc
   service/trace_metadata.cc
+  security/auth.cc
+  security/tls.cc
   web/queue_html.cc
   web/queue_page.cc
   daemon.cc)
@@ -29,7 +31,7 @@ target_link_libraries(deltavol_server
   PUBLIC deltavol::proto deltavol::digest deltavol::trace deltavol::pipeline gRPC::grpc++ spdlog::spdlog
          SQLite::SQLite3 PostgreSQL::PostgreSQL
   PRIVATE gRPC::grpc++_reflection TBB::tbb prometheus-cpp::core prometheus-cpp::pull
-          civetweb::civetweb)
+          civetweb::civetweb OpenSSL::Crypto)
 
 add_executable(deltavold main.cc)
 deltavol_warnings(deltavold)

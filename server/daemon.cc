@@ -19,6 +19,8 @@
 #include "pipeline/pipeline.h"
 #include "queue/job_events.h"
 #include "queue/scheduler.h"
+#include "security/auth.h"
+#include "security/tls.h"
 #include "service/cas_service.h"
 #include "service/executor.h"
 #include "service/jobs_service.h"
@@ -39,7 +41,11 @@ struct Daemon::Impl {
   std::unique_ptr<Scheduler> scheduler;
   std::unique_ptr<CasService> cas_service;
   std::unique_ptr<JobsService> jobs_service;
+  std::shared_ptr<Authenticator> auth;
+  std::unique_ptr<ServerTls> tls;
   std::unique_ptr<grpc::Server> server;
+  std::unique_ptr<grpc::Server> health_server;  // --health-listen
+  int health_port = 0;
   std::unique_ptr<QueuePage> page;  // before the scheduler and the stores go
   int port = 0;
   // flock on <data-dir>/LOCK: exclusive with the SQLite store (one daemon per data dir), shared
@@ -109,7 +115,51 @@ Status CheckOptions(const DaemonOptions& o) {
   if (o.lease_s < 2 || o.lease_s > 3600) {
     return InvalidArgumentError("--lease must be in [2, 3600] s");
   }
+  if (o.tls_cert.empty() != o.tls_key.empty()) {
+    return InvalidArgumentError("TLS needs both --tls-cert and --tls-key");
+  }
+  if (!o.tls_client_ca.empty() && o.tls_cert.empty()) {
+    return InvalidArgumentError("--tls-client-ca needs --tls-cert and --tls-key");
+  }
+  if (!o.allow_insecure) {
+    if (!IsLoopbackAddress(o.listen) && (o.tls_cert.empty() || o.token_file.empty())) {
+      return InvalidArgumentError(
+          "--listen " + o.listen +
+          " is not a loopback address: serving it needs --tls-cert, --tls-key and --token-file "
+          "(docs/security.md), or --allow-insecure to serve it " +
+          (o.tls_cert.empty() ? "in plaintext" : "") +
+          (o.tls_cert.empty() && o.token_file.empty() ? " and " : "") +
+          (o.token_file.empty() ? "without authentication" : ""));
+    }
+    if (!o.http_listen.empty() && !IsLoopbackAddress(o.http_listen)) {
+      return InvalidArgumentError("--http-listen " + o.http_listen +
+                                  " is not a loopback address: the queue page has no login; "
+                                  "serve it on 127.0.0.1, or give --allow-insecure");
+    }
+  }
   return OkStatus();
+}
+
+// A plaintext server with grpc.health.v1 only (the default health service).
+StatusOr<std::unique_ptr<grpc::Server>> StartHealthServer(const std::string& listen, int* port) {
+  grpc::ServerBuilder builder;
+  builder.AddListeningPort(listen, grpc::InsecureServerCredentials(), port);
+  builder.AddChannelArgument(GRPC_ARG_ALLOW_REUSEPORT, 0);
+  builder.SetMaxReceiveMessageSize(64 << 10);
+  auto server = builder.BuildAndStart();
+  if (!server || *port == 0) {
+    return Status(StatusCode::kUnavailable, "cannot listen on --health-listen " + listen +
+                                                ": the port is taken or the address is not "
+                                                "this host's");
+  }
+  return server;
+}
+
+// Health of the main server and of the health-only one.
+void SetServing(Daemon::Impl* impl, const std::string& service, bool serving) {
+  for (grpc::Server* s : {impl->server.get(), impl->health_server.get()}) {
+    if (s) s->GetHealthCheckService()->SetServingStatus(service, serving);
+  }
 }
 
 }  // namespace
@@ -127,6 +177,30 @@ Daemon::~Daemon() { Shutdown(); }
 int Daemon::open_uploads() const { return impl_->cas_service->open_uploads(); }
 
 int Daemon::port() const { return impl_->port; }
+
+int Daemon::health_port() const { return impl_->health_port; }
+
+Status Daemon::Reload() {
+  auto log = Logger("deltavold");
+  Status result = OkStatus();
+  if (impl_->auth->enabled()) {
+    if (Status st = impl_->auth->Reload(); st.ok()) {
+      log->info("reloaded {}: {} token(s)", impl_->auth->path(), impl_->auth->tokens());
+    } else {
+      log->error("kept the served tokens: {}", st.ToString());
+      result = st;
+    }
+  }
+  if (impl_->tls) {
+    if (Status st = impl_->tls->Reload(); st.ok()) {
+      log->info("reloaded TLS: {} (new connections, within a second)", impl_->tls->Describe());
+    } else {
+      log->error("kept the served certificate: {}", st.ToString());
+      if (result.ok()) result = st;
+    }
+  }
+  return result;
+}
 
 int Daemon::metrics_port() const { return Metrics::Get().port(); }
 
@@ -193,9 +267,15 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
       },
       so);
 
-  impl->cas_service = std::make_unique<CasService>(
-      impl->blobs.get(), CasOptions{options.max_blob_bytes, 1 << 20, options.max_uploads,
-                                    options.max_uploads_per_client});
+  DELTAVOL_ASSIGN_OR_RETURN(impl->auth, Authenticator::Open(options.token_file));
+  if (!options.tls_cert.empty()) {
+    DELTAVOL_ASSIGN_OR_RETURN(
+        impl->tls, ServerTls::Open({options.tls_cert, options.tls_key, options.tls_client_ca}));
+  }
+  impl->cas_service =
+      std::make_unique<CasService>(impl->blobs.get(), impl->auth.get(),
+                                   CasOptions{options.max_blob_bytes, 1 << 20, options.max_uploads,
+                                              options.max_uploads_per_client});
   JobsOptions jo;
   jo.max_blob_bytes = options.max_blob_bytes;
   jo.max_message_bytes = options.max_message_bytes;
@@ -203,8 +283,8 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
   jo.workers = options.workers;
   jo.default_timeout_s = options.job_timeout_s;
   jo.max_attempts = options.max_attempts;
-  impl->jobs_service =
-      std::make_unique<JobsService>(impl->scheduler.get(), &impl->events, impl->blobs.get(), jo);
+  impl->jobs_service = std::make_unique<JobsService>(impl->scheduler.get(), &impl->events,
+                                                     impl->blobs.get(), impl->auth.get(), jo);
 
   Metrics::Get().Workers(0, options.workers);
   if (!options.metrics_listen.empty()) {
@@ -215,7 +295,9 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
   grpc::EnableDefaultHealthCheckService(true);
   grpc::reflection::InitProtoReflectionServerBuilderPlugin();
   grpc::ServerBuilder builder;
-  builder.AddListeningPort(options.listen, grpc::InsecureServerCredentials(), &impl->port);
+  builder.AddListeningPort(options.listen,
+                           impl->tls ? impl->tls->Credentials() : grpc::InsecureServerCredentials(),
+                           &impl->port);
   // gRPC sets SO_REUSEPORT by default: a second daemon on the same port would listen too, and
   // the kernel would share the connections between the two (each with its own queue).
   builder.AddChannelArgument(GRPC_ARG_ALLOW_REUSEPORT, 0);
@@ -230,6 +312,10 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
     return Status(StatusCode::kUnavailable,
                   "cannot listen on " + options.listen +
                       ": the port is taken (another daemon?) or the address is not this host's");
+  }
+  if (!options.health_listen.empty()) {
+    DELTAVOL_ASSIGN_OR_RETURN(impl->health_server,
+                              StartHealthServer(options.health_listen, &impl->health_port));
   }
   // The queue page before any worker starts (a taken port fails the start with nothing run).
   if (!options.http_listen.empty()) {
@@ -255,11 +341,22 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
     }
     return out;
   });
-  auto* health = impl->server->GetHealthCheckService();
-  health->SetServingStatus(true);
+  SetServing(impl.get(), "", true);
   // Liveness (Kubernetes' gRPC liveness probe asks for this service): serving as long as the
   // process works, also while it drains, when the overall status ("", readiness) is NOT_SERVING.
-  health->SetServingStatus(kLivenessService, true);
+  SetServing(impl.get(), kLivenessService, true);
+  if (!IsLoopbackAddress(options.listen) && (!impl->tls || !impl->auth->enabled())) {
+    log->warn("--allow-insecure: {} is served {}{}{} to anyone who reaches it", options.listen,
+              impl->tls ? "" : "in plaintext", !impl->tls && !impl->auth->enabled() ? " and " : "",
+              impl->auth->enabled() ? "" : "without authentication");
+  }
+  if (!options.http_listen.empty() && !IsLoopbackAddress(options.http_listen)) {
+    log->warn("--allow-insecure: the queue page on {} has no login", options.http_listen);
+  }
+  if (impl->tls) log->info("TLS: {}", impl->tls->Describe());
+  if (impl->auth->enabled()) {
+    log->info("tokens: {} from {}", impl->auth->tokens(), impl->auth->path());
+  }
   log->info("listening on {} (port {}), data dir {}, store {}, {} worker(s), {} thread(s) per job",
             options.listen, impl->port, options.data_dir,
             DescribeStore(options.store, options.data_dir), options.workers,
@@ -272,7 +369,7 @@ void Daemon::Shutdown() {
     auto log = Logger("deltavold");
     log->info("shutting down: not serving, draining for up to {} s",
               impl_->options.drain_timeout_s);
-    impl_->server->GetHealthCheckService()->SetServingStatus("", false);
+    SetServing(impl_.get(), "", false);
     impl_->StopSweeper();
     impl_->scheduler->Drain(std::chrono::steady_clock::now() +
                             std::chrono::seconds(impl_->options.drain_timeout_s));
@@ -281,6 +378,10 @@ void Daemon::Shutdown() {
     // second (uploads are resumable, watchers were closed above).
     impl_->server->Shutdown(std::chrono::system_clock::now() + std::chrono::seconds(1));
     impl_->server->Wait();
+    if (impl_->health_server) {
+      impl_->health_server->Shutdown(std::chrono::system_clock::now());
+      impl_->health_server->Wait();
+    }
     impl_->page.reset();
     Metrics::Get().SetQueueCounts(nullptr);  // the store goes with this daemon
     if (!impl_->options.metrics_listen.empty()) Metrics::Get().StopExposing();

@@ -19,6 +19,17 @@ inline constexpr const char* kLivenessService = "deltavol.liveness";
 
 struct DaemonOptions {
   std::string listen = "127.0.0.1:50051";  // host:port; port 0 picks a free one
+  // TLS on --listen (security/tls.h): PEM chain and key; with client_ca, client certificates
+  // signed by it are required (mTLS). Reloaded on SIGHUP (Reload()).
+  std::string tls_cert, tls_key, tls_client_ca;
+  // Bearer tokens with roles (security/auth.h); "" = no check, every caller is an admin.
+  std::string token_file;
+  // Off loopback, --listen needs TLS and a token file, and --http-listen is refused (it has no
+  // login), unless this is set: then both are served as asked, with a warning.
+  bool allow_insecure = false;
+  // grpc.health.v1 only, in plaintext, on host:port (Kubernetes' gRPC probes cannot do TLS);
+  // "" = not served (health is always on --listen too).
+  std::string health_listen;
   std::string data_dir = "./deltavol-data";
   // The job store (storage/open_job_store.h): "" = SQLite in data_dir (one daemon per data dir);
   // postgres://... = shared by replicas, whose data_dir (the blobs) is then one shared directory.
@@ -66,10 +77,14 @@ class Daemon {
   ~Daemon();
 
   int port() const;
+  int health_port() const;   // 0 when --health-listen is not served
   int metrics_port() const;  // 0 when metrics are not served
   int http_port() const;     // 0 when the queue page is not served
   // Upload streams open now (for tests and metrics).
   int open_uploads() const;
+  // SIGHUP: reads the token file and the TLS files again. A bad file is refused with the
+  // reason and the served tokens or certificates stay (the status says which failed).
+  Status Reload();
   // Graceful stop: health NOT_SERVING, Submit UNAVAILABLE, no new claims; running jobs get
   // drain_timeout_s to finish, then are cancelled and queued again; watchers are closed; the
   // gRPC server shuts down. Idempotent.

@@ -32,6 +32,17 @@ case with '-' as '_' (e.g. DELTAVOL_DATA_DIR). Flags override the environment.
 
 Options:
   --listen HOST:PORT       address to serve on (default 127.0.0.1:50051; port 0 = any free)
+  --tls-cert PEM           serve --listen with TLS: the certificate chain (server first)
+  --tls-key PEM            ... and its private key (unencrypted; chmod 600)
+  --tls-client-ca PEM      require client certificates signed by this CA (mTLS)
+  --token-file PATH        bearer tokens with roles submit, read, admin (hashes only:
+                           '<name> <role> sha256:<hex>' a line; scripts/new-token.sh);
+                           without it every caller is an admin (docs/security.md)
+  --allow-insecure         serve a non-loopback --listen without TLS or without tokens, and a
+                           non-loopback --http-listen (no login); refused otherwise
+  --health-listen HOST:PORT
+                           grpc.health.v1 only, in plaintext (Kubernetes gRPC probes, which
+                           cannot do TLS); default: not served (health is on --listen too)
   --data-dir DIR           jobs database and blob store (default ./deltavol-data); one daemon
                            per directory, on a local disk (with --store postgres://...: the
                            blobs only, one directory that every replica mounts)
@@ -72,14 +83,35 @@ Options:
                            W3C traceparent of every line about a job (default text)
   --help, --version
 
-Signals: SIGTERM / SIGINT drain and stop (health turns NOT_SERVING first).
+Signals: SIGTERM / SIGINT drain and stop (health turns NOT_SERVING first). SIGHUP reads the
+token file and the TLS files again (a bad file is refused and logged; the served ones stay).
 Exit codes: 0 stopped cleanly; 2 bad options; 1 failed to start (message on stderr).
 )";
 
 struct Flag {
   const char* name;
   std::function<bool(const std::string&)> set;  // false: bad value
+  bool is_bool = false;                         // "--name" alone means true
 };
+
+std::function<bool(const std::string&)> Bool(bool* out) {
+  return [=](const std::string& s) {
+    if (s == "true" || s == "1" || s == "yes")
+      *out = true;
+    else if (s == "false" || s == "0" || s == "no")
+      *out = false;
+    else
+      return false;
+    return true;
+  };
+}
+
+std::function<bool(const std::string&)> Text(std::string* out, bool may_be_empty) {
+  return [=](const std::string& s) {
+    *out = s;
+    return may_be_empty || !s.empty();
+  };
+}
 
 bool ParseInt(const std::string& s, int64_t lo, int64_t hi, int64_t* out) {
   char* end = nullptr;
@@ -128,6 +160,12 @@ int main(int argc, char** argv) {
          o.store = s;
          return true;
        }},
+      {"tls-cert", Text(&o.tls_cert, false)},
+      {"tls-key", Text(&o.tls_key, false)},
+      {"tls-client-ca", Text(&o.tls_client_ca, false)},
+      {"token-file", Text(&o.token_file, false)},
+      {"allow-insecure", Bool(&o.allow_insecure), true},
+      {"health-listen", Text(&o.health_listen, true)},
       {"lease", Int(&o.lease_s, 2, 3600)},
       {"metrics-listen",
        [&](const std::string& s) {
@@ -198,7 +236,9 @@ int main(int argc, char** argv) {
       std::fprintf(stderr, "deltavold: unknown option '%s' (see --help)\n", argv[i]);
       return 2;
     }
-    if (!has_value) {
+    if (!has_value && flag->is_bool) {
+      value = "true";
+    } else if (!has_value) {
       if (i + 1 >= argc) {
         std::fprintf(stderr, "deltavold: %s needs a value\n", arg.c_str());
         return 2;
@@ -220,6 +260,7 @@ int main(int argc, char** argv) {
   sigemptyset(&set);
   sigaddset(&set, SIGTERM);
   sigaddset(&set, SIGINT);
+  sigaddset(&set, SIGHUP);
   pthread_sigmask(SIG_BLOCK, &set, nullptr);
   signal(SIGPIPE, SIG_IGN);
 
@@ -230,7 +271,10 @@ int main(int argc, char** argv) {
     return daemon.status().code() == deltavol::StatusCode::kInvalidArgument ? 2 : 1;
   }
   int sig = 0;
-  sigwait(&set, &sig);
+  while (sigwait(&set, &sig) == 0 && sig == SIGHUP) {
+    log->info("received SIGHUP: reloading the token file and the TLS files");
+    (void)(*daemon)->Reload();  // logged; the served ones stay on an error
+  }
   log->info("received {}", sig == SIGTERM ? "SIGTERM" : "SIGINT");
   (*daemon)->Shutdown();
   return 0;

@@ -38,7 +38,8 @@ target_include_directories(cli_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 target_link_libraries(cli_test PRIVATE deltavol_test_support deltavol::io GTest::gmock GTest::gtest
                                        GTest::gtest_main)
 target_compile_definitions(cli_test PRIVATE DELTAVOL_BIN="$<TARGET_FILE:deltavol>"
-                                            DELTAVOLD_BIN="$<TARGET_FILE:deltavold>")
+                                            DELTAVOLD_BIN="$<TARGET_FILE:deltavold>"
+                                            DELTAVOL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 add_dependencies(cli_test deltavol deltavold)
 gtest_discover_tests(cli_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 
@@ -75,8 +76,10 @@ add_executable(server_test server/server_support.cc server/cas_rpc_test.cc
                            server/disk_blob_store_test.cc
                            server/jobs_rpc_test.cc server/convert_test.cc
                            server/mesh_cache_test.cc server/job_store_test.cc
-                           server/trace_context_test.cc server/queue_html_test.cc)
+                           server/trace_context_test.cc server/queue_html_test.cc
+                           server/security_test.cc)
 target_include_directories(server_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+target_compile_definitions(server_test PRIVATE DELTAVOL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 deltavol_warnings(server_test)
 target_link_libraries(server_test PRIVATE deltavol_test_support deltavol::server
                                           deltavol::client_rpc deltavol::synth deltavol::io
@@ -100,6 +103,7 @@ gtest_discover_tests(daemon_process_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT
 # replica fenced off (issue 18).
 add_executable(replicas_test server/server_support.cc server/replicas_test.cc)
 target_include_directories(replicas_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+target_compile_definitions(replicas_test PRIVATE DELTAVOL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 deltavol_warnings(replicas_test)
 target_link_libraries(replicas_test PRIVATE deltavol_pg_test_support deltavol::server
                                             deltavol::client_rpc deltavol::synth deltavol::io

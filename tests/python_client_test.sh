@@ -12,15 +12,21 @@ trap cleanup EXIT
 
 "$deltavol" synth --part cylinder --size-mm 20 --max-edge-mm 1 --spacing-mm 0.3 \
   --dent-radius-mm 4 --dent-depth-mm 1 --seed 31 --out "$tmp/case" >/dev/null 2>&1
-"$deltavold" --listen 127.0.0.1:0 --data-dir "$tmp/data" 2>"$tmp/daemon.log" &
-pid=$!
-port=""
-for _ in $(seq 200); do
-  port=$(grep -o '(port [0-9]*)' "$tmp/daemon.log" | grep -o '[0-9]*' || true)
-  [ -n "$port" ] && break
-  sleep 0.05
-done
-[ -n "$port" ] || { cat "$tmp/daemon.log"; exit 1; }
+# start_daemon LOG ARGS...: deltavold on 127.0.0.1:0 in the background; sets pid and port.
+start_daemon() {
+  local log=$1
+  shift
+  "$deltavold" --listen 127.0.0.1:0 "$@" 2>"$log" &
+  pid=$!
+  port=""
+  for _ in $(seq 200); do
+    port=$(grep -o '(port [0-9]*)' "$log" | grep -o '[0-9]*' || true)
+    [ -n "$port" ] && break
+    sleep 0.05
+  done
+  [ -n "$port" ] || { cat "$log"; exit 1; }
+}
+start_daemon "$tmp/daemon.log" --data-dir "$tmp/data"
 
 DELTAVOL_PY_STUBS="$stubs" "$python" "$src/client/python/deltavol_client.py" \
   --server "127.0.0.1:$port" --mesh "$tmp/case/ref.stl" --scan "$tmp/case/scan.ply" \
@@ -55,6 +61,27 @@ assert not c.cas.FindMissing(cas_pb2.FindMissingRequest(digests=[d])).missing
 assert c.upload(data) == d
 print("python client: shared mesh not uploaded twice")
 PY
+kill -TERM "$pid"
+wait "$pid"
+pid=""
+
+# Over TLS with a bearer token: the same result; without the token exit 6 (UNAUTHENTICATED).
+"$src/scripts/make-dev-certs.sh" "$tmp/tls" >/dev/null
+token=$("$src/scripts/new-token.sh" mes-1 submit "$tmp/tokens" 2>/dev/null)
+start_daemon "$tmp/daemon-tls.log" --data-dir "$tmp/data-tls" --tls-cert "$tmp/tls/server.crt" \
+  --tls-key "$tmp/tls/server.key" --token-file "$tmp/tokens"
+rc=0
+DELTAVOL_PY_STUBS="$stubs" "$python" "$src/client/python/deltavol_client.py" \
+  --server "localhost:$port" --ca-file "$tmp/tls/ca.crt" --mesh "$tmp/case/ref.stl" \
+  --scan "$tmp/case/scan.ply" --out "$tmp/py-denied" 2>"$tmp/denied.err" >/dev/null || rc=$?
+[ "$rc" = 6 ] || { echo "without a token: exit $rc, expected 6"; cat "$tmp/denied.err"; exit 1; }
+grep -q UNAUTHENTICATED "$tmp/denied.err"
+DELTAVOL_TOKEN="$token" DELTAVOL_PY_STUBS="$stubs" "$python" \
+  "$src/client/python/deltavol_client.py" --server "localhost:$port" --ca-file "$tmp/tls/ca.crt" \
+  --mesh "$tmp/case/ref.stl" --scan "$tmp/case/scan.ply" --out "$tmp/py-tls" > "$tmp/py-tls.json"
+cmp "$tmp/py-tls/delta.stl" "$tmp/local/delta.stl"
+grep -q '"state": "SUCCEEDED"' "$tmp/py-tls.json"
+echo "python client: over TLS with a token, the same delta.stl; without the token exit 6"
 kill -TERM "$pid"
 wait "$pid"
 pid=""

@@ -13,6 +13,7 @@ inline constexpr int kExitBadInput = 2;     // bad arguments or unreadable / inv
 inline constexpr int kExitMismatch = 3;     // the scan does not match the part
 inline constexpr int kExitCancelled = 4;    // interrupted (SIGINT / SIGTERM), or job cancelled
 inline constexpr int kExitUnavailable = 5;  // server unreachable, busy or too slow (after retries)
+inline constexpr int kExitDenied = 6;       // no valid token, or its role may not do this
 
 // argv[0] is the subcommand name.
 int RunInspect(const std::vector<std::string>& argv);

@@ -75,6 +75,9 @@ int ExitCodeOf(const Status& st) {
     case StatusCode::kUnavailable:
     case StatusCode::kDeadlineExceeded:
       return kExitUnavailable;
+    case StatusCode::kUnauthenticated:
+    case StatusCode::kPermissionDenied:
+      return kExitDenied;
     default:
       return kExitFailure;
   }

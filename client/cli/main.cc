@@ -46,6 +46,7 @@ Exit codes:
   3  the scan does not match the part
   4  cancelled (SIGINT / SIGTERM, or the job was cancelled)
   5  server unavailable, overloaded or too slow (after retries)
+  6  refused by the server: no valid token (UNAUTHENTICATED) or not permitted (PERMISSION_DENIED)
 )";
 
 }  // namespace

@@ -33,6 +33,10 @@ Server options (every remote command):
   --retries N          retries with exponential backoff on UNAVAILABLE and on a full queue
                        (RESOURCE_EXHAUSTED with RetryInfo); default 6
   --tls                TLS with the system roots (or --ca-file PEM)
+  --ca-file PEM        TLS, trusting this CA bundle for the server's certificate
+  --tls-server-name N  the name the server's certificate must carry (default: --server's host)
+  --client-cert PEM    mTLS: this client's certificate chain (with --client-key)
+  --client-key PEM     ... and its private key
   --token T            bearer token (default $DELTAVOL_TOKEN); needs --tls
   --json               one JSON document on stdout (proto3 JSON of the job / response)
 Every call sends an x-request-id (--request-id, else a random one) and a W3C traceparent
@@ -46,12 +50,15 @@ Exit codes:
   4  cancelled (the job; or this command by SIGINT / SIGTERM while it follows a job, which goes
      on on the server: the message says how to re-attach)
   5  server unavailable, overloaded or too slow after the retries; a job that timed out
+  6  refused by the server: no valid token (UNAUTHENTICATED) or its role may not
+     (PERMISSION_DENIED)
 )";
 
 }  // namespace
 
-const std::set<std::string> kRemoteValueFlags = {"server", "deadline", "retries", "ca-file",
-                                                 "token"};
+const std::set<std::string> kRemoteValueFlags = {"server",      "deadline",  "retries",
+                                                 "ca-file",     "token",     "tls-server-name",
+                                                 "client-cert", "client-key"};
 const std::set<std::string> kRemoteBoolFlags = {"tls", "json", "help"};
 
 int FailRemote(const char* command, const Status& st) {
@@ -72,7 +79,11 @@ StatusOr<std::unique_ptr<client::Client>> Connect(const Args& args) {
   if (auto v = args.Get("server")) o.server = *v;
   if (auto v = args.Get("token")) o.token = *v;
   if (auto v = args.Get("ca-file")) o.ca_file = *v;
-  o.tls = args.Has("tls") || args.Has("ca-file");
+  if (auto v = args.Get("tls-server-name")) o.tls_server_name = *v;
+  if (auto v = args.Get("client-cert")) o.client_cert_file = *v;
+  if (auto v = args.Get("client-key")) o.client_key_file = *v;
+  o.tls = args.Has("tls") || args.Has("ca-file") || args.Has("client-cert") ||
+          args.Has("tls-server-name");
   DELTAVOL_ASSIGN_OR_RETURN(o.deadline_s, args.GetDouble("deadline", o.deadline_s));
   DELTAVOL_ASSIGN_OR_RETURN(uint64_t retries, args.GetUint("retries", o.max_retries));
   o.max_retries = static_cast<int>(std::min<uint64_t>(retries, 100));

@@ -6,7 +6,8 @@ those .proto files by protoc and grpc_python_plugin (the build does it: see
 client/python/CMakeLists.txt; DELTAVOL_PY_STUBS points at the generated directory).
 
 As a library:
-    client = DeltavolClient("127.0.0.1:50051")
+    client = DeltavolClient("127.0.0.1:50051")     # or, on a network (docs/security.md):
+    # DeltavolClient("deltavol.plant:50051", ca_file="ca.crt", token=os.environ["DELTAVOL_TOKEN"])
     mesh = client.upload(open("ref.stl", "rb").read())       # only if the server lacks it
     scan = client.upload(open("scan.ply", "rb").read())
     job = client.submit(mesh, scan, "ref.stl", "scan.ply", labels={"part_id": "P-1"})
@@ -15,7 +16,9 @@ As a library:
 
 As a command (one JSON document on stdout, progress on stderr):
     deltavol_client.py --server HOST:PORT --mesh ref.stl --scan scan.ply --out DIR [--part-id ID]
-Exit codes: 0 job succeeded, 1 job failed or cancelled, 2 bad arguments, 5 server unavailable.
+                       [--ca-file CA.pem [--token T]]       (token default: $DELTAVOL_TOKEN)
+Exit codes: 0 job succeeded, 1 job failed or cancelled, 2 bad arguments, 5 server unavailable,
+6 refused (no valid token, or its role may not).
 """
 import argparse
 import hashlib
@@ -35,11 +38,22 @@ FINISHED = (jobs_pb2.SUCCEEDED, jobs_pb2.FAILED, jobs_pb2.CANCELLED)
 
 
 class DeltavolClient:
-    def __init__(self, target, timeout=30.0, retries=6):
+    def __init__(self, target, timeout=30.0, retries=6, ca_file=None, token=None):
+        """TLS when ca_file (PEM) is given; token: the bearer token, sent over TLS only."""
         self.timeout = timeout
         self.retries = retries
-        self.channel = grpc.insecure_channel(
-            target, options=[("grpc.max_receive_message_length", 16 << 20)])
+        options = [("grpc.max_receive_message_length", 16 << 20)]
+        if ca_file:
+            with open(ca_file, "rb") as f:
+                creds = grpc.ssl_channel_credentials(root_certificates=f.read())
+            if token:
+                creds = grpc.composite_channel_credentials(
+                    creds, grpc.access_token_call_credentials(token))
+            self.channel = grpc.secure_channel(target, creds, options=options)
+        elif token:
+            raise ValueError("a token is sent only over TLS: give ca_file")
+        else:
+            self.channel = grpc.insecure_channel(target, options=options)
         self.cas = cas_pb2_grpc.ContentStoreStub(self.channel)
         self.jobs = jobs_pb2_grpc.JobsStub(self.channel)
 
@@ -157,8 +171,14 @@ def main(argv):
     ap.add_argument("--out", required=True)
     ap.add_argument("--part-id", default="")
     ap.add_argument("--priority", type=int, default=0)
+    ap.add_argument("--ca-file", default=None, help="TLS: the CA bundle (PEM) of the server")
+    ap.add_argument("--token", default=os.environ.get("DELTAVOL_TOKEN"), help="bearer token")
     args = ap.parse_args(argv)
-    client = DeltavolClient(args.server)
+    try:
+        client = DeltavolClient(args.server, ca_file=args.ca_file, token=args.token)
+    except (OSError, ValueError) as e:
+        print(f"deltavol_client: {e}", file=sys.stderr)
+        return 2
     try:
         with open(args.mesh, "rb") as f:
             mesh = client.upload(f.read())
@@ -177,6 +197,8 @@ def main(argv):
         return 2
     except grpc.RpcError as e:
         print(f"deltavol_client: {e.code().name}: {e.details()}", file=sys.stderr)
+        if e.code() in (grpc.StatusCode.UNAUTHENTICATED, grpc.StatusCode.PERMISSION_DENIED):
+            return 6
         return 5 if e.code() in (grpc.StatusCode.UNAVAILABLE, grpc.StatusCode.DEADLINE_EXCEEDED) else 2
     print(json.dumps({
         "job": job.id,

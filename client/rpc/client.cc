@@ -269,16 +269,33 @@ StatusOr<std::unique_ptr<Client>> Client::Connect(const ClientOptions& options) 
   if (options.chunk_bytes < 1024 || options.chunk_bytes > (3 << 20)) {
     return InvalidArgumentError("chunk size must be in [1 KiB, 3 MiB]");
   }
+  if (options.client_cert_file.empty() != options.client_key_file.empty()) {
+    return InvalidArgumentError("mTLS needs both --client-cert and --client-key");
+  }
+  if (!options.tls && !(options.ca_file.empty() && options.client_cert_file.empty() &&
+                        options.tls_server_name.empty())) {
+    return InvalidArgumentError("--ca-file, --client-cert and --tls-server-name need --tls");
+  }
   std::shared_ptr<grpc::ChannelCredentials> creds = grpc::InsecureChannelCredentials();
+  grpc::ChannelArguments args;
   if (options.tls) {
     grpc::SslCredentialsOptions ssl;
-    if (!options.ca_file.empty()) {
-      DELTAVOL_ASSIGN_OR_RETURN(io::FileContents pem, io::ReadFile(options.ca_file, 1 << 20));
-      ssl.pem_root_certs = std::string(pem.view());
+    const auto read_pem = [](const std::string& path, std::string* out) -> Status {
+      DELTAVOL_ASSIGN_OR_RETURN(io::FileContents pem, io::ReadFile(path, 1 << 20));
+      *out = std::string(pem.view());
+      return OkStatus();
+    };
+    if (!options.ca_file.empty())
+      DELTAVOL_RETURN_IF_ERROR(read_pem(options.ca_file, &ssl.pem_root_certs));
+    if (!options.client_cert_file.empty()) {
+      DELTAVOL_RETURN_IF_ERROR(read_pem(options.client_cert_file, &ssl.pem_cert_chain));
+      DELTAVOL_RETURN_IF_ERROR(read_pem(options.client_key_file, &ssl.pem_private_key));
     }
     creds = grpc::SslCredentials(ssl);
+    if (!options.tls_server_name.empty()) {
+      args.SetSslTargetNameOverride(options.tls_server_name);
+    }
   }
-  grpc::ChannelArguments args;
   args.SetMaxReceiveMessageSize(16 << 20);
   auto impl = std::make_unique<Impl>();
   impl->options = options;

@@ -33,10 +33,14 @@ struct ClientOptions {
   // (UploadIdFor), so that another process of the same client resumes an upload this one
   // began. Empty: "<host name>:<user id>".
   std::string upload_namespace;
-  // Transport security (for the hardening work): TLS with the system roots or ca_file, and a
-  // bearer token sent as "authorization: Bearer <token>" (only over TLS).
+  // Transport security: TLS with the system roots or ca_file (PEM), the server's certificate
+  // checked for tls_server_name (default: the host of `server`), mTLS with client_cert_file +
+  // client_key_file (PEM), and a bearer token sent as "authorization: Bearer <token>" (only
+  // over TLS).
   bool tls = false;
   std::string ca_file;
+  std::string tls_server_name;
+  std::string client_cert_file, client_key_file;
   std::string token;
   // Sent with every call as the "x-request-id" and "traceparent" metadata (proto/trace): the
   // daemon logs them on every line about a job this client submits. Empty: a new random
@@ -50,7 +54,8 @@ using ByteProgress = std::function<void(int64_t, int64_t)>;
 
 class Client {
  public:
-  // INVALID_ARGUMENT for bad options (e.g. a token without TLS, an unreadable ca_file).
+  // INVALID_ARGUMENT for bad options (e.g. a token without TLS, an unreadable ca_file, a
+  // client certificate without its key).
   static StatusOr<std::unique_ptr<Client>> Connect(const ClientOptions& options);
   ~Client();
 

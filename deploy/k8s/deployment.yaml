@@ -36,9 +36,22 @@ spec:
           ports:
             - name: grpc
               containerPort: 50051
+            - name: health
+              containerPort: 50052
           env:
             - name: DELTAVOL_LISTEN
               value: "0.0.0.0:50051"
+            # TLS and tokens (docs/security.md): the Secrets deltavol-tls (kubernetes.io/tls,
+            # e.g. from cert-manager) and deltavol-tokens (key "tokens", scripts/new-token.sh).
+            - name: DELTAVOL_TLS_CERT
+              value: /etc/deltavol/tls/tls.crt
+            - name: DELTAVOL_TLS_KEY
+              value: /etc/deltavol/tls/tls.key
+            - name: DELTAVOL_TOKEN_FILE
+              value: /etc/deltavol/tokens/tokens
+            # The probes' plaintext port: grpc.health.v1 only (kubelet's gRPC probes cannot do TLS).
+            - name: DELTAVOL_HEALTH_LISTEN
+              value: "0.0.0.0:50052"
             - name: DELTAVOL_DATA_DIR
               value: /var/lib/deltavol
             - name: DELTAVOL_STORE
@@ -67,23 +80,24 @@ spec:
             readOnlyRootFilesystem: true
             capabilities:
               drop: ["ALL"]
-          # Native gRPC probes (grpc.health.v1): readiness on the overall status, which turns
-          # NOT_SERVING when a drain starts; liveness on deltavol.liveness, serving while it drains.
+          # Native gRPC probes (grpc.health.v1) on the health port: readiness on the overall status,
+          # which turns NOT_SERVING when a drain starts; liveness on deltavol.liveness, serving
+          # while it drains.
           readinessProbe:
             grpc:
-              port: 50051
+              port: 50052
             periodSeconds: 5
             failureThreshold: 2
           livenessProbe:
             grpc:
-              port: 50051
+              port: 50052
               service: deltavol.liveness
             initialDelaySeconds: 10
             periodSeconds: 10
             failureThreshold: 3
           startupProbe:
             grpc:
-              port: 50051
+              port: 50052
               service: deltavol.liveness
             periodSeconds: 2
             failureThreshold: 30
@@ -97,9 +111,23 @@ spec:
               mountPath: /var/lib/deltavol
             - name: tmp
               mountPath: /tmp
+            - name: tls
+              mountPath: /etc/deltavol/tls
+              readOnly: true
+            - name: tokens
+              mountPath: /etc/deltavol/tokens
+              readOnly: true
       volumes:
         - name: blobs
           persistentVolumeClaim:
             claimName: deltavol-blobs
         - name: tmp
           emptyDir: {}
+        - name: tls
+          secret:
+            secretName: deltavol-tls
+            defaultMode: 0400
+        - name: tokens
+          secret:
+            secretName: deltavol-tokens
+            defaultMode: 0400

@@ -30,6 +30,7 @@ enum class StatusCode : int {
   kInternal = 13,
   kUnavailable = 14,
   kDataLoss = 15,
+  kUnauthenticated = 16,
 };
 
 // Short upper-case name of a code, e.g. "INVALID_ARGUMENT" (same spelling as gRPC).

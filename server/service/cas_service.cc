@@ -204,6 +204,7 @@ class ReadReactor : public grpc::ServerWriteReactor<v1::ReadResponse> {
 grpc::ServerUnaryReactor* CasService::FindMissing(grpc::CallbackServerContext* ctx,
                                                   const v1::FindMissingRequest* request,
                                                   v1::FindMissingResponse* response) {
+  if (auto who = auth_->Check(*ctx, Action::kUpload); !who.ok()) return Done(ctx, who.status());
   if (request->digests_size() > 10000) {
     return Done(ctx, InvalidArgumentError("FindMissing takes at most 10000 digests"));
   }
@@ -250,14 +251,17 @@ int UploadSlots::open() const {
 
 grpc::ServerReadReactor<v1::WriteRequest>* CasService::Write(grpc::CallbackServerContext* ctx,
                                                              v1::WriteResponse* response) {
+  class Refused : public grpc::ServerReadReactor<v1::WriteRequest> {
+   public:
+    explicit Refused(const grpc::Status& s) { Finish(s); }
+    void OnDone() override { delete this; }
+  };
+  auto who = auth_->Check(*ctx, Action::kUpload);
+  if (!who.ok()) return new Refused(ToGrpc(who.status()));
   std::string why;
-  std::shared_ptr<void> slot = slots_->Acquire(ClientOf(ctx->peer()), &why);
+  std::shared_ptr<void> slot =
+      slots_->Acquire(auth_->enabled() ? "token:" + who->name : ClientOf(ctx->peer()), &why);
   if (!slot) {
-    class Refused : public grpc::ServerReadReactor<v1::WriteRequest> {
-     public:
-      explicit Refused(const grpc::Status& s) { Finish(s); }
-      void OnDone() override { delete this; }
-    };
     const LogScope scope(FieldsOf(TraceOf(*ctx, false)));
     Logger("cas")->warn("upload from {} refused: {}", ctx->peer(), why);
     return new Refused(RetryLater(why, options_.retry_after_s));
@@ -269,6 +273,7 @@ grpc::ServerReadReactor<v1::WriteRequest>* CasService::Write(grpc::CallbackServe
 grpc::ServerUnaryReactor* CasService::QueryWriteStatus(grpc::CallbackServerContext* ctx,
                                                        const v1::QueryWriteStatusRequest* request,
                                                        v1::QueryWriteStatusResponse* response) {
+  if (auto who = auth_->Check(*ctx, Action::kUpload); !who.ok()) return Done(ctx, who.status());
   if (!request->upload_id().empty()) {
     Status st = ValidateUploadId(request->upload_id());
     if (st.ok()) st = ValidateSize(request->digest(), options_.max_blob_bytes);
@@ -289,7 +294,8 @@ grpc::ServerUnaryReactor* CasService::QueryWriteStatus(grpc::CallbackServerConte
 
 grpc::ServerWriteReactor<v1::ReadResponse>* CasService::Read(grpc::CallbackServerContext* ctx,
                                                              const v1::ReadRequest* request) {
-  Status st = digest::Validate(request->digest(), options_.max_blob_bytes);
+  Status st = auth_->Check(*ctx, Action::kReadBlob).status();
+  if (st.ok()) st = digest::Validate(request->digest(), options_.max_blob_bytes);
   std::unique_ptr<BlobReader> reader;
   int64_t end = 0;
   if (st.ok()) {
@@ -320,7 +326,6 @@ grpc::ServerWriteReactor<v1::ReadResponse>* CasService::Read(grpc::CallbackServe
       explicit Failed(const grpc::Status& s) { Finish(s); }
       void OnDone() override { delete this; }
     };
-    (void)ctx;
     return new Failed(ToGrpc(st));
   }
   return new ReadReactor(std::move(reader), request->read_offset(), end, options_.chunk_bytes);

@@ -8,6 +8,7 @@
 #include <string>
 
 #include "deltavol/v1/cas.grpc.pb.h"
+#include "security/auth.h"
 #include "storage/blob_store.h"
 
 namespace deltavol::server {
@@ -15,7 +16,8 @@ namespace deltavol::server {
 struct CasOptions {
   int64_t max_blob_bytes = 4LL << 30;  // larger digests are INVALID_ARGUMENT
   int64_t chunk_bytes = 1 << 20;       // Read chunk size
-  // Write streams open at once, in all and per client (its peer address without the port);
+  // Write streams open at once, in all and per client (its identity with tokens on, else its
+  // peer address without the port);
   // beyond them Write is RESOURCE_EXHAUSTED with RetryInfo (each holds ~21 MB and 3 threads).
   int max_uploads = 64;
   int max_uploads_per_client = 8;
@@ -41,8 +43,10 @@ class UploadSlots : public std::enable_shared_from_this<UploadSlots> {
 
 class CasService final : public v1::ContentStore::CallbackService {
  public:
-  CasService(BlobStore* blobs, CasOptions options)
+  // Every call is checked by `auth` (security/auth.h) before it does anything.
+  CasService(BlobStore* blobs, const Authenticator* auth, CasOptions options)
       : blobs_(blobs),
+        auth_(auth),
         options_(options),
         slots_(std::make_shared<UploadSlots>(options.max_uploads, options.max_uploads_per_client)) {
   }
@@ -62,6 +66,7 @@ class CasService final : public v1::ContentStore::CallbackService {
 
  private:
   BlobStore* blobs_;
+  const Authenticator* auth_;
   CasOptions options_;
   std::shared_ptr<UploadSlots> slots_;  // shared with the streams, which may outlive a call
 };

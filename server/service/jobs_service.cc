@@ -132,8 +132,18 @@ class WatchReactor : public grpc::ServerWriteReactor<v1::Job> {
 
 }  // namespace
 
+StatusOr<v1::Job> JobsService::Authorized(const grpc::CallbackServerContext& ctx, Action action,
+                                          const std::string& id) const {
+  DELTAVOL_ASSIGN_OR_RETURN(Identity who, auth_->Check(ctx, Action::kCapabilities));
+  // Any known caller learns only whether the id exists; the job itself needs the role (or to
+  // be its submitter).
+  DELTAVOL_ASSIGN_OR_RETURN(v1::Job job, scheduler_->Get(id));
+  DELTAVOL_RETURN_IF_ERROR(auth_->Check(ctx, action, job.submitted_by()).status());
+  return job;
+}
+
 grpc::Status JobsService::DoSubmit(const v1::SubmitRequest& req, const v1::TraceContext& trace,
-                                   v1::Job* response) {
+                                   const Identity& who, v1::Job* response) {
   // Everything that can be checked before queueing is checked here, so that a job that is
   // accepted fails later only on the content of its files.
   auto settings = ValidateSubmit(req, options_.max_blob_bytes);
@@ -160,6 +170,7 @@ grpc::Status JobsService::DoSubmit(const v1::SubmitRequest& req, const v1::Trace
   *job.mutable_create_time() = TimeUtil::GetCurrentTime();
   job.set_cache_key(CacheKey(req, *settings));
   *job.mutable_trace() = trace;
+  job.set_submitted_by(who.name);
   const LogScope scope(FieldsOf(trace, job.id()));
   if (!req.skip_cache_lookup()) {
     // The newest identical job that succeeded (failed results are never cached).
@@ -182,6 +193,11 @@ grpc::Status JobsService::DoSubmit(const v1::SubmitRequest& req, const v1::Trace
       return RetryLater(std::string(stored.status().message()), options_.retry_after_s);
     return ToGrpc(stored.status());
   }
+  if (stored->id() != job.id() && stored->submitted_by() != who.name) {
+    // Another identity's job: say nothing of it.
+    return ToGrpc(Status(StatusCode::kAlreadyExists,
+                         "request_id '" + req.request_id() + "' is taken: use another"));
+  }
   if (stored->id() != job.id() &&
       !google::protobuf::util::MessageDifferencer::Equals(stored->request(), req)) {
     return ToGrpc(Status(StatusCode::kAlreadyExists, "request_id '" + req.request_id() +
@@ -194,24 +210,38 @@ grpc::Status JobsService::DoSubmit(const v1::SubmitRequest& req, const v1::Trace
 
 grpc::ServerUnaryReactor* JobsService::Submit(grpc::CallbackServerContext* ctx,
                                               const v1::SubmitRequest* request, v1::Job* response) {
-  return Done(ctx, DoSubmit(*request, TraceOf(*ctx, true), response));
+  auto who = auth_->Check(*ctx, Action::kSubmit);
+  if (!who.ok()) return Done(ctx, ToGrpc(who.status()));
+  return Done(ctx, DoSubmit(*request, TraceOf(*ctx, true), *who, response));
 }
 
 grpc::ServerUnaryReactor* JobsService::Get(grpc::CallbackServerContext* ctx,
                                            const v1::GetJobRequest* request, v1::Job* response) {
-  auto job = scheduler_->Get(request->id());
+  auto job = Authorized(*ctx, Action::kReadJob, request->id());
   if (job.ok()) *response = std::move(*job);
   return Done(ctx, ToGrpc(job.status()));
 }
 
-grpc::ServerWriteReactor<v1::Job>* JobsService::Watch(grpc::CallbackServerContext*,
+grpc::ServerWriteReactor<v1::Job>* JobsService::Watch(grpc::CallbackServerContext* ctx,
                                                       const v1::WatchJobRequest* request) {
+  auto job = Authorized(*ctx, Action::kReadJob, request->id());
+  if (!job.ok()) {
+    class Refused : public grpc::ServerWriteReactor<v1::Job> {
+     public:
+      explicit Refused(const grpc::Status& s) { Finish(s); }
+      void OnDone() override { delete this; }
+    };
+    return new Refused(ToGrpc(job.status()));
+  }
   return new WatchReactor(scheduler_, events_, request->id());
 }
 
 grpc::ServerUnaryReactor* JobsService::Cancel(grpc::CallbackServerContext* ctx,
                                               const v1::CancelJobRequest* request,
                                               v1::Job* response) {
+  if (auto allowed = Authorized(*ctx, Action::kCancel, request->id()); !allowed.ok()) {
+    return Done(ctx, ToGrpc(allowed.status()));
+  }
   auto job = scheduler_->Cancel(request->id());
   if (job.ok()) *response = std::move(*job);
   return Done(ctx, ToGrpc(job.status()));
@@ -220,6 +250,9 @@ grpc::ServerUnaryReactor* JobsService::Cancel(grpc::CallbackServerContext* ctx,
 grpc::ServerUnaryReactor* JobsService::List(grpc::CallbackServerContext* ctx,
                                             const v1::ListJobsRequest* request,
                                             v1::ListJobsResponse* response) {
+  if (auto who = auth_->Check(*ctx, Action::kList); !who.ok()) {
+    return Done(ctx, ToGrpc(who.status()));
+  }
   ListQuery q;
   for (int s : request->states()) q.states.push_back(static_cast<v1::JobState>(s));
   for (const auto& [k, v] : request->labels()) q.labels.emplace_back(k, v);
@@ -249,6 +282,9 @@ grpc::ServerUnaryReactor* JobsService::List(grpc::CallbackServerContext* ctx,
 grpc::ServerUnaryReactor* JobsService::Capabilities(grpc::CallbackServerContext* ctx,
                                                     const v1::CapabilitiesRequest*,
                                                     v1::ServerCapabilities* r) {
+  if (auto who = auth_->Check(*ctx, Action::kCapabilities); !who.ok()) {
+    return Done(ctx, ToGrpc(who.status()));
+  }
   r->set_server_version(DELTAVOL_VERSION);
   r->set_pipeline_version(pipeline::kPipelineVersion);
   r->set_max_blob_bytes(options_.max_blob_bytes);

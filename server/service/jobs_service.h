@@ -8,6 +8,7 @@
 #include "deltavol/v1/jobs.grpc.pb.h"
 #include "queue/job_events.h"
 #include "queue/scheduler.h"
+#include "security/auth.h"
 #include "storage/blob_store.h"
 
 namespace deltavol::server {
@@ -25,8 +26,10 @@ struct JobsOptions {
 
 class JobsService final : public v1::Jobs::CallbackService {
  public:
-  JobsService(Scheduler* scheduler, JobEvents* events, BlobStore* blobs, JobsOptions options)
-      : scheduler_(scheduler), events_(events), blobs_(blobs), options_(options) {}
+  // Every call is checked by `auth` (security/auth.h) before it does anything.
+  JobsService(Scheduler* scheduler, JobEvents* events, BlobStore* blobs, const Authenticator* auth,
+              JobsOptions options)
+      : scheduler_(scheduler), events_(events), blobs_(blobs), auth_(auth), options_(options) {}
 
   grpc::ServerUnaryReactor* Submit(grpc::CallbackServerContext* ctx,
                                    const v1::SubmitRequest* request, v1::Job* response) override;
@@ -45,11 +48,16 @@ class JobsService final : public v1::Jobs::CallbackService {
 
  private:
   grpc::Status DoSubmit(const v1::SubmitRequest& request, const v1::TraceContext& trace,
-                        v1::Job* response);
+                        const Identity& who, v1::Job* response);
+  // The job `id` if the caller may do `action` on it (NOT_FOUND, UNAUTHENTICATED or
+  // PERMISSION_DENIED otherwise).
+  StatusOr<v1::Job> Authorized(const grpc::CallbackServerContext& ctx, Action action,
+                               const std::string& id) const;
 
   Scheduler* scheduler_;
   JobEvents* events_;
   BlobStore* blobs_;
+  const Authenticator* auth_;
   JobsOptions options_;
 };
 

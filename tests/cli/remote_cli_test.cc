@@ -258,5 +258,65 @@ TEST_F(RemoteCliTest, ProgressIsARedrawnBarOnATerminal) {
   EXPECT_NE(text.find("SUCCEEDED"), std::string::npos);
 }
 
+// The client's TLS, mTLS and token options against a daemon with mTLS and tokens: a refusal
+// exits 6, a token without TLS or a certificate without its key exits 2, a job is its
+// submitter's.
+TEST(RemoteCliSecurityTest, TokensCertificatesAndTheirExitCodes) {
+  const std::string dir = TempPath("remote-cli-tls");
+  std::filesystem::remove_all(dir);
+  ASSERT_EQ(std::system((std::string(DELTAVOL_SOURCE_DIR) + "/scripts/make-dev-certs.sh " + dir +
+                         "/tls > /dev/null")
+                            .c_str()),
+            0);
+  const auto token = [&](const std::string& name, const std::string& role) {
+    FILE* p = popen((std::string(DELTAVOL_SOURCE_DIR) + "/scripts/new-token.sh " + name + " " +
+                     role + " " + dir + "/tokens 2>/dev/null")
+                        .c_str(),
+                    "r");
+    char buf[256] = {};
+    const bool got = p && std::fgets(buf, sizeof buf, p) != nullptr;
+    if (p) pclose(p);
+    std::string t = got ? buf : "";
+    while (!t.empty() && (t.back() == '\n' || t.back() == '\r')) t.pop_back();
+    return t;
+  };
+  const std::string station = token("station-1", "submit");
+  const std::string other = token("station-2", "submit");
+  ASSERT_FALSE(station.empty());
+  ASSERT_EQ(Deltavol("synth" + kCase + " --seed 54 --out " + dir + "/case").exit_code, 0);
+  DaemonProcess d({DELTAVOLD_BIN, "--listen", "127.0.0.1:0", "--data-dir", dir + "/data",
+                   "--tls-cert", dir + "/tls/server.crt", "--tls-key", dir + "/tls/server.key",
+                   "--tls-client-ca", dir + "/tls/ca.crt", "--token-file", dir + "/tokens"});
+  const std::string tls = " --server 127.0.0.1:" + std::to_string(d.Port()) + " --ca-file " + dir +
+                          "/tls/ca.crt --client-cert " + dir + "/tls/client.crt" +
+                          " --client-key " + dir + "/tls/client.key --retries 0";
+  const auto none = Deltavol("capabilities" + tls);
+  EXPECT_EQ(none.exit_code, 6) << none.out;
+  EXPECT_NE(none.stderr_text.find("missing or invalid credentials"), std::string::npos);
+  const auto plain = Deltavol("capabilities --server 127.0.0.1:1 --token " + station);
+  EXPECT_EQ(plain.exit_code, 2) << plain.out;
+  EXPECT_NE(plain.stderr_text.find("only over TLS"), std::string::npos) << plain.out;
+  const auto half = Deltavol("capabilities --server 127.0.0.1:1 --ca-file " + dir +
+                             "/tls/ca.crt --client-cert " + dir + "/tls/client.crt");
+  EXPECT_EQ(half.exit_code, 2) << half.out;
+  EXPECT_NE(half.stderr_text.find("--client-key"), std::string::npos) << half.out;
+  const auto sub = Deltavol("submit" + tls + " --token " + station + " --mesh " + dir +
+                            "/case/ref.stl --scan " + dir + "/case/scan.ply --wait --json");
+  ASSERT_EQ(sub.exit_code, 0) << sub.out;
+  auto job = ParseJson(sub.stdout_text);
+  ASSERT_TRUE(job.ok()) << sub.out;
+  EXPECT_EQ(job->Find("submitted_by")->as_string(), "station-1");
+  const std::string id = job->Find("id")->as_string();
+  const auto theirs = Deltavol("get " + id + tls + " --token " + other);
+  EXPECT_EQ(theirs.exit_code, 6) << theirs.out;
+  EXPECT_NE(theirs.stderr_text.find("permission denied"), std::string::npos) << theirs.out;
+  setenv("DELTAVOL_TOKEN", station.c_str(), 1);  // the environment's token
+  const auto mine = Deltavol("get " + id + tls);
+  unsetenv("DELTAVOL_TOKEN");
+  EXPECT_EQ(mine.exit_code, 0) << mine.out;
+  d.Kill(SIGTERM);
+  EXPECT_EQ(d.Wait(), 0);
+}
+
 }  // namespace
 }  // namespace deltavol::testing

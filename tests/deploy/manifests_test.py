@@ -71,12 +71,34 @@ if dep:
     port = c["ports"][0]["containerPort"]
     check(env.get("DELTAVOL_LISTEN", {}).get("value", "").endswith(f":{port}"),
           "DELTAVOL_LISTEN is on the container port")
+    # TLS and tokens on (issue 15): the probes use the plaintext health-only port.
+    for name in ("DELTAVOL_TLS_CERT", "DELTAVOL_TLS_KEY", "DELTAVOL_TOKEN_FILE"):
+        check(name in env, f"{name} is set (TLS and tokens on)")
+    check("DELTAVOL_ALLOW_INSECURE" not in env, "no --allow-insecure")
+    health = env.get("DELTAVOL_HEALTH_LISTEN", {}).get("value", "")
+    hport = int(health.rsplit(":", 1)[1]) if ":" in health else -1
+    check(hport in [p["containerPort"] for p in c["ports"]] and hport != port,
+          "DELTAVOL_HEALTH_LISTEN is its own container port")
+    secret_vols = {v["secret"]["secretName"] for v in spec.get("volumes", []) if "secret" in v}
+    check({"deltavol-tls", "deltavol-tokens"} <= secret_vols,
+          "the TLS and token Secrets are mounted")
+    for name, sname in (("DELTAVOL_TLS_CERT", "deltavol-tls"),
+                        ("DELTAVOL_TOKEN_FILE", "deltavol-tokens")):
+        vol = [v["name"] for v in spec.get("volumes", []) if v.get("secret", {}).get("secretName") == sname]
+        mnt = {m["name"]: m["mountPath"] for m in c.get("volumeMounts", [])}
+        path_ = env.get(name, {}).get("value", "")
+        check(vol and path_.startswith(mnt.get(vol[0], "?") + "/"), f"{name} is in the {sname} mount")
+    check(docs.get(("Secret", "deltavol-tls"), {}).get("type") == "kubernetes.io/tls",
+          "Secret deltavol-tls is of type kubernetes.io/tls")
     rp, lp = c.get("readinessProbe", {}), c.get("livenessProbe", {})
+    port_grpc = port
+    port = hport
     check(rp.get("grpc", {}).get("port") == port and not rp["grpc"].get("service"),
           "readiness: native gRPC probe on the overall status (NOT_SERVING while draining)")
     check(lp.get("grpc", {}).get("port") == port and
           lp["grpc"].get("service") == "deltavol.liveness",
           "liveness: gRPC probe on deltavol.liveness (serving while draining)")
+    port = port_grpc
     res = c.get("resources", {})
     check(all(k in res.get(x, {}) for x in ("requests", "limits") for k in ("cpu", "memory")),
           "cpu and memory requests and limits")
@@ -127,6 +149,11 @@ for path in sorted(glob.glob(os.path.join(root, "deploy/compose*.yaml"))):
     for name, s in services.items():
         for k in s.get("environment", {}):
             env_is_option(k, f"{path} {name}")
+        check("DELTAVOL_ALLOW_INSECURE" not in s.get("environment", {}),
+              f"{path} {name}: no --allow-insecure")
+        mounts = [v.split(":")[1] for v in s.get("volumes", []) if isinstance(v, str)]
+        check("/etc/deltavol/tls" in mounts and "/etc/deltavol/tokens" in mounts,
+              f"{path} {name}: the TLS files and the token file are mounted")
     if "postgres" in compose["services"]:
         check(len(services) >= 2, f"{path}: at least 2 replicas")
         stores = {s["environment"]["DELTAVOL_STORE"] for s in services.values()}
@@ -139,6 +166,18 @@ for path in sorted(glob.glob(os.path.join(root, "deploy/compose*.yaml"))):
         check("healthcheck" in compose["services"]["postgres"] and all(
             s["depends_on"]["postgres"]["condition"] == "service_healthy" for s in services.values()),
             f"{path}: the replicas wait for a healthy PostgreSQL")
+
+# The image's own defaults: real options, TLS and tokens on, the health check on the health port.
+with open(os.path.join(root, "Dockerfile")) as f:
+    dockerfile = f.read().split("FROM debian:12-slim")[-1]  # the runtime stage
+image_env = dict(re.findall(r"(DELTAVOL_[A-Z_]+)=(\S+)", dockerfile))
+for k in image_env:
+    env_is_option(k, "Dockerfile")
+for k in ("DELTAVOL_TLS_CERT", "DELTAVOL_TLS_KEY", "DELTAVOL_TOKEN_FILE"):
+    check(k in image_env, f"Dockerfile sets {k}")
+hc = re.search(r'HEALTHCHECK.*?CMD \[(.*?)\]', dockerfile, re.S)
+check(hc is not None and image_env.get("DELTAVOL_HEALTH_LISTEN", "?") in hc.group(1),
+      "the image's HEALTHCHECK asks its plaintext health port")
 
 if failures:
     print("deploy manifests:\n  " + "\n  ".join(failures))

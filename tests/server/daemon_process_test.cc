@@ -12,6 +12,7 @@
 #include <sys/wait.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <cstdio>
 #include <cstdlib>
 #include <filesystem>
@@ -290,27 +291,62 @@ TEST(DaemonProcessTest, AJobInterruptedMaxAttemptsTimesFailsWithTheReason) {
 }
 
 // ExecStart of deploy/systemd/deltavold.service, with the binary from this build and the data
-// dir and address of the test appended (later flags override earlier ones).
+// dir and address of the test appended (later flags override earlier ones), and the unit's TLS
+// and token files replaced by the test's: health is open, the rest needs the token; SIGHUP
+// (ExecReload) loads a changed token file.
 TEST(DaemonProcessTest, SystemdUnitCommandLineStartsTheDaemon) {
   std::ifstream unit(std::string(DELTAVOL_SOURCE_DIR) + "/deploy/systemd/deltavold.service");
   ASSERT_TRUE(unit.good());
-  std::string line, exec;
+  std::string line, exec, reload;
   while (std::getline(unit, line)) {
     if (line.rfind("ExecStart=", 0) == 0) exec = line.substr(10);
+    if (line.rfind("ExecReload=", 0) == 0) reload = line.substr(11);
   }
   ASSERT_FALSE(exec.empty());
+  EXPECT_NE(reload.find("-HUP"), std::string::npos) << reload;
   std::istringstream words(exec);
   std::vector<std::string> args;
   for (std::string w; words >> w;) args.push_back(w);
   EXPECT_EQ(std::filesystem::path(args[0]).filename(), "deltavold");
+  for (const char* flag : {"--tls-cert", "--tls-key", "--token-file"}) {
+    EXPECT_NE(std::find(args.begin(), args.end(), flag), args.end()) << flag;
+  }
   args[0] = DELTAVOLD_BIN;
   const std::string dir = TempPath("deltavold-unit");
-  args.insert(args.end(), {"--data-dir", dir, "--listen", "127.0.0.1:0"});
+  const std::string certs = MakeTestCerts("deltavold-unit-certs");
+  const std::string tokens = WriteTokenFile(certs, {{"station", "submit", "dvt_station-1234567"}});
+  args.insert(args.end(),
+              {"--data-dir", dir, "--listen", "127.0.0.1:0", "--tls-cert", certs + "/server.crt",
+               "--tls-key", certs + "/server.key", "--token-file", tokens});
   DaemonProcess d(args);
-  auto c = ConnectTo(d.Port());
-  auto health = c->Health();
+  const int port = d.Port();
+  const auto connect = [&](const std::string& token) -> std::unique_ptr<client::Client> {
+    client::ClientOptions o;
+    o.server = "127.0.0.1:" + std::to_string(port);
+    o.tls = true;
+    o.ca_file = certs + "/ca.crt";
+    o.token = token;
+    o.max_retries = 0;
+    auto c = client::Client::Connect(o);
+    EXPECT_TRUE(c.ok()) << c.status().ToString();
+    return c.ok() ? std::move(*c) : nullptr;
+  };
+  auto health = connect("")->Health();
   ASSERT_TRUE(health.ok()) << health.status().ToString() << d.Log();
   EXPECT_EQ(*health, "SERVING");
+  EXPECT_TRUE(connect("dvt_station-1234567")->Capabilities().ok()) << d.Log();
+  EXPECT_EQ(connect("dvt_mes-1234567")->Capabilities().status().code(),
+            StatusCode::kUnauthenticated);
+  WriteTokenFile(
+      certs, {{"station", "submit", "dvt_station-1234567"}, {"mes", "read", "dvt_mes-1234567"}});
+  d.Kill(SIGHUP);
+  bool reloaded = false;
+  for (int i = 0; i < 100 && !reloaded; ++i) {
+    reloaded = connect("dvt_mes-1234567")->Capabilities().ok();
+    if (!reloaded) std::this_thread::sleep_for(std::chrono::milliseconds(50));
+  }
+  EXPECT_TRUE(reloaded) << d.Log();
+  EXPECT_NE(d.Log().find("reloaded " + tokens + ": 2 token(s)"), std::string::npos) << d.Log();
   d.Kill(SIGTERM);
   EXPECT_EQ(d.Wait(), 0) << d.Log();
 }
@@ -325,6 +361,20 @@ TEST(DaemonProcessTest, BadOptionsExitTwoWithAMessage) {
   DaemonProcess f({DELTAVOLD_BIN, "--log-format", "xml"});
   EXPECT_EQ(f.Wait(), 2);
   EXPECT_NE(f.Log().find("--log-format"), std::string::npos) << f.Log();
+  // Exposed without TLS and tokens: refused unless said so (then served, with a warning).
+  const std::string open_dir = TempPath("deltavold-open");
+  DaemonProcess open({DELTAVOLD_BIN, "--listen", "0.0.0.0:0", "--data-dir", open_dir});
+  EXPECT_EQ(open.Wait(), 2);
+  EXPECT_NE(open.Log().find("is not a loopback address"), std::string::npos) << open.Log();
+  DaemonProcess allowed(
+      {DELTAVOLD_BIN, "--listen", "0.0.0.0:0", "--data-dir", open_dir, "--allow-insecure"});
+  allowed.Port();
+  EXPECT_NE(allowed.Log().find("--allow-insecure: 0.0.0.0:0 is served in plaintext and without "
+                               "authentication"),
+            std::string::npos)
+      << allowed.Log();
+  allowed.Kill(SIGTERM);
+  EXPECT_EQ(allowed.Wait(), 0);
   // A queue page on a taken port fails the start (exit 1) with the reason, before any job runs.
   const std::string dir = TempPath("deltavold-http-taken");
   DaemonProcess first({DELTAVOLD_BIN, "--listen", "127.0.0.1:0", "--data-dir", dir + "-1",

@@ -4,8 +4,10 @@
 
 #include <atomic>
 #include <filesystem>
+#include <fstream>
 #include <random>
 
+#include "digest/digest.h"
 #include "io/writers.h"
 #include "pipeline/job.h"
 #include "support/shapes.h"
@@ -94,6 +96,27 @@ v1::SubmitRequest UploadSample(client::Client& c, const SampleFiles& sample) {
   req.set_mesh_name("ref.stl");
   req.set_scan_name("scan.ply");
   return req;
+}
+
+std::string MakeTestCerts(const std::string& name) {
+  const std::string dir = TempPath(name);
+  std::filesystem::remove_all(dir);
+  const std::string cmd =
+      std::string(DELTAVOL_SOURCE_DIR) + "/scripts/make-dev-certs.sh '" + dir + "' > /dev/null";
+  EXPECT_EQ(std::system(cmd.c_str()), 0) << cmd;
+  return dir;
+}
+
+std::string WriteTokenFile(const std::string& dir,
+                           const std::vector<std::array<std::string, 3>>& tokens) {
+  std::filesystem::create_directories(dir);
+  const std::string path = dir + "/tokens";
+  std::ofstream out(path, std::ios::trunc);
+  out << "# name role sha256:hex\n";
+  for (const auto& [name, role, token] : tokens) {
+    out << name << " " << role << " sha256:" << digest::Sha256Hex(token) << "\n";
+  }
+  return path;
 }
 
 std::string RandomBytes(size_t n, uint32_t seed) {

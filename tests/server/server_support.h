@@ -2,8 +2,10 @@
 // process on port 0 with its own data directory.
 #pragma once
 
+#include <array>
 #include <memory>
 #include <string>
+#include <vector>
 
 #include "daemon.h"
 #include "rpc/client.h"
@@ -47,6 +49,14 @@ std::unique_ptr<client::Client> ConnectTo(int port);
 
 // delta.stl of the local pipeline on the sample (default settings): what a job must return.
 std::string LocalDelta(const SampleFiles& f);
+
+// A fresh directory with a private CA and certificates (scripts/make-dev-certs.sh: ca.crt,
+// server.crt/.key for localhost and 127.0.0.1, client.crt/.key with the CN "station-1").
+std::string MakeTestCerts(const std::string& name);
+
+// A token file under `dir` holding the given (name, role, token) lines; returns its path.
+std::string WriteTokenFile(const std::string& dir,
+                           const std::vector<std::array<std::string, 3>>& tokens);
 
 // n pseudo-random bytes (deterministic per seed), for blobs.
 std::string RandomBytes(size_t n, uint32_t seed);
