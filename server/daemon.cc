@@ -12,10 +12,12 @@
 #include <condition_variable>
 #include <filesystem>
 #include <mutex>
+#include <set>
 #include <thread>
 
 #include "common/log.h"
 #include "common/metrics.h"
+#include "digest/digest.h"
 #include "pipeline/pipeline.h"
 #include "queue/job_events.h"
 #include "queue/scheduler.h"
@@ -99,6 +101,15 @@ Status CheckOptions(const DaemonOptions& o) {
   }
   if (o.max_queued < 1) return InvalidArgumentError("--max-queued must be >= 1");
   if (o.max_blob_bytes < 1) return InvalidArgumentError("--max-blob-bytes must be >= 1");
+  if (o.max_store_bytes < 0) return InvalidArgumentError("--max-store-bytes must be >= 0");
+  if (o.max_store_bytes > 0 && o.max_store_bytes < o.max_blob_bytes) {
+    return InvalidArgumentError(
+        "--max-store-bytes must be 0 (no budget) or at least --max-blob-bytes (" +
+        std::to_string(o.max_blob_bytes) + "): the largest accepted blob must fit");
+  }
+  if (o.store_keep_recent_s < 0) {
+    return InvalidArgumentError("--store-keep-recent must be >= 0 s");
+  }
   if (o.upload_expiry_s < 0) return InvalidArgumentError("--upload-expiry must be >= 0 s");
   if (o.max_uploads < 1 || o.max_uploads_per_client < 1) {
     return InvalidArgumentError("--max-uploads and --max-uploads-per-client must be >= 1");
@@ -242,6 +253,26 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
         lock.lock();
       }
     });
+  }
+  if (options.max_store_bytes > 0) {
+    JobStore* store = impl->jobs.get();
+    impl->blobs->SetBudget({options.max_store_bytes,
+                            std::chrono::seconds(options.store_keep_recent_s),
+                            [store]() -> StatusOr<std::set<std::string>> {
+                              std::set<std::string> pinned;
+                              ListQuery q;
+                              q.states = {v1::QUEUED, v1::RUNNING};
+                              q.limit = 1000;
+                              while (true) {
+                                DELTAVOL_ASSIGN_OR_RETURN(auto page, store->List(q));
+                                for (const v1::Job& j : page.jobs) {
+                                  pinned.insert(digest::ToString(j.request().mesh()));
+                                  pinned.insert(digest::ToString(j.request().scan()));
+                                }
+                                if (page.next_before_seq <= 0) return pinned;
+                                q.before_seq = page.next_before_seq;
+                              }
+                            }});
   }
   impl->meshes = std::make_unique<MeshCache>(options.mesh_cache_bytes);
   impl->executor = std::make_unique<JobExecutor>(

@@ -49,6 +49,11 @@ struct DaemonOptions {
   // it (at most hourly); 0 keeps them forever.
   int64_t upload_expiry_s = 86400;
   int64_t max_message_bytes = 4 << 20;  // gRPC receive limit
+  // Disk budget of the blob store (blobs + partial uploads), 0 = none: least recently used
+  // blobs no queued or running job needs, and not used for store_keep_recent_s, are removed to
+  // make room; beyond, uploads and job outputs fail RESOURCE_EXHAUSTED (storage/disk_blob_store.h).
+  int64_t max_store_bytes = 0;
+  int64_t store_keep_recent_s = 600;
   int max_attempts = 3;
   int64_t job_timeout_s = 3600;
   int64_t drain_timeout_s = 30;            // SIGTERM: wait this long for running jobs

@@ -63,6 +63,11 @@ Options:
   --max-queued N           queued jobs beyond which Submit fails RESOURCE_EXHAUSTED with
                            RetryInfo (default 1000)
   --max-blob-bytes N       largest accepted blob (default 4294967296)
+  --max-store-bytes N      disk budget of the blob store, blobs and partial uploads (default 0
+                           = none): the least recently used blobs that no queued or running job
+                           needs are removed to make room; beyond, RESOURCE_EXHAUSTED
+  --store-keep-recent S    never remove a blob used (uploaded, looked up, read) in the last S
+                           seconds (default 600)
   --max-uploads N          upload streams open at once; beyond, RESOURCE_EXHAUSTED with
                            RetryInfo (default 64)
   --max-uploads-per-client N
@@ -181,6 +186,8 @@ int main(int argc, char** argv) {
       {"job-threads", Int(&o.job_threads, 0, 1024)},
       {"max-queued", Int(&o.max_queued, 1, 100'000'000)},
       {"max-blob-bytes", Int(&o.max_blob_bytes, 1, INT64_MAX)},
+      {"max-store-bytes", Int(&o.max_store_bytes, 0, INT64_MAX)},
+      {"store-keep-recent", Int(&o.store_keep_recent_s, 0, 100'000'000)},
       {"max-uploads", Int(&o.max_uploads, 1, 100'000)},
       {"max-uploads-per-client", Int(&o.max_uploads_per_client, 1, 100'000)},
       {"upload-expiry", Int(&o.upload_expiry_s, 0, 100'000'000)},

@@ -32,6 +32,14 @@ bool Terminal(v1::JobState s) {
   return s == v1::SUCCEEDED || s == v1::FAILED || s == v1::CANCELLED;
 }
 
+// Every output of a stored result is still in the blob store (a budget may have removed some).
+bool OutputsStored(BlobStore* blobs, const v1::JobResult& result) {
+  for (const auto& o : result.outputs()) {
+    if (!blobs->Contains(o.digest())) return false;
+  }
+  return true;
+}
+
 std::string NewJobId() {
   static std::mutex mu;
   static std::mt19937_64 rng(std::random_device{}());
@@ -176,7 +184,7 @@ grpc::Status JobsService::DoSubmit(const v1::SubmitRequest& req, const v1::Trace
     // The newest identical job that succeeded (failed results are never cached).
     auto cached = scheduler_->FindCached(job.cache_key());
     if (!cached.ok()) return ToGrpc(cached.status());
-    if (cached->has_value()) {
+    if (cached->has_value() && OutputsStored(blobs_, (*cached)->result())) {
       job.set_state(v1::SUCCEEDED);
       *job.mutable_result() = (*cached)->result();
       job.set_cached(true);

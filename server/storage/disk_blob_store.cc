@@ -5,6 +5,7 @@
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
 #include <array>
 #include <atomic>
 #include <cerrno>
@@ -17,7 +18,10 @@
 #include <mutex>
 #include <set>
 #include <thread>
+#include <tuple>
+#include <vector>
 
+#include "common/log.h"
 #include "digest/digest.h"
 
 namespace deltavol::server {
@@ -25,7 +29,15 @@ namespace {
 
 namespace fs = std::filesystem;
 
-Status Errno(const std::string& what) { return InternalError(what + ": " + std::strerror(errno)); }
+// INTERNAL, or RESOURCE_EXHAUSTED when the disk is full: the caller may retry once room is made.
+Status Errno(const std::string& what) {
+  const int err = errno;
+  if (err == ENOSPC || err == EDQUOT) {
+    return ResourceExhaustedError(what + ": " + std::strerror(err) +
+                                  " (the data dir's disk is full; nothing stored was changed)");
+  }
+  return InternalError(what + ": " + std::strerror(err));
+}
 
 Status FsyncDir(const std::string& dir) {
   const int fd = ::open(dir.c_str(), O_RDONLY | O_DIRECTORY);
@@ -403,7 +415,16 @@ std::string DiskBlobStore::UploadPath(const v1::Digest& d) const {
 
 bool DiskBlobStore::Contains(const v1::Digest& d) {
   struct stat st;
-  return ::stat(BlobPath(d).c_str(), &st) == 0 && st.st_size == d.size_bytes();
+  const std::string path = BlobPath(d);
+  if (::stat(path.c_str(), &st) != 0 || st.st_size != d.size_bytes()) return false;
+  Touch(path);  // a Submit or FindMissing about to use it
+  return true;
+}
+
+void DiskBlobStore::Touch(const std::string& path) const {
+  if (budget_bytes_.load(std::memory_order_relaxed) > 0) {
+    ::utimensat(AT_FDCWD, path.c_str(), nullptr, 0);
+  }
 }
 
 WriteStatus DiskBlobStore::QueryWriteStatus(const v1::Digest& d) {
@@ -446,6 +467,16 @@ StatusOr<std::unique_ptr<BlobUpload>> DiskBlobStore::Begin(const v1::Digest& d,
       return Status(StatusCode::kAborted,
                     "another upload of " + key + " is in progress; retry later");
     }
+  }
+  {
+    struct stat part;
+    const int64_t have = ::stat(path.c_str(), &part) == 0 ? part.st_size : 0;
+    if (Status st = MakeRoom(std::max<int64_t>(0, d.size_bytes() - have)); !st.ok()) {
+      Release(key);
+      return st;
+    }
+    std::lock_guard<std::mutex> lock(budget_mu_);
+    room_[key] = std::max<int64_t>(0, d.size_bytes() - have);
   }
   const int fd = ::open(path.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
   if (fd < 0) {
@@ -502,8 +533,82 @@ std::pair<uint64_t, uint64_t> DiskBlobStore::ExpireUploads(std::chrono::seconds 
 }
 
 void DiskBlobStore::Release(const std::string& key) {
+  {
+    std::lock_guard<std::mutex> lock(budget_mu_);
+    room_.erase(key);
+  }
   std::lock_guard<std::mutex> lock(mu_);
   open_uploads_.erase(key);
+}
+
+void DiskBlobStore::SetBudget(Budget budget) {
+  std::lock_guard<std::mutex> lock(budget_mu_);
+  budget_bytes_ = budget.max_bytes;
+  budget_ = std::move(budget);
+}
+
+DiskBlobStore::Usage DiskBlobStore::Measure() const {
+  Usage u;
+  std::error_code ec;
+  for (const auto& e : fs::recursive_directory_iterator(fs::path(dir_) / "blobs", ec)) {
+    if (!e.is_regular_file(ec)) continue;
+    ++u.blobs;
+    u.blob_bytes += static_cast<int64_t>(e.file_size(ec));
+  }
+  for (const auto& e : fs::directory_iterator(fs::path(dir_) / "uploads", ec)) {
+    if (e.is_regular_file(ec)) u.upload_bytes += static_cast<int64_t>(e.file_size(ec));
+  }
+  return u;
+}
+
+Status DiskBlobStore::MakeRoom(int64_t bytes) {
+  std::lock_guard<std::mutex> lock(budget_mu_);
+  if (budget_.max_bytes <= 0) return OkStatus();
+  const Usage u = Measure();
+  int64_t promised = 0;  // what open uploads may still write
+  for (const auto& [key, room] : room_) promised += room;
+  int64_t used = u.blob_bytes + u.upload_bytes + promised;
+  if (used + bytes <= budget_.max_bytes) return OkStatus();
+  // The least recently used first, outside the pinned and the recently used.
+  std::set<std::string> pinned;
+  if (budget_.pinned) {
+    auto p = budget_.pinned();
+    if (!p.ok()) return p.status();  // not knowing what jobs need, remove nothing
+    pinned = std::move(*p);
+  }
+  const auto recent = fs::file_time_type::clock::now() - budget_.keep_recent;
+  std::vector<std::tuple<fs::file_time_type, fs::path, int64_t>> candidates;
+  std::error_code ec;
+  for (const auto& e : fs::recursive_directory_iterator(fs::path(dir_) / "blobs", ec)) {
+    if (!e.is_regular_file(ec)) continue;
+    const std::string name = e.path().filename().string();  // <hash>-<size>
+    const size_t dash = name.rfind('-');
+    if (dash == std::string::npos) continue;
+    if (pinned.count(name.substr(0, dash) + "/" + name.substr(dash + 1))) continue;
+    const auto used_at = e.last_write_time(ec);
+    if (ec || used_at >= recent) continue;
+    candidates.emplace_back(used_at, e.path(), static_cast<int64_t>(e.file_size(ec)));
+  }
+  std::sort(candidates.begin(), candidates.end());
+  int64_t removed = 0, count = 0;
+  for (const auto& [when, path, size] : candidates) {
+    if (used + bytes <= budget_.max_bytes) break;
+    if (fs::remove(path, ec)) used -= size, removed += size, ++count;
+  }
+  if (count > 0) {
+    Logger("cas")->info(
+        "removed {} least recently used blob(s) of {} bytes for the budget of {} "
+        "bytes (--max-store-bytes)",
+        count, removed, budget_.max_bytes);
+  }
+  if (used + bytes <= budget_.max_bytes) return OkStatus();
+  return ResourceExhaustedError("the blob store is full: " + std::to_string(used) + " of its " +
+                                std::to_string(budget_.max_bytes) +
+                                " bytes (--max-store-bytes) are blobs that queued or "
+                                "running jobs need, or were used in the last " +
+                                std::to_string(budget_.keep_recent.count()) +
+                                " s, and uploads in progress; " + std::to_string(bytes) +
+                                " more do not fit");
 }
 
 Status DiskBlobStore::Publish(const std::string& tmp_path, const v1::Digest& d) {
@@ -524,6 +629,7 @@ StatusOr<std::unique_ptr<BlobReader>> DiskBlobStore::OpenRead(const v1::Digest& 
     ::close(fd);
     return NotFoundError("blob " + digest::ToString(d) + " not found");
   }
+  Touch(path);
   return std::unique_ptr<BlobReader>(std::make_unique<DiskReader>(fd, st.st_size, path));
 }
 
@@ -537,6 +643,7 @@ StatusOr<std::string> DiskBlobStore::ReadAll(const v1::Digest& d) {
 StatusOr<v1::Digest> DiskBlobStore::Put(std::string_view data) {
   const v1::Digest d = digest::DigestOf(data);
   if (Contains(d)) return d;
+  DELTAVOL_RETURN_IF_ERROR(MakeRoom(static_cast<int64_t>(data.size())));
   char name[] = "put-XXXXXX";
   const std::string tmpl = dir_ + "/tmp/" + name;
   std::string path = tmpl;

@@ -6,11 +6,20 @@
 // second writer of the same digest gets ABORTED (retry) instead of interleaving its bytes, and
 // expiry skips files another process holds; two publishers of one digest rename identical,
 // verified bytes onto the same name, which is atomic either way.
+//
+// Disk: a full disk (ENOSPC, EDQUOT) fails the write that met it with RESOURCE_EXHAUSTED and
+// leaves every stored blob as it was. With a budget (SetBudget), blobs are a cache: before an
+// upload or a Put would take the store (blobs and partial uploads) over it, the least recently
+// used blobs are removed, except those a queued or running job needs and those used (uploaded,
+// looked up or read) within `keep_recent`; if that cannot make room, RESOURCE_EXHAUSTED.
 #pragma once
 
+#include <atomic>
 #include <chrono>
+#include <functional>
 #include <map>
 #include <mutex>
+#include <set>
 #include <string>
 #include <utility>
 
@@ -45,13 +54,34 @@ class DiskBlobStore : public BlobStore {
   // Publishes a verified file (fsync'ed) at `tmp_path` as the blob.
   Status Publish(const std::string& tmp_path, const v1::Digest& digest);
 
+  struct Budget {
+    int64_t max_bytes = 0;  // blobs + partial uploads; 0 = no budget
+    std::chrono::seconds keep_recent{600};
+    // digest::ToString of every blob that queued or running jobs need (read when room is made).
+    std::function<StatusOr<std::set<std::string>>()> pinned;
+  };
+  void SetBudget(Budget budget);
+  // Room for `bytes` more under the budget, removing blobs as above. OK without a budget.
+  Status MakeRoom(int64_t bytes);
+  struct Usage {
+    int64_t blobs = 0, blob_bytes = 0, upload_bytes = 0;
+  };
+  Usage Measure() const;
+
  private:
   explicit DiskBlobStore(std::string dir) : dir_(std::move(dir)) {}
   StatusOr<std::unique_ptr<BlobUpload>> Begin(const v1::Digest& digest, const std::string& key,
                                               const std::string& path);
+  // Marks a blob used now (its file's modification time), for the budget's eviction order.
+  void Touch(const std::string& path) const;
+
   std::string dir_;
   std::mutex mu_;
   std::map<std::string, std::string> open_uploads_;  // key -> its .part path
+  std::mutex budget_mu_;  // one eviction at a time; guards budget_ and room_
+  Budget budget_;
+  std::atomic<int64_t> budget_bytes_{0};  // budget_.max_bytes, for Touch without the lock
+  std::map<std::string, int64_t> room_;   // open uploads: key -> bytes made room for
 };
 
 }  // namespace deltavol::server

@@ -429,6 +429,8 @@ TEST(DaemonProcessTest, HelpStatesTheDefaultsTheDaemonUses) {
       {"--workers N", static_cast<uint64_t>(o.workers)},
       {"--max-queued N", static_cast<uint64_t>(o.max_queued)},
       {"--max-blob-bytes N", static_cast<uint64_t>(o.max_blob_bytes)},
+      {"--max-store-bytes N", static_cast<uint64_t>(o.max_store_bytes)},
+      {"--store-keep-recent S", static_cast<uint64_t>(o.store_keep_recent_s)},
       {"--max-uploads N", static_cast<uint64_t>(o.max_uploads)},
       {"--max-uploads-per-client N", static_cast<uint64_t>(o.max_uploads_per_client)},
       {"--upload-expiry S", static_cast<uint64_t>(o.upload_expiry_s)},

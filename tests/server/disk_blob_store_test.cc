@@ -9,7 +9,9 @@
 
 #include <chrono>
 #include <filesystem>
+#include <set>
 #include <string>
+#include <vector>
 
 #include "digest/digest.h"
 #include "server/server_support.h"
@@ -201,6 +203,132 @@ TEST(DiskBlobStore, TwoStoresOnOneDirectoryNeverInterleaveAnUpload) {
   auto again = (*b)->BeginUpload(d);
   EXPECT_TRUE(again.ok()) << again.status().ToString();
   std::filesystem::remove_all(dir);
+}
+
+// Sets a blob file's last use `age_s` seconds back.
+void Age(const std::string& path, int age_s) {
+  const auto t = std::filesystem::file_time_type::clock::now() - std::chrono::seconds(age_s);
+  std::filesystem::last_write_time(path, t);
+}
+
+TEST(DiskBlobStore, ABudgetRemovesTheLeastRecentlyUsedBlobsNoJobNeeds) {
+  const std::string dir = FreshDir(::testing::TempDir(), "budget");
+  auto store = DiskBlobStore::Open(dir);
+  ASSERT_TRUE(store.ok());
+  DiskBlobStore& s = **store;
+  std::vector<std::string> data;
+  std::vector<v1::Digest> d;
+  for (int i = 0; i < 5; ++i) {
+    data.push_back(RandomBytes(100'000, 10 + i));
+    auto put = s.Put(data.back());
+    ASSERT_TRUE(put.ok());
+    d.push_back(*put);
+    Age(s.BlobPath(*put), 1000 - 100 * i);  // blob 0 the least recently used
+  }
+  std::set<std::string> pinned = {digest::ToString(d[0])};  // a queued job needs blob 0
+  s.SetBudget(
+      {550'000, std::chrono::seconds(60), [&] { return StatusOr<std::set<std::string>>(pinned); }});
+  EXPECT_EQ(s.Measure().blob_bytes, 500'000);
+  // A read makes blob 1 recently used.
+  ASSERT_TRUE(s.ReadAll(d[1]).ok());
+  // 150 kB more: blob 2 (oldest of the rest; 0 pinned, 1 just read) goes.
+  auto p = s.Put(RandomBytes(150'000, 20));
+  ASSERT_TRUE(p.ok()) << p.status().ToString();
+  EXPECT_TRUE(s.Contains(d[0]));
+  EXPECT_TRUE(s.Contains(d[1]));
+  EXPECT_FALSE(s.Contains(d[2]));
+  EXPECT_TRUE(s.Contains(d[3]) && s.Contains(d[4]));
+  EXPECT_EQ(s.ReadAll(d[0]).value(), data[0]);
+  EXPECT_LE(s.Measure().blob_bytes, 550'000);
+  // An upload reserves its room when it begins: a second one that would overflow is refused
+  // while the first is open (everything else is pinned or recent now).
+  pinned = {digest::ToString(d[0]), digest::ToString(d[3]), digest::ToString(d[4])};
+  const std::string big = RandomBytes(300'000, 30);
+  auto up = s.BeginUpload(digest::DigestOf(big));
+  ASSERT_FALSE(up.ok());
+  EXPECT_EQ(up.status().code(), StatusCode::kResourceExhausted);
+  EXPECT_NE(up.status().message().find("the blob store is full"), std::string::npos)
+      << up.status().ToString();
+  EXPECT_NE(up.status().message().find("--max-store-bytes"), std::string::npos);
+  Age(s.BlobPath(*p), 1000);
+  Age(s.BlobPath(d[1]), 1000);
+  const std::string mid = RandomBytes(200'000, 31);
+  auto first = s.BeginUpload(digest::DigestOf(mid));  // removes blob 1 and the 150 kB one
+  ASSERT_TRUE(first.ok()) << first.status().ToString();
+  EXPECT_FALSE(s.Contains(d[1]));
+  const std::string other = RandomBytes(200'000, 32);
+  auto second = s.BeginUpload(digest::DigestOf(other));
+  EXPECT_EQ(second.status().code(), StatusCode::kResourceExhausted);
+  ASSERT_TRUE((*first)->Append(0, mid).ok());
+  ASSERT_TRUE((*first)->Finish(digest::DigestOf(mid).hash()).ok());
+  first->reset();
+  EXPECT_EQ(s.ReadAll(digest::DigestOf(mid)).value(), mid);
+  // A pinned-set failure removes nothing.
+  s.SetBudget({1, std::chrono::seconds(0), [] {
+                 return StatusOr<std::set<std::string>>(
+                     Status(StatusCode::kUnavailable, "db down"));
+               }});
+  EXPECT_EQ(s.Put("x").status().code(), StatusCode::kUnavailable);
+  EXPECT_TRUE(s.Contains(d[0]) && s.Contains(d[3]) && s.Contains(d[4]));
+  std::filesystem::remove_all(dir);
+}
+
+// A small tmpfs as the store's disk (needs root to mount; skipped otherwise).
+class TinyDisk {
+ public:
+  explicit TinyDisk(const std::string& name, int mib) {
+    dir_ = FreshDir(::testing::TempDir(), name);
+    std::filesystem::create_directories(dir_);
+    const std::string cmd =
+        "mount -t tmpfs -o size=" + std::to_string(mib) + "m tmpfs '" + dir_ + "' 2>/dev/null";
+    mounted_ = std::system(cmd.c_str()) == 0;
+  }
+  ~TinyDisk() {
+    if (mounted_) (void)std::system(("umount '" + dir_ + "'").c_str());
+    std::filesystem::remove_all(dir_);
+  }
+  bool mounted() const { return mounted_; }
+  const std::string& dir() const { return dir_; }
+
+ private:
+  std::string dir_;
+  bool mounted_ = false;
+};
+
+TEST(DiskBlobStore, AFullDiskFailsTheWriteWithResourceExhaustedAndLosesNothing) {
+  TinyDisk disk("full", 8);
+  if (!disk.mounted()) GTEST_SKIP() << "cannot mount a tmpfs (not root?)";
+  auto store = DiskBlobStore::Open(disk.dir() + "/cas");
+  ASSERT_TRUE(store.ok());
+  std::vector<std::pair<v1::Digest, std::string>> kept;
+  Status full;
+  for (int i = 0; i < 20 && full.ok(); ++i) {
+    std::string data = RandomBytes(1 << 20, 40 + i);
+    auto d = (*store)->Put(data);
+    if (d.ok())
+      kept.emplace_back(*d, std::move(data));
+    else
+      full = d.status();
+  }
+  ASSERT_FALSE(full.ok()) << "8 MiB took 20 MiB";
+  EXPECT_EQ(full.code(), StatusCode::kResourceExhausted);
+  EXPECT_NE(full.message().find("disk is full"), std::string::npos) << full.ToString();
+  // An upload stream meets the full disk too.
+  const std::string big = RandomBytes(6 << 20, 60);
+  auto up = (*store)->BeginUpload(digest::DigestOf(big));
+  Status st = up.status();
+  if (up.ok()) {
+    st = (*up)->Append(0, big);
+    if (st.ok()) st = (*up)->Finish(digest::DigestOf(big).hash());
+    (*up)->Discard();
+  }
+  EXPECT_EQ(st.code(), StatusCode::kResourceExhausted) << st.ToString();
+  ASSERT_GE(kept.size(), 3u);
+  for (const auto& [d, data] : kept) {
+    auto back = (*store)->ReadAll(d);
+    ASSERT_TRUE(back.ok());
+    EXPECT_EQ(*back, data);
+  }
 }
 
 }  // namespace

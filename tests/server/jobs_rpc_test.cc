@@ -518,5 +518,95 @@ TEST(DaemonPortTest, ASecondDaemonOnATakenPortRefusesToStart) {
   std::filesystem::remove_all(o.data_dir);
 }
 
+// --max-store-bytes: an upload that would need a blob a queued or running job uses is
+// RESOURCE_EXHAUSTED; once the job is done its blobs make room, and a later identical request
+// finds its inputs gone (FAILED_PRECONDITION: upload again) instead of a cached result whose
+// outputs were removed.
+TEST(StoreBudgetTest, BlobsJobsNeedStayAndTheRestMakeRoom) {
+  Gate gate;
+  server::DaemonOptions o = gate.Install();
+  o.max_blob_bytes = 3 << 20;
+  o.max_store_bytes = 3 << 20;
+  o.store_keep_recent_s = 0;
+  TestDaemon d(o);
+  auto c = d.Connect(0);
+  const SampleFiles sample = MakeSample(8);
+  ASSERT_LT(sample.ref_stl.size() + sample.scan_ply.size(), 2u << 20);
+  const v1::SubmitRequest req = UploadSample(*c, sample);
+  auto job = c->Submit(req);
+  ASSERT_TRUE(job.ok()) << job.status().ToString();
+  ASSERT_TRUE(gate.WaitEntered(job->id()));
+  const std::string big = RandomBytes((3 << 20) - 8192, 9);  // more than is left beside the job
+  auto refused = c->Upload(big);
+  EXPECT_EQ(refused.status().code(), StatusCode::kResourceExhausted) << refused.status().ToString();
+  EXPECT_NE(refused.status().message().find("queued or running jobs need"), std::string::npos);
+  gate.Open();
+  auto done = c->Watch(job->id(), nullptr);
+  ASSERT_TRUE(done.ok());
+  ASSERT_EQ(done->state(), v1::SUCCEEDED);
+  auto stored = c->Upload(big);  // the finished job's inputs and outputs make room
+  ASSERT_TRUE(stored.ok()) << stored.status().ToString();
+  EXPECT_EQ(c->Read(*stored).value(), big);
+  auto again = c->Submit(req);
+  EXPECT_EQ(again.status().code(), StatusCode::kFailedPrecondition) << again.status().ToString();
+  EXPECT_NE(again.status().message().find("missing blobs"), std::string::npos);
+}
+
+TEST(StoreBudgetTest, ABudgetSmallerThanTheLargestBlobIsABadOption) {
+  server::DaemonOptions o;
+  o.data_dir = TempPath("deltavold-small-budget");
+  o.max_blob_bytes = 2 << 20;
+  o.max_store_bytes = 1 << 20;
+  auto started = server::Daemon::Start(o);
+  ASSERT_FALSE(started.ok());
+  EXPECT_EQ(started.status().code(), StatusCode::kInvalidArgument);
+  EXPECT_NE(started.status().message().find("--max-store-bytes"), std::string::npos);
+}
+
+// The data dir's disk fills up (a 6 MiB tmpfs; needs root to mount, skipped otherwise): an
+// upload that does not fit and a job whose outputs do not fit fail RESOURCE_EXHAUSTED, and the
+// blobs already stored stay intact.
+TEST(StoreBudgetTest, AFullDiskFailsTheJobWithResourceExhaustedAndKeepsTheInputs) {
+  const std::string disk = TempPath("deltavold-full-disk");
+  std::filesystem::remove_all(disk);
+  std::filesystem::create_directories(disk);
+  if (std::system(("mount -t tmpfs -o size=6m tmpfs '" + disk + "' 2>/dev/null").c_str()) != 0) {
+    GTEST_SKIP() << "cannot mount a tmpfs (not root?)";
+  }
+  {
+    server::DaemonOptions o;
+    o.store = "sqlite:" + TempPath("deltavold-full-disk.sqlite");  // the queue on another disk
+    std::filesystem::remove(TempPath("deltavold-full-disk.sqlite"));
+    o.max_attempts = 1;
+    TestDaemon d(o, disk + "/data");
+    auto c = d.Connect(0);
+    const SampleFiles sample = MakeSample(9);
+    const v1::SubmitRequest req = UploadSample(*c, sample);
+    Status full;
+    for (int i = 0; i < 12 && full.ok(); ++i)
+      full = c->Upload(RandomBytes(1 << 20, 70 + i)).status();
+    ASSERT_EQ(full.code(), StatusCode::kResourceExhausted) << full.ToString();
+    EXPECT_NE(full.message().find("disk is full"), std::string::npos) << full.ToString();
+    // Fill what is left to the last block, so that the job's outputs cannot be written.
+    for (int64_t n = 512 << 10; n >= 4096; n /= 2) {
+      while (c->Upload(RandomBytes(static_cast<size_t>(n), static_cast<uint32_t>(n))).ok()) {
+      }
+    }
+    auto job = c->Submit(req);
+    ASSERT_TRUE(job.ok()) << job.status().ToString();
+    auto done = c->Watch(job->id(), nullptr);
+    ASSERT_TRUE(done.ok());
+    EXPECT_EQ(done->state(), v1::FAILED);
+    EXPECT_EQ(static_cast<StatusCode>(done->error().code()), StatusCode::kResourceExhausted)
+        << done->error().message();
+    EXPECT_NE(done->error().message().find("disk is full"), std::string::npos)
+        << done->error().message();
+    EXPECT_EQ(c->Read(req.mesh()).value(), sample.ref_stl);
+    EXPECT_EQ(c->Read(req.scan()).value(), sample.scan_ply);
+  }
+  (void)std::system(("umount '" + disk + "'").c_str());
+  std::filesystem::remove_all(disk);
+}
+
 }  // namespace
 }  // namespace deltavol::testing
