@@ -273,30 +273,8 @@ TEST(DiskBlobStore, ABudgetRemovesTheLeastRecentlyUsedBlobsNoJobNeeds) {
   std::filesystem::remove_all(dir);
 }
 
-// A small tmpfs as the store's disk (needs root to mount; skipped otherwise).
-class TinyDisk {
- public:
-  explicit TinyDisk(const std::string& name, int mib) {
-    dir_ = FreshDir(::testing::TempDir(), name);
-    std::filesystem::create_directories(dir_);
-    const std::string cmd =
-        "mount -t tmpfs -o size=" + std::to_string(mib) + "m tmpfs '" + dir_ + "' 2>/dev/null";
-    mounted_ = std::system(cmd.c_str()) == 0;
-  }
-  ~TinyDisk() {
-    if (mounted_) (void)std::system(("umount '" + dir_ + "'").c_str());
-    std::filesystem::remove_all(dir_);
-  }
-  bool mounted() const { return mounted_; }
-  const std::string& dir() const { return dir_; }
-
- private:
-  std::string dir_;
-  bool mounted_ = false;
-};
-
 TEST(DiskBlobStore, AFullDiskFailsTheWriteWithResourceExhaustedAndLosesNothing) {
-  TinyDisk disk("full", 8);
+  testing::TinyDisk disk("blob-full", 8);
   if (!disk.mounted()) GTEST_SKIP() << "cannot mount a tmpfs (not root?)";
   auto store = DiskBlobStore::Open(disk.dir() + "/cas");
   ASSERT_TRUE(store.ok());

@@ -567,18 +567,14 @@ TEST(StoreBudgetTest, ABudgetSmallerThanTheLargestBlobIsABadOption) {
 // upload that does not fit and a job whose outputs do not fit fail RESOURCE_EXHAUSTED, and the
 // blobs already stored stay intact.
 TEST(StoreBudgetTest, AFullDiskFailsTheJobWithResourceExhaustedAndKeepsTheInputs) {
-  const std::string disk = TempPath("deltavold-full-disk");
-  std::filesystem::remove_all(disk);
-  std::filesystem::create_directories(disk);
-  if (std::system(("mount -t tmpfs -o size=6m tmpfs '" + disk + "' 2>/dev/null").c_str()) != 0) {
-    GTEST_SKIP() << "cannot mount a tmpfs (not root?)";
-  }
+  TinyDisk disk("deltavold-full-disk", 6);
+  if (!disk.mounted()) GTEST_SKIP() << "cannot mount a tmpfs (not root?)";
   {
     server::DaemonOptions o;
     o.store = "sqlite:" + TempPath("deltavold-full-disk.sqlite");  // the queue on another disk
     std::filesystem::remove(TempPath("deltavold-full-disk.sqlite"));
     o.max_attempts = 1;
-    TestDaemon d(o, disk + "/data");
+    TestDaemon d(o, disk.dir() + "/data");
     auto c = d.Connect(0);
     const SampleFiles sample = MakeSample(9);
     const v1::SubmitRequest req = UploadSample(*c, sample);
@@ -604,8 +600,6 @@ TEST(StoreBudgetTest, AFullDiskFailsTheJobWithResourceExhaustedAndKeepsTheInputs
     EXPECT_EQ(c->Read(req.mesh()).value(), sample.ref_stl);
     EXPECT_EQ(c->Read(req.scan()).value(), sample.scan_ply);
   }
-  (void)std::system(("umount '" + disk + "'").c_str());
-  std::filesystem::remove_all(disk);
 }
 
 }  // namespace

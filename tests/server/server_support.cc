@@ -119,6 +119,19 @@ std::string WriteTokenFile(const std::string& dir,
   return path;
 }
 
+TinyDisk::TinyDisk(const std::string& name, int mib) : dir_(TempPath(name)) {
+  std::filesystem::remove_all(dir_);
+  std::filesystem::create_directories(dir_);
+  const std::string cmd =
+      "mount -t tmpfs -o size=" + std::to_string(mib) + "m tmpfs '" + dir_ + "' 2>/dev/null";
+  mounted_ = std::system(cmd.c_str()) == 0;
+}
+
+TinyDisk::~TinyDisk() {
+  if (mounted_) (void)std::system(("umount '" + dir_ + "'").c_str());
+  std::filesystem::remove_all(dir_);
+}
+
 std::string RandomBytes(size_t n, uint32_t seed) {
   std::mt19937 rng(seed);
   std::string s(n, '\0');

@@ -58,6 +58,22 @@ std::string MakeTestCerts(const std::string& name);
 std::string WriteTokenFile(const std::string& dir,
                            const std::vector<std::array<std::string, 3>>& tokens);
 
+// A tmpfs of `mib` MiB mounted on a fresh directory for a full-disk test, unmounted and removed
+// at the end of the scope. Mounting needs root: check mounted() and skip without it.
+class TinyDisk {
+ public:
+  TinyDisk(const std::string& name, int mib);
+  ~TinyDisk();
+  TinyDisk(const TinyDisk&) = delete;
+  TinyDisk& operator=(const TinyDisk&) = delete;
+  bool mounted() const { return mounted_; }
+  const std::string& dir() const { return dir_; }
+
+ private:
+  std::string dir_;
+  bool mounted_ = false;
+};
+
 // n pseudo-random bytes (deterministic per seed), for blobs.
 std::string RandomBytes(size_t n, uint32_t seed);
 
