@@ -3,9 +3,12 @@
 //    the floor of the same work without gRPC (SHA-256 + write + fsync of the same bytes);
 //  - latency of a small job (Submit -> Watch -> SUCCEEDED, blobs already uploaded) against the
 //    same job run locally (pipeline::RunJob);
-//  - jobs/s for a queue of N scans of one part with the BVH cache and without it (same scans).
+//  - jobs/s for a queue of N scans of one part with the BVH cache and without it (same scans);
+//  - 100 concurrent clients each submitting 3 small jobs (uploads deduplicated, each job
+//    waited): p50/p99 submit latency and jobs/s, against one client submitting the same 300
+//    jobs one after another in the same run.
 // Upload numbers are medians of 3 runs. Usage: daemon_bench [--jobs N] (default 100)
-// [--upload-only].
+// [--upload-only] [--clients-only].
 #include <fcntl.h>
 #include <unistd.h>
 
@@ -14,7 +17,10 @@
 #include <cstdio>
 #include <cstring>
 #include <filesystem>
+#include <mutex>
 #include <random>
+#include <thread>
+#include <vector>
 
 #include "bench_support.h"
 #include "common/json_writer.h"
@@ -54,9 +60,12 @@ Case MakeCase(uint32_t seed, double size, double edge, double spacing) {
   return {io::EncodeStlBinary(c->ref), *io::EncodePlyPoints(c->scan)};
 }
 
-std::unique_ptr<server::Daemon> StartDaemon(const std::string& dir, uint64_t cache_bytes) {
+std::unique_ptr<server::Daemon> StartDaemon(const std::string& dir, uint64_t cache_bytes,
+                                            int workers = 1) {
   std::filesystem::remove_all(dir);
   server::DaemonOptions o;
+  o.workers = workers;
+  o.job_threads = workers > 1 ? 1 : 0;
   o.listen = "127.0.0.1:0";
   o.data_dir = dir;
   o.mesh_cache_bytes = cache_bytes;
@@ -178,18 +187,92 @@ double RunQueue(const std::string& dir, uint64_t cache_bytes, const std::vector<
   return ids.size() / Since(t0);
 }
 
+struct ClientsRun {
+  std::vector<double> submit_s;  // per job: its uploads (mostly found on the server) + Submit
+  double wall_s = 0;
+  int failed = 0;
+};
+
+// `clients` threads, each with its own channel, submitting `each` jobs of cases[k % size] in a
+// row (every job waited before the next), every one computed (no result cache); 2 workers of
+// one thread each.
+ClientsRun RunClients(const std::string& dir, const std::vector<Case>& cases, int clients,
+                      int each) {
+  auto d = StartDaemon(dir, 2ULL << 30, 2);
+  ClientsRun run;
+  std::mutex mu;
+  const auto t0 = Clock::now();
+  std::vector<std::thread> threads;
+  for (int k = 0; k < clients; ++k) {
+    threads.emplace_back([&, k] {
+      auto c = ConnectTo(*d);
+      const Case& cs = cases[static_cast<size_t>(k) % cases.size()];
+      for (int j = 0; j < each; ++j) {
+        const auto t = Clock::now();
+        v1::SubmitRequest r;
+        auto mesh = c->Upload(cs.ref);
+        auto scan = c->Upload(cs.scan);
+        StatusOr<v1::Job> job = mesh.ok() ? scan.status() : mesh.status();
+        if (mesh.ok() && scan.ok()) {
+          *r.mutable_mesh() = *mesh;
+          *r.mutable_scan() = *scan;
+          r.set_skip_cache_lookup(true);
+          job = c->Submit(r);
+        }
+        const double took = Since(t);
+        if (job.ok()) job = c->Watch(job->id(), nullptr);
+        std::lock_guard<std::mutex> lock(mu);
+        run.submit_s.push_back(took);
+        if (!job.ok() || job->state() != v1::SUCCEEDED) ++run.failed;
+      }
+    });
+  }
+  for (auto& t : threads) t.join();
+  run.wall_s = Since(t0);
+  return run;
+}
+
+double Quantile(std::vector<double> v, double q) {
+  std::sort(v.begin(), v.end());
+  return v.empty() ? 0 : v[std::min(v.size() - 1, static_cast<size_t>(q * v.size()))];
+}
+
+void ConcurrentClients(const std::string& dir, JsonWriter* w) {
+  std::vector<Case> parts;
+  for (uint32_t seed : {201, 202, 203}) parts.push_back(MakeCase(seed, 20, 1.0, 0.5));
+  const ClientsRun many = RunClients(dir + "/clients-100", parts, 100, 3);
+  const ClientsRun one = RunClients(dir + "/clients-1", parts, 1, 300);  // baseline
+  w->Key("concurrent_clients");
+  w->BeginObject();
+  w->Field("clients", int64_t{100});
+  w->Field("jobs", static_cast<int64_t>(many.submit_s.size()));
+  w->Field("failed", static_cast<int64_t>(many.failed));
+  w->Field("submit_p50_s", Quantile(many.submit_s, 0.5));
+  w->Field("submit_p99_s", Quantile(many.submit_s, 0.99));
+  w->Field("jobs_per_s", many.submit_s.size() / many.wall_s);
+  w->Field("one_client_submit_p50_s", Quantile(one.submit_s, 0.5));
+  w->Field("one_client_jobs_per_s", one.submit_s.size() / one.wall_s);
+  w->Field("one_client_failed", static_cast<int64_t>(one.failed));
+  w->Field("p99_vs_one_client_p50", Quantile(many.submit_s, 0.99) / Quantile(one.submit_s, 0.5));
+  w->Field("jobs_per_s_vs_one_client",
+           (many.submit_s.size() / many.wall_s) / (one.submit_s.size() / one.wall_s));
+  w->EndObject();
+}
+
 }  // namespace
 
 int main(int argc, char** argv) {
   int jobs = 100;
-  bool upload_only = false;
+  bool upload_only = false, clients_only = false;
   for (int i = 1; i < argc; ++i) {
     if (std::strcmp(argv[i], "--jobs") == 0 && i + 1 < argc) {
       jobs = std::max(1, std::atoi(argv[++i]));
     } else if (std::strcmp(argv[i], "--upload-only") == 0) {
       upload_only = true;
+    } else if (std::strcmp(argv[i], "--clients-only") == 0) {
+      clients_only = true;
     } else {
-      std::fprintf(stderr, "usage: %s [--jobs N] [--upload-only]\n", argv[0]);
+      std::fprintf(stderr, "usage: %s [--jobs N] [--upload-only] [--clients-only]\n", argv[0]);
       return 2;
     }
   }
@@ -197,6 +280,15 @@ int main(int argc, char** argv) {
   server::SetLogLevel("warn");
   const std::string dir = bench::ScratchDir() + "/daemon_bench";
   std::filesystem::create_directories(dir);
+  if (clients_only) {
+    JsonWriter w;
+    w.BeginObject();
+    ConcurrentClients(dir, &w);
+    w.EndObject();
+    std::printf("%s\n", w.str().c_str());
+    std::filesystem::remove_all(dir);
+    return 0;
+  }
 
   // Upload: median of 3 runs, each a fresh 256 MiB blob against the local floor of the same bytes.
   std::vector<double> up_runs, first_runs, stream_runs, floor_runs, hash_runs, direct_runs;
@@ -293,6 +385,7 @@ int main(int argc, char** argv) {
   w.Field("bvh_cache_hits", static_cast<int64_t>(hits_on));
   w.Field("bvh_cache_hits_without_cache", static_cast<int64_t>(hits_off));
   w.EndObject();
+  ConcurrentClients(dir, &w);
   w.EndObject();
   std::printf("%s\n", w.str().c_str());
   std::filesystem::remove_all(dir);

@@ -17,6 +17,13 @@ namespace deltavol::server {
 // this one is liveness (SERVING until the process stops).
 inline constexpr const char* kLivenessService = "deltavol.liveness";
 
+inline io::ReadSettings DaemonReadLimits() {
+  io::ReadSettings r;
+  r.max_triangles = 10'000'000;
+  r.max_points = 30'000'000;
+  return r;
+}
+
 struct DaemonOptions {
   std::string listen = "127.0.0.1:50051";  // host:port; port 0 picks a free one
   // TLS on --listen (security/tls.h): PEM chain and key; with client_ca, client certificates
@@ -58,7 +65,11 @@ struct DaemonOptions {
   int64_t job_timeout_s = 3600;
   int64_t drain_timeout_s = 30;            // SIGTERM: wait this long for running jobs
   uint64_t mesh_cache_bytes = 2ULL << 30;  // BVH cache budget; 0 disables it
-  io::ReadSettings read;                   // parser limits for job inputs
+  // Parser limits for job inputs, lower than the CLI's: a job holds its mesh's index (~350 B a
+  // triangle) and its scan's neighbourhoods (~200 B a point) at once (docs/benchmarks.md), so
+  // these defaults keep one job within a few GiB (a 255-index PLY polygon soup stops at 10 M
+  // triangles).
+  io::ReadSettings read = DaemonReadLimits();
   // Test instrumentation only (no flag sets it): called on the worker before each attempt's
   // real work, e.g. to hold a job RUNNING until the test releases or cancels it; a non-OK status
   // fails that attempt as if the work had (fault injection for the retry path).

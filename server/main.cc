@@ -81,8 +81,9 @@ Options:
   --drain-timeout S        on SIGTERM/SIGINT, seconds to let running jobs finish before they
                            are cancelled and queued again (default 30)
   --mesh-cache-mb N        memory for cached reference-mesh BVHs (default 2048; 0 = off)
-  --max-points N           largest scan accepted by the parsers (default 100000000)
-  --max-triangles N        largest mesh accepted by the parsers (default 50000000)
+  --max-points N           largest scan accepted by the parsers (default 30000000)
+  --max-triangles N        largest mesh accepted by the parsers, counted after polygons are
+                           split into triangles (default 10000000)
   --log-level L            trace, debug, info, warn, error, off (default info)
   --log-format F           text, or json: one object per line with the job id, request id and
                            W3C traceparent of every line about a job (default text)

@@ -87,30 +87,28 @@ target_link_libraries(server_test PRIVATE deltavol_test_support deltavol::server
                                           GTest::gmock GTest::gtest GTest::gtest_main)
 gtest_discover_tests(server_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 
-# The deltavold binary as a process: SIGKILL and restart, SIGTERM, the systemd unit's ExecStart.
-add_executable(daemon_process_test server/server_support.cc server/daemon_process_test.cc)
-target_include_directories(daemon_process_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-deltavol_warnings(daemon_process_test)
-target_link_libraries(daemon_process_test PRIVATE deltavol_test_support deltavol::server
-                                                  deltavol::client_rpc deltavol::synth deltavol::io
-                                                  GTest::gtest GTest::gtest_main)
-target_compile_definitions(daemon_process_test PRIVATE
-  DELTAVOLD_BIN="$<TARGET_FILE:deltavold>" DELTAVOL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-add_dependencies(daemon_process_test deltavold)
-gtest_discover_tests(daemon_process_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
+# A test of the deltavold binary as a process: name, its test file, the support library, the
+# ctest timeout in seconds.
+function(deltavol_process_test name source support timeout)
+  add_executable(${name} server/server_support.cc ${source})
+  target_include_directories(${name} PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
+  deltavol_warnings(${name})
+  target_link_libraries(${name} PRIVATE ${support} deltavol::server deltavol::client_rpc
+                                        deltavol::synth deltavol::io GTest::gtest GTest::gtest_main)
+  target_compile_definitions(${name} PRIVATE
+    DELTAVOLD_BIN="$<TARGET_FILE:deltavold>" DELTAVOL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+  add_dependencies(${name} deltavold)
+  gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT ${timeout})
+endfunction()
 
-# Replicas on one PostgreSQL as processes: SIGKILL of one, a PostgreSQL restart, a paused
-# replica fenced off (issue 18).
-add_executable(replicas_test server/server_support.cc server/replicas_test.cc)
-target_include_directories(replicas_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
-target_compile_definitions(replicas_test PRIVATE DELTAVOL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
-deltavol_warnings(replicas_test)
-target_link_libraries(replicas_test PRIVATE deltavol_pg_test_support deltavol::server
-                                            deltavol::client_rpc deltavol::synth deltavol::io
-                                            GTest::gtest GTest::gtest_main)
-target_compile_definitions(replicas_test PRIVATE DELTAVOLD_BIN="$<TARGET_FILE:deltavold>")
-add_dependencies(replicas_test deltavold)
-gtest_discover_tests(replicas_test DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 900)
+# SIGKILL and restart, SIGTERM, the systemd unit's ExecStart.
+deltavol_process_test(daemon_process_test server/daemon_process_test.cc deltavol_test_support 300)
+# Load and faults (issue 15): 100 clients x 3 jobs, a resetting relay under an upload, SIGTERM
+# under load, a poison job.
+deltavol_process_test(load_fault_test server/load_fault_test.cc deltavol_test_support 600)
+# Replicas on one PostgreSQL: SIGKILL of one, a PostgreSQL restart, a paused replica fenced off
+# (issue 18).
+deltavol_process_test(replicas_test server/replicas_test.cc deltavol_pg_test_support 900)
 
 # Kubernetes and compose manifests: the fields that matter, and only real deltavold options.
 add_test(NAME deploy_manifests

@@ -334,6 +334,7 @@ StatusOr<v1::Digest> Client::Upload(std::string_view data, const ByteProgress& p
   DELTAVOL_ASSIGN_OR_RETURN(auto missing, FindMissing({d}));
   if (missing.empty()) return d;
   const std::string what = "upload of " + digest::ToString(d);
+  bool stored = false;  // by this call (another client may store it meanwhile)
   DELTAVOL_RETURN_IF_ERROR(WithRetry(
       *impl_, what, StreamDeadline(impl_->options, d.size_bytes()), [&](grpc::ClientContext* ctx) {
         // Resume from what the server holds (0 for a new upload).
@@ -350,9 +351,11 @@ StatusOr<v1::Digest> Client::Upload(std::string_view data, const ByteProgress& p
           }
         };
         v1::WriteResponse resp;
-        return StreamChunks(*impl_, ctx, data, qresp.committed_size(), progress, name, &resp);
+        st = StreamChunks(*impl_, ctx, data, qresp.committed_size(), progress, name, &resp);
+        stored = st.ok() && !resp.already_stored();
+        return st;
       }));
-  if (uploaded) *uploaded = true;
+  if (uploaded) *uploaded = stored;
   return d;
 }
 

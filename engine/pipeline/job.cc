@@ -63,7 +63,10 @@ StatusOr<std::shared_ptr<const PreparedMesh>> PrepareMesh(std::string_view data,
   out->format = parsed.format;
   out->input_faces = welded.input_faces;
   out->warnings = std::move(parsed.warnings);
-  DELTAVOL_ASSIGN_OR_RETURN(auto index, spatial::ClosestPointIndex::Build(std::move(welded.mesh)));
+  spatial::IndexSettings index_settings;
+  index_settings.cancel = read.cancel;
+  DELTAVOL_ASSIGN_OR_RETURN(
+      auto index, spatial::ClosestPointIndex::Build(std::move(welded.mesh), index_settings));
   out->index = std::move(index);
   return std::shared_ptr<const PreparedMesh>(std::move(out));
 }

@@ -80,7 +80,7 @@ Status ValidateSettings(const PipelineSettings& s) {
   c.Positive(d.high_sigmas, "damage.high_sigmas");
   c.Require(d.low_sigmas > 0 && d.low_sigmas <= d.high_sigmas, "damage.low_sigmas",
             "must be in (0, damage.high_sigmas]");
-  c.NonNegative(d.min_threshold_mm, "damage.min_threshold_mm");
+  c.Positive(d.min_threshold_mm, "damage.min_threshold_mm");  // as Segment requires
   c.Between(d.cluster_spacings, 0, 100, "damage.cluster_spacings", "must be in [0, 100]");
   c.NonNegative(d.alpha, "damage.alpha");
   c.Require(s.refine.min_internal_nodes <= 1'000'000, "refine.min_internal_nodes",

@@ -50,6 +50,11 @@ bool OnEmbreeMemory(void* user, ssize_t bytes, bool /*post*/) {
   return true;
 }
 
+// Embree's build progress: false stops the build (rtcSetSceneProgressMonitorFunction).
+bool OnBuildProgress(void* cancel, double /*fraction*/) {
+  return !static_cast<const CancelToken*>(cancel)->cancelled();
+}
+
 }  // namespace
 
 // Conservative lower bound of the distance from a point to a triangle, in float, index frame:
@@ -484,7 +489,9 @@ StatusOr<std::unique_ptr<ClosestPointIndex>> ClosestPointIndex::Build(
   auto impl = std::make_unique<Impl>();
   impl->mesh = std::move(mesh);
   const TriangleMesh& m = impl->mesh;
+  const auto cancelled = [&] { return settings.cancel && settings.cancel->cancelled(); };
   impl->topo = mesh::BuildTopology(m);
+  if (cancelled()) return CancelledError("job cancelled");
   impl->normals = mesh::ComputePseudoNormals(m, impl->topo);
 
   const Aabb box = ComputeAabb(m.vertices);
@@ -527,6 +534,11 @@ StatusOr<std::unique_ptr<ClosestPointIndex>> ClosestPointIndex::Build(
   rtcSetSceneFlags(impl->scene, settings.compact ? RTC_SCENE_FLAG_COMPACT : RTC_SCENE_FLAG_ROBUST);
   rtcSetSceneBuildQuality(
       impl->scene, settings.high_quality ? RTC_BUILD_QUALITY_HIGH : RTC_BUILD_QUALITY_MEDIUM);
+  if (settings.cancel) {
+    rtcSetSceneProgressMonitorFunction(impl->scene, OnBuildProgress,
+                                       const_cast<CancelToken*>(settings.cancel));
+  }
+  if (cancelled()) return CancelledError("job cancelled");
   RTCGeometry geom = rtcNewGeometry(impl->device, RTC_GEOMETRY_TYPE_TRIANGLE);
   auto* vb = static_cast<float*>(rtcSetNewGeometryBuffer(
       geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), m.vertices.size()));
@@ -550,6 +562,8 @@ StatusOr<std::unique_ptr<ClosestPointIndex>> ClosestPointIndex::Build(
   rtcReleaseGeometry(geom);
   rtcCommitScene(impl->scene);
   impl->stats.bvh_seconds = Seconds(t_bvh);
+  // A build stopped by the progress monitor reports RTC_ERROR_CANCELLED to the error callback.
+  if (cancelled()) return CancelledError("job cancelled");
   {
     std::lock_guard<std::mutex> lock(impl->errors.mu);
     if (!impl->errors.first.empty()) return InternalError(impl->errors.first);

@@ -29,6 +29,7 @@
 #include <span>
 #include <vector>
 
+#include "common/cancel.h"
 #include "common/geometry.h"
 #include "common/status.h"
 #include "mesh/normals.h"
@@ -48,6 +49,9 @@ struct IndexSettings {
   // (about 2 us per face; 244 B per triangle reserved, touched only where queries land;
   // docs/benchmarks.md). Without them batches use the seeded BVH traversal alone.
   bool neighbourhoods = true;
+  // Checked between the build's steps and by Embree during the BVH build (its progress
+  // monitor): Build returns CANCELLED soon after it is set. Not owned; may be null.
+  const CancelToken* cancel = nullptr;
 };
 
 struct QuerySettings {
@@ -89,7 +93,7 @@ struct IndexStats {
 class ClosestPointIndex {
  public:
   // INVALID_ARGUMENT for an empty mesh, indices out of range or non-finite vertices;
-  // INTERNAL if Embree fails (its message is included).
+  // INTERNAL if Embree fails (its message is included); CANCELLED (settings.cancel).
   static StatusOr<std::unique_ptr<ClosestPointIndex>> Build(TriangleMesh mesh,
                                                             const IndexSettings& settings = {});
   ~ClosestPointIndex();

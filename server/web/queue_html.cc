@@ -193,6 +193,7 @@ std::string RenderJob(const v1::Job& job, int64_t now_unix_ms) {
                   HtmlEscape(job.request().scan().hash().substr(0, 16)) + "</code>");
   row("priority", std::to_string(job.request().priority()));
   row("labels", Labels(job.request()));
+  row("submitted by", HtmlEscape(job.submitted_by()));
   row("created (UTC)", When(job.create_time()));
   row("started (UTC)", When(job.start_time()));
   row("finished (UTC)", When(job.finish_time()));

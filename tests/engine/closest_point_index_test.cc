@@ -2,7 +2,9 @@
 
 #include <gtest/gtest.h>
 
+#include <chrono>
 #include <random>
+#include <thread>
 
 #include "support/shapes.h"
 
@@ -392,6 +394,39 @@ TEST(MortonOrder, StableAcrossManyChunks) {
   std::vector<uint32_t> sorted = one;
   std::sort(sorted.begin(), sorted.end());
   for (uint32_t i = 0; i < sorted.size(); ++i) ASSERT_EQ(sorted[i], i);
+}
+
+// The build of a large mesh's index stops when its cancel token fires: before it starts, and
+// fired from another thread while it runs (the job's cancel, drain or time limit while a mesh
+// loads). Either way CANCELLED, never an index.
+TEST(ClosestPointIndex, ABuildStopsWhenItsTokenFires) {
+  const TriangleMesh m = testing::Torus(50, 12, 1000, 500);  // 1M triangles
+  CancelToken fired;
+  fired.Cancel();
+  spatial::IndexSettings s;
+  s.cancel = &fired;
+  auto r = ClosestPointIndex::Build(m, s);
+  ASSERT_FALSE(r.ok());
+  EXPECT_EQ(r.status().code(), StatusCode::kCancelled);
+  for (int delay_ms : {1, 30, 150}) {
+    CancelToken later;
+    s.cancel = &later;
+    std::thread t([&] {
+      std::this_thread::sleep_for(std::chrono::milliseconds(delay_ms));
+      later.Cancel();
+    });
+    auto built = ClosestPointIndex::Build(m, s);
+    t.join();
+    // Only a build that finished before the token fired may return an index.
+    if (built.ok()) {
+      EXPECT_GE((*built)->stats().build_seconds, delay_ms / 1000.0) << delay_ms;
+    } else {
+      EXPECT_EQ(built.status().code(), StatusCode::kCancelled) << built.status().ToString();
+    }
+  }
+  CancelToken idle;
+  s.cancel = &idle;
+  EXPECT_TRUE(ClosestPointIndex::Build(m, s).ok());
 }
 
 }  // namespace

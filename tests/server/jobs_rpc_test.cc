@@ -309,6 +309,10 @@ TEST_F(JobsRpcTest, BadRequestsAreInvalidArguments) {
   r = good;
   r.set_timeout_seconds(-1);
   expect_invalid(r, "timeout_seconds");
+  // Accepted at Submit, it used to fail the job when Segment refused it.
+  r = good;
+  r.mutable_settings()->mutable_damage()->set_min_threshold_mm(0);
+  expect_invalid(r, "damage.min_threshold_mm");
 }
 
 TEST_F(JobsRpcTest, CancelQueuedAndRunningJobs) {

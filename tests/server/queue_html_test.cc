@@ -22,6 +22,7 @@ v1::Job Hostile() {
   job.mutable_error()->set_message("bad <b>input</b> & more");
   *job.mutable_create_time() = TimeUtil::MillisecondsToTimestamp(1'766'400'000'000);
   job.mutable_result()->add_warnings("<iframe>");
+  job.set_submitted_by("<svg/onload=alert(3)>");  // a client certificate's common name
   return job;
 }
 
@@ -35,6 +36,7 @@ TEST(QueueHtml, ClientValuesAreEscaped) {
     EXPECT_EQ(page.find("<img"), std::string::npos) << page;
     EXPECT_EQ(page.find("<b>input"), std::string::npos) << page;
     EXPECT_EQ(page.find("<iframe"), std::string::npos) << page;
+    EXPECT_EQ(page.find("<svg"), std::string::npos) << page;
     EXPECT_EQ(page.find("a\"b"), std::string::npos) << page;
   }
   const std::string q = RenderQueue(v);
@@ -42,6 +44,8 @@ TEST(QueueHtml, ClientValuesAreEscaped) {
   EXPECT_NE(q.find("a&quot;b&#39;.stl"), std::string::npos);
   EXPECT_NE(q.find("bad &lt;b&gt;input&lt;/b&gt; &amp; more"), std::string::npos);
   EXPECT_EQ(pipeline::HtmlEscape("<&>\"'"), "&lt;&amp;&gt;&quot;&#39;");
+  EXPECT_NE(RenderJob(v.jobs[0], v.now_unix_ms).find("<th>submitted by</th><td>&lt;svg"),
+            std::string::npos);
 }
 
 TEST(QueueHtml, RowsShowStateProgressAndDurations) {
