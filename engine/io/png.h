@@ -1,4 +1,4 @@
-// PNG output through libpng (Debian libpng-dev): the pictures of report.html (issue 17).
+// PNG output through libpng (Debian libpng-dev): the pictures of report.html.
 #pragma once
 
 #include <cstdint>

@@ -1,4 +1,4 @@
-// 3MF output (issue 17) through lib3mf (Debian lib3mf-dev 1.8, its C interface; no lib3mf type in
+// 3MF output through lib3mf (Debian lib3mf-dev 1.8, its C interface; no lib3mf type in
 // this header): the delta volume as a 3MF package that slicers and DED planning tools open.
 #pragma once
 

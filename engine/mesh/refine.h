@@ -1,4 +1,4 @@
-// Conforming refinement of long edges (for coarse CAD tessellation, issue 5): every edge longer
+// Conforming refinement of long edges (for coarse CAD tessellation): every edge longer
 // than `max_edge` is split at its midpoint, and each triangle is re-triangulated by the number
 // of its split edges (1: two triangles, 2: three, 3: four), so neighbours stay conforming;
 // repeated until no edge is longer. Before that, each planar convex quad of two triangles that

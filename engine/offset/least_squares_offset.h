@@ -1,4 +1,4 @@
-// A better offset than Algorithm 1 (the paper's future work; issue 5): the node offsets along
+// A better offset than Algorithm 1 (the paper's future work): the node offsets along
 // the normals that best explain the points, in one sparse least-squares solve with a smoothness
 // term and the boundary fixed.
 //

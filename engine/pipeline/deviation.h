@@ -1,4 +1,4 @@
-// The scan against the CAD, point by point: deviation.ply (issue 17), the colour deviation map
+// The scan against the CAD, point by point: deviation.ply, the colour deviation map
 // that inspection tools (CloudCompare, MeshLab, Geomagic Control X) open as a scalar field.
 #pragma once
 

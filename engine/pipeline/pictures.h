@@ -1,4 +1,4 @@
-// The pictures of report.html (issue 17), rendered headless by the program itself: Embree ray
+// The pictures of report.html, rendered headless by the program itself: Embree ray
 // casting of the CAD mesh into a small raster (orthographic, Lambert shading), each surface
 // point coloured by the deviation of its nearest scan point (pipeline/deviation.h's map), the
 // regions outlined; and per region a cross-section through its centroid showing the CAD

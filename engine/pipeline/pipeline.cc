@@ -859,7 +859,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
     for (size_t i = 0; i < pts.size(); ++i) pts[i] = registered[reg.points[i]];
     std::vector<Vec3> sub_normals(sub.parent_vertex.size());
     for (size_t v = 0; v < sub_normals.size(); ++v) sub_normals[v] = normals[sub.parent_vertex[v]];
-    // Coarse CAD triangles (issue 5), two cases (PipelineSettings::Refine):
+    // Coarse CAD triangles, two cases (PipelineSettings::Refine):
     //  - the segment leaves Algorithm 1 (almost) no internal node to move, or covers a whole
     //    closed component: refine it to edges of h = edge_factor x the median point spacing and
     //    segment again at that level, so that the offset has nodes to move and the region is no
@@ -896,7 +896,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
       DELTAVOL_RETURN_IF_ERROR(emit(sub, sub_normals, pts, reg.damaged_points));
       return OkStatus();
     }
-    // The unrefined fit confirms the damage before the refinement (issue 19: on at most
+    // The unrefined fit confirms the damage before the refinement (on at most
     // kConfirmPoints of the segment's points, strided: a long CAD strip holds a million, and the
     // fit's cost follows them); it is fitted again on all of them only if it is reported.
     std::optional<Fitted> unrefined;
@@ -914,7 +914,7 @@ StatusOr<PipelineResult> RunStages(const TriangleMesh& mesh,
       unrefined = std::move(f);
     }
     std::optional<SubstageTimer> timer_refine(std::in_place, &r, "offset.refine");
-    // Only around the damage (issue 19): the segmentation at the refined level keeps the point
+    // Only around the damage: the segmentation at the refined level keeps the point
     // clusters of DamageClusters (same distances: the refined faces lie on the coarse ones), so
     // its regions take the faces that receive their points' projections (within the clusters'
     // depth of them), a ring around those and the faces inside: all within depth + 4 e of the

@@ -73,7 +73,7 @@ struct PipelineSettings {
   registration::IcpSettings icp;
   registration::RobustSettings robust_registration;
   segmentation::DamageSettings damage;
-  // Refinement of coarse segments (issue 5): a region with fewer than min_internal_nodes
+  // Refinement of coarse segments: a region with fewer than min_internal_nodes
   // internal nodes (Algorithm 1 keeps boundary nodes fixed, so it has nothing to move), or with no
   // boundary at all (it covers a whole closed component), is refined to edges of edge_factor x
   // the median point spacing and segmented again at that level before the offset. The refined
@@ -99,7 +99,7 @@ struct PipelineSettings {
     bool enabled = true;
   } excess;
   volume::VolumeSettings volume;
-  // How each region's shell is built (issue 14):
+  // How each region's shell is built:
   //  kOffset: the CAD segment's nodes moved along their normals (Algorithm 1 or the least-squares
   //           fit), a height field over the segment: excellent for wear and dents;
   //  kScan:   the damaged surface reconstructed from the region's own scan points
@@ -142,7 +142,7 @@ struct PipelineSettings {
   enum class OutputFrame { kMesh, kScan };
   OutputFrame output_frame = OutputFrame::kMesh;
   // Files beyond the default minimum (delta.stl, region-<k>.stl, excess-<k>.stl, report.json),
-  // issue 17: delta.3mf (every region one object, lib3mf; pipeline/outputs.h) and deviation.ply
+  // delta.3mf (every region one object, lib3mf; pipeline/outputs.h) and deviation.ply
   // (the scan with its signed distance, region and class per point, coloured; deviation.h).
   struct Outputs {
     bool threemf = false;

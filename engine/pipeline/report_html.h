@@ -1,4 +1,4 @@
-// report.html (issue 17): one self-contained, printable page for the repair engineer: what was
+// report.html: one self-contained, printable page for the repair engineer: what was
 // measured, how far to trust it, where the damage is. No network fetches: the styles are inline,
 // the deviation histogram is inline SVG, pictures are PNG data URIs.
 #pragma once

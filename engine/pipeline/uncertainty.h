@@ -1,4 +1,4 @@
-// A volume uncertainty per region (issue 17), one standard deviation from the sources the job
+// A volume uncertainty per region, one standard deviation from the sources the job
 // measures, plus a bound for what the scanner did not see:
 //   noise         sigma x s x sqrt(A): the volume integrates the fitted surface's height over the
 //                 opening A, and a fit that is linear in the points (the least-squares offset, the

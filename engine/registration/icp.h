@@ -3,7 +3,7 @@
 //
 // Frames: the result's T_mesh_scan maps scan points into the mesh (CAD) frame:
 //   p_mesh = T_mesh_scan * p_scan  (4x4 homogeneous, rotation + translation, mm).
-// The interface is open for the robust, any-pose registration of a later stage (issue 4): it
+// The interface is open for the robust, any-pose registration of a later stage: it
 // takes an initial transform and reports an error estimate.
 #pragma once
 

@@ -1,4 +1,4 @@
-// Registration from any pose, robust to the damage (issue 4, first part):
+// Registration from any pose, robust to the damage:
 //   1. coarse global alignment (unless an initial pose is given): principal axes of the scan and
 //      of the mesh surface, all 24 proper axis permutations/sign flips as hypotheses, each refined
 //      briefly and scored by its inlier fraction; the best one wins (deterministic);

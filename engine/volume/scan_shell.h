@@ -1,4 +1,4 @@
-// The scan construction of a region's delta volume (issue 14): the part's damaged surface is
+// The scan construction of a region's delta volume: the part's damaged surface is
 // reconstructed from the region's own scan points, so the shell follows the scan wherever it goes
 // (vertical walls, notches through rims, chips around an edge), where the offset construction
 // (Algorithm 1 and the least-squares fit) builds a height field over the CAD segment.

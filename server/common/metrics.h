@@ -1,4 +1,4 @@
-// Prometheus metrics of deltavold (issue 17; prometheus-cpp, docs/observability.md). One registry
+// Prometheus metrics of deltavold (prometheus-cpp, docs/observability.md). One registry
 // per process: the components record into it whether or not it is exposed; --metrics-listen
 // serves it over HTTP at /metrics. Names:
 //   deltavol_rpc_requests_total{method, code}      counter  every RPC by final status
