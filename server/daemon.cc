@@ -44,7 +44,7 @@ struct Daemon::Impl {
   std::unique_ptr<CasService> cas_service;
   std::unique_ptr<JobsService> jobs_service;
   std::shared_ptr<Authenticator> auth;
-  std::unique_ptr<ServerTls> tls;
+  std::unique_ptr<ServerTls> tls;  // declared before the server: outlives it
   std::unique_ptr<grpc::Server> server;
   std::unique_ptr<grpc::Server> health_server;  // --health-listen
   int health_port = 0;

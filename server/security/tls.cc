@@ -119,6 +119,9 @@ StatusOr<std::unique_ptr<ServerTls>> ServerTls::Open(const TlsFiles& files) {
 }
 
 ServerTls::~ServerTls() {
+  // The file watcher goes with the credentials (the server that used them is gone by now):
+  // only then may the descriptors it reads be closed and their numbers reused.
+  credentials_.reset();
   for (int fd : {cert_fd_, key_fd_, ca_fd_}) {
     if (fd >= 0) ::close(fd);
   }
