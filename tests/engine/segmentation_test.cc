@@ -4,6 +4,8 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+
 #include "mesh/refine.h"
 #include "support/shapes.h"
 
@@ -52,6 +54,66 @@ TEST(Segmentation, PointClustersDropNoiseDipsButKeepDamage) {
   EXPECT_EQ(clustered->ignored[0].damaged_points, 1u);
   // A bad setting is an error.
   s.cluster_spacings = -1;
+  EXPECT_EQ(
+      segmentation::Segment(*index, pts, s, nullptr, segmentation::Side::kMissing, nullptr, 0.1)
+          .status()
+          .code(),
+      StatusCode::kInvalidArgument);
+}
+
+// Two square dents 20 mm apart and a square bump on the top face of a box, on a 0.1 mm grid with
+// no noise: with a fixed threshold the damaged points are exactly the dents' (counted here),
+// the dents are two regions, the bump is the excess side's one region; the same on 1 thread and
+// on many. A zero floor of the automatic thresholds is refused (as Submit refuses it).
+TEST(Segmentation, TwoDentsAreTwoRegionsAndABumpIsExcessOnAnyThreadCount) {
+  auto fine = mesh::RefineLongEdges(testing::Box(Vec3(0, 0, 0), Vec3(40, 40, 5)), 1.0);
+  ASSERT_TRUE(fine.ok());
+  auto index = std::move(spatial::ClosestPointIndex::Build(*fine)).value();
+  std::vector<Vec3> pts;
+  uint64_t dent_points[2] = {0, 0}, bump_points = 0;
+  for (int j = 0; j <= 300; ++j) {
+    for (int i = 0; i <= 300; ++i) {
+      double z = 5;
+      const bool in_y = j >= 140 && j < 160;
+      if (in_y && i >= 20 && i < 40) z -= 0.4, ++dent_points[0];    // x in [7, 9)
+      if (in_y && i >= 220 && i < 240) z -= 0.3, ++dent_points[1];  // x in [27, 29)
+      if (j >= 20 && j < 35 && i >= 120 && i < 135) z += 0.3, ++bump_points;
+      pts.emplace_back(5 + 0.1 * i, 5 + 0.1 * j, z);
+    }
+  }
+  segmentation::DamageSettings s;
+  s.threshold_mm = 0.1;
+  std::vector<segmentation::SegmentationResult> runs;
+  for (int threads : {1, 4}) {
+    testing::WithThreads(threads, [&] {
+      auto r = segmentation::Segment(*index, pts, s, nullptr, segmentation::Side::kMissing, nullptr,
+                                     0.1);
+      ASSERT_TRUE(r.ok()) << r.status().ToString();
+      runs.push_back(std::move(*r));
+    });
+  }
+  ASSERT_EQ(runs.size(), 2u);
+  const auto& r = runs[0];
+  EXPECT_EQ(r.damaged_points, dent_points[0] + dent_points[1]);
+  EXPECT_EQ(r.excess_points, bump_points);
+  ASSERT_EQ(r.regions.size(), 2u);
+  uint64_t got[2] = {r.regions[0].damaged_points, r.regions[1].damaged_points};
+  std::sort(got, got + 2);
+  uint64_t want[2] = {dent_points[0], dent_points[1]};
+  std::sort(want, want + 2);
+  EXPECT_EQ(got[0], want[0]);
+  EXPECT_EQ(got[1], want[1]);
+  for (size_t k = 0; k < 2; ++k) {
+    EXPECT_EQ(runs[1].regions[k].faces, r.regions[k].faces);
+    EXPECT_EQ(runs[1].regions[k].points, r.regions[k].points);
+  }
+  auto bump =
+      segmentation::Segment(*index, pts, s, nullptr, segmentation::Side::kExcess, nullptr, 0.1);
+  ASSERT_TRUE(bump.ok());
+  ASSERT_EQ(bump->regions.size(), 1u);
+  EXPECT_EQ(bump->regions[0].damaged_points, bump_points);
+  s.threshold_mm = 0;
+  s.min_threshold_mm = 0;
   EXPECT_EQ(
       segmentation::Segment(*index, pts, s, nullptr, segmentation::Side::kMissing, nullptr, 0.1)
           .status()
