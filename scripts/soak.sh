@@ -17,20 +17,10 @@ for s in 1 2 3 4 5 6 7 8; do
     --dent-depth-mm 1 --seed "$s" --out "$tmp/case$s" >/dev/null 2>&1
 done
 "$bin" --listen 127.0.0.1:0 --data-dir "$tmp/data" --workers 2 --job-threads 1 \
-  --log-level warn 2>"$tmp/daemon.log" &
+  2>"$tmp/daemon.log" &
 pid=$!
-port=""
-for _ in $(seq 200); do
-  port=$(grep -o '(port [0-9]*)' "$tmp/daemon.log" | grep -o '[0-9]*' || true)
-  [ -n "$port" ] && break
-  sleep 0.05
-done
-# (--log-level warn hides the "listening" line: ask the kernel for the port instead.)
-if [ -z "$port" ]; then
-  sleep 1
-  port=$(ss -ltnp 2>/dev/null | awk -v p="pid=$pid," '$0 ~ p {split($4, a, ":"); print a[length(a)]}' | head -1)
-fi
-[ -n "$port" ] || { cat "$tmp/daemon.log"; exit 1; }
+. scripts/daemon-port.sh
+port=$(daemon_port "$tmp/daemon.log")
 end=$(( $(date +%s) + duration ))
 for loop in 1 2 3 4; do
   (

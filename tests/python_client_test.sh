@@ -13,18 +13,13 @@ trap cleanup EXIT
 "$deltavol" synth --part cylinder --size-mm 20 --max-edge-mm 1 --spacing-mm 0.3 \
   --dent-radius-mm 4 --dent-depth-mm 1 --seed 31 --out "$tmp/case" >/dev/null 2>&1
 # start_daemon LOG ARGS...: deltavold on 127.0.0.1:0 in the background; sets pid and port.
+. "$src/scripts/daemon-port.sh"
 start_daemon() {
   local log=$1
   shift
   "$deltavold" --listen 127.0.0.1:0 "$@" 2>"$log" &
   pid=$!
-  port=""
-  for _ in $(seq 200); do
-    port=$(grep -o '(port [0-9]*)' "$log" | grep -o '[0-9]*' || true)
-    [ -n "$port" ] && break
-    sleep 0.05
-  done
-  [ -n "$port" ] || { cat "$log"; exit 1; }
+  port=$(daemon_port "$log")
 }
 start_daemon "$tmp/daemon.log" --data-dir "$tmp/data"
 
