@@ -196,12 +196,18 @@ StatusOr<Identity> Authenticator::Check(const grpc::CallbackServerContext& ctx, 
     Logger("auth")->warn("{} from {} refused: no valid token", ActionName(action), ctx.peer());
     return who.status();
   }
-  if (Status st = Authorize(*who, action, owner); !st.ok()) {
-    Logger("auth")->warn("{} from {} refused: '{}' has the role {}", ActionName(action), ctx.peer(),
-                         who->name, RoleName(who->role));
-    return st;
-  }
+  DELTAVOL_RETURN_IF_ERROR(Allow(ctx, *who, action, owner));
   return who;
+}
+
+Status Authenticator::Allow(const grpc::CallbackServerContext& ctx, const Identity& who,
+                            Action action, const std::string& owner) {
+  Status st = Authorize(who, action, owner);
+  if (!st.ok()) {
+    Logger("auth")->warn("{} from {} refused: '{}' has the role {}", ActionName(action), ctx.peer(),
+                         who.name, RoleName(who.role));
+  }
+  return st;
 }
 
 StatusOr<std::string> ReadOptionFile(const std::string& path, const std::string& what) {

@@ -71,9 +71,13 @@ class Authenticator {
   // PERMISSION_DENIED ("permission denied") otherwise.
   static Status Authorize(const Identity& who, Action action, const std::string& owner = "");
 
-  // Authenticate + Authorize, logging a refusal (peer, method, the identity; never the token).
+  // Authenticate + Allow.
   StatusOr<Identity> Check(const grpc::CallbackServerContext& ctx, Action action,
                            const std::string& owner = "") const;
+  // Authorize for an identity already authenticated, logging a refusal (peer, action, the
+  // identity; never the token).
+  static Status Allow(const grpc::CallbackServerContext& ctx, const Identity& who, Action action,
+                      const std::string& owner = "");
 
  private:
   explicit Authenticator(std::string path) : path_(std::move(path)) {}

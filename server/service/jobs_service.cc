@@ -146,7 +146,7 @@ StatusOr<v1::Job> JobsService::Authorized(const grpc::CallbackServerContext& ctx
   // Any known caller learns only whether the id exists; the job itself needs the role (or to
   // be its submitter).
   DELTAVOL_ASSIGN_OR_RETURN(v1::Job job, scheduler_->Get(id));
-  DELTAVOL_RETURN_IF_ERROR(auth_->Check(ctx, action, job.submitted_by()).status());
+  DELTAVOL_RETURN_IF_ERROR(Authenticator::Allow(ctx, who, action, job.submitted_by()));
   return job;
 }
 
