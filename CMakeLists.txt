@@ -44,6 +44,7 @@ add_library(lib3mf::lib3mf UNKNOWN IMPORTED)
 set_target_properties(lib3mf::lib3mf PROPERTIES IMPORTED_LOCATION "${LIB3MF_LIBRARY}"
                       INTERFACE_INCLUDE_DIRECTORIES "${LIB3MF_INCLUDE_DIR}")  # libpq (libpq-dev), the shared job store
 find_package(OpenSSL REQUIRED)
+find_package(CLI11 REQUIRED)  # libcli11-dev: the flags of deltavol and deltavold
 
 add_subdirectory(engine)
 add_subdirectory(proto)

@@ -5,7 +5,7 @@ RUN apt-get update && apt-get install -y --no-install-recommends \
       g++ cmake ninja-build \
       libembree-dev libtbb-dev libeigen3-dev libspdlog-dev libnanoflann-dev \
       libgrpc++-dev libprotobuf-dev protobuf-compiler protobuf-compiler-grpc libsqlite3-dev libssl-dev \
-      libpq-dev lib3mf-dev libpng-dev prometheus-cpp-dev libcivetweb-dev civetweb \
+      libpq-dev lib3mf-dev libpng-dev prometheus-cpp-dev libcivetweb-dev civetweb libcli11-dev \
     && rm -rf /var/lib/apt/lists/*
 WORKDIR /src
 COPY CMakeLists.txt ./

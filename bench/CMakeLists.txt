@@ -1,7 +1,7 @@
 # Benchmarks print JSON on stdout. They are built with the project but not run by ctest.
 add_library(deltavol_bench_support STATIC bench_support.cc)
 target_include_directories(deltavol_bench_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(deltavol_bench_support PUBLIC deltavol::common)
+target_link_libraries(deltavol_bench_support PUBLIC deltavol::common deltavol::synth)
 
 add_executable(io_bench io_bench.cc)
 target_link_libraries(io_bench PRIVATE deltavol_bench_support deltavol::io benchmark::benchmark)

@@ -6,31 +6,14 @@
 #include <cmath>
 #include <filesystem>
 
+#include "synth/shapes.h"
+
 namespace deltavol::bench {
 
 TriangleMesh RibbedTorus(size_t target_triangles) {
   // 2 * nu * nv triangles with nu = 3 nv.
   const int nv = std::max(8, static_cast<int>(std::sqrt(target_triangles / 6.0)));
-  const int nu = 3 * nv;
-  const double R = 70, r = 25;
-  TriangleMesh m;
-  for (int i = 0; i < nu; ++i) {
-    const double u = 2 * M_PI * i / nu;
-    const double rr = r * (1 + 0.08 * std::cos(12 * u));
-    for (int j = 0; j < nv; ++j) {
-      const double v = 2 * M_PI * j / nv;
-      m.vertices.emplace_back((R + rr * std::cos(v)) * std::cos(u),
-                              (R + rr * std::cos(v)) * std::sin(u), rr * std::sin(v));
-    }
-  }
-  auto id = [&](int i, int j) { return (i % nu) * nv + (j % nv); };
-  for (int i = 0; i < nu; ++i) {
-    for (int j = 0; j < nv; ++j) {
-      m.faces.emplace_back(id(i, j), id(i + 1, j), id(i + 1, j + 1));
-      m.faces.emplace_back(id(i, j), id(i + 1, j + 1), id(i, j + 1));
-    }
-  }
-  return m;
+  return synth::Torus(70, 25, 3 * nv, nv, 0.08, 12);
 }
 
 std::vector<Vec3> ScanLikeQueries(const TriangleMesh& mesh, size_t n, double sigma,

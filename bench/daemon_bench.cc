@@ -2,7 +2,7 @@
 //  - upload throughput of a 256 MiB blob (client Write stream -> verified blob on disk) against
 //    the floor of the same work without gRPC (SHA-256 + write + fsync of the same bytes);
 //  - latency of a small job (Submit -> Watch -> SUCCEEDED, blobs already uploaded) against the
-//    same job run locally (pipeline::RunJob);
+//    same job run locally (pipeline::RunRepair);
 //  - jobs/s for a queue of N scans of one part with the BVH cache and without it (same scans);
 //  - 100 concurrent clients each submitting 3 small jobs (uploads deduplicated, each job
 //    waited): p50/p99 submit latency and jobs/s, against one client submitting the same 300
@@ -28,7 +28,7 @@
 #include "daemon.h"
 #include "digest/digest.h"
 #include "io/writers.h"
-#include "pipeline/job.h"
+#include "pipeline/repair.h"
 #include "rpc/client.h"
 #include "synth/synth.h"
 
@@ -357,7 +357,7 @@ int main(int argc, char** argv) {
       pipeline::PipelineSettings s;
       auto mesh = pipeline::PrepareMesh(small.ref, "ref.stl", io::MeshFormat::kAuto, {}, s.weld);
       auto scan = pipeline::PrepareScan(small.scan, "scan.ply", io::CloudFormat::kAuto, {});
-      if (!pipeline::RunJob(**mesh, *scan, s, std::nullopt, nullptr, nullptr).ok()) std::abort();
+      if (!pipeline::RunRepair(**mesh, *scan, s, std::nullopt, nullptr, nullptr).ok()) std::abort();
     });
   }
 

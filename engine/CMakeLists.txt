@@ -55,13 +55,15 @@ deltavol_engine_library(volume
   PUBLIC deltavol::offset deltavol::spatial deltavol::preprocess)
 
 deltavol_engine_library(pipeline
-  SOURCES pipeline/pipeline.cc pipeline/settings_json.cc pipeline/report.cc pipeline/validate.cc
-          pipeline/job.cc pipeline/deviation.cc pipeline/uncertainty.cc
+  SOURCES pipeline/pipeline.cc pipeline/input_checks.cc pipeline/region_fit.cc
+          pipeline/damage_clusters.cc pipeline/construction.cc pipeline/settings_json.cc
+          pipeline/settings_doc.cc
+          pipeline/report.cc pipeline/validate.cc pipeline/repair.cc pipeline/deviation.cc pipeline/uncertainty.cc
           pipeline/report_html.cc pipeline/pictures.cc
   PUBLIC deltavol::io deltavol::preprocess deltavol::registration deltavol::segmentation deltavol::offset
          deltavol::volume)
 
 # Synthetic cases with ground truth (deltavol synth, tests, benchmarks).
 deltavol_engine_library(synth
-  SOURCES synth/synth.cc synth/tools.cc
+  SOURCES synth/synth.cc synth/tools.cc synth/shapes.cc
   PUBLIC deltavol::spatial deltavol::mesh)

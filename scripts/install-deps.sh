@@ -15,6 +15,8 @@ PACKAGES=(
   # libcrypto); the openssl tool for scripts/make-dev-certs.sh, new-token.sh and the TLS tests
   libgrpc++-dev libprotobuf-dev protobuf-compiler protobuf-compiler-grpc libsqlite3-dev libssl-dev
   openssl
+  # command-line flags of deltavol and deltavold (header-only)
+  libcli11-dev
   # the shared job store: libpq, and a PostgreSQL server for its tests (scripts/pg-throwaway.sh)
   libpq-dev postgresql
   # Prometheus metrics (deltavold --metrics-listen) and the queue page (--http-listen; civetweb's

@@ -35,6 +35,6 @@ target_link_libraries(deltavol_server
 
 add_executable(deltavold main.cc)
 deltavol_warnings(deltavold)
-target_link_libraries(deltavold PRIVATE deltavol::server)
+target_link_libraries(deltavold PRIVATE deltavol::server CLI11::CLI11)
 
 install(TARGETS deltavold RUNTIME DESTINATION bin)

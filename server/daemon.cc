@@ -217,11 +217,11 @@ int Daemon::metrics_port() const { return Metrics::Get().port(); }
 
 int Daemon::http_port() const { return impl_->page ? impl_->page->port() : 0; }
 
-StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
-  DELTAVOL_RETURN_IF_ERROR(CheckOptions(options));
-  auto log = Logger("deltavold");
-  auto impl = std::make_unique<Impl>();
-  impl->options = options;
+namespace {
+
+// The data dir, the job store (first: its errors say more than a lock conflict would), the
+// data dir's lock, the blob store with its upload sweeper and disk budget.
+Status OpenStorage(const DaemonOptions& options, Daemon::Impl* impl) {
   std::error_code ec;
   std::filesystem::create_directories(options.data_dir, ec);
   if (ec)
@@ -244,7 +244,7 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
     ExpireUploads(impl->blobs.get(), options.upload_expiry_s);
     const auto period =
         std::chrono::seconds(std::clamp<int64_t>(options.upload_expiry_s / 4, 1, 3600));
-    Impl* self = impl.get();
+    Daemon::Impl* self = impl;
     impl->sweeper = std::thread([self, period] {
       std::unique_lock<std::mutex> lock(self->sweep_mu);
       while (!self->sweep_cv.wait_for(lock, period, [self] { return self->sweep_stop; })) {
@@ -274,6 +274,11 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
                               }
                             }});
   }
+  return OkStatus();
+}
+
+// The mesh cache, the executor, the scheduler, the credentials and the two gRPC services.
+Status MakeServices(const DaemonOptions& options, Daemon::Impl* impl) {
   impl->meshes = std::make_unique<MeshCache>(options.mesh_cache_bytes);
   impl->executor = std::make_unique<JobExecutor>(
       impl->blobs.get(), impl->meshes.get(), ExecutorOptions{options.job_threads, options.read});
@@ -286,7 +291,7 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
   so.lease = std::chrono::seconds(options.lease_s);
   so.heartbeat = std::min<std::chrono::milliseconds>(std::chrono::milliseconds(500), so.lease / 4);
   so.owner = ProcessName();
-  if (shared) so.poll = std::chrono::seconds(5);  // LISTEN/NOTIFY wakes the workers first
+  if (impl->jobs->shared()) so.poll = std::chrono::seconds(5);  // LISTEN/NOTIFY wakes them first
   JobExecutor* executor = impl->executor.get();
   auto hook = options.before_attempt;
   impl->scheduler = std::make_unique<Scheduler>(
@@ -317,6 +322,12 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
   impl->jobs_service = std::make_unique<JobsService>(impl->scheduler.get(), &impl->events,
                                                      impl->blobs.get(), impl->auth.get(), jo);
 
+  return OkStatus();
+}
+
+// Metrics, the gRPC server on --listen, the health server and the queue page.
+Status StartServers(const DaemonOptions& options, Daemon::Impl* impl) {
+  auto log = Logger("deltavold");
   Metrics::Get().Workers(0, options.workers);
   if (!options.metrics_listen.empty()) {
     DELTAVOL_RETURN_IF_ERROR(Metrics::Get().Expose(options.metrics_listen));
@@ -356,6 +367,40 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
                                          pipeline::kPipelineVersion));
     log->info("queue page on {} (http port {})", options.http_listen, impl->page->port());
   }
+  return OkStatus();
+}
+
+// What is served where, and the warnings for what --allow-insecure let through.
+void LogStart(const Daemon::Impl& i, const DaemonOptions& options) {
+  const Daemon::Impl* impl = &i;
+  auto log = Logger("deltavold");
+  if (!IsLoopbackAddress(options.listen) && (!impl->tls || !impl->auth->enabled())) {
+    log->warn("--allow-insecure: {} is served {}{}{} to anyone who reaches it", options.listen,
+              impl->tls ? "" : "in plaintext", !impl->tls && !impl->auth->enabled() ? " and " : "",
+              impl->auth->enabled() ? "" : "without authentication");
+  }
+  if (!options.http_listen.empty() && !IsLoopbackAddress(options.http_listen)) {
+    log->warn("--allow-insecure: the queue page on {} has no login", options.http_listen);
+  }
+  if (impl->tls) log->info("TLS: {}", impl->tls->Describe());
+  if (impl->auth->enabled()) {
+    log->info("tokens: {} from {}", impl->auth->tokens(), impl->auth->path());
+  }
+  log->info("listening on {} (port {}), data dir {}, store {}, {} worker(s), {} thread(s) per job",
+            options.listen, impl->port, options.data_dir,
+            DescribeStore(options.store, options.data_dir), options.workers,
+            options.job_threads > 0 ? std::to_string(options.job_threads) : "all");
+}
+
+}  // namespace
+
+StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
+  DELTAVOL_RETURN_IF_ERROR(CheckOptions(options));
+  auto impl = std::make_unique<Impl>();
+  impl->options = options;
+  DELTAVOL_RETURN_IF_ERROR(OpenStorage(options, impl.get()));
+  DELTAVOL_RETURN_IF_ERROR(MakeServices(options, impl.get()));
+  DELTAVOL_RETURN_IF_ERROR(StartServers(options, impl.get()));
   // Recovery and workers only once the port is ours (a second daemon on the same data dir
   // would fail above if it used the same port; the data dir is one daemon's).
   DELTAVOL_RETURN_IF_ERROR(impl->scheduler->Start());
@@ -376,22 +421,7 @@ StatusOr<std::unique_ptr<Daemon>> Daemon::Start(const DaemonOptions& options) {
   // Liveness (Kubernetes' gRPC liveness probe asks for this service): serving as long as the
   // process works, also while it drains, when the overall status ("", readiness) is NOT_SERVING.
   SetServing(impl.get(), kLivenessService, true);
-  if (!IsLoopbackAddress(options.listen) && (!impl->tls || !impl->auth->enabled())) {
-    log->warn("--allow-insecure: {} is served {}{}{} to anyone who reaches it", options.listen,
-              impl->tls ? "" : "in plaintext", !impl->tls && !impl->auth->enabled() ? " and " : "",
-              impl->auth->enabled() ? "" : "without authentication");
-  }
-  if (!options.http_listen.empty() && !IsLoopbackAddress(options.http_listen)) {
-    log->warn("--allow-insecure: the queue page on {} has no login", options.http_listen);
-  }
-  if (impl->tls) log->info("TLS: {}", impl->tls->Describe());
-  if (impl->auth->enabled()) {
-    log->info("tokens: {} from {}", impl->auth->tokens(), impl->auth->path());
-  }
-  log->info("listening on {} (port {}), data dir {}, store {}, {} worker(s), {} thread(s) per job",
-            options.listen, impl->port, options.data_dir,
-            DescribeStore(options.store, options.data_dir), options.workers,
-            options.job_threads > 0 ? std::to_string(options.job_threads) : "all");
+  LogStart(*impl, options);
   return std::unique_ptr<Daemon>(new Daemon(std::move(impl)));
 }
 

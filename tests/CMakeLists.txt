@@ -1,8 +1,9 @@
 include(GoogleTest)
 
-add_library(deltavol_test_support STATIC support/shapes.cc)
+add_library(deltavol_test_support STATIC support/shapes.cc support/patches.cc)
 target_include_directories(deltavol_test_support PUBLIC ${CMAKE_CURRENT_SOURCE_DIR})
-target_link_libraries(deltavol_test_support PUBLIC deltavol::common TBB::tbb)
+target_link_libraries(deltavol_test_support PUBLIC deltavol::common deltavol::mesh deltavol::synth
+                                             TBB::tbb)
 
 function(deltavol_test name)
   add_executable(${name} ${ARGN})
@@ -13,23 +14,32 @@ function(deltavol_test name)
   gtest_discover_tests(${name} DISCOVERY_TIMEOUT 60 PROPERTIES TIMEOUT 300)
 endfunction()
 
-deltavol_test(io_mesh_test engine/io_stl_test.cc engine/io_obj_test.cc engine/io_ply_test.cc
-                           engine/io_cancel_test.cc)
-deltavol_test(io_cloud_test engine/io_cloud_test.cc engine/io_writers_test.cc)
-deltavol_test(mesh_test engine/weld_test.cc engine/topology_test.cc engine/normals_test.cc)
-deltavol_test(spatial_test engine/point_triangle_test.cc engine/closest_point_index_test.cc
-                           engine/deviation_test.cc engine/point_grid_test.cc
-                           engine/sparse_grid_test.cc)
-deltavol_test(stages_test engine/preprocess_test.cc engine/registration_test.cc
-                          engine/offset_volume_test.cc engine/settings_json_test.cc
-                          engine/robust_registration_test.cc engine/status_test.cc)
-deltavol_test(pipeline_test engine/pipeline_test.cc engine/synth_test.cc engine/segmentation_test.cc
-                             engine/wall_share_test.cc)
-deltavol_test(outputs_test engine/outputs_test.cc)
-target_link_libraries(outputs_test PRIVATE lib3mf::lib3mf PNG::PNG)
-deltavol_test(scan_shell_test engine/scan_shell_test.cc engine/point_normals_test.cc
-                              engine/hole_fill_test.cc engine/enclosed_test.cc
-                              engine/winding_test.cc engine/grid_box_test.cc)
+# One test executable per engine stage; tests/engine/ mirrors engine/.
+deltavol_test(common_test engine/common/status_test.cc)
+deltavol_test(io_test engine/io/stl_test.cc engine/io/obj_test.cc engine/io/ply_test.cc
+                      engine/io/cancel_test.cc engine/io/cloud_test.cc engine/io/writers_test.cc)
+deltavol_test(mesh_test engine/mesh/weld_test.cc engine/mesh/topology_test.cc
+                        engine/mesh/normals_test.cc engine/mesh/refine_test.cc)
+deltavol_test(spatial_test engine/spatial/point_triangle_test.cc
+                           engine/spatial/closest_point_index_test.cc
+                           engine/spatial/deviation_test.cc engine/spatial/point_grid_test.cc
+                           engine/spatial/sparse_grid_test.cc)
+deltavol_test(preprocess_test engine/preprocess/outlier_removal_test.cc
+                              engine/preprocess/point_normals_test.cc)
+deltavol_test(registration_test engine/registration/icp_test.cc
+                                engine/registration/robust_registration_test.cc)
+deltavol_test(segmentation_test engine/segmentation/segmentation_test.cc
+                                engine/segmentation/wall_share_test.cc)
+deltavol_test(offset_test engine/offset/mesh_offset_test.cc
+                          engine/offset/least_squares_offset_test.cc)
+deltavol_test(volume_test engine/volume/delta_volume_test.cc engine/volume/scan_shell_test.cc
+                          engine/volume/hole_fill_test.cc engine/volume/enclosed_test.cc
+                          engine/volume/winding_test.cc engine/volume/grid_box_test.cc)
+deltavol_test(pipeline_test engine/pipeline/pipeline_test.cc engine/pipeline/settings_json_test.cc
+                            engine/pipeline/outputs_test.cc)
+target_link_libraries(pipeline_test PRIVATE lib3mf::lib3mf PNG::PNG)
+target_compile_definitions(pipeline_test PRIVATE DELTAVOL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
+deltavol_test(synth_test engine/synth/synth_test.cc)
 
 # End-to-end: the deltavol binary itself (exit codes, files, JSON output).
 add_executable(cli_test cli/cli_support.cc cli/inspect_cli_test.cc cli/run_cli_test.cc
@@ -77,7 +87,7 @@ add_executable(server_test server/server_support.cc server/cas_rpc_test.cc
                            server/jobs_rpc_test.cc server/convert_test.cc
                            server/mesh_cache_test.cc server/job_store_test.cc
                            server/trace_context_test.cc server/queue_html_test.cc
-                           server/security_test.cc)
+                           server/security_test.cc server/scheduler_test.cc)
 target_include_directories(server_test PRIVATE ${CMAKE_CURRENT_SOURCE_DIR})
 target_compile_definitions(server_test PRIVATE DELTAVOL_SOURCE_DIR="${PROJECT_SOURCE_DIR}")
 deltavol_warnings(server_test)

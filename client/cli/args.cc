@@ -1,39 +1,64 @@
 #include "cli/args.h"
 
+#include <CLI/CLI.hpp>
 #include <charconv>
 #include <cmath>
+#include <memory>
 
 namespace deltavol::cli {
+namespace {
+
+// "unknown option -o; unexpected operand x"
+std::string Unexpected(const std::vector<std::string>& args) {
+  std::string out;
+  for (const std::string& arg : args) {
+    if (!out.empty()) out += "; ";
+    out += (arg.size() > 1 && arg[0] == '-' ? "unknown option " : "unexpected operand ") + arg;
+  }
+  return out;
+}
+
+}  // namespace
 
 StatusOr<Args> Args::Parse(const std::vector<std::string>& argv,
                            const std::set<std::string>& value_flags,
-                           const std::set<std::string>& bool_flags) {
+                           const std::set<std::string>& bool_flags, size_t max_operands) {
+  CLI::App app("", argv.empty() ? "deltavol" : argv[0]);
+  app.set_help_flag();  // each command's --help is one of its bool flags (its own text)
+  std::map<std::string, std::string> values;
+  std::map<std::string, CLI::Option*> given;
+  for (const std::string& f : value_flags) {
+    given[f] = app.add_option("--" + f, values[f])
+                   ->multi_option_policy(CLI::MultiOptionPolicy::TakeLast)
+                   ->allow_extra_args(false);
+  }
+  for (const std::string& f : bool_flags) {
+    given[f] = app.add_flag("--" + f)->multi_option_policy(CLI::MultiOptionPolicy::TakeLast);
+  }
   Args a;
-  for (size_t i = 1; i < argv.size(); ++i) {
-    const std::string& arg = argv[i];
-    if (arg.rfind("--", 0) != 0 || arg == "--") {
-      a.positional_.push_back(arg);
-      continue;
-    }
-    std::string name = arg.substr(2), value;
-    const size_t eq = name.find('=');
-    const bool inline_value = eq != std::string::npos;
-    if (inline_value) {
-      value = name.substr(eq + 1);
-      name = name.substr(0, eq);
-    }
-    if (bool_flags.count(name)) {
-      if (inline_value) return InvalidArgumentError("--" + name + " takes no value");
-      a.values_[name] = "true";
-    } else if (value_flags.count(name)) {
-      if (!inline_value) {
-        if (i + 1 >= argv.size()) return InvalidArgumentError("--" + name + " needs a value");
-        value = argv[++i];
-      }
-      a.values_[name] = value;
-    } else {
-      return InvalidArgumentError("unknown option --" + name + " (see --help)");
-    }
+  if (max_operands > 0) {
+    app.add_option("operands", a.positional_);
+  }
+  std::vector<const char*> cargv;
+  for (const std::string& arg : argv) cargv.push_back(arg.c_str());
+  try {
+    app.parse(static_cast<int>(cargv.size()), cargv.data());
+  } catch (const CLI::ExtrasError&) {
+    return InvalidArgumentError(Unexpected(app.remaining()) + " (see --help)");
+  } catch (const CLI::ArgumentMismatch& e) {  // "--out: 1 required TEXT missing"
+    const std::string what = e.what();
+    return InvalidArgumentError(what.substr(0, what.find(':')) + " needs a value (see --help)");
+  } catch (const CLI::ParseError& e) {
+    return InvalidArgumentError(std::string(e.what()) + " (see --help)");
+  }
+  if (a.positional_.size() > max_operands) {
+    std::vector<std::string> extra(a.positional_.begin() + max_operands, a.positional_.end());
+    return InvalidArgumentError(Unexpected(extra) + " (it takes at most " +
+                                std::to_string(max_operands) + "; see --help)");
+  }
+  for (const auto& [name, option] : given) {
+    if (option->count() == 0) continue;
+    a.values_[name] = bool_flags.count(name) ? "true" : values[name];
   }
   return a;
 }

@@ -14,6 +14,7 @@
 #include "digest/digest.h"
 #include "io/file_buffer.h"
 #include "io/read_settings.h"
+#include "pipeline/settings_json.h"
 
 namespace deltavol::cli {
 namespace {
@@ -218,11 +219,178 @@ std::string SummaryJson(const std::vector<Part>& parts, int uploads, int reused)
   return w.str() + "\n";
 }
 
+// Every file a row names exists, and its settings file reads and validates as `run` would read
+// it: checked before uploading anything (a typo in row 90 should not cost 89 uploads).
+Status CheckRows(const std::string& manifest, const std::vector<Row>& rows) {
+  for (const Row& r : rows) {
+    const std::string at = manifest + ":" + std::to_string(r.line) + ": ";
+    for (const std::string& f : {r.mesh, r.scan, r.settings}) {
+      if (!f.empty() && !std::filesystem::is_regular_file(f)) {
+        return NotFoundError(at + f + ": no such file");
+      }
+    }
+    if (!r.settings.empty()) {
+      DELTAVOL_ASSIGN_OR_RETURN(io::FileContents text, io::ReadFile(r.settings, 64u << 20));
+      pipeline::PipelineSettings s;
+      Status st = pipeline::ReadSettingsJson(text.view(), &s);
+      if (st.ok()) st = pipeline::ValidateSettings(s);
+      if (!st.ok()) return InvalidArgumentError(at + r.settings + ": " + st.message());
+    }
+  }
+  return OkStatus();
+}
+
+// One batch against one server: uploads (each file read and sent once), submits, follows.
+class Batch {
+ public:
+  Batch(client::Client* c, const Args& args, Progress* progress, std::string id, std::string label)
+      : c_(c), args_(args), progress_(progress), id_(std::move(id)), label_(std::move(label)) {}
+
+  // Submits every row; a part whose input or submit fails is reported and kept with its error,
+  // a server that is gone stops the batch (UNAVAILABLE, DEADLINE_EXCEEDED returned).
+  StatusOr<std::vector<Part>> SubmitAll(const std::vector<Row>& rows) {
+    std::vector<Part> parts;
+    for (const Row& r : rows) {
+      Part p;
+      p.row = r;
+      p.error = Submit(r, &p.job);
+      if (!p.error.ok()) {
+        if (p.error.code() == StatusCode::kUnavailable ||
+            p.error.code() == StatusCode::kDeadlineExceeded) {
+          return p.error;
+        }
+        std::fprintf(stderr, "deltavol batch: %s (line %d): %s\n", r.part_id.c_str(), r.line,
+                     p.error.message().c_str());
+      }
+      parts.push_back(std::move(p));
+    }
+    return parts;
+  }
+
+  // Polls every job to the end, with one status line for the whole batch.
+  Status FollowAll(std::vector<Part>* parts, double poll_s) {
+    for (;;) {
+      int finished = 0, failed = 0, running = 0, queued = 0;
+      for (Part& p : *parts) {
+        if (!p.error.ok()) {
+          ++finished;
+          ++failed;
+          continue;
+        }
+        if (!client::IsFinished(p.job.state())) {
+          DELTAVOL_ASSIGN_OR_RETURN(p.job, c_->Get(p.job.id()));
+        }
+        if (client::IsFinished(p.job.state())) {
+          ++finished;
+          failed += p.job.state() != v1::SUCCEEDED;
+        } else {
+          p.job.state() == v1::RUNNING ? ++running : ++queued;
+        }
+      }
+      const int n = static_cast<int>(parts->size());
+      v1::Job line;  // the overall progress, shown like a job's
+      line.set_id("batch");
+      line.set_progress(static_cast<double>(finished) / n);
+      line.set_state(finished == n ? v1::SUCCEEDED : v1::RUNNING);
+      line.set_stage(std::to_string(finished) + "/" + std::to_string(n) + " done, " +
+                     std::to_string(failed) + " failed, " + std::to_string(running) + " running, " +
+                     std::to_string(queued) + " queued");
+      progress_->Job(line);
+      if (finished == n) return OkStatus();
+      std::this_thread::sleep_for(std::chrono::duration<double>(poll_s));
+    }
+  }
+
+  int uploads() const { return uploads_; }
+  int reused() const { return reused_; }
+
+ private:
+  StatusOr<v1::Digest> Upload(const std::string& path) {
+    if (auto it = uploaded_.find(path); it != uploaded_.end()) {
+      ++reused_;
+      return it->second;
+    }
+    DELTAVOL_ASSIGN_OR_RETURN(io::FileContents data,
+                              io::ReadFile(path, io::ReadSettings().max_file_bytes));
+    bool sent = false;
+    const std::string label = "upload " + std::filesystem::path(path).filename().string();
+    DELTAVOL_ASSIGN_OR_RETURN(
+        v1::Digest d,
+        c_->Upload(
+            data.view(), [&](int64_t done, int64_t total) { progress_->Bytes(label, done, total); },
+            &sent));
+    sent ? ++uploads_ : ++reused_;
+    uploaded_[path] = d;
+    return d;
+  }
+
+  Status Submit(const Row& r, v1::Job* job) {
+    v1::SubmitRequest req;
+    DELTAVOL_ASSIGN_OR_RETURN(*req.mutable_mesh(), Upload(r.mesh));
+    DELTAVOL_ASSIGN_OR_RETURN(*req.mutable_scan(), Upload(r.scan));
+    req.set_mesh_name(std::filesystem::path(r.mesh).filename().string());
+    req.set_scan_name(std::filesystem::path(r.scan).filename().string());
+    req.set_priority(r.priority);
+    (*req.mutable_labels())["part_id"] = r.part_id;
+    (*req.mutable_labels())["batch"] = label_;
+    if (auto l = args_.Get("labels")) {
+      DELTAVOL_RETURN_IF_ERROR(ParseLabels(*l, req.mutable_labels()));
+    }
+    if (!r.settings.empty()) {
+      DELTAVOL_RETURN_IF_ERROR(ReadSettingsFile(r.settings, req.mutable_settings()));
+    }
+    req.set_request_id("batch-" + id_ + "-line-" + std::to_string(r.line));
+    DELTAVOL_ASSIGN_OR_RETURN(*job, c_->Submit(req));
+    return OkStatus();
+  }
+
+  client::Client* c_;
+  const Args& args_;
+  Progress* progress_;
+  std::string id_, label_;
+  std::map<std::string, v1::Digest> uploaded_;  // path -> digest
+  int uploads_ = 0, reused_ = 0;
+};
+
+// The outputs of the succeeded parts under --out/<part_id>, the summary (--summary, or
+// --out/summary.csv; JSON for a .json path) and stdout; the exit code.
+int Finish(client::Client* c, const Args& args, const Batch& batch,
+           const std::vector<Part>& parts) {
+  const bool json = args.Has("json");
+  const auto out = args.Get("out");
+  if (out) {
+    for (const Part& p : parts) {
+      if (!p.error.ok() || p.job.state() != v1::SUCCEEDED) continue;
+      auto files = c->FetchOutputs(p.job, (std::filesystem::path(*out) / p.row.part_id).string());
+      if (!files.ok()) return FailRemote("batch", files.status());
+    }
+  }
+  const std::string summary_path = args.Get("summary").value_or(out ? *out + "/summary.csv" : "");
+  const std::string summary_json = SummaryJson(parts, batch.uploads(), batch.reused());
+  if (!summary_path.empty()) {
+    const bool as_json =
+        summary_path.size() >= 5 && summary_path.compare(summary_path.size() - 5, 5, ".json") == 0;
+    const Status st = io::WriteFileAtomic(summary_path, as_json ? summary_json : SummaryCsv(parts));
+    if (!st.ok()) return Fail("batch", st);
+    if (!json) std::fprintf(stderr, "summary: %s\n", summary_path.c_str());
+  }
+  if (json) {
+    std::fputs(summary_json.c_str(), stdout);
+  } else if (summary_path.empty()) {
+    std::fputs(SummaryCsv(parts).c_str(), stdout);
+  }
+  for (const Part& p : parts) {
+    if (!p.error.ok()) return ExitCodeOf(p.error);  // already reported above
+    if (p.job.state() != v1::SUCCEEDED) return JobExit(p.job);
+  }
+  return kExitOk;
+}
+
 }  // namespace
 
 int RunBatch(const std::vector<std::string>& argv) {
   int exit;
-  auto args = ParseRemote(argv, kHelp, {"out", "summary", "labels", "poll"}, {}, &exit);
+  auto args = ParseRemote(argv, kHelp, {"out", "summary", "labels", "poll"}, {}, &exit, 1);
   if (!args.ok()) return Fail("batch", args.status());
   if (exit >= 0) return exit;
   if (args->positional().size() != 1) {
@@ -235,150 +403,21 @@ int RunBatch(const std::vector<std::string>& argv) {
   if (!rows.ok()) return Fail("batch", rows.status());
   auto poll = args->GetDouble("poll", 0.5);
   if (!poll.ok() || !(*poll > 0)) return Fail("batch", InvalidArgumentError("--poll must be > 0"));
-  // Check every file before uploading anything: a typo in row 90 should not cost 89 uploads.
-  for (const Row& r : *rows) {
-    for (const std::string& f : {r.mesh, r.scan, r.settings}) {
-      if (!f.empty() && !std::filesystem::is_regular_file(f)) {
-        return Fail("batch", NotFoundError(manifest + ":" + std::to_string(r.line) + ": " + f +
-                                           ": no such file"));
-      }
-    }
-  }
+  if (Status st = CheckRows(manifest, *rows); !st.ok()) return Fail("batch", st);
   auto c = Connect(*args);
   if (!c.ok()) return Fail("batch", c.status());
   const bool json = args->Has("json");
   Progress progress(json);
-  const std::string batch_id = digest::Sha256Hex(text->view()).substr(0, 16);
-  const std::string batch_label = std::filesystem::path(manifest).filename().string();
-
-  std::map<std::string, v1::Digest> uploaded;  // path -> digest: each file read and sent once
-  int uploads = 0, reused = 0;
-  auto upload = [&](const std::string& path) -> StatusOr<v1::Digest> {
-    if (auto it = uploaded.find(path); it != uploaded.end()) {
-      ++reused;
-      return it->second;
-    }
-    DELTAVOL_ASSIGN_OR_RETURN(io::FileContents data,
-                              io::ReadFile(path, io::ReadSettings().max_file_bytes));
-    bool sent = false;
-    const std::string label = "upload " + std::filesystem::path(path).filename().string();
-    DELTAVOL_ASSIGN_OR_RETURN(
-        v1::Digest d,
-        (*c)->Upload(
-            data.view(), [&](int64_t done, int64_t total) { progress.Bytes(label, done, total); },
-            &sent));
-    sent ? ++uploads : ++reused;
-    uploaded[path] = d;
-    return d;
-  };
-
-  std::vector<Part> parts;
-  for (const Row& r : *rows) {
-    Part p;
-    p.row = r;
-    v1::SubmitRequest req;
-    Status st;
-    auto mesh = upload(r.mesh);
-    auto scan = mesh.ok() ? upload(r.scan) : mesh;
-    if (!mesh.ok() || !scan.ok()) {
-      st = !mesh.ok() ? mesh.status() : scan.status();
-    } else {
-      *req.mutable_mesh() = *mesh;
-      *req.mutable_scan() = *scan;
-      req.set_mesh_name(std::filesystem::path(r.mesh).filename().string());
-      req.set_scan_name(std::filesystem::path(r.scan).filename().string());
-      req.set_priority(r.priority);
-      (*req.mutable_labels())["part_id"] = r.part_id;
-      (*req.mutable_labels())["batch"] = batch_label;
-      if (auto l = args->Get("labels")) st = ParseLabels(*l, req.mutable_labels());
-      if (st.ok() && !r.settings.empty()) st = ReadSettingsFile(r.settings, req.mutable_settings());
-      req.set_request_id("batch-" + batch_id + "-line-" + std::to_string(r.line));
-    }
-    if (st.ok()) {
-      auto job = (*c)->Submit(req);
-      if (job.ok()) {
-        p.job = *job;
-      } else {
-        st = job.status();
-      }
-    }
-    if (!st.ok()) {
-      // Bad input of one part is reported for that part; a server that is gone stops the batch.
-      if (st.code() == StatusCode::kUnavailable || st.code() == StatusCode::kDeadlineExceeded) {
-        return FailRemote("batch", st);
-      }
-      std::fprintf(stderr, "deltavol batch: %s (line %d): %s\n", r.part_id.c_str(), r.line,
-                   st.message().c_str());
-    }
-    p.error = st;
-    parts.push_back(std::move(p));
-  }
+  Batch batch(c->get(), *args, &progress, digest::Sha256Hex(text->view()).substr(0, 16),
+              std::filesystem::path(manifest).filename().string());
+  auto parts = batch.SubmitAll(*rows);
+  if (!parts.ok()) return FailRemote("batch", parts.status());
   if (!json) {
     std::fprintf(stderr, "batch: %zu part(s) submitted; %d file(s) uploaded, %d reused\n",
-                 parts.size(), uploads, reused);
+                 parts->size(), batch.uploads(), batch.reused());
   }
-
-  // Follow every job: one status line for the whole batch.
-  for (;;) {
-    int finished = 0, failed = 0, running = 0, queued = 0;
-    for (Part& p : parts) {
-      if (!p.error.ok()) {
-        ++finished;
-        ++failed;
-        continue;
-      }
-      if (!client::IsFinished(p.job.state())) {
-        auto j = (*c)->Get(p.job.id());
-        if (!j.ok()) return FailRemote("batch", j.status());
-        p.job = *j;
-      }
-      if (client::IsFinished(p.job.state())) {
-        ++finished;
-        failed += p.job.state() != v1::SUCCEEDED;
-      } else {
-        p.job.state() == v1::RUNNING ? ++running : ++queued;
-      }
-    }
-    v1::Job line;  // the overall progress, shown like a job's
-    line.set_id("batch");
-    line.set_progress(static_cast<double>(finished) / parts.size());
-    line.set_state(finished == static_cast<int>(parts.size()) ? v1::SUCCEEDED : v1::RUNNING);
-    line.set_stage(std::to_string(finished) + "/" + std::to_string(parts.size()) + " done, " +
-                   std::to_string(failed) + " failed, " + std::to_string(running) + " running, " +
-                   std::to_string(queued) + " queued");
-    progress.Job(line);
-    if (finished == static_cast<int>(parts.size())) break;
-    std::this_thread::sleep_for(std::chrono::duration<double>(*poll));
-  }
-
-  const auto out = args->Get("out");
-  if (out) {
-    for (const Part& p : parts) {
-      if (!p.error.ok() || p.job.state() != v1::SUCCEEDED) continue;
-      auto files =
-          (*c)->FetchOutputs(p.job, (std::filesystem::path(*out) / p.row.part_id).string());
-      if (!files.ok()) return FailRemote("batch", files.status());
-    }
-  }
-  std::string summary_path = args->Get("summary").value_or(out ? *out + "/summary.csv" : "");
-  if (!summary_path.empty()) {
-    const bool as_json =
-        summary_path.size() >= 5 && summary_path.compare(summary_path.size() - 5, 5, ".json") == 0;
-    const Status st = io::WriteFileAtomic(
-        summary_path, as_json ? SummaryJson(parts, uploads, reused) : SummaryCsv(parts));
-    if (!st.ok()) return Fail("batch", st);
-    if (!json) std::fprintf(stderr, "summary: %s\n", summary_path.c_str());
-  }
-  if (json) {
-    std::fputs(SummaryJson(parts, uploads, reused).c_str(), stdout);
-  } else if (summary_path.empty()) {
-    std::fputs(SummaryCsv(parts).c_str(), stdout);
-  }
-  for (const Part& p : parts) {
-    if (!p.error.ok()) return ExitCodeOf(p.error);  // already reported above
-    if (p.job.state() != v1::SUCCEEDED) return JobExit(p.job);
-  }
-  return kExitOk;
+  if (Status st = batch.FollowAll(&*parts, *poll); !st.ok()) return FailRemote("batch", st);
+  return Finish(c->get(), args.value(), batch, *parts);
 }
 
 }  // namespace deltavol::cli

@@ -19,6 +19,7 @@ inline constexpr int kExitDenied = 6;       // no valid token, or its role may n
 int RunInspect(const std::vector<std::string>& argv);
 int RunRun(const std::vector<std::string>& argv);
 int RunSynth(const std::vector<std::string>& argv);
+int RunSettings(const std::vector<std::string>& argv);  // settings_cmd.cc
 // Commands that talk to deltavold (remote.cc).
 int RunSubmit(const std::vector<std::string>& argv);
 int RunWatch(const std::vector<std::string>& argv);

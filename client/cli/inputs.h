@@ -8,7 +8,7 @@
 #include "io/cloud_io.h"
 #include "io/mesh_io.h"
 #include "mesh/weld.h"
-#include "pipeline/job.h"
+#include "pipeline/repair.h"
 
 namespace deltavol::cli {
 
@@ -27,7 +27,7 @@ struct LoadedMesh {
 StatusOr<io::ReadSettings> ReadSettingsFromArgs(const Args& args);
 StatusOr<LoadedMesh> LoadMesh(const Args& args, const io::ReadSettings& rs);
 
-// --mesh / --scan read and prepared for pipeline::RunJob (the daemon's code path).
+// --mesh / --scan read and prepared for pipeline::RunRepair (the daemon's code path).
 StatusOr<std::shared_ptr<const pipeline::PreparedMesh>> PrepareMeshFromArgs(
     const Args& args, const io::ReadSettings& rs, const mesh::WeldSettings& weld);
 StatusOr<pipeline::PreparedScan> PrepareScanFromArgs(const Args& args, const io::ReadSettings& rs);

@@ -127,13 +127,10 @@ void PrintText(const std::string& mesh_path, const io::MeshReadResult& read,
   for (const std::string& w : warnings) std::printf("warning: %s\n", w.c_str());
 }
 
-void PrintJson(const std::string& mesh_path, const io::MeshReadResult& read,
-               const mesh::WeldResult& weld, const mesh::MeshSummary& s,
-               const mesh::UnitsGuess& units, const ScanReport* scan, const std::string& scan_path,
-               const std::vector<std::string>& warnings) {
-  JsonWriter w;
-  w.BeginObject();
-  w.Field("version", DELTAVOL_VERSION);
+// The mesh as read, welded and analysed ("mesh").
+void WriteMeshJson(JsonWriter& w, const std::string& mesh_path, const io::MeshReadResult& read,
+                   const mesh::WeldResult& weld, const mesh::MeshSummary& s,
+                   const mesh::UnitsGuess& units) {
   w.Key("mesh");
   w.BeginObject();
   w.Field("path", mesh_path);
@@ -168,57 +165,71 @@ void PrintJson(const std::string& mesh_path, const io::MeshReadResult& read,
   w.Field("volume_mm3", s.signed_volume_mm3);
   w.Field("area_mm2", s.area_mm2);
   w.EndObject();
-  if (scan) {
-    const auto& d = scan->dev;
-    w.Key("scan");
-    w.BeginObject();
-    w.Field("path", scan_path);
-    w.Field("format", scan->read.format);
-    w.Field("points", static_cast<uint64_t>(scan->read.cloud.size()));
-    w.Field("invalid_points_dropped", scan->read.skipped_invalid);
-    w.Key("bbox");
-    w.BeginObject();
-    WriteVec(w, "min", scan->bbox.min);
-    WriteVec(w, "max", scan->bbox.max);
-    w.EndObject();
-    w.EndObject();
-    w.Key("deviation");
-    w.BeginObject();
-    w.Field("registered", false);
-    w.Field("count", d.count);
-    w.Field("mean_mm", d.mean);
-    w.Field("stddev_mm", d.stddev);
-    w.Field("rms_mm", d.rms);
-    w.Field("mean_abs_mm", d.mean_abs);
-    w.Field("min_mm", d.min);
-    w.Field("max_mm", d.max);
-    w.Key("percentiles_mm");
-    w.BeginObject();
-    for (size_t i = 0; i < d.signed_percentiles.size(); ++i) {
-      w.Field("p" + std::to_string(static_cast<int>(spatial::kSignedPercentiles[i])),
-              d.signed_percentiles[i]);
-    }
-    w.EndObject();
-    w.Key("abs_percentiles_mm");
-    w.BeginObject();
-    for (size_t i = 0; i < d.abs_percentiles.size(); ++i) {
-      w.Field("p" + std::to_string(static_cast<int>(spatial::kAbsPercentiles[i])),
-              d.abs_percentiles[i]);
-    }
-    w.EndObject();
-    w.Key("histogram");
-    w.BeginObject();
-    w.Field("range_mm", d.range);
-    w.Field("below", d.below);
-    w.Field("above", d.above);
-    w.Key("counts");
-    w.BeginArray();
-    for (uint64_t c : d.histogram) w.Uint(c);
-    w.EndArray();
-    w.EndObject();
-    w.Field("query_seconds", scan->query_seconds);
-    w.EndObject();
+}
+
+// The scan as read ("scan") and its deviation from the mesh before registration ("deviation").
+void WriteScanJson(JsonWriter& w, const ScanReport& report, const std::string& scan_path) {
+  const ScanReport* scan = &report;
+  const auto& d = scan->dev;
+  w.Key("scan");
+  w.BeginObject();
+  w.Field("path", scan_path);
+  w.Field("format", scan->read.format);
+  w.Field("points", static_cast<uint64_t>(scan->read.cloud.size()));
+  w.Field("invalid_points_dropped", scan->read.skipped_invalid);
+  w.Key("bbox");
+  w.BeginObject();
+  WriteVec(w, "min", scan->bbox.min);
+  WriteVec(w, "max", scan->bbox.max);
+  w.EndObject();
+  w.EndObject();
+  w.Key("deviation");
+  w.BeginObject();
+  w.Field("registered", false);
+  w.Field("count", d.count);
+  w.Field("mean_mm", d.mean);
+  w.Field("stddev_mm", d.stddev);
+  w.Field("rms_mm", d.rms);
+  w.Field("mean_abs_mm", d.mean_abs);
+  w.Field("min_mm", d.min);
+  w.Field("max_mm", d.max);
+  w.Key("percentiles_mm");
+  w.BeginObject();
+  for (size_t i = 0; i < d.signed_percentiles.size(); ++i) {
+    w.Field("p" + std::to_string(static_cast<int>(spatial::kSignedPercentiles[i])),
+            d.signed_percentiles[i]);
   }
+  w.EndObject();
+  w.Key("abs_percentiles_mm");
+  w.BeginObject();
+  for (size_t i = 0; i < d.abs_percentiles.size(); ++i) {
+    w.Field("p" + std::to_string(static_cast<int>(spatial::kAbsPercentiles[i])),
+            d.abs_percentiles[i]);
+  }
+  w.EndObject();
+  w.Key("histogram");
+  w.BeginObject();
+  w.Field("range_mm", d.range);
+  w.Field("below", d.below);
+  w.Field("above", d.above);
+  w.Key("counts");
+  w.BeginArray();
+  for (uint64_t c : d.histogram) w.Uint(c);
+  w.EndArray();
+  w.EndObject();
+  w.Field("query_seconds", scan->query_seconds);
+  w.EndObject();
+}
+
+void PrintJson(const std::string& mesh_path, const io::MeshReadResult& read,
+               const mesh::WeldResult& weld, const mesh::MeshSummary& s,
+               const mesh::UnitsGuess& units, const ScanReport* scan, const std::string& scan_path,
+               const std::vector<std::string>& warnings) {
+  JsonWriter w;
+  w.BeginObject();
+  w.Field("version", DELTAVOL_VERSION);
+  WriteMeshJson(w, mesh_path, read, weld, s, units);
+  if (scan) WriteScanJson(w, *scan, scan_path);
   w.Key("warnings");
   w.BeginArray();
   for (const std::string& m : warnings) w.String(m);

@@ -21,6 +21,8 @@ Commands:
   run       Compute the delta volume of a damaged part from its reference mesh and a scan:
             closed STL shells per damaged region and report.json.
   synth     Generate a synthetic damaged part, its scan and the ground truth.
+  settings  Print every pipeline setting with its default (a start for --config), or with
+            --markdown the settings reference (docs/settings.md).
   inspect   Read a mesh (and optionally a scan) and print what was read: counts, bounding box,
             units guess, watertightness, components, boundary edges and, with a scan, the
             point-to-mesh deviation before registration.
@@ -72,6 +74,7 @@ int main(int argc, char** argv) {
     if (args[0] == "inspect") return deltavol::cli::RunInspect(args);
     if (args[0] == "run") return deltavol::cli::RunRun(args);
     if (args[0] == "synth") return deltavol::cli::RunSynth(args);
+    if (args[0] == "settings") return deltavol::cli::RunSettings(args);
     if (args[0] == "submit") return deltavol::cli::RunSubmit(args);
     if (args[0] == "watch") return deltavol::cli::RunWatch(args);
     if (args[0] == "get") return deltavol::cli::RunGet(args);

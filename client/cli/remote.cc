@@ -12,6 +12,7 @@
 #include "cli/commands.h"
 #include "cli/inputs.h"
 #include "cli/remote_common.h"
+#include "cli/settings_flags.h"
 #include "common/json_writer.h"
 #include "io/file_buffer.h"
 #include "io/read_settings.h"
@@ -21,54 +22,15 @@ namespace deltavol::cli {
 namespace {
 StatusOr<v1::SubmitRequest> BuildRequest(const Args& args) {
   v1::SubmitRequest req;
+  // The engine's reader and checks first (the same messages as `run`, before any upload); then
+  // the same documents as the proto's settings (only the keys they set: the rest stays the
+  // server's default).
+  DELTAVOL_RETURN_IF_ERROR(SettingsFromFlags(args).status());
   if (auto config = args.Get("config")) {
     DELTAVOL_RETURN_IF_ERROR(ReadSettingsFile(*config, req.mutable_settings()));
   }
-  auto* s = req.mutable_settings();
-  if (args.Has("threshold-mm")) {
-    DELTAVOL_ASSIGN_OR_RETURN(double t, args.GetDouble("threshold-mm", 0));
-    s->mutable_damage()->set_threshold_mm(t);
-  }
-  if (args.Has("threads")) {
-    DELTAVOL_ASSIGN_OR_RETURN(uint64_t t, args.GetUint("threads", 0));
-    s->set_threads(static_cast<int32_t>(std::min<uint64_t>(t, 1 << 20)));
-  }
-  if (args.Has("no-register")) s->mutable_registration()->set_enabled(false);
-  if (auto o = args.Get("offset")) {
-    if (*o != "paper" && *o != "least_squares") {
-      return InvalidArgumentError("--offset must be least_squares or paper");
-    }
-    s->mutable_offset()->set_method(*o == "paper" ? v1::PAPER : v1::LEAST_SQUARES);
-  }
-  if (auto m = args.Get("registration")) {
-    if (*m != "robust" && *m != "paper_icp") {
-      return InvalidArgumentError("--registration must be robust or paper_icp");
-    }
-    s->mutable_registration()->set_method(*m == "robust" ? v1::ROBUST : v1::PAPER_ICP);
-  }
-  if (auto c = args.Get("construction")) {
-    if (*c != "auto" && *c != "offset" && *c != "scan") {
-      return InvalidArgumentError("--construction must be auto, offset or scan");
-    }
-    s->mutable_construction()->set_mode(*c == "scan"     ? v1::ConstructionSettings::SCAN
-                                        : *c == "offset" ? v1::ConstructionSettings::OFFSET
-                                                         : v1::ConstructionSettings::AUTO);
-  }
-  if (auto d = args.Get("density-g-cm3")) {
-    DELTAVOL_ASSIGN_OR_RETURN(double density, ParseDensity(*d));
-    s->mutable_report()->set_density_g_cm3(density);
-  }
-  if (auto o = args.Get("outputs")) {
-    DELTAVOL_ASSIGN_OR_RETURN(auto outputs, ParseOutputs(*o));
-    s->mutable_outputs()->set_threemf(outputs.threemf);
-    s->mutable_outputs()->set_deviation_ply(outputs.deviation_ply);
-    s->mutable_outputs()->set_html(outputs.html);
-  }
-  if (auto f = args.Get("output-frame")) {
-    if (*f != "mesh" && *f != "scan")
-      return InvalidArgumentError("--output-frame must be mesh or scan");
-    s->set_output_frame(*f == "mesh" ? v1::MESH : v1::SCAN);
-  }
+  DELTAVOL_ASSIGN_OR_RETURN(const std::string flags, SettingsFlagsJson(args));
+  DELTAVOL_RETURN_IF_ERROR(MergeSettingsJson(flags, "the flags", req.mutable_settings()));
   if (auto t = args.Get("initial-transform")) {
     DELTAVOL_ASSIGN_OR_RETURN(std::vector<double> v, ParseNumberList(*t, "initial-transform"));
     for (double x : v) req.add_initial_transform(x);
@@ -126,10 +88,9 @@ Job options:
   int exit;
   auto args = ParseRemote(
       argv, kHelp,
-      {"mesh", "scan", "mesh-format", "scan-format", "config", "threshold-mm", "offset",
-       "construction", "registration", "output-frame", "initial-transform", "outputs",
-       "density-g-cm3", "threads", "priority", "labels", "request-id", "timeout", "out"},
-      {"no-register", "skip-cache", "wait"}, &exit);
+      Union(kSettingsValueFlags, {"mesh", "scan", "mesh-format", "scan-format", "initial-transform",
+                                  "priority", "labels", "request-id", "timeout", "out"}),
+      Union(kSettingsBoolFlags, {"skip-cache", "wait"}), &exit);
   if (!args.ok()) return Fail("submit", args.status());
   if (exit >= 0) return exit;
   const auto mesh_path = args->Get("mesh");
@@ -182,7 +143,7 @@ int RunWatch(const std::vector<std::string>& argv) {
                           "Usage: deltavol watch JOB_ID [--out DIR]\n\nFollows a job to the "
                           "end (re-attaching after a server restart); with --out downloads its "
                           "outputs. Exit code from the job's final state.\n",
-                          {"out"}, {}, &exit);
+                          {"out"}, {}, &exit, 1);
   if (!args.ok()) return Fail("watch", args.status());
   if (exit >= 0) return exit;
   auto id = OneId(*args, "watch");
@@ -199,7 +160,7 @@ int RunGet(const std::vector<std::string>& argv) {
   auto args = ParseRemote(argv,
                           "Usage: deltavol get JOB_ID\n\nPrints a job: state, stage, result "
                           "summary or error (with --json: the whole Job, report included).\n",
-                          {}, {}, &exit);
+                          {}, {}, &exit, 1);
   if (!args.ok()) return Fail("get", args.status());
   if (exit >= 0) return exit;
   auto id = OneId(*args, "get");
@@ -222,7 +183,7 @@ int RunFetch(const std::vector<std::string>& argv) {
                           "Usage: deltavol fetch JOB_ID --out DIR\n\nDownloads the outputs "
                           "of a succeeded job (each verified against its digest). Another job: "
                           "the exit code of its final state, 2 while it runs.\n",
-                          {"out"}, {}, &exit);
+                          {"out"}, {}, &exit, 1);
   if (!args.ok()) return Fail("fetch", args.status());
   if (exit >= 0) return exit;
   auto id = OneId(*args, "fetch");
@@ -266,7 +227,7 @@ int RunCancel(const std::vector<std::string>& argv) {
   auto args = ParseRemote(argv,
                           "Usage: deltavol cancel JOB_ID\n\nCancels a queued job at once, a "
                           "running one within a second; a finished job is left as it is.\n",
-                          {}, {}, &exit);
+                          {}, {}, &exit, 1);
   if (!args.ok()) return Fail("cancel", args.status());
   if (exit >= 0) return exit;
   auto id = OneId(*args, "cancel");

@@ -142,14 +142,20 @@ void PrintJobSummary(const v1::Job& job) {
   }
 }
 
-Status ReadSettingsFile(const std::string& path, v1::PipelineSettings* settings) {
-  DELTAVOL_ASSIGN_OR_RETURN(io::FileContents text, io::ReadFile(path, 64u << 20));
+Status MergeSettingsJson(const std::string& json, const std::string& what,
+                         v1::PipelineSettings* settings) {
   google::protobuf::util::JsonParseOptions opts;
   opts.case_insensitive_enum_parsing = true;  // "robust" in settings JSON = ROBUST
-  const auto st =
-      google::protobuf::util::JsonStringToMessage(std::string(text.view()), settings, opts);
-  if (!st.ok()) return InvalidArgumentError(path + ": " + std::string(st.message()));
+  v1::PipelineSettings parsed;
+  const auto st = google::protobuf::util::JsonStringToMessage(json, &parsed, opts);
+  if (!st.ok()) return InvalidArgumentError(what + ": " + std::string(st.message()));
+  settings->MergeFrom(parsed);
   return OkStatus();
+}
+
+Status ReadSettingsFile(const std::string& path, v1::PipelineSettings* settings) {
+  DELTAVOL_ASSIGN_OR_RETURN(io::FileContents text, io::ReadFile(path, 64u << 20));
+  return MergeSettingsJson(std::string(text.view()), path, settings);
 }
 
 Status ParseLabels(const std::string& text, google::protobuf::Map<std::string, std::string>* out) {
@@ -203,10 +209,12 @@ int FinishJob(const char* command, client::Client& c, const Args& args, v1::Job 
 // Parses flags; on --help prints `help` + the server options and returns kExitOk in *exit.
 StatusOr<Args> ParseRemote(const std::vector<std::string>& argv, const char* help,
                            const std::set<std::string>& value_flags,
-                           const std::set<std::string>& bool_flags, int* exit) {
+                           const std::set<std::string>& bool_flags, int* exit,
+                           size_t max_operands) {
   *exit = -1;
-  DELTAVOL_ASSIGN_OR_RETURN(Args args, Args::Parse(argv, Union(value_flags, kRemoteValueFlags),
-                                                   Union(bool_flags, kRemoteBoolFlags)));
+  DELTAVOL_ASSIGN_OR_RETURN(Args args,
+                            Args::Parse(argv, Union(value_flags, kRemoteValueFlags),
+                                        Union(bool_flags, kRemoteBoolFlags), max_operands));
   if (args.Has("help")) {
     std::fputs(help, stdout);
     std::fputs(kRemoteOptions, stdout);

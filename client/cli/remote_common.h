@@ -21,11 +21,12 @@ namespace deltavol::cli {
 extern const std::set<std::string> kRemoteValueFlags;  // --server, --deadline, ...
 extern const std::set<std::string> kRemoteBoolFlags;   // --tls, --json, --help
 
-// Parses flags (plus the server flags); on --help prints `help` and the server options and sets
-// *exit to kExitOk, otherwise *exit = -1.
+// Parses flags (plus the server flags) and at most `max_operands` operands; on --help prints
+// `help` and the server options and sets *exit to kExitOk, otherwise *exit = -1.
 StatusOr<Args> ParseRemote(const std::vector<std::string>& argv, const char* help,
                            const std::set<std::string>& value_flags,
-                           const std::set<std::string>& bool_flags, int* exit);
+                           const std::set<std::string>& bool_flags, int* exit,
+                           size_t max_operands = 0);
 // Client from --server/--deadline/--retries/--tls/--ca-file/--token and $DELTAVOL_SERVER/TOKEN.
 StatusOr<std::unique_ptr<client::Client>> Connect(const Args& args);
 // As Fail(), with RESOURCE_EXHAUSTED (a queue still full after the retries) as exit code 5.
@@ -37,6 +38,9 @@ void PrintJobSummary(const v1::Job& job);
 // A settings JSON file (the same as `deltavol run --config`) into the proto: its keys are the
 // proto's field names and its enum words the proto's enum names in lower case.
 Status ReadSettingsFile(const std::string& path, v1::PipelineSettings* settings);
+// Merges a settings JSON document (`what` names it in errors) into *settings: the keys it sets.
+Status MergeSettingsJson(const std::string& json, const std::string& what,
+                         v1::PipelineSettings* settings);
 // "k=v,k=v" into a label map.
 Status ParseLabels(const std::string& text, google::protobuf::Map<std::string, std::string>* out);
 // Follows `job` to the end with progress, downloads outputs into --out, prints it; exit code.

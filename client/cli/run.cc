@@ -11,9 +11,10 @@
 #include "cli/args.h"
 #include "cli/commands.h"
 #include "cli/inputs.h"
+#include "cli/settings_flags.h"
 #include "io/file_buffer.h"
-#include "pipeline/job.h"
 #include "pipeline/pipeline.h"
+#include "pipeline/repair.h"
 #include "pipeline/settings_json.h"
 
 namespace deltavol::cli {
@@ -45,7 +46,8 @@ Options:
   --out DIR                output directory, created if missing (required)
   --threshold-mm X         fixed damage threshold below the CAD surface (high; low = X/2);
                            default: automatic, 6 / 3 x the scan noise estimated from the data
-  --config FILE            settings JSON (docs/report.md, "settings"); flags override it
+  --config FILE            settings JSON (docs/settings.md; `deltavol settings` prints the
+                           defaults); flags override it
   --no-register            the scan is already in the mesh frame: skip registration
   --initial-transform M    first guess of T_mesh_scan: 16 numbers, row-major, comma-separated;
                            skips the global search (with --no-register: used as is)
@@ -96,12 +98,9 @@ StatusOr<registration::Transform> ParseMatrix4(const std::string& text) {
 }  // namespace
 
 int RunRun(const std::vector<std::string>& argv) {
-  auto args =
-      Args::Parse(argv,
-                  Union(kInputValueFlags, {"out", "threshold-mm", "config", "threads",
-                                           "initial-transform", "registration", "output-frame",
-                                           "offset", "construction", "outputs", "density-g-cm3"}),
-                  Union(kInputBoolFlags, {"no-register", "json", "help"}));
+  auto args = Args::Parse(
+      argv, Union(Union(kInputValueFlags, kSettingsValueFlags), {"out", "initial-transform"}),
+      Union(Union(kInputBoolFlags, kSettingsBoolFlags), {"json", "help"}));
   if (!args.ok()) return Fail("run", args.status());
   if (args->Has("help")) {
     std::fputs(kHelp, stdout);
@@ -110,73 +109,15 @@ int RunRun(const std::vector<std::string>& argv) {
   const auto out_dir = args->Get("out");
   if (!out_dir) return Fail("run", InvalidArgumentError("--out is required (see --help)"));
 
-  pipeline::PipelineSettings settings;
-  if (auto config = args->Get("config")) {
-    auto text = io::ReadFile(*config, 64u << 20);
-    if (!text.ok()) return Fail("run", text.status());
-    const Status st = pipeline::ReadSettingsJson(text->view(), &settings);
-    if (!st.ok()) return Fail("run", InvalidArgumentError(*config + ": " + st.message()));
-  }
-  auto threshold = args->GetDouble("threshold-mm", settings.damage.threshold_mm);
-  if (!threshold.ok()) return Fail("run", threshold.status());
-  settings.damage.threshold_mm = *threshold;
-  auto threads = args->GetUint("threads", static_cast<uint64_t>(settings.threads));
-  if (!threads.ok()) return Fail("run", threads.status());
-  settings.threads = static_cast<int>(*threads);
-  if (args->Has("no-register")) settings.registration.enabled = false;
-  if (auto o = args->Get("offset")) {
-    if (*o == "paper") {
-      settings.offset.method = offset::OffsetSettings::Method::kPaper;
-    } else if (*o == "least_squares") {
-      settings.offset.method = offset::OffsetSettings::Method::kLeastSquares;
-    } else {
-      return Fail("run", InvalidArgumentError("--offset must be least_squares or paper"));
-    }
-  }
-  if (auto c = args->Get("construction")) {
-    const auto mode = pipeline::ConstructionFromName(*c);
-    if (!mode)
-      return Fail("run", InvalidArgumentError("--construction must be auto, offset or scan"));
-    settings.construction.mode = *mode;
-  }
-  if (auto o = args->Get("outputs")) {
-    auto outputs = ParseOutputs(*o);
-    if (!outputs.ok()) return Fail("run", outputs.status());
-    settings.outputs = *outputs;
-  }
-  if (args->Has("density-g-cm3")) {
-    auto density = ParseDensity(*args->Get("density-g-cm3"));
-    if (!density.ok()) return Fail("run", density.status());
-    settings.report.density_g_cm3 = *density;
-  }
-  if (auto f = args->Get("output-frame")) {
-    if (*f == "mesh") {
-      settings.output_frame = pipeline::PipelineSettings::OutputFrame::kMesh;
-    } else if (*f == "scan") {
-      settings.output_frame = pipeline::PipelineSettings::OutputFrame::kScan;
-    } else {
-      return Fail("run", InvalidArgumentError("--output-frame must be mesh or scan"));
-    }
-  }
-  if (auto m = args->Get("registration")) {
-    if (*m == "robust") {
-      settings.registration.method = pipeline::PipelineSettings::Registration::Method::kRobust;
-    } else if (*m == "paper_icp") {
-      settings.registration.method = pipeline::PipelineSettings::Registration::Method::kPaperIcp;
-    } else {
-      return Fail("run", InvalidArgumentError("--registration must be robust or paper_icp"));
-    }
-  }
+  auto parsed = SettingsFromFlags(*args);
+  if (!parsed.ok()) return Fail("run", parsed.status());
+  const pipeline::PipelineSettings& settings = *parsed;
   std::optional<registration::Transform> initial;
   if (auto text = args->Get("initial-transform")) {
     auto parsed = ParseMatrix4(*text);
     if (!parsed.ok()) return Fail("run", parsed.status());
     initial = *parsed;
   }
-  auto weld = args->GetDouble("weld-tolerance", settings.weld.relative_tolerance);
-  if (!weld.ok()) return Fail("run", weld.status());
-  settings.weld.relative_tolerance = *weld;
-
   auto rs = ReadSettingsFromArgs(*args);
   if (!rs.ok()) return Fail("run", rs.status());
   auto mesh = PrepareMeshFromArgs(*args, *rs, settings.weld);
@@ -194,7 +135,7 @@ int RunRun(const std::vector<std::string>& argv) {
   auto progress = [&](std::string_view stage, double f) {
     if (logger) logger->info("{:>3.0f}% {}", 100 * f, stage);
   };
-  auto job = pipeline::RunJob(**mesh, *scan, settings, initial, progress, &g_cancel);
+  auto job = pipeline::RunRepair(**mesh, *scan, settings, initial, progress, &g_cancel);
   if (!job.ok()) {  // the pipeline knows no file names: say which inputs it was given
     return Fail("run", Status(job.status().code(), std::string(job.status().message()) + " (mesh " +
                                                        args->Get("mesh").value_or("?") + ", scan " +

@@ -70,6 +70,115 @@ Options (defaults in brackets):
 Exit codes: 0 success, 1 internal error, 2 bad arguments.
 )";
 
+// The numeric flags (sizes in mm, counts) into *s.
+Status ReadNumberFlags(const Args& args, synth::SynthSettings* s_out) {
+  synth::SynthSettings& s = *s_out;
+  const struct {
+    const char* flag;
+    double* value;
+  } doubles[] = {{"size-mm", &s.size_mm},
+                 {"chord-mm", &s.chord_mm},
+                 {"max-edge-mm", &s.max_edge_mm},
+                 {"dent-radius-mm", &s.dent_radius_mm},
+                 {"dent-depth-mm", &s.dent_depth_mm},
+                 {"bump-radius-mm", &s.bump_radius_mm},
+                 {"bump-height-mm", &s.bump_height_mm},
+                 {"noise-mm", &s.noise_mm},
+                 {"outliers", &s.outlier_share},
+                 {"spacing-mm", &s.spacing_mm},
+                 {"max-incidence-deg", &s.max_incidence_deg},
+                 {"max-angle-deg", &s.max_angle_deg},
+                 {"max-translation-mm", &s.max_translation_mm},
+                 {"pocket-length-mm", &s.pocket_length_mm},
+                 {"pocket-width-mm", &s.pocket_width_mm},
+                 {"corner-radius-mm", &s.corner_radius_mm},
+                 {"draft-deg", &s.draft_deg},
+                 {"floor-radius-mm", &s.floor_radius_mm},
+                 {"notch-width-mm", &s.notch_width_mm},
+                 {"wall-mm", &s.wall_mm},
+                 {"thickness-mm", &s.thickness_mm},
+                 {"fillet-mm", &s.fillet_mm}};
+  for (const auto& d : doubles) {
+    auto v = args.GetDouble(d.flag, *d.value);
+    if (!v.ok()) return v.status();
+    *d.value = *v;
+  }
+  const struct {
+    const char* flag;
+    int* value;
+  } ints[] = {{"dents", &s.dents},
+              {"bumps", &s.bumps},
+              {"stations", &s.stations},
+              {"missing", &s.missing_patches}};
+  for (const auto& d : ints) {
+    auto v = args.GetUint(d.flag, static_cast<uint64_t>(*d.value));
+    if (!v.ok()) return v.status();
+    if (*v > 1000) return InvalidArgumentError(std::string("--") + d.flag + " too large");
+    *d.value = static_cast<int>(*v);
+  }
+  return OkStatus();
+}
+
+// The generator's settings from the flags.
+StatusOr<synth::SynthSettings> SynthSettingsFromArgs(const Args& args) {
+  const auto part = args.Get("part");
+  if (!part) return InvalidArgumentError("--part and --out are required");
+  synth::SynthSettings s;
+  auto p = synth::PartFromName(*part);
+  if (!p.ok()) return p.status();
+  s.part = *p;
+  DELTAVOL_RETURN_IF_ERROR(ReadNumberFlags(args, &s));
+  auto seed = args.GetUint("seed", s.seed);
+  if (!seed.ok()) return seed.status();
+  s.seed = static_cast<uint32_t>(*seed);
+  auto noise_seed = args.GetUint("noise-seed", s.noise_seed);
+  if (!noise_seed.ok()) return noise_seed.status();
+  if (*noise_seed > UINT32_MAX) {
+    return InvalidArgumentError("--noise-seed too large");
+  }
+  s.noise_seed = static_cast<uint32_t>(*noise_seed);
+  s.dent_on_edge = args.Has("dent-on-edge");
+  s.pocket_round = args.Has("pocket-round");
+  s.near_bore = args.Has("near-bore");
+  if (auto d = args.Get("damage")) {
+    if (*d == "ball")
+      s.damage = synth::Damage::kBall;
+    else if (*d == "pocket")
+      s.damage = synth::Damage::kPocket;
+    else if (*d == "notch")
+      s.damage = synth::Damage::kNotch;
+    else
+      return InvalidArgumentError("--damage must be ball, pocket or notch");
+  }
+  if (s.part == synth::Part::kMesh) {
+    if (!args.Get("mesh")) return InvalidArgumentError("--part mesh needs --mesh FILE");
+    auto rs = ReadSettingsFromArgs(args);
+    if (!rs.ok()) return rs.status();
+    auto m = LoadMesh(args, *rs);
+    if (!m.ok()) return m.status();
+    s.mesh = std::move(m->weld.mesh);
+  } else if (args.Get("mesh")) {
+    return InvalidArgumentError("--mesh is only for --part mesh");
+  }
+
+  return s;
+}
+
+// ref.stl, scan.ply and gt.json of a generated case in `dir` (created).
+Status WriteCase(const std::string& out, const synth::SynthSettings& s, const synth::SynthCase& c) {
+  std::error_code ec;
+  std::filesystem::create_directories(out, ec);
+  if (ec) return InvalidArgumentError(out + ": cannot create: " + ec.message());
+  const std::filesystem::path dir(out);
+  for (const Status& st :
+       {io::WriteStlBinary((dir / "ref.stl").string(), c.ref),
+        io::WritePlyPoints((dir / "scan.ply").string(), c.scan),
+        io::WriteFileAtomic((dir / "gt.json").string(), synth::GroundTruthJson(s, c))}) {
+    DELTAVOL_RETURN_IF_ERROR(st);
+  }
+  return OkStatus();
+}
+
 }  // namespace
 
 int RunSynth(const std::vector<std::string>& argv) {
@@ -112,103 +221,17 @@ int RunSynth(const std::vector<std::string>& argv) {
     std::fputs(kHelp, stdout);
     return kExitOk;
   }
-  const auto part = args->Get("part");
   const auto out = args->Get("out");
-  if (!part || !out) return Fail("synth", InvalidArgumentError("--part and --out are required"));
-  synth::SynthSettings s;
-  auto p = synth::PartFromName(*part);
-  if (!p.ok()) return Fail("synth", p.status());
-  s.part = *p;
-  const struct {
-    const char* flag;
-    double* value;
-  } doubles[] = {{"size-mm", &s.size_mm},
-                 {"chord-mm", &s.chord_mm},
-                 {"max-edge-mm", &s.max_edge_mm},
-                 {"dent-radius-mm", &s.dent_radius_mm},
-                 {"dent-depth-mm", &s.dent_depth_mm},
-                 {"bump-radius-mm", &s.bump_radius_mm},
-                 {"bump-height-mm", &s.bump_height_mm},
-                 {"noise-mm", &s.noise_mm},
-                 {"outliers", &s.outlier_share},
-                 {"spacing-mm", &s.spacing_mm},
-                 {"max-incidence-deg", &s.max_incidence_deg},
-                 {"max-angle-deg", &s.max_angle_deg},
-                 {"max-translation-mm", &s.max_translation_mm},
-                 {"pocket-length-mm", &s.pocket_length_mm},
-                 {"pocket-width-mm", &s.pocket_width_mm},
-                 {"corner-radius-mm", &s.corner_radius_mm},
-                 {"draft-deg", &s.draft_deg},
-                 {"floor-radius-mm", &s.floor_radius_mm},
-                 {"notch-width-mm", &s.notch_width_mm},
-                 {"wall-mm", &s.wall_mm},
-                 {"thickness-mm", &s.thickness_mm},
-                 {"fillet-mm", &s.fillet_mm}};
-  for (const auto& d : doubles) {
-    auto v = args->GetDouble(d.flag, *d.value);
-    if (!v.ok()) return Fail("synth", v.status());
-    *d.value = *v;
+  if (!out || !args->Get("part")) {
+    return Fail("synth", InvalidArgumentError("--part and --out are required"));
   }
-  const struct {
-    const char* flag;
-    int* value;
-  } ints[] = {{"dents", &s.dents},
-              {"bumps", &s.bumps},
-              {"stations", &s.stations},
-              {"missing", &s.missing_patches}};
-  for (const auto& d : ints) {
-    auto v = args->GetUint(d.flag, static_cast<uint64_t>(*d.value));
-    if (!v.ok()) return Fail("synth", v.status());
-    if (*v > 1000)
-      return Fail("synth", InvalidArgumentError(std::string("--") + d.flag + " too large"));
-    *d.value = static_cast<int>(*v);
-  }
-  auto seed = args->GetUint("seed", s.seed);
-  if (!seed.ok()) return Fail("synth", seed.status());
-  s.seed = static_cast<uint32_t>(*seed);
-  auto noise_seed = args->GetUint("noise-seed", s.noise_seed);
-  if (!noise_seed.ok()) return Fail("synth", noise_seed.status());
-  if (*noise_seed > UINT32_MAX) {
-    return Fail("synth", InvalidArgumentError("--noise-seed too large"));
-  }
-  s.noise_seed = static_cast<uint32_t>(*noise_seed);
-  s.dent_on_edge = args->Has("dent-on-edge");
-  s.pocket_round = args->Has("pocket-round");
-  s.near_bore = args->Has("near-bore");
-  if (auto d = args->Get("damage")) {
-    if (*d == "ball")
-      s.damage = synth::Damage::kBall;
-    else if (*d == "pocket")
-      s.damage = synth::Damage::kPocket;
-    else if (*d == "notch")
-      s.damage = synth::Damage::kNotch;
-    else
-      return Fail("synth", InvalidArgumentError("--damage must be ball, pocket or notch"));
-  }
-  if (s.part == synth::Part::kMesh) {
-    if (!args->Get("mesh"))
-      return Fail("synth", InvalidArgumentError("--part mesh needs --mesh FILE"));
-    auto rs = ReadSettingsFromArgs(*args);
-    if (!rs.ok()) return Fail("synth", rs.status());
-    auto m = LoadMesh(*args, *rs);
-    if (!m.ok()) return Fail("synth", m.status());
-    s.mesh = std::move(m->weld.mesh);
-  } else if (args->Get("mesh")) {
-    return Fail("synth", InvalidArgumentError("--mesh is only for --part mesh"));
-  }
-
+  auto settings = SynthSettingsFromArgs(*args);
+  if (!settings.ok()) return Fail("synth", settings.status());
+  const synth::SynthSettings& s = *settings;
   auto c = synth::Generate(s);
   if (!c.ok()) return Fail("synth", c.status());
-  std::error_code ec;
-  std::filesystem::create_directories(*out, ec);
-  if (ec) return Fail("synth", InvalidArgumentError(*out + ": cannot create: " + ec.message()));
+  if (Status st = WriteCase(*out, s, *c); !st.ok()) return Fail("synth", st);
   const std::filesystem::path dir(*out);
-  for (const Status& st :
-       {io::WriteStlBinary((dir / "ref.stl").string(), c->ref),
-        io::WritePlyPoints((dir / "scan.ply").string(), c->scan),
-        io::WriteFileAtomic((dir / "gt.json").string(), synth::GroundTruthJson(s, *c))}) {
-    if (!st.ok()) return Fail("synth", st);
-  }
   if (auto logger = spdlog::get("cli")) {
     double total = 0;
     for (const auto& d : c->dents) total += d.volume_vs_ref_mm3;

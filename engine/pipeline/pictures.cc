@@ -35,23 +35,16 @@ void Set(io::RgbImage* im, int x, int y, const Rgb& c) {
   std::copy(c.begin(), c.end(), im->rgb.begin() + 3 * (static_cast<size_t>(y) * im->width + x));
 }
 
-// The CAD surface seen along the camera, Lambert-shaded, each pixel coloured by the deviation of
-// the scan point that projects nearest to it along the view within a splat of 1.5 spacings
-// and whose depth is within the colour range (+ 3 spacings) of the CAD surface there (grey:
-// not scanned); `outline` >= 0 draws the boundary of that region's damaged points in black (-1:
-// every region's).
-StatusOr<io::RgbImage> Shaded(const spatial::RayCaster& caster, const std::vector<Vec3>& pts,
-                              const DeviationCloud& d, const Camera& cam, int size, double spacing,
-                              int outline) {
-  io::RgbImage im;
-  im.width = im.height = size;
-  im.rgb.assign(3ull * size * size, 255);
+// The CAD surface seen along the camera: per pixel (row-major, size x size) its depth along
+// `forward` from the camera's centre plane (infinite where no face is hit) and its Lambert shade.
+void CadDepthAndShade(const spatial::RayCaster& caster, const Camera& cam, int size,
+                      std::vector<double>* depth, std::vector<double>* shade) {
   const size_t n_px = static_cast<size_t>(size) * size;
-  std::vector<double> depth(n_px, INFINITY), shade(n_px, 0);
+  depth->assign(n_px, INFINITY);
+  shade->assign(n_px, 0);
   const TriangleMesh& m = caster.mesh();
   const double far = 4 * cam.half + 1e3;
   const Vec3 light = (-cam.forward + 0.5 * cam.up - 0.3 * cam.right).normalized();
-  const double pixel = 2 * cam.half / size;
   tbb::parallel_for(0, size, [&](int y) {
     for (int x = 0; x < size; ++x) {
       const double u = (2 * (x + 0.5) / size - 1) * cam.half;
@@ -63,11 +56,20 @@ StatusOr<io::RgbImage> Shaded(const spatial::RayCaster& caster, const std::vecto
       Vec3 n = (m.vertices[t[1]] - m.vertices[t[0]]).cross(m.vertices[t[2]] - m.vertices[t[0]]);
       n.normalize();
       const size_t i = static_cast<size_t>(y) * size + x;
-      depth[i] = hits[0].t - far;  // along forward, from the camera's centre plane
-      shade[i] = 0.35 + 0.65 * std::abs(n.dot(light));
+      (*depth)[i] = hits[0].t - far;
+      (*shade)[i] = 0.35 + 0.65 * std::abs(n.dot(light));
     }
   });
-  // Splat the scan points (serial: the splats overlap; deterministic).
+}
+
+// Per pixel, the scan point that projects nearest to it within a splat of 1.5 spacings and lies
+// within the colour range (+ 3 spacings) of the CAD surface there; -1 for none. Serial: the
+// splats overlap, and the result must not depend on the threads.
+std::vector<int32_t> SplatPoints(const std::vector<Vec3>& pts, const DeviationCloud& d,
+                                 const Camera& cam, int size, double spacing,
+                                 const std::vector<double>& depth) {
+  const size_t n_px = static_cast<size_t>(size) * size;
+  const double pixel = 2 * cam.half / size;
   std::vector<float> best(n_px, INFINITY);
   std::vector<int32_t> who(n_px, -1);
   const double splat = std::max(1.5 * spacing, pixel);
@@ -93,6 +95,42 @@ StatusOr<io::RgbImage> Shaded(const spatial::RayCaster& caster, const std::vecto
       }
     }
   }
+  return who;
+}
+
+// Black outlines (2 pixels wide) where pixels of a region (`owner` >= 0; only region `outline`
+// unless it is -1) meet pixels that are not, except unscanned ones (-3).
+void DrawOutlines(const std::vector<int32_t>& owner, int size, int outline, io::RgbImage* im) {
+  for (int y = 1; y + 1 < size; ++y) {
+    for (int x = 1; x + 1 < size; ++x) {
+      const int32_t o = owner[static_cast<size_t>(y) * size + x];
+      if (o < 0 || (outline >= 0 && o != outline)) continue;
+      bool edge = false;
+      for (auto [dx, dy] : {std::pair{1, 0}, {-1, 0}, {0, 1}, {0, -1}}) {
+        const int32_t other = owner[static_cast<size_t>(y + dy) * size + x + dx];
+        edge = edge || (other != o && other != -3);
+      }
+      if (edge) {
+        Set(im, x, y, {0, 0, 0});
+        Set(im, x + 1, y, {0, 0, 0});
+      }
+    }
+  }
+}
+
+// The CAD surface seen along the camera, Lambert-shaded, each pixel coloured by the deviation of
+// its scan point (SplatPoints; grey: not scanned); `outline` >= 0 draws the boundary of that
+// region's damaged points in black (-1: every region's).
+StatusOr<io::RgbImage> Shaded(const spatial::RayCaster& caster, const std::vector<Vec3>& pts,
+                              const DeviationCloud& d, const Camera& cam, int size, double spacing,
+                              int outline) {
+  io::RgbImage im;
+  im.width = im.height = size;
+  im.rgb.assign(3ull * size * size, 255);
+  const size_t n_px = static_cast<size_t>(size) * size;
+  std::vector<double> depth, shade;
+  CadDepthAndShade(caster, cam, size, &depth, &shade);
+  const std::vector<int32_t> who = SplatPoints(pts, d, cam, size, spacing, depth);
   std::vector<int32_t> owner(n_px, -2);  // region of the pixel's point, -1 none, -2 background
   for (size_t i = 0; i < n_px; ++i) {
     if (!std::isfinite(depth[i])) continue;
@@ -108,22 +146,7 @@ StatusOr<io::RgbImage> Shaded(const spatial::RayCaster& caster, const std::vecto
     for (int k = 0; k < 3; ++k)
       im.rgb[3 * i + k] = static_cast<uint8_t>(std::lround(c[k] * shade[i]));
   }
-  // Outlines: pixels of a region beside pixels that are not (drawn 2 pixels wide).
-  for (int y = 1; y + 1 < size; ++y) {
-    for (int x = 1; x + 1 < size; ++x) {
-      const int32_t o = owner[static_cast<size_t>(y) * size + x];
-      if (o < 0 || (outline >= 0 && o != outline)) continue;
-      bool edge = false;
-      for (auto [dx, dy] : {std::pair{1, 0}, {-1, 0}, {0, 1}, {0, -1}}) {
-        const int32_t other = owner[static_cast<size_t>(y + dy) * size + x + dx];
-        edge = edge || (other != o && other != -3);
-      }
-      if (edge) {
-        Set(&im, x, y, {0, 0, 0});
-        Set(&im, x + 1, y, {0, 0, 0});
-      }
-    }
-  }
+  DrawOutlines(owner, size, outline, &im);
   return im;
 }
 

@@ -2,6 +2,7 @@
 
 #include "common/json_writer.h"
 #include "pipeline/settings_json.h"
+#include "pipeline/settings_schema.h"
 
 namespace deltavol::pipeline {
 namespace {
@@ -88,23 +89,9 @@ void WriteRegions(JsonWriter& w, const char* key, const std::vector<RegionResult
   w.EndArray();
 }
 
-}  // namespace
-
-std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
-                       const PipelineResult& r) {
-  JsonWriter w;
-  w.BeginObject();
-  w.Field("version", kPipelineVersion);
-  w.Field("units", "mm");
-  w.Field("output_frame",
-          settings.output_frame == PipelineSettings::OutputFrame::kScan ? "scan" : "mesh");
-  w.Key("inputs");
-  w.BeginObject();
-  WriteInput(w, "mesh", c.mesh, "triangles");
-  WriteInput(w, "scan", c.scan, "points");
-  w.EndObject();
-  w.Key("settings");
-  WriteSettingsJson(settings, &w);
+// "preprocess" and "registration" (with the pose's sensitivity).
+void WritePreprocessAndRegistration(JsonWriter& w, const PipelineSettings& settings,
+                                    const PipelineResult& r) {
   w.Key("preprocess");
   w.BeginObject();
   w.Field("scan_points", r.scan_points);
@@ -125,10 +112,7 @@ std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
   w.Field("inlier_fraction", r.registration.inlier_fraction);
   w.Field("points_used", r.registration.points_used);
   w.Field("method",
-          !settings.registration.enabled ? "none"
-          : settings.registration.method == PipelineSettings::Registration::Method::kPaperIcp
-              ? "paper_icp"
-              : "robust");
+          settings.registration.enabled ? EnumName(settings.registration.method) : "none");
   w.Field("residual_sigma_mm", r.registration_sigma_mm);
   w.Field("hypothesis_score", r.hypothesis_score);
   w.Field("runner_up_score", r.runner_up_score);
@@ -143,6 +127,11 @@ std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
   w.Field("rotation_searched", r.rotation_searched);
   w.Field("rotation_deg", r.rotation_deg);
   w.EndObject();
+}
+
+// "segmentation", the regions, the ignored regions and the totals.
+void WriteDamage(JsonWriter& w, const ReportContext& c, const PipelineSettings& settings,
+                 const PipelineResult& r) {
   w.Key("segmentation");
   w.BeginObject();
   w.Field("noise_sigma_mm", r.noise_sigma_mm);
@@ -177,6 +166,10 @@ std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
     w.Field("total_mass_g", r.total_volume_mm3 * density * 1e-3);
   }
   w.Field("total_excess_volume_mm3", r.total_excess_volume_mm3);
+}
+
+// "outputs", "deviation", "timings_s", "substages_s" and "warnings".
+void WriteOutputsAndRun(JsonWriter& w, const ReportContext& c, const PipelineResult& r) {
   w.Key("outputs");
   w.BeginArray();
   for (const std::string& f : c.files) w.String(f);
@@ -212,6 +205,27 @@ std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
   for (const std::string& m : c.input_warnings) w.String(m);
   for (const std::string& m : r.warnings) w.String(m);
   w.EndArray();
+}
+
+}  // namespace
+
+std::string ReportJson(const ReportContext& c, const PipelineSettings& settings,
+                       const PipelineResult& r) {
+  JsonWriter w;
+  w.BeginObject();
+  w.Field("version", kPipelineVersion);
+  w.Field("units", "mm");
+  w.Field("output_frame", EnumName(settings.output_frame));
+  w.Key("inputs");
+  w.BeginObject();
+  WriteInput(w, "mesh", c.mesh, "triangles");
+  WriteInput(w, "scan", c.scan, "points");
+  w.EndObject();
+  w.Key("settings");
+  WriteSettingsJson(settings, &w);
+  WritePreprocessAndRegistration(w, settings, r);
+  WriteDamage(w, c, settings, r);
+  WriteOutputsAndRun(w, c, r);
   w.EndObject();
   return w.str() + "\n";
 }

@@ -123,17 +123,13 @@ std::string HtmlEscape(const std::string& text) {
   return out;
 }
 
-std::string ReportHtml(const ReportContext& c, const PipelineSettings& s, const PipelineResult& r,
-                       const DeviationCloud& d, const std::vector<HtmlPicture>& pictures,
-                       const std::string& generated) {
+namespace {
+
+// The summary table: totals, mass, inputs, when and in which frame.
+std::string SummaryHtml(const ReportContext& c, const PipelineSettings& s, const PipelineResult& r,
+                        const std::string& generated) {
   const double density = s.report.density_g_cm3;
-  std::string h =
-      "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
-      "<title>deltavol report: " +
-      HtmlEscape(c.mesh.path) + "</title>\n<style>" + kStyle + "</style>\n</head>\n<body>\n";
-  h += "<h1>Delta volume report</h1>\n<p>" + HtmlEscape(c.mesh.path) + " with scan " +
-       HtmlEscape(c.scan.path) + "</p>\n";
-  // Summary.
+  std::string h;
   h += "<h2>Summary</h2>\n<table>\n";
   h += Row("Delta volume (material to add)",
            "<span class=\"big\" id=\"total-volume\">" + Fixed(r.total_volume_mm3, 3) +
@@ -158,7 +154,13 @@ std::string ReportHtml(const ReportContext& c, const PipelineSettings& s, const 
   h += "</table>\n<p>The uncertainty is one standard deviation from the scan noise and the pose, "
        "plus a bound for surfaces no station saw (docs/report.md); it does not include "
        "systematic effects.</p>\n";
-  // Regions.
+  return h;
+}
+
+// One row per region: volume, uncertainty, depths, area, mass, construction, unseen area.
+std::string RegionsHtml(const PipelineSettings& s, const PipelineResult& r) {
+  const double density = s.report.density_g_cm3;
+  std::string h;
   h += "<h2>Regions</h2>\n";
   if (r.regions.empty())
     h += "<p>No damage found.</p>\n";
@@ -182,16 +184,12 @@ std::string ReportHtml(const ReportContext& c, const PipelineSettings& s, const 
     }
     h += "</table>\n";
   }
-  // Pictures.
-  if (!pictures.empty()) {
-    h += "<h2>Pictures</h2>\n";
-    for (const HtmlPicture& p : pictures) {
-      h += "<figure><img alt=\"" + HtmlEscape(p.title) + "\" src=\"data:image/png;base64," +
-           Base64(p.png) + "\"><figcaption>" + HtmlEscape(p.title) + " (" + HtmlEscape(p.file) +
-           ")</figcaption></figure>\n";
-    }
-  }
-  // Deviation.
+  return h;
+}
+
+// The deviation histogram, the point classes and the thresholds.
+std::string DeviationHtml(const PipelineResult& r, const DeviationCloud& d) {
+  std::string h;
   h += "<h2>Deviation of the scan from the CAD surface</h2>\n" + Histogram(d);
   static constexpr const char* kClasses[5] = {"fit", "damaged", "excess", "noise", "outlier"};
   h += "<table>\n<tr>";
@@ -202,7 +200,12 @@ std::string ReportHtml(const ReportContext& c, const PipelineSettings& s, const 
        " mm, grey at 0, red at +" + Num(d.range_mm, 3) + " mm. Thresholds: damage below &minus;" +
        Num(r.high_threshold_mm, 3) + " mm (grown to &minus;" + Num(r.low_threshold_mm, 3) +
        " mm), noise &sigma; " + Num(r.noise_sigma_mm, 3) + " mm.</p>\n";
-  // Registration.
+  return h;
+}
+
+// The pose's quality, then the warnings.
+std::string RegistrationAndWarningsHtml(const ReportContext& c, const PipelineResult& r) {
+  std::string h;
   h += "<h2>Registration</h2>\n<table>\n";
   h += Row("Converged", r.registration.converged ? "yes" : "<span class=\"warn\">no</span>");
   h += Row("RMS of inliers", Num(r.registration.rms_mm, 3) + " mm");
@@ -212,7 +215,6 @@ std::string ReportHtml(const ReportContext& c, const PipelineSettings& s, const 
            Num(r.translation_stddev_mm, 3) + " mm, " + Num(r.rotation_stddev_deg, 3) + "&deg;");
   h += Row("Free directions (symmetry)", std::to_string(r.free_dofs));
   h += "</table>\n";
-  // Warnings.
   h += "<h2>Warnings</h2>\n";
   std::vector<std::string> warnings = c.input_warnings;
   warnings.insert(warnings.end(), r.warnings.begin(), r.warnings.end());
@@ -223,6 +225,32 @@ std::string ReportHtml(const ReportContext& c, const PipelineSettings& s, const 
     for (const std::string& w : warnings) h += "<li class=\"warn\">" + HtmlEscape(w) + "</li>\n";
     h += "</ul>\n";
   }
+  return h;
+}
+
+}  // namespace
+
+std::string ReportHtml(const ReportContext& c, const PipelineSettings& s, const PipelineResult& r,
+                       const DeviationCloud& d, const std::vector<HtmlPicture>& pictures,
+                       const std::string& generated) {
+  std::string h =
+      "<!DOCTYPE html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n"
+      "<title>deltavol report: " +
+      HtmlEscape(c.mesh.path) + "</title>\n<style>" + kStyle + "</style>\n</head>\n<body>\n";
+  h += "<h1>Delta volume report</h1>\n<p>" + HtmlEscape(c.mesh.path) + " with scan " +
+       HtmlEscape(c.scan.path) + "</p>\n";
+  h += SummaryHtml(c, s, r, generated);
+  h += RegionsHtml(s, r);
+  if (!pictures.empty()) {
+    h += "<h2>Pictures</h2>\n";
+    for (const HtmlPicture& p : pictures) {
+      h += "<figure><img alt=\"" + HtmlEscape(p.title) + "\" src=\"data:image/png;base64," +
+           Base64(p.png) + "\"><figcaption>" + HtmlEscape(p.title) + " (" + HtmlEscape(p.file) +
+           ")</figcaption></figure>\n";
+    }
+  }
+  h += DeviationHtml(r, d);
+  h += RegistrationAndWarningsHtml(c, r);
   h += "</body>\n</html>\n";
   return h;
 }

@@ -1,7 +1,8 @@
-// PipelineSettings <-> JSON (the `--config settings.json` file and the report's "settings").
-// One visitor lists every field once, so writing and reading cannot drift apart. Reading starts
-// from the defaults and overrides only the keys present; an unknown key, or a value of the wrong
-// type or range, is INVALID_ARGUMENT naming the key ("registration.trim_fraction: ...").
+// PipelineSettings <-> JSON (the `--config settings.json` file and the report's "settings"), by
+// the schema (settings_schema.h), so writing and reading cannot drift apart. Reading starts from
+// the given settings and overrides only the keys present; an unknown key or a value of the wrong
+// type is INVALID_ARGUMENT naming the key ("icp.trim_fraction: must be a number"). Ranges are
+// ValidateSettings' (pipeline.h).
 #pragma once
 
 #include <optional>
@@ -14,10 +15,6 @@
 #include "pipeline/pipeline.h"
 
 namespace deltavol::pipeline {
-
-// "auto", "offset", "scan" (the CLI's --construction, the settings JSON, report.json).
-const char* ConstructionName(PipelineSettings::Construction::Mode mode);
-std::optional<PipelineSettings::Construction::Mode> ConstructionFromName(std::string_view name);
 
 void WriteSettingsJson(const PipelineSettings& settings, JsonWriter* w);
 Status ReadSettingsJson(const JsonValue& json, PipelineSettings* settings);

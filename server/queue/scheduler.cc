@@ -222,60 +222,10 @@ void Scheduler::RunOne(v1::Job job, int64_t fence, std::shared_ptr<CancelToken> 
   const double seconds = std::chrono::duration<double>(Clock::now() - t0).count();
   out.set_stage("");
   out.set_progress(st.ok() ? 1.0 : out.progress());
+  bool info = false;
+  const std::string outcome = Settle(st, reason, attempt, timeout_s, seconds, &out, &info);
+  const Status saved = Commit(out, reason, attempt, fence);
   // What happened, logged once the store took it (a refused commit is logged instead).
-  spdlog::level::level_enum level = spdlog::level::warn;
-  std::string outcome;
-  if (reason == Reason::kLost) {
-    // Another replica rescued the job after this lease ran out: the fence refuses whatever this
-    // attempt would commit, so it commits nothing.
-  } else if (st.ok()) {
-    out.set_state(v1::SUCCEEDED);
-    out.clear_error();
-    level = spdlog::level::info;
-    outcome = fmt::format("succeeded in {:.3f} s", seconds);
-  } else if (reason == Reason::kDrain) {
-    out.set_state(v1::QUEUED);
-    out.set_attempt(attempt - 1);  // interrupted by the shutdown, not by the job
-    outcome = fmt::format("interrupted by shutdown after {:.3f} s; queued again", seconds);
-  } else if (reason == Reason::kUser) {
-    out.set_state(v1::CANCELLED);
-    SetError(&out, StatusCode::kCancelled, "cancelled by a client while running");
-    level = spdlog::level::info;
-    outcome = fmt::format("cancelled after {:.3f} s", seconds);
-  } else if (reason == Reason::kTimeout) {
-    out.set_state(v1::FAILED);
-    SetError(&out, StatusCode::kDeadlineExceeded,
-             "the job exceeded its time limit of " + std::to_string(timeout_s) + " s");
-    outcome = fmt::format("timed out after {:.3f} s", seconds);
-  } else if (Transient(st.code()) && attempt < options_.max_attempts) {
-    out.set_state(v1::QUEUED);
-    SetError(&out, st.code(), "attempt " + std::to_string(attempt) + " failed: " + st.message());
-    outcome = fmt::format("attempt {} failed ({}); queued again", attempt, st.ToString());
-  } else {
-    out.set_state(v1::FAILED);
-    SetError(&out, st.code(), st.message());
-    outcome = "failed: " + st.ToString();
-  }
-  if (out.state() != v1::QUEUED) *out.mutable_finish_time() = TimeUtil::GetCurrentTime();
-  Status saved;
-  for (auto retry_until = Clock::now() + options_.lease;;) {
-    // The store update and the removal from running_ happen together, so Get never sees the
-    // job neither running nor finished.
-    std::unique_lock<std::mutex> lock(mu_);
-    if (reason != Reason::kLost) saved = store_->Update(out, v1::RUNNING, attempt, fence);
-    // The store is unreachable (a shared database restarting): the job is still this worker's
-    // while its lease lasts, so try again until then; past it, another replica re-runs it.
-    if (saved.code() == StatusCode::kUnavailable && store_->shared() &&
-        Clock::now() < retry_until) {
-      lock.unlock();
-      log_->warn("job {}: cannot store the result yet ({}); retrying", id, saved.message());
-      std::this_thread::sleep_for(std::chrono::milliseconds(250));
-      continue;
-    }
-    running_.erase(id);
-    Metrics::Get().Workers(static_cast<int>(running_.size()), std::max(1, options_.workers));
-    break;
-  }
   if (reason == Reason::kLost) {
     log_->warn("job {}: lease lost after {:.3f} s; this attempt's result is discarded", id,
                seconds);
@@ -287,7 +237,7 @@ void Scheduler::RunOne(v1::Job job, int64_t fence, std::shared_ptr<CancelToken> 
   } else if (!saved.ok()) {
     log_->error("job {}: cannot store the result ({}): {}", id, outcome, saved.ToString());
   } else {
-    log_->log(level, "job {}: {}", id, outcome);
+    log_->log(info ? spdlog::level::info : spdlog::level::warn, "job {}: {}", id, outcome);
     if (out.state() != v1::QUEUED) {
       Metrics::Get().JobFinished(v1::JobState_Name(out.state()), seconds);
     }
@@ -296,6 +246,67 @@ void Scheduler::RunOne(v1::Job job, int64_t fence, std::shared_ptr<CancelToken> 
   idle_cv_.notify_all();
   if (saved.ok() && reason != Reason::kLost && out.state() == v1::QUEUED) work_cv_.notify_one();
   events_->Notify(id);
+}
+
+std::string Scheduler::Settle(const Status& st, Reason reason, int attempt, int64_t timeout_s,
+                              double seconds, v1::Job* out, bool* info) const {
+  std::string outcome;
+  *info = false;
+  if (reason == Reason::kLost) {
+    // Another replica rescued the job after this lease ran out: the fence refuses whatever this
+    // attempt would commit, so it commits nothing.
+  } else if (st.ok()) {
+    out->set_state(v1::SUCCEEDED);
+    out->clear_error();
+    *info = true;
+    outcome = fmt::format("succeeded in {:.3f} s", seconds);
+  } else if (reason == Reason::kDrain) {
+    out->set_state(v1::QUEUED);
+    out->set_attempt(attempt - 1);  // interrupted by the shutdown, not by the job
+    outcome = fmt::format("interrupted by shutdown after {:.3f} s; queued again", seconds);
+  } else if (reason == Reason::kUser) {
+    out->set_state(v1::CANCELLED);
+    SetError(out, StatusCode::kCancelled, "cancelled by a client while running");
+    *info = true;
+    outcome = fmt::format("cancelled after {:.3f} s", seconds);
+  } else if (reason == Reason::kTimeout) {
+    out->set_state(v1::FAILED);
+    SetError(out, StatusCode::kDeadlineExceeded,
+             "the job exceeded its time limit of " + std::to_string(timeout_s) + " s");
+    outcome = fmt::format("timed out after {:.3f} s", seconds);
+  } else if (Transient(st.code()) && attempt < options_.max_attempts) {
+    out->set_state(v1::QUEUED);
+    SetError(out, st.code(), "attempt " + std::to_string(attempt) + " failed: " + st.message());
+    outcome = fmt::format("attempt {} failed ({}); queued again", attempt, st.ToString());
+  } else {
+    out->set_state(v1::FAILED);
+    SetError(out, st.code(), st.message());
+    outcome = "failed: " + st.ToString();
+  }
+  if (out->state() != v1::QUEUED) *out->mutable_finish_time() = TimeUtil::GetCurrentTime();
+  return outcome;
+}
+
+Status Scheduler::Commit(const v1::Job& out, Reason reason, int attempt, int64_t fence) {
+  Status saved;
+  for (auto retry_until = Clock::now() + options_.lease;;) {
+    // The store update and the removal from running_ happen together, so Get never sees the
+    // job neither running nor finished.
+    std::unique_lock<std::mutex> lock(mu_);
+    if (reason != Reason::kLost) saved = store_->Update(out, v1::RUNNING, attempt, fence);
+    // The store is unreachable (a shared database restarting): the job is still this worker's
+    // while its lease lasts, so try again until then; past it, another replica re-runs it.
+    if (saved.code() == StatusCode::kUnavailable && store_->shared() &&
+        Clock::now() < retry_until) {
+      lock.unlock();
+      log_->warn("job {}: cannot store the result yet ({}); retrying", out.id(), saved.message());
+      std::this_thread::sleep_for(std::chrono::milliseconds(250));
+      continue;
+    }
+    running_.erase(out.id());
+    Metrics::Get().Workers(static_cast<int>(running_.size()), std::max(1, options_.workers));
+    return saved;
+  }
 }
 
 void Scheduler::WatchdogLoop() {

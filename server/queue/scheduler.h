@@ -18,6 +18,7 @@
 #include <map>
 #include <memory>
 #include <mutex>
+#include <string>
 #include <thread>
 #include <vector>
 
@@ -105,6 +106,13 @@ class Scheduler {
   void ListenLoop();
   void Heartbeat();  // renews leases, sees remote cancels, rescues expired leases
   void RunOne(v1::Job job, int64_t fence, std::shared_ptr<CancelToken> token);
+  // The attempt's final record in *out (state, error, finish time) for its status and why it
+  // stopped; returns the outcome for the log (*info: at info level, else warn).
+  std::string Settle(const Status& st, Reason reason, int attempt, int64_t timeout_s,
+                     double seconds, v1::Job* out, bool* info) const;
+  // Stores the attempt's record under its fence (retrying while a shared store is unreachable
+  // and the lease lasts) and removes the job from running_; the store's status.
+  Status Commit(const v1::Job& out, Reason reason, int attempt, int64_t fence);
   void Overlay(v1::Job* job) const;  // needs mu_
 
   JobStore* store_;

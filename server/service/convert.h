@@ -9,8 +9,8 @@
 #include "common/status.h"
 #include "deltavol/v1/jobs.pb.h"
 #include "deltavol/v1/settings.pb.h"
-#include "pipeline/job.h"
 #include "pipeline/pipeline.h"
+#include "pipeline/repair.h"
 
 namespace deltavol::server {
 
@@ -35,6 +35,6 @@ StatusOr<std::optional<registration::Transform>> InitialTransformOf(
 
 // Summary of a job output into the proto result (report_json and counts; outputs are added by
 // the caller once stored).
-void ResultToProto(const pipeline::JobOutput& output, v1::JobResult* result);
+void ResultToProto(const pipeline::RepairOutput& output, v1::JobResult* result);
 
 }  // namespace deltavol::server

@@ -58,8 +58,8 @@ Status JobExecutor::Run(const v1::Job& job, const pipeline::PipelineSettings& se
     DELTAVOL_ASSIGN_OR_RETURN(
         scan, pipeline::PrepareScan(bytes, NameOr(req.scan_name(), req.scan()), scan_format, read));
   }
-  DELTAVOL_ASSIGN_OR_RETURN(pipeline::JobOutput output,
-                            pipeline::RunJob(*mesh, scan, settings, initial, progress, &cancel));
+  DELTAVOL_ASSIGN_OR_RETURN(pipeline::RepairOutput output,
+                            pipeline::RunRepair(*mesh, scan, settings, initial, progress, &cancel));
   for (const auto& [stage, seconds] : output.result.timings_s) {
     if (stage != "total") Metrics::Get().StageSeconds(stage, seconds);
   }

@@ -1,5 +1,5 @@
 // Runs one attempt of a job for the scheduler: reads the input blobs, prepares the reference
-// mesh (through the MeshCache), runs pipeline::RunJob inside the job's own tbb::task_arena and
+// mesh (through the MeshCache), runs pipeline::RunRepair inside the job's own tbb::task_arena and
 // stores the outputs as blobs. Exactly what `deltavol run` does with local files.
 #pragma once
 
@@ -20,7 +20,7 @@ class JobExecutor {
  public:
   JobExecutor(BlobStore* blobs, MeshCache* meshes, ExecutorOptions options)
       : blobs_(blobs), meshes_(meshes), options_(options) {}
-  // Fills out->result and out->mesh_cache_hit. Errors as pipeline::RunJob, plus NOT_FOUND /
+  // Fills out->result and out->mesh_cache_hit. Errors as pipeline::RunRepair, plus NOT_FOUND /
   // INVALID_ARGUMENT for missing or unparsable inputs.
   Status Execute(const v1::Job& job, const CancelToken& cancel, const ProgressFn& progress,
                  v1::Job* out);

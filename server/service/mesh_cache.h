@@ -14,7 +14,7 @@
 #include <string>
 
 #include "common/cancel.h"
-#include "pipeline/job.h"
+#include "pipeline/repair.h"
 
 namespace deltavol::server {
 

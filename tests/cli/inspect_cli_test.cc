@@ -72,6 +72,23 @@ TEST(InspectCli, BadInputExitsWithTwoAndNamesTheProblem) {
   EXPECT_EQ(r.exit_code, 2);
   EXPECT_THAT(r.out, HasSubstr("--mesh is required"));
 
+  // Stray operands, single-dash options and a value left out are errors, not ignored.
+  r = Deltavol("inspect --mesh x.stl stray");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr("unexpected operand stray"));
+  r = Deltavol("run -o x");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr("unknown option -o; unexpected operand x"));
+  r = Deltavol("run --mesh x.stl --scan y.ply --out");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr("--out needs a value"));
+  r = Deltavol("get job-1 job-2");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr("unexpected operand job-2 (it takes at most 1"));
+  r = Deltavol("get");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr("usage: deltavol get JOB_ID"));
+
   const std::string mesh = testing::TempPath("ok.stl"), empty = testing::TempPath("empty.xyz");
   ASSERT_TRUE(io::WriteStlBinary(mesh, testing::Box(Vec3(0, 0, 0), Vec3(1, 1, 1))).ok());
   ASSERT_TRUE(io::WriteFileAtomic(empty, "# no points\n").ok());

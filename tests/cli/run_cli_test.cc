@@ -89,6 +89,67 @@ TEST(RunCli, NoDamageIsSuccessWithAnEmptyDeltaAndConfigOverrides) {
   EXPECT_EQ(delta->view().size(), 84u);  // a valid binary STL with zero triangles
 }
 
+// Each settings flag reaches the settings the run used (report.json's "settings"), over the
+// config file's value.
+TEST(RunCli, SettingsFlagsOverrideTheConfigFile) {
+  const std::string dir = testing::TempPath("settings-flags");
+  auto r = Deltavol(
+      "synth --part cylinder --size-mm 20 --max-edge-mm 0.8 --spacing-mm 0.35 "
+      "--dents 1 --dent-radius-mm 3 --dent-depth-mm 0.6 --stations 4 --out " +
+      dir);
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  const std::string config = dir + "/settings.json";
+  ASSERT_TRUE(
+      io::WriteFileAtomic(config, R"({"construction": {"mode": "scan"}, "threads": 3})").ok());
+  r = Deltavol("run --json --config " + config + " --mesh " + dir + "/ref.stl --scan " + dir +
+               "/scan.ply --out " + dir +
+               "/out --construction offset --offset paper "
+               "--registration paper_icp --output-frame scan --threads 2 --threshold-mm 0.2 "
+               "--density-g-cm3 7.9 --outputs stl,ply");
+  ASSERT_EQ(r.exit_code, 0) << r.out;
+  auto report = ParseJson(r.stdout_text);
+  ASSERT_TRUE(report.ok()) << r.out;
+  EXPECT_EQ(report->Path({"settings", "construction", "mode"})->as_string(), "offset");
+  EXPECT_EQ(report->Path({"settings", "offset", "method"})->as_string(), "paper");
+  EXPECT_EQ(report->Path({"settings", "registration", "method"})->as_string(), "paper_icp");
+  EXPECT_EQ(report->Path({"settings", "output_frame"})->as_string(), "scan");
+  EXPECT_EQ(report->Path({"settings", "threads"})->as_number(), 2);
+  EXPECT_EQ(report->Path({"settings", "damage", "threshold_mm"})->as_number(), 0.2);
+  EXPECT_EQ(report->Path({"settings", "report", "density_g_cm3"})->as_number(), 7.9);
+  EXPECT_TRUE(report->Path({"settings", "outputs", "deviation_ply"})->as_bool());
+}
+
+// A typo or a bad value in a settings file gets the same message from `run` and `submit`, and
+// `submit` says so before it connects or uploads anything (no server listens here).
+TEST(RunCli, RunAndSubmitReadASettingsFileWithTheSameWords) {
+  const std::string dir = testing::TempPath("config-typo");
+  std::filesystem::create_directories(dir);
+  const std::string mesh = dir + "/ref.stl", scan = dir + "/scan.xyz";
+  ASSERT_TRUE(io::WriteStlBinary(mesh, testing::Box(Vec3(0, 0, 0), Vec3(1, 1, 1))).ok());
+  ASSERT_TRUE(io::WriteFileAtomic(scan, "0 0 0\n1 0 0\n0 1 0\n").ok());
+  for (const auto& [text, words] : std::vector<std::pair<std::string, std::string>>{
+           {R"({"damage": {"treshold_mm": 1}})", "settings: damage.treshold_mm: unknown setting"},
+           {R"({"scan": {"voxel_factor": 50}})",
+            "settings: scan.voxel_factor must be in [0.1, 10]"},
+           {R"({"offset": {"method": "fast"}})",
+            "offset.method: must be least_squares or paper"}}) {
+    const std::string config = dir + "/settings.json";
+    ASSERT_TRUE(io::WriteFileAtomic(config, text).ok());
+    const auto run = Deltavol("run --config " + config + " --mesh " + mesh + " --scan " + scan +
+                              " --out " + dir + "/out");
+    EXPECT_EQ(run.exit_code, 2) << run.out;
+    EXPECT_THAT(run.out, HasSubstr(words));
+    const auto submit = Deltavol("submit --server 127.0.0.1:1 --config " + config + " --mesh " +
+                                 mesh + " --scan " + scan);
+    EXPECT_EQ(submit.exit_code, 2) << submit.out;
+    EXPECT_THAT(submit.out, HasSubstr(words));
+  }
+  const auto flag =
+      Deltavol("submit --server 127.0.0.1:1 --threads 5000 --mesh " + mesh + " --scan " + scan);
+  EXPECT_EQ(flag.exit_code, 2) << flag.out;
+  EXPECT_THAT(flag.out, HasSubstr("settings: threads must be in [0, 1024]"));
+}
+
 // A real part from a file (--part mesh): scaled to --size-mm, its truth from the mesh; an open
 // mesh, a missing --mesh and --mesh with another part are refused with exit 2.
 TEST(RunCli, SynthDamagesAMeshFromAFile) {

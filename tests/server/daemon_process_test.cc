@@ -15,6 +15,7 @@
 #include <algorithm>
 #include <cstdio>
 #include <cstdlib>
+#include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <map>
@@ -24,7 +25,7 @@
 #include <thread>
 
 #include "common/json_value.h"
-#include "pipeline/job.h"
+#include "pipeline/repair.h"
 #include "server/server_support.h"
 #include "support/shapes.h"
 
@@ -361,6 +362,16 @@ TEST(DaemonProcessTest, BadOptionsExitTwoWithAMessage) {
   DaemonProcess f({DELTAVOLD_BIN, "--log-format", "xml"});
   EXPECT_EQ(f.Wait(), 2);
   EXPECT_NE(f.Log().find("--log-format"), std::string::npos) << f.Log();
+  DaemonProcess stray({DELTAVOLD_BIN, "-w", "2", "serve"});
+  EXPECT_EQ(stray.Wait(), 2);
+  EXPECT_NE(stray.Log().find("unknown option '-w'"), std::string::npos) << stray.Log();
+  EXPECT_NE(stray.Log().find("unexpected operand 'serve'"), std::string::npos) << stray.Log();
+  // A bad value from the environment names its variable too.
+  setenv("DELTAVOL_MAX_ATTEMPTS", "many", 1);
+  DaemonProcess env({DELTAVOLD_BIN});
+  unsetenv("DELTAVOL_MAX_ATTEMPTS");
+  EXPECT_EQ(env.Wait(), 2);
+  EXPECT_NE(env.Log().find("$DELTAVOL_MAX_ATTEMPTS"), std::string::npos) << env.Log();
   // Exposed without TLS and tokens: refused unless said so (then served, with a warning).
   const std::string open_dir = TempPath("deltavold-open");
   DaemonProcess open({DELTAVOLD_BIN, "--listen", "0.0.0.0:0", "--data-dir", open_dir});
@@ -415,8 +426,8 @@ TEST(DaemonProcessTest, AWrongStoreFailsTheStartWithTheReason) {
   std::filesystem::remove_all(dir);
 }
 
-// The defaults `deltavold --help` prints are the daemon's (they said 200 000 000 points and
-// 100 000 000 triangles where the parsers took 100 000 000 and 50 000 000).
+// The defaults `deltavold --help` prints are the daemon's (a hand-written help once said
+// 200 000 000 points and 100 000 000 triangles where the parsers took 100 000 000 and 50 000 000).
 TEST(DaemonProcessTest, HelpStatesTheDefaultsTheDaemonUses) {
   FILE* p = popen((std::string(DELTAVOLD_BIN) + " --help").c_str(), "r");
   ASSERT_NE(p, nullptr);
@@ -444,9 +455,9 @@ TEST(DaemonProcessTest, HelpStatesTheDefaultsTheDaemonUses) {
   for (const auto& [flag, value] : expected) {
     const size_t at = help.find(flag);
     ASSERT_NE(at, std::string::npos) << flag;
-    const size_t def = help.find("(default ", at);
-    ASSERT_NE(def, std::string::npos) << flag;
-    EXPECT_EQ(std::strtoull(help.c_str() + def + 9, nullptr, 10), value) << flag;
+    const size_t def = help.find(" [", at);  // "--workers N [1]"
+    ASSERT_EQ(def, at + std::strlen(flag)) << flag;
+    EXPECT_EQ(std::strtoull(help.c_str() + def + 2, nullptr, 10), value) << flag;
   }
 }
 

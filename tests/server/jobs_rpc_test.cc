@@ -16,7 +16,7 @@
 #include "digest/digest.h"
 #include "google/rpc/error_details.pb.h"
 #include "google/rpc/status.pb.h"
-#include "pipeline/job.h"
+#include "pipeline/repair.h"
 #include "server/server_support.h"
 #include "support/shapes.h"
 
@@ -111,7 +111,7 @@ SampleFiles* JobsRpcTest::sample_ = nullptr;
 SampleFiles* JobsRpcTest::other_ = nullptr;
 
 // The same job run locally (what `deltavol run` does).
-pipeline::JobOutput LocalRun(const SampleFiles& f, int threads, bool all_outputs = false) {
+pipeline::RepairOutput LocalRun(const SampleFiles& f, int threads, bool all_outputs = false) {
   pipeline::PipelineSettings s;
   s.threads = threads;
   s.outputs.threemf = s.outputs.deviation_ply = all_outputs;
@@ -119,14 +119,14 @@ pipeline::JobOutput LocalRun(const SampleFiles& f, int threads, bool all_outputs
   EXPECT_TRUE(mesh.ok());
   auto scan = pipeline::PrepareScan(f.scan_ply, "scan.ply", io::CloudFormat::kAuto, {});
   EXPECT_TRUE(scan.ok());
-  auto out = pipeline::RunJob(**mesh, *scan, s, std::nullopt, nullptr, nullptr);
+  auto out = pipeline::RunRepair(**mesh, *scan, s, std::nullopt, nullptr, nullptr);
   EXPECT_TRUE(out.ok()) << out.status().ToString();
   return std::move(*out);
 }
 
 TEST_F(JobsRpcTest, JobMatchesTheLocalRunWithOneAndTwoThreads) {
   Start();
-  const pipeline::JobOutput local = LocalRun(*sample_, 2);
+  const pipeline::RepairOutput local = LocalRun(*sample_, 2);
   ASSERT_GE(local.result.regions.size(), 1u);
   for (int threads : {1, 2}) {
     v1::SubmitRequest req = UploadSample(*client_, *sample_);
@@ -159,7 +159,7 @@ TEST_F(JobsRpcTest, JobMatchesTheLocalRunWithOneAndTwoThreads) {
 // The outputs beyond the STLs come from the daemon too, with the local run's bytes.
 TEST_F(JobsRpcTest, ThreeMfAndTheDeviationMapAreJobOutputs) {
   Start();
-  const pipeline::JobOutput local = LocalRun(*sample_, 2, true);
+  const pipeline::RepairOutput local = LocalRun(*sample_, 2, true);
   v1::SubmitRequest req = UploadSample(*client_, *sample_);
   req.mutable_settings()->mutable_outputs()->set_threemf(true);
   req.mutable_settings()->mutable_outputs()->set_deviation_ply(true);
@@ -187,7 +187,7 @@ TEST_F(JobsRpcTest, TwoWorkersRunJobsAtOnceWithTheSameResults) {
   o.workers = 2;
   o.job_threads = 1;  // one arena of one thread per job: the two jobs truly overlap
   Start(o);
-  const pipeline::JobOutput a_local = LocalRun(*sample_, 1), b_local = LocalRun(*other_, 1);
+  const pipeline::RepairOutput a_local = LocalRun(*sample_, 1), b_local = LocalRun(*other_, 1);
   v1::SubmitRequest a = UploadSample(*client_, *sample_), b = UploadSample(*client_, *other_);
   auto ja = client_->Submit(a), jb = client_->Submit(b);
   ASSERT_TRUE(ja.ok() && jb.ok());

@@ -14,7 +14,7 @@
 #include <regex>
 #include <thread>
 
-#include "pipeline/job.h"
+#include "pipeline/repair.h"
 #include "server/daemon_process.h"
 #include "server/postgres_support.h"
 #include "server/server_support.h"

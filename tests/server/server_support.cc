@@ -9,7 +9,7 @@
 
 #include "digest/digest.h"
 #include "io/writers.h"
-#include "pipeline/job.h"
+#include "pipeline/repair.h"
 #include "support/shapes.h"
 #include "synth/synth.h"
 
@@ -47,7 +47,7 @@ std::string LocalDelta(const SampleFiles& f) {
   pipeline::PipelineSettings s;
   auto mesh = pipeline::PrepareMesh(f.ref_stl, "ref.stl", io::MeshFormat::kAuto, {}, s.weld);
   auto scan = pipeline::PrepareScan(f.scan_ply, "scan.ply", io::CloudFormat::kAuto, {});
-  auto out = pipeline::RunJob(**mesh, *scan, s, std::nullopt, nullptr, nullptr);
+  auto out = pipeline::RunRepair(**mesh, *scan, s, std::nullopt, nullptr, nullptr);
   EXPECT_TRUE(out.ok()) << out.status().ToString();
   return out.ok() ? out->files.at(0).bytes : "";  // delta.stl
 }

@@ -1,5 +1,4 @@
-// Test-only mesh generators with known geometry (indexed, outward-oriented, watertight unless
-// stated otherwise), and small helpers shared by the tests.
+// Small helpers shared by the tests, and the primitive meshes of synth/shapes.h.
 #pragma once
 
 #include <functional>
@@ -7,21 +6,15 @@
 #include <string>
 
 #include "common/geometry.h"
+#include "synth/shapes.h"
 
 namespace deltavol::testing {
 
-// Axis-aligned box [min, max] as 12 triangles (CAD-style: two per face).
-TriangleMesh Box(const Vec3& min, const Vec3& max);
-
-// Sphere of `radius` at `center`: an icosahedron subdivided `levels` times, vertices projected
-// onto the sphere (20 * 4^levels triangles).
-TriangleMesh IcoSphere(const Vec3& center, double radius, int levels);
-
-// Closed cylinder along +z from z=0 to z=height, `segments` around, `rings` along the side.
-TriangleMesh Cylinder(double radius, double height, int segments, int rings);
-
-// Torus in the xy plane with major radius R and minor radius r.
-TriangleMesh Torus(double R, double r, int major_segments, int minor_segments);
+// The primitives (synth/shapes.h), under the names the tests use.
+using synth::Box;
+using synth::Cylinder;
+using synth::IcoSphere;
+using synth::Torus;
 
 // Unindexed copy: 3 fresh vertices per face (what an STL file holds).
 TriangleMesh ToSoup(const TriangleMesh& mesh);

@@ -1,3 +1,5 @@
+#include "io/writers.h"
+
 #include <gtest/gtest.h>
 #include <sys/stat.h>
 #include <unistd.h>
@@ -5,7 +7,6 @@
 #include "io/cloud_io.h"
 #include "io/file_buffer.h"
 #include "io/mesh_io.h"
-#include "io/writers.h"
 #include "support/shapes.h"
 
 namespace deltavol {

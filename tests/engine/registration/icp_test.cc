@@ -1,10 +1,12 @@
+#include "registration/icp.h"
+
 #include <gtest/gtest.h>
 
 #include <Eigen/Geometry>
 #include <random>
 
 #include "preprocess/mesh_sampling.h"
-#include "registration/icp.h"
+#include "support/poses.h"
 #include "support/shapes.h"
 
 namespace deltavol {
@@ -18,17 +20,6 @@ Transform Pose(double angle_deg, const Vec3& axis, const Vec3& t) {
       Eigen::AngleAxisd(angle_deg * M_PI / 180, axis.normalized()).toRotationMatrix();
   T.topRightCorner<3, 1>() = t;
   return T;
-}
-
-// Mean displacement over points between two transforms.
-double MeanError(const Transform& a, const Transform& b, const std::vector<Vec3>& pts) {
-  double s = 0;
-  for (const Vec3& p : pts) {
-    s += ((a.topLeftCorner<3, 3>() * p + a.topRightCorner<3, 1>()) -
-          (b.topLeftCorner<3, 3>() * p + b.topRightCorner<3, 1>()))
-             .norm();
-  }
-  return s / pts.size();
 }
 
 TEST(RigidFit, ExactOnNoiselessPairs) {
@@ -64,7 +55,8 @@ TEST_P(IcpTest, RecoversASmallPoseOfAnAsymmetricPart) {
   // The paper's sampled target adds its sampling error (about half the sample spacing, here
   // ~0.2 mm) to both the pose and the residual.
   const bool surface = GetParam() == registration::IcpSettings::Target::kMeshSurface;
-  EXPECT_LT(MeanError(r->T_mesh_scan, scan_from_cad.inverse(), scan), surface ? 0.01 : 0.05);
+  EXPECT_LT(testing::MeanDisplacement(r->T_mesh_scan, scan_from_cad.inverse(), scan),
+            surface ? 0.01 : 0.05);
   EXPECT_GT(r->inlier_fraction, 0.9);
   EXPECT_LT(r->rms_mm, surface ? 0.05 : 0.15);
 }

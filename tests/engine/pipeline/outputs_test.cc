@@ -17,7 +17,7 @@
 #include "mesh/analysis.h"
 #include "mesh/weld.h"
 #include "pipeline/deviation.h"
-#include "pipeline/job.h"
+#include "pipeline/repair.h"
 #include "pipeline/report_html.h"
 #include "pipeline/uncertainty.h"
 #include "spatial/point_triangle.h"
@@ -58,7 +58,7 @@ Job MakeJob() {
   return j;
 }
 
-const pipeline::OutputFile* Find(const pipeline::JobOutput& out, const std::string& name) {
+const pipeline::OutputFile* Find(const pipeline::RepairOutput& out, const std::string& name) {
   for (const auto& f : out.files) {
     if (f.name == name) return &f;
   }
@@ -77,7 +77,7 @@ double BruteDistance(const TriangleMesh& m, const Vec3& p) {
 
 TEST(DeviationTest, EveryScanPointWithItsBruteForceDistanceClassAndColour) {
   Job j = MakeJob();
-  auto out = pipeline::RunJob(*j.mesh, j.scan, j.settings, std::nullopt, nullptr, nullptr);
+  auto out = pipeline::RunRepair(*j.mesh, j.scan, j.settings, std::nullopt, nullptr, nullptr);
   ASSERT_TRUE(out.ok()) << out.status().ToString();
   const pipeline::PipelineResult& r = out->result;
   ASSERT_EQ(r.regions.size(), 1u);
@@ -136,7 +136,7 @@ TEST(DeviationTest, EveryScanPointWithItsBruteForceDistanceClassAndColour) {
 
   // Without the setting, no per-point flags are kept and ComputeDeviation says so.
   pipeline::PipelineSettings plain;
-  auto bare = pipeline::RunJob(*j.mesh, j.scan, plain, std::nullopt, nullptr, nullptr);
+  auto bare = pipeline::RunRepair(*j.mesh, j.scan, plain, std::nullopt, nullptr, nullptr);
   ASSERT_TRUE(bare.ok());
   EXPECT_EQ(Find(*bare, "deviation.ply"), nullptr);
   EXPECT_EQ(Find(*bare, "delta.3mf"), nullptr);
@@ -150,12 +150,12 @@ TEST(DeviationTest, TheSameFilesWithOneAndTwoThreads) {
   Job j = MakeJob();
   std::string one, two;
   testing::WithThreads(1, [&] {
-    auto out = pipeline::RunJob(*j.mesh, j.scan, j.settings, std::nullopt, nullptr, nullptr);
+    auto out = pipeline::RunRepair(*j.mesh, j.scan, j.settings, std::nullopt, nullptr, nullptr);
     ASSERT_TRUE(out.ok());
     one = Find(*out, "deviation.ply")->bytes + Find(*out, "delta.stl")->bytes;
   });
   testing::WithThreads(2, [&] {
-    auto out = pipeline::RunJob(*j.mesh, j.scan, j.settings, std::nullopt, nullptr, nullptr);
+    auto out = pipeline::RunRepair(*j.mesh, j.scan, j.settings, std::nullopt, nullptr, nullptr);
     ASSERT_TRUE(out.ok());
     two = Find(*out, "deviation.ply")->bytes + Find(*out, "delta.stl")->bytes;
   });
@@ -234,7 +234,7 @@ Read3mf ReadThreeMf(const std::string& bytes) {
 
 TEST(ThreeMfTest, RegionsRoundTripThroughLib3mf) {
   Job j = MakeJob();
-  auto out = pipeline::RunJob(*j.mesh, j.scan, j.settings, std::nullopt, nullptr, nullptr);
+  auto out = pipeline::RunRepair(*j.mesh, j.scan, j.settings, std::nullopt, nullptr, nullptr);
   ASSERT_TRUE(out.ok()) << out.status().ToString();
   const pipeline::OutputFile* f = Find(*out, "delta.3mf");
   ASSERT_NE(f, nullptr);
@@ -382,7 +382,7 @@ TEST(ReportHtmlTest, NamesAreEscapedAndPicturesEmbedded) {
   j.settings.outputs = {};
   j.settings.outputs.html = true;
   j.scan.name = "<script>alert(1)</script>.ply";
-  auto out = pipeline::RunJob(*j.mesh, j.scan, j.settings, std::nullopt, nullptr, nullptr);
+  auto out = pipeline::RunRepair(*j.mesh, j.scan, j.settings, std::nullopt, nullptr, nullptr);
   ASSERT_TRUE(out.ok()) << out.status().ToString();
   const pipeline::OutputFile* page = Find(*out, "report.html");
   ASSERT_NE(page, nullptr);

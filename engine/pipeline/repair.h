@@ -1,9 +1,10 @@
-// One repair job from input bytes to output files: what `deltavol run` and the daemon both do, so
-// that a job gives the same report and the same STL bytes wherever it runs.
+// One repair, from input bytes to output files: what `deltavol run` does and what each of the
+// daemon's jobs runs, so that a repair gives the same report and the same STL bytes wherever it
+// runs.
 //
 //   PrepareMesh: parse + weld + closest-point index (the daemon caches the result per mesh digest)
 //   PrepareScan: parse
-//   RunJob:      pipeline::Run, then report.json and the STL files (binary, mm, output frame)
+//   RunRepair:   pipeline::Run, then report.json and the STL files (binary, mm, output frame)
 #pragma once
 
 #include <memory>
@@ -57,7 +58,7 @@ struct OutputFile {
   std::string bytes;  // binary STL, 3MF package, binary PLY
 };
 
-struct JobOutput {
+struct RepairOutput {
   PipelineResult result;
   std::string report_json;        // docs/report.md; names the files below
   std::vector<OutputFile> files;  // delta.stl first, then regions, excess regions, delta.3mf,
@@ -65,9 +66,9 @@ struct JobOutput {
 };
 
 // pipeline::Run on a prepared mesh and scan, then the outputs. Errors as pipeline::Run.
-StatusOr<JobOutput> RunJob(const PreparedMesh& mesh, const PreparedScan& scan,
-                           const PipelineSettings& settings,
-                           const std::optional<registration::Transform>& initial_T_mesh_scan,
-                           const ProgressFn& progress, const CancelToken* cancel);
+StatusOr<RepairOutput> RunRepair(const PreparedMesh& mesh, const PreparedScan& scan,
+                                 const PipelineSettings& settings,
+                                 const std::optional<registration::Transform>& initial_T_mesh_scan,
+                                 const ProgressFn& progress, const CancelToken* cancel);
 
 }  // namespace deltavol::pipeline

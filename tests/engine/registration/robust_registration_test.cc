@@ -10,6 +10,7 @@
 #include "mesh/weld.h"
 #include "pipeline/pipeline.h"
 #include "preprocess/mesh_sampling.h"
+#include "support/poses.h"
 #include "support/shapes.h"
 #include "synth/synth.h"
 
@@ -33,16 +34,6 @@ Transform RandomPose(std::mt19937& rng, double angle_deg, double translation) {
   return T;
 }
 
-double MeanDisplacement(const Transform& a, const Transform& b, const std::vector<Vec3>& pts) {
-  double s = 0;
-  for (const Vec3& p : pts) {
-    s += ((a.topLeftCorner<3, 3>() * p + a.topRightCorner<3, 1>()) -
-          (b.topLeftCorner<3, 3>() * p + b.topRightCorner<3, 1>()))
-             .norm();
-  }
-  return s / pts.size();
-}
-
 TEST(RobustRegistration, AnyPoseOfAnAsymmetricPartWithNoiseAndOutliers) {
   const TriangleMesh part = LPart();
   auto index = std::move(spatial::ClosestPointIndex::Build(part)).value();
@@ -57,7 +48,7 @@ TEST(RobustRegistration, AnyPoseOfAnAsymmetricPartWithNoiseAndOutliers) {
     const auto scan = registration::TransformPoints(scan_from_cad, cad);
     auto r = registration::RegisterRobust(scan, *index, {}, /*has_initial=*/false);
     ASSERT_TRUE(r.ok()) << r.status().ToString();
-    EXPECT_LT(MeanDisplacement(r->fit.T_mesh_scan, scan_from_cad.inverse(), scan), 0.01)
+    EXPECT_LT(testing::MeanDisplacement(r->fit.T_mesh_scan, scan_from_cad.inverse(), scan), 0.01)
         << "angle " << angle;
     EXPECT_NEAR(r->sigma_mm, 0.02, 0.01);  // the noise estimate
     EXPECT_GT(r->fit.inlier_fraction, 0.9);
@@ -128,8 +119,9 @@ TEST(RobustRegistration, TheLastPassOnASubsetAgreesWithEveryPoint) {
   ASSERT_TRUE(a.ok() && b.ok());
   EXPECT_EQ(a->fit.points_used, scan.size());
   EXPECT_EQ(b->fit.points_used, 10000u);
-  EXPECT_LT(MeanDisplacement(a->fit.T_mesh_scan, b->fit.T_mesh_scan, scan), 1e-3);  // noise / 20
-  EXPECT_LT(MeanDisplacement(b->fit.T_mesh_scan, scan_from_cad.inverse(), scan), 2e-3);
+  EXPECT_LT(testing::MeanDisplacement(a->fit.T_mesh_scan, b->fit.T_mesh_scan, scan),
+            1e-3);  // noise / 20
+  EXPECT_LT(testing::MeanDisplacement(b->fit.T_mesh_scan, scan_from_cad.inverse(), scan), 2e-3);
   // The subset's reported pose error is the larger (fewer points) and still far below the noise.
   EXPECT_GT(b->translation_stddev_mm, a->translation_stddev_mm);
   EXPECT_LT(b->translation_stddev_mm, 2e-3);  // noise / 10
@@ -183,7 +175,7 @@ TEST_P(AnyPose, DeltaVolumeWithinOnePercent) {
         S.topLeftCorner<3, 3>() = Eigen::AngleAxisd(M_PI, Vec3::Unit(k)).toRotationMatrix();
         S.topRightCorner<3, 1>() = centre - S.topLeftCorner<3, 3>() * centre;
       }
-      best = std::min(best, MeanDisplacement(T, S * c->T_mesh_scan, c->scan.points));
+      best = std::min(best, testing::MeanDisplacement(T, S * c->T_mesh_scan, c->scan.points));
     }
     EXPECT_LT(best, 0.01);
   }
@@ -243,8 +235,8 @@ TEST(RobustRegistration, FacetsOfAFlangeFixTheTurnAboutTheAxis) {
       EXPECT_TRUE(r->turn_searched);
       // The flange's rim moves by 18 mm x the turn error: within 0.03 mm is 0.1 degrees (the
       // wrong facet is 10 degrees off).
-      EXPECT_LT(MeanDisplacement(r->fit.T_mesh_scan * scan_from_cad, Transform::Identity(),
-                                 flange.vertices),
+      EXPECT_LT(testing::MeanDisplacement(r->fit.T_mesh_scan * scan_from_cad, Transform::Identity(),
+                                          flange.vertices),
                 0.03)
           << "turn " << turn_deg << (given ? " from the given pose" : " from the global search");
       if (turn_deg < 0) {  // the turns are scored in parallel: the same pose with 1 thread

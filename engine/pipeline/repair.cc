@@ -1,4 +1,4 @@
-#include "pipeline/job.h"
+#include "pipeline/repair.h"
 
 #include <chrono>
 #include <cstdio>
@@ -80,11 +80,11 @@ StatusOr<PreparedScan> PrepareScan(std::string_view data, const std::string& nam
   return s;
 }
 
-StatusOr<JobOutput> RunJob(const PreparedMesh& mesh, const PreparedScan& scan,
-                           const PipelineSettings& settings,
-                           const std::optional<registration::Transform>& initial,
-                           const ProgressFn& progress, const CancelToken* cancel) {
-  JobOutput out;
+StatusOr<RepairOutput> RunRepair(const PreparedMesh& mesh, const PreparedScan& scan,
+                                 const PipelineSettings& settings,
+                                 const std::optional<registration::Transform>& initial,
+                                 const ProgressFn& progress, const CancelToken* cancel) {
+  RepairOutput out;
   DELTAVOL_ASSIGN_OR_RETURN(out.result,
                             Run(*mesh.index, scan.read.cloud, settings, initial, progress, cancel));
   const TriangleMesh& welded = mesh.index->mesh();

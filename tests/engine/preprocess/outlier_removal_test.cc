@@ -1,3 +1,5 @@
+#include "preprocess/outlier_removal.h"
+
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -5,7 +7,6 @@
 #include <random>
 
 #include "preprocess/mesh_sampling.h"
-#include "preprocess/outlier_removal.h"
 #include "spatial/closest_point_index.h"
 #include "support/shapes.h"
 
