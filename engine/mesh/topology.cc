@@ -29,36 +29,34 @@ std::vector<int64_t> OffsetsFromSorted(size_t n, size_t rows, RowOf row_of) {
   return offsets;
 }
 
-}  // namespace
+// Undirected edges as (lo, hi, half-edge) triples, sorted.
+struct HalfEdge {
+  uint64_t key;  // lo << 32 | hi
+  uint64_t he;   // 3 * face + corner
+  bool operator<(const HalfEdge& o) const { return key != o.key ? key < o.key : he < o.he; }
+};
 
-MeshTopology BuildTopology(const TriangleMesh& mesh) {
-  MeshTopology t;
+// vertex -> faces: sort (vertex << 32 | face) keys.
+void VertexFaces(const TriangleMesh& mesh, MeshTopology* topo) {
+  MeshTopology& t = *topo;
+  const size_t nf = mesh.faces.size(), nv = mesh.vertices.size();
+  std::vector<uint64_t> keys(3 * nf);
+  tbb::parallel_for(size_t(0), nf, [&](size_t f) {
+    for (int k = 0; k < 3; ++k) {
+      keys[3 * f + k] = (static_cast<uint64_t>(mesh.faces[f][k]) << 32) | f;
+    }
+  });
+  tbb::parallel_sort(keys.begin(), keys.end());
+  t.vertex_faces.offsets =
+      OffsetsFromSorted(keys.size(), nv, [&](size_t i) { return int64_t(keys[i] >> 32); });
+  t.vertex_faces.items.resize(keys.size());
+  tbb::parallel_for(size_t(0), keys.size(), [&](size_t i) {
+    t.vertex_faces.items[i] = static_cast<int32_t>(keys[i] & 0xffffffffu);
+  });
+}
+
+std::vector<HalfEdge> SortedHalfEdges(const TriangleMesh& mesh) {
   const size_t nf = mesh.faces.size();
-  const size_t nv = mesh.vertices.size();
-
-  // vertex -> faces: sort (vertex << 32 | face) keys.
-  {
-    std::vector<uint64_t> keys(3 * nf);
-    tbb::parallel_for(size_t(0), nf, [&](size_t f) {
-      for (int k = 0; k < 3; ++k) {
-        keys[3 * f + k] = (static_cast<uint64_t>(mesh.faces[f][k]) << 32) | f;
-      }
-    });
-    tbb::parallel_sort(keys.begin(), keys.end());
-    t.vertex_faces.offsets =
-        OffsetsFromSorted(keys.size(), nv, [&](size_t i) { return int64_t(keys[i] >> 32); });
-    t.vertex_faces.items.resize(keys.size());
-    tbb::parallel_for(size_t(0), keys.size(), [&](size_t i) {
-      t.vertex_faces.items[i] = static_cast<int32_t>(keys[i] & 0xffffffffu);
-    });
-  }
-
-  // Undirected edges: sort (lo, hi, half-edge) triples.
-  struct HalfEdge {
-    uint64_t key;  // lo << 32 | hi
-    uint64_t he;   // 3 * face + corner
-    bool operator<(const HalfEdge& o) const { return key != o.key ? key < o.key : he < o.he; }
-  };
   std::vector<HalfEdge> hes(3 * nf);
   tbb::parallel_for(size_t(0), nf, [&](size_t f) {
     for (int k = 0; k < 3; ++k) {
@@ -68,6 +66,12 @@ MeshTopology BuildTopology(const TriangleMesh& mesh) {
     }
   });
   tbb::parallel_sort(hes.begin(), hes.end());
+  return hes;
+}
+
+// The edges, each face's edges and each edge's faces, from the sorted half-edges.
+void Edges(const std::vector<HalfEdge>& hes, size_t nf, MeshTopology* topo) {
+  MeshTopology& t = *topo;
   // Edge id of each sorted half-edge: exclusive count of run starts (parallel scan).
   std::vector<int32_t> edge_of(hes.size());
   const int32_t ne = tbb::parallel_scan(
@@ -93,9 +97,13 @@ MeshTopology BuildTopology(const TriangleMesh& mesh) {
     t.face_edges[f][hes[i].he % 3] = e;
     t.edge_faces.items[i] = static_cast<int32_t>(f);
   });
+}
 
-  // Classify edges.
-  t.boundary_vertex.assign(nv, 0);
+// Boundary, non-manifold and inconsistently oriented edges; boundary vertices.
+void ClassifyEdges(const TriangleMesh& mesh, const std::vector<HalfEdge>& hes, MeshTopology* topo) {
+  MeshTopology& t = *topo;
+  const int32_t ne = static_cast<int32_t>(t.edges.size());
+  t.boundary_vertex.assign(mesh.vertices.size(), 0);
   for (int32_t e = 0; e < ne; ++e) {
     const auto row = t.edge_faces.row(e);
     if (row.size() == 1) {
@@ -113,8 +121,11 @@ MeshTopology BuildTopology(const TriangleMesh& mesh) {
       if (from0 == from1) t.inconsistent_edges.push_back(e);
     }
   }
+}
 
-  // face -> faces across its edges (two passes: count, then fill).
+// face -> faces across its edges (two passes: count, then fill), each row sorted.
+void FaceFaces(size_t nf, MeshTopology* topo) {
+  MeshTopology& t = *topo;
   std::vector<int64_t> counts(nf + 1, 0);
   tbb::parallel_for(size_t(0), nf, [&](size_t f) {
     int64_t c = 0;
@@ -134,6 +145,17 @@ MeshTopology BuildTopology(const TriangleMesh& mesh) {
     }
     std::sort(t.face_faces.items.begin() + t.face_faces.offsets[f], t.face_faces.items.begin() + w);
   });
+}
+
+}  // namespace
+
+MeshTopology BuildTopology(const TriangleMesh& mesh) {
+  MeshTopology t;
+  VertexFaces(mesh, &t);
+  const std::vector<HalfEdge> hes = SortedHalfEdges(mesh);
+  Edges(hes, mesh.faces.size(), &t);
+  ClassifyEdges(mesh, hes, &t);
+  FaceFaces(mesh.faces.size(), &t);
   return t;
 }
 

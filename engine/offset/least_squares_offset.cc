@@ -263,6 +263,103 @@ Eigen::SparseMatrix<double> Fit::NormalMatrix(const std::vector<uint8_t>& active
   }
   return A;
 }
+
+// Per point: the weights a_k of its element's nodes in the model height sum_k a_k o_k. Along a
+// common direction the height is the offset itself; along node normals, its part along the
+// element normal. *used: the points on the segment.
+std::vector<std::array<double, 3>> ModelWeights(const TriangleMesh& m,
+                                                const std::vector<Footprint>& feet,
+                                                std::span<const Vec3> normals, bool common,
+                                                size_t* used) {
+  const std::vector<Vec3> face_normals = mesh::FaceNormals(m);
+  std::vector<std::array<double, 3>> weights(feet.size());
+  *used = 0;
+  for (size_t j = 0; j < feet.size(); ++j) {
+    if (feet[j].face < 0) continue;
+    const Tri& f = m.faces[feet[j].face];
+    for (int k = 0; k < 3; ++k) {
+      weights[j][k] = common ? feet[j].bary[k]
+                             : feet[j].bary[k] * normals[f[k]].dot(face_normals[feet[j].face]);
+    }
+    ++*used;
+  }
+  return weights;
+}
+
+// The one-sided model (header) from the offsets *o: Gauss-Newton steps on its active set (the
+// points below the fitted surface), each step halved until the objective decreases, so the
+// iteration cannot cycle; at most kMaxOneSidedSteps. *steps counts them; *settled when the
+// active set stopped changing or no step lowers the objective noticeably.
+Status OneSidedFit(const Fit& fit, const std::vector<Footprint>& feet,
+                   Eigen::SimplicialLDLT<Eigen::SparseMatrix<double>>* solver,
+                   const CancelToken* cancel, Eigen::VectorXd* o, std::vector<uint8_t>* active,
+                   int* steps, bool* settled) {
+  double objective = fit.OneSidedObjective(*o);
+  for (int k = 0; k < kMaxOneSidedSteps; ++k, ++*steps) {
+    const size_t changed = tbb::parallel_reduce(
+        tbb::blocked_range<size_t>(0, feet.size(), 4096), size_t{0},
+        [&](const tbb::blocked_range<size_t>& r, size_t acc) {
+          for (size_t j = r.begin(); j < r.end(); ++j) {
+            if (feet[j].face < 0) continue;
+            const uint8_t below = fit.Height(*o, j) < 0;
+            acc += below != (*active)[j];
+            (*active)[j] = below;
+          }
+          return acc;
+        },
+        std::plus<size_t>());
+    *settled = changed == 0;
+    if (*settled) return OkStatus();
+    if (cancel && cancel->cancelled()) return CancelledError("offset cancelled");
+    DELTAVOL_ASSIGN_OR_RETURN(const Eigen::VectorXd target, fit.Solve(*active, solver));
+    *settled = true;  // unless a step below lowers the objective noticeably
+    for (double step = 1; step >= 1.0 / 64; step /= 2) {
+      const Eigen::VectorXd trial = *o + step * (target - *o);
+      const double value = fit.OneSidedObjective(trial);
+      if (value < objective) {
+        *settled = objective - value <= 1e-12 * objective;
+        *o = trial;
+        objective = value;
+        break;
+      }
+    }
+    if (*settled) return OkStatus();
+  }
+  return OkStatus();
+}
+
+// Projects the points again onto the surface moved by the offsets o (nodes at v + o n): their
+// footprints, heights and weights taken there (point-to-plane, as in ICP). False when the moved
+// surface cannot be indexed (degenerate): the fit so far stands.
+bool Reproject(const TriangleMesh& m, std::span<const Vec3> normals,
+               const std::vector<int32_t>& unknown, const Eigen::VectorXd& o,
+               std::span<const Vec3> points, std::vector<Footprint>* feet,
+               std::vector<std::array<double, 3>>* weights) {
+  TriangleMesh moved = m;
+  for (size_t v = 0; v < m.vertices.size(); ++v) {
+    if (unknown[v] >= 0) moved.vertices[v] += o[unknown[v]] * normals[v];
+  }
+  auto index = spatial::ClosestPointIndex::Build(moved);
+  if (!index.ok()) return false;
+  const std::vector<spatial::ClosestPoint> hits = (*index)->QueryBatch(points);
+  const std::vector<Vec3> moved_normals = mesh::FaceNormals(moved);
+  for (size_t j = 0; j < feet->size(); ++j) {
+    Footprint& foot = (*feet)[j];
+    if (foot.face < 0 || !hits[j].found()) continue;
+    const int32_t f = hits[j].face;
+    foot.face = f;
+    foot.bary = hits[j].bary;
+    double h = 0;  // the moved surface's model height at the new footprint
+    for (int k = 0; k < 3; ++k) {
+      const int32_t v = m.faces[f][k];
+      (*weights)[j][k] = hits[j].bary[k] * normals[v].dot(moved_normals[f]);
+      if (unknown[v] >= 0) h += (*weights)[j][k] * o[unknown[v]];
+    }
+    foot.height = hits[j].signed_distance + h;  // above M_segmented, linearised here
+  }
+  return true;
+}
+
 }  // namespace
 
 std::optional<Vec3> CommonOffsetDirection(const TriangleMesh& m, double sharp_edge_deg) {
@@ -318,22 +415,10 @@ StatusOr<OffsetResult> LeastSquaresOffset(
   } else {
     DELTAVOL_ASSIGN_OR_RETURN(feet, ClosestFootprints(m, points));
   }
-  const std::vector<Vec3> face_normals = mesh::FaceNormals(m);
   auto direction = [&](size_t v) -> const Vec3& { return common ? *common : normals[v]; };
-  // Per point: the weights a_k of its element's nodes in the model height sum_k a_k o_k.
-  // Along a common direction the height is the offset itself; along node normals, its part
-  // along the element normal.
-  std::vector<std::array<double, 3>> weights(feet.size());
   size_t used = 0;
-  for (size_t j = 0; j < feet.size(); ++j) {
-    if (feet[j].face < 0) continue;
-    const Tri& f = m.faces[feet[j].face];
-    for (int k = 0; k < 3; ++k) {
-      weights[j][k] = common ? feet[j].bary[k]
-                             : feet[j].bary[k] * normals[f[k]].dot(face_normals[feet[j].face]);
-    }
-    ++used;
-  }
+  std::vector<std::array<double, 3>> weights =
+      ModelWeights(m, feet, normals, common.has_value(), &used);
   const double lambda = s.smoothness * std::max(1.0, static_cast<double>(used) / n);
   const std::vector<double> edge_weight = MembraneWeights(m, topo);
   const NormalPattern pattern(m, topo, unknown, n);
@@ -349,39 +434,8 @@ StatusOr<OffsetResult> LeastSquaresOffset(
   DELTAVOL_ASSIGN_OR_RETURN(Eigen::VectorXd o, fit.Solve(active, &solver));
   int steps = 0;
   bool settled = false;
-  auto one_sided = [&]() -> Status {
-    double objective = fit.OneSidedObjective(o);
-    for (int k = 0; k < kMaxOneSidedSteps; ++k, ++steps) {
-      const size_t changed = tbb::parallel_reduce(
-          tbb::blocked_range<size_t>(0, feet.size(), 4096), size_t{0},
-          [&](const tbb::blocked_range<size_t>& r, size_t acc) {
-            for (size_t j = r.begin(); j < r.end(); ++j) {
-              if (feet[j].face < 0) continue;
-              const uint8_t below = fit.Height(o, j) < 0;
-              acc += below != active[j];
-              active[j] = below;
-            }
-            return acc;
-          },
-          std::plus<size_t>());
-      settled = changed == 0;
-      if (settled) return OkStatus();
-      if (cancelled()) return CancelledError("offset cancelled");
-      DELTAVOL_ASSIGN_OR_RETURN(const Eigen::VectorXd target, fit.Solve(active, &solver));
-      settled = true;  // unless a step below lowers the objective noticeably
-      for (double step = 1; step >= 1.0 / 64; step /= 2) {
-        const Eigen::VectorXd trial = o + step * (target - o);
-        const double value = fit.OneSidedObjective(trial);
-        if (value < objective) {
-          settled = objective - value <= 1e-12 * objective;
-          o = trial;
-          objective = value;
-          break;
-        }
-      }
-      if (settled) return OkStatus();
-    }
-    return OkStatus();
+  auto one_sided = [&] {
+    return OneSidedFit(fit, feet, &solver, cancel, &o, &active, &steps, &settled);
   };
   DELTAVOL_RETURN_IF_ERROR(one_sided());
   // Along node normals, the model height is the first-order part of the moved surface's: the
@@ -393,27 +447,7 @@ StatusOr<OffsetResult> LeastSquaresOffset(
   // Along a common direction the model is exact (a height field along it): no re-projection.
   for (int round = 0; !common && round < kReprojections; ++round) {
     if (cancelled()) return CancelledError("offset cancelled");
-    TriangleMesh moved = m;
-    for (size_t v = 0; v < nv; ++v) {
-      if (unknown[v] >= 0) moved.vertices[v] += o[unknown[v]] * normals[v];
-    }
-    auto index = spatial::ClosestPointIndex::Build(moved);
-    if (!index.ok()) break;  // (a degenerate moved surface: the fit so far stands)
-    const std::vector<spatial::ClosestPoint> hits = (*index)->QueryBatch(points);
-    const std::vector<Vec3> moved_normals = mesh::FaceNormals(moved);
-    for (size_t j = 0; j < feet.size(); ++j) {
-      if (feet[j].face < 0 || !hits[j].found()) continue;
-      const int32_t f = hits[j].face;
-      feet[j].face = f;
-      feet[j].bary = hits[j].bary;
-      double h = 0;  // the moved surface's model height at the new footprint
-      for (int k = 0; k < 3; ++k) {
-        const int32_t v = m.faces[f][k];
-        weights[j][k] = hits[j].bary[k] * normals[v].dot(moved_normals[f]);
-        if (unknown[v] >= 0) h += weights[j][k] * o[unknown[v]];
-      }
-      feet[j].height = hits[j].signed_distance + h;  // above M_segmented, linearised here
-    }
+    if (!Reproject(m, normals, unknown, o, points, &feet, &weights)) break;
     DELTAVOL_RETURN_IF_ERROR(one_sided());
   }
   r.node_weight.assign(nv, 0.0);

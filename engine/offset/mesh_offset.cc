@@ -29,6 +29,52 @@ mesh::Csr PointsByElement(const std::vector<spatial::ClosestPoint>& hits, size_t
   return csr;
 }
 
+// One iteration's node moves (Eq. 4): the mean projected distance of the points on each node's
+// adjacent elements (`hits`, against the current M_offset); internal nodes without data take the
+// mean move of their one-ring nodes that have data; boundary nodes stay.
+std::vector<double> NodeMoves(const TriangleMesh& m0, const mesh::MeshTopology& topo,
+                              const std::vector<uint8_t>& boundary,
+                              const std::vector<spatial::ClosestPoint>& hits) {
+  const size_t nv = m0.vertices.size(), nf = m0.faces.size();
+  std::vector<double> face_sum(nf), move(nv);
+  std::vector<uint32_t> face_count(nf);
+  std::vector<uint8_t> has_data(nv);
+  const mesh::Csr by_face = PointsByElement(hits, nf);
+  tbb::parallel_for(size_t(0), nf, [&](size_t f) {
+    double sum = 0;
+    for (int32_t i : by_face.row(f)) sum += hits[i].signed_distance;
+    face_sum[f] = sum;
+    face_count[f] = static_cast<uint32_t>(by_face.row(f).size());
+  });
+  tbb::parallel_for(size_t(0), nv, [&](size_t v) {
+    double sum = 0;
+    uint64_t n = 0;
+    for (int32_t f : topo.vertex_faces.row(v)) {
+      sum += face_sum[f];
+      n += face_count[f];
+    }
+    has_data[v] = n > 0 && !boundary[v];
+    move[v] = has_data[v] ? sum / static_cast<double>(n) : 0.0;
+  });
+  std::vector<double> filled = move;
+  tbb::parallel_for(size_t(0), nv, [&](size_t v) {
+    if (boundary[v] || has_data[v]) return;
+    double sum = 0;
+    int n = 0;
+    for (int32_t f : topo.vertex_faces.row(v)) {
+      for (int k = 0; k < 3; ++k) {
+        const int32_t u = m0.faces[f][k];
+        if (has_data[u]) {
+          sum += move[u];
+          ++n;
+        }
+      }
+    }
+    filled[v] = n > 0 ? sum / n : 0.0;
+  });
+  return filled;
+}
+
 }  // namespace
 
 StatusOr<OffsetResult> OffsetSegment(const mesh::Submesh& segment, std::span<const Vec3> normals,
@@ -50,51 +96,12 @@ StatusOr<OffsetResult> OffsetSegment(const mesh::Submesh& segment, std::span<con
   for (uint8_t b : r.boundary) interior += b == 0;
   if (interior == 0) return r;  // nothing can move (e.g. a single CAD triangle)
 
-  // Node neighbours through the elements (one-ring), for nodes without data.
-  std::vector<double> face_sum(nf), move(nv);
-  std::vector<uint32_t> face_count(nf);
-  std::vector<uint8_t> has_data(nv);
   for (int it = 0; it < s.max_iterations; ++it) {
     if (cancel && cancel->cancelled()) return CancelledError("offset cancelled");
     // Distance map of the current M_offset (Sec. 4.4, Fig. 12a / 13a).
     TriangleMesh current{r.positions, m0.faces};
     DELTAVOL_ASSIGN_OR_RETURN(auto index, spatial::ClosestPointIndex::Build(std::move(current)));
-    const std::vector<spatial::ClosestPoint> hits = index->QueryBatch(points);
-    const mesh::Csr by_face = PointsByElement(hits, nf);
-    tbb::parallel_for(size_t(0), nf, [&](size_t f) {
-      double sum = 0;
-      for (int32_t i : by_face.row(f)) sum += hits[i].signed_distance;
-      face_sum[f] = sum;
-      face_count[f] = static_cast<uint32_t>(by_face.row(f).size());
-    });
-    // Eq. (4): mean projected distance over the adjacent elements' points.
-    tbb::parallel_for(size_t(0), nv, [&](size_t v) {
-      double sum = 0;
-      uint64_t n = 0;
-      for (int32_t f : topo.vertex_faces.row(v)) {
-        sum += face_sum[f];
-        n += face_count[f];
-      }
-      has_data[v] = n > 0 && !r.boundary[v];
-      move[v] = has_data[v] ? sum / static_cast<double>(n) : 0.0;
-    });
-    // Internal nodes without data: mean move of the one-ring nodes that have data.
-    std::vector<double> filled = move;
-    tbb::parallel_for(size_t(0), nv, [&](size_t v) {
-      if (r.boundary[v] || has_data[v]) return;
-      double sum = 0;
-      int n = 0;
-      for (int32_t f : topo.vertex_faces.row(v)) {
-        for (int k = 0; k < 3; ++k) {
-          const int32_t u = m0.faces[f][k];
-          if (has_data[u]) {
-            sum += move[u];
-            ++n;
-          }
-        }
-      }
-      filled[v] = n > 0 ? sum / n : 0.0;
-    });
+    const std::vector<double> filled = NodeMoves(m0, topo, r.boundary, index->QueryBatch(points));
     const double total = tbb::parallel_deterministic_reduce(
         tbb::blocked_range<size_t>(0, nv, 1024), 0.0,
         [&](const tbb::blocked_range<size_t>& b, double acc) {

@@ -53,6 +53,56 @@ Transform RigidFit(std::span<const Vec3> src, std::span<const Vec3> dst) {
   return T;
 }
 
+namespace {
+
+// Each moved point's closest target (on the mesh, or among the mesh samples) and squared
+// distance.
+void Correspondences(const spatial::ClosestPointIndex& mesh, const spatial::PointKdTree* samples,
+                     const std::vector<Vec3>& sample_points, const std::vector<Vec3>& moved,
+                     std::vector<Vec3>* target, std::vector<double>* d2) {
+  if (samples) {
+    tbb::parallel_for(size_t(0), moved.size(), [&](size_t i) {
+      const int32_t j = samples->Nearest(moved[i], &(*d2)[i]);
+      (*target)[i] = sample_points[j];
+    });
+  } else {
+    const auto hits = mesh.QueryBatch(moved);
+    tbb::parallel_for(size_t(0), moved.size(), [&](size_t i) {
+      (*target)[i] = hits[i].point;
+      (*d2)[i] = hits[i].distance() * hits[i].distance();
+    });
+  }
+}
+
+// The closest trim_fraction of the pairs (at least 3; ties by index: deterministic), in index
+// order, and their RMS distance.
+struct Trimmed {
+  std::vector<Vec3> a, b;
+  double rms = 0;
+};
+
+Trimmed Trim(const std::vector<Vec3>& moved, const std::vector<Vec3>& target,
+             const std::vector<double>& d2, double trim_fraction, std::vector<uint32_t>* order) {
+  std::iota(order->begin(), order->end(), 0u);
+  const size_t keep = std::max<size_t>(3, static_cast<size_t>(trim_fraction * moved.size()));
+  std::nth_element(order->begin(), order->begin() + (keep - 1), order->end(),
+                   [&](uint32_t a, uint32_t b) { return d2[a] != d2[b] ? d2[a] < d2[b] : a < b; });
+  std::sort(order->begin(), order->begin() + keep);
+  Trimmed t;
+  t.a.resize(keep);
+  t.b.resize(keep);
+  double sum = 0;
+  for (size_t k = 0; k < keep; ++k) {
+    t.a[k] = moved[(*order)[k]];
+    t.b[k] = target[(*order)[k]];
+    sum += d2[(*order)[k]];
+  }
+  t.rms = std::sqrt(sum / static_cast<double>(keep));
+  return t;
+}
+
+}  // namespace
+
 StatusOr<RegistrationResult> RegisterIcp(std::span<const Vec3> scan,
                                          const spatial::ClosestPointIndex& mesh,
                                          const IcpSettings& s, const Transform& initial,
@@ -89,36 +139,12 @@ StatusOr<RegistrationResult> RegisterIcp(std::span<const Vec3> scan,
     const Eigen::Matrix3d R = r.T_mesh_scan.topLeftCorner<3, 3>();
     const Vec3 t = r.T_mesh_scan.topRightCorner<3, 1>();
     tbb::parallel_for(size_t(0), src.size(), [&](size_t i) { moved[i] = R * src[i] + t; });
-    if (samples) {
-      tbb::parallel_for(size_t(0), src.size(), [&](size_t i) {
-        const int32_t j = samples->Nearest(moved[i], &d2[i]);
-        target[i] = sample_points[j];
-      });
-    } else {
-      const auto hits = mesh.QueryBatch(moved);
-      tbb::parallel_for(size_t(0), src.size(), [&](size_t i) {
-        target[i] = hits[i].point;
-        d2[i] = hits[i].distance() * hits[i].distance();
-      });
-    }
-    // Trim: keep the closest trim_fraction of the pairs (ties by index: deterministic).
-    std::iota(order.begin(), order.end(), 0u);
-    const size_t keep = std::max<size_t>(3, static_cast<size_t>(s.trim_fraction * src.size()));
-    std::nth_element(
-        order.begin(), order.begin() + (keep - 1), order.end(),
-        [&](uint32_t a, uint32_t b) { return d2[a] != d2[b] ? d2[a] < d2[b] : a < b; });
-    std::sort(order.begin(), order.begin() + keep);
-    std::vector<Vec3> a(keep), b(keep);
-    double sum = 0;
-    for (size_t k = 0; k < keep; ++k) {
-      a[k] = moved[order[k]];
-      b[k] = target[order[k]];
-      sum += d2[order[k]];
-    }
-    const double rms = std::sqrt(sum / static_cast<double>(keep));
+    Correspondences(mesh, samples.get(), sample_points, moved, &target, &d2);
+    const Trimmed pairs = Trim(moved, target, d2, s.trim_fraction, &order);
+    const double rms = pairs.rms;
     r.rms_mm = rms;
     r.iterations = it + 1;
-    const Transform step = RigidFit(a, b);
+    const Transform step = RigidFit(pairs.a, pairs.b);
     r.T_mesh_scan = step * r.T_mesh_scan;
     const double angle = Eigen::AngleAxisd(Eigen::Matrix3d(step.topLeftCorner<3, 3>())).angle();
     const bool tiny_step = step.topRightCorner<3, 1>().norm() < 1e-5 && angle < 1e-7;

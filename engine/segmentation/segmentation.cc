@@ -1,6 +1,7 @@
 #include "segmentation/segmentation.h"
 
 #include <algorithm>
+#include <functional>
 #include <queue>
 
 #include "spatial/point_grid.h"
@@ -135,14 +136,9 @@ std::vector<uint8_t> DamageClusterFlags(std::span<const uint32_t> cluster,
   return out;
 }
 
-StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
-                                     std::span<const Vec3> points, const DamageSettings& s,
-                                     const CancelToken* cancel, Side side,
-                                     const std::vector<spatial::ClosestPoint>* hits,
-                                     double spacing_mm) {
-  // Signed depth below the surface on the side that is segmented.
-  const double sign = side == Side::kExcess ? -1.0 : 1.0;
-  auto depth = [sign](const spatial::ClosestPoint& h) { return sign * h.signed_distance; };
+namespace {
+
+Status CheckDamageSettings(const DamageSettings& s) {
   if (!(s.threshold_mm >= 0))
     return InvalidArgumentError("threshold_mm must be >= 0 (0 = automatic)");
   if (!(s.low_fraction > 0 && s.low_fraction <= 1) || !(s.high_sigmas > 0) ||
@@ -153,39 +149,131 @@ StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
   }
   if (!(s.alpha >= 0)) return InvalidArgumentError("alpha must be >= 0");
   if (!(s.cluster_spacings >= 0)) return InvalidArgumentError("cluster_spacings must be >= 0");
+  return OkStatus();
+}
+
+// Thresholds: fixed, or from the robust noise of the signed distances (1.4826 x their median
+// absolute value).
+void SetThresholds(const DamageSettings& s, SegmentationResult* r) {
+  std::vector<double> a;
+  a.reserve(r->hits.size());
+  for (const auto& h : r->hits) {
+    if (h.found()) a.push_back(std::abs(h.signed_distance));
+  }
+  if (!a.empty()) {
+    std::nth_element(a.begin(), a.begin() + a.size() / 2, a.end());
+    r->noise_sigma_mm = 1.4826 * a[a.size() / 2];
+  }
+  if (s.threshold_mm > 0) {
+    r->high_threshold_mm = s.threshold_mm;
+    r->low_threshold_mm = s.low_fraction * s.threshold_mm;
+  } else {
+    r->high_threshold_mm = std::max(s.high_sigmas * r->noise_sigma_mm, s.min_threshold_mm);
+    r->low_threshold_mm = std::max(s.low_sigmas * r->noise_sigma_mm, s.min_threshold_mm);
+  }
+}
+
+// Hysteresis on the faces: the faces receiving a `deep` point deeper than high seed, those
+// receiving one deeper than low may join; grown from the seeds over edge-adjacent faces (Sec.
+// 4.3's M_segmented). `depth(i)`: point i's signed depth on the segmented side.
+std::vector<uint8_t> GrowFromSeeds(const TriangleMesh& m, const mesh::MeshTopology& topo,
+                                   const SegmentationResult& r, const std::vector<uint8_t>& deep,
+                                   const std::function<double(size_t)>& depth) {
+  std::vector<uint8_t> seed(m.faces.size(), 0), weak(m.faces.size(), 0);
+  for (size_t i = 0; i < deep.size(); ++i) {
+    if (!deep[i]) continue;
+    weak[r.hits[i].face] = 1;
+    if (depth(i) < -r.high_threshold_mm) seed[r.hits[i].face] = 1;
+  }
+  std::vector<uint8_t> segmented = seed;
+  std::queue<int32_t> q;
+  for (size_t f = 0; f < seed.size(); ++f) {
+    if (seed[f]) q.push(static_cast<int32_t>(f));
+  }
+  while (!q.empty()) {
+    const int32_t f = q.front();
+    q.pop();
+    for (int32_t g : topo.face_faces.row(f)) {
+      if (weak[g] && !segmented[g]) {
+        segmented[g] = 1;
+        q.push(g);
+      }
+    }
+  }
+  return segmented;
+}
+
+// One ring of faces around the damaged ones: the shallow rim of the damage, below the threshold,
+// joins the region, and its boundary nodes sit where the surface is undamaged. Pinch edges
+// (interior edges whose two nodes are both boundary nodes: the offset moves neither, so the
+// shell would touch itself along the edge) get the faces around both nodes, until none is left
+// (at most 8 rounds).
+void DilateWithoutPinches(const TriangleMesh& m, const mesh::MeshTopology& topo,
+                          std::vector<uint8_t>* segmented) {
+  DilateByVertexRing(m, topo, segmented);
+  std::vector<uint8_t> pinch;
+  for (int round = 0; round < 8 && MarkPinchNodes(m, topo, *segmented, &pinch); ++round) {
+    for (size_t v = 0; v < pinch.size(); ++v) {
+      if (!pinch[v]) continue;
+      for (int32_t f : topo.vertex_faces.row(v)) (*segmented)[f] = 1;
+    }
+  }
+}
+
+// Components of the rest of the mesh: each one, except the largest (by area), that borders a
+// single region and is smaller than it is enclosed by it: a hole, filled (its faces take the
+// region's label). Returns the faces filled.
+uint64_t FillHoles(const TriangleMesh& m, const mesh::MeshTopology& topo,
+                   const std::vector<uint8_t>& segmented, int32_t n_regions,
+                   std::vector<int32_t>* label) {
+  std::vector<int32_t> rest;
+  const int32_t n_rest = Components(topo, segmented, 0, &rest);
+  std::vector<double> rest_area(n_rest, 0), region_area(n_regions, 0);
+  std::vector<int32_t> border(n_rest, -1);  // the single bordering region, or -2 for several
+  for (size_t f = 0; f < m.faces.size(); ++f) {
+    const double a = FaceArea(m, static_cast<int32_t>(f));
+    if ((*label)[f] >= 0) {
+      region_area[(*label)[f]] += a;
+      continue;
+    }
+    rest_area[rest[f]] += a;
+    for (int32_t g : topo.face_faces.row(f)) {
+      if ((*label)[g] < 0) continue;
+      int32_t& b = border[rest[f]];
+      b = (b == -1 || b == (*label)[g]) ? (*label)[g] : -2;
+    }
+  }
+  const int32_t largest = static_cast<int32_t>(
+      std::max_element(rest_area.begin(), rest_area.end()) - rest_area.begin());
+  uint64_t filled = 0;
+  for (size_t f = 0; f < m.faces.size(); ++f) {
+    if ((*label)[f] >= 0) continue;
+    const int32_t c = rest[f];
+    if (c == largest || border[c] < 0 || rest_area[c] >= region_area[border[c]]) continue;
+    (*label)[f] = border[c];
+    ++filled;
+  }
+  return filled;
+}
+
+}  // namespace
+
+StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
+                                     std::span<const Vec3> points, const DamageSettings& s,
+                                     const CancelToken* cancel, Side side,
+                                     const std::vector<spatial::ClosestPoint>* hits,
+                                     double spacing_mm) {
+  DELTAVOL_RETURN_IF_ERROR(CheckDamageSettings(s));
+  // Signed depth below the surface on the side that is segmented.
+  const double sign = side == Side::kExcess ? -1.0 : 1.0;
+  auto depth = [sign](const spatial::ClosestPoint& h) { return sign * h.signed_distance; };
   const TriangleMesh& m = index.mesh();
   const mesh::MeshTopology& topo = index.topology();
   SegmentationResult r;
-  if (hits && hits->size() == points.size()) {
-    r.hits = *hits;
-  } else {
-    r.hits = index.QueryBatch(points);
-  }
+  r.hits = hits && hits->size() == points.size() ? *hits : index.QueryBatch(points);
   if (cancel && cancel->cancelled()) return CancelledError("segmentation cancelled");
-
-  // Thresholds: fixed, or from the robust noise of the signed distances.
-  {
-    std::vector<double> a;
-    a.reserve(points.size());
-    for (const auto& h : r.hits) {
-      if (h.found()) a.push_back(std::abs(h.signed_distance));
-    }
-    if (!a.empty()) {
-      std::nth_element(a.begin(), a.begin() + a.size() / 2, a.end());
-      r.noise_sigma_mm = 1.4826 * a[a.size() / 2];
-    }
-  }
-  if (s.threshold_mm > 0) {
-    r.high_threshold_mm = s.threshold_mm;
-    r.low_threshold_mm = s.low_fraction * s.threshold_mm;
-  } else {
-    r.high_threshold_mm = std::max(s.high_sigmas * r.noise_sigma_mm, s.min_threshold_mm);
-    r.low_threshold_mm = std::max(s.low_sigmas * r.noise_sigma_mm, s.min_threshold_mm);
-  }
+  SetThresholds(s, &r);
   const double high = r.high_threshold_mm, low = r.low_threshold_mm;
-
-  // Per face: does it receive a point deeper than high (a seed) / than low (may join)?
-  std::vector<uint8_t> seed(m.faces.size(), 0), weak(m.faces.size(), 0);
   std::vector<uint8_t> deep(points.size(), 0);  // deeper than low, inside the alpha box
   for (size_t i = 0; i < points.size(); ++i) {
     const auto& h = r.hits[i];
@@ -207,29 +295,8 @@ StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
         DropSmallClusters(points, r.hits, depth, high, s.cluster_spacings * spacing_mm,
                           std::max<uint64_t>(1, s.min_region_points), &deep));
   }
-  for (size_t i = 0; i < points.size(); ++i) {
-    if (!deep[i]) continue;
-    weak[r.hits[i].face] = 1;
-    if (depth(r.hits[i]) < -high) seed[r.hits[i].face] = 1;
-  }
-  // Hysteresis: grow from the seeds over edge-adjacent weak faces (Sec. 4.3's M_segmented).
-  std::vector<uint8_t> segmented = seed, pinch;
-  {
-    std::queue<int32_t> q;
-    for (size_t f = 0; f < seed.size(); ++f) {
-      if (seed[f]) q.push(static_cast<int32_t>(f));
-    }
-    while (!q.empty()) {
-      const int32_t f = q.front();
-      q.pop();
-      for (int32_t g : topo.face_faces.row(f)) {
-        if (weak[g] && !segmented[g]) {
-          segmented[g] = 1;
-          q.push(g);
-        }
-      }
-    }
-  }
+  std::vector<uint8_t> segmented =
+      GrowFromSeeds(m, topo, r, deep, [&](size_t i) { return depth(r.hits[i]); });
   std::vector<uint8_t> damaged(points.size(), 0);
   for (size_t i = 0; i < points.size(); ++i) {
     if (deep[i] && segmented[r.hits[i].face]) {
@@ -237,55 +304,12 @@ StatusOr<SegmentationResult> Segment(const spatial::ClosestPointIndex& index,
       ++r.damaged_points;
     }
   }
-
-  if (s.dilate) {
-    // One ring of faces around the damaged ones: the shallow rim of the damage, below the
-    // threshold, joins the region, and its boundary nodes sit where the surface is undamaged.
-    DilateByVertexRing(m, topo, &segmented);
-    // Pinch edges: interior edges whose two nodes are both boundary nodes. The offset moves
-    // neither, so the shell would touch itself along the edge (non-manifold). Adding the faces
-    // around both nodes makes them internal; repeat until none is left (bounded).
-    for (int round = 0; round < 8 && MarkPinchNodes(m, topo, segmented, &pinch); ++round) {
-      for (size_t v = 0; v < pinch.size(); ++v) {
-        if (!pinch[v]) continue;
-        for (int32_t f : topo.vertex_faces.row(v)) segmented[f] = 1;
-      }
-    }
-  }
+  if (s.dilate) DilateWithoutPinches(m, topo, &segmented);
   std::vector<int32_t> label;
-  int32_t n_regions = Components(topo, segmented, 1, &label);
-
+  const int32_t n_regions = Components(topo, segmented, 1, &label);
   if (s.fill_holes && n_regions > 0) {
-    // Components of the rest of the mesh: each one, except the largest (by area), that borders a
-    // single region and is smaller than it is enclosed by it: a hole, filled.
-    std::vector<int32_t> rest;
-    const int32_t n_rest = Components(topo, segmented, 0, &rest);
-    std::vector<double> rest_area(n_rest, 0), region_area(n_regions, 0);
-    std::vector<int32_t> border(n_rest, -1);  // the single bordering region, or -2 for several
-    for (size_t f = 0; f < m.faces.size(); ++f) {
-      const double a = FaceArea(m, static_cast<int32_t>(f));
-      if (label[f] >= 0) {
-        region_area[label[f]] += a;
-        continue;
-      }
-      rest_area[rest[f]] += a;
-      for (int32_t g : topo.face_faces.row(f)) {
-        if (label[g] < 0) continue;
-        int32_t& b = border[rest[f]];
-        b = (b == -1 || b == label[g]) ? label[g] : -2;
-      }
-    }
-    const int32_t largest = static_cast<int32_t>(
-        std::max_element(rest_area.begin(), rest_area.end()) - rest_area.begin());
-    for (size_t f = 0; f < m.faces.size(); ++f) {
-      if (label[f] >= 0) continue;
-      const int32_t c = rest[f];
-      if (c == largest || border[c] < 0 || rest_area[c] >= region_area[border[c]]) continue;
-      label[f] = border[c];
-      ++r.filled_hole_faces;
-    }
+    r.filled_hole_faces = FillHoles(m, topo, segmented, n_regions, &label);
   }
-
   std::vector<Region> regions(n_regions);
   for (size_t f = 0; f < m.faces.size(); ++f) {
     if (label[f] >= 0) regions[label[f]].faces.push_back(static_cast<int32_t>(f));

@@ -350,6 +350,9 @@ struct ClosestPointIndex::Impl {
   }
 
   void PrepareHoods();
+  void OrderFaces();
+  Status BuildBvh(const IndexSettings& settings);
+  uint64_t IndexBytes() const;
   bool HoodReady(int32_t f) const;
 
   ByteBuffer TakeScratch(size_t bytes) const {
@@ -478,6 +481,99 @@ bool ClosestPointIndex::Impl::HoodReady(int32_t f) const {
 ClosestPointIndex::ClosestPointIndex(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 ClosestPointIndex::~ClosestPointIndex() = default;
 
+// Internal face order (Morton curve of the centroids) and per-face data in that order (Build):
+// corners for the exact tests, float bounds (prism, bounding sphere), and the mean edge length.
+void ClosestPointIndex::Impl::OrderFaces() {
+  const TriangleMesh& m = mesh;
+  {
+    std::vector<Vec3> centroids(m.faces.size());
+    tbb::parallel_for(size_t(0), m.faces.size(), [&](size_t f) {
+      const Tri& t = m.faces[f];
+      centroids[f] = (m.vertices[t[0]] + m.vertices[t[1]] + m.vertices[t[2]]) / 3.0;
+    });
+    const std::vector<uint32_t> order = MortonOrder(centroids);
+    orig.assign(order.begin(), order.end());
+  }
+  const size_t nf = m.faces.size();
+  ResizeLarge(&corners, nf);
+  ResizeLarge(&prisms, nf);
+  tbb::parallel_for(size_t(0), nf, [&](size_t f) {
+    const Tri& t = m.faces[orig[f]];
+    corners[f] = {m.vertices[t[0]], m.vertices[t[1]], m.vertices[t[2]]};
+    prisms[f] =
+        MakePrism(m.vertices[t[0]] - origin, m.vertices[t[1]] - origin, m.vertices[t[2]] - origin);
+  });
+}
+
+// The Embree device, scene and BVH over the faces in their internal order (Build).
+Status ClosestPointIndex::Impl::BuildBvh(const IndexSettings& settings) {
+  const TriangleMesh& m = mesh;
+  const auto cancelled = [&] { return settings.cancel && settings.cancel->cancelled(); };
+  // No "threads=" config: Embree must not install a process-wide tbb::global_control. Huge pages
+  // for the BVH: first-touch faults and TLB misses dominate on large meshes (common/memory.h).
+  device = rtcNewDevice("hugepages=1");
+  if (!device) return InternalError("rtcNewDevice failed");
+  rtcSetDeviceErrorFunction(device, OnEmbreeError, &errors);
+  rtcSetDeviceMemoryMonitorFunction(device, OnEmbreeMemory, &errors);
+
+  const auto t_bvh = Clock::now();
+  scene = rtcNewScene(device);
+  rtcSetSceneFlags(scene, settings.compact ? RTC_SCENE_FLAG_COMPACT : RTC_SCENE_FLAG_ROBUST);
+  rtcSetSceneBuildQuality(
+      scene, settings.high_quality ? RTC_BUILD_QUALITY_HIGH : RTC_BUILD_QUALITY_MEDIUM);
+  if (settings.cancel) {
+    rtcSetSceneProgressMonitorFunction(scene, OnBuildProgress,
+                                       const_cast<CancelToken*>(settings.cancel));
+  }
+  if (cancelled()) return CancelledError("job cancelled");
+  RTCGeometry geom = rtcNewGeometry(device, RTC_GEOMETRY_TYPE_TRIANGLE);
+  auto* vb = static_cast<float*>(rtcSetNewGeometryBuffer(
+      geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), m.vertices.size()));
+  auto* ib = static_cast<uint32_t*>(rtcSetNewGeometryBuffer(
+      geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(uint32_t), m.faces.size()));
+  if (!vb || !ib) {
+    rtcReleaseGeometry(geom);
+    return ResourceExhaustedError("Embree could not allocate geometry buffers: " + errors.first);
+  }
+  tbb::parallel_for(size_t(0), m.vertices.size(), [&](size_t i) {
+    const Vec3 p = m.vertices[i] - origin;
+    for (int k = 0; k < 3; ++k) vb[3 * i + k] = static_cast<float>(p[k]);
+  });
+  tbb::parallel_for(size_t(0), m.faces.size(), [&](size_t f) {
+    for (int k = 0; k < 3; ++k) ib[3 * f + k] = static_cast<uint32_t>(m.faces[orig[f]][k]);
+  });
+  rtcSetGeometryPointQueryFunction(geom, &Impl::PointQueryCallback);
+  rtcCommitGeometry(geom);
+  rtcAttachGeometry(scene, geom);
+  rtcReleaseGeometry(geom);
+  rtcCommitScene(scene);
+  stats.bvh_seconds = Seconds(t_bvh);
+  // A build stopped by the progress monitor reports RTC_ERROR_CANCELLED to the error callback.
+  if (cancelled()) return CancelledError("job cancelled");
+  {
+    std::lock_guard<std::mutex> lock(errors.mu);
+    if (!errors.first.empty()) return InternalError(errors.first);
+  }
+  return OkStatus();
+}
+
+// The index's memory beside the BVH: mesh, topology, per-face data, normals, neighbourhoods.
+uint64_t ClosestPointIndex::Impl::IndexBytes() const {
+  const TriangleMesh& m = mesh;
+  const auto& t = topo;
+  return m.vertices.size() * sizeof(Vec3) + m.faces.size() * sizeof(Tri) +
+         (t.vertex_faces.items.size() + t.edge_faces.items.size() + t.face_faces.items.size()) * 4 +
+         (t.vertex_faces.offsets.size() + t.edge_faces.offsets.size() +
+          t.face_faces.offsets.size()) *
+             8 +
+         t.edges.size() * 8 + t.face_edges.size() * 12 +
+         prisms.size() * (sizeof(Prism) + 4 + 9 * sizeof(double)) +
+         (normals.face.size() + normals.edge.size() + normals.vertex.size()) * sizeof(Vec3) +
+         hoods.size() *
+             (sizeof(Impl::Hood) + 1 + sizeof(double) + kMaxHood * sizeof(Impl::HoodFace)) +
+         across.size() * sizeof(across[0]);
+}
+
 StatusOr<std::unique_ptr<ClosestPointIndex>> ClosestPointIndex::Build(
     TriangleMesh mesh, const IndexSettings& settings) {
   const auto t0 = Clock::now();
@@ -500,89 +596,11 @@ StatusOr<std::unique_ptr<ClosestPointIndex>> ClosestPointIndex::Build(
   // 8 ulps of the half-diagonal is a safe margin (about 1e-5 mm on a 10 m part).
   impl->radius_slack =
       static_cast<float>(8 * std::ldexp(1.0, -23) * (0.5 * box.diagonal() + 1e-30));
-
-  // Internal face order (Morton curve of the centroids) and per-face data in that order: corners
-  // for the exact tests, float bounds (prism, bounding sphere), and the mean edge length.
-  {
-    std::vector<Vec3> centroids(m.faces.size());
-    tbb::parallel_for(size_t(0), m.faces.size(), [&](size_t f) {
-      const Tri& t = m.faces[f];
-      centroids[f] = (m.vertices[t[0]] + m.vertices[t[1]] + m.vertices[t[2]]) / 3.0;
-    });
-    const std::vector<uint32_t> order = MortonOrder(centroids);
-    impl->orig.assign(order.begin(), order.end());
-  }
-  const size_t nf = m.faces.size();
-  ResizeLarge(&impl->corners, nf);
-  ResizeLarge(&impl->prisms, nf);
-  tbb::parallel_for(size_t(0), nf, [&](size_t f) {
-    const Tri& t = m.faces[impl->orig[f]];
-    impl->corners[f] = {m.vertices[t[0]], m.vertices[t[1]], m.vertices[t[2]]};
-    impl->prisms[f] = MakePrism(m.vertices[t[0]] - impl->origin, m.vertices[t[1]] - impl->origin,
-                                m.vertices[t[2]] - impl->origin);
-  });
-
-  // No "threads=" config: Embree must not install a process-wide tbb::global_control. Huge pages
-  // for the BVH: first-touch faults and TLB misses dominate on large meshes (common/memory.h).
-  impl->device = rtcNewDevice("hugepages=1");
-  if (!impl->device) return InternalError("rtcNewDevice failed");
-  rtcSetDeviceErrorFunction(impl->device, OnEmbreeError, &impl->errors);
-  rtcSetDeviceMemoryMonitorFunction(impl->device, OnEmbreeMemory, &impl->errors);
-
-  const auto t_bvh = Clock::now();
-  impl->scene = rtcNewScene(impl->device);
-  rtcSetSceneFlags(impl->scene, settings.compact ? RTC_SCENE_FLAG_COMPACT : RTC_SCENE_FLAG_ROBUST);
-  rtcSetSceneBuildQuality(
-      impl->scene, settings.high_quality ? RTC_BUILD_QUALITY_HIGH : RTC_BUILD_QUALITY_MEDIUM);
-  if (settings.cancel) {
-    rtcSetSceneProgressMonitorFunction(impl->scene, OnBuildProgress,
-                                       const_cast<CancelToken*>(settings.cancel));
-  }
-  if (cancelled()) return CancelledError("job cancelled");
-  RTCGeometry geom = rtcNewGeometry(impl->device, RTC_GEOMETRY_TYPE_TRIANGLE);
-  auto* vb = static_cast<float*>(rtcSetNewGeometryBuffer(
-      geom, RTC_BUFFER_TYPE_VERTEX, 0, RTC_FORMAT_FLOAT3, 3 * sizeof(float), m.vertices.size()));
-  auto* ib = static_cast<uint32_t*>(rtcSetNewGeometryBuffer(
-      geom, RTC_BUFFER_TYPE_INDEX, 0, RTC_FORMAT_UINT3, 3 * sizeof(uint32_t), m.faces.size()));
-  if (!vb || !ib) {
-    rtcReleaseGeometry(geom);
-    return ResourceExhaustedError("Embree could not allocate geometry buffers: " +
-                                  impl->errors.first);
-  }
-  tbb::parallel_for(size_t(0), m.vertices.size(), [&](size_t i) {
-    const Vec3 p = m.vertices[i] - impl->origin;
-    for (int k = 0; k < 3; ++k) vb[3 * i + k] = static_cast<float>(p[k]);
-  });
-  tbb::parallel_for(size_t(0), m.faces.size(), [&](size_t f) {
-    for (int k = 0; k < 3; ++k) ib[3 * f + k] = static_cast<uint32_t>(m.faces[impl->orig[f]][k]);
-  });
-  rtcSetGeometryPointQueryFunction(geom, &Impl::PointQueryCallback);
-  rtcCommitGeometry(geom);
-  rtcAttachGeometry(impl->scene, geom);
-  rtcReleaseGeometry(geom);
-  rtcCommitScene(impl->scene);
-  impl->stats.bvh_seconds = Seconds(t_bvh);
-  // A build stopped by the progress monitor reports RTC_ERROR_CANCELLED to the error callback.
-  if (cancelled()) return CancelledError("job cancelled");
-  {
-    std::lock_guard<std::mutex> lock(impl->errors.mu);
-    if (!impl->errors.first.empty()) return InternalError(impl->errors.first);
-  }
+  impl->OrderFaces();
+  DELTAVOL_RETURN_IF_ERROR(impl->BuildBvh(settings));
   impl->stats.bvh_bytes = static_cast<uint64_t>(std::max<int64_t>(0, impl->errors.bytes.load()));
   if (settings.neighbourhoods) impl->PrepareHoods();
-  const auto& t = impl->topo;
-  impl->stats.index_bytes =
-      m.vertices.size() * sizeof(Vec3) + m.faces.size() * sizeof(Tri) +
-      (t.vertex_faces.items.size() + t.edge_faces.items.size() + t.face_faces.items.size()) * 4 +
-      (t.vertex_faces.offsets.size() + t.edge_faces.offsets.size() + t.face_faces.offsets.size()) *
-          8 +
-      t.edges.size() * 8 + t.face_edges.size() * 12 +
-      impl->prisms.size() * (sizeof(Prism) + 4 + 9 * sizeof(double)) +
-      (impl->normals.face.size() + impl->normals.edge.size() + impl->normals.vertex.size()) *
-          sizeof(Vec3) +
-      impl->hoods.size() *
-          (sizeof(Impl::Hood) + 1 + sizeof(double) + kMaxHood * sizeof(Impl::HoodFace)) +
-      impl->across.size() * sizeof(impl->across[0]);
+  impl->stats.index_bytes = impl->IndexBytes();
   impl->stats.build_seconds = Seconds(t0);
   return std::unique_ptr<ClosestPointIndex>(new ClosestPointIndex(std::move(impl)));
 }
