@@ -139,14 +139,18 @@ int Halvings(double len, double max_edge) {
 // RESOURCE_EXHAUSTED before allocating if the grids alone would pass max_faces. With `keep`,
 // only the cells that meet a box are made (rows that miss every box are skipped whole), and
 // their points are created on first use.
-StatusOr<TriangleMesh> GridStrips(const TriangleMesh& in, double max_edge, size_t max_faces,
-                                  std::span<const Aabb> keep) {
+// A strip quad: two coplanar faces f, g whose common edge is the longest of both, with its
+// corners in the faces' winding (a, d, b, c).
+struct StripQuad {
+  int32_t f = -1, g = -1;
+  int32_t q[4];
+  Vec3 P[4];
+};
+
+// The quad of edge e, if it is one (not in `used`).
+bool QuadOfEdge(const TriangleMesh& in, const MeshTopology& topo, size_t e,
+                const std::vector<uint8_t>& used, StripQuad* quad) {
   constexpr double kCoplanar = 1e-9;
-  const MeshTopology topo = BuildTopology(in);
-  TriangleMesh out;
-  out.vertices = in.vertices;
-  std::vector<uint8_t> used(in.faces.size(), 0);
-  size_t planned = 0;
   auto longest = [&](int32_t f) {
     int best = 0;
     double bl = -1;
@@ -157,27 +161,91 @@ StatusOr<TriangleMesh> GridStrips(const TriangleMesh& in, double max_edge, size_
     }
     return topo.face_edges[f][best];
   };
+  const auto row = topo.edge_faces.row(static_cast<int32_t>(e));
+  if (row.size() != 2 || used[row[0]] || used[row[1]]) return false;
+  const int32_t f = row[0], g = row[1];
+  if (longest(f) != static_cast<int32_t>(e) || longest(g) != static_cast<int32_t>(e)) return false;
+  int k = 0;
+  while (k < 3 && !(topo.face_edges[f][k] == static_cast<int32_t>(e))) ++k;
+  const int32_t a = in.faces[f][k], b = in.faces[f][(k + 1) % 3], c = in.faces[f][(k + 2) % 3];
+  int32_t d = -1;
+  for (int j = 0; j < 3; ++j) {
+    if (in.faces[g][j] != a && in.faces[g][j] != b) d = in.faces[g][j];
+  }
+  if (d < 0) return false;
+  const Vec3 &A = in.vertices[a], &B = in.vertices[b], &C = in.vertices[c], &D = in.vertices[d];
+  const Vec3 nf = (B - A).cross(C - A), ng = (A - B).cross(D - B);
+  if (nf.norm() == 0 || ng.norm() == 0 || nf.normalized().dot(ng.normalized()) < 1 - kCoplanar) {
+    return false;
+  }
+  *quad = {f, g, {a, d, b, c}, {A, D, B, C}};
+  return true;
+}
+
+// The n x m grid of a quad into `out` (the cells `keep` keeps; two triangles each, split along
+// the shorter diagonal), counting its faces in *planned.
+Status GridQuad(const StripQuad& quad, int n, int m, double max_edge, size_t max_faces,
+                std::span<const Aabb> keep, size_t* planned, TriangleMesh* out) {
+  const int32_t* q = quad.q;
+  const Vec3* P = quad.P;
+  auto at = [&](int i, int j) -> Vec3 {
+    const double u = static_cast<double>(i) / n, v = static_cast<double>(j) / m;
+    return (1 - u) * (1 - v) * P[0] + u * (1 - v) * P[1] + u * v * P[2] + (1 - u) * v * P[3];
+  };
+  // The vertices of grid rows `lower_row` and lower_row + 1, made on first use (two rows at a
+  // time, so memory follows a row, not the grid).
+  std::vector<int32_t> lower(n + 1, -1), upper(n + 1, -1);
+  int lower_row = -2;
+  auto point = [&](int i, int j) {
+    int32_t& x = (j == lower_row ? lower : upper)[i];
+    if (x >= 0) return x;
+    if ((i == 0 || i == n) && (j == 0 || j == m)) {
+      x = q[i == 0 ? (j == 0 ? 0 : 3) : (j == 0 ? 1 : 2)];
+    } else {
+      x = static_cast<int32_t>(out->vertices.size());
+      out->vertices.push_back(at(i, j));
+    }
+    return x;
+  };
+  for (int j = 0; j < m; ++j) {
+    // A row's cells lie in the box of its four corners (a planar convex quad's row is one).
+    if (!Kept(keep, {at(0, j), at(n, j), at(0, j + 1), at(n, j + 1)})) continue;
+    if (lower_row == j - 1) {
+      lower.swap(upper);
+    } else {
+      std::fill(lower.begin(), lower.end(), -1);
+    }
+    std::fill(upper.begin(), upper.end(), -1);
+    lower_row = j;
+    for (int i = 0; i < n; ++i) {
+      if (!Kept(keep, {at(i, j), at(i + 1, j), at(i, j + 1), at(i + 1, j + 1)})) continue;
+      if (!keep.empty() && (*planned += 2) > max_faces) return TooManyFaces(max_faces, max_edge);
+      const int32_t q00 = point(i, j), q10 = point(i + 1, j);
+      const int32_t q01 = point(i, j + 1), q11 = point(i + 1, j + 1);
+      const std::vector<Vec3>& V = out->vertices;
+      if ((V[q00] - V[q11]).norm() <= (V[q10] - V[q01]).norm()) {
+        out->faces.emplace_back(q00, q10, q11);
+        out->faces.emplace_back(q00, q11, q01);
+      } else {
+        out->faces.emplace_back(q00, q10, q01);
+        out->faces.emplace_back(q10, q11, q01);
+      }
+    }
+  }
+  return OkStatus();
+}
+
+StatusOr<TriangleMesh> GridStrips(const TriangleMesh& in, double max_edge, size_t max_faces,
+                                  std::span<const Aabb> keep) {
+  const MeshTopology topo = BuildTopology(in);
+  TriangleMesh out;
+  out.vertices = in.vertices;
+  std::vector<uint8_t> used(in.faces.size(), 0);
+  size_t planned = 0;
   for (size_t e = 0; e < topo.edges.size(); ++e) {
-    const auto row = topo.edge_faces.row(static_cast<int32_t>(e));
-    if (row.size() != 2 || used[row[0]] || used[row[1]]) continue;
-    const int32_t f = row[0], g = row[1];
-    if (longest(f) != static_cast<int32_t>(e) || longest(g) != static_cast<int32_t>(e)) continue;
-    int k = 0;
-    while (k < 3 && !(topo.face_edges[f][k] == static_cast<int32_t>(e))) ++k;
-    const int32_t a = in.faces[f][k], b = in.faces[f][(k + 1) % 3], c = in.faces[f][(k + 2) % 3];
-    int32_t d = -1;
-    for (int j = 0; j < 3; ++j) {
-      if (in.faces[g][j] != a && in.faces[g][j] != b) d = in.faces[g][j];
-    }
-    if (d < 0) continue;
-    const Vec3 &A = in.vertices[a], &B = in.vertices[b], &C = in.vertices[c], &D = in.vertices[d];
-    const Vec3 nf = (B - A).cross(C - A), ng = (A - B).cross(D - B);
-    if (nf.norm() == 0 || ng.norm() == 0 || nf.normalized().dot(ng.normalized()) < 1 - kCoplanar) {
-      continue;
-    }
-    // Corners in the faces' winding: a, d, b, c.
-    const int32_t q[4] = {a, d, b, c};
-    const Vec3 P[4] = {A, D, B, C};
+    StripQuad quad;
+    if (!QuadOfEdge(in, topo, e, used, &quad)) continue;
+    const Vec3* P = quad.P;
     const int n = Halvings((P[1] - P[0]).norm(), max_edge);
     const int m = Halvings((P[3] - P[0]).norm(), max_edge);
     if (n != Halvings((P[2] - P[3]).norm(), max_edge) ||
@@ -190,51 +258,8 @@ StatusOr<TriangleMesh> GridStrips(const TriangleMesh& in, double max_edge, size_
     if (keep.empty() && (planned += 2 * cells) > max_faces)
       return TooManyFaces(max_faces, max_edge);
     if (!keep.empty() && cells > 64 * max_faces) return TooManyFaces(max_faces, max_edge);  // time
-    auto at = [&](int i, int j) -> Vec3 {
-      const double u = static_cast<double>(i) / n, v = static_cast<double>(j) / m;
-      return (1 - u) * (1 - v) * P[0] + u * (1 - v) * P[1] + u * v * P[2] + (1 - u) * v * P[3];
-    };
-    // The vertices of grid rows `lower_row` and lower_row + 1, made on first use (two rows at
-    // a time, so memory follows a row, not the grid).
-    std::vector<int32_t> lower(n + 1, -1), upper(n + 1, -1);
-    int lower_row = -2;
-    auto point = [&](int i, int j) {
-      int32_t& x = (j == lower_row ? lower : upper)[i];
-      if (x >= 0) return x;
-      if ((i == 0 || i == n) && (j == 0 || j == m)) {
-        x = q[i == 0 ? (j == 0 ? 0 : 3) : (j == 0 ? 1 : 2)];
-      } else {
-        x = static_cast<int32_t>(out.vertices.size());
-        out.vertices.push_back(at(i, j));
-      }
-      return x;
-    };
-    for (int j = 0; j < m; ++j) {
-      // A row's cells lie in the box of its four corners (a planar convex quad's row is one).
-      if (!Kept(keep, {at(0, j), at(n, j), at(0, j + 1), at(n, j + 1)})) continue;
-      if (lower_row == j - 1) {
-        lower.swap(upper);
-      } else {
-        std::fill(lower.begin(), lower.end(), -1);
-      }
-      std::fill(upper.begin(), upper.end(), -1);
-      lower_row = j;
-      for (int i = 0; i < n; ++i) {
-        if (!Kept(keep, {at(i, j), at(i + 1, j), at(i, j + 1), at(i + 1, j + 1)})) continue;
-        if (!keep.empty() && (planned += 2) > max_faces) return TooManyFaces(max_faces, max_edge);
-        const int32_t q00 = point(i, j), q10 = point(i + 1, j);
-        const int32_t q01 = point(i, j + 1), q11 = point(i + 1, j + 1);
-        const std::vector<Vec3>& V = out.vertices;
-        if ((V[q00] - V[q11]).norm() <= (V[q10] - V[q01]).norm()) {
-          out.faces.emplace_back(q00, q10, q11);
-          out.faces.emplace_back(q00, q11, q01);
-        } else {
-          out.faces.emplace_back(q00, q10, q01);
-          out.faces.emplace_back(q10, q11, q01);
-        }
-      }
-    }
-    used[f] = used[g] = 1;
+    DELTAVOL_RETURN_IF_ERROR(GridQuad(quad, n, m, max_edge, max_faces, keep, &planned, &out));
+    used[quad.f] = used[quad.g] = 1;
   }
   for (size_t f = 0; f < in.faces.size(); ++f) {
     if (!used[f]) out.faces.push_back(in.faces[f]);

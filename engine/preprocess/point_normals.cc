@@ -209,6 +209,323 @@ uint64_t Vote(const spatial::PointGrid& grid, std::span<const Vec3> points,
   return net;
 }
 
+// The normal estimation's shared state: inputs, outputs, the plain PCA guides and the
+// orientation graph (each point's PCA neighbours, radius or knn where sparse; row i:
+// adj[i * cap, i * cap + deg[i]), flat: no allocation per point; plus the reverse edges of sparse
+// points as a second CSR graph, rows by the dense point).
+struct NormalFit {
+  std::span<const Vec3> points;
+  const NormalSettings& s;
+  const spatial::PointGrid& grid;  // cell = radius
+  OrientedNormals& out;
+  std::vector<Vec3> guide;      // plain PCA normals, for the orientation
+  std::vector<uint8_t> reason;  // 1 too few neighbours, 2 not flat
+  size_t cap;
+  std::vector<uint32_t> adj, deg;
+  std::vector<uint32_t> extra_start, extra;
+};
+
+// Each grid cell's moments about its centre.
+std::vector<Moments> CellMoments(const spatial::PointGrid& grid, std::span<const Vec3> points,
+                                 double r) {
+  const int* dims = grid.dims();
+  const int64_t cells = int64_t{dims[0]} * dims[1] * dims[2];
+  std::vector<Moments> cell_moments(static_cast<size_t>(cells));
+  const Vec3 origin = grid.origin();
+  tbb::parallel_for(tbb::blocked_range<int64_t>(0, cells, 256), [&](const auto& range) {
+    for (int64_t c = range.begin(); c < range.end(); ++c) {
+      const int x[3] = {static_cast<int>(c % dims[0]), static_cast<int>(c / dims[0] % dims[1]),
+                        static_cast<int>(c / (int64_t{dims[0]} * dims[1]))};
+      const Vec3 centre = origin + r * (Vec3(x[0], x[1], x[2]) + Vec3::Constant(0.5));
+      for (const uint32_t i : grid.CellPoints(x[0], x[1], x[2])) {
+        cell_moments[c].Add(points[i] - centre, 1);
+      }
+    }
+  });
+  return cell_moments;
+}
+
+// The guide of cell x: plain PCA over its 3 x 3 x 3 block (the moments shifted to its centre; a
+// cube of 3 radii, about the 2-radius ball's volume); false when the block holds fewer than half
+// of guide_knn points.
+bool CellGuide(const std::vector<Moments>& cell_moments, const int* dims, const int* x, double r,
+               uint32_t guide_knn, Vec3* cell_guide) {
+  Moments block;
+  for (int dz = -1; dz <= 1; ++dz) {
+    for (int dy = -1; dy <= 1; ++dy) {
+      for (int dx = -1; dx <= 1; ++dx) {
+        const int y[3] = {x[0] + dx, x[1] + dy, x[2] + dz};
+        if (y[0] < 0 || y[1] < 0 || y[2] < 0 || y[0] >= dims[0] || y[1] >= dims[1] ||
+            y[2] >= dims[2]) {
+          continue;
+        }
+        block.AddShifted(cell_moments[(int64_t{y[2]} * dims[1] + y[1]) * dims[0] + y[0]],
+                         r * Vec3(dx, dy, dz));
+      }
+    }
+  }
+  Vec3 unused_c = Vec3::Zero(), unused_ev = Vec3::Zero();
+  *cell_guide = Vec3::Zero();
+  const bool block_guide = block.w >= guide_knn / 2;
+  if (block_guide) block.Plane(&unused_c, cell_guide, &unused_ev);
+  return block_guide;
+}
+
+// Point i's robust normal from its neighbours among `cand` (its cell's block; the knn nearest
+// where the radius holds too few), its row of the orientation graph and its guide.
+void FitPoint(NormalFit& f, uint32_t i, std::span<const uint32_t> cand_ids,
+              std::span<const Vec3> cand, bool block_guide, const Vec3& cell_guide,
+              double knn_reach) {
+  thread_local std::vector<uint32_t> near_ids;
+  thread_local std::vector<double> near_d2;
+  thread_local std::vector<std::pair<double, uint32_t>> order;
+  thread_local std::vector<Vec3> near_d, wide_d;
+  thread_local std::vector<int32_t> knn_ids;
+  thread_local std::vector<double> knn_d2;
+  const uint32_t min_count = std::min<uint32_t>(f.s.min_neighbours, 6);
+  const double r2 = f.s.radius_mm * f.s.radius_mm;
+  const Vec3& p = f.points[i];
+  std::vector<uint32_t>& near = near_ids;
+  near.clear();
+  near_d.clear();
+  near_d2.clear();
+  for (size_t k = 0; k < cand.size(); ++k) {
+    const Vec3 d = cand[k] - p;
+    const double d2 = d.squaredNorm();
+    if (d2 > r2) continue;
+    near.push_back(cand_ids[k]);
+    near_d.push_back(d);
+    near_d2.push_back(d2);
+  }
+  // Where the radius holds too few points (a wall seen at a grazing angle), the knn
+  // nearest.
+  if (near.size() < f.s.min_neighbours && f.s.knn > near.size()) {
+    knn_ids.resize(f.s.knn);
+    knn_d2.resize(f.s.knn);
+    const size_t k = f.grid.Nearest(p, f.s.knn, knn_reach, knn_ids.data(), knn_d2.data());
+    near.clear();
+    near_d.clear();
+    near_d2.clear();
+    for (size_t q = 0; q < k; ++q) {
+      near.push_back(static_cast<uint32_t>(knn_ids[q]));
+      near_d.push_back(f.points[knn_ids[q]] - p);
+      near_d2.push_back(knn_d2[q]);
+    }
+    if (k > 0) f.out.support_mm[i] = static_cast<float>(std::sqrt(knn_d2[k - 1]));
+  }
+  // The orientation graph keeps the graph_neighbours nearest (memory: 4 B each per point).
+  order.clear();
+  for (size_t q = 0; q < near.size(); ++q) order.emplace_back(near_d2[q], near[q]);
+  if (order.size() > f.s.graph_neighbours) {
+    std::nth_element(order.begin(), order.begin() + f.s.graph_neighbours, order.end());
+    order.resize(f.s.graph_neighbours);
+  }
+  for (const auto& [d2, j] : order) f.adj[i * f.cap + f.deg[i]++] = j;
+  Vec3 normal = Vec3::Zero(), ev = Vec3::Zero();
+  if (!RobustPlane(near_d, f.s.robust_passes, f.s.robust_scale_mm, min_count, &normal, &ev)) {
+    f.reason[i] = 1;
+    return;
+  }
+  if (!(ev[1] > 0) || ev[0] > f.s.max_flatness * ev[1]) {
+    f.reason[i] = 2;
+    return;
+  }
+  f.out.normals[i] = normal;
+  f.out.valid[i] = 1;
+  // The orientation guide: the block's plain PCA (or that of the guide_knn nearest points
+  // where the block holds fewer than half as many), wide enough to turn gradually over a
+  // crease and to bridge a gap in the scan along it (a pocket's wall meets its floor where
+  // neither station saw the corner).
+  if (block_guide) {
+    f.guide[i] = cell_guide;
+    return;
+  }
+  knn_ids.resize(f.s.guide_knn);
+  knn_d2.resize(f.s.guide_knn);
+  const size_t k = f.grid.Nearest(p, f.s.guide_knn, knn_reach, knn_ids.data(), knn_d2.data());
+  wide_d.clear();
+  for (size_t q = 0; q < k; ++q) wide_d.push_back(f.points[knn_ids[q]] - p);
+  f.guide[i] = PlainNormal(wide_d);
+}
+
+// Every point's normal and guide, cell by cell in parallel.
+void FitAll(NormalFit& f) {
+  // The k nearest (sparse points, guides) within kKnnReach radii: the grid's shells of cells.
+  constexpr double kKnnReach = 8;
+  const double knn_reach = kKnnReach * f.s.radius_mm;
+  const double r = f.s.radius_mm;
+  const int* dims = f.grid.dims();
+  const int64_t cells = int64_t{dims[0]} * dims[1] * dims[2];
+  const std::vector<Moments> cell_moments = CellMoments(f.grid, f.points, r);
+  tbb::parallel_for(tbb::blocked_range<int64_t>(0, cells, 64), [&](const auto& range) {
+    thread_local std::vector<uint32_t> cand_ids;
+    thread_local std::vector<Vec3> cand;
+    for (int64_t c = range.begin(); c < range.end(); ++c) {
+      const int x[3] = {static_cast<int>(c % dims[0]), static_cast<int>(c / dims[0] % dims[1]),
+                        static_cast<int>(c / (int64_t{dims[0]} * dims[1]))};
+      const std::span<const uint32_t> members = f.grid.CellPoints(x[0], x[1], x[2]);
+      if (members.empty()) continue;
+      cand_ids.clear();
+      cand.clear();
+      f.grid.ForEachInBlock(x[0], x[1], x[2], 1, [&](uint32_t j) {
+        cand_ids.push_back(j);
+        cand.push_back(f.points[j]);
+      });
+      Vec3 cell_guide;
+      const bool block_guide = CellGuide(cell_moments, dims, x, r, f.s.guide_knn, &cell_guide);
+      for (const uint32_t i : members) {
+        FitPoint(f, i, cand_ids, cand, block_guide, cell_guide, knn_reach);
+      }
+    }
+  });
+}
+
+// A sparse point lists dense neighbours that do not list it (knn against a radius): the graph
+// gets both directions of its edges (f.extra_start, f.extra).
+void AddReverseEdges(NormalFit& f) {
+  const size_t n = f.points.size();
+  f.extra_start.assign(n + 1, 0);
+  {
+    std::vector<std::pair<uint32_t, uint32_t>> rev;  // (dense j, sparse i)
+    for (size_t i = 0; i < n; ++i) {
+      if (!(f.out.support_mm[i] > f.s.radius_mm)) continue;
+      for (size_t q = 0; q < f.deg[i]; ++q) {
+        const uint32_t j = f.adj[i * f.cap + q];
+        if (f.out.support_mm[j] <= f.s.radius_mm) rev.emplace_back(j, static_cast<uint32_t>(i));
+      }
+    }
+    for (const auto& e : rev) ++f.extra_start[e.first + 1];
+    for (size_t i = 0; i < n; ++i) f.extra_start[i + 1] += f.extra_start[i];
+    f.extra.resize(rev.size());
+    std::vector<uint32_t> fill(f.extra_start.begin(), f.extra_start.end() - 1);
+    for (const auto& e : rev) f.extra[fill[e.first]++] = e.second;
+  }
+}
+
+// The orientation's seeds from the CAD: points whose guide and own normal are parallel to their
+// closest CAD face (turned to its side), and the far side of a thin wall (below); `settled` the
+// on-surface ones, `deep_seeds` the rest. Counts the invalid points' reasons and the seeds.
+void ChooseSeeds(NormalFit& f, std::span<const Vec3> cad_normals,
+                 std::span<const float> cad_distance, std::vector<uint32_t>* settled,
+                 std::vector<uint32_t>* deep_seeds) {
+  const size_t n = f.points.size();
+  // A point below the on-surface band (deeper than shallow_mm) and at most kThinWall
+  // neighbourhoods below its closest CAD face, parallel to it by its own normal, where that face
+  // is intact all around the point's projection (scan points on it, centred on the projection):
+  // the material between them is there, so the point is the far side of a thin wall (a pocket's
+  // wall beside a bore, a pit's floor in a thin plate) and faces away from the face. A worn face
+  // projects near its rim there, where the intact points lie on one side of the projection, so
+  // it does not qualify. These seed with the on-surface ones: where the two sheets meet at a
+  // knife edge, the propagation from the face carried its side over. (Deeper than kThinWall
+  // neighbourhoods, the face's closest point can lie past the rim of a pocket on a curved face,
+  // whose floor then looks like such a wall.)
+  constexpr double kThinWall = 3;
+  auto far_side_of_thin_wall = [&](size_t i) {
+    const double depth = -cad_distance[i];
+    if (!(depth > f.s.shallow_mm) || depth > kThinWall * f.s.radius_mm) return false;
+    // Parallel by its own normal: the guide's wider block reaches the face's points too.
+    if (std::abs(f.out.normals[i].dot(cad_normals[i])) < f.s.seed_cos) return false;
+    const Vec3 q = f.points[i] + depth * cad_normals[i];  // the projection onto the face
+    // Intact all around q, not on one side of it (q near the rim of a pocket whose floor p is
+    // on: the intact points' centroid lies ~0.42 radii off q there, for a half disc).
+    Vec3 sum = Vec3::Zero();
+    uint32_t count = 0;
+    f.grid.ForEachWithin(q, f.s.radius_mm, [&](uint32_t j, double) {
+      if (std::abs(cad_distance[j]) <= f.s.shallow_mm) sum += f.points[j], ++count;
+    });
+    return count >= f.s.min_neighbours && (sum / count - q).norm() < 0.25 * f.s.radius_mm;
+  };
+  for (size_t i = 0; i < n; ++i) {
+    if (!f.out.valid[i]) {
+      (f.reason[i] == 1 ? f.out.too_few_neighbours : f.out.not_flat) += 1;
+      continue;
+    }
+    if (far_side_of_thin_wall(i)) {  // its own normal, away from the face
+      f.guide[i] =
+          f.out.normals[i].dot(cad_normals[i]) > 0 ? Vec3(-f.out.normals[i]) : f.out.normals[i];
+      ++f.out.seeds;
+      settled->push_back(static_cast<uint32_t>(i));
+      continue;
+    }
+    // The guide and the point's own normal both parallel to the CAD face: next to a knife edge
+    // the guide (a wider block) lies between the two sheets, and a point of the far sheet whose
+    // guide is parallel to the face took the face's side (libcgal's anchor: the removed tip's
+    // points faced into the part, and their fits made 0.4 mm^3 of removed material intact).
+    const double c = f.guide[i].dot(cad_normals[i]);
+    if (std::abs(c) < f.s.seed_cos ||
+        std::abs(f.out.normals[i].dot(cad_normals[i])) < f.s.seed_cos) {
+      continue;
+    }
+    if (c < 0) f.guide[i] = -f.guide[i];
+    ++f.out.seeds;
+    if (std::abs(cad_distance[i]) <= f.s.shallow_mm) {
+      settled->push_back(static_cast<uint32_t>(i));
+    } else {
+      deep_seeds->push_back(static_cast<uint32_t>(i));
+    }
+  }
+}
+
+// Orientation: seeds from the CAD, then Prim's maximum spanning tree over |n_i . n_j|, in
+// two rounds. First only the points on the CAD surface (within shallow_mm of it: the undamaged
+// surface, whose closest CAD face is the face they lie on) seed, and the orientation spreads
+// from them over everything they connect to. Then, for what that did not reach, deeper points
+// seed too, the shallow ones first (confidence |n . n_cad| exp(-depth / seed_depth_mm)): deep
+// down the closest CAD face may be the far side of a thin wall (a pocket's wall 0.5 mm from a
+// bore faces away from it), so a deep seed must never override the propagation.
+void Propagate(NormalFit& f, std::span<const Vec3> cad_normals, std::span<const float> cad_distance,
+               const std::vector<uint32_t>& settled, const std::vector<uint32_t>& deep_seeds,
+               std::vector<uint8_t>* oriented_out, std::vector<uint8_t>* seeded_out) {
+  const size_t n = f.points.size();
+  VertexHeap heap(n);
+  // An edge carries the orientation only if it runs along both points' surfaces (within 30
+  // degrees of both guide planes, or closer to them than the robust scale): across a wall
+  // thinner than a neighbourhood (or a k-nearest list reaching the far side of a thin wall) the
+  // two sheets' guides are parallel, and the propagation would give them the same side.
+  const double plane_tol = 2 * f.s.robust_scale_mm;
+  auto tangential = [&](uint32_t a, uint32_t b) {
+    const Vec3 d = f.points[b] - f.points[a];
+    const double len = d.norm();
+    const double off = std::max(std::abs(f.guide[a].dot(d)), std::abs(f.guide[b].dot(d)));
+    return off <= plane_tol || off <= 0.5 * len;
+  };
+  std::vector<uint8_t>& oriented = *oriented_out;
+  std::vector<uint8_t>& seeded = *seeded_out;
+  oriented.assign(n, 0);
+  seeded.assign(n, 0);
+  auto relax = [&](uint32_t v) {
+    auto edge = [&](uint32_t j) {
+      if (j != v && f.out.valid[j] && !heap.Done(j) && tangential(v, j)) {
+        heap.Offer(j, std::abs(f.guide[v].dot(f.guide[j])), v);
+      }
+    };
+    for (size_t q = 0; q < f.deg[v]; ++q) edge(f.adj[v * f.cap + q]);
+    for (uint32_t q = f.extra_start[v]; q < f.extra_start[v + 1]; ++q) edge(f.extra[q]);
+  };
+  auto grow = [&] {
+    while (!heap.empty()) {
+      uint32_t from = 0;
+      const uint32_t v = heap.Pop(&from);
+      // from == v: a seed, already turned to the CAD's side.
+      if (from != v && f.guide[from].dot(f.guide[v]) < 0) f.guide[v] = -f.guide[v];
+      seeded[v] |= from == v;
+      oriented[v] = 1;
+      relax(v);
+    }
+  };
+  // The on-surface seeds are fixed (one root of the tree, never re-oriented by a neighbour):
+  // only the points they do not cover pass through the heap.
+  for (const uint32_t i : settled) heap.Settle(i), oriented[i] = seeded[i] = 1;
+  for (const uint32_t i : settled) relax(i);
+  grow();
+  for (const uint32_t i : deep_seeds) {
+    if (heap.Done(i)) continue;
+    const double c = std::abs(f.guide[i].dot(cad_normals[i]));
+    heap.Offer(i, c * std::exp(-std::abs(cad_distance[i]) / f.s.seed_depth_mm), i);
+  }
+  grow();
+}
+
 }  // namespace
 
 StatusOr<OrientedNormals> EstimateOrientedNormals(std::span<const Vec3> points,
@@ -226,276 +543,32 @@ StatusOr<OrientedNormals> EstimateOrientedNormals(std::span<const Vec3> points,
   out.normals.assign(n, Vec3::Zero());
   out.valid.assign(n, 0);
   out.support_mm.assign(n, static_cast<float>(s.radius_mm));
-  std::vector<Vec3> guide(n, Vec3::Zero());  // plain PCA normals, for the orientation
-  // The k nearest (sparse points, guides) within kKnnReach radii: the grid's shells of cells.
-  constexpr double kKnnReach = 8;
-  const double knn_reach = kKnnReach * s.radius_mm;
-  std::vector<uint8_t> reason(n, 0);  // 1 too few, 2 not flat
-  // The orientation graph: each point's PCA neighbours (radius, or knn where sparse).
-  // Row i: adj[i * cap, i * cap + deg[i]) (flat: no allocation per point).
   const size_t cap = std::max<uint32_t>(s.graph_neighbours, 1);
-  std::vector<uint32_t> adj(n * cap);
-  std::vector<uint32_t> deg(n, 0);
-  const uint32_t min_count = std::min<uint32_t>(s.min_neighbours, 6);
-  const double r = s.radius_mm, r2 = r * r;
-  const int* dims = grid.dims();
-  const int64_t cells = int64_t{dims[0]} * dims[1] * dims[2];
-  auto coords = [&](int64_t c, int* x) {
-    x[0] = static_cast<int>(c % dims[0]);
-    x[1] = static_cast<int>(c / dims[0] % dims[1]);
-    x[2] = static_cast<int>(c / (int64_t{dims[0]} * dims[1]));
-  };
-  // Each cell's moments about its centre: the guides of a cell's points come from the 3 x 3 x 3
-  // cells around it (a cube of 3 radii, about the 2-radius ball's volume).
-  std::vector<Moments> cell_moments(static_cast<size_t>(cells));
-  const Vec3 origin = grid.origin();
-  auto centre_of = [&](const int* x) -> Vec3 {
-    return origin + r * (Vec3(x[0], x[1], x[2]) + Vec3::Constant(0.5));
-  };
-  tbb::parallel_for(tbb::blocked_range<int64_t>(0, cells, 256), [&](const auto& range) {
-    for (int64_t c = range.begin(); c < range.end(); ++c) {
-      int x[3];
-      coords(c, x);
-      const Vec3 centre = centre_of(x);
-      for (const uint32_t i : grid.CellPoints(x[0], x[1], x[2])) {
-        cell_moments[c].Add(points[i] - centre, 1);
-      }
-    }
-  });
-  tbb::parallel_for(tbb::blocked_range<int64_t>(0, cells, 64), [&](const auto& range) {
-    thread_local std::vector<uint32_t> cand_ids, near_ids;
-    thread_local std::vector<double> near_d2;
-    thread_local std::vector<std::pair<double, uint32_t>> order;
-    thread_local std::vector<Vec3> cand, near_d, wide_d;
-    thread_local std::vector<int32_t> knn_ids;
-    thread_local std::vector<double> knn_d2;
-    for (int64_t c = range.begin(); c < range.end(); ++c) {
-      int x[3];
-      coords(c, x);
-      const std::span<const uint32_t> members = grid.CellPoints(x[0], x[1], x[2]);
-      if (members.empty()) continue;
-      cand_ids.clear();
-      cand.clear();
-      grid.ForEachInBlock(x[0], x[1], x[2], 1, [&](uint32_t j) {
-        cand_ids.push_back(j);
-        cand.push_back(points[j]);
-      });
-      // The cell's guide: plain PCA over its block (the moments shifted to its centre).
-      Moments block;
-      for (int dz = -1; dz <= 1; ++dz) {
-        for (int dy = -1; dy <= 1; ++dy) {
-          for (int dx = -1; dx <= 1; ++dx) {
-            const int y[3] = {x[0] + dx, x[1] + dy, x[2] + dz};
-            if (y[0] < 0 || y[1] < 0 || y[2] < 0 || y[0] >= dims[0] || y[1] >= dims[1] ||
-                y[2] >= dims[2]) {
-              continue;
-            }
-            block.AddShifted(cell_moments[(int64_t{y[2]} * dims[1] + y[1]) * dims[0] + y[0]],
-                             r * Vec3(dx, dy, dz));
-          }
-        }
-      }
-      Vec3 cell_guide = Vec3::Zero(), unused_c = Vec3::Zero(), unused_ev = Vec3::Zero();
-      const bool block_guide = block.w >= s.guide_knn / 2;
-      if (block_guide) block.Plane(&unused_c, &cell_guide, &unused_ev);
-      for (const uint32_t i : members) {
-        const Vec3& p = points[i];
-        std::vector<uint32_t>& near = near_ids;
-        near.clear();
-        near_d.clear();
-        near_d2.clear();
-        for (size_t k = 0; k < cand.size(); ++k) {
-          const Vec3 d = cand[k] - p;
-          const double d2 = d.squaredNorm();
-          if (d2 > r2) continue;
-          near.push_back(cand_ids[k]);
-          near_d.push_back(d);
-          near_d2.push_back(d2);
-        }
-        // Where the radius holds too few points (a wall seen at a grazing angle), the knn
-        // nearest.
-        if (near.size() < s.min_neighbours && s.knn > near.size()) {
-          knn_ids.resize(s.knn);
-          knn_d2.resize(s.knn);
-          const size_t k = grid.Nearest(p, s.knn, knn_reach, knn_ids.data(), knn_d2.data());
-          near.clear();
-          near_d.clear();
-          near_d2.clear();
-          for (size_t q = 0; q < k; ++q) {
-            near.push_back(static_cast<uint32_t>(knn_ids[q]));
-            near_d.push_back(points[knn_ids[q]] - p);
-            near_d2.push_back(knn_d2[q]);
-          }
-          if (k > 0) out.support_mm[i] = static_cast<float>(std::sqrt(knn_d2[k - 1]));
-        }
-        // The orientation graph keeps the graph_neighbours nearest (memory: 4 B each per point).
-        order.clear();
-        for (size_t q = 0; q < near.size(); ++q) order.emplace_back(near_d2[q], near[q]);
-        if (order.size() > s.graph_neighbours) {
-          std::nth_element(order.begin(), order.begin() + s.graph_neighbours, order.end());
-          order.resize(s.graph_neighbours);
-        }
-        for (const auto& [d2, j] : order) adj[i * cap + deg[i]++] = j;
-        Vec3 normal = Vec3::Zero(), ev = Vec3::Zero();
-        if (!RobustPlane(near_d, s.robust_passes, s.robust_scale_mm, min_count, &normal, &ev)) {
-          reason[i] = 1;
-          continue;
-        }
-        if (!(ev[1] > 0) || ev[0] > s.max_flatness * ev[1]) {
-          reason[i] = 2;
-          continue;
-        }
-        out.normals[i] = normal;
-        out.valid[i] = 1;
-        // The orientation guide: the block's plain PCA (or that of the guide_knn nearest points
-        // where the block holds fewer than half as many), wide enough to turn gradually over a
-        // crease and to bridge a gap in the scan along it (a pocket's wall meets its floor where
-        // neither station saw the corner).
-        if (block_guide) {
-          guide[i] = cell_guide;
-          continue;
-        }
-        knn_ids.resize(s.guide_knn);
-        knn_d2.resize(s.guide_knn);
-        const size_t k = grid.Nearest(p, s.guide_knn, knn_reach, knn_ids.data(), knn_d2.data());
-        wide_d.clear();
-        for (size_t q = 0; q < k; ++q) wide_d.push_back(points[knn_ids[q]] - p);
-        guide[i] = PlainNormal(wide_d);
-      }
-    }
-  });
-  // A sparse point lists dense neighbours that do not list it (knn against a radius): the graph
-  // gets both directions of its edges.
-  // Those reverse edges as a second CSR graph (rows by the dense point).
-  std::vector<uint32_t> extra_start(n + 1, 0), extra;
-  {
-    std::vector<std::pair<uint32_t, uint32_t>> rev;  // (dense j, sparse i)
-    for (size_t i = 0; i < n; ++i) {
-      if (!(out.support_mm[i] > s.radius_mm)) continue;
-      for (size_t q = 0; q < deg[i]; ++q) {
-        const uint32_t j = adj[i * cap + q];
-        if (out.support_mm[j] <= s.radius_mm) rev.emplace_back(j, static_cast<uint32_t>(i));
-      }
-    }
-    for (const auto& e : rev) ++extra_start[e.first + 1];
-    for (size_t i = 0; i < n; ++i) extra_start[i + 1] += extra_start[i];
-    extra.resize(rev.size());
-    std::vector<uint32_t> fill(extra_start.begin(), extra_start.end() - 1);
-    for (const auto& e : rev) extra[fill[e.first]++] = e.second;
-  }
-  // Orientation: seeds from the CAD, then Prim's maximum spanning tree over |n_i . n_j|, in
-  // two rounds. First only the points on the CAD surface (within shallow_mm of it: the undamaged
-  // surface, whose closest CAD face is the face they lie on) seed, and the orientation spreads
-  // from them over everything they connect to. Then, for what that did not reach, deeper points
-  // seed too, the shallow ones first (confidence |n . n_cad| exp(-depth / seed_depth_mm)): deep
-  // down the closest CAD face may be the far side of a thin wall (a pocket's wall 0.5 mm from a
-  // bore faces away from it), so a deep seed must never override the propagation.
-  VertexHeap heap(n);
-  std::vector<uint32_t> deep_seeds, settled;
-  // A point below the on-surface band (deeper than shallow_mm) and at most kThinWall
-  // neighbourhoods below its closest CAD face, parallel to it by its own normal, where that face
-  // is intact all around the point's projection (scan points on it, centred on the projection):
-  // the material between them is there, so the point is the far side of a thin wall (a pocket's
-  // wall beside a bore, a pit's floor in a thin plate) and faces away from the face. A worn face
-  // projects near its rim there, where the intact points lie on one side of the projection, so
-  // it does not qualify. These seed with the on-surface ones: where the two sheets meet at a
-  // knife edge, the propagation from the face carried its side over. (Deeper than kThinWall
-  // neighbourhoods, the face's closest point can lie past the rim of a pocket on a curved face,
-  // whose floor then looks like such a wall.)
-  constexpr double kThinWall = 3;
-  auto far_side_of_thin_wall = [&](size_t i) {
-    const double depth = -cad_distance[i];
-    if (!(depth > s.shallow_mm) || depth > kThinWall * s.radius_mm) return false;
-    // Parallel by its own normal: the guide's wider block reaches the face's points too.
-    if (std::abs(out.normals[i].dot(cad_normals[i])) < s.seed_cos) return false;
-    const Vec3 q = points[i] + depth * cad_normals[i];  // the projection onto the face
-    // Intact all around q, not on one side of it (q near the rim of a pocket whose floor p is
-    // on: the intact points' centroid lies ~0.42 radii off q there, for a half disc).
-    Vec3 sum = Vec3::Zero();
-    uint32_t count = 0;
-    grid.ForEachWithin(q, s.radius_mm, [&](uint32_t j, double) {
-      if (std::abs(cad_distance[j]) <= s.shallow_mm) sum += points[j], ++count;
-    });
-    return count >= s.min_neighbours && (sum / count - q).norm() < 0.25 * s.radius_mm;
-  };
-  for (size_t i = 0; i < n; ++i) {
-    if (!out.valid[i]) {
-      (reason[i] == 1 ? out.too_few_neighbours : out.not_flat) += 1;
-      continue;
-    }
-    if (far_side_of_thin_wall(i)) {  // its own normal, away from the face
-      guide[i] = out.normals[i].dot(cad_normals[i]) > 0 ? Vec3(-out.normals[i]) : out.normals[i];
-      ++out.seeds;
-      settled.push_back(static_cast<uint32_t>(i));
-      continue;
-    }
-    // The guide and the point's own normal both parallel to the CAD face: next to a knife edge
-    // the guide (a wider block) lies between the two sheets, and a point of the far sheet whose
-    // guide is parallel to the face took the face's side (libcgal's anchor: the removed tip's
-    // points faced into the part, and their fits made 0.4 mm^3 of removed material intact).
-    const double c = guide[i].dot(cad_normals[i]);
-    if (std::abs(c) < s.seed_cos || std::abs(out.normals[i].dot(cad_normals[i])) < s.seed_cos) {
-      continue;
-    }
-    if (c < 0) guide[i] = -guide[i];
-    ++out.seeds;
-    if (std::abs(cad_distance[i]) <= s.shallow_mm) {
-      settled.push_back(static_cast<uint32_t>(i));
-    } else {
-      deep_seeds.push_back(static_cast<uint32_t>(i));
-    }
-  }
-  // An edge carries the orientation only if it runs along both points' surfaces (within 30
-  // degrees of both guide planes, or closer to them than the robust scale): across a wall
-  // thinner than a neighbourhood (or a k-nearest list reaching the far side of a thin wall) the
-  // two sheets' guides are parallel, and the propagation would give them the same side.
-  const double plane_tol = 2 * s.robust_scale_mm;
-  auto tangential = [&](uint32_t a, uint32_t b) {
-    const Vec3 d = points[b] - points[a];
-    const double len = d.norm();
-    const double off = std::max(std::abs(guide[a].dot(d)), std::abs(guide[b].dot(d)));
-    return off <= plane_tol || off <= 0.5 * len;
-  };
-  std::vector<uint8_t> oriented(n, 0), seeded(n, 0);
-  auto relax = [&](uint32_t v) {
-    auto edge = [&](uint32_t j) {
-      if (j != v && out.valid[j] && !heap.Done(j) && tangential(v, j)) {
-        heap.Offer(j, std::abs(guide[v].dot(guide[j])), v);
-      }
-    };
-    for (size_t q = 0; q < deg[v]; ++q) edge(adj[v * cap + q]);
-    for (uint32_t q = extra_start[v]; q < extra_start[v + 1]; ++q) edge(extra[q]);
-  };
-  auto grow = [&] {
-    while (!heap.empty()) {
-      uint32_t from = 0;
-      const uint32_t v = heap.Pop(&from);
-      // from == v: a seed, already turned to the CAD's side.
-      if (from != v && guide[from].dot(guide[v]) < 0) guide[v] = -guide[v];
-      seeded[v] |= from == v;
-      oriented[v] = 1;
-      relax(v);
-    }
-  };
-  // The on-surface seeds are fixed (one root of the tree, never re-oriented by a neighbour):
-  // only the points they do not cover pass through the heap.
-  for (const uint32_t i : settled) heap.Settle(i), oriented[i] = seeded[i] = 1;
-  for (const uint32_t i : settled) relax(i);
-  grow();
-  for (const uint32_t i : deep_seeds) {
-    if (heap.Done(i)) continue;
-    const double c = std::abs(guide[i].dot(cad_normals[i]));
-    heap.Offer(i, c * std::exp(-std::abs(cad_distance[i]) / s.seed_depth_mm), i);
-  }
-  grow();
+  NormalFit f{points,
+              s,
+              grid,
+              out,
+              std::vector<Vec3>(n, Vec3::Zero()),
+              std::vector<uint8_t>(n, 0),
+              cap,
+              std::vector<uint32_t>(n * cap),
+              std::vector<uint32_t>(n, 0),
+              {},
+              {}};
+  FitAll(f);
+  AddReverseEdges(f);
+  std::vector<uint32_t> settled, deep_seeds;
+  ChooseSeeds(f, cad_normals, cad_distance, &settled, &deep_seeds);
+  std::vector<uint8_t> oriented, seeded;
+  Propagate(f, cad_normals, cad_distance, settled, deep_seeds, &oriented, &seeded);
   for (size_t i = 0; i < n; ++i) {
     // The robust normal takes the side of the plain PCA normal, which turns gradually over a
     // crease (so the propagation above can follow it) where the robust one jumps by 90 degrees.
-    if (oriented[i] && out.normals[i].dot(guide[i]) < 0) out.normals[i] = -out.normals[i];
-    if (out.valid[i] && !oriented[i]) {
-      out.valid[i] = 0;
-      out.normals[i] = Vec3::Zero();
-      ++out.unreached;
+    if (oriented[i] && f.out.normals[i].dot(f.guide[i]) < 0) f.out.normals[i] = -f.out.normals[i];
+    if (f.out.valid[i] && !oriented[i]) {
+      f.out.valid[i] = 0;
+      f.out.normals[i] = Vec3::Zero();
+      ++f.out.unreached;
     }
   }
   // Seeds keep the CAD's side (a thin wall's far side beside a knife edge among them, whose
@@ -503,7 +576,7 @@ StatusOr<OrientedNormals> EstimateOrientedNormals(std::span<const Vec3> points,
   // the propagation.
   std::vector<uint8_t> may_flip(n);
   for (size_t i = 0; i < n; ++i) may_flip[i] = !seeded[i];
-  Vote(grid, points, may_flip, s.radius_mm, s.seed_cos, plane_tol, &out);
+  Vote(f.grid, f.points, may_flip, f.s.radius_mm, f.s.seed_cos, 2 * f.s.robust_scale_mm, &f.out);
   return out;
 }
 

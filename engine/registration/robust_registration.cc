@@ -11,7 +11,9 @@
 #include <algorithm>
 #include <chrono>
 #include <cmath>
+#include <functional>
 #include <numeric>
+#include <optional>
 
 #include "preprocess/mesh_sampling.h"
 #include "preprocess/outlier_removal.h"
@@ -90,8 +92,8 @@ FitState Refine(std::span<const Vec3> pts, const spatial::ClosestPointIndex& mes
     if (reach > 0) {
       within.max_distance = reach * s.tukey_c * st.sigma;
       // Without the per-face neighbourhoods: they are built on first use, and the hypotheses'
-      // points land all over the part, on faces no later query needs (a 1M-triangle sphere:
-      // 2.5 s -> 1.6 s; exact either way).
+      // points land all over the part, on faces no later query needs (exact either way; the
+      // saving: docs/benchmarks.md, "Measurements behind the code").
       within.local_search = false;
     }
     const auto hits = mesh.QueryBatch(moved, within);
@@ -335,65 +337,66 @@ struct RotationSearch {
   FitState fit;  // settled at the rotation kept (when angle_deg != 0)
 };
 
-RotationSearch SearchFreeRotation(std::span<const Vec3> pts, const spatial::ClosestPointIndex& mesh,
-                                  const RobustSettings& s, const FitState& f, double radius,
-                                  const CancelToken* cancel) {
-  RotationSearch out;
-  if (!(s.turn_step_deg > 0)) return out;
+// The centre c of three free turns (each free twist (w, v) has v = c x w), when the fit's three
+// weakest directions are far weaker than the others, span the rotations and agree on c (a
+// plane's two slides do not); `free` gets the twists.
+std::optional<Vec3> FreeRotationCentre(const FitState& f, double radius, std::vector<Vec6>* free) {
   // The three weakest directions, far weaker than the others (the facets' hold on the turns is
   // weak but not always below kFreeRatio: a 320-face icosphere's is 1/400 to 1/1700 of its
   // hold on the slides, depending on where the fit stopped).
   const Directions d = ScaledDirections(f.H, radius);
   const auto& ev = d.es.eigenvalues();
-  if (!(ev[2] < kNearFreeRatio * d.top && ev[3] > 10 * ev[2])) return out;
-  std::vector<Vec6> free;
+  if (!(ev[2] < kNearFreeRatio * d.top && ev[3] > 10 * ev[2])) return std::nullopt;
   for (int k = 0; k < 3; ++k)
-    free.push_back(d.scale.asDiagonal().inverse() * d.es.eigenvectors().col(k));
+    free->push_back(d.scale.asDiagonal().inverse() * d.es.eigenvectors().col(k));
   // Turns about one centre c: each free twist (w, v) has v = c x w. Least squares for c over the
   // three; they must span the rotations and agree on c (a plane's two slides do not).
   Eigen::Matrix<double, 9, 3> A;
   Eigen::Matrix<double, 9, 1> b;
   Eigen::Matrix3d W;
   for (int k = 0; k < 3; ++k) {
-    const Vec3 w = free[k].head<3>(), v = free[k].tail<3>();
+    const Vec3 w = (*free)[k].head<3>(), v = (*free)[k].tail<3>();
     Eigen::Matrix3d cross;
     cross << 0, w.z(), -w.y(), -w.z(), 0, w.x(), w.y(), -w.x(), 0;  // c x w = cross * c
     A.block<3, 3>(3 * k, 0) = cross;
     b.segment<3>(3 * k) = v;
     W.col(k) = w.normalized();
   }
-  if (std::abs(W.determinant()) < 0.5) return out;
+  if (std::abs(W.determinant()) < 0.5) return std::nullopt;
   const Vec3 c = A.colPivHouseholderQr().solve(b);
   // Each twist has unit length in the scaled space (a turn's w is ~1 / radius, its v in mm):
   // they agree on c to a twentieth of that.
-  if (!((A * c - b).norm() <= 0.05 * std::sqrt(3.0))) return out;
-  // Facets shallower than a quarter of the fit's sigma (a finely meshed sphere) cannot tell one
-  // rotation from another: the median over the faces of how far the centroid lies inside the
-  // corners' radius about c.
-  {
-    const TriangleMesh& m = mesh.mesh();
-    std::vector<double> depth(m.faces.size());
-    tbb::parallel_for(size_t{0}, m.faces.size(), [&](size_t i) {
-      const Tri& t = m.faces[i];
-      const Vec3 &a = m.vertices[t[0]], &b2 = m.vertices[t[1]], &c2 = m.vertices[t[2]];
-      depth[i] =
-          ((a - c).norm() + (b2 - c).norm() + (c2 - c).norm()) / 3 - ((a + b2 + c2) / 3 - c).norm();
-    });
-    if (depth.empty()) return out;
-    std::nth_element(depth.begin(), depth.begin() + depth.size() / 2, depth.end());
-    if (!(depth[depth.size() / 2] >= kRotationFacetSigmas * f.sigma)) return out;
-  }
-  out.searched = true;
-  const double cutoff = s.tukey_c * f.sigma;
-  // The points the rotations move across the facets.
-  const std::vector<Vec3> probe = SensitivePoints(pts, mesh, f.T, cutoff, free, s.turn_points);
-  if (probe.size() < 64) return out;
-  // The grid: identity, then axes on a Fibonacci sphere about kRotationStepDeg apart, each with
-  // angles of kRotationStepDeg, 2 kRotationStepDeg, ... 180 degrees.
-  const double step = kRotationStepDeg * M_PI / 180;
-  const int axes = static_cast<int>(std::ceil(4 * M_PI / (step * step)));
-  const int angles = static_cast<int>(std::lround(180 / kRotationStepDeg));
-  auto rotation = [&](size_t k) {
+  if (!((A * c - b).norm() <= 0.05 * std::sqrt(3.0))) return std::nullopt;
+  return c;
+}
+
+// Whether the facets are deep enough to tell one rotation about c from another: the median over
+// the faces of how far the centroid lies inside the corners' radius about c, against a quarter
+// of the fit's sigma (a finely meshed sphere's are not).
+bool FacetsHoldRotations(const TriangleMesh& m, const Vec3& c, double sigma) {
+  std::vector<double> depth(m.faces.size());
+  tbb::parallel_for(size_t{0}, m.faces.size(), [&](size_t i) {
+    const Tri& t = m.faces[i];
+    const Vec3 &a = m.vertices[t[0]], &b2 = m.vertices[t[1]], &c2 = m.vertices[t[2]];
+    depth[i] =
+        ((a - c).norm() + (b2 - c).norm() + (c2 - c).norm()) / 3 - ((a + b2 + c2) / 3 - c).norm();
+  });
+  if (depth.empty()) return false;
+  std::nth_element(depth.begin(), depth.begin() + depth.size() / 2, depth.end());
+  return depth[depth.size() / 2] >= kRotationFacetSigmas * sigma;
+}
+
+// The pose f.T turned about c by rotation k of the grid: identity, then axes on a Fibonacci
+// sphere about kRotationStepDeg apart, each with angles of kRotationStepDeg, 2 kRotationStepDeg,
+// ... 180 degrees.
+struct RotationGrid {
+  Vec3 c;
+  Transform T;
+  double step = kRotationStepDeg * M_PI / 180;
+  int axes = static_cast<int>(std::ceil(4 * M_PI / (step * step)));
+  int angles = static_cast<int>(std::lround(180 / kRotationStepDeg));
+  size_t size() const { return 1 + static_cast<size_t>(axes) * angles; }
+  Transform operator()(size_t k) const {
     Eigen::Matrix3d R = Eigen::Matrix3d::Identity();
     if (k > 0) {
       const int a = static_cast<int>((k - 1) / angles), m = static_cast<int>((k - 1) % angles) + 1;
@@ -405,15 +408,20 @@ RotationSearch SearchFreeRotation(std::span<const Vec3> pts, const spatial::Clos
     Transform turn = Transform::Identity();
     turn.topLeftCorner<3, 3>() = R;
     turn.topRightCorner<3, 1>() = c - R * c;
-    return Transform(turn * f.T);
-  };
-  const size_t n = 1 + static_cast<size_t>(axes) * angles;
+    return Transform(turn * T);
+  }
+};
+
+// The grid's rotations with the lowest Tukey cost: every one scored on an eighth of the probe
+// points, the kRotationFinalists best again on all of them; their grid ids, best first.
+std::vector<size_t> BestRotations(const spatial::ClosestPointIndex& mesh, const RotationGrid& grid,
+                                  const std::vector<Vec3>& probe, double cutoff) {
+  const size_t n = grid.size();
   std::vector<Vec3> coarse;
   for (size_t i = 0; i < probe.size(); i += 8) coarse.push_back(probe[i]);
   std::vector<double> cost(n);
   tbb::parallel_for(size_t{0}, n,
-                    [&](size_t k) { cost[k] = TukeyCost(mesh, rotation(k), coarse, cutoff); });
-  if (cancel && cancel->cancelled()) return out;
+                    [&](size_t k) { cost[k] = TukeyCost(mesh, grid(k), coarse, cutoff); });
   auto by_cost = [](const std::vector<double>& v) {
     return [&v](size_t a, size_t b) { return v[a] != v[b] ? v[a] < v[b] : a < b; };
   };
@@ -423,20 +431,42 @@ RotationSearch SearchFreeRotation(std::span<const Vec3> pts, const spatial::Clos
   std::partial_sort(order.begin(), order.begin() + finalists, order.end(), by_cost(cost));
   order.resize(finalists);
   std::vector<double> fine(finalists);
-  tbb::parallel_for(size_t{0}, finalists, [&](size_t i) {
-    fine[i] = TukeyCost(mesh, rotation(order[i]), probe, cutoff);
-  });
+  tbb::parallel_for(size_t{0}, finalists,
+                    [&](size_t i) { fine[i] = TukeyCost(mesh, grid(order[i]), probe, cutoff); });
   std::vector<size_t> rank(finalists);
   std::iota(rank.begin(), rank.end(), size_t{0});
   std::sort(rank.begin(), rank.end(), by_cost(fine));
+  std::vector<size_t> out(finalists);
+  for (size_t i = 0; i < finalists; ++i) out[i] = order[rank[i]];
+  return out;
+}
+
+RotationSearch SearchFreeRotation(std::span<const Vec3> pts, const spatial::ClosestPointIndex& mesh,
+                                  const RobustSettings& s, const FitState& f, double radius,
+                                  const CancelToken* cancel) {
+  RotationSearch out;
+  if (!(s.turn_step_deg > 0)) return out;
+  std::vector<Vec6> free;
+  const std::optional<Vec3> c = FreeRotationCentre(f, radius, &free);
+  if (!c || !FacetsHoldRotations(mesh.mesh(), *c, f.sigma)) return out;
+  out.searched = true;
+  const double cutoff = s.tukey_c * f.sigma;
+  // The points the rotations move across the facets.
+  const std::vector<Vec3> probe = SensitivePoints(pts, mesh, f.T, cutoff, free, s.turn_points);
+  if (probe.size() < 64) return out;
+  RotationGrid grid;
+  grid.c = *c;
+  grid.T = f.T;
+  const std::vector<size_t> best_first = BestRotations(mesh, grid, probe, cutoff);
+  if (cancel && cancel->cancelled()) return out;
   // Settle the best few on the probe points and compare them with the current pose on the same
   // points and cut-off; the one kept is settled again on every point of the subset.
-  const size_t refined = std::min(kRotationRefined, finalists);
+  const size_t refined = std::min(kRotationRefined, best_first.size());
   std::vector<FitState> fits(refined);
   std::vector<double> settled(refined);
   tbb::parallel_for(size_t{0}, refined, [&](size_t i) {
     fits[i] =
-        Refine(probe, mesh, s, rotation(order[rank[i]]), f.sigma, s.max_iterations, radius, cancel);
+        Refine(probe, mesh, s, grid(best_first[i]), f.sigma, s.max_iterations, radius, cancel);
     settled[i] = TukeyCost(mesh, fits[i].T, probe, cutoff);
   });
   const double current = TukeyCost(mesh, f.T, probe, cutoff);
@@ -517,12 +547,7 @@ std::vector<Transform> Hypotheses(const Principal& scan, const Principal& mesh) 
   return out;
 }
 
-}  // namespace
-
-StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
-                                      const spatial::ClosestPointIndex& mesh,
-                                      const RobustSettings& s, bool has_initial,
-                                      const Transform& initial, const CancelToken* cancel) {
+Status CheckRobustSettings(std::span<const Vec3> scan, const RobustSettings& s) {
   if (scan.size() < 6) return InvalidArgumentError("registration needs at least 6 scan points");
   if (!(s.min_inlier_fraction >= 0 && s.min_inlier_fraction <= 1)) {
     return InvalidArgumentError("min_inlier_fraction must be in [0, 1]");
@@ -534,79 +559,80 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
   if (!(s.turn_step_deg >= 0 && s.turn_step_deg <= 30)) {
     return InvalidArgumentError("registration: turn_step_deg must be in [0, 30]");
   }
-  RobustResult out;
-  auto t0 = std::chrono::steady_clock::now();
-  auto lap = [&](const char* part) {
-    const auto now = std::chrono::steady_clock::now();
-    out.timings_s.emplace_back(part, std::chrono::duration<double>(now - t0).count());
-    t0 = now;
-  };
-  const double diag = ComputeAabb(mesh.mesh().vertices).diagonal();
-  const double start_sigma = std::max(0.02 * diag, s.min_sigma_mm);
-  Transform T = initial;
+  return OkStatus();
+}
 
-  if (!has_initial && s.global) {
-    const std::vector<Vec3> few = Strided(scan, s.coarse_points);
-    const auto samples = preprocess::SampleSurface(mesh.mesh(), 20000, 1);
-    if (samples.size() < 6) return InvalidArgumentError("the mesh is too small to register to");
-    const std::vector<Transform> hyps = Hypotheses(PrincipalAxes(scan), PrincipalAxes(samples));
-    // Every hypothesis runs its coarse iterations. (Successive halving, the 8 with most Tukey
-    // weight after a third of them going on, was tried: on a turbine, whose blades repeat,
-    // the survivors settled on a turn a few degrees off and gave 4 regions and +26 %.)
-    // In parallel over the hypotheses (each one's 2000 points are too few to keep the cores
-    // busy alone); each is computed alone, so the scores do not depend on the thread count.
-    // Each hypothesis starts on an eighth of its points (far from its pose a step needs few of
-    // them); its last kCoarseSettle iterations and its score use all of them.
-    const std::vector<Vec3> fewer = Strided(few, few.size() / kCoarseThin);
-    const int settle = std::min(s.coarse_iterations, kCoarseSettle);
-    // A hypothesis that starts where an earlier one does (a 30-degree turn about a near-symmetry
-    // axis that is also an axis permutation) would end where it does: it takes that one's result.
-    std::vector<size_t> same(hyps.size());
-    for (size_t k = 0; k < hyps.size(); ++k) {
-      same[k] = k;
-      for (size_t j = 0; j < k && same[k] == k; ++j) {
-        if (same[j] == j && (hyps[k] - hyps[j]).cwiseAbs().maxCoeff() <= 1e-12 * (1 + diag)) {
-          same[k] = j;
-        }
+// The global search from principal-axes hypotheses: the best hypothesis's pose, its inlier
+// score and the runner-up's (a clearly different pose) into *out.
+StatusOr<Transform> GlobalSearch(std::span<const Vec3> scan, const spatial::ClosestPointIndex& mesh,
+                                 const RobustSettings& s, double diag, double start_sigma,
+                                 const CancelToken* cancel, RobustResult* out) {
+  const std::vector<Vec3> few = Strided(scan, s.coarse_points);
+  const auto samples = preprocess::SampleSurface(mesh.mesh(), 20000, 1);
+  if (samples.size() < 6) return InvalidArgumentError("the mesh is too small to register to");
+  const std::vector<Transform> hyps = Hypotheses(PrincipalAxes(scan), PrincipalAxes(samples));
+  // Every hypothesis runs its coarse iterations: pruning them early (successive halving) keeps
+  // wrong turns on parts whose features repeat (docs/accuracy.md, "Measurements behind the
+  // code").
+  // In parallel over the hypotheses (each one's 2000 points are too few to keep the cores
+  // busy alone); each is computed alone, so the scores do not depend on the thread count.
+  // Each hypothesis starts on an eighth of its points (far from its pose a step needs few of
+  // them); its last kCoarseSettle iterations and its score use all of them.
+  const std::vector<Vec3> fewer = Strided(few, few.size() / kCoarseThin);
+  const int settle = std::min(s.coarse_iterations, kCoarseSettle);
+  // A hypothesis that starts where an earlier one does (a 30-degree turn about a near-symmetry
+  // axis that is also an axis permutation) would end where it does: it takes that one's result.
+  std::vector<size_t> same(hyps.size());
+  for (size_t k = 0; k < hyps.size(); ++k) {
+    same[k] = k;
+    for (size_t j = 0; j < k && same[k] == k; ++j) {
+      if (same[j] == j && (hyps[k] - hyps[j]).cwiseAbs().maxCoeff() <= 1e-12 * (1 + diag)) {
+        same[k] = j;
       }
     }
-    std::vector<std::pair<double, Transform>> scored(hyps.size());
-    tbb::parallel_for(size_t{0}, hyps.size(), [&](size_t k) {
-      if (same[k] != k) return;
-      FitState f;
-      f.T = hyps[k];
-      f.sigma = start_sigma;
-      if (s.coarse_iterations > settle) {
-        f = Refine(fewer, mesh, s, f.T, f.sigma, s.coarse_iterations - settle, diag / 2, cancel,
-                   kHypothesisReach);
-      }
-      f = Refine(few, mesh, s, f.T, f.sigma, settle, diag / 2, cancel, kHypothesisReach);
-      scored[k] = {InlierFraction(few, mesh, f.T, std::max(0.005 * diag, 0.1)), f.T};
-    });
-    for (size_t k = 0; k < hyps.size(); ++k) scored[k] = scored[same[k]];
-    if (cancel && cancel->cancelled()) return CancelledError("registration cancelled");
-    int best = 0;
-    for (size_t k = 1; k < scored.size(); ++k) {
-      if (scored[k].first > scored[best].first) best = static_cast<int>(k);
-    }
-    // Runner-up: the best hypothesis that ended in a clearly different pose.
-    const std::vector<Vec3> probe = Strided(scan, 200);
-    for (size_t k = 0; k < scored.size(); ++k) {
-      if (static_cast<int>(k) == best) continue;
-      double d = 0;
-      const auto a = TransformPoints(scored[k].second, probe),
-                 b = TransformPoints(scored[best].second, probe);
-      for (size_t i = 0; i < a.size(); ++i) d += (a[i] - b[i]).norm();
-      if (d / probe.size() > 0.01 * diag)
-        out.runner_up_score = std::max(out.runner_up_score, scored[k].first);
-    }
-    out.hypothesis = best;
-    out.hypothesis_score = scored[best].first;
-    T = scored[best].second;
-    lap("global");
   }
+  std::vector<std::pair<double, Transform>> scored(hyps.size());
+  tbb::parallel_for(size_t{0}, hyps.size(), [&](size_t k) {
+    if (same[k] != k) return;
+    FitState f;
+    f.T = hyps[k];
+    f.sigma = start_sigma;
+    if (s.coarse_iterations > settle) {
+      f = Refine(fewer, mesh, s, f.T, f.sigma, s.coarse_iterations - settle, diag / 2, cancel,
+                 kHypothesisReach);
+    }
+    f = Refine(few, mesh, s, f.T, f.sigma, settle, diag / 2, cancel, kHypothesisReach);
+    scored[k] = {InlierFraction(few, mesh, f.T, std::max(0.005 * diag, 0.1)), f.T};
+  });
+  for (size_t k = 0; k < hyps.size(); ++k) scored[k] = scored[same[k]];
+  if (cancel && cancel->cancelled()) return CancelledError("registration cancelled");
+  int best = 0;
+  for (size_t k = 1; k < scored.size(); ++k) {
+    if (scored[k].first > scored[best].first) best = static_cast<int>(k);
+  }
+  // Runner-up: the best hypothesis that ended in a clearly different pose.
+  const std::vector<Vec3> probe = Strided(scan, 200);
+  for (size_t k = 0; k < scored.size(); ++k) {
+    if (static_cast<int>(k) == best) continue;
+    double d = 0;
+    const auto a = TransformPoints(scored[k].second, probe),
+               b = TransformPoints(scored[best].second, probe);
+    for (size_t i = 0; i < a.size(); ++i) d += (a[i] - b[i]).norm();
+    if (d / probe.size() > 0.01 * diag)
+      out->runner_up_score = std::max(out->runner_up_score, scored[k].first);
+  }
+  out->hypothesis = best;
+  out->hypothesis_score = scored[best].first;
+  return scored[best].second;
+}
 
-  // Fine: a subset (voxel centroids or a strided sample) until converged, then every point.
+// The fine fit from T: a subset (voxel centroids or a strided sample) until converged, then the
+// searches of a free turn about an axis and of three free turns about one centre, each settled
+// again. `lap` times its parts.
+StatusOr<FitState> FineFit(std::span<const Vec3> scan, const spatial::ClosestPointIndex& mesh,
+                           const RobustSettings& s, const Transform& T, double sigma, double diag,
+                           const CancelToken* cancel, const std::function<void(const char*)>& lap,
+                           RobustResult* out) {
   std::vector<Vec3> subset;
   if (s.voxel_mm > 0) {
     DELTAVOL_ASSIGN_OR_RETURN(subset, preprocess::VoxelDownsample(scan, s.voxel_mm));
@@ -614,16 +640,14 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
   } else {
     subset = Strided(scan, s.max_points);
   }
-  FitState f =
-      Refine(subset, mesh, s, T, has_initial || !s.global ? start_sigma : start_sigma * 0.25,
-             s.max_iterations, diag / 2, cancel);
+  FitState f = Refine(subset, mesh, s, T, sigma, s.max_iterations, diag / 2, cancel);
   if (cancel && cancel->cancelled()) return CancelledError("registration cancelled");
   lap("fine");
   // A free turn about an axis: search it over the full circle, then settle again.
   const TurnSearch turn = SearchFreeTurn(subset, mesh, f.H, diag / 2, f.T, s.tukey_c * f.sigma,
                                          s.turn_step_deg, s.turn_points);
-  out.turn_searched = turn.searched;
-  out.turn_deg = turn.turn_deg;
+  out->turn_searched = turn.searched;
+  out->turn_deg = turn.turn_deg;
   if (turn.turn_deg != 0) {
     const int before = f.iterations;
     f = Refine(subset, mesh, s, turn.T, f.sigma, s.max_iterations, diag / 2, cancel);
@@ -633,8 +657,8 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
   if (turn.searched) lap("turn_search");
   // Three free turns about one centre: search the rotations, then settle again (2c).
   const RotationSearch rot = SearchFreeRotation(subset, mesh, s, f, diag / 2, cancel);
-  out.rotation_searched = rot.searched;
-  out.rotation_deg = rot.angle_deg;
+  out->rotation_searched = rot.searched;
+  out->rotation_deg = rot.angle_deg;
   if (rot.angle_deg != 0) {
     const int before = f.iterations;
     f = rot.fit;
@@ -642,22 +666,13 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
   }
   if (cancel && cancel->cancelled()) return CancelledError("registration cancelled");
   if (rot.searched) lap("rotation_search");
-  // The last pass: on every point, or on a strided `final_points` of a larger scan. Its pose
-  // error (the stddevs below, sigma / sqrt(n) along the constrained directions) stays far below
-  // the noise, and the cost stops growing with the scan.
-  std::vector<Vec3> final_subset;
-  if (s.final_points > 0 && scan.size() > s.final_points)
-    final_subset = Strided(scan, s.final_points);
-  const std::span<const Vec3> last_pts = final_subset.empty() ? scan : final_subset;
-  const FitState last =
-      Refine(last_pts, mesh, s, f.T, f.sigma, s.final_iterations, diag / 2, cancel);
-  out.fit.T_mesh_scan = last.T;
-  out.fit.iterations = f.iterations + last.iterations;
-  out.fit.converged = f.converged;
-  out.sigma_mm = last.sigma;
-  out.fit.points_used = last_pts.size();
-  // Inliers and their RMS from the last pass (its step moved points by less than the tolerance,
-  // so there is no need for another pass).
+  return f;
+}
+
+// The inlier fraction and RMS of the last pass (its step moved points by less than the
+// tolerance, so there is no need for another pass); returns the inlier distance used.
+double FinalInliers(const FitState& last, size_t points, const RobustSettings& s,
+                    RobustResult* out) {
   const double d_in =
       s.inlier_distance_mm > 0 ? s.inlier_distance_mm : std::max(3 * last.sigma, 0.05);
   size_t n = 0;
@@ -667,12 +682,16 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
     ++n;
     sum += d * d;
   }
-  out.fit.inlier_fraction = static_cast<double>(n) / last_pts.size();
-  out.fit.rms_mm = n ? std::sqrt(sum / n) : 0;
-  // The inlier distance follows the fit's own sigma, which a scan of another part inflates (the
-  // flange's mesh with the block's scan: sigma 0.58 mm, 67 % "inliers"), so two more checks: the
-  // fine fit must settle, and the best pose hypothesis must have had as many points near the
-  // mesh as the final check asks for (that pair: 121 iterations unsettled, best hypothesis 29 %).
+  out->fit.inlier_fraction = static_cast<double>(n) / points;
+  out->fit.rms_mm = n ? std::sqrt(sum / n) : 0;
+  return d_in;
+}
+
+// FAILED_PRECONDITION when the scan is not of this part. The inlier distance follows the fit's
+// own sigma, which a scan of another part inflates, so two more checks: the fine fit must
+// settle, and the best pose hypothesis must have had as many points near the mesh as the final
+// check asks for.
+Status CheckMatch(const RobustResult& out, const RobustSettings& s, double d_in) {
   auto mismatch = [&](const std::string& why) {
     return FailedPreconditionError("the scan does not match this part: " + why);
   };
@@ -692,26 +711,73 @@ StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
                     " % of its points lie within " + std::to_string(d_in) +
                     " mm of the mesh after registration" + needed);
   }
-  // Sensitivity: rotation rows scaled by the part radius so both blocks are in mm.
-  {
-    const Directions d = ScaledDirections(last.H, diag / 2);
-    const Vec6& scale = d.scale;
-    Mat6 cov = Mat6::Zero();
-    for (int k = 0; k < 6; ++k) {
-      const double ev = d.es.eigenvalues()[k];
-      if (ev < kFreeRatio * d.top) {  // weaker than 1/500 of the best-constrained direction
-        ++out.free_dofs;
-        continue;
-      }
-      cov += (last.sigma * last.sigma / ev) * d.es.eigenvectors().col(k) *
-             d.es.eigenvectors().col(k).transpose();
+  return OkStatus();
+}
+
+// The pose's sensitivity: free directions and the translation and rotation stddevs, the rotation
+// rows scaled by the part radius so both blocks are in mm.
+void Sensitivity(const FitState& last, double diag, RobustResult* out) {
+  const Directions d = ScaledDirections(last.H, diag / 2);
+  const Vec6& scale = d.scale;
+  Mat6 cov = Mat6::Zero();
+  for (int k = 0; k < 6; ++k) {
+    const double ev = d.es.eigenvalues()[k];
+    if (ev < kFreeRatio * d.top) {  // weaker than 1/500 of the best-constrained direction
+      ++out->free_dofs;
+      continue;
     }
-    cov = scale.asDiagonal().inverse() * cov * scale.asDiagonal().inverse();
-    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> et(cov.bottomRightCorner<3, 3>());
-    Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> er(cov.topLeftCorner<3, 3>());
-    out.translation_stddev_mm = std::sqrt(std::max(0.0, et.eigenvalues().maxCoeff()));
-    out.rotation_stddev_deg = std::sqrt(std::max(0.0, er.eigenvalues().maxCoeff())) * 180 / M_PI;
+    cov += (last.sigma * last.sigma / ev) * d.es.eigenvectors().col(k) *
+           d.es.eigenvectors().col(k).transpose();
   }
+  cov = scale.asDiagonal().inverse() * cov * scale.asDiagonal().inverse();
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> et(cov.bottomRightCorner<3, 3>());
+  Eigen::SelfAdjointEigenSolver<Eigen::Matrix3d> er(cov.topLeftCorner<3, 3>());
+  out->translation_stddev_mm = std::sqrt(std::max(0.0, et.eigenvalues().maxCoeff()));
+  out->rotation_stddev_deg = std::sqrt(std::max(0.0, er.eigenvalues().maxCoeff())) * 180 / M_PI;
+}
+
+}  // namespace
+
+StatusOr<RobustResult> RegisterRobust(std::span<const Vec3> scan,
+                                      const spatial::ClosestPointIndex& mesh,
+                                      const RobustSettings& s, bool has_initial,
+                                      const Transform& initial, const CancelToken* cancel) {
+  DELTAVOL_RETURN_IF_ERROR(CheckRobustSettings(scan, s));
+  RobustResult out;
+  auto t0 = std::chrono::steady_clock::now();
+  auto lap = [&](const char* part) {
+    const auto now = std::chrono::steady_clock::now();
+    out.timings_s.emplace_back(part, std::chrono::duration<double>(now - t0).count());
+    t0 = now;
+  };
+  const double diag = ComputeAabb(mesh.mesh().vertices).diagonal();
+  const double start_sigma = std::max(0.02 * diag, s.min_sigma_mm);
+  Transform T = initial;
+  if (!has_initial && s.global) {
+    DELTAVOL_ASSIGN_OR_RETURN(T, GlobalSearch(scan, mesh, s, diag, start_sigma, cancel, &out));
+    lap("global");
+  }
+  DELTAVOL_ASSIGN_OR_RETURN(
+      const FitState f,
+      FineFit(scan, mesh, s, T, has_initial || !s.global ? start_sigma : start_sigma * 0.25, diag,
+              cancel, lap, &out));
+  // The last pass: on every point, or on a strided `final_points` of a larger scan. Its pose
+  // error (the stddevs below, sigma / sqrt(n) along the constrained directions) stays far below
+  // the noise, and the cost stops growing with the scan.
+  std::vector<Vec3> final_subset;
+  if (s.final_points > 0 && scan.size() > s.final_points)
+    final_subset = Strided(scan, s.final_points);
+  const std::span<const Vec3> last_pts = final_subset.empty() ? scan : final_subset;
+  const FitState last =
+      Refine(last_pts, mesh, s, f.T, f.sigma, s.final_iterations, diag / 2, cancel);
+  out.fit.T_mesh_scan = last.T;
+  out.fit.iterations = f.iterations + last.iterations;
+  out.fit.converged = f.converged;
+  out.sigma_mm = last.sigma;
+  out.fit.points_used = last_pts.size();
+  const double d_in = FinalInliers(last, last_pts.size(), s, &out);
+  DELTAVOL_RETURN_IF_ERROR(CheckMatch(out, s, d_in));
+  Sensitivity(last, diag, &out);
   lap("final");
   return out;
 }

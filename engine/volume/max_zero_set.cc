@@ -40,7 +40,7 @@ struct Face {
 // a clipped to b < 0, and the zero set of b clipped to a < 0. Their edges on a face of the
 // tetrahedron depend on that face's nodes alone, so neighbours agree and the surface is closed,
 // also where the inside {a < 0, b < 0} is thinner than a cell and holds no node (a dent's rim,
-// whose tip node-sign marching dropped: -0.4 % on a 39 mm^3 cap at 0.1 mm voxels).
+// whose tip node-sign marching dropped: docs/accuracy.md).
 class TetMarcher {
  public:
   TetMarcher(const NodeGrid& g, std::span<const float> a, std::span<const float> b)
@@ -109,11 +109,11 @@ class TetMarcher {
   uint64_t n_;
 };
 
-}  // namespace
-
-std::vector<ZeroSetShell> ExtractMaxZeroSet(const NodeGrid& g, std::span<const float> a,
-                                            std::span<const float> b,
-                                            std::span<const int32_t> component, int components) {
+// The faces of the zero set of max(a, b) around {a < 0, b < 0}, one list per z slab of cells
+// (marching tetrahedra, in parallel over the slabs), each with the component of its inside nodes.
+std::vector<std::vector<Face>> MarchCells(const NodeGrid& g, std::span<const float> a,
+                                          std::span<const float> b,
+                                          std::span<const int32_t> component) {
   const TetMarcher marcher(g, a, b);
   const int slabs = std::max(1, g.n[2] - 1);
   std::vector<std::vector<Face>> faces(slabs);
@@ -145,11 +145,23 @@ std::vector<ZeroSetShell> ExtractMaxZeroSet(const NodeGrid& g, std::span<const f
       }
     }
   });
-  // One vertex per key (the first corner that names it gives its position, so the result does
-  // not depend on the thread count); pieces joined by shared vertices take the component of their
-  // inside nodes (pieces with none, thinner than a cell everywhere, are dropped; two components
-  // joined by such a piece become one, under the lower id).
-  std::vector<const Face*> face_ptr;
+  return faces;
+}
+
+// The faces with their corners welded: one vertex per key, the first corner that names it (in
+// slab order) gives its position, so the result does not depend on the thread count.
+struct Welded {
+  std::vector<const Face*> faces;
+  std::vector<int64_t> vid_of_slot;  // per corner (face * 3 + corner)
+  std::vector<uint64_t> first_slot;  // per vertex
+  const Vec3& Position(int64_t v) const { return faces[first_slot[v] / 3]->v[first_slot[v] % 3].p; }
+};
+
+Welded WeldCorners(const std::vector<std::vector<Face>>& faces) {
+  Welded w;
+  std::vector<const Face*>& face_ptr = w.faces;
+  std::vector<int64_t>& vid_of_slot = w.vid_of_slot;
+  std::vector<uint64_t>& first_slot = w.first_slot;
   for (const auto& slab : faces) {
     for (const Face& f : slab) face_ptr.push_back(&f);
   }
@@ -167,18 +179,26 @@ std::vector<ZeroSetShell> ExtractMaxZeroSet(const NodeGrid& g, std::span<const f
   tbb::parallel_sort(corners.begin(), corners.end(), [](const Corner& x, const Corner& y) {
     return x.key == y.key ? x.slot < y.slot : x.key < y.key;
   });
-  std::vector<int64_t> vid_of_slot(3 * total);
-  std::vector<uint64_t> first_slot;  // per vertex
+  vid_of_slot.resize(3 * total);
   first_slot.reserve(total);
   for (size_t k = 0; k < corners.size(); ++k) {
     if (k == 0 || !(corners[k].key == corners[k - 1].key)) first_slot.push_back(corners[k].slot);
     vid_of_slot[corners[k].slot] = static_cast<int64_t>(first_slot.size()) - 1;
   }
   corners = {};
+  return w;
+}
+
+// The welded faces as shells: pieces joined by shared vertices take the component of their
+// inside nodes (pieces with none, thinner than a cell everywhere, are dropped; two components
+// joined by such a piece become one, under the lower id).
+std::vector<ZeroSetShell> Shells(Welded w, int components) {
+  const std::vector<const Face*>& face_ptr = w.faces;
+  std::vector<int64_t>& vid_of_slot = w.vid_of_slot;
+  const std::vector<uint64_t>& first_slot = w.first_slot;
+  const size_t total = face_ptr.size();
   const int64_t nv = static_cast<int64_t>(first_slot.size());
-  auto position = [&](int64_t v) -> const Vec3& {
-    return face_ptr[first_slot[v] / 3]->v[first_slot[v] % 3].p;
-  };
+  auto position = [&](int64_t v) -> const Vec3& { return w.Position(v); };
   UnionFind<int64_t> sets(static_cast<size_t>(nv));
   std::vector<std::array<int64_t, 3>> tri;
   std::vector<const Face*> src;
@@ -220,6 +240,15 @@ std::vector<ZeroSetShell> ExtractMaxZeroSet(const NodeGrid& g, std::span<const f
     s.face_on_a.push_back(src[k]->on_a);
   }
   return out;
+}
+
+}  // namespace
+
+std::vector<ZeroSetShell> ExtractMaxZeroSet(const NodeGrid& g, std::span<const float> a,
+                                            std::span<const float> b,
+                                            std::span<const int32_t> component, int components) {
+  const std::vector<std::vector<Face>> faces = MarchCells(g, a, b, component);
+  return Shells(WeldCorners(faces), components);
 }
 
 }  // namespace deltavol::volume

@@ -148,7 +148,7 @@ void MarkBand(const Grid& g, std::span<const Vec3> pts, std::span<const float> s
 // Points whose normal turns by more than ~26 degrees from the nearest point's belong to another
 // sheet of the surface (the other side of a crease: a pocket's floor and wall, a dent's rim), so
 // each side of a crease is fitted alone and the crease stays sharp; a sphere fitted across it
-// rounded a dent's rim (-0.5 % on a 39 mm^3 cap at 0.1 mm voxels).
+// rounds a dent's rim (docs/accuracy.md).
 constexpr double kSameSheetCos = 0.9;
 
 // Signed distance at x to the algebraic sphere fitted to the oriented points around it (APSS,
@@ -253,7 +253,7 @@ constexpr double kUnclearLow = 0.25, kUnclearHigh = 0.75;
 // the CAD surface, whose jump the clipped faces cancel), so a block of kBlock^3 cells whose
 // nodes are all behind the hole (no scan point in it: it would have made band nodes) and whose
 // eight corners are all clearly on one side, by a margin, takes that side without evaluating
-// its other nodes (the 0.1 M-point cylinder: 0.18 s of evaluations otherwise).
+// its other nodes (most of the evaluations behind a hole otherwise: docs/benchmarks.md).
 std::vector<uint8_t> BehindHoleSides(const Grid& g, const std::vector<int64_t>& behind,
                                      const std::vector<float>& f_cad, const PartWinding& winding,
                                      const HoleSides& holes) {
@@ -415,6 +415,176 @@ struct Oriented {
   double unseen_r, kernel, sigma;
 };
 
+// The band's scan field: f_scan from the sphere fit on the band's nodes (`state`, MarkBand),
+// snapped to f_cad near the CAD surface; band nodes without a fit, and nodes near the CAD surface
+// off the band, become unknown.
+void ScanField(const Grid& g, const Oriented& o, const ScanShellSettings& s,
+               const std::vector<float>& f_cad, std::vector<float>* f_scan,
+               std::vector<uint8_t>* state_out) {
+  const int64_t N = g.size();
+  std::vector<uint8_t>& state = *state_out;
+  const float need = static_cast<float>(std::sqrt(3.0) * g.h);
+  // At least a tenth of a voxel: near a crease the fitted surface bends by that much over a cell.
+  const double snap = std::max(s.snap_sigmas * o.sigma, 0.1 * g.h);
+  tbb::parallel_for(tbb::blocked_range<int64_t>(0, N, 4096), [&](const auto& r) {
+    for (int64_t i = r.begin(); i < r.end(); ++i) {
+      if (state[i] == kBand) {
+        double v = 0;
+        if (SphereFit(o.kgrid, o.opts, o.onrm, g.Node(i), o.kernel, &v)) {
+          (*f_scan)[i] = Snap(static_cast<float>(v), f_cad[i], snap, 0.5 * snap);
+        } else {
+          state[i] = kUnknown;
+        }
+      } else if (f_cad[i] < need) {
+        state[i] = kUnknown;
+      }
+    }
+  });
+}
+
+// Nodes behind a hole: the side the scanned part's winding number gives them where it is clear
+// (below 1/4 or above 3/4), else that of the sheets around the hole extended. Returns the nodes
+// decided so.
+StatusOr<uint64_t> ResolveHoles(const spatial::ClosestPointIndex& cad, const Grid& g,
+                                const Oriented& o, const std::vector<float>& f_cad,
+                                std::vector<uint8_t>* state, std::vector<float>* f_scan) {
+  const std::vector<int64_t> conflicted = FillUnknown(g, state, f_scan);
+  if (conflicted.empty()) return uint64_t{0};
+  const Aabb box{g.origin, g.origin + g.h * Vec3(g.n[0] - 1, g.n[1] - 1, g.n[2] - 1)};
+  const std::vector<double> areas = PointAreas(o.kgrid, o.opts, 4 * o.kernel);
+  DELTAVOL_ASSIGN_OR_RETURN(auto winding,
+                            PartWinding::Build(cad.mesh(), box, o.opts, o.onrm, areas));
+  DELTAVOL_ASSIGN_OR_RETURN(auto holes, HoleSides::Build(o.opts, o.onrm, o.kernel, kSameSheetCos));
+  const std::vector<uint8_t> inside = BehindHoleSides(g, conflicted, f_cad, *winding, *holes);
+  const float far_value = static_cast<float>(2 * g.h);
+  for (size_t k = 0; k < conflicted.size(); ++k) {
+    (*f_scan)[conflicted[k]] = inside[k] ? -far_value : far_value;
+  }
+  return static_cast<uint64_t>(conflicted.size());
+}
+
+// g = max(f_cad, side) < 0 inside the delta, side = -f_scan (f_cad where the scan is not
+// needed); the grid's faces are outside (f_cad raised there), and no value lies within 1e-4 of
+// a cell of zero.
+void CombineFields(const Grid& g, const std::vector<uint8_t>& state,
+                   const std::vector<float>& f_scan, std::vector<float>* f_cad_io,
+                   std::vector<float>* side_out, std::vector<float>* gv_out) {
+  const int64_t N = g.size();
+  std::vector<float>& f_cad = *f_cad_io;
+  std::vector<float>& side = *side_out;
+  std::vector<float>& gv = *gv_out;
+  gv.resize(N);
+  side.resize(N);
+  const float tiny = static_cast<float>(1e-4 * g.h);
+  tbb::parallel_for(tbb::blocked_range<int64_t>(0, N, 4096), [&](const auto& r) {
+    for (int64_t i = r.begin(); i < r.end(); ++i) {
+      side[i] = state[i] == kFar ? f_cad[i] : -f_scan[i];
+      const int x = static_cast<int>(i % g.n[0]), y = static_cast<int>((i / g.n[0]) % g.n[1]),
+                z = static_cast<int>(i / (int64_t{g.n[0]} * g.n[1]));
+      if (g.OnFace(x, y, z)) f_cad[i] = std::max(f_cad[i], static_cast<float>(g.h));
+      // No node value within tiny of zero: a surface through a node would give the extraction
+      // zero-area faces of no definite orientation (noise-free planes on grid planes).
+      if (std::abs(f_cad[i]) < tiny) f_cad[i] = tiny;
+      if (std::abs(side[i]) < tiny) side[i] = tiny;
+      gv[i] = std::max(f_cad[i], side[i]);
+    }
+  });
+}
+
+// The components of delta nodes (gv < 0) over the tetrahedra's edges, and those holding at least
+// min_seed_points seeds (the delta nodes of the cell each seed lies in): their roots, each root's
+// seeds, and how many components were dropped.
+struct DeltaComponents {
+  UnionFind<int64_t> uf;
+  std::vector<int64_t> roots;
+  std::vector<uint32_t> seeds_of;  // per root node
+  uint64_t dropped = 0;
+};
+
+DeltaComponents FindComponents(const Grid& g, const std::vector<float>& gv,
+                               std::span<const Vec3> seeds, uint64_t min_seed_points) {
+  const int64_t N = g.size();
+  DeltaComponents out{UnionFind<int64_t>(static_cast<size_t>(N)), {}, {}, 0};
+  UnionFind<int64_t>& uf = out.uf;
+  for (int z = 0; z < g.n[2]; ++z) {
+    for (int y = 0; y < g.n[1]; ++y) {
+      for (int x = 0; x < g.n[0]; ++x) {
+        const int64_t i = g.Index(x, y, z);
+        if (!(gv[i] < 0)) continue;
+        for (const auto& o : kKuhnEdges) {
+          const int xx = x + o[0], yy = y + o[1], zz = z + o[2];
+          if (xx >= g.n[0] || yy >= g.n[1] || zz >= g.n[2]) continue;
+          const int64_t j = g.Index(xx, yy, zz);
+          if (gv[j] < 0) uf.Union(i, j);
+        }
+      }
+    }
+  }
+  // Seeds per component: the delta nodes of the cell each seed lies in.
+  std::vector<uint32_t>& seeds_of = out.seeds_of;
+  seeds_of.assign(N, 0);
+  for (const Vec3& p : seeds) {
+    const Vec3 q = (p - g.origin) / g.h;
+    int c[3];
+    bool inside = true;
+    for (int a = 0; a < 3; ++a) {
+      c[a] = static_cast<int>(std::floor(q[a]));
+      inside = inside && c[a] >= 0 && c[a] + 1 < g.n[a];
+    }
+    if (!inside) continue;
+    int64_t best = -1;
+    for (int k = 0; k < 8 && best < 0; ++k) {
+      const int64_t j = g.Index(c[0] + (k & 1), c[1] + (k >> 1 & 1), c[2] + (k >> 2 & 1));
+      if (gv[j] < 0) best = uf.Find(j);
+    }
+    if (best >= 0) ++seeds_of[best];
+  }
+  std::vector<int64_t>& roots = out.roots;
+  for (int64_t i = 0; i < N; ++i) {
+    if (gv[i] < 0 && uf.Find(i) == i && seeds_of[i] >= min_seed_points) roots.push_back(i);
+  }
+  uint64_t all_roots = 0;
+  for (int64_t i = 0; i < N; ++i) all_roots += gv[i] < 0 && uf.IsRoot(i);
+  out.dropped = all_roots - roots.size();
+  return out;
+}
+
+// The kept component of each node (-1: none), each component's node count, and whether it lies
+// next to the grid's faces (which count as outside): cut there, the damage leaves the box
+// (ScanShell::reaches_grid_edge; the pipeline warns).
+struct ComponentLabels {
+  std::vector<int32_t> component;
+  std::vector<uint64_t> nodes_of;
+  std::vector<uint8_t> at_edge;
+};
+
+ComponentLabels LabelComponents(const Grid& g, const std::vector<float>& gv, DeltaComponents* dc) {
+  const int64_t N = g.size();
+  const std::vector<int64_t>& roots = dc->roots;
+  std::vector<int32_t> comp_of_root(N, -1);
+  for (size_t k = 0; k < roots.size(); ++k) comp_of_root[roots[k]] = static_cast<int32_t>(k);
+  ComponentLabels out;
+  std::vector<int32_t>& component = out.component;
+  component.assign(N, -1);
+  out.nodes_of.assign(roots.size(), 0);
+  for (int64_t i = 0; i < N; ++i) {
+    if (gv[i] < 0) {
+      component[i] = comp_of_root[dc->uf.Find(i)];
+      if (component[i] >= 0) ++out.nodes_of[component[i]];
+    }
+  }
+  out.at_edge.assign(roots.size(), 0);
+  for (int64_t i = 0; i < N; ++i) {
+    if (component[i] < 0 || out.at_edge[component[i]]) continue;
+    const int c[3] = {static_cast<int>(i % g.n[0]), static_cast<int>((i / g.n[0]) % g.n[1]),
+                      static_cast<int>(i / (int64_t{g.n[0]} * g.n[1]))};
+    for (int a = 0; a < 3; ++a) {
+      if (c[a] <= 1 || c[a] >= g.n[a] - 2) out.at_edge[component[i]] = 1;
+    }
+  }
+  return out;
+}
+
 // The shells of one grid: out->shells and the grid's counters (the rest of *out is kept).
 Status ShellsOnGrid(const spatial::ClosestPointIndex& cad, const Grid& g, const Oriented& o,
                     const ScanShellInput& in, const ScanShellSettings& s, const CancelToken* cancel,
@@ -431,148 +601,32 @@ Status ShellsOnGrid(const spatial::ClosestPointIndex& cad, const Grid& g, const 
   std::vector<uint8_t> state(N, kFar);
   MarkBand(g, o.opts, o.ospacing, f_cad, &state);
   lap("band");
-  const float need = static_cast<float>(std::sqrt(3.0) * g.h);
-  // At least a tenth of a voxel: near a crease the fitted surface bends by that much over a cell.
-  const double snap = std::max(s.snap_sigmas * o.sigma, 0.1 * g.h);
-  tbb::parallel_for(tbb::blocked_range<int64_t>(0, N, 4096), [&](const auto& r) {
-    for (int64_t i = r.begin(); i < r.end(); ++i) {
-      if (state[i] == kBand) {
-        double v = 0;
-        if (SphereFit(o.kgrid, o.opts, o.onrm, g.Node(i), o.kernel, &v)) {
-          f_scan[i] = Snap(static_cast<float>(v), f_cad[i], snap, 0.5 * snap);
-        } else {
-          state[i] = kUnknown;
-        }
-      } else if (f_cad[i] < need) {
-        state[i] = kUnknown;
-      }
-    }
-  });
+  ScanField(g, o, s, f_cad, &f_scan, &state);
   if (cancelled()) return CancelledError("job cancelled");
   lap("scan_field");
-  {
-    // Nodes behind a hole: the side the scanned part's winding number gives them where it is
-    // clear (below 1/4 or above 3/4), else that of the sheets around the hole extended.
-    const std::vector<int64_t> conflicted = FillUnknown(g, &state, &f_scan);
-    out->conflicted_nodes = conflicted.size();
-    if (!conflicted.empty()) {
-      const Aabb box{g.origin, g.origin + g.h * Vec3(g.n[0] - 1, g.n[1] - 1, g.n[2] - 1)};
-      const std::vector<double> areas = PointAreas(o.kgrid, o.opts, 4 * o.kernel);
-      DELTAVOL_ASSIGN_OR_RETURN(auto winding,
-                                PartWinding::Build(cad.mesh(), box, o.opts, o.onrm, areas));
-      DELTAVOL_ASSIGN_OR_RETURN(auto holes,
-                                HoleSides::Build(o.opts, o.onrm, o.kernel, kSameSheetCos));
-      const std::vector<uint8_t> inside = BehindHoleSides(g, conflicted, f_cad, *winding, *holes);
-      const float far_value = static_cast<float>(2 * g.h);
-      for (size_t k = 0; k < conflicted.size(); ++k) {
-        f_scan[conflicted[k]] = inside[k] ? -far_value : far_value;
-      }
-    }
-  }
+  DELTAVOL_ASSIGN_OR_RETURN(out->conflicted_nodes, ResolveHoles(cad, g, o, f_cad, &state, &f_scan));
   if (cancelled()) return CancelledError("job cancelled");
-
-  // g = max(f_cad, side) < 0 inside the delta, side = -f_scan (f_cad where the scan is not
-  // needed); the grid's faces are outside.
-  std::vector<float> gv(N), side(N);
-  const float tiny = static_cast<float>(1e-4 * g.h);
-  tbb::parallel_for(tbb::blocked_range<int64_t>(0, N, 4096), [&](const auto& r) {
-    for (int64_t i = r.begin(); i < r.end(); ++i) {
-      side[i] = state[i] == kFar ? f_cad[i] : -f_scan[i];
-      const int x = static_cast<int>(i % g.n[0]), y = static_cast<int>((i / g.n[0]) % g.n[1]),
-                z = static_cast<int>(i / (int64_t{g.n[0]} * g.n[1]));
-      if (g.OnFace(x, y, z)) f_cad[i] = std::max(f_cad[i], static_cast<float>(g.h));
-      // No node value within tiny of zero: a surface through a node would give the extraction
-      // zero-area faces of no definite orientation (noise-free planes on grid planes).
-      if (std::abs(f_cad[i]) < tiny) f_cad[i] = tiny;
-      if (std::abs(side[i]) < tiny) side[i] = tiny;
-      gv[i] = std::max(f_cad[i], side[i]);
-    }
-  });
+  std::vector<float> gv, side;
+  CombineFields(g, state, f_scan, &f_cad, &side, &gv);
   f_scan = {};
   out->enclosed_nodes = FillEnclosed(g, f_cad, side, gv);
-
-  // Components of delta nodes over the tetrahedra's edges.
-  UnionFind<int64_t> uf(static_cast<size_t>(N));
-  for (int z = 0; z < g.n[2]; ++z) {
-    for (int y = 0; y < g.n[1]; ++y) {
-      for (int x = 0; x < g.n[0]; ++x) {
-        const int64_t i = g.Index(x, y, z);
-        if (!(gv[i] < 0)) continue;
-        for (const auto& o : kKuhnEdges) {
-          const int xx = x + o[0], yy = y + o[1], zz = z + o[2];
-          if (xx >= g.n[0] || yy >= g.n[1] || zz >= g.n[2]) continue;
-          const int64_t j = g.Index(xx, yy, zz);
-          if (gv[j] < 0) uf.Union(i, j);
-        }
-      }
-    }
-  }
-  // Seeds per component: the delta nodes of the cell each seed lies in.
-  std::vector<uint32_t> seeds_of(N, 0);
-  for (const Vec3& p : in.seeds) {
-    const Vec3 q = (p - g.origin) / g.h;
-    int c[3];
-    bool inside = true;
-    for (int a = 0; a < 3; ++a) {
-      c[a] = static_cast<int>(std::floor(q[a]));
-      inside = inside && c[a] >= 0 && c[a] + 1 < g.n[a];
-    }
-    if (!inside) continue;
-    int64_t best = -1;
-    for (int k = 0; k < 8 && best < 0; ++k) {
-      const int64_t j = g.Index(c[0] + (k & 1), c[1] + (k >> 1 & 1), c[2] + (k >> 2 & 1));
-      if (gv[j] < 0) best = uf.Find(j);
-    }
-    if (best >= 0) ++seeds_of[best];
-  }
-  std::vector<int64_t> roots;
-  for (int64_t i = 0; i < N; ++i) {
-    if (gv[i] < 0 && uf.Find(i) == i && seeds_of[i] >= s.min_seed_points) roots.push_back(i);
-  }
-  // Component id per node (-1: not kept).
-  std::vector<int32_t> comp_of_root(N, -1);
-  for (size_t k = 0; k < roots.size(); ++k) comp_of_root[roots[k]] = static_cast<int32_t>(k);
-  {
-    uint64_t all_roots = 0;
-    for (int64_t i = 0; i < N; ++i) all_roots += gv[i] < 0 && uf.IsRoot(i);
-    out->dropped_components = all_roots - roots.size();
-  }
-
+  DeltaComponents dc = FindComponents(g, gv, in.seeds, s.min_seed_points);
+  out->dropped_components = dc.dropped;
   lap("fill_and_components");
   // The shells: the zero set of g, component by component (volume/max_zero_set.h).
-  std::vector<int32_t> component(N, -1);
-  std::vector<uint64_t> nodes_of(roots.size(), 0);
-  for (int64_t i = 0; i < N; ++i) {
-    if (gv[i] < 0) {
-      component[i] = comp_of_root[uf.Find(i)];
-      if (component[i] >= 0) ++nodes_of[component[i]];
-    }
-  }
-  comp_of_root = {};
+  const ComponentLabels labels = LabelComponents(g, gv, &dc);
   gv = {};
-  // A component next to the grid's faces (which count as outside) is cut there: the damage
-  // leaves the box (ScanShell::reaches_grid_edge; the pipeline warns).
-  std::vector<uint8_t> at_edge(roots.size(), 0);
-  for (int64_t i = 0; i < N; ++i) {
-    if (component[i] < 0 || at_edge[component[i]]) continue;
-    const int c[3] = {static_cast<int>(i % g.n[0]), static_cast<int>((i / g.n[0]) % g.n[1]),
-                      static_cast<int>(i / (int64_t{g.n[0]} * g.n[1]))};
-    for (int a = 0; a < 3; ++a) {
-      if (c[a] <= 1 || c[a] >= g.n[a] - 2) at_edge[component[i]] = 1;
-    }
-  }
   std::vector<ZeroSetShell> zero_sets =
-      ExtractMaxZeroSet(g, f_cad, side, component, static_cast<int>(roots.size()));
+      ExtractMaxZeroSet(g, f_cad, side, labels.component, static_cast<int>(dc.roots.size()));
   lap("extract");
   if (cancelled()) return CancelledError("job cancelled");
-
-  for (size_t c = 0; c < roots.size(); ++c) {
+  for (size_t c = 0; c < dc.roots.size(); ++c) {
     ScanShell shell;
-    shell.seed_points = seeds_of[roots[c]];
+    shell.seed_points = dc.seeds_of[dc.roots[c]];
     shell.volume.shell = std::move(zero_sets[c].mesh);
     Measure(cad, o.seen, o.unseen_r, zero_sets[c].face_on_a, &shell);
-    shell.grid_nodes = nodes_of[c];
-    shell.reaches_grid_edge = at_edge[c];
+    shell.grid_nodes = labels.nodes_of[c];
+    shell.reaches_grid_edge = labels.at_edge[c];
     // Noise: shallower than the threshold; a void inside the material with no opening on the CAD
     // surface (less than a grid cell of it: stray points, a reflection or a cluster of outliers,
     // enclose such bubbles; damage opens onto the surface, and a scanner cannot see a void); or
@@ -608,6 +662,105 @@ Grid TightGrid(const TriangleMesh& cad, const Grid& full, std::span<const Vec3> 
 
 }  // namespace
 
+// The damage's depth: the 95th percentile of its seeds' depth below the CAD surface (mm, >= 0).
+double SeedDepth(const spatial::ClosestPointIndex& cad, std::span<const Vec3> seeds) {
+  std::vector<double> below;
+  for (const auto& hit : cad.QueryBatch(seeds)) {
+    if (hit.found()) below.push_back(std::max(0.0, -hit.signed_distance));
+  }
+  if (below.empty()) return 0;
+  const size_t q = below.size() * 95 / 100;
+  std::nth_element(below.begin(), below.begin() + q, below.end());
+  return below[q];
+}
+
+// The full grid of step h: the damage's box grown by twice the kernel and a few voxels, so its
+// faces lie on undamaged surface (or in the air) where the delta is empty; its step grown (with
+// a note) while it would pass max_grid_nodes, at most 8 times.
+StatusOr<Grid> FullGrid(const Aabb& box, double kernel, double h, uint64_t max_grid_nodes,
+                        std::vector<std::string>* notes) {
+  Grid g;
+  for (int attempt = 0;; ++attempt) {
+    const double margin = 2 * kernel + 4 * h;
+    const Vec3 lo = box.min - Vec3::Constant(margin), hi = box.max + Vec3::Constant(margin);
+    uint64_t nodes = 1;
+    for (int a = 0; a < 3; ++a) {
+      g.n[a] = static_cast<int>(std::ceil((hi[a] - lo[a]) / h)) + 1;
+      nodes *= static_cast<uint64_t>(g.n[a]);
+    }
+    g.origin = lo;
+    g.h = h;
+    if (nodes <= max_grid_nodes) break;
+    if (attempt >= 8) {
+      return ResourceExhaustedError("scan construction: the region needs more than " +
+                                    std::to_string(max_grid_nodes) + " grid nodes");
+    }
+    const double grow = std::cbrt(static_cast<double>(nodes) / max_grid_nodes) * 1.02;
+    notes->push_back("grid step grown from " + std::to_string(h) + " to " +
+                     std::to_string(h * grow) + " mm to stay within max_grid_nodes");
+    h *= grow;
+  }
+  return g;
+}
+
+// The scan points around a grid (the kernel and the normals need their neighbours: `reach`
+// beyond it), in Morton order, with the distance to the CAD surface and the normal of the CAD
+// face nearest each.
+struct Gathered {
+  std::vector<Vec3> pts, cad_n;
+  std::vector<float> cad_d;
+};
+
+Gathered GatherPoints(const spatial::ClosestPointIndex& cad, std::span<const Vec3> scan_points,
+                      const Grid& g, double reach) {
+  Gathered out;
+  const Vec3 plo = g.origin - Vec3::Constant(reach);
+  const Vec3 phi =
+      g.origin + g.h * Vec3(g.n[0] - 1, g.n[1] - 1, g.n[2] - 1) + Vec3::Constant(reach);
+  out.pts = MortonOrdered(spatial::PointsInBox(scan_points, plo, phi));
+  const std::vector<Vec3>& pts = out.pts;
+  out.cad_n.assign(pts.size(), Vec3::Zero());
+  out.cad_d.assign(pts.size(), 0);
+  const std::vector<spatial::ClosestPoint> hits = cad.QueryBatch(pts);
+  const TriangleMesh& m = cad.mesh();
+  for (size_t i = 0; i < pts.size(); ++i) {
+    if (!hits[i].found()) continue;
+    out.cad_d[i] = static_cast<float>(hits[i].signed_distance);
+    const Tri& t = m.faces[hits[i].face];
+    out.cad_n[i] = (m.vertices[t[1]] - m.vertices[t[0]])
+                       .cross(m.vertices[t[2]] - m.vertices[t[0]])
+                       .normalized();
+  }
+  return out;
+}
+
+// The gathered points with an oriented normal (preprocess/point_normals.h), and each one's local
+// spacing: its knn support (16 neighbours ~ 2.3 spacings away), at least `spacing`.
+struct OrientedPoints {
+  std::vector<Vec3> opts, onrm;
+  std::vector<float> ospacing;
+};
+
+StatusOr<OrientedPoints> OrientPoints(const Gathered& gp, const ScanShellInput& in, double sigma,
+                                      double spacing, double normal_r) {
+  preprocess::NormalSettings ns;
+  ns.radius_mm = normal_r;
+  ns.robust_scale_mm = std::max(3 * sigma, 0.1 * normal_r);
+  // On the CAD surface: shallower than the damage threshold (and than 3 sigma of noise).
+  ns.shallow_mm = std::max({in.min_depth_mm, 3 * sigma, 1e-3});
+  DELTAVOL_ASSIGN_OR_RETURN(auto normals,
+                            preprocess::EstimateOrientedNormals(gp.pts, gp.cad_n, gp.cad_d, ns));
+  OrientedPoints out;
+  for (size_t i = 0; i < gp.pts.size(); ++i) {
+    if (normals.valid[i]) {
+      out.opts.push_back(gp.pts[i]);
+      out.onrm.push_back(normals.normals[i]);
+      out.ospacing.push_back(std::max(static_cast<float>(spacing), normals.support_mm[i] / 2.3f));
+    }
+  }
+  return out;
+}
+
 StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
                                           std::span<const Vec3> scan_points,
                                           const ScanShellInput& in, const ScanShellSettings& s,
@@ -629,90 +782,24 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   const double spacing = in.spacing_mm;
   const double kernel = std::max(s.kernel_factor * spacing, 4 * sigma);
   const double normal_r = std::max(s.normal_factor * spacing, 6 * sigma);
-  // The grid step: voxel_factor spacings, but at least depth_steps steps over the damage's depth
-  // (the 95th percentile of its seeds'): a flat triangle across a curved surface of radius R
-  // cuts h^2 / 8R from it, which over a region of depth d is ~h^2 / 4Rd of its volume.
-  double depth = 0;
-  {
-    std::vector<double> below;
-    for (const auto& hit : cad.QueryBatch(in.seeds)) {
-      if (hit.found()) below.push_back(std::max(0.0, -hit.signed_distance));
-    }
-    if (!below.empty()) {
-      const size_t q = below.size() * 95 / 100;
-      std::nth_element(below.begin(), below.begin() + q, below.end());
-      depth = below[q];
-    }
-  }
+  // The grid step: voxel_factor spacings, but at least depth_steps steps over the damage's depth:
+  // a flat triangle across a curved surface of radius R cuts h^2 / 8R from it, which over a
+  // region of depth d is ~h^2 / 4Rd of its volume.
+  const double depth = SeedDepth(cad, in.seeds);
   double h = s.voxel_factor * spacing;
   if (s.depth_steps > 0 && depth > 0) h = std::min(h, depth / s.depth_steps);
   h = std::max(h, s.min_voxel_mm);
-
-  // The full grid: the damage grown by twice the kernel and a few voxels, so its faces lie on
-  // undamaged surface (or in the air) where the delta is empty.
-  Grid g;
-  for (int attempt = 0;; ++attempt) {
-    const double margin = 2 * kernel + 4 * h;
-    const Vec3 lo = in.box.min - Vec3::Constant(margin), hi = in.box.max + Vec3::Constant(margin);
-    uint64_t nodes = 1;
-    for (int a = 0; a < 3; ++a) {
-      g.n[a] = static_cast<int>(std::ceil((hi[a] - lo[a]) / h)) + 1;
-      nodes *= static_cast<uint64_t>(g.n[a]);
-    }
-    g.origin = lo;
-    g.h = h;
-    if (nodes <= s.max_grid_nodes) break;
-    if (attempt >= 8) {
-      return ResourceExhaustedError("scan construction: the region needs more than " +
-                                    std::to_string(s.max_grid_nodes) + " grid nodes");
-    }
-    const double grow = std::cbrt(static_cast<double>(nodes) / s.max_grid_nodes) * 1.02;
-    out.notes.push_back("grid step grown from " + std::to_string(h) + " to " +
-                        std::to_string(h * grow) + " mm to stay within max_grid_nodes");
-    h *= grow;
-  }
-  const Grid full = g;
-
-  // Points around the grid (the kernel and the normals need their neighbours).
-  const double reach = kernel + normal_r;
-  const Vec3 plo = g.origin - Vec3::Constant(reach);
-  const Vec3 phi =
-      g.origin + g.h * Vec3(g.n[0] - 1, g.n[1] - 1, g.n[2] - 1) + Vec3::Constant(reach);
-  const std::vector<Vec3> pts = MortonOrdered(spatial::PointsInBox(scan_points, plo, phi));
+  DELTAVOL_ASSIGN_OR_RETURN(const Grid full,
+                            FullGrid(in.box, kernel, h, s.max_grid_nodes, &out.notes));
+  h = full.h;
+  const Gathered gathered = GatherPoints(cad, scan_points, full, kernel + normal_r);
+  const std::vector<Vec3>& pts = gathered.pts;
   out.points_in_box = pts.size();
-  std::vector<Vec3> cad_n(pts.size(), Vec3::Zero());
-  std::vector<float> cad_d(pts.size(), 0);
-  {
-    const std::vector<spatial::ClosestPoint> hits = cad.QueryBatch(pts);
-    const TriangleMesh& m = cad.mesh();
-    for (size_t i = 0; i < pts.size(); ++i) {
-      if (!hits[i].found()) continue;
-      cad_d[i] = static_cast<float>(hits[i].signed_distance);
-      const Tri& t = m.faces[hits[i].face];
-      cad_n[i] = (m.vertices[t[1]] - m.vertices[t[0]])
-                     .cross(m.vertices[t[2]] - m.vertices[t[0]])
-                     .normalized();
-    }
-  }
   lap("gather");
   if (cancelled()) return CancelledError("job cancelled");
-  preprocess::NormalSettings ns;
-  ns.radius_mm = normal_r;
-  ns.robust_scale_mm = std::max(3 * sigma, 0.1 * normal_r);
-  // On the CAD surface: shallower than the damage threshold (and than 3 sigma of noise).
-  ns.shallow_mm = std::max({in.min_depth_mm, 3 * sigma, 1e-3});
-  DELTAVOL_ASSIGN_OR_RETURN(auto normals,
-                            preprocess::EstimateOrientedNormals(pts, cad_n, cad_d, ns));
-  std::vector<Vec3> opts, onrm;
-  std::vector<float> ospacing;
-  for (size_t i = 0; i < pts.size(); ++i) {
-    if (normals.valid[i]) {
-      opts.push_back(pts[i]);
-      onrm.push_back(normals.normals[i]);
-      // Local spacing: the knn support of a sparse point (16 neighbours ~ 2.3 spacings away).
-      ospacing.push_back(std::max(static_cast<float>(spacing), normals.support_mm[i] / 2.3f));
-    }
-  }
+  DELTAVOL_ASSIGN_OR_RETURN(const OrientedPoints op,
+                            OrientPoints(gathered, in, sigma, spacing, normal_r));
+  const std::vector<Vec3>& opts = op.opts;
   lap("normals");
   out.points_used = opts.size();
   out.unoriented_points = pts.size() - opts.size();
@@ -729,7 +816,7 @@ StatusOr<ScanShellResult> BuildScanShells(const spatial::ClosestPointIndex& cad,
   DELTAVOL_ASSIGN_OR_RETURN(auto kgrid, spatial::PointGrid::Build(opts, kernel));
   const double unseen_r = s.unseen_factor * spacing;
   DELTAVOL_ASSIGN_OR_RETURN(auto seen_grid, spatial::PointGrid::Build(pts, unseen_r));
-  const Oriented o{opts, onrm, ospacing, kgrid, seen_grid, unseen_r, kernel, sigma};
+  const Oriented o{opts, op.onrm, op.ospacing, kgrid, seen_grid, unseen_r, kernel, sigma};
 
   // First on the part of the full grid that can hold the delta (volume/grid_box.h): its nodes
   // are the full grid's, so the shells are the same (up to rounding) unless the delta reaches the
