@@ -82,7 +82,7 @@ struct DaemonOptions {
 // few hundred MB/s on VMs), return memory to the OS above 64 MiB of free heap top, and use at
 // most one malloc arena per core (glibc's default is 8 per core: gRPC's network threads
 // allocate the buffers other threads free, and with an arena each that memory went back to the
-// OS and was paged in again; uploads +10-30 %, docs/benchmarks.md).
+// OS and was paged in again: docs/benchmarks.md).
 // Called by deltavold's main (and by benchmarks embedding the daemon) before any thread starts.
 void TuneAllocator();
 

@@ -1,7 +1,7 @@
 // Large arrays and transparent huge pages.
 //
-// First-touch page faults are the cost of fresh memory: measured on the 2-core VMs deltavol runs
-// on, about 400 MB/s with 4 KiB pages against several GB/s with 2 MiB pages. Arrays of many MB
+// First-touch page faults are the cost of fresh memory, far cheaper per byte with 2 MiB pages
+// than with 4 KiB ones on the VMs deltavol runs on (docs/benchmarks.md). Arrays of many MB
 // (a parsed 100 MB STL, a scan, a batch of query results) therefore ask for huge pages before
 // they are first written. The advice is only a hint: where THP is disabled nothing changes.
 #pragma once

@@ -441,7 +441,8 @@ StatusOr<OffsetResult> LeastSquaresOffset(
   // Along node normals, the model height is the first-order part of the moved surface's: the
   // moved element (nodes at v + o n) is also shifted sideways by sum_k b_k o_k (n_k - (n_k .
   // N_f) N_f), which on a curved part puts the surface micrometres off the model on a dent's
-  // steep wall, always deeper on a convex part (a 40 mm sphere: +0.2 % of a dent's volume).
+  // steep wall, always deeper on a convex part (docs/accuracy.md, "Measurements behind the
+  // code").
   // So the points are projected again onto the moved surface, their heights and weights taken
   // there (point-to-plane, as in ICP), and the one-sided fit resumed from the offsets so far.
   // Along a common direction the model is exact (a height field along it): no re-projection.

@@ -11,7 +11,7 @@
 // lambda = smoothness x (points per internal node): a membrane that fills nodes no point
 // reaches, weak against the data where points are dense. The weights approximate the integral
 // of |grad o|^2 with positive weights, so the fit follows the surface, not its tessellation
-// (fans and slivers; uniform weights lost 1.1 % of a dent on a 720-sliver fan). Boundary
+// (fans and slivers, where uniform weights lose volume: docs/accuracy.md). Boundary
 // offsets are 0. Solved with
 // Eigen's sparse Cholesky (SimplicialLDLT).
 //
@@ -28,11 +28,11 @@
 // Curved parts: offsets along the node normals n_k move an element sideways too (by
 // sum_k b_k o_k (n_k - (n_k . N_f) N_f)), so the height model above is the moved surface's
 // first-order part only; on a convex part the moved surface lies deeper than the model on a
-// dent's steep wall (+0.21 % of a dent in a 40 mm sphere with a nearly pure data fit). After
+// dent's steep wall (docs/accuracy.md, "Measurements behind the code"). After
 // the fit, the points are projected again onto the moved surface (closest points through a
 // BVH), their heights and weights taken there, point-to-plane as in ICP (N_f then the moved
 // element's normal, d_j its signed distance plus the model height there), and the one-sided
-// fit resumes from the current offsets; two such rounds (-0.04 % on that dent).
+// fit resumes from the current offsets; two such rounds.
 //
 // Across sharp edges (the paper's Fig. 21a limit) vertex normals fan out: on a 90-degree edge
 // the top face's nodes, moved down, and the front face's, moved in, sweep the same damaged

@@ -66,8 +66,8 @@ size_t DropShallowPatches(const TriangleMesh& segment, double min_depth_mm, Offs
 // scan's noise). Inside a segment, the undamaged surface around a dent's rim is fitted with
 // offsets scattered around 0 and the cut at the surface keeps their negative half: a bias of
 // 0.4 x their noise over that band, which this removes but for a few percent (for 2 sigmas),
-// at the price of the last micrometres of depth at the rim (held-out generated parts: mean
-// error +0.074 % -> +0.060 %). Nodes whose edge to a node on the surface would be left with
+// at the price of the last micrometres of depth at the rim (a net gain on held-out generated
+// parts: docs/accuracy.md). Nodes whose edge to a node on the surface would be left with
 // both its elements below the surface keep their offsets: top and bottom of the shell would
 // meet along it (four faces on one edge). No-op without node weights (Algorithm 1). Returns
 // the number of nodes put back.

@@ -32,30 +32,7 @@ class ClosestPointIndex;
 namespace deltavol::pipeline {
 
 // In report.json and in the result cache's key: bumped whenever the same inputs and settings
-// give other results (0.2.0: one-sided offset fit, shells cut at the CAD surface, area-weighted
-// membrane, pinch edges split; 0.3.0: segments with long CAD triangles refined, points projected
-// again onto the moved surface, noise-level nodes put back on the CAD surface; 0.4.0: the scan
-// construction, chosen automatically for regions the offset cannot represent; 0.5.0: scan-line
-// points kept by the outlier removal, the scan construction's spacing from the points' density,
-// a coarser grid, holes extended along their sheets, misfit threshold 1 %; 0.6.0: steep offset
-// walls choose the scan construction, material floating inside a scan delta filled, voids and
-// noise-deep scan shells dropped, the points in Morton order).
-// 0.7.0: a part of revolution's free turn searched over the full circle; hysteresis on the
-// points (noise dips neither seed nor join a region); the scan construction's box from the
-// damage's point clusters (a shell that reaches the grid's edge is warned); the least-squares
-// normal matrix summed in place.
-// 0.8.0: outlier removal's scan-line rule on the 64 nearest neighbours; the registration's last
-// pass on a subset of a larger scan (final_points) and its hypotheses' closest points within
-// twice the Tukey cut-off; coarse CAD refined only around the damage.
-// 0.9.0: the scan construction's nodes behind a hole take the side of the scanned part's winding
-// number where it is clear (volume/winding.h); the far side of a thin wall seeds its normals'
-// orientation away from the CAD face beyond the wall.
-// 0.9.1: a point seeds its normal's orientation only when its own normal (not only its guide)
-// is parallel to its CAD face; a last vote turns patches of non-seeds that face against their
-// sheet (knife edges).
-// 0.9.2: the pose hypotheses' first iterations on an eighth of their points; a region whose scan
-// shows steep walls goes to the scan construction without an offset fit (max_steep_point_share),
-// one candidate per damage cluster.
+// give other results (what each version changed: docs/report.md, "Pipeline versions").
 inline constexpr const char* kPipelineVersion = "0.9.3";
 
 // Every stage's settings; maps 1:1 to the settings JSON (settings_json.h) and to the proto.
@@ -116,24 +93,23 @@ struct PipelineSettings {
     enum class Mode { kAuto, kOffset, kScan };
     Mode mode = Mode::kAuto;
     double misfit_sigmas = 10;
-    // 1 %: a fit that follows the damage leaves no deep point 10 sigma off it (measured: dents,
-    // chips and pits 0.000-0.001 with the grazing walls kept); a pocket's walls leave 1.3-4.3 %
-    // (at 0.05 two such pockets kept the offset construction: -0.13 % and -1.6 %).
+    // A fit that follows the damage leaves (almost) no deep point 10 sigma off it, a pocket's
+    // walls leave a few percent: the threshold lies between (docs/accuracy.md, "Measurements
+    // behind the code").
     double max_misfit_fraction = 0.01;
     // ... or the offset fit's walls are steep: more than max_wall_share of its damaged surface
     // (by area) turns more than wall_deg from the CAD surface under it. A height field over the
     // segment places a wall of slope theta only to within the node spacing x tan(theta)
-    // (tan 75 = 3.7). Measured (docs/accuracy.md): pockets with walls drafted by 8-15 degrees
-    // 0.44-0.83 (an 8-degree draft kept the offset fit at -0.83 %, from the scan +0.08 %); chips
-    // across an edge 0.02-0.33 (their ball reaches 70-75 degrees from each face at the rim, and
-    // the offset follows it: -0.06 to +0.05 %, from the scan -0.10 to -0.15 %); dents 0.
+    // (tan 75 = 3.7). Drafted pocket walls exceed the share, chips across an edge (whose ball
+    // the offset follows) and dents stay below it (docs/accuracy.md, "Measurements behind the
+    // code").
     double wall_deg = 75;
     double max_wall_share = 0.4;
     // Before any fit: more than this share of the region's damaged scan points on walls steeper
     // than wall_deg (segmentation/wall_share.h: their depths span more over a cell of 2 point
     // spacings than such a slope can) sends it to the scan construction without an offset fit
-    // (fitted later only if the scan construction fails). 1 = off. Measured on the 145 cases of
-    // docs/accuracy.md: regions the offset represents 0-0.17, most machined pockets 0.25-0.68.
+    // (fitted later only if the scan construction fails). 1 = off. The threshold separates the
+    // regions the offset represents from most machined pockets (docs/accuracy.md).
     double max_steep_point_share = 0.25;
   } construction;
   volume::ScanShellSettings scan;

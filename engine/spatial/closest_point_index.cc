@@ -654,7 +654,7 @@ void ClosestPointIndex::QueryBatch(std::span<const Vec3> points, const QuerySett
       tbb::blocked_range<size_t>(0, n, block),
       [&](const tbb::blocked_range<size_t>& r) {
         // Results in curve order first, then scattered to input order in one burst: random
-        // stores between the searches stall them (measured 2x slower).
+        // stores between the searches stall them (docs/benchmarks.md).
         thread_local std::vector<ClosestPoint> staged;
         staged.resize(r.size());
         int32_t prev_face = -1;

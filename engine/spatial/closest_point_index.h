@@ -40,8 +40,8 @@ namespace deltavol::spatial {
 
 struct IndexSettings {
   // Embree scene layout. false (default): RTC_SCENE_FLAG_ROBUST, 8-wide BVH, ~81 B/triangle.
-  // true: RTC_SCENE_FLAG_COMPACT, 4-wide BVH with index-only leaves, ~54 B/triangle, measured
-  // 5-25 % slower for point queries (docs/benchmarks.md).
+  // true: RTC_SCENE_FLAG_COMPACT, 4-wide BVH with index-only leaves, ~54 B/triangle, slower
+  // for point queries (docs/benchmarks.md).
   bool compact = false;
   // RTC_BUILD_QUALITY_HIGH (SAH with spatial splits off) instead of MEDIUM.
   bool high_quality = false;

@@ -280,7 +280,7 @@ ColumnSolid BallInMesh(const spatial::RayCaster& rc, const Vec3& c, double R, co
       const double w = std::sqrt(w2);
       // Ray along +n through the column from outside the part's bounding box, so the solid's
       // intervals follow from the crossings' parity alone (a ray cast backwards from inside
-      // the part miscounted where it left through a CAD edge: +2.9 % on a chip across a box).
+      // the part miscounted where it left through a CAD edge: docs/accuracy.md).
       const double start = -R - 1.0 - reach;
       const Vec3 o = c + u * e1 + v * e2 + start * n;
       const auto hits = rc.AllHits(o, n, 2 * (R + 1.0 + reach));
@@ -515,6 +515,436 @@ const char* PartName(Part p) {
   return "?";
 }
 
+namespace {
+
+// One synthetic case, generated in steps that draw from one random stream in a fixed order:
+// the part, the pockets (or notches), the dents, the bumps, the missing patches, the scan, the
+// outliers and the pose.
+struct Generator {
+  explicit Generator(const SynthSettings& settings)
+      : s(settings), ball(s.damage == Damage::kBall), S(s.size_mm), rng(s.seed) {}
+
+  // The pocket (or notch) in its own frame, from the settings, and half the damage's extent on
+  // the surface (its footprint stays on one face).
+  Status Shape() {
+    shape.depth = s.dent_depth_mm;
+    shape.draft_deg = s.draft_deg;
+    shape.rf = s.floor_radius_mm;
+    if (s.damage == Damage::kNotch) {
+      shape.a = s.notch_width_mm / 2, shape.b = s.wall_mm / 2 + 3, shape.r = 0;
+      if (s.part != Part::kTube) return InvalidArgumentError("synth: a notch needs --part tube");
+    } else if (s.pocket_round) {
+      shape.a = shape.b = shape.r = s.pocket_length_mm / 2;
+    } else {
+      shape.a = s.pocket_length_mm / 2, shape.b = s.pocket_width_mm / 2;
+      shape.r = std::min({s.corner_radius_mm, shape.a, shape.b});
+    }
+    if (!ball && (!(shape.a > shape.rf && shape.b > shape.rf) || !(shape.r >= 0) ||
+                  !(s.draft_deg >= 0 && s.draft_deg < 30) || !(s.floor_radius_mm >= 0) ||
+                  !(s.floor_radius_mm < shape.depth))) {
+      return InvalidArgumentError(
+          "synth: a pocket needs sizes above its floor radius, a floor "
+          "radius below its depth and a draft in [0, 30) degrees");
+    }
+    foot =
+        ball
+            ? std::sqrt(s.dent_radius_mm * s.dent_radius_mm -
+                        (s.dent_radius_mm - s.dent_depth_mm) * (s.dent_radius_mm - s.dent_depth_mm))
+            : std::max(shape.a, shape.b) + shape.depth * std::tan(s.draft_deg * M_PI / 180);
+    return OkStatus();
+  }
+
+  // The part, and a sampler of damage sites (point, outward normal) where the damage stays on
+  // one face: parts of revolution.
+  Status RoundPart() {
+    switch (s.part) {
+      case Part::kSphere: {
+        const double r = S / 2;
+        out.ref = MakeSphere(r, s.chord_mm, s.max_edge_mm);
+        out.true_volume_mm3 = 4.0 / 3.0 * M_PI * r * r * r;
+        site = [&, r] {
+          const double z = 2 * u(rng) - 1, a = 2 * M_PI * u(rng);
+          const Vec3 n(std::sqrt(1 - z * z) * std::cos(a), std::sqrt(1 - z * z) * std::sin(a), z);
+          return std::make_pair(Vec3(r * n), n);
+        };
+        break;
+      }
+      case Part::kCylinder: {
+        const double r = S / 2, h = 1.25 * S;
+        if (2 * foot + 2 >= h) return InvalidArgumentError("synth: dent larger than the cylinder");
+        out.ref = MakeCylinder(r, h, s.chord_mm, s.max_edge_mm);
+        out.true_volume_mm3 = M_PI * r * r * h;
+        site = [&, r, h] {
+          const double a = 2 * M_PI * u(rng), z = foot + 1 + u(rng) * (h - 2 * foot - 2);
+          const Vec3 n(std::cos(a), std::sin(a), 0);
+          return std::make_pair(Vec3(r * n.x(), r * n.y(), z), n);
+        };
+        break;
+      }
+      case Part::kTube: {
+        const double ro = S / 2, ri = S / 2 - s.wall_mm, h = 0.5 * S;
+        if (!(ri > 1))
+          return InvalidArgumentError("synth: the tube's wall is thicker than its radius");
+        out.ref = MakeTube(ro, ri, h, s.chord_mm, s.max_edge_mm);
+        out.true_volume_mm3 = M_PI * (ro * ro - ri * ri) * h;
+        site = [&, ro, ri, h] {
+          const double a = 2 * M_PI * u(rng);
+          const Vec3 radial(std::cos(a), std::sin(a), 0);
+          if (ball) {  // on the outer side
+            const double z = foot + 1 + u(rng) * std::max(0.0, h - 2 * foot - 2);
+            return std::make_pair(Vec3(ro * radial.x(), ro * radial.y(), z), radial);
+          }
+          // On the end face: through the wall (notch), beside the bore, or mid-wall.
+          const double rho = s.damage == Damage::kNotch ? 0.5 * (ro + ri)
+                             : s.near_bore              ? ri + 0.5 + shape.b
+                                                        : 0.5 * (ro + ri);
+          return std::make_pair(Vec3(rho * radial.x(), rho * radial.y(), h), Vec3(0, 0, 1));
+        };
+        break;
+      }
+      default:
+        break;
+    }
+    return OkStatus();
+  }
+
+  // ... flat-faced parts and meshes.
+  Status FlatPart() {
+    switch (s.part) {
+      case Part::kPlate: {
+        const Vec3 size(S, 0.6 * S, s.thickness_mm);
+        if (2 * foot + 2 >= size.y())
+          return InvalidArgumentError("synth: damage larger than the plate");
+        out.ref = MakeBox(size, s.max_edge_mm);
+        out.true_volume_mm3 = size.prod();
+        site = [&, size] {
+          const double x = foot + 1 + u(rng) * (size.x() - 2 * foot - 2);
+          const double y = foot + 1 + u(rng) * (size.y() - 2 * foot - 2);
+          return std::make_pair(Vec3(x, y, size.z()), Vec3(0, 0, 1));
+        };
+        break;
+      }
+      case Part::kFillet: {
+        const Vec3 size(S, 0.8 * S, 0.6 * S);
+        const double f = s.fillet_mm;
+        if (!(f > 0 && f < size.z() && f < size.y())) {
+          return InvalidArgumentError(
+              "synth: the fillet radius must be > 0 and below the box's sides");
+        }
+        if (2 * foot + 2 >= size.x())
+          return InvalidArgumentError("synth: dent larger than the box");
+        out.ref = MakeFilletBox(size, f, s.chord_mm, s.max_edge_mm);
+        if (s.max_edge_mm > 0) {
+          DELTAVOL_ASSIGN_OR_RETURN(out.ref, mesh::RefineLongEdges(out.ref, s.max_edge_mm));
+        }
+        out.true_volume_mm3 = size.x() * (size.y() * size.z() - (1 - M_PI / 4) * f * f);
+        site = [&, size, f] {  // on the fillet, 10-80 degrees from the top face
+          const double x = foot + 1 + u(rng) * (size.x() - 2 * foot - 2);
+          const double a = M_PI / 2 + (10 + 70 * u(rng)) * M_PI / 180;
+          const Vec3 n(0, std::cos(a), std::sin(a));
+          return std::make_pair(Vec3(Vec3(x, f, size.z() - f) + f * n), n);
+        };
+        break;
+      }
+      case Part::kMesh:
+        return MeshPart();
+      case Part::kBox: {
+        const Vec3 size(S, 0.8 * S, 0.6 * S);
+        if (2 * foot + 2 >= size.y())
+          return InvalidArgumentError("synth: dent larger than the box face");
+        out.ref = MakeBox(size, s.max_edge_mm);
+        out.true_volume_mm3 = size.prod();
+        site = [&, size] {  // the top face, or its front edge (y = 0, z = top)
+          const double x = foot + 1 + u(rng) * (size.x() - 2 * foot - 2);
+          if (s.dent_on_edge) {
+            return std::make_pair(Vec3(x, 0, size.z()), Vec3(0, -1, 1).normalized());
+          }
+          const double y = foot + 1 + u(rng) * (size.y() - 2 * foot - 2);
+          return std::make_pair(Vec3(x, y, size.z()), Vec3(0, 0, 1));
+        };
+        break;
+      }
+      default:
+        break;
+    }
+    return OkStatus();
+  }
+
+  // A mesh part scaled to the size; damage sites uniform on its surface, with the face's normal.
+  Status MeshPart() {
+    DELTAVOL_ASSIGN_OR_RETURN(out.ref, ScaledPart(s.mesh, S));
+    out.true_volume_mm3 = mesh::SignedVolume(out.ref);
+    std::vector<double> cum;  // face areas, cumulative
+    double acc = 0;
+    for (const Tri& t : out.ref.faces) {
+      const Vec3 &a = out.ref.vertices[t[0]], &b = out.ref.vertices[t[1]],
+                 &c = out.ref.vertices[t[2]];
+      cum.push_back(acc += 0.5 * (b - a).cross(c - a).norm());
+    }
+    site = [&, cum = std::move(cum)] {  // uniform on the surface, the face's normal
+      const size_t f = std::min<size_t>(
+          std::upper_bound(cum.begin(), cum.end(), u(rng) * cum.back()) - cum.begin(),
+          cum.size() - 1);
+      const Tri& t = out.ref.faces[f];
+      const Vec3 &a = out.ref.vertices[t[0]], &b = out.ref.vertices[t[1]],
+                 &c = out.ref.vertices[t[2]];
+      double x = u(rng), y = u(rng);
+      if (x + y > 1) x = 1 - x, y = 1 - y;
+      return std::make_pair(Vec3(a + x * (b - a) + y * (c - a)),
+                            Vec3((b - a).cross(c - a).normalized()));
+    };
+    return OkStatus();
+  }
+
+  // Pockets and notches, separated so that their footprints do not touch.
+  Status PlacePockets() {
+    Aabb part_box = ComputeAabb(out.ref.vertices);
+    part_box.min -= Vec3::Constant(1);
+    part_box.max += Vec3::Constant(1);
+    for (int k = 0, tries = 0; !ball && k < s.dents; ++tries) {
+      if (tries > 10000)
+        return InvalidArgumentError("synth: cannot place that many separate pockets");
+      const auto [p, n] = site();
+      bool far = true;
+      for (const Pocket& q : out.pockets) far &= (q.shape.o - p).norm() > 2 * foot + 1;
+      if (!far) continue;
+      Pocket pk;
+      pk.kind = s.damage == Damage::kNotch ? "notch" : "pocket";
+      pk.shape = shape;
+      pk.shape.o = p;
+      pk.shape.w = n;
+      // The pocket's length along the part's axis (or x on a face looking up), or across the rim
+      // for a tube's end face (its width then runs tangentially).
+      if (s.part == Part::kTube && !ball) {
+        pk.shape.v = Vec3(p.x(), p.y(), 0).normalized();
+        pk.shape.u = n.cross(pk.shape.v);
+      } else {
+        const Vec3 pref = std::abs(n.z()) < 0.9 ? Vec3(0, 0, 1) : Vec3(1, 0, 0);
+        pk.shape.u = (pref - pref.dot(n) * n).normalized();
+        pk.shape.v = n.cross(pk.shape.u);
+      }
+      auto tool = std::make_unique<PocketTool>(pk.shape, part_box);
+      // Columns oblique to every wall (a wall parallel to them makes the midpoint rule first
+      // order).
+      const Vec3 axis = (n + 0.31 * pk.shape.u + 0.17 * pk.shape.v).normalized();
+      ColumnSolid removed = ToolSolidInMesh(*caster, *tool, axis, 800);
+      pk.volume_vs_ref_mm3 = removed.volume_mm3;
+      pk.pieces_mm3 = CountedPieces(removed);
+      pk.surface = std::move(removed.surface);  // up to ~1M samples
+      pk.volume_mm3 = pk.volume_vs_ref_mm3;     // the reference is exact on flat faces
+      if ((s.part == Part::kBox || s.part == Part::kPlate) && s.draft_deg == 0 &&
+          s.floor_radius_mm == 0) {
+        pk.volume_mm3 = (4 * shape.a * shape.b - (4 - M_PI) * shape.r * shape.r) * shape.depth;
+      }
+      out.pockets.push_back(pk);
+      tools.push_back(std::move(tool));
+      ++k;
+    }
+
+    return OkStatus();
+  }
+
+  // Dents, separated so that their footprints do not touch.
+  Status PlaceDents() {
+    for (int k = 0, tries = 0; ball && k < s.dents; ++tries) {
+      if (tries > 10000)
+        return InvalidArgumentError("synth: cannot place that many separate dents");
+      const auto [p, n] = site();
+      bool far = true;
+      for (const Dent& d : out.dents)
+        far &= (d.center - d.normal * (d.radius - d.depth) - p).norm() > 2 * foot + 1;
+      if (!far) continue;
+      Dent d;
+      d.radius = s.dent_radius_mm;
+      d.depth = s.dent_depth_mm;
+      d.normal = n;
+      d.center = p + n * (d.radius - d.depth);
+      ColumnSolid removed = BallInMesh(*caster, d.center, d.radius, n, 500);
+      d.volume_vs_ref_mm3 = removed.volume_mm3;
+      d.pieces_mm3 = CountedPieces(removed);
+      d.surface = std::move(removed.surface);
+      switch (s.part) {
+        case Part::kSphere:
+          d.volume_mm3 = BallInSphere(d.radius, S / 2, d.center.norm());
+          break;
+        case Part::kCylinder:
+          d.volume_mm3 = BallInCylinder(d.center, d.radius, S / 2);
+          break;
+        case Part::kBox:
+          // On a face: the spherical cap. Across an edge: the box mesh is exact, so the column
+          // integration is the truth.
+          d.volume_mm3 = s.dent_on_edge ? d.volume_vs_ref_mm3
+                                        : M_PI * d.depth * d.depth * (3 * d.radius - d.depth) / 3;
+          break;
+        case Part::kTube:    // curved: the reference's tessellation is the truth used
+        case Part::kFillet:  // the same
+        case Part::kMesh:    // the mesh is the part
+        case Part::kPlate:   // flat faces, exact mesh (a pit may reach the other face)
+          d.volume_mm3 = d.volume_vs_ref_mm3;
+          break;
+      }
+      out.dents.push_back(d);
+      balls.push_back({d.center, d.radius});
+      ++k;
+    }
+
+    return OkStatus();
+  }
+
+  // Bumps: balls centred below the surface so that they protrude bump_height_mm.
+  Status PlaceBumps() {
+    first_bump = balls.size();
+    if (s.bumps > 0 && !(s.bump_height_mm > 0 && s.bump_height_mm < s.bump_radius_mm)) {
+      return InvalidArgumentError("synth: need 0 < bump height < bump radius");
+    }
+    const double bump_foot =
+        std::sqrt(s.bump_radius_mm * s.bump_radius_mm -
+                  (s.bump_radius_mm - s.bump_height_mm) * (s.bump_radius_mm - s.bump_height_mm));
+    for (int k = 0, tries = 0; k < s.bumps; ++tries) {
+      if (tries > 10000)
+        return InvalidArgumentError("synth: cannot place that many separate bumps");
+      const auto [p, n] = site();
+      bool far = true;
+      for (const Ball& b : balls) far &= (b.c - p).norm() > b.r + bump_foot + 1;
+      for (const Pocket& q : out.pockets) far &= (q.shape.o - p).norm() > foot + bump_foot + 1;
+      if (!far) continue;
+      Dent d;
+      d.radius = s.bump_radius_mm;
+      d.depth = s.bump_height_mm;
+      d.normal = n;
+      d.center = p - n * (d.radius - d.depth);
+      const double whole = 4.0 / 3.0 * M_PI * d.radius * d.radius * d.radius;
+      switch (s.part) {
+        case Part::kSphere:
+          d.volume_mm3 = whole - BallInSphere(d.radius, S / 2, d.center.norm());
+          break;
+        case Part::kCylinder:
+          d.volume_mm3 = whole - BallInCylinder(d.center, d.radius, S / 2);
+          break;
+        case Part::kBox:
+          d.volume_mm3 = M_PI * d.depth * d.depth * (3 * d.radius - d.depth) / 3;
+          break;
+        case Part::kTube:
+        case Part::kFillet:
+        case Part::kMesh:
+        case Part::kPlate:
+          d.volume_mm3 = -1;  // set below, from the reference
+          break;
+      }
+      d.volume_vs_ref_mm3 = whole - BallInMesh(*caster, d.center, d.radius, n, 500).volume_mm3;
+      if (d.volume_mm3 < 0) d.volume_mm3 = d.volume_vs_ref_mm3;
+      out.bumps.push_back(d);
+      balls.push_back({d.center, d.radius});
+      ++k;
+    }
+
+    return OkStatus();
+  }
+
+  // Missing patches: spheres on the surface, away from the damage.
+  void PlaceHoles() {
+    for (int k = 0, tries = 0; k < s.missing_patches && tries < 1000; ++tries) {
+      const auto [p, n] = site();
+      bool far = true;
+      for (const Ball& b : balls) far &= (b.c - p).norm() > b.r + 0.15 * S + 1;
+      for (const Pocket& q : out.pockets) far &= (q.shape.o - p).norm() > foot + 0.15 * S + 1;
+      if (!far) continue;
+      holes.push_back({p, 0.1 * S});
+      ++k;
+    }
+  }
+
+  // Scanner stations on a sphere around the part (Fibonacci directions), rays on a grid: the
+  // points (one list per station and row), and the surface the stations saw of the removed tools.
+  std::vector<Vec3> Scan(const std::vector<const Tool*>& scan_tools, size_t first_added) {
+    const Aabb box = ComputeAabb(out.ref.vertices);
+    const Vec3 centre = 0.5 * (box.min + box.max);
+    const double reach = 0.5 * box.diagonal() + 1;
+    const double dist = 2.5 * box.diagonal();
+    const int grid = static_cast<int>(std::ceil(2 * reach / s.spacing_mm));
+    const double max_cos = std::cos(s.max_incidence_deg * M_PI / 180);
+    std::vector<std::vector<Vec3>> per_row(static_cast<size_t>(s.stations) * grid);
+    std::vector<std::vector<Vec3>> on_damage(per_row.size());  // the hits on a removed tool
+    for (int st = 0; st < s.stations; ++st) {
+      const double z = 1 - (st + 0.5) * 2.0 / s.stations, a = st * M_PI * (3 - std::sqrt(5.0));
+      const Vec3 dir(std::sqrt(1 - z * z) * std::cos(a), std::sqrt(1 - z * z) * std::sin(a), z);
+      const Vec3 eye = centre + dist * dir, fwd = -dir;
+      const Vec3 e1 = fwd.unitOrthogonal(), e2 = fwd.cross(e1);
+      tbb::parallel_for(0, grid, [&](int i) {
+        std::mt19937 row_rng((s.noise_seed ? s.noise_seed : s.seed) * 7919u + st * 104729u + i);
+        std::normal_distribution<double> noise(0, s.noise_mm);
+        auto& row = per_row[static_cast<size_t>(st) * grid + i];
+        for (int j = 0; j < grid; ++j) {
+          const Vec3 target = centre + e1 * (-reach + (i + 0.5) * s.spacing_mm) +
+                              e2 * (-reach + (j + 0.5) * s.spacing_mm);
+          const Vec3 d = (target - eye).normalized();
+          Vec3 p, n;
+          int surface = -1;
+          if (!FirstHit(*caster, scan_tools, first_added, eye, d, &p, &n, &surface)) continue;
+          if (std::abs(n.dot(d)) < max_cos) continue;  // grazing: lost
+          bool hidden = false;
+          for (const Ball& h : holes) hidden |= (p - h.c).norm() < h.r;
+          if (hidden) continue;
+          row.push_back(p + noise(row_rng) * d);
+          if (surface >= 0 && static_cast<size_t>(surface) < first_added) {
+            on_damage[static_cast<size_t>(st) * grid + i].push_back(row.back());
+          }
+        }
+      });
+    }
+    std::vector<Vec3> pts;
+    for (const auto& row : per_row) pts.insert(pts.end(), row.begin(), row.end());
+    {
+      std::vector<Vec3> damage_hits;
+      for (const auto& row : on_damage)
+        damage_hits.insert(damage_hits.end(), row.begin(), row.end());
+      SeenSurface(damage_hits, kUnseenFactor * s.spacing_mm, &out);
+    }
+    return pts;
+  }
+
+  // Outliers: uniform in the bounding box grown by 10 %; then a random rigid pose:
+  // p_scan = R p + t.
+  void OutliersAndPose(std::vector<Vec3> pts) {
+    const Aabb box = ComputeAabb(out.ref.vertices);
+    const uint64_t n_out = static_cast<uint64_t>(s.outlier_share * pts.size());
+    const Vec3 lo = box.min - 0.1 * box.extent(), ext = 1.2 * box.extent();
+    for (uint64_t k = 0; k < n_out; ++k)
+      pts.push_back(lo + Vec3(u(rng), u(rng), u(rng)).cwiseProduct(ext));
+    out.outliers_added = n_out;
+    std::shuffle(pts.begin(), pts.end(), rng);
+
+    // Random rigid pose: p_scan = R p + t.
+    Vec3 axis(u(rng) - 0.5, u(rng) - 0.5, u(rng) - 0.5);
+    axis = axis.norm() > 1e-9 ? axis.normalized() : Vec3(0, 0, 1);
+    const double angle = s.max_angle_deg * M_PI / 180 * (0.5 + 0.5 * u(rng));
+    Vec3 tdir(u(rng) - 0.5, u(rng) - 0.5, u(rng) - 0.5);
+    tdir = tdir.norm() > 1e-9 ? tdir.normalized() : Vec3(1, 0, 0);
+    const Eigen::Matrix3d R = Eigen::AngleAxisd(angle, axis).toRotationMatrix();
+    const Vec3 t = tdir * s.max_translation_mm * (0.5 + 0.5 * u(rng));
+    out.scan.points.resize(pts.size());
+    for (size_t i = 0; i < pts.size(); ++i) out.scan.points[i] = R * pts[i] + t;
+    out.T_mesh_scan.topLeftCorner<3, 3>() = R.transpose();
+    out.T_mesh_scan.topRightCorner<3, 1>() = -R.transpose() * t;
+  }
+
+  const SynthSettings& s;
+  const bool ball;
+  const double S;
+  std::mt19937 rng;
+  std::uniform_real_distribution<double> u{0, 1};
+  PocketShape shape;
+  double foot = 0;
+  SynthCase out;
+  std::function<std::pair<Vec3, Vec3>()> site;
+  std::unique_ptr<spatial::RayCaster> caster;
+  std::vector<std::unique_ptr<Tool>> tools;
+  std::vector<Ball> balls, holes;
+  size_t first_bump = 0;
+};
+
+}  // namespace
+
 StatusOr<SynthCase> Generate(const SynthSettings& s) {
   const bool ball = s.damage == Damage::kBall;
   if (!(s.size_mm > 0) || !(s.chord_mm > 0) || !(s.max_edge_mm >= 0) || s.dents < 0 ||
@@ -524,376 +954,22 @@ StatusOr<SynthCase> Generate(const SynthSettings& s) {
       s.missing_patches < 0) {
     return InvalidArgumentError("synth: invalid settings (sizes > 0, 0 < depth < radius, ...)");
   }
-  // The pocket (or notch) in its own frame, from the settings.
-  PocketShape shape;
-  shape.depth = s.dent_depth_mm;
-  shape.draft_deg = s.draft_deg;
-  shape.rf = s.floor_radius_mm;
-  if (s.damage == Damage::kNotch) {
-    shape.a = s.notch_width_mm / 2, shape.b = s.wall_mm / 2 + 3, shape.r = 0;
-    if (s.part != Part::kTube) return InvalidArgumentError("synth: a notch needs --part tube");
-  } else if (s.pocket_round) {
-    shape.a = shape.b = shape.r = s.pocket_length_mm / 2;
-  } else {
-    shape.a = s.pocket_length_mm / 2, shape.b = s.pocket_width_mm / 2;
-    shape.r = std::min({s.corner_radius_mm, shape.a, shape.b});
-  }
-  if (!ball && (!(shape.a > shape.rf && shape.b > shape.rf) || !(shape.r >= 0) ||
-                !(s.draft_deg >= 0 && s.draft_deg < 30) || !(s.floor_radius_mm >= 0) ||
-                !(s.floor_radius_mm < shape.depth))) {
-    return InvalidArgumentError(
-        "synth: a pocket needs sizes above its floor radius, a floor "
-        "radius below its depth and a draft in [0, 30) degrees");
-  }
-  SynthCase out;
-  std::mt19937 rng(s.seed);
-  std::uniform_real_distribution<double> u(0, 1);
-  const double S = s.size_mm;
-  // Half the damage's extent on the surface (its footprint stays on one face).
-  const double foot =
-      ball ? std::sqrt(s.dent_radius_mm * s.dent_radius_mm -
-                       (s.dent_radius_mm - s.dent_depth_mm) * (s.dent_radius_mm - s.dent_depth_mm))
-           : std::max(shape.a, shape.b) + shape.depth * std::tan(s.draft_deg * M_PI / 180);
-  // Part, and a sampler of dent sites (point, outward normal) where the cap stays on one face.
-  std::function<std::pair<Vec3, Vec3>()> site;
-  switch (s.part) {
-    case Part::kSphere: {
-      const double r = S / 2;
-      out.ref = MakeSphere(r, s.chord_mm, s.max_edge_mm);
-      out.true_volume_mm3 = 4.0 / 3.0 * M_PI * r * r * r;
-      site = [&, r] {
-        const double z = 2 * u(rng) - 1, a = 2 * M_PI * u(rng);
-        const Vec3 n(std::sqrt(1 - z * z) * std::cos(a), std::sqrt(1 - z * z) * std::sin(a), z);
-        return std::make_pair(Vec3(r * n), n);
-      };
-      break;
-    }
-    case Part::kCylinder: {
-      const double r = S / 2, h = 1.25 * S;
-      if (2 * foot + 2 >= h) return InvalidArgumentError("synth: dent larger than the cylinder");
-      out.ref = MakeCylinder(r, h, s.chord_mm, s.max_edge_mm);
-      out.true_volume_mm3 = M_PI * r * r * h;
-      site = [&, r, h] {
-        const double a = 2 * M_PI * u(rng), z = foot + 1 + u(rng) * (h - 2 * foot - 2);
-        const Vec3 n(std::cos(a), std::sin(a), 0);
-        return std::make_pair(Vec3(r * n.x(), r * n.y(), z), n);
-      };
-      break;
-    }
-    case Part::kTube: {
-      const double ro = S / 2, ri = S / 2 - s.wall_mm, h = 0.5 * S;
-      if (!(ri > 1))
-        return InvalidArgumentError("synth: the tube's wall is thicker than its radius");
-      out.ref = MakeTube(ro, ri, h, s.chord_mm, s.max_edge_mm);
-      out.true_volume_mm3 = M_PI * (ro * ro - ri * ri) * h;
-      site = [&, ro, ri, h] {
-        const double a = 2 * M_PI * u(rng);
-        const Vec3 radial(std::cos(a), std::sin(a), 0);
-        if (ball) {  // on the outer side
-          const double z = foot + 1 + u(rng) * std::max(0.0, h - 2 * foot - 2);
-          return std::make_pair(Vec3(ro * radial.x(), ro * radial.y(), z), radial);
-        }
-        // On the end face: through the wall (notch), beside the bore, or mid-wall.
-        const double rho = s.damage == Damage::kNotch ? 0.5 * (ro + ri)
-                           : s.near_bore              ? ri + 0.5 + shape.b
-                                                      : 0.5 * (ro + ri);
-        return std::make_pair(Vec3(rho * radial.x(), rho * radial.y(), h), Vec3(0, 0, 1));
-      };
-      break;
-    }
-    case Part::kPlate: {
-      const Vec3 size(S, 0.6 * S, s.thickness_mm);
-      if (2 * foot + 2 >= size.y())
-        return InvalidArgumentError("synth: damage larger than the plate");
-      out.ref = MakeBox(size, s.max_edge_mm);
-      out.true_volume_mm3 = size.prod();
-      site = [&, size] {
-        const double x = foot + 1 + u(rng) * (size.x() - 2 * foot - 2);
-        const double y = foot + 1 + u(rng) * (size.y() - 2 * foot - 2);
-        return std::make_pair(Vec3(x, y, size.z()), Vec3(0, 0, 1));
-      };
-      break;
-    }
-    case Part::kFillet: {
-      const Vec3 size(S, 0.8 * S, 0.6 * S);
-      const double f = s.fillet_mm;
-      if (!(f > 0 && f < size.z() && f < size.y())) {
-        return InvalidArgumentError(
-            "synth: the fillet radius must be > 0 and below the box's sides");
-      }
-      if (2 * foot + 2 >= size.x()) return InvalidArgumentError("synth: dent larger than the box");
-      out.ref = MakeFilletBox(size, f, s.chord_mm, s.max_edge_mm);
-      if (s.max_edge_mm > 0) {
-        DELTAVOL_ASSIGN_OR_RETURN(out.ref, mesh::RefineLongEdges(out.ref, s.max_edge_mm));
-      }
-      out.true_volume_mm3 = size.x() * (size.y() * size.z() - (1 - M_PI / 4) * f * f);
-      site = [&, size, f] {  // on the fillet, 10-80 degrees from the top face
-        const double x = foot + 1 + u(rng) * (size.x() - 2 * foot - 2);
-        const double a = M_PI / 2 + (10 + 70 * u(rng)) * M_PI / 180;
-        const Vec3 n(0, std::cos(a), std::sin(a));
-        return std::make_pair(Vec3(Vec3(x, f, size.z() - f) + f * n), n);
-      };
-      break;
-    }
-    case Part::kMesh: {
-      DELTAVOL_ASSIGN_OR_RETURN(out.ref, ScaledPart(s.mesh, S));
-      out.true_volume_mm3 = mesh::SignedVolume(out.ref);
-      std::vector<double> cum;  // face areas, cumulative
-      double acc = 0;
-      for (const Tri& t : out.ref.faces) {
-        const Vec3 &a = out.ref.vertices[t[0]], &b = out.ref.vertices[t[1]],
-                   &c = out.ref.vertices[t[2]];
-        cum.push_back(acc += 0.5 * (b - a).cross(c - a).norm());
-      }
-      site = [&, cum = std::move(cum)] {  // uniform on the surface, the face's normal
-        const size_t f = std::min<size_t>(
-            std::upper_bound(cum.begin(), cum.end(), u(rng) * cum.back()) - cum.begin(),
-            cum.size() - 1);
-        const Tri& t = out.ref.faces[f];
-        const Vec3 &a = out.ref.vertices[t[0]], &b = out.ref.vertices[t[1]],
-                   &c = out.ref.vertices[t[2]];
-        double x = u(rng), y = u(rng);
-        if (x + y > 1) x = 1 - x, y = 1 - y;
-        return std::make_pair(Vec3(a + x * (b - a) + y * (c - a)),
-                              Vec3((b - a).cross(c - a).normalized()));
-      };
-      break;
-    }
-    case Part::kBox: {
-      const Vec3 size(S, 0.8 * S, 0.6 * S);
-      if (2 * foot + 2 >= size.y())
-        return InvalidArgumentError("synth: dent larger than the box face");
-      out.ref = MakeBox(size, s.max_edge_mm);
-      out.true_volume_mm3 = size.prod();
-      site = [&, size] {  // the top face, or its front edge (y = 0, z = top)
-        const double x = foot + 1 + u(rng) * (size.x() - 2 * foot - 2);
-        if (s.dent_on_edge) {
-          return std::make_pair(Vec3(x, 0, size.z()), Vec3(0, -1, 1).normalized());
-        }
-        const double y = foot + 1 + u(rng) * (size.y() - 2 * foot - 2);
-        return std::make_pair(Vec3(x, y, size.z()), Vec3(0, 0, 1));
-      };
-      break;
-    }
-  }
-  DELTAVOL_ASSIGN_OR_RETURN(auto caster, spatial::RayCaster::Build(out.ref));
-
-  // Pockets and notches, separated so that their footprints do not touch.
-  Aabb part_box = ComputeAabb(out.ref.vertices);
-  part_box.min -= Vec3::Constant(1);
-  part_box.max += Vec3::Constant(1);
-  std::vector<std::unique_ptr<Tool>> tools;
-  for (int k = 0, tries = 0; !ball && k < s.dents; ++tries) {
-    if (tries > 10000)
-      return InvalidArgumentError("synth: cannot place that many separate pockets");
-    const auto [p, n] = site();
-    bool far = true;
-    for (const Pocket& q : out.pockets) far &= (q.shape.o - p).norm() > 2 * foot + 1;
-    if (!far) continue;
-    Pocket pk;
-    pk.kind = s.damage == Damage::kNotch ? "notch" : "pocket";
-    pk.shape = shape;
-    pk.shape.o = p;
-    pk.shape.w = n;
-    // The pocket's length along the part's axis (or x on a face looking up), or across the rim
-    // for a tube's end face (its width then runs tangentially).
-    if (s.part == Part::kTube && !ball) {
-      pk.shape.v = Vec3(p.x(), p.y(), 0).normalized();
-      pk.shape.u = n.cross(pk.shape.v);
-    } else {
-      const Vec3 pref = std::abs(n.z()) < 0.9 ? Vec3(0, 0, 1) : Vec3(1, 0, 0);
-      pk.shape.u = (pref - pref.dot(n) * n).normalized();
-      pk.shape.v = n.cross(pk.shape.u);
-    }
-    auto tool = std::make_unique<PocketTool>(pk.shape, part_box);
-    // Columns oblique to every wall (a wall parallel to them makes the midpoint rule first order).
-    const Vec3 axis = (n + 0.31 * pk.shape.u + 0.17 * pk.shape.v).normalized();
-    ColumnSolid removed = ToolSolidInMesh(*caster, *tool, axis, 800);
-    pk.volume_vs_ref_mm3 = removed.volume_mm3;
-    pk.pieces_mm3 = CountedPieces(removed);
-    pk.surface = std::move(removed.surface);  // up to ~1M samples
-    pk.volume_mm3 = pk.volume_vs_ref_mm3;     // the reference is exact on flat faces
-    if ((s.part == Part::kBox || s.part == Part::kPlate) && s.draft_deg == 0 &&
-        s.floor_radius_mm == 0) {
-      pk.volume_mm3 = (4 * shape.a * shape.b - (4 - M_PI) * shape.r * shape.r) * shape.depth;
-    }
-    out.pockets.push_back(pk);
-    tools.push_back(std::move(tool));
-    ++k;
-  }
-
-  // Dents, separated so that their footprints do not touch.
-  std::vector<Ball> balls;
-  for (int k = 0, tries = 0; ball && k < s.dents; ++tries) {
-    if (tries > 10000) return InvalidArgumentError("synth: cannot place that many separate dents");
-    const auto [p, n] = site();
-    bool far = true;
-    for (const Dent& d : out.dents)
-      far &= (d.center - d.normal * (d.radius - d.depth) - p).norm() > 2 * foot + 1;
-    if (!far) continue;
-    Dent d;
-    d.radius = s.dent_radius_mm;
-    d.depth = s.dent_depth_mm;
-    d.normal = n;
-    d.center = p + n * (d.radius - d.depth);
-    ColumnSolid removed = BallInMesh(*caster, d.center, d.radius, n, 500);
-    d.volume_vs_ref_mm3 = removed.volume_mm3;
-    d.pieces_mm3 = CountedPieces(removed);
-    d.surface = std::move(removed.surface);
-    switch (s.part) {
-      case Part::kSphere:
-        d.volume_mm3 = BallInSphere(d.radius, S / 2, d.center.norm());
-        break;
-      case Part::kCylinder:
-        d.volume_mm3 = BallInCylinder(d.center, d.radius, S / 2);
-        break;
-      case Part::kBox:
-        // On a face: the spherical cap. Across an edge: the box mesh is exact, so the column
-        // integration is the truth.
-        d.volume_mm3 = s.dent_on_edge ? d.volume_vs_ref_mm3
-                                      : M_PI * d.depth * d.depth * (3 * d.radius - d.depth) / 3;
-        break;
-      case Part::kTube:    // curved: the reference's tessellation is the truth used
-      case Part::kFillet:  // the same
-      case Part::kMesh:    // the mesh is the part
-      case Part::kPlate:   // flat faces, exact mesh (a pit may reach the other face)
-        d.volume_mm3 = d.volume_vs_ref_mm3;
-        break;
-    }
-    out.dents.push_back(d);
-    balls.push_back({d.center, d.radius});
-    ++k;
-  }
-
-  // Bumps: balls centred below the surface so that they protrude bump_height_mm.
-  const size_t first_bump = balls.size();
-  if (s.bumps > 0 && !(s.bump_height_mm > 0 && s.bump_height_mm < s.bump_radius_mm)) {
-    return InvalidArgumentError("synth: need 0 < bump height < bump radius");
-  }
-  const double bump_foot =
-      std::sqrt(s.bump_radius_mm * s.bump_radius_mm -
-                (s.bump_radius_mm - s.bump_height_mm) * (s.bump_radius_mm - s.bump_height_mm));
-  for (int k = 0, tries = 0; k < s.bumps; ++tries) {
-    if (tries > 10000) return InvalidArgumentError("synth: cannot place that many separate bumps");
-    const auto [p, n] = site();
-    bool far = true;
-    for (const Ball& b : balls) far &= (b.c - p).norm() > b.r + bump_foot + 1;
-    for (const Pocket& q : out.pockets) far &= (q.shape.o - p).norm() > foot + bump_foot + 1;
-    if (!far) continue;
-    Dent d;
-    d.radius = s.bump_radius_mm;
-    d.depth = s.bump_height_mm;
-    d.normal = n;
-    d.center = p - n * (d.radius - d.depth);
-    const double whole = 4.0 / 3.0 * M_PI * d.radius * d.radius * d.radius;
-    switch (s.part) {
-      case Part::kSphere:
-        d.volume_mm3 = whole - BallInSphere(d.radius, S / 2, d.center.norm());
-        break;
-      case Part::kCylinder:
-        d.volume_mm3 = whole - BallInCylinder(d.center, d.radius, S / 2);
-        break;
-      case Part::kBox:
-        d.volume_mm3 = M_PI * d.depth * d.depth * (3 * d.radius - d.depth) / 3;
-        break;
-      case Part::kTube:
-      case Part::kFillet:
-      case Part::kMesh:
-      case Part::kPlate:
-        d.volume_mm3 = -1;  // set below, from the reference
-        break;
-    }
-    d.volume_vs_ref_mm3 = whole - BallInMesh(*caster, d.center, d.radius, n, 500).volume_mm3;
-    if (d.volume_mm3 < 0) d.volume_mm3 = d.volume_vs_ref_mm3;
-    out.bumps.push_back(d);
-    balls.push_back({d.center, d.radius});
-    ++k;
-  }
-
-  // Missing patches: spheres on the surface, away from the dents.
-  std::vector<Ball> holes;
-  for (int k = 0, tries = 0; k < s.missing_patches && tries < 1000; ++tries) {
-    const auto [p, n] = site();
-    bool far = true;
-    for (const Ball& b : balls) far &= (b.c - p).norm() > b.r + 0.15 * S + 1;
-    for (const Pocket& q : out.pockets) far &= (q.shape.o - p).norm() > foot + 0.15 * S + 1;
-    if (!far) continue;
-    holes.push_back({p, 0.1 * S});
-    ++k;
-  }
-
+  Generator g(s);
+  DELTAVOL_RETURN_IF_ERROR(g.Shape());
+  DELTAVOL_RETURN_IF_ERROR(g.RoundPart());
+  DELTAVOL_RETURN_IF_ERROR(g.FlatPart());
+  DELTAVOL_ASSIGN_OR_RETURN(g.caster, spatial::RayCaster::Build(g.out.ref));
+  DELTAVOL_RETURN_IF_ERROR(g.PlacePockets());
+  DELTAVOL_RETURN_IF_ERROR(g.PlaceDents());
+  DELTAVOL_RETURN_IF_ERROR(g.PlaceBumps());
+  g.PlaceHoles();
   // Every tool of the scan: pockets and dents (removed), then bumps (added).
-  for (size_t k = 0; k < balls.size(); ++k) {
-    tools.push_back(std::make_unique<BallTool>(balls[k].c, balls[k].r));
-  }
+  for (const Ball& b : g.balls) g.tools.push_back(std::make_unique<BallTool>(b.c, b.r));
   std::vector<const Tool*> scan_tools;
-  for (const auto& t : tools) scan_tools.push_back(t.get());
-  const size_t first_added = out.pockets.size() + first_bump;
-
-  // Scanner stations on a sphere around the part (Fibonacci directions), rays on a grid.
-  const Aabb box = ComputeAabb(out.ref.vertices);
-  const Vec3 centre = 0.5 * (box.min + box.max);
-  const double reach = 0.5 * box.diagonal() + 1;
-  const double dist = 2.5 * box.diagonal();
-  const int grid = static_cast<int>(std::ceil(2 * reach / s.spacing_mm));
-  const double max_cos = std::cos(s.max_incidence_deg * M_PI / 180);
-  std::vector<std::vector<Vec3>> per_row(static_cast<size_t>(s.stations) * grid);
-  std::vector<std::vector<Vec3>> on_damage(per_row.size());  // the hits on a removed tool
-  for (int st = 0; st < s.stations; ++st) {
-    const double z = 1 - (st + 0.5) * 2.0 / s.stations, a = st * M_PI * (3 - std::sqrt(5.0));
-    const Vec3 dir(std::sqrt(1 - z * z) * std::cos(a), std::sqrt(1 - z * z) * std::sin(a), z);
-    const Vec3 eye = centre + dist * dir, fwd = -dir;
-    const Vec3 e1 = fwd.unitOrthogonal(), e2 = fwd.cross(e1);
-    tbb::parallel_for(0, grid, [&](int i) {
-      std::mt19937 row_rng((s.noise_seed ? s.noise_seed : s.seed) * 7919u + st * 104729u + i);
-      std::normal_distribution<double> noise(0, s.noise_mm);
-      auto& row = per_row[static_cast<size_t>(st) * grid + i];
-      for (int j = 0; j < grid; ++j) {
-        const Vec3 target = centre + e1 * (-reach + (i + 0.5) * s.spacing_mm) +
-                            e2 * (-reach + (j + 0.5) * s.spacing_mm);
-        const Vec3 d = (target - eye).normalized();
-        Vec3 p, n;
-        int surface = -1;
-        if (!FirstHit(*caster, scan_tools, first_added, eye, d, &p, &n, &surface)) continue;
-        if (std::abs(n.dot(d)) < max_cos) continue;  // grazing: lost
-        bool hidden = false;
-        for (const Ball& h : holes) hidden |= (p - h.c).norm() < h.r;
-        if (hidden) continue;
-        row.push_back(p + noise(row_rng) * d);
-        if (surface >= 0 && static_cast<size_t>(surface) < first_added) {
-          on_damage[static_cast<size_t>(st) * grid + i].push_back(row.back());
-        }
-      }
-    });
-  }
-  std::vector<Vec3> pts;
-  for (const auto& row : per_row) pts.insert(pts.end(), row.begin(), row.end());
-  {
-    std::vector<Vec3> damage_hits;
-    for (const auto& row : on_damage) damage_hits.insert(damage_hits.end(), row.begin(), row.end());
-    SeenSurface(damage_hits, kUnseenFactor * s.spacing_mm, &out);
-  }
-  // Outliers: uniform in the bounding box grown by 10 %.
-  const uint64_t n_out = static_cast<uint64_t>(s.outlier_share * pts.size());
-  const Vec3 lo = box.min - 0.1 * box.extent(), ext = 1.2 * box.extent();
-  for (uint64_t k = 0; k < n_out; ++k)
-    pts.push_back(lo + Vec3(u(rng), u(rng), u(rng)).cwiseProduct(ext));
-  out.outliers_added = n_out;
-  std::shuffle(pts.begin(), pts.end(), rng);
-
-  // Random rigid pose: p_scan = R p + t.
-  Vec3 axis(u(rng) - 0.5, u(rng) - 0.5, u(rng) - 0.5);
-  axis = axis.norm() > 1e-9 ? axis.normalized() : Vec3(0, 0, 1);
-  const double angle = s.max_angle_deg * M_PI / 180 * (0.5 + 0.5 * u(rng));
-  Vec3 tdir(u(rng) - 0.5, u(rng) - 0.5, u(rng) - 0.5);
-  tdir = tdir.norm() > 1e-9 ? tdir.normalized() : Vec3(1, 0, 0);
-  const Eigen::Matrix3d R = Eigen::AngleAxisd(angle, axis).toRotationMatrix();
-  const Vec3 t = tdir * s.max_translation_mm * (0.5 + 0.5 * u(rng));
-  out.scan.points.resize(pts.size());
-  for (size_t i = 0; i < pts.size(); ++i) out.scan.points[i] = R * pts[i] + t;
-  out.T_mesh_scan.topLeftCorner<3, 3>() = R.transpose();
-  out.T_mesh_scan.topRightCorner<3, 1>() = -R.transpose() * t;
-  return out;
+  for (const auto& t : g.tools) scan_tools.push_back(t.get());
+  const size_t first_added = g.out.pockets.size() + g.first_bump;
+  g.OutliersAndPose(g.Scan(scan_tools, first_added));
+  return std::move(g.out);
 }
 
 std::string GroundTruthJson(const SynthSettings& s, const SynthCase& c) {

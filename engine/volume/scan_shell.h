@@ -56,8 +56,8 @@ namespace deltavol::volume {
 
 struct ScanShellSettings {
   // Grid step h = voxel_factor x the spacing (ScanShellInput::spacing_mm). 2: the fitted field
-  // is smooth at the kernel's scale (3 spacings) and the extraction keeps creases exactly; on
-  // the accuracy classes 2 moved volumes by at most 0.07 % from 1 and built 2-6 x faster.
+  // is smooth at the kernel's scale (3 spacings) and the extraction keeps creases exactly, so
+  // a finer grid changes volumes within their noise at several times the cost (docs/accuracy.md).
   double voxel_factor = 2.0;
   double min_voxel_mm = 0.08;            // the smallest grid step
   double depth_steps = 8;                // and at most 1/8 of the damage's depth (0: no such bound)
