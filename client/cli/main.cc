@@ -3,9 +3,11 @@
 #include <spdlog/sinks/stdout_color_sinks.h>
 #include <spdlog/spdlog.h>
 
+#include <CLI/CLI.hpp>
 #include <cstdio>
 #include <exception>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "cli/commands.h"
@@ -70,25 +72,43 @@ int main(int argc, char** argv) {
     std::printf("deltavol %s\n", DELTAVOL_VERSION);
     return 0;
   }
+  // The subcommands (CLI11): each parses its own options (cli/args.h) from what follows its name.
+  using Run = int (*)(const std::vector<std::string>&);
+  const std::pair<const char*, Run> commands[] = {
+      {"inspect", deltavol::cli::RunInspect}, {"run", deltavol::cli::RunRun},
+      {"synth", deltavol::cli::RunSynth},     {"settings", deltavol::cli::RunSettings},
+      {"submit", deltavol::cli::RunSubmit},   {"watch", deltavol::cli::RunWatch},
+      {"get", deltavol::cli::RunGet},         {"fetch", deltavol::cli::RunFetch},
+      {"cancel", deltavol::cli::RunCancel},   {"list", deltavol::cli::RunList},
+      {"health", deltavol::cli::RunHealth},   {"capabilities", deltavol::cli::RunCapabilities},
+      {"batch", deltavol::cli::RunBatch}};
+  CLI::App app("deltavol", "deltavol");
+  app.set_help_flag();  // --help: kUsage above
+  app.require_subcommand(1, 1);
+  for (const auto& [name, run] : commands) {
+    CLI::App* sub = app.add_subcommand(name);
+    sub->set_help_flag();   // each command's own --help (cli/args.h)
+    sub->prefix_command();  // everything after the name is the command's
+    sub->allow_extras();
+  }
   try {
-    if (args[0] == "inspect") return deltavol::cli::RunInspect(args);
-    if (args[0] == "run") return deltavol::cli::RunRun(args);
-    if (args[0] == "synth") return deltavol::cli::RunSynth(args);
-    if (args[0] == "settings") return deltavol::cli::RunSettings(args);
-    if (args[0] == "submit") return deltavol::cli::RunSubmit(args);
-    if (args[0] == "watch") return deltavol::cli::RunWatch(args);
-    if (args[0] == "get") return deltavol::cli::RunGet(args);
-    if (args[0] == "fetch") return deltavol::cli::RunFetch(args);
-    if (args[0] == "cancel") return deltavol::cli::RunCancel(args);
-    if (args[0] == "list") return deltavol::cli::RunList(args);
-    if (args[0] == "health") return deltavol::cli::RunHealth(args);
-    if (args[0] == "capabilities") return deltavol::cli::RunCapabilities(args);
-    if (args[0] == "batch") return deltavol::cli::RunBatch(args);
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError&) {
+    std::fprintf(stderr, "deltavol: unknown command '%s'\n\n%s", args[0].c_str(), kUsage);
+    return deltavol::cli::kExitBadInput;
+  }
+  try {
+    for (const auto& [name, run] : commands) {
+      CLI::App* sub = app.get_subcommand(name);
+      if (!sub->parsed()) continue;
+      std::vector<std::string> sub_args{name};
+      for (const std::string& a : sub->remaining()) sub_args.push_back(a);
+      return run(sub_args);
+    }
   } catch (const std::exception& e) {
     // Third-party code (TBB, Embree, std::bad_alloc) is caught once, here.
     spdlog::error("internal error: {}", e.what());
     return deltavol::cli::kExitFailure;
   }
-  std::fprintf(stderr, "deltavol: unknown command '%s'\n\n%s", args[0].c_str(), kUsage);
-  return deltavol::cli::kExitBadInput;
+  return deltavol::cli::kExitFailure;  // (require_subcommand: one of them was parsed)
 }
