@@ -148,10 +148,7 @@ StatusOr<segmentation::SegmentationResult> FindDamage(const spatial::ClosestPoin
   r->noise_sigma_mm = seg.noise_sigma_mm;
   r->high_threshold_mm = seg.high_threshold_mm;
   r->low_threshold_mm = seg.low_threshold_mm;
-  for (const auto& ig : seg.ignored) {
-    r->ignored_regions.push_back(
-        {ig.faces.size(), ig.damaged_points, 0.0, "too few damaged points"});
-  }
+  AddIgnored(seg.ignored, "too few damaged points", r);
   return seg;
 }
 
@@ -165,10 +162,7 @@ StatusOr<segmentation::SegmentationResult> FindExcess(const spatial::ClosestPoin
   DELTAVOL_ASSIGN_OR_RETURN(
       auto ex, segmentation::Segment(index, registered, SameThresholds(s.damage, seg), cancel,
                                      segmentation::Side::kExcess, &seg.hits, spacing));
-  for (const auto& ig : ex.ignored) {
-    r->ignored_regions.push_back(
-        {ig.faces.size(), ig.damaged_points, 0.0, "excess: too few points above the surface"});
-  }
+  AddIgnored(ex.ignored, "excess: too few points above the surface", r);
   return ex;
 }
 

@@ -142,6 +142,13 @@ void CheckShell(const PipelineSettings& s, Fitted* f, PipelineResult* r) {
   f->checked = true;
 }
 
+void AddIgnored(const std::vector<segmentation::Region>& ignored, const std::string& reason,
+                PipelineResult* r) {
+  for (const auto& ig : ignored) {
+    r->ignored_regions.push_back({ig.faces.size(), ig.damaged_points, 0.0, reason});
+  }
+}
+
 segmentation::DamageSettings SameThresholds(const segmentation::DamageSettings& base,
                                             const segmentation::SegmentationResult& first) {
   segmentation::DamageSettings ds = base;
@@ -351,10 +358,7 @@ Status RegionFitter::FitRefined(const segmentation::SegmentationResult& found,
     return Record(std::move(*unrefined), reg.damaged_points, pts, side, out);
   }
   ++r_->refined_regions;
-  for (const auto& ig : fine.seg.ignored) {
-    r_->ignored_regions.push_back(
-        {ig.faces.size(), ig.damaged_points, 0.0, "too few damaged points"});
-  }
+  AddIgnored(fine.seg.ignored, "too few damaged points", r_);
   for (FineRegion& fr : fits) {
     DELTAVOL_RETURN_IF_ERROR(Record(std::move(fr.fitted), fr.damaged, fr.points, side, out));
   }

@@ -9,6 +9,7 @@
 #include <cstddef>
 #include <optional>
 #include <span>
+#include <string>
 #include <vector>
 
 #include "common/cancel.h"
@@ -29,6 +30,10 @@ namespace deltavol::pipeline {
 // high and low thresholds fixed).
 segmentation::DamageSettings SameThresholds(const segmentation::DamageSettings& base,
                                             const segmentation::SegmentationResult& first);
+
+// Appends a segmentation's ignored regions (too few damaged points) to r->ignored_regions.
+void AddIgnored(const std::vector<segmentation::Region>& ignored, const std::string& reason,
+                PipelineResult* r);
 
 // Which side of the CAD surface a region's material lies on. Excess regions are the mirror image
 // of missing ones: reversed faces and normals turn material above the CAD surface into material
