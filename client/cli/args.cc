@@ -26,6 +26,7 @@ StatusOr<Args> Args::Parse(const std::vector<std::string>& argv,
   CLI::App app("", argv.empty() ? "deltavol" : argv[0]);
   app.set_help_flag();  // each command's --help is one of its bool flags (its own text)
   std::map<std::string, std::string> values;
+  std::map<std::string, bool> switches;  // "--json" or "--json=true" is true, "--json=false" false
   std::map<std::string, CLI::Option*> given;
   for (const std::string& f : value_flags) {
     given[f] = app.add_option("--" + f, values[f])
@@ -33,7 +34,8 @@ StatusOr<Args> Args::Parse(const std::vector<std::string>& argv,
                    ->allow_extra_args(false);
   }
   for (const std::string& f : bool_flags) {
-    given[f] = app.add_flag("--" + f)->multi_option_policy(CLI::MultiOptionPolicy::TakeLast);
+    given[f] =
+        app.add_flag("--" + f, switches[f])->multi_option_policy(CLI::MultiOptionPolicy::TakeLast);
   }
   Args a;
   if (max_operands > 0) {
@@ -58,6 +60,7 @@ StatusOr<Args> Args::Parse(const std::vector<std::string>& argv,
   }
   for (const auto& [name, option] : given) {
     if (option->count() == 0) continue;
+    if (bool_flags.count(name) && !switches[name]) continue;  // --flag=false
     a.values_[name] = bool_flags.count(name) ? "true" : values[name];
   }
   return a;

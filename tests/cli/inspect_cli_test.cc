@@ -91,6 +91,13 @@ TEST(InspectCli, BadInputExitsWithTwoAndNamesTheProblem) {
 
   const std::string mesh = testing::TempPath("ok.stl"), empty = testing::TempPath("empty.xyz");
   ASSERT_TRUE(io::WriteStlBinary(mesh, testing::Box(Vec3(0, 0, 0), Vec3(1, 1, 1))).ok());
+  // A switch given a value means that value ("--json=false" is off), and nothing else.
+  r = Deltavol("inspect --mesh " + mesh + " --json=false");
+  EXPECT_EQ(r.exit_code, 0) << r.out;
+  EXPECT_THAT(r.stdout_text, HasSubstr("mesh: "));
+  r = Deltavol("inspect --mesh " + mesh + " --json=maybe");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_THAT(r.out, HasSubstr("--json"));
   ASSERT_TRUE(io::WriteFileAtomic(empty, "# no points\n").ok());
   r = Deltavol("inspect --mesh " + mesh + " --scan " + empty);
   EXPECT_EQ(r.exit_code, 2);
