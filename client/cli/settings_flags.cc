@@ -28,6 +28,15 @@ StatusOr<std::optional<const char*>> EnumFlag(const Args& args, const char* flag
   return std::optional<const char*>(pipeline::EnumName(*e));
 }
 
+// {"section": {"key": value}} inside the document being written.
+template <typename T>
+void OneKeySection(JsonWriter* w, const char* section, const char* key, T value) {
+  w->Key(section);
+  w->BeginObject();
+  w->Field(key, value);
+  w->EndObject();
+}
+
 }  // namespace
 
 StatusOr<std::string> SettingsFlagsJson(const Args& args) {
@@ -37,10 +46,7 @@ StatusOr<std::string> SettingsFlagsJson(const Args& args) {
   // Sections the flags touch, in the schema's order.
   if (args.Has("weld-tolerance")) {  // (an input flag: run's, inspect's)
     DELTAVOL_ASSIGN_OR_RETURN(const double tol, args.GetDouble("weld-tolerance", 0));
-    w.Key("weld");
-    w.BeginObject();
-    w.Field("relative_tolerance", tol);
-    w.EndObject();
+    OneKeySection(&w, "weld", "relative_tolerance", tol);
   }
   DELTAVOL_ASSIGN_OR_RETURN(const auto registration,
                             EnumFlag<S::Registration::Method>(args, "registration"));
@@ -53,26 +59,17 @@ StatusOr<std::string> SettingsFlagsJson(const Args& args) {
   }
   if (args.Has("threshold-mm")) {
     DELTAVOL_ASSIGN_OR_RETURN(const double t, args.GetDouble("threshold-mm", 0));
-    w.Key("damage");
-    w.BeginObject();
-    w.Field("threshold_mm", t);
-    w.EndObject();
+    OneKeySection(&w, "damage", "threshold_mm", t);
   }
   DELTAVOL_ASSIGN_OR_RETURN(const auto offset,
                             EnumFlag<offset::OffsetSettings::Method>(args, "offset"));
   if (offset) {
-    w.Key("offset");
-    w.BeginObject();
-    w.Field("method", *offset);
-    w.EndObject();
+    OneKeySection(&w, "offset", "method", *offset);
   }
   DELTAVOL_ASSIGN_OR_RETURN(const auto construction,
                             EnumFlag<S::Construction::Mode>(args, "construction"));
   if (construction) {
-    w.Key("construction");
-    w.BeginObject();
-    w.Field("mode", *construction);
-    w.EndObject();
+    OneKeySection(&w, "construction", "mode", *construction);
   }
   if (auto o = args.Get("outputs")) {
     DELTAVOL_ASSIGN_OR_RETURN(const S::Outputs outputs, ParseOutputs(*o));
@@ -85,10 +82,7 @@ StatusOr<std::string> SettingsFlagsJson(const Args& args) {
   }
   if (auto d = args.Get("density-g-cm3")) {
     DELTAVOL_ASSIGN_OR_RETURN(const double density, ParseDensity(*d));
-    w.Key("report");
-    w.BeginObject();
-    w.Field("density_g_cm3", density);
-    w.EndObject();
+    OneKeySection(&w, "report", "density_g_cm3", density);
   }
   DELTAVOL_ASSIGN_OR_RETURN(const auto frame, EnumFlag<S::OutputFrame>(args, "output-frame"));
   if (frame) w.Field("output_frame", *frame);

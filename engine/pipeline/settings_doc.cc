@@ -10,12 +10,6 @@
 namespace deltavol::pipeline {
 namespace {
 
-std::string Number(double v) {
-  char text[32];
-  std::snprintf(text, sizeof text, "%.10g", v);
-  return text;
-}
-
 template <typename T>
 std::string TypeName() {
   if constexpr (std::is_enum_v<T>) {
@@ -38,7 +32,7 @@ std::string Value(const T& v) {
   } else if constexpr (std::is_same_v<T, bool>) {
     return v ? "true" : "false";
   } else {
-    return Number(static_cast<double>(v));
+    return SettingNumber(static_cast<double>(v));
   }
 }
 
@@ -53,9 +47,7 @@ std::string Valid(const Bounds& b) {
   } else if constexpr (std::is_same_v<T, bool>) {
     return "";
   } else {
-    if (std::isinf(b.lo) && std::isinf(b.hi)) return "";
-    if (std::isinf(b.hi)) return (b.lo_open ? "> " : ">= ") + Number(b.lo);
-    return std::string(b.lo_open ? "(" : "[") + Number(b.lo) + ", " + Number(b.hi) + "]";
+    return BoundsText(b);
   }
 }
 
@@ -79,6 +71,19 @@ struct Table {
 };
 
 }  // namespace
+
+std::string SettingNumber(double v) {
+  char text[32];
+  std::snprintf(text, sizeof text, "%.10g", v);
+  return text;
+}
+
+std::string BoundsText(const Bounds& b) {
+  if (std::isinf(b.lo) && std::isinf(b.hi)) return "";
+  if (std::isinf(b.hi)) return (b.lo_open ? "> " : ">= ") + SettingNumber(b.lo);
+  return std::string(b.lo_open ? "(" : "[") + SettingNumber(b.lo) + ", " + SettingNumber(b.hi) +
+         "]";
+}
 
 std::string SettingsMarkdown() {
   PipelineSettings defaults;

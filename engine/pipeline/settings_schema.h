@@ -30,6 +30,11 @@ inline constexpr Bounds kNonNegative{0};
 constexpr Bounds In(double lo, double hi, const char* note = "") { return {lo, hi, false, note}; }
 constexpr Bounds InOpen(double lo, double hi) { return {lo, hi, true}; }
 
+// "> 0", ">= 0", "[1, 1000]", "(0, 1]"; "" without bounds (settings_doc.cc). A number as the
+// settings reference and the validation print it (%.10g).
+std::string BoundsText(const Bounds& b);
+std::string SettingNumber(double v);
+
 // The names of an enum setting's values, as the JSON, the CLI and report.json spell them; the
 // proto's enum values are the same names in upper case.
 template <typename E>

@@ -2,7 +2,6 @@
 // that relate two settings, in one place, so that the daemon rejects bad settings at Submit with
 // the key named, before any work is queued, and the engine with the same words.
 #include <cmath>
-#include <cstdio>
 #include <functional>
 #include <string>
 #include <type_traits>
@@ -13,22 +12,9 @@
 namespace deltavol::pipeline {
 namespace {
 
-std::string Number(double v) {
-  char text[32];
-  std::snprintf(text, sizeof text, "%.10g", v);
-  return text;
-}
-
 // "must be > 0", "must be >= 0", "must be in [1, 1000]", "must be in (0, 1]".
 std::string RangeText(const Bounds& b) {
-  std::string out;
-  if (std::isinf(b.hi)) {
-    out = (b.lo_open ? "must be > " : "must be >= ") + Number(b.lo);
-  } else {
-    out = std::string("must be in ") + (b.lo_open ? "(" : "[") + Number(b.lo) + ", " +
-          Number(b.hi) + "]";
-  }
-  return out + b.note;
+  return std::string("must be ") + (std::isinf(b.hi) ? "" : "in ") + BoundsText(b) + b.note;
 }
 
 // Collects the first violation; keys are the settings-JSON paths ("damage.low_fraction").

@@ -225,6 +225,13 @@ struct NormalFit {
   std::vector<uint32_t> extra_start, extra;
 };
 
+// The grid coordinates x[3] of cell c (cells numbered x fastest).
+void CellCoords(int64_t c, const int* dims, int* x) {
+  x[0] = static_cast<int>(c % dims[0]);
+  x[1] = static_cast<int>(c / dims[0] % dims[1]);
+  x[2] = static_cast<int>(c / (int64_t{dims[0]} * dims[1]));
+}
+
 // Each grid cell's moments about its centre.
 std::vector<Moments> CellMoments(const spatial::PointGrid& grid, std::span<const Vec3> points,
                                  double r) {
@@ -234,8 +241,8 @@ std::vector<Moments> CellMoments(const spatial::PointGrid& grid, std::span<const
   const Vec3 origin = grid.origin();
   tbb::parallel_for(tbb::blocked_range<int64_t>(0, cells, 256), [&](const auto& range) {
     for (int64_t c = range.begin(); c < range.end(); ++c) {
-      const int x[3] = {static_cast<int>(c % dims[0]), static_cast<int>(c / dims[0] % dims[1]),
-                        static_cast<int>(c / (int64_t{dims[0]} * dims[1]))};
+      int x[3];
+      CellCoords(c, dims, x);
       const Vec3 centre = origin + r * (Vec3(x[0], x[1], x[2]) + Vec3::Constant(0.5));
       for (const uint32_t i : grid.CellPoints(x[0], x[1], x[2])) {
         cell_moments[c].Add(points[i] - centre, 1);
@@ -361,8 +368,8 @@ void FitAll(NormalFit& f) {
     thread_local std::vector<uint32_t> cand_ids;
     thread_local std::vector<Vec3> cand;
     for (int64_t c = range.begin(); c < range.end(); ++c) {
-      const int x[3] = {static_cast<int>(c % dims[0]), static_cast<int>(c / dims[0] % dims[1]),
-                        static_cast<int>(c / (int64_t{dims[0]} * dims[1]))};
+      int x[3];
+      CellCoords(c, dims, x);
       const std::span<const uint32_t> members = f.grid.CellPoints(x[0], x[1], x[2]);
       if (members.empty()) continue;
       cand_ids.clear();
